@@ -53,6 +53,7 @@ import os
 import struct
 import tempfile
 import threading
+import time
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -236,8 +237,12 @@ class RrdWriter:
     closes the file, with status "interrupted" after an exception.
 
     Frames are buffered and sent in columns every ``batch_frames`` frames (cheaper
-    than one log call per series and frame); ``close`` sends the rest. A process
-    killed before ``close`` loses at most those frames and Rerun's own 200 ms batch.
+    than one log call per series and frame), or once the oldest buffered frame is
+    ``batch_seconds`` of wall time old (if given), whichever comes first; ``send()``
+    sends the buffer at once (a paused run), ``close`` sends the rest. A process killed
+    before ``close`` loses at most those frames and Rerun's own 200 ms batch. Rerun
+    keeps an entry per chunk in memory until the file is finalised, so a long live
+    recording wants large batches, and a wall-time cap bounds what a kill loses.
     Each writer is one recording with its own ``recording_id`` (a fresh UUID unless
     given): start a new writer on a reset or a scenario switch, so ``sim_time`` never
     goes backwards within a recording. ``handle`` and ``event`` may be called from
@@ -254,7 +259,8 @@ class RrdWriter:
     """
 
     def __init__(self, path: str | Path, scenario, *, recording_id: str | None = None,
-                 application_id: str = APPLICATION_ID, batch_frames: int = 50) -> None:
+                 application_id: str = APPLICATION_ID, batch_frames: int = 50,
+                 batch_seconds: float | None = None) -> None:
         rr = _rr()
         self.path = Path(path)
         self.scenario = scenario
@@ -262,6 +268,8 @@ class RrdWriter:
         self.every = max(1, round(1.0 / (scenario.run.record_rate * dt)))
         self.events: list[Event] = []
         self.batch_frames = max(1, int(batch_frames))
+        self.batch_seconds = batch_seconds
+        self._first_at = 0.0  # wall time (monotonic) of the oldest buffered frame
         self.frames = 0
         self.t_last: float | None = None
         self.closed = False
@@ -330,10 +338,19 @@ class RrdWriter:
                 return
             if self.closed:
                 raise RecordingError(f"{self.path}: the recording is closed")
+            if not self._frames:
+                self._first_at = time.monotonic()
             self._frames.append((t, sample))  # one append: a Ctrl-C cannot leave half a frame
             self.frames += 1
             self.t_last = t
-            if len(self._frames) >= self.batch_frames:
+            if len(self._frames) >= self.batch_frames or (
+                    self.batch_seconds is not None and time.monotonic() - self._first_at >= self.batch_seconds):
+                self._send_frames()
+
+    def send(self) -> None:
+        """Send the buffered frames now (a paused run: nothing waits in memory)."""
+        with self._lock:
+            if self._frames and not self.closed and self.failure is None:
                 self._send_frames()
 
     def event(self, ev: Event) -> None:

@@ -169,7 +169,7 @@ def test_a_run_behind_its_speed_publishes_less_often(paper):
 class FakeWriter:
     made = []
 
-    def __init__(self, path, scenario, batch_frames=50):
+    def __init__(self, path, scenario, batch_frames=50, batch_seconds=None):
         self.path, self.scenario = path, scenario
         self.every = 10
         self.frames, self.events, self.closed = [], [], False
@@ -180,6 +180,9 @@ class FakeWriter:
 
     def event(self, ev):
         self.events.append(ev)
+
+    def send(self):
+        pass
 
     def close(self, summary=None):
         self.closed = True

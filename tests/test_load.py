@@ -43,13 +43,15 @@ MB = 1e6
 
 
 class Served:
-    """`rollobs serve ARGS` in a subprocess, up once it prints its URL."""
+    """`rollobs serve ARGS` in a subprocess, up once it prints its URL. ``own_session``:
+    in a session of its own, as when started from its own terminal (Linux then shares
+    the CPU between sessions first, between threads second: sched_autogroup)."""
 
-    def __init__(self, *args: str) -> None:
+    def __init__(self, *args: str, own_session: bool = False) -> None:
         self.port = free_port()
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "rollobs_app", "serve", "--port", str(self.port), *args], cwd=ROOT,
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=own_session)
         self.head = []
         for line in self.proc.stdout:
             self.head.append(line)
@@ -210,15 +212,15 @@ def test_soak_memory_stays_flat_and_the_recording_grows_linearly(tmp_path):
     (10× asked) of `rollobs serve --record DIR`, one viewer connected. The server's RSS
     from the 5th simulated minute on grows by less than 32 MB; the .rrd grows at the
     rate of a 30 s recording of the same scenario written as the server writes it
-    (RECORD_BATCH frames per call; larger calls compress better) (±15 %), as fast in
+    (RECORD_BATCH frames or RECORD_SECONDS per call; larger calls compress better) (±15 %), as fast in
     the second half as in the first (±10 %). The figures are printed (-s)."""
     from rollobs_app.cli import simulate_scenario
-    from rollobs_app.dashboard.live import RECORD_BATCH
+    from rollobs_app.dashboard.live import RECORD_BATCH, RECORD_SECONDS
     from rollobs_app.recording import RrdWriter
 
     ref_scenario = sc.load(sc.resolve("paper_mu_split")).edit("run.duration", 30.0)
     ref = tmp_path / "ref.rrd"
-    with RrdWriter(ref, ref_scenario, batch_frames=RECORD_BATCH) as writer:
+    with RrdWriter(ref, ref_scenario, batch_frames=RECORD_BATCH, batch_seconds=RECORD_SECONDS) as writer:
         simulate_scenario(ref_scenario, sinks=[writer])
         writer.close()
     expected = ref.stat().st_size / MB / 0.5  # MB per simulated minute
@@ -264,7 +266,7 @@ def test_soak_memory_stays_flat_and_the_recording_grows_linearly(tmp_path):
     print(f"soak: RSS {rss[0]:.1f} MB at t = {t[0]:.0f} s, {rss[warm][0]:.1f} MB at t = {t[warm][0]:.0f} s, "
           f"{rss[-1]:.1f} MB at t = {t[-1]:.0f} s (max {rss.max():.1f}): growth {growth:+.1f} MB after warm-up")
     print(f"soak: .rrd {final_mb:.1f} MB; {slope:.2f} MB per simulated minute (first half {first:.2f}, "
-          f"second half {second:.2f}); expected {expected:.2f} (a 30 s recording, {RECORD_BATCH} frames per call); "
+          f"second half {second:.2f}); expected {expected:.2f} (a 30 s recording written as the server writes); "
           f"stop took {took:.2f} s; verify rc {v.returncode}")
     assert rc == 0 and "Traceback" not in err, err
     assert v.returncode == 0, v.stdout + v.stderr
@@ -438,13 +440,19 @@ def test_ten_browsers_and_lightweight_clients_hold_real_time():
     60 s (ROLLOBS_CLIENTS_SECONDS): simulated time keeps up with the wall clock (at most
     0.5 s behind after 60 s). Then lightweight websocket clients are added in steps
     (LIGHT_STEPS) until the simulation falls behind; the figures are printed (-s):
-    real-time factor, server CPU, the browsers' CPU, the test process's CPU."""
+    real-time factor, server CPU, the browsers' CPU, the test process's CPU.
+
+    The server runs in a session of its own, as when a user starts it from a terminal
+    and opens the pages in a browser started elsewhere. ROLLOBS_SERVER_SESSION=shared
+    starts it in the test's session instead, beside the browsers: Linux then shares
+    the CPU among all their threads, and ten pages' software WebGL starve the run
+    (RELIABILITY.md has both figures)."""
     pytest.importorskip("playwright.sync_api")
     from playwright.sync_api import sync_playwright
 
     if chromium.unavailable():
         pytest.skip(chromium.unavailable())
-    s = Served()
+    s = Served(own_session=os.environ.get("ROLLOBS_SERVER_SESSION", "own") != "shared")
     me = os.getpid()
     light: list[WireClient] = []
     rows = []

@@ -190,6 +190,34 @@ def test_file_of_a_killed_writer(tmp_path):
     assert R.info(path).end is None
 
 
+def test_batches_are_capped_in_wall_time_and_sent_on_request(tmp_path):
+    """A writer with large batches (a live recording) hands its frames to Rerun once the
+    oldest is ``batch_seconds`` old, or when asked (``send``), not only when a batch fills."""
+    from rollobs_app.simulation import Simulation
+
+    sc = short()
+    sim = Simulation(sc.problem())
+    w = R.RrdWriter(tmp_path / "capped.rrd", sc, batch_frames=1000, batch_seconds=0.2)
+
+    def frame():
+        sim.step(w.every)
+        w.handle(sim.sample())
+
+    t0 = time.monotonic()
+    for _ in range(3):
+        frame()
+    sent_early = w._sent
+    time.sleep(max(0.0, 0.25 - (time.monotonic() - t0)))
+    frame()  # the oldest buffered frame is now over 0.2 s old: all four go
+    sent_late = w._sent
+    frame()
+    frame()
+    w.send()
+    assert (sent_early, sent_late, w._sent) == (0, 4, 6)
+    w.close()
+    assert len(R.read(tmp_path / "capped.rrd").t) == 6
+
+
 def make_other(path: Path, app="other_app", timeline="sim_time", properties=False):
     import rerun as rr
 

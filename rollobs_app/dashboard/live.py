@@ -42,7 +42,11 @@ MAX_POINTS = 1000  # per series and frame
 SPEEDS = (0.05, 10.0)  # playback speed range, × real time
 CONV_TOL = 0.02  # θ̂ within 2 % of θ counts as converged (the readout; as `rollobs run`)
 MAX_LAG = 0.25  # [s of wall time]; further behind than this, the pacing gives up catching up
-RECORD_BATCH = 200  # frames per write of a live recording: Rerun keeps an index entry per chunk in memory
+# a live recording is written RECORD_BATCH frames at a time, or RECORD_SECONDS of wall
+# time at most: Rerun keeps an entry per chunk in memory until the file is finalised,
+# and a killed server loses at most the last RECORD_SECONDS
+RECORD_BATCH = 1000
+RECORD_SECONDS = 2.0
 MAX_SLOWDOWN = 4  # a run behind its asked speed publishes down to PUBLISH_HZ / MAX_SLOWDOWN
 
 # column order of the plot ring buffer; the CSV export uses these names
@@ -282,6 +286,8 @@ class LiveRun:
             timeout = 0.0
             if not (self.running and self.sim.status == "running"):
                 timeout = max(0.0, next_publish - time.perf_counter()) if self._dirty else 0.05
+                if self._writer is not None:  # paused: the frames so far go to the file
+                    self._writer.send()
             else:
                 due = self._due()
                 if due <= 0:
@@ -511,7 +517,8 @@ class LiveRun:
         # the file starts from this run's t = 0 scenario plus every change so far,
         # so it re-simulates even when recording starts mid-run
         try:
-            writer = self._writer_factory(path, self.start_scenario, batch_frames=RECORD_BATCH)
+            writer = self._writer_factory(path, self.start_scenario, batch_frames=RECORD_BATCH,
+                                          batch_seconds=RECORD_SECONDS)
             for ev in self.events:
                 writer.event(ev)
         except Exception as e:
