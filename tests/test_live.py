@@ -148,7 +148,7 @@ def test_memory_stays_bounded_and_frames_are_decimated(paper, monkeypatch):
 
 
 def test_a_run_behind_its_speed_publishes_less_often(paper):
-    """Asked 10× of a run that cannot go that fast, the snapshots slow to PUBLISH_HZ / 4
+    """Asked 10× of a run that cannot go that fast, the snapshots slow to PUBLISH_HZ / MAX_SLOWDOWN
     (the browsers then take less of the CPU); asked a speed it keeps, they stay at
     PUBLISH_HZ."""
     def rate(run, seconds=1.5):

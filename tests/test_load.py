@@ -275,6 +275,34 @@ def test_soak_memory_stays_flat_and_the_recording_grows_linearly(tmp_path):
     assert abs(second / first - 1) <= 0.10
 
 
+def test_a_failed_ui_frame_is_reported_once_and_sent_again(tmp_path, capfd):
+    """A UI frame that raises is reported once per kind on stderr (viser's known race
+    of its message buffer with its event loop in one line, anything else with its
+    traceback), the server keeps serving, and the snapshot that failed is sent again."""
+    d = Dashboard("paper_mu_split", port=free_port(), running=False, record_dir=tmp_path / "rec").start()
+    real = d.show
+    fails = [RuntimeError("deque mutated during iteration"), ValueError("boom"), ValueError("boom")]
+    failed, shown = [], []
+
+    def show(snap):
+        if fails:
+            failed.append(snap.version)
+            raise fails.pop(0)
+        shown.append(snap.version)
+        real(snap)
+
+    d.show = show
+    try:
+        with WireClient(d.url, decode=False):
+            assert wait_until(lambda: shown, timeout=20.0)
+    finally:
+        d.stop()
+    err = capfd.readouterr().err
+    assert failed == [shown[0]] * 3  # a paused run: the one snapshot, until it went out
+    assert err.count("raced with viser's event loop (RuntimeError: deque mutated during iteration)") == 1
+    assert err.count("Traceback") == 1 and err.count("UI frame failed: ValueError: boom") == 1
+
+
 def test_quick_updates_from_two_clients_keep_their_order(tmp_path):
     """Two clients each send 300 strictly increasing values to one slider of their own
     and interleave on a shared one, as fast as the socket takes them (viser runs the

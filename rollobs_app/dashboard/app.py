@@ -644,11 +644,20 @@ class Dashboard:
             try:
                 self._frame()
             except Exception as e:  # keep serving; report each kind of failure once
+                # a failed frame is not marked shown: the next pass sends the snapshot again
                 text = f"{type(e).__name__}: {e}"
-                if text not in self._reported:
-                    self._reported.add(text)
-                    traceback.print_exc()
-                    print(f"rollobs dashboard: UI frame failed: {text}", file=sys.stderr)
+                if text in self._reported:
+                    continue
+                self._reported.add(text)
+                if isinstance(e, RuntimeError) and "mutated during iteration" in str(e):
+                    # viser's AsyncMessageBuffer.push sets an asyncio.Event from this
+                    # thread; with many clients its event loop may be changing the
+                    # Event's waiters at that moment (viser 1.1)
+                    print(f"rollobs dashboard: a UI frame raced with viser's event loop ({text}); "
+                          f"sent again", file=sys.stderr)
+                    continue
+                traceback.print_exc()
+                print(f"rollobs dashboard: UI frame failed: {text}", file=sys.stderr)
 
     def _frame(self) -> None:
         while True:

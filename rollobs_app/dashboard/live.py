@@ -41,13 +41,16 @@ PUBLISH_HZ = 25.0  # snapshots per wall-clock second (the UI pushes each one)
 MAX_POINTS = 1000  # per series and frame
 SPEEDS = (0.05, 10.0)  # playback speed range, × real time
 CONV_TOL = 0.02  # θ̂ within 2 % of θ counts as converged (the readout; as `rollobs run`)
-MAX_LAG = 0.25  # [s of wall time]; further behind than this, the pacing gives up catching up
+# [s of wall time] further behind than this, the pacing gives up catching up (a run
+# that cannot go as fast as asked does not pile up a debt); below it, a run starved of
+# the CPU for a moment (ten software-rendered pages on two cores) makes up the time
+MAX_LAG = 1.0
 # a live recording is written RECORD_BATCH frames at a time, or RECORD_SECONDS of wall
 # time at most: Rerun keeps an entry per chunk in memory until the file is finalised,
 # and a killed server loses at most the last RECORD_SECONDS
 RECORD_BATCH = 1000
 RECORD_SECONDS = 2.0
-MAX_SLOWDOWN = 4  # a run behind its asked speed publishes down to PUBLISH_HZ / MAX_SLOWDOWN
+MAX_SLOWDOWN = 8  # a run behind its asked speed publishes down to PUBLISH_HZ / MAX_SLOWDOWN
 
 # column order of the plot ring buffer; the CSV export uses these names
 COLUMNS = ("t", *SERIES_MAP, *SCALAR_SERIES, "heading", "x", "y")
@@ -185,7 +188,7 @@ class LiveRun:
         self._record_dir = Path(record_dir) if record_dir else Path(tempfile.mkdtemp(prefix="rollobs-rec-"))
         self._publish_dt = 1.0 / publish_hz
         self.published = threading.Event()  # set at each new snapshot (the UI thread waits on it)
-        self.slowdown = 1  # publication interval factor: 1, 2, 4 while the run lags its asked speed
+        self.slowdown = 1  # publication interval factor: 1, 2, 4 … MAX_SLOWDOWN while the run lags its asked speed
         self._slowdown_at = 0.0
         self._edited_at: int | None = None  # ring rows when an edit was applied: publish once a row shows it
         self.speed = float(np.clip(speed, *SPEEDS))
