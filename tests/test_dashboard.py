@@ -141,6 +141,9 @@ def test_live_view_streams_and_reacts_to_the_controls(serve, page):
     assert all(len(a) <= 1001 for a in p.plot(d.p_err))
     assert "real time" in p.status()
 
+    # after the scenario's own jump at t = 5 s: it moves θ2 too, and θ̂1 would be
+    # disturbed by it within the 5 s checked below (up to 5.5 s to settle, offline)
+    assert p.wait(lambda: d.live.latest.t > 5.5, timeout=30.0)
     p.tab("Tune")
     p.fill_slider(d.theta[0], 2.0)
     assert p.wait(lambda: d.live.latest.value("theta_1") == 2.0, timeout=3.0)
@@ -153,11 +156,9 @@ def test_live_view_streams_and_reacts_to_the_controls(serve, page):
         ok = (t >= t_change) & (th1 == 2.0) & (np.abs(thh1 - 2.0) <= 0.05 * 2.0)
         return t, ok
 
-    def done():
-        t, ok = in_browser()
-        return bool(ok[-1]) and t[-1] > t_change + 1.0 or t[-1] > t_change + 6.0
-
-    assert p.wait(done, timeout=60.0, step=250)
+    # one read of the plot once it covers 6 s after the change: θ̂1 crosses the 5 % band
+    # several times on the way, so an instant in the band proves nothing
+    assert p.wait(lambda: in_browser()[0][-1] > t_change + 6.0, timeout=60.0, step=250)
     t, ok = in_browser()
     assert ok[-1], "θ̂1 is not within 5 % of the new θ1 = 2"
     bad = np.flatnonzero(~ok & (t >= t_change))
