@@ -338,19 +338,20 @@ class RrdWriter:
                 return
             if self.closed:
                 raise RecordingError(f"{self.path}: the recording is closed")
+            now = time.monotonic()
             if not self._frames:
-                self._first_at = time.monotonic()
+                self._first_at = now
             self._frames.append((t, sample))  # one append: a Ctrl-C cannot leave half a frame
             self.frames += 1
             self.t_last = t
             if len(self._frames) >= self.batch_frames or (
-                    self.batch_seconds is not None and time.monotonic() - self._first_at >= self.batch_seconds):
+                    self.batch_seconds is not None and now - self._first_at >= self.batch_seconds):
                 self._send_frames()
 
     def send(self) -> None:
         """Send the buffered frames now (a paused run: nothing waits in memory)."""
-        with self._lock:
-            if self._frames and not self.closed and self.failure is None:
+        with self._lock:  # after a failure the buffer stays empty; an empty one sends nothing
+            if not self.closed:
                 self._send_frames()
 
     def event(self, ev: Event) -> None:
