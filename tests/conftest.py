@@ -17,6 +17,6 @@ def paper():
 @pytest.fixture(scope="session")
 def paper_traj(paper):
     """The paper's 10 s run with the default scheme (about 5 s of CPU)."""
-    from rollobs_app.cli import simulate_scenario
+    from rollobs_app.scenario import simulate_scenario
 
     return simulate_scenario(paper)

@@ -7,9 +7,11 @@ import pytest
 
 from conftest import ROOT
 
-from rollobs_app import batch
-from rollobs_app.cli import main, simulate_scenario
-from rollobs_app.metrics import convergence_times
+from rollobs_app import sweep as batch
+from rollobs_app.scenario import apply_variation, simulate_batch
+from rollobs_app.cli import main
+from rollobs_app.scenario import simulate_scenario
+from rollobs_app.core.metrics import convergence_times
 from rollobs_app.scenario import ScenarioError, load
 
 COMPARED = ("X", "X_hat", "theta", "theta_hat", "U", "Y1", "Y2", "norm_true", "norm_hat", "norm_err", "lyapunov_V",
@@ -47,10 +49,10 @@ def max_diff(a, b):
 
 
 def assert_batch_equals_singles(base, variations, tol=1e-10):
-    trajs = batch.simulate_batch(base, variations)
+    trajs = simulate_batch(base, variations)
     assert len(trajs) == len(variations)
     for var, tb in zip(variations, trajs):
-        single = simulate_scenario(batch.apply_variation(base, var))
+        single = simulate_scenario(apply_variation(base, var))
         assert tb.t.shape == single.t.shape
         diff = max_diff(tb, single)
         assert max(diff.values()) <= tol, (var, {k: v for k, v in diff.items() if v > tol})
@@ -92,8 +94,8 @@ def test_batch_equals_single_runs_default_adaptive_substeps():
 
 def test_fields_keep_only_named_outputs_with_the_same_values():
     base = short(**{"numerics.segments_per_step": 33})
-    full = batch.simulate_batch(base, VARIATIONS[:3])
-    light = batch.simulate_batch(base, VARIATIONS[:3], fields=batch.SWEEP_FIELDS, block=7)
+    full = simulate_batch(base, VARIATIONS[:3])
+    light = simulate_batch(base, VARIATIONS[:3], fields=batch.SWEEP_FIELDS, block=7)
     for f, lt in zip(full, light):
         assert set(lt.data) == set(batch.SWEEP_FIELDS)
         for k in batch.SWEEP_FIELDS:
@@ -104,11 +106,11 @@ def test_fields_keep_only_named_outputs_with_the_same_values():
 def test_batch_rejects_settings_that_must_be_shared():
     base = short()
     with pytest.raises(ScenarioError, match="numerics"):
-        batch.simulate_batch(base, [{}, {"numerics.dt": 5e-4}])
+        simulate_batch(base, [{}, {"numerics.dt": 5e-4}])
     with pytest.raises(ScenarioError, match="sensors.sample_rate"):
-        batch.simulate_batch(base, [{}, {"sensors.sample_rate": 50.0}])
+        simulate_batch(base, [{}, {"sensors.sample_rate": 50.0}])
     with pytest.raises(ScenarioError, match="at least one"):
-        batch.simulate_batch(base, [])
+        simulate_batch(base, [])
 
 
 # --- variations and grids --------------------------------------------------------------------

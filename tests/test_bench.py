@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from rollobs_app import bench
+from rollobs_app.bench import core as bench
 from rollobs_app.cli import main
 
 

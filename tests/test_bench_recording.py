@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from rollobs_app import bench, bench_recording
+from rollobs_app.bench import core as bench, recording as bench_recording
 from rollobs_app.cli import main
 
 COLUMNS = ["run", "recording", "wall [s]", "CPU [s]", "n", "spread [s]", "overhead [s]", "overhead [%]",

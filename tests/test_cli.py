@@ -47,8 +47,8 @@ def test_run_exports_csv_and_npz(tmp_path):
 
 
 def test_summary_and_export_of_the_paper_run(paper_traj, tmp_path):
-    from rollobs_app.cli import export
-    from rollobs_app.metrics import format_summary, summary
+    from rollobs_app.io.export import export
+    from rollobs_app.core.metrics import format_summary, summary
 
     text = format_summary(summary(paper_traj))
     assert "converged at t = 1." in text and "phase from t = 5.000 s" in text

@@ -248,7 +248,7 @@ def test_bad_uploads_then_record_download_and_replay(serve, page, tmp_path):
         p.click("Download .rrd")
     rrd = tmp_path / "run.rrd"
     dl.value.save_as(rrd)
-    from rollobs_app import recording
+    from rollobs_app.io.rrd import recording
 
     traj = recording.read(rrd)
     assert traj.t[-1] > t_on + 1.0 and [e.key for e in traj.events] == ["friction.theta_2"]

@@ -9,9 +9,9 @@ import pytest
 
 from conftest import ROOT
 
-from rollobs_app import figures
+from rollobs_app.io import figures
 from rollobs_app.cli import main
-from rollobs_app.recording import read
+from rollobs_app.io.rrd.recording import read
 
 GOLDEN = ROOT / "tests" / "data" / "golden_1s.rrd"
 NAMES = ("theta_hat", "norms", "profiles")

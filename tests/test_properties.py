@@ -10,7 +10,7 @@ from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from rollobs_app import scenario as sc
-from rollobs_app.cli import simulate_scenario
+from rollobs_app.scenario import simulate_scenario
 
 # no shrinking: a failing case is printed as generated (each example is a simulation);
 # derandomised, so CI tries the same cases every run (HYPOTHESIS_RANDOM=1 explores anew)

@@ -16,11 +16,12 @@ import pytest
 
 from conftest import ROOT
 
-from rollobs_app import recording as R
-from rollobs_app.cli import main, simulate_scenario
-from rollobs_app.metrics import summary
+from rollobs_app.io.rrd import recording as R
+from rollobs_app.cli import main
+from rollobs_app.scenario import simulate_scenario
+from rollobs_app.core.metrics import summary
 from rollobs_app.scenario import load, loads
-from rollobs_app.simulation import Event
+from rollobs_app.core.problem import Event
 
 DATA = ROOT / "tests" / "data"
 RERUN = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
@@ -168,8 +169,8 @@ def test_cut_short_file_reads_as_far_as_it_goes(tmp_path):
 KILLED = """
 import os, sys
 sys.path.insert(0, {root!r})
-from rollobs_app import recording as R
-from rollobs_app.cli import simulate_scenario
+from rollobs_app.io.rrd import recording as R
+from rollobs_app.scenario import simulate_scenario
 from rollobs_app.scenario import loads
 sc = loads('[run]\\nduration = 0.5\\n')
 w = R.RrdWriter({path!r}, sc, batch_frames=10)
@@ -193,7 +194,7 @@ def test_file_of_a_killed_writer(tmp_path):
 def test_batches_are_capped_in_wall_time_and_sent_on_request(tmp_path):
     """A writer with large batches (a live recording) hands its frames to Rerun once the
     oldest is ``batch_seconds`` old, or when asked (``send``), not only when a batch fills."""
-    from rollobs_app.simulation import Simulation
+    from rollobs_app.core.simulation import Simulation
 
     sc = short()
     sim = Simulation(sc.problem())
@@ -301,7 +302,7 @@ def test_write_errors_are_found_up_front(tmp_path, capsys):
 NO_FRAMES = """
 import os, sys
 sys.path.insert(0, {root!r})
-from rollobs_app import recording as R
+from rollobs_app.io.rrd import recording as R
 from rollobs_app.scenario import loads
 w = R.RrdWriter({path!r}, loads('[run]\\nduration = 0.5\\n'))
 os._exit(0)  # killed before the first batch of frames

@@ -20,10 +20,10 @@ import pytest
 from conftest import ROOT
 from test_recording import RERUN, damaged, record, short
 
-from rollobs_app import recording as R
-from rollobs_app.cli import simulate_scenario
+from rollobs_app.io.rrd import recording as R
+from rollobs_app.scenario import simulate_scenario
 from rollobs_app.scenario import load
-from rollobs_app.simulation import Event
+from rollobs_app.core.problem import Event
 
 PROMPT = 10.0  # [s] from the signal to the exit, on this loaded 2-core machine
 
@@ -281,7 +281,8 @@ def test_disk_full_stops_the_recording_not_the_run(small_fs, plain_export, tmp_p
 RACE = """
 import sys
 sys.path.insert(0, {root!r})
-from rollobs_app import cli, recording as R
+from rollobs_app import cli
+from rollobs_app.io.rrd import recording as R
 R._free_bytes = lambda d: None  # free space unknown: the failure shows only when Rerun's writer stops
 sys.exit(cli.main(["run", "paper_mu_split", "--rrd", {rrd!r}, "--quiet"]))
 """

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from rollobs_app import scenario as sc
-from rollobs_app.vehicle import Vehicle
+from rollobs_app.vehicle.model import Vehicle
 
 
 def test_defaults_are_the_paper(paper):

@@ -6,8 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rollobs_app.cli import main, simulate_scenario
-from rollobs_app.metrics import convergence_times
+from rollobs_app.cli import main
+from rollobs_app.scenario import simulate_scenario
+from rollobs_app.core.metrics import convergence_times
 from rollobs_app.scenario import bundled, load
 
 LIBRARY = ["paper_mu_split", "speed_mismatch", "no_excitation", "lane_change", "sine_sweep", "noisy_sensors",

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from rollobs_app import scenario as sc
-from rollobs_app.bench_load import CAMERA, WireClient, viser_protocol, wait_until
+from rollobs_app.bench.load import CAMERA, WireClient, viser_protocol, wait_until
 from rollobs_app.dashboard import app as app_module
 from rollobs_app.dashboard import browser as chromium
 from rollobs_app.dashboard.browser import free_port

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rollobs_app.scenario import ScenarioError, loads
-from rollobs_app.signals import Steering, SteeringBank
+from rollobs_app.core.signals import Steering, SteeringBank
 
 PAPER = Steering(amplitude=(0.05, 0.01), omega=(2.0, 4.0))
 LANE = Steering(kind="lane_change", amplitude=(0.06, 0.085), start=0.5, durations=(1.5, 1.25, 1.25))

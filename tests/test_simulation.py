@@ -7,9 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from rollobs_app import metrics
-from rollobs_app.cli import simulate_scenario
-from rollobs_app.simulation import Simulation, run
+from rollobs_app.core import metrics
+from rollobs_app.scenario import simulate_scenario
+from rollobs_app.core.driver import run
+from rollobs_app.core.simulation import Simulation
 
 
 def solve(scenario, dt, duration, every_s, extra=None, **problem_kw):
@@ -142,7 +143,7 @@ def test_sensor_noise_is_seeded_and_sampling_holds(paper):
 
 def test_stribeck_friction_is_selectable(paper):
     """μ(v) = μ_c + (μ_s − μ_c) exp(−|v/v_s|) enters Σ(v): the forces change, θ̂ still converges."""
-    from rollobs_app.vehicle import Mu, Vehicle, vehicle_system
+    from rollobs_app.vehicle.model import Mu, Vehicle, vehicle_system
 
     mu = Mu(kind="stribeck", mu_c=(0.7, 0.7), mu_s=(1.0, 1.0), v_s=(1.5, 1.5))
     np.testing.assert_allclose(mu(np.array([0.0, 1.5])), [1.0, 0.7 + 0.3 * np.exp(-1.0)])
@@ -157,9 +158,10 @@ def test_stribeck_friction_is_selectable(paper):
 
 def test_coupled_sigma_needs_the_general_fallback():
     """A Σ coupling components: the characteristics scheme refuses it, upwind runs it."""
-    from rollobs_app.signals import Schedule
-    from rollobs_app.simulation import Problem, simulate
-    from rollobs_app.system import System, observer_gain_from_q
+    from rollobs_app.core.signals import Schedule
+    from rollobs_app.core.driver import simulate
+    from rollobs_app.core.problem import Problem
+    from rollobs_app.core.system import System, observer_gain_from_q
 
     def Sigma(v):
         s = -40.0 * np.abs(v)

@@ -7,9 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from rollobs_app.signals import Schedule
-from rollobs_app.simulation import Problem, simulate
-from rollobs_app.system import System, SystemError_, check_hurwitz, observer_gain_from_q
+from rollobs_app.core.signals import Schedule
+from rollobs_app.core.driver import simulate
+from rollobs_app.core.problem import Problem
+from rollobs_app.core.system import System, check_hurwitz, observer_gain_from_q
+from rollobs_app.errors import SystemDataError
 
 
 def scalar_system(**over):
@@ -70,12 +72,12 @@ def test_upwind_handles_the_general_system():
     ("Sigma", lambda v: np.zeros((3,)), "Sigma"),
 ])
 def test_bad_systems_are_rejected(field, value, match):
-    with pytest.raises(SystemError_, match=match):
+    with pytest.raises(SystemDataError, match=match):
         scalar_system(**{field: value})
 
 
 def test_non_hurwitz_gain_is_rejected():
     sys_ = scalar_system()
-    with pytest.raises(SystemError_, match="not Hurwitz"):
+    with pytest.raises(SystemDataError, match="not Hurwitz"):
         check_hurwitz(sys_, np.array([[2.0]]))
     check_hurwitz(sys_, observer_gain_from_q(sys_, 5.0))

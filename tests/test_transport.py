@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.special import exprel
 
-from rollobs_app.transport import Characteristics, Upwind
+from rollobs_app.core.transport import Characteristics, Upwind
 
 XI = np.linspace(0.0, 1.0, 51)
 

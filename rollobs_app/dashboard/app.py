@@ -14,7 +14,6 @@ import dataclasses
 import io
 import math
 import queue
-import signal
 import sys
 import tempfile
 import threading
@@ -28,10 +27,13 @@ import numpy as np
 import viser
 import viser.uplot as up
 
-from ..scenario import Scenario, ScenarioError, bundled, load, resolve
+from ..errors import RecordingError
+from ..io.export import csv_bytes
+from ..io.rrd.recording import read as read_recording
+from ..scenario import Scenario, ScenarioError, bundled, load, resolve, to_dict
 from .assets import help_markdown
 from .guard import install as install_guard
-from .live import COL, COLUMNS, LiveRun, MAX_WINDOW, Snapshot, csv_bytes
+from .live import COL, COLUMNS, LiveRun, MAX_WINDOW, Snapshot
 from .playback import Playback
 from .scene import DEFLECTION_SCALE, HAT_RGB, TRUE_RGB, VehicleScene
 
@@ -110,9 +112,8 @@ class Dashboard:
         self.name = name or scenario.meta.name
         self.max_upload = max_upload
         self._tmp = Path(tempfile.mkdtemp(prefix="rollobs-dash-"))
-        writer_factory, self._reader = _recording()
         self.live = LiveRun(scenario, name=self.name, running=running and replay is None, speed=speed,
-                            writer_factory=writer_factory, record_dir=record_dir or self._tmp)
+                            record_dir=record_dir or self._tmp)
         self.playback: Playback | None = None
         # a file to replay is read before any server starts (a bad one is one line, no port taken)
         traj = self._read(Path(replay), Path(replay).name) if replay is not None else None
@@ -315,11 +316,6 @@ class Dashboard:
         self.rrd_btn.on_click(self._on_download_rrd)
         self.upload = gui.add_upload_button("Open .rrd for playback", icon=viser.Icon.UPLOAD, mime_type="*/*")
         self.upload.on_upload(self._on_upload)
-        if self.live._writer_factory is None:
-            self.record_cb.disabled = True
-            self.rrd_btn.disabled = True
-            self.upload.disabled = True
-            self.record_md.content = "Recording is unavailable: `rollobs_app.recording` is missing."
 
     def _build_playback(self, gui) -> None:
         self.pb_folder = gui.add_folder("Playback", visible=False)
@@ -528,9 +524,7 @@ class Dashboard:
         event.client.send_file_download("rollobs-window.csv", csv_bytes(cols, rows), save_immediately=True)
 
     def _on_download_rrd(self, event) -> None:
-        if self.live._writer_factory is None:
-            return
-        path = self.live.request(lambda r: (r._set_recording(False), r.last_recording)[1])
+        path = self.live.finish_recording()
         self.record_cb.value = False
         if path is None or not Path(path).exists():
             self._notify(event.client, "Nothing recorded yet", "Tick “Record to .rrd” first.", "yellow")
@@ -543,43 +537,35 @@ class Dashboard:
             self.open_recording(f.content, f.name)
             if self.playback.traj.status == "truncated":  # replayed as far as it goes
                 self._notify(event.client, "Recording cut short", f"{f.name}: {self.playback.traj.message}", "yellow")
-        except ValueError as e:
+        except RecordingError as e:
             self._notify(event.client, "Cannot open this file", str(e), "red")
         except Exception as e:  # a bad file must never take the server down
             self._notify(event.client, "Cannot open this file", f"{type(e).__name__}: {e}", "red")
 
     def open_recording(self, content: bytes, name: str) -> None:
-        """Switch to playback of an .rrd file's content; ValueError (one line) if it is
-        not a readable recording."""
-        if self._reader is None:
-            raise ValueError("recording support is not installed")
+        """Switch to playback of an .rrd file's content; ``RecordingError`` (one line) if
+        it is not a readable recording."""
         if len(content) > self.max_upload:
-            raise ValueError(f"{name}: {len(content) / 2**20:.0f} MB is over the {self.max_upload / 2**20:.0f} MB limit")
+            raise RecordingError(f"{name}: {len(content) / 2**20:.0f} MB is over the {self.max_upload / 2**20:.0f} MB limit")
         if not name.lower().endswith(".rrd"):
-            raise ValueError(f"{name}: not an .rrd file")
+            raise RecordingError(f"{name}: not an .rrd file")
         path = self._tmp / f"upload-{time.time_ns()}.rrd"
         path.write_bytes(content)
         try:
             traj = self._read(path, name)
-        except ValueError as e:  # name the user's file, never the server's temp path
-            raise ValueError(str(e).replace(str(path), name)) from None
+        except RecordingError as e:  # name the user's file, never the server's temp path
+            raise RecordingError(str(e).replace(str(path), name)) from None
         finally:
             path.unlink(missing_ok=True)
         self._play(traj, name)
 
     def _read(self, path: Path, name: str):
-        """The Trajectory of a recording; ValueError (one line) if it cannot be read."""
-        if self._reader is None:
-            raise ValueError("recording support is not installed")
-        read, error = self._reader
-        try:
-            with warnings.catch_warnings():  # a file cut short says so in traj.status/message
-                warnings.simplefilter("ignore", UserWarning)
-                traj = read(path)
-        except error as e:
-            raise ValueError(str(e)) from None
+        """The Trajectory of a recording; ``RecordingError`` (one line) if it cannot be read."""
+        with warnings.catch_warnings():  # a file cut short says so in traj.status/message
+            warnings.simplefilter("ignore", UserWarning)
+            traj = read_recording(path)
         if len(traj.t) < 1:
-            raise ValueError(f"{name}: the recording holds no frames")
+            raise RecordingError(f"{name}: the recording holds no frames")
         return traj
 
     def _play(self, traj, name: str) -> None:
@@ -800,18 +786,6 @@ class Dashboard:
 
 
 # --- helpers ---------------------------------------------------------------------------
-def _recording():
-    """(writer factory, (read, RecordingError)) from ``rollobs_app.recording``, or Nones."""
-    try:
-        from .. import recording
-    except ImportError:
-        return None, None
-    writer = getattr(recording, "RrdWriter", None)
-    read = getattr(recording, "read", None)
-    error = getattr(recording, "RecordingError", Exception)
-    return writer, ((read, error) if read is not None else None)
-
-
 def _steer_type(st) -> str:
     if st.kind != "sines":
         return STEERING_TYPES[3]
@@ -822,7 +796,6 @@ def _steer_type(st) -> str:
 
 def _plain(obj) -> dict:
     """A dataclass as plain TOML-able values (for an event that re-simulates)."""
-    from ..scenario import to_dict
     return to_dict(obj)
 
 
@@ -882,43 +855,3 @@ def _readouts(snap: Snapshot) -> str:
 
 def _hex(rgb: tuple[int, int, int]) -> str:
     return "#" + "".join(f"{c:02x}" for c in rgb)
-
-
-def serve(scenario: str = "paper_mu_split", host: str = "127.0.0.1", port: int = 8080,
-          replay: str | None = None, running: bool = True, record: str | None = None, out=sys.stdout) -> int:
-    """Run the dashboard until Ctrl-C (the ``rollobs serve``/``replay`` command);
-    ``record``: a directory, recording on from the start (files written there)."""
-    if host not in ("127.0.0.1", "localhost", "::1"):
-        print(f"rollobs: warning: serving on {host}: anyone who can reach this address can "
-              "control the simulation and read its files", file=sys.stderr)
-
-    def interrupt(signum, frame):
-        raise KeyboardInterrupt
-
-    # `kill` stops as cleanly as Ctrl-C, from before the port is taken (a SIGTERM just
-    # after the server starts listening must not kill the process unfinalised)
-    old = signal.signal(signal.SIGTERM, interrupt)
-    try:
-        dash = Dashboard(scenario, host=host, port=port, replay=replay, running=running, record_dir=record)
-    except ValueError as e:  # an unreadable recording
-        from ..cli import UserError
-        raise UserError(str(e)) from None
-    try:
-        if record is not None:
-            dash.live.record(True)  # queued before the first step: the file starts at t = 0
-        dash.start()
-        if record is not None:
-            print(f"rollobs: recording to {record}", file=out, flush=True)
-        if dash.playback is not None and dash.playback.traj.status == "truncated":
-            print(f"rollobs: warning: {replay}: {dash.playback.traj.message}", file=sys.stderr, flush=True)
-        print(f"rollobs dashboard: {dash.url}  (Ctrl-C to stop)", file=out, flush=True)
-        # short sleeps: the kernel may hand SIGINT/SIGTERM to another thread, and Python
-        # runs the handler only when the main thread next executes bytecode
-        while True:
-            time.sleep(0.2)
-    except KeyboardInterrupt:
-        print("rollobs: stopping…", file=out, flush=True)
-    finally:
-        signal.signal(signal.SIGTERM, old)
-        dash.stop()
-    return 0

@@ -1,12 +1,13 @@
 """The live run behind the dashboard: one simulation thread, a command queue and a
-latest-snapshot slot (ARCHITECTURE.md, "The simulation thread and the UI").
+latest-snapshot slot (docs/architecture.md, "Threads").
 
 * ``LiveRun`` owns the ``Simulation``, the scenario and the ring buffers. Only its
   thread touches them; anything else calls the small command methods
   (``edit``, ``pause``, ``reset``, ...), which put a command on the queue.
 * Between steps the thread drains the queue (edits of one drain become one retune),
-  paces the simulation against the wall clock at the chosen speed, samples the
-  outputs every ``plot_every`` steps into a ``Ring`` and, about 30 times a second,
+  paces the simulation against the wall clock at the chosen speed and steps it
+  through the core's one loop (``core.driver.Driver``), whose sinks are the plot
+  ``Ring`` (every ``plot_every`` steps) and a recording; about 25 times a second it
   publishes an immutable ``Snapshot`` (decimated copies of the window, the profiles,
   the pose) into ``latest``. The UI loop only reads ``latest``.
 * Memory is bounded: the ring holds at most ``MAX_WINDOW`` seconds of samples, the
@@ -30,9 +31,14 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..scenario import Scenario, ScenarioError
-from ..simulation import SCALAR_SERIES, Event, Simulation
-from ..vehicle import SERIES_MAP
+from ..core.driver import Driver
+from ..core.metrics import CONVERGENCE_TOL
+from ..core.problem import Event
+from ..core.simulation import Simulation
+from ..errors import ScenarioError
+from ..io.rrd.recording import RrdWriter
+from ..scenario import RESTART_SECTIONS, Scenario
+from ..vehicle import columns
 
 PLOT_RATE = 100.0  # samples per simulated second in the plot ring buffers [Hz]
 MAX_WINDOW = 60.0  # longest plot window [s]
@@ -40,7 +46,6 @@ PATH_SECONDS = 20.0  # vehicle path kept for the 3D view [s of simulated time]
 PUBLISH_HZ = 25.0  # snapshots per wall-clock second (the UI pushes each one)
 MAX_POINTS = 1000  # per series and frame
 SPEEDS = (0.05, 10.0)  # playback speed range, × real time
-CONV_TOL = 0.02  # θ̂ within 2 % of θ counts as converged (the readout; as `rollobs run`)
 # [s of wall time] further behind than this, the pacing gives up catching up (a run
 # that cannot go as fast as asked does not pile up a debt); below it, a run starved of
 # the CPU for a moment (ten software-rendered pages on two cores) makes up the time
@@ -52,11 +57,10 @@ RECORD_BATCH = 1000
 RECORD_SECONDS = 2.0
 MAX_SLOWDOWN = 8  # a run behind its asked speed publishes down to PUBLISH_HZ / MAX_SLOWDOWN
 
-# column order of the plot ring buffer; the CSV export uses these names
-COLUMNS = ("t", *SERIES_MAP, *SCALAR_SERIES, "heading", "x", "y")
+# column order of the plot ring buffer (and its CSV download): t, then the schema's
+COLUMNS = ("t", *(c.name for c in columns.COLUMNS))
 COL = {name: i for i, name in enumerate(COLUMNS)}
-_FROM_SAMPLE = [(SERIES_MAP[n][0], SERIES_MAP[n][1]) for n in SERIES_MAP] + [(n, None) for n in SCALAR_SERIES] \
-    + [("pose", 0), ("pose", 1), ("pose", 2)]
+_FROM_SAMPLE = [(c.key, c.index) for c in columns.COLUMNS]
 
 
 def row_of(sample: dict[str, np.ndarray]) -> np.ndarray:
@@ -128,7 +132,7 @@ class Snapshot:
     scenario: Scenario
     scenario_name: str
     t_change: float | None  # last change of the true θ
-    t_converged: float | None  # since then θ̂ within CONV_TOL of θ from this time on
+    t_converged: float | None  # since then θ̂ within CONVERGENCE_TOL of θ from this time on
     recording: str | None  # path of the .rrd being written
     last_recording: str | None  # newest finished .rrd
     run_id: int  # changes on reset, restart, scenario switch
@@ -150,7 +154,7 @@ class Convergence:
     """Tracks the time θ̂ took to converge after the last change of the true θ:
     ``t_converged`` is the start of the current unbroken stretch within ``tol``."""
 
-    def __init__(self, tol: float = CONV_TOL) -> None:
+    def __init__(self, tol: float = CONVERGENCE_TOL) -> None:
         self.tol = tol
         self.theta: np.ndarray | None = None
         self.t_change: float | None = None
@@ -171,13 +175,13 @@ class Convergence:
 class LiveRun:
     """The simulation thread. ``start()``, then command methods, then ``stop()``.
 
-    ``writer_factory(path, scenario)`` makes a recording sink (``RrdWriter``); it is
-    only needed for ``record(True)``.
+    ``writer_factory(path, scenario, batch_frames=, batch_seconds=)`` makes the
+    recording sink (``RrdWriter`` unless a test gives another).
     """
 
     def __init__(self, scenario: Scenario, *, name: str | None = None, speed: float = 1.0,
                  window: float = 10.0, running: bool = True,
-                 writer_factory: Callable[..., Any] | None = None, record_dir: str | Path | None = None,
+                 writer_factory: Callable[..., Any] = RrdWriter, record_dir: str | Path | None = None,
                  publish_hz: float = PUBLISH_HZ) -> None:
         self._q: queue.Queue = queue.Queue()
         self.notices: queue.Queue = queue.Queue()  # (title, body, color) for the UI to show
@@ -239,10 +243,9 @@ class LiveRun:
     def record(self, on: bool) -> None:
         self._q.put(("record", bool(on)))
 
-    def call(self, fn: Callable[["LiveRun"], Any]) -> None:
-        """Run ``fn(self)`` on the simulation thread (for reads that must be
-        consistent, such as the full-resolution CSV window)."""
-        self._q.put(("call", fn))
+    def finish_recording(self, timeout: float = 10.0) -> str | None:
+        """End a recording in progress; the path of the newest finished ``.rrd`` (blocking)."""
+        return self.request(lambda run: (run._set_recording(False), run.last_recording)[1], timeout)
 
     def request(self, fn: Callable[["LiveRun"], Any], timeout: float = 5.0) -> Any:
         """``fn(self)`` evaluated on the simulation thread; its result (blocking)."""
@@ -340,36 +343,15 @@ class LiveRun:
         return due
 
     def _advance(self, steps: int, deadline: float) -> None:
-        """Up to ``steps`` steps in chunks that end on sample boundaries, until the
-        wall-clock deadline (so that commands are never kept waiting long)."""
-        sim = self.sim
-        n_end = sim.n + steps
-        while sim.n < n_end:
-            strides = [self.plot_every - sim.n % self.plot_every]
-            if self._writer is not None:
-                strides.append(self._writer.every - sim.n % self._writer.every)
-            chunk = min(min(strides), n_end - sim.n)
-            ok = sim.step(chunk)
-            self._after_steps()
-            if not ok:
-                self._diverged()
-                return
-            if time.perf_counter() > deadline:
-                return
-
-    def _after_steps(self) -> None:
-        sim = self.sim
-        rec = self._writer is not None and sim.n % self._writer.every == 0
-        if sim.n % self.plot_every == 0 or rec or sim.status != "running":
-            sample = sim.sample()
-            if sim.n % self.plot_every == 0 or sim.status != "running":
-                self._take(sample)
-            if rec:
-                self._writer.handle(sample)
-        self._rtf.append((time.perf_counter(), sim.t))
-        self._dirty = True
+        """Up to ``steps`` steps through the driver, until the wall-clock deadline (so
+        that commands are never kept waiting long)."""
+        if not self.driver.advance(steps, deadline=deadline):
+            self._diverged()
 
     def _take(self, sample: dict) -> None:
+        """The plot sink: a sample every ``plot_every`` steps into the ring."""
+        self._rtf.append((time.perf_counter(), float(sample["t"][0])))
+        self._dirty = True
         row = row_of(sample)
         if not np.all(np.isfinite(row)):
             return
@@ -385,7 +367,7 @@ class LiveRun:
         msg = self.sim.message or f"diverged at t = {self.sim.t:.3f} s"
         self.notices.put(("Simulation diverged — paused",
                           f"{msg}. Lower the gain you just changed, or press Reset.", "red"))
-        if self._writer is not None and hasattr(self._writer, "set_status"):
+        if self._writer is not None:
             self._writer.set_status("diverged")
 
     def _drain(self, timeout: float) -> None:
@@ -461,7 +443,7 @@ class LiveRun:
                 continue
             sc = new
             applied.append(Event(self.sim.t, self.sim.n, key, value))
-            restart |= key.split(".")[0] == "numerics"
+            restart |= key.split(".")[0] in RESTART_SECTIONS
         if not applied:
             self._publish()  # let the UI put rejected controls back
             return
@@ -481,6 +463,8 @@ class LiveRun:
         """A fresh run at t = 0: the scenario as loaded (``reset``) or with the current
         ``settings`` (restart). A recording in progress ends and a new one starts."""
         scenario = settings or loaded
+        recording = self._writer is not None
+        self._close_writer()  # the old run's recording ends with it
         self.sim = Simulation(scenario.problem())
         if self._paused_by_divergence:
             self.running, self._paused_by_divergence = True, False
@@ -496,19 +480,16 @@ class LiveRun:
         self.conv = Convergence()
         self._rtf: collections.deque = collections.deque(maxlen=4000)
         self._run_id += 1
-        self._take(self.sim.sample())
+        self.driver = Driver(self.sim, sinks=[_Sink(self.plot_every, self._take)])
+        self.driver.emit(force=True)
         self._anchor()
         self._dirty = True
-        if self._writer is not None:
-            self._close_writer()
+        if recording:
             self._open_writer()
 
     # --- recording ------------------------------------------------------------------
     def _set_recording(self, on: bool) -> None:
         if on and self._writer is None:
-            if self._writer_factory is None:
-                self.notices.put(("Recording unavailable", "no .rrd writer is installed", "red"))
-                return
             self._open_writer()
         elif not on and self._writer is not None:
             self._close_writer()
@@ -528,13 +509,14 @@ class LiveRun:
             self.notices.put(("Recording failed", f"{type(e).__name__}: {e}", "red"))
             return
         self._writer, self._recording_path = writer, str(path)
-        if self.sim.n % writer.every == 0:
-            writer.handle(self.sim.sample())
+        self.driver.sinks.append(writer)
+        self.driver.emit(sinks=[writer])  # this step's frame, if one is due
 
     def _close_writer(self) -> None:
         w, self._writer = self._writer, None
         if w is None:
             return
+        self.driver.sinks.remove(w)
         try:
             w.close()
             self.last_recording = self._recording_path
@@ -582,15 +564,15 @@ class LiveRun:
         return COLUMNS, self.ring.last(min(k, len(self.ring)))
 
 
+class _Sink:
+    """A driver sink that calls ``handle`` every ``every`` steps."""
+
+    def __init__(self, every: int, handle: Callable[[dict], None]) -> None:
+        self.every, self.handle = every, handle
+
+
 def _try(fn, arg):
     try:
         return True, fn(arg)
     except Exception as e:  # handed back to the caller's thread
         return False, e
-
-
-def csv_bytes(columns: tuple[str, ...], rows: np.ndarray) -> bytes:
-    head = ",".join(columns)
-    fmt = ",".join(["%.10g"] * len(columns))
-    body = "\n".join(fmt % tuple(r) for r in rows.tolist())
-    return (head + "\n" + body + "\n").encode()

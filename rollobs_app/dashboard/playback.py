@@ -9,29 +9,21 @@ import time
 
 import numpy as np
 
-from ..simulation import SCALAR_SERIES
-from ..vehicle import SERIES_MAP
+from ..vehicle import columns
 from .live import COLUMNS, MAX_WINDOW, PATH_SECONDS, SPEEDS, Convergence, Snapshot, decimation, frozen
 
 
 def table_of(traj) -> np.ndarray:
-    """The trajectory as rows of ``COLUMNS`` (missing series are NaN)."""
-    n = len(traj.t)
-    out = np.full((n, len(COLUMNS)), np.nan)
+    """The trajectory as rows of ``COLUMNS`` (missing series are NaN; a missing pose
+    is the origin)."""
+    out = np.full((len(traj.t), len(COLUMNS)), np.nan)
     out[:, 0] = traj.t
     data = traj.data
-    for i, name in enumerate(COLUMNS[1:], start=1):
-        if name in SERIES_MAP:
-            key, col = SERIES_MAP[name]
-            if key in data:
-                out[:, i] = np.asarray(data[key])[:, col]
-        elif name in SCALAR_SERIES:
-            if name in data:
-                out[:, i] = np.asarray(data[name])
-        elif "pose" in data:
-            out[:, i] = np.asarray(data["pose"])[:, ("heading", "x", "y").index(name)]
-    if "pose" not in data:
-        out[:, -3:] = 0.0
+    for i, c in enumerate(columns.COLUMNS, start=1):
+        if c.key in data:
+            out[:, i] = np.asarray(data[c.key]) if c.index is None else np.asarray(data[c.key])[:, c.index]
+        elif c.key == "pose":
+            out[:, i] = 0.0
     return out
 
 

@@ -5,11 +5,7 @@ from __future__ import annotations
 
 import math
 
-
-class InvalidField(ValueError):
-    def __init__(self, field: str, reason: str) -> None:
-        super().__init__(f"{field}: {reason}")
-        self.field, self.reason = field, reason
+from ..errors import InvalidField
 
 
 def _values(x) -> list:

@@ -259,9 +259,6 @@ class Schedule:
         k = int(np.searchsorted(self.times, t, side="right")) - 1
         return self._rows[max(k, 0)]
 
-    def changes(self) -> Array:
-        return self.times[1:]
-
 
 def _value_at(comp: tuple[tuple[float, float], ...], t: float) -> float:
     value = comp[0][1]

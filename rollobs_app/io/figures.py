@@ -15,12 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import FiguresError
+
 PLOT_HINT = "figures need matplotlib: pip install 'rollobs[plot]'"
 NORMS_UNTIL = 2.0  # [s], the paper's window for the norms
-
-
-class FiguresError(Exception):
-    """A figure that cannot be drawn; str() is the one-line message."""
 
 
 def require_matplotlib() -> None:

@@ -61,51 +61,32 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__
-from .simulation import Event, Trajectory
-from .vehicle import SERIES_MAP
+from ... import __version__
+from ...core.outputs import Trajectory
+from ...core.problem import Event
+from ...errors import RecordingError, ScenarioError
+from ...scenario import check_events, loads, simulate_scenario
+from ...vehicle.columns import SERIES, entities
 
 SCHEMA_VERSION = 1
 APPLICATION_ID = "rollobs"
 TIMELINE = "sim_time"
 
-_TRUE = [(31, 119, 180), (44, 160, 44)]  # per axle / per state: truth
+_TRUE = [(31, 119, 180), (44, 160, 44)]  # profiles per axle: truth
 _EST = [(255, 127, 14), (214, 39, 40)]  # its estimate
 
-# entity → [(data key, column or None, series name)], in the frame's column order
+# entity → [(data key, column or None, series name)], in the frame's column order,
+# and the series colours: from the one column schema (``vehicle.columns``)
 SCALARS: dict[str, list[tuple[str, int | None, str]]] = {
-    "theta/front": [("theta", 0, "θ₁ (true)"), ("theta_hat", 0, "θ̂₁")],
-    "theta/rear": [("theta", 1, "θ₂ (true)"), ("theta_hat", 1, "θ̂₂")],
-    "states/v_y": [("X", 0, "v_y [m/s]"), ("X_hat", 0, "v̂_y [m/s]")],
-    "states/r": [("X", 1, "r [rad/s]"), ("X_hat", 1, "r̂ [rad/s]")],
-    "norms": [("norm_true", None, "‖(X, z)‖"), ("norm_hat", None, "‖(X̂, ẑ)‖"), ("norm_err", None, "‖(X̃, z̃)‖")],
-    "pe/pe_level": [("pe_level", None, "pe_level")],
-    "pe/lyapunov_V": [("lyapunov_V", None, "V")],
-    "measurements/Y1": [("Y1", 0, "Y1 front [m/s]"), ("Y1", 1, "Y1 rear [m/s]")],
-    "measurements/Y2": [("Y2", 0, "Y2 front [m/s²]"), ("Y2", 1, "Y2 rear [m/s²]")],
-    "steering": [("U", 0, "δ₁ [rad]"), ("U", 1, "δ₂ [rad]")],
-    "forces/front": [("K1z", 0, "F_y1 [N]"), ("K1z_hat", 0, "F̂_y1 [N]")],
-    "forces/rear": [("K1z", 1, "F_y2 [N]"), ("K1z_hat", 1, "F̂_y2 [N]")],
-    "estimator/phi_f": [("phi_f", 0, "phi_f,1"), ("phi_f", 1, "phi_f,2")],
-    "vehicle/pose": [("pose", 0, "heading ψ [rad]"), ("pose", 1, "x [m]"), ("pose", 2, "y [m]")],
-}
-_COLORS = {
-    "theta/front": [_TRUE[0], _EST[0]], "theta/rear": [_TRUE[1], _EST[1]],
-    "states/v_y": [_TRUE[0], _EST[0]], "states/r": [_TRUE[1], _EST[1]],
-    "norms": [_TRUE[0], _EST[0], (120, 120, 120)],
-    "forces/front": [_TRUE[0], _EST[0]], "forces/rear": [_TRUE[1], _EST[1]],
-    "vehicle/pose": [(100, 100, 100), _TRUE[0], _TRUE[1]],
-}
+    entity: [(c.key, c.index, c.title) for c in cols] for entity, cols in entities().items()}
+_COLORS = {entity: [c.color for c in cols] for entity, cols in entities().items()
+           if all(c.color is not None for c in cols)}
 # profile entity → (data key, axle)
 PROFILES = {
     "profiles/front/z": ("z", 0), "profiles/front/z_hat": ("z_hat", 0),
     "profiles/rear/z": ("z", 1), "profiles/rear/z_hat": ("z_hat", 1),
 }
 _PROFILE_STYLE = {"z": ("z (true)", _TRUE[0]), "z_hat": ("ẑ (estimate)", _EST[0])}
-
-
-class RecordingError(Exception):
-    """A recording that cannot be written or read; str() is the one-line message."""
 
 
 class RecordingTruncated(UserWarning):
@@ -630,8 +611,6 @@ class _Chunks:
 
 
 def _info(chunks: _Chunks) -> RecordingInfo:
-    from .scenario import ScenarioError, loads
-
     path = chunks.path
     meta = chunks.prop("rollobs")
     if meta is None or "schema" not in meta:
@@ -819,7 +798,7 @@ def _read_v1(chunks: _Chunks, rec: RecordingInfo) -> Trajectory:
         n = np.round(t / dt)
         if np.all(np.abs(n * dt - t) < 1e-7):
             t = n * dt
-    return Trajectory(t=t, data=data, xi=xi, names=dict(SERIES_MAP),
+    return Trajectory(t=t, data=data, xi=xi, names=dict(SERIES),
                       events=list(rec.events), scenario=rec.scenario, status=end.get("status", "finished"),
                       message=(rec.summary.get("message", "") if isinstance(rec.summary, dict)
                                else str(end.get("message", ""))))
@@ -831,7 +810,5 @@ _READERS = {1: _read_v1}  # schema version → reader; older schemas keep their 
 def resimulate(path: str | Path, *, recording_id: str | None = None, progress=None, sinks=()) -> Trajectory:
     """Run the stored scenario again with the stored parameter changes, at the output
     rate of a live run; deterministic, so it reproduces the recorded numbers."""
-    from .cli import simulate_scenario
-
     rec = info(path, recording_id=recording_id)
     return simulate_scenario(rec.scenario, events=rec.events, progress=progress, sinks=sinks)

@@ -23,7 +23,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from .bench import Table, Timing, paper_base, section
+from .core import Table, Timing, paper_base, section
 
 LIMIT_MB = 5.0
 LIMIT_FRACTION, LIMIT_SECONDS = 0.25, 0.5
@@ -70,9 +70,9 @@ def _verify(path: Path) -> str:
 
 @section("recording", order=30)
 def recording_rows(ctx) -> list[Table]:
-    from .cli import simulate_scenario
-    from .metrics import summary
-    from .recording import PROFILES, SCALARS, RrdWriter
+    from ..core.metrics import summary
+    from ..io.rrd.recording import PROFILES, SCALARS, RrdWriter
+    from ..scenario import simulate_scenario
 
     base = paper_base(ctx)
     duration, rate = float(base.run.duration), float(base.run.record_rate)

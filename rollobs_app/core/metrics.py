@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .simulation import Trajectory
+from .outputs import Trajectory
+
+# θ̂ counts as converged while every component is within this fraction of θ
+CONVERGENCE_TOL = 0.02
 
 
 def phases(traj: Trajectory) -> list[tuple[int, int]]:
@@ -15,7 +18,7 @@ def phases(traj: Trajectory) -> list[tuple[int, int]]:
     return [(a, b) for a, b in zip(edges, edges[1:]) if b > a]
 
 
-def convergence_times(traj: Trajectory, tol: float = 0.02) -> list[dict]:
+def convergence_times(traj: Trajectory, tol: float = CONVERGENCE_TOL) -> list[dict]:
     """Per phase: the earliest time after which every sample of the phase has each
     component of θ̂ within ``tol`` (relative) of θ; None if the phase ends unconverged."""
     out = []
@@ -44,7 +47,7 @@ def settle_time(traj: Trajectory, fraction: float = 0.01) -> float | None:
     return float(traj.t[above[-1] + 1])
 
 
-def summary(traj: Trajectory, tol: float = 0.02) -> dict:
+def summary(traj: Trajectory, tol: float = CONVERGENCE_TOL) -> dict:
     return dict(
         status=traj.status, message=traj.message, t_end=float(traj.t[-1]),
         theta_hat_final=traj.theta_hat[-1].tolist(), theta_final=traj.theta[-1].tolist(),

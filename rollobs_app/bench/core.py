@@ -53,15 +53,14 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__
+from .. import __version__
 
 # modules that may register extra sections (imported if present)
 PLUGINS = ("rollobs_app.recording", "rollobs_app.dashboard", "rollobs_app.bench_recording",
            "rollobs_app.bench_dashboard")
 VARIABLES = ("v_y", "r", "theta_hat_1", "theta_hat_2")
 QUICK_DURATION = 0.2  # [s] of the paper run in --quick
-_CORE_SOURCES = ("simulation.py", "transport.py", "estimator.py", "system.py", "vehicle.py", "signals.py",
-                 "scenario.py")
+_CORE_LAYERS = ("core", "vehicle", "scenario")  # the code the accuracy reference depends on
 
 
 # --- the registry ----------------------------------------------------------------------------
@@ -229,7 +228,7 @@ def reference_pair(quick: bool) -> tuple[Resolution, Resolution]:
 
 
 def paper_base(ctx: Context):
-    from .scenario import load
+    from ..scenario import load
 
     sc = load(ctx.paper_scenario)
     if ctx.quick:
@@ -238,7 +237,7 @@ def paper_base(ctx: Context):
 
 
 def run_resolution(base, res: Resolution):
-    from .cli import simulate_scenario
+    from ..scenario import simulate_scenario
 
     sc = _edits(base, res.edits())
     return lambda: simulate_scenario(sc)
@@ -270,10 +269,9 @@ def errors(s: dict[str, np.ndarray], ref: dict[str, np.ndarray]) -> dict[str, di
 
 def _core_hash() -> str:
     h = hashlib.sha256()
-    here = Path(__file__).resolve().parent
-    for name in _CORE_SOURCES:
-        p = here / name
-        if p.exists():
+    package = Path(__file__).resolve().parent.parent
+    for layer in _CORE_LAYERS:
+        for p in sorted((package / layer).glob("*.py")):
             h.update(p.read_bytes())
     return h.hexdigest()
 
@@ -439,7 +437,8 @@ def batch_duration(quick: bool) -> float:
 
 @section("batch", order=20)
 def batch(ctx: Context) -> Table:
-    from .batch import SWEEP_FIELDS, simulate_batch
+    from ..scenario import simulate_batch
+    from ..sweep import SWEEP_FIELDS
 
     base = paper_base(ctx).edit("run.duration", batch_duration(ctx.quick))
     ctx.log("batched runs")
@@ -556,7 +555,7 @@ def run_bench(*, quick: bool = False, cache_dir: Path | None = None, refresh_ref
               only: list[str] | None = None, log: Callable[[str], None] | None = None) -> dict:
     """Run every registered section (or ``only`` those); a dict with the machine,
     the tables and the total wall time, as ``--json`` writes it."""
-    from .scenario import SCENARIO_DIR
+    from ..scenario import SCENARIO_DIR
 
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     notes = load_plugins()
@@ -595,37 +594,6 @@ def to_json(result: dict) -> dict:
 
 
 # --- the command --------------------------------------------------------------------------------
-def add_parser(sub) -> None:
-    p = sub.add_parser("bench", help="accuracy against cost, batched runs (prints Markdown tables)")
-    p.add_argument("--json", metavar="FILE", help="also write the figures as JSON")
-    p.add_argument("--quick", action="store_true", help=f"a short smoke run ({QUICK_DURATION:g} s of the paper run, fewer rows; not the figures)")
-    p.add_argument("--only", action="append", metavar="SECTION",
-                   help="run only this section (accuracy, batch, targets, ...); repeatable")
-    p.add_argument("--cache-dir", metavar="DIR", help=f"where the reference is cached (default {default_cache_dir()})")
-    p.add_argument("--refresh-reference", action="store_true", help="recompute the cached reference")
-    p.set_defaults(func=cmd_bench)
-
-
-def cmd_bench(args) -> int:
-    from .cli import UserError
-
-    load_plugins()
-    if args.only:
-        unknown = [s for s in args.only if s not in _SECTIONS and s not in PLACEHOLDERS]
-        if unknown:
-            raise UserError(f"--only: unknown section {', '.join(unknown)} (known: {', '.join(_SECTIONS)})")
-    result = run_bench(quick=args.quick, cache_dir=args.cache_dir, refresh_reference=args.refresh_reference,
-                       only=args.only)
-    print(report(result))
-    if args.json:
-        try:
-            Path(args.json).write_text(json.dumps(to_json(result), indent=1, default=_json_default) + "\n",
-                                       encoding="utf-8")
-        except OSError as e:
-            raise UserError(f"{args.json}: cannot write: {e.strerror}") from None
-    return 0
-
-
 def _json_default(x):
     if isinstance(x, (np.floating, np.integer)):
         return x.item()

@@ -25,8 +25,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from .bench import Table, Timing, section
-from .bench_load import descendants, proc_cpu
+from .core import Table, Timing, section
+from .load import descendants, proc_cpu
 
 # JS: count the frames a plot receives and time the first frame whose θ1 series ends
 # at the target value after the key press that sent it. Idempotent: it wraps the
@@ -65,8 +65,8 @@ class _Session:
     """One dashboard (paper scenario, recording on) and ``clients`` browser pages."""
 
     def __init__(self, browser, clients: int, record_dir: Path) -> None:
-        from .dashboard.app import Dashboard
-        from .dashboard.browser import free_port, open_page
+        from ..dashboard.app import Dashboard
+        from ..dashboard.browser import free_port, open_page
 
         self.dash = Dashboard("paper_mu_split", port=free_port(), record_dir=record_dir).start()
         self.pages = []
@@ -150,7 +150,7 @@ class _Session:
 
 @section("dashboard", order=40)
 def dashboard_rows(ctx) -> Table | list[Table]:
-    from .dashboard.browser import launch, unavailable
+    from ..dashboard.browser import launch, unavailable
 
     reason = unavailable()
     if reason:

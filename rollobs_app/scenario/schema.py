@@ -1,44 +1,42 @@
-"""Scenario files: TOML → a validated, frozen ``Scenario`` → a ``Problem``.
+"""The scenario: validated, frozen dataclasses, one per TOML table, and their
+conversion from and to plain data (``from_dict``, ``to_dict``).
 
-Every key has the paper's value as its default (MODEL.md §5). Unknown keys, wrong
-types and values out of range raise ``ScenarioError`` with one line naming the file,
-the key path and the reason. The format is documented in docs/scenarios.md.
+Every key has the paper's value as its default (docs/model.md, "The vehicle").
+Unknown keys, wrong types and values out of range raise ``ScenarioError`` with one
+line naming the key path and the reason (``toml.load`` adds the file). The format
+is documented in docs/scenarios.md.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 import types
 import typing
-from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+import tomli_w
 
-from .signals import Schedule, Steering, SteeringBank
-from .simulation import Problem
-from .system import SystemError_, observer_gain_from_q
-from .validate import InvalidField, at_most, finite, nonnegative, positive
-from .vehicle import Vehicle, vehicle_system
+from ..core.problem import Problem
+from ..core.signals import Steering
+from ..core.validate import at_most, finite, nonnegative, positive
+from ..errors import InvalidField, ScenarioError, SystemDataError
+from ..vehicle.model import Vehicle
+from .build import problem_batch
 
 Pair = tuple[float, float]
 Steps = tuple[tuple[float, float], ...]
-_HERE = Path(__file__).resolve().parent
-# an installed wheel carries them inside the package; a checkout has them at the top
-SCENARIO_DIR = _HERE / "scenarios" if (_HERE / "scenarios").is_dir() else _HERE.parent / "scenarios"
 
+# sections whose keys set the time grid or the outputs: they cannot change mid-run
+# (a live edit restarts the run; a recorded or scripted event is refused)
+RESTART_SECTIONS = ("numerics", "run")
 
 MAX_SAMPLES = 5e5  # a Trajectory keeps every sample (profiles included: ~2 kB each)
 MAX_STEPS = 1e9
 PROBLEM_KEYS = {"L1": "observer.L1", "rho": "observer.rho", "psi": "observer.psi", "Gamma": "observer.Gamma",
                 "dt": "numerics.dt", "scheme": "numerics.scheme"}  # Problem field → scenario key
 MAX_SEGMENTS = 2e5
-
-
-class ScenarioError(ValueError):
-    """A bad scenario; str() is the one-line message for the user."""
 
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
@@ -188,6 +186,8 @@ class Scenario:
     numerics: Numerics = Numerics()
     run: Run = Run()
     lyapunov: Lyapunov = Lyapunov()
+    # the Problem, built and checked once, on construction
+    _problem: Problem | None = dataclasses.field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         num, run = self.numerics, self.run
@@ -212,10 +212,10 @@ class Scenario:
         if self.observer.L1 is not None and np.max(np.abs(self.observer.L1)) > 1e8:
             raise InvalidField("observer.L1", "entries must be within ±1e8")
         try:  # what only the assembled problem can tell: Hurwitz L1, the upwind CFL limit, ...
-            self.problem()
+            object.__setattr__(self, "_problem", problem_batch([self]))
         except InvalidField as e:
             raise InvalidField(PROBLEM_KEYS.get(e.field, "scenario"), e.reason) from None
-        except (SystemError_, ValueError) as e:
+        except (SystemDataError, ValueError) as e:
             raise InvalidField("scenario", str(e)) from None
 
     @property
@@ -227,7 +227,7 @@ class Scenario:
         return round(self.run.duration / self.numerics.dt)
 
     def problem(self) -> Problem:
-        return problem_batch([self])
+        return self._problem
 
     def edit(self, key: str, value: Any, t: float | None = None) -> "Scenario":
         """A copy with ``key`` (a dotted path) set to ``value``. For ``friction.theta_i``
@@ -263,8 +263,8 @@ class Scenario:
         return node
 
     def dumps(self) -> str:
-        """TOML text that ``load``/``loads`` read back to an equal scenario."""
-        return dumps_toml(to_dict(self))
+        """TOML text that ``toml.load``/``toml.loads`` read back to an equal scenario."""
+        return tomli_w.dumps(to_dict(self))
 
 
 def _class_at(parts: list[str]) -> type:
@@ -274,75 +274,23 @@ def _class_at(parts: list[str]) -> type:
     return cls
 
 
+def _fields(cls_or_obj) -> list[dataclasses.Field]:
+    """The fields a scenario file can set (not the cached Problem)."""
+    return [f for f in dataclasses.fields(cls_or_obj) if f.init]
+
+
 def _field_names(cls: type) -> set[str]:
-    return {f.name for f in dataclasses.fields(cls)} if dataclasses.is_dataclass(cls) else set()
-
-
-def problem_batch(scenarios: list[Scenario]) -> Problem:
-    """One ``Problem`` whose system carries a leading batch axis over the scenarios.
-    Time grid, scheme and output settings must be equal across the batch."""
-    first = scenarios[0]
-    for s in scenarios[1:]:
-        for key in ("numerics", "run.duration", "run.output_rate", "run.profile_points", "run.pe_window"):
-            if s.value(key) != first.value(key):
-                raise ScenarioError(f"{key}: must be the same for every run of a batch")
-    system = vehicle_system([s.vehicle for s in scenarios])
-    L1 = []
-    for s in scenarios:
-        if s.observer.L1 is not None:
-            L1.append(np.array(s.observer.L1, dtype=float))
-        else:
-            one = vehicle_system(s.vehicle)
-            L1.append(observer_gain_from_q(one, s.observer.q))
-    num, run = first.numerics, first.run
-    ob = lambda name: np.array([getattr(s.observer, name) for s in scenarios])  # noqa: E731
-    ini = lambda name: np.array([getattr(s.initial, name) for s in scenarios], dtype=float)  # noqa: E731
-    return Problem(
-        system=system,
-        inputs=SteeringBank([(s.steering.front, s.steering.rear) for s in scenarios]),
-        theta=Schedule([(s.friction.theta_1, s.friction.theta_2) for s in scenarios]),
-        X0=ini("X"), z0=ini("z"), X_hat0=ini("X_hat"), z_hat0=ini("z_hat"), theta_hat0=ini("theta_hat"),
-        L1=np.array(L1), rho=ob("rho")[:, None], psi=ob("psi")[:, None],
-        Gamma=ob("Gamma")[:, :, None] * np.eye(2),
-        Lambda_hat=system.Lambda * ob("vx_hat_ratio")[:, None],
-        scheme=num.scheme, dt=num.dt, segments_per_step=num.segments_per_step, dxi=num.dxi,
-        substep_tol=num.substep_tol,
-        noise_Y1=np.array([s.sensors.noise_Y1 for s in scenarios]),
-        noise_Y2=np.array([s.sensors.noise_Y2 for s in scenarios]),
-        sample_rate=first.sensors.sample_rate, seed=first.run.seed,
-        xi_out=np.linspace(0.0, 1.0, run.profile_points), pe_window=run.pe_window,
-        P=np.array([np.diag(s.lyapunov.P) for s in scenarios]),
-        gamma_V=first.lyapunov.gamma, alpha_V=first.lyapunov.alpha,
-    )
+    return {f.name for f in _fields(cls)} if dataclasses.is_dataclass(cls) else set()
 
 
 # --- TOML ↔ dataclasses ---------------------------------------------------------------
-def load(path: str | Path) -> Scenario:
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as e:
-        raise ScenarioError(f"{path}: cannot read: {e.strerror}") from None
-    return loads(text, source=str(path))
-
-
-def loads(text: str, source: str = "<string>") -> Scenario:
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"{source}: not valid TOML: {e}") from None
-    try:
-        return from_dict(data)
-    except ScenarioError as e:
-        raise ScenarioError(f"{source}: {e}") from None
-
-
 def from_dict(data: dict) -> Scenario:
     return _build(Scenario, data, "")
 
 
 def _hints(cls: type) -> dict[str, Any]:
-    return typing.get_type_hints(cls)
+    names = _field_names(cls)
+    return {k: v for k, v in typing.get_type_hints(cls).items() if k in names}
 
 
 def _build(cls: type, data: Any, path: str):
@@ -410,7 +358,7 @@ def _convert(tp: Any, value: Any, path: str):
 def to_dict(obj) -> dict:
     def plain(x):
         if dataclasses.is_dataclass(x):
-            return {f.name: plain(getattr(x, f.name)) for f in dataclasses.fields(x) if getattr(x, f.name) is not None}
+            return {f.name: plain(getattr(x, f.name)) for f in _fields(x) if getattr(x, f.name) is not None}
         if isinstance(x, (tuple, list)):
             return [plain(v) for v in x]
         return x
@@ -418,48 +366,3 @@ def to_dict(obj) -> dict:
     return plain(obj)
 
 
-def dumps_toml(data: dict) -> str:
-    lines: list[str] = []
-
-    def value(x) -> str:
-        if isinstance(x, bool):
-            return "true" if x else "false"
-        if isinstance(x, (int, float)):
-            return repr(x)
-        if isinstance(x, str):
-            return '"' + x.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
-        return "[" + ", ".join(value(v) for v in x) + "]"
-
-    def table(d: dict, prefix: str) -> None:
-        scalars = {k: v for k, v in d.items() if not isinstance(v, dict)}
-        if prefix and (scalars or not d):
-            lines.append(f"\n[{prefix}]")
-        for k, v in scalars.items():
-            lines.append(f"{k} = {value(v)}")
-        for k, v in d.items():
-            if isinstance(v, dict):
-                table(v, f"{prefix}.{k}" if prefix else k)
-
-    table(data, "")
-    return "\n".join(lines).lstrip("\n") + "\n"
-
-
-def bundled() -> dict[str, Path]:
-    """The bundled scenarios by name."""
-    return {p.stem: p for p in sorted(SCENARIO_DIR.glob("*.toml"))}
-
-
-def resolve(name_or_path: str) -> Path:
-    """A bundled scenario's name, or a path to a TOML file."""
-    named = bundled()
-    if name_or_path in named:
-        return named[name_or_path]
-    return Path(name_or_path)
-
-
-def describe(path: Path) -> str:
-    """The one-line description: meta.description, else the first comment line."""
-    try:
-        return load(path).meta.description
-    except ScenarioError as e:
-        return f"(invalid: {e})"

@@ -18,12 +18,10 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..errors import SystemDataError
+
 Array = np.ndarray
 VecFn = Callable[[Array], Array]
-
-
-class SystemError_(ValueError):
-    """A system whose data break the class's assumptions (shape, sign, finiteness)."""
 
 
 def _identity(v: Array) -> Array:
@@ -63,7 +61,7 @@ class System:
                 continue
             arr = np.asarray(value, dtype=float)
             if not np.all(np.isfinite(arr)):
-                raise SystemError_(f"{name} has non-finite entries")
+                raise SystemDataError(f"{name} has non-finite entries")
             object.__setattr__(self, name, arr)
         nX = self.A1.shape[-1]
         nz = self.Lambda.shape[-1]
@@ -72,9 +70,9 @@ class System:
         for name, shape in expect.items():
             value = getattr(self, name)
             if value is not None and value.shape[-2:] != shape:
-                raise SystemError_(f"{name} has shape {value.shape}, expected (..., {shape[0]}, {shape[1]})")
+                raise SystemDataError(f"{name} has shape {value.shape}, expected (..., {shape[0]}, {shape[1]})")
         if np.any(self.Lambda <= 0):
-            raise SystemError_(f"Lambda must be positive, got {self.Lambda}")
+            raise SystemDataError(f"Lambda must be positive, got {self.Lambda}")
         probe_xi = np.linspace(0.0, 1.0, 5)
         for name in ("K1", "K3"):
             fn = getattr(self, name)
@@ -82,16 +80,16 @@ class System:
                 continue
             k = np.asarray(fn(probe_xi), dtype=float)
             if k.shape[-3:] != (5, nz, nz) or not np.all(np.isfinite(k)):
-                raise SystemError_(f"{name}(xi) must give finite (n, {nz}, {nz}) values, got shape {k.shape}")
+                raise SystemDataError(f"{name}(xi) must give finite (n, {nz}, {nz}) values, got shape {k.shape}")
         v = np.full(self.Lambda.shape, 0.1)
         s = np.asarray(self.Sigma(v))
         want = v.shape if self.sigma_diagonal else v.shape + (nz,)
         if s.shape != want:
-            raise SystemError_(f"Sigma(v) has shape {s.shape}, expected {want}")
+            raise SystemDataError(f"Sigma(v) has shape {s.shape}, expected {want}")
         if self.h1 is not None and np.asarray(self.h1(v)).shape != v.shape:
-            raise SystemError_("h1(v) must have the shape of v")
+            raise SystemDataError("h1(v) must have the shape of v")
         if not np.allclose(self.h2_inv(self.h2(v)), v):
-            raise SystemError_("h2_inv is not the inverse of h2")
+            raise SystemDataError("h2_inv is not the inverse of h2")
 
     @property
     def nX(self) -> int:
@@ -130,7 +128,7 @@ class System:
         return d * v_rate if d.shape == v.shape else mv(d, v_rate)
 
     def phi(self, v: Array, Y1: Array, S: Array | None = None) -> Array:
-        """Raw regressor φ = −Λ Σ(v) Λ⁻¹ Y1 with v = h2⁻¹(Y1) (eq:sssss3); Y2 = −Θ φ + dY1/dt
+        """Raw regressor φ = −Λ Σ(v) Λ⁻¹ Y1 with v = h2⁻¹(Y1) (the regressor, tex label eq:sssss3); Y2 = −Θ φ + dY1/dt
         (eq:Y2, Θ and Λ commute). S is Σ(v) if known."""
         S = self.Sigma(v) if S is None else S
         if self.sigma_diagonal:
@@ -141,10 +139,10 @@ class System:
 def observer_gain_from_q(system: System, q: float) -> Array:
     """L1 = −(A1 + q I) A2⁻¹, so that A1 + L1 A2 = −q I (needs A2 square, invertible)."""
     if system.nX != system.nz:
-        raise SystemError_("L1 from q needs a square A2 (nX == nz); give L1 instead")
+        raise SystemDataError("L1 from q needs a square A2 (nX == nz); give L1 instead")
     A2 = system.A2
     if np.any(np.abs(np.linalg.det(A2)) < 1e-12 * np.max(np.abs(A2)) ** system.nX):
-        raise SystemError_("L1 from q needs an invertible A2; give L1 instead")
+        raise SystemDataError("L1 from q needs an invertible A2; give L1 instead")
     eye = np.eye(system.nX)
     return -(system.A1 + q * eye) @ np.linalg.inv(A2)
 
@@ -154,4 +152,4 @@ def check_hurwitz(system: System, L1: Array) -> None:
     eig = np.linalg.eigvals(system.A1 + L1 @ system.A2)
     worst = float(np.max(eig.real))
     if not np.isfinite(worst) or worst >= 0.0:
-        raise SystemError_(f"A1 + L1 A2 is not Hurwitz (largest real part of an eigenvalue {worst:.3g})")
+        raise SystemDataError(f"A1 + L1 A2 is not Hurwitz (largest real part of an eigenvalue {worst:.3g})")

@@ -23,7 +23,6 @@ of stored values per component (flattened), coefficients are ``(B, nz)``.
 
 from __future__ import annotations
 
-import math
 from typing import Callable
 
 import numpy as np
@@ -273,7 +272,3 @@ class Upwind(_Grid):
         out[..., 0] = 0.0
         return out
 
-
-def segments_per_step_for(Lambda: Array, dt: float, target_width: float) -> int:
-    """Smallest m giving segments no wider than target_width in ξ."""
-    return max(1, math.ceil(float(np.max(Lambda)) * dt / target_width))

@@ -17,21 +17,12 @@ from typing import Literal
 
 import numpy as np
 
-from .system import System
-from .validate import at_most, nonnegative, positive
+from ..core.system import System
+from ..core.validate import at_most, nonnegative, positive
+from .columns import SERIES
 
 Array = np.ndarray
 Pair = tuple[float, float]
-
-SERIES_MAP = {  # CSV name → (Trajectory array, column)
-    "vy": ("X", 0), "r": ("X", 1), "vy_hat": ("X_hat", 0), "r_hat": ("X_hat", 1),
-    "delta_1": ("U", 0), "delta_2": ("U", 1),
-    "theta_1": ("theta", 0), "theta_2": ("theta", 1),
-    "theta_hat_1": ("theta_hat", 0), "theta_hat_2": ("theta_hat", 1),
-    "F_y1": ("K1z", 0), "F_y2": ("K1z", 1), "F_y1_hat": ("K1z_hat", 0), "F_y2_hat": ("K1z_hat", 1),
-    "Y1_1": ("Y1", 0), "Y1_2": ("Y1", 1), "Y2_1": ("Y2", 0), "Y2_2": ("Y2", 1),
-}
-
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
 class Mu:
@@ -61,7 +52,7 @@ LIMITS = dict(vx=200.0, m=1e6, Iz=1e7, l=50.0, L=5.0, sigma=1e5, p0=1e8, a=50.0)
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
 class Vehicle:
-    """Single-track parameters (MODEL.md §5; the paper's values are the defaults)."""
+    """Single-track parameters (docs/model.md, "The vehicle"; the paper's values are the defaults)."""
 
     vx: float = 20.0  # longitudinal speed [m/s]
     m: float = 1300.0  # mass [kg]
@@ -129,7 +120,7 @@ def vehicle_system(vehicles: Vehicle | list[Vehicle]) -> System:
         return d[..., :, None] * np.eye(2)
 
     def pose(X: Array, P: Array) -> Array:
-        """d(ψ, x, y)/dt: the planar pose for display (MODEL.md §5)."""
+        """d(ψ, x, y)/dt: the planar pose for display (docs/model.md, "The vehicle")."""
         cs = np.cos(P[..., :1] - np.array([0.0, np.pi / 2]))  # cos ψ, sin ψ
         out = np.empty(P.shape)
         out[..., 0] = X[..., 1]
@@ -141,6 +132,6 @@ def vehicle_system(vehicles: Vehicle | list[Vehicle]) -> System:
         A1=squeeze(A1), A2=squeeze(A2), G1=squeeze(G1), G2=squeeze(G2), Lambda=squeeze(lam),
         Sigma=Sigma, K1=K1,
         h2=lambda v: 2.0 * v, h2_inv=lambda y: 0.5 * y, dh2=lambda v: np.full_like(v, 2.0),
-        pose=pose, names=SERIES_MAP,
+        pose=pose, names=SERIES,
     )
 

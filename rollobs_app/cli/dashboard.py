@@ -1,0 +1,83 @@
+"""``rollobs serve`` and ``rollobs replay``: the dashboard until Ctrl-C. viser is
+imported only when one of them runs (so ``rollobs run`` stays fast)."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from ..errors import UserError
+from ..scenario import load, resolve
+from .common import sigterm_as_interrupt
+
+
+def add_parser(sub) -> None:
+    s = sub.add_parser("serve", help="open the live dashboard in the browser (viser)")
+    s.add_argument("scenario", nargs="?", default="paper_mu_split",
+                   help="a scenario TOML file or the name of a bundled one (default: paper_mu_split)")
+    _net(s)
+    s.add_argument("--paused", action="store_true", help="start paused")
+    s.add_argument("--record", metavar="DIR", help="record the live run from the start into DIR (created if missing)")
+    s.set_defaults(func=cmd_serve)
+    r = sub.add_parser("replay", help="play a recorded .rrd back in the dashboard")
+    r.add_argument("file", help="a .rrd file written by the dashboard or `rollobs run --record`")
+    _net(r)
+    r.set_defaults(func=cmd_replay)
+
+
+def _net(p) -> None:
+    p.add_argument("--host", default="127.0.0.1",
+                   help="interface to bind (default 127.0.0.1; anything else is reachable from the network)")
+    p.add_argument("--port", type=int, default=8080, help="port (default 8080; a busy port moves to the next free one)")
+
+
+def cmd_serve(args) -> int:
+    load(resolve(args.scenario))  # a bad scenario is a one-line error before any server starts
+    if args.record is not None:
+        try:
+            Path(args.record).mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise UserError(f"--record {args.record}: cannot create the directory: {e.strerror}") from None
+    return serve(args.scenario, host=args.host, port=args.port, running=not args.paused, record=args.record)
+
+
+def cmd_replay(args) -> int:
+    path = Path(args.file)
+    if not path.is_file():
+        raise UserError(f"{path}: no such file")
+    return serve("paper_mu_split", host=args.host, port=args.port, replay=str(path))
+
+
+def serve(scenario: str = "paper_mu_split", host: str = "127.0.0.1", port: int = 8080,
+          replay: str | None = None, running: bool = True, record: str | None = None, out=sys.stdout) -> int:
+    """Run the dashboard until Ctrl-C (the ``rollobs serve``/``replay`` command);
+    ``record``: a directory, recording on from the start (files written there)."""
+    from ..dashboard.app import Dashboard
+
+    if host not in ("127.0.0.1", "localhost", "::1"):
+        print(f"rollobs: warning: serving on {host}: anyone who can reach this address can "
+              "control the simulation and read its files", file=sys.stderr)
+
+    # `kill` stops as cleanly as Ctrl-C, from before the port is taken (a SIGTERM just
+    # after the server starts listening must not kill the process unfinalised)
+    with sigterm_as_interrupt():
+        dash = Dashboard(scenario, host=host, port=port, replay=replay, running=running, record_dir=record)
+        try:
+            if record is not None:
+                dash.live.record(True)  # queued before the first step: the file starts at t = 0
+            dash.start()
+            if record is not None:
+                print(f"rollobs: recording to {record}", file=out, flush=True)
+            if dash.playback is not None and dash.playback.traj.status == "truncated":
+                print(f"rollobs: warning: {replay}: {dash.playback.traj.message}", file=sys.stderr, flush=True)
+            print(f"rollobs dashboard: {dash.url}  (Ctrl-C to stop)", file=out, flush=True)
+            # short sleeps: the kernel may hand SIGINT/SIGTERM to another thread, and Python
+            # runs the handler only when the main thread next executes bytecode
+            while True:
+                time.sleep(0.2)
+        except KeyboardInterrupt:
+            print("rollobs: stopping…", file=out, flush=True)
+        finally:
+            dash.stop()
+        return 0

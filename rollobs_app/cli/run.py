@@ -1,0 +1,177 @@
+"""``rollobs run``, ``scenarios``, ``replay`` (its export and summary) and ``figures``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import UserError
+from ..io.export import check_export_path, export
+from ..scenario import bundled, check_events, describe, load, resolve, simulate_scenario
+from .common import add_tol, progress_bar, sigterm_as_interrupt
+
+
+def cmd_run(args) -> int:
+    if (args.scenario is None) == (args.from_rrd is None):
+        raise UserError("run: give a scenario or --from FILE.rrd, one of them")
+    events = ()
+    if args.from_rrd is not None:
+        from ..io.rrd.recording import info
+
+        stored = info(args.from_rrd)
+        scenario, events = stored.scenario, stored.events
+        check_events(events, source=args.from_rrd)  # a file whose changes cannot be re-run: one line now
+    else:
+        scenario = load(resolve(args.scenario))
+    if args.export:
+        check_export_path(args.export)
+    from ..core.metrics import format_summary, summary
+    from ..errors import RecordingError
+
+    writer = None
+    rec_error = None  # a recording that failed (disk full, ...): the run itself goes on
+    with progress_bar(not args.quiet) as progress:
+        try:
+            with sigterm_as_interrupt():  # from before the writer exists: a SIGTERM at start is an interrupt too
+                if args.rrd:
+                    from ..io.rrd.recording import RrdWriter
+
+                    writer = RrdWriter(args.rrd, scenario)
+                if writer is None:
+                    traj = simulate_scenario(scenario, events=events, progress=progress)
+                else:
+                    try:
+                        with writer:  # finalises the file on Ctrl-C / SIGTERM too
+                            for ev in events:
+                                writer.event(ev)
+                            traj = simulate_scenario(scenario, events=events, progress=progress, sinks=[writer])
+                            writer.close(summary(traj, args.tol))
+                    except RecordingError as e:
+                        rec_error = str(e)
+        except KeyboardInterrupt:
+            if writer is not None:
+                t = writer.t_last if writer.t_last is not None else 0.0
+                print(f"rollobs: {writer.failure}" if writer.failure else
+                      f"rollobs: recording finalised up to t = {t:.4g} s: {args.rrd}", file=sys.stderr)
+            raise
+    if args.export:
+        export(traj, args.export)
+    print(format_summary(summary(traj, args.tol)))
+    if rec_error is not None:
+        raise UserError(rec_error)
+    return 0 if traj.status == "finished" else 1
+
+
+def _read_recording(path: str):
+    """(Trajectory, RecordingInfo) of an .rrd; a cut-short file warns on stderr."""
+    import warnings
+
+    from ..io.rrd.recording import RecordingTruncated, load_recording
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", RecordingTruncated)
+        traj, stored = load_recording(path)
+    for w in caught:
+        if issubclass(w.category, RecordingTruncated):
+            print(f"rollobs: warning: {w.message}", file=sys.stderr)
+    return traj, stored
+
+
+def cmd_replay(args) -> int:
+    """``rollobs replay FILE.rrd [--export F]``: the recorded series (at the recording
+    rate) to F, and the run's summary. Without options it opens the dashboard's
+    playback when that is installed (``replay_fallback``)."""
+    fallback = getattr(args, "replay_fallback", None)
+    if fallback is not None and not args.export and not args.summary:
+        return fallback(args)
+    traj, stored = _read_recording(args.file)
+    if args.export:
+        export(traj, args.export)
+    from ..core.metrics import format_summary, summary
+
+    rate = float(stored.properties.get("record_rate") or 0.0) or (
+        1.0 / float(np.median(np.diff(traj.t))) if len(traj.t) > 1 else float("nan"))
+    print(f"recording of {stored.scenario.meta.name!r}: {len(traj.t)} frames at {rate:.4g} Hz, "
+          f"t = {traj.t[0]:.4g} to {traj.t[-1]:.4g} s, {len(traj.events)} parameter change(s), "
+          f"rollobs {stored.version}, schema {stored.schema}")
+    if isinstance(stored.summary, dict) and not stored.truncated:
+        print(format_summary(stored.summary))
+    else:
+        print("(summary from the recorded frames)")
+        print(format_summary(summary(traj, args.tol)))
+    return 0
+
+
+def cmd_figures(args) -> int:
+    """``rollobs figures (SCENARIO | FILE.rrd) --out DIR``: the paper's figures."""
+    from ..io.figures import check_formats, draw, require_matplotlib, split_profile_times
+
+    formats = tuple(f.strip() for f in args.formats.split(",") if f.strip())
+    require_matplotlib()
+    check_formats(formats)
+    try:
+        times = [float(x) for x in args.profile_times.split(",") if x.strip()]
+    except ValueError:
+        raise UserError(f"--profile-times: expected numbers separated by commas, got {args.profile_times!r}") from None
+    source = Path(args.source)
+    if source.suffix == ".rrd":
+        traj, _ = _read_recording(args.source)
+    else:
+        scenario = load(resolve(args.source))
+        with progress_bar(not args.quiet) as progress:
+            traj = simulate_scenario(scenario, progress=progress)
+    for t in split_profile_times(traj, times)[1]:
+        print(f"rollobs: note: profile time {t:g} s is outside the run "
+              f"({traj.t[0]:g} to {traj.t[-1]:g} s), left out", file=sys.stderr)
+    for path in draw(traj, Path(args.out), profile_times=times, formats=formats):
+        print(path)
+    return 0
+
+
+def add_recording_parsers(sub) -> None:
+    """``replay`` (extended with --export if the dashboard already defines it) and
+    ``figures``."""
+    r = sub.choices.get("replay")
+    fallback = None
+    if r is None:
+        r = sub.add_parser("replay", help="read a recording: print its summary, export its series")
+        r.add_argument("file", help="an .rrd file written by `rollobs run --rrd` or the dashboard")
+    else:
+        fallback = r.get_default("func")
+    r.add_argument("--export", metavar="FILE",
+                   help="write the recorded series to FILE (.csv as `run --export`, or .npz), at the recording rate")
+    r.add_argument("--summary", action="store_true", help="print the run's summary instead of opening the dashboard")
+    add_tol(r)
+    r.set_defaults(func=cmd_replay, replay_fallback=fallback)
+    f = sub.add_parser("figures", help="draw the paper's figures (PNG + SVG) from a scenario or a recording")
+    f.add_argument("source", help="a scenario (TOML file or bundled name) or an .rrd recording")
+    f.add_argument("--out", required=True, metavar="DIR", help="directory for the figures (created if missing)")
+    f.add_argument("--profile-times", default="0.01,1,5.5", metavar="T1,T2,...",
+                   help="times [s] of the bristle-profile snapshots (default 0.01,1,5.5)")
+    f.add_argument("--formats", default="png,svg", help="file formats (default png,svg)")
+    f.add_argument("--quiet", action="store_true", help="no progress bar")
+    f.set_defaults(func=cmd_figures)
+
+
+def cmd_scenarios(args) -> int:
+    for name, path in bundled().items():
+        print(f"{name:<18} {describe(path)}")
+    return 0
+
+
+def add_parsers(sub) -> None:
+    """``run`` and ``scenarios`` (the ones ``rollobs run`` needs without the rest)."""
+    r = sub.add_parser("run", help="run a scenario headless and print its summary")
+    r.add_argument("scenario", nargs="?", help="a scenario TOML file or the name of a bundled one")
+    r.add_argument("--from", dest="from_rrd", metavar="FILE.rrd",
+                   help="re-run a recording: its stored scenario and parameter changes, to the same numbers")
+    r.add_argument("--export", metavar="FILE", help="write the series to FILE (.csv, or .npz with profiles)")
+    r.add_argument("--rrd", metavar="FILE.rrd", help="record the run to a Rerun file (with --export too)")
+    add_tol(r)
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=cmd_run)
+    s = sub.add_parser("scenarios", help="list the bundled scenarios")
+    s.set_defaults(func=cmd_scenarios)

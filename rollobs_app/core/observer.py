@@ -1,0 +1,130 @@
+"""The right-hand sides of the cascade, evaluated at one point in time
+(docs/model.md): the plant (eq:originalSystemsODE), the boundary measurements
+(eq:Y1, eq:Y2) and the sensor that reports them, what the measurements give the
+estimator (Theorem 3.1), and the adaptive observer (eq:SystemsODEObs,
+eq:SystemsPDEObs). Each returns a dict of the quantities the step needs at that
+point; shapes have the batch axis B first."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from .estimator import Estimator
+from .system import System, mv
+
+Array = np.ndarray
+
+
+def drive_rest(system: System, T, z: Array, a: Array, v: Array) -> Array | None:
+    """Θ Σ(v) 𝒦2[z] + h1(v), the part of the lumped drive that needs no exponential
+    fitting (None when the system has neither, as the vehicle)."""
+    parts = []
+    if T.W3 is not None:
+        parts.append(system.apply_source(a, T.functional(T.W3, z)))
+    if system.h1 is not None:
+        parts.append(system.h1(v))
+    return sum(parts[1:], parts[0]) if parts else None
+
+
+def plant(system: System, T, X: Array, z: Array, U: Array, theta: Array, C: Array | None = None) -> dict:
+    """The plant at one point (eq:originalSystemsODE): v (eq:relVel), Σ(v), the source
+    a = Θ Σ(v), b = h2(v), and f = dX/dt, with the drive 𝒦1[z] split into C[i, j],
+    the part of 𝒦1[z]_i from component j (which relaxes at rate a_j), and the rest."""
+    v = system.v(X, U)
+    S = system.Sigma(v)
+    a = system.source(theta, v, S)
+    C = T.contributions(T.W1, z) if C is None else C
+    K1z = C.sum(axis=-1)
+    rest = drive_rest(system, T, z, a, v)
+    f = mv(system.A1, X) + mv(system.G1, K1z if rest is None else K1z + rest)
+    return dict(v=v, S=S, a=a, b=system.h2(v), C=C, K1z=K1z, rest=rest, f=f)
+
+
+def exact_measurements(system: System, pl: dict, U_rate: Array, theta: Array) -> tuple[Array, Array, Array]:
+    """Y1 = h2(v) (eq:Y1), Y2 = −Θ phi + dY1/dt (eq:Y2) from the plant point ``pl``,
+    with dY1/dt by the chain rule from the true dX/dt and the exact dU/dt; and phi."""
+    v, Y1 = pl["v"], pl["b"]
+    phi = system.phi(v, Y1, pl["S"])
+    Y2 = -theta * phi + system.Y1_rate(v, mv(system.A2, pl["f"]) + mv(system.G2, U_rate))
+    return Y1, Y2, phi
+
+
+def estimator_inputs(system: System, estimator: Estimator, Y1m: Array, Y2m: Array, vm: Array | None = None,
+                     S: Array | None = None, phi: Array | None = None) -> dict:
+    """What the measurements give the estimator and observer: v = h2⁻¹(Y1), Σ(v), and
+    the filter inputs from Z1 = 1ᵀY1, Z2 = 1ᵀY2 and the regressor phi. Exact
+    measurements pass the plant's v, Σ(v) and phi, which they equal."""
+    if vm is None:
+        vm = system.h2_inv(Y1m)
+        S = system.Sigma(vm)
+        phi = system.phi(vm, Y1m, S)
+    Z1 = Y1m.sum(axis=-1, keepdims=True)
+    u = estimator.filter_input(Z1, Y2m.sum(axis=-1, keepdims=True), phi)
+    return dict(vm=vm, S=S, Z1=Z1, u=u, Y1=Y1m, Y2=Y2m)
+
+
+def observer(system: System, T_hat, L1: Array, m: dict, z_hat: Array, U: Array, theta_hat: Array,
+             a_hat: Array | None = None) -> dict:
+    """The observer's drive (eq:SystemsODEObs): dX̂/dt = (A1 + L1 A2) X̂ + G1 𝒦1[ẑ] + g_rest,
+    g_rest = −L1 (h2⁻¹(Y1) − G2 U) + G1 (Θ̂ Σ 𝒦2[ẑ] + h1), with 𝒦1[ẑ] split by component
+    as in ``plant``; â = Θ̂ Σ(h2⁻¹(Y1)) and Y1 drive ẑ (eq:SystemsPDEObs)."""
+    vm = m["vm"]
+    if a_hat is None:
+        a_hat = system.source(theta_hat, vm, m["S"])
+    C = T_hat.contributions(T_hat.W1, z_hat)
+    rest = drive_rest(system, T_hat, z_hat, a_hat, vm)
+    g_rest = -mv(L1, vm - mv(system.G2, U))
+    if rest is not None:
+        g_rest = g_rest + mv(system.G1, rest)
+    return dict(m, a_hat=a_hat, C=C, K1z_hat=C.sum(axis=-1), g_rest=g_rest)
+
+
+@dataclasses.dataclass
+class Sensor:
+    """The sensor model on Y1, Y2: additive Gaussian noise of std ``std`` (each (B, nz)),
+    white (redrawn every Δt, ``tick``) or, with ``sample_rate`` > 0, drawn once per
+    sample and held with it. Member b's noise comes from its own generator, seeded with
+    its own seed, so a batch member draws exactly what its single run draws."""
+
+    std: tuple[Array, Array]
+    sample_rate: float
+    generators: list  # one np.random.Generator per member
+    noise: tuple[Array, Array]
+    held: tuple[Array, Array] | None = None
+    sample_k: int = -1
+
+    noisy: bool = False
+
+    @classmethod
+    def new(cls, std: tuple[Array, Array], sample_rate: float, seeds) -> "Sensor":
+        zero = np.zeros(std[0].shape)
+        return cls(std, sample_rate, [np.random.default_rng(s) for s in seeds], (zero, zero),
+                   noisy=bool(np.any(std[0]) or np.any(std[1])))
+
+    def tick(self) -> None:
+        """The start of a step: white noise is redrawn."""
+        if self.noisy and self.sample_rate == 0:
+            self._draw()
+
+    def _draw(self) -> None:
+        if self.noisy:
+            nz = self.std[0].shape[-1]
+            d1 = np.stack([g.standard_normal(nz) for g in self.generators])
+            d2 = np.stack([g.standard_normal(nz) for g in self.generators])
+            self.noise = (self.std[0] * d1, self.std[1] * d2)
+
+    def read(self, t: float, Y1: Array, Y2: Array) -> tuple[Array, Array] | None:
+        """The measured (Y1, Y2) at time t, or None when they are the exact ones."""
+        if self.sample_rate > 0:
+            k = math.floor(t * self.sample_rate + 1e-9)
+            if k > self.sample_k or self.held is None:
+                self.sample_k = k
+                self._draw()
+                self.held = (Y1 + self.noise[0], Y2 + self.noise[1])
+            return self.held
+        if self.noisy:
+            return Y1 + self.noise[0], Y2 + self.noise[1]
+        return None

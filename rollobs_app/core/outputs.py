@@ -1,0 +1,113 @@
+"""What is derived from a run's state, and the ``Trajectory`` that holds it.
+
+    ‖(X, z)‖   = sqrt(|X|² + ∫₀¹ |z(ξ)|² dξ)                      norm_true, norm_hat, norm_err
+    V          = ½ X̃ᵀ P X̃ + (γ/2) ∫₀¹ e^{−αξ} |z̃(ξ)|² dξ          lyapunov_V (eq:LyapReg)
+    pe_level   = λ_min((1/T_w) ∫_{t−T_w}^t phi_f phi_fᵀ / (1 + |phi_f|²) dt')
+
+(docs/model.md, sections 3 and 4). ``Outputs`` holds the grids and weights of one
+problem; a retune makes a new one, so samples are derived with the grids they were
+taken on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from .problem import Event
+
+Array = np.ndarray
+SCALAR_SERIES = ("norm_true", "norm_hat", "norm_err", "pe_level", "lyapunov_V")
+RAW_ONLY = ("z_state", "z_hat_state", "pe_gram")  # raw keys that are no output themselves
+DERIVED_FROM = ("t", "X", "X_hat", *RAW_ONLY)  # the raw keys ``Outputs.derive`` reads
+
+
+class Outputs:
+    """Derives the outputs from raw states on the grids T (plant) and T_hat (observer)."""
+
+    def __init__(self, T, T_hat, P: Array, gamma_V: float) -> None:
+        self.T, self.T_hat, self.P, self.gamma_V = T, T_hat, P, gamma_V
+        self.onto = T.onto(T_hat)  # ẑ onto the plant's grid, where z̃ = z − ẑ is taken
+
+    def derive(self, raw: dict[str, Array], fields: set[str] | None = None) -> dict[str, Array]:
+        """The outputs from ``raw`` states (``Simulation.raw``, or such samples stacked
+        in time before the batch axis). ``fields``: only these outputs (and t), None:
+        all. A diverging run's last states may overflow here: inf is then the honest
+        value."""
+        with np.errstate(over="ignore", invalid="ignore"):
+            return self._derive(raw, fields)
+
+    def _derive(self, raw: dict[str, Array], fields: set[str] | None) -> dict[str, Array]:
+        def want(key: str) -> bool:
+            return fields is None or key in fields
+
+        out = {k: v for k, v in raw.items() if k not in RAW_ONLY and (want(k) or k == "t")}
+        z, z_hat = raw["z_state"], raw["z_hat_state"]
+        X, X_hat = raw["X"], raw["X_hat"]
+        T = self.T
+        if want("norm_true"):
+            out["norm_true"] = np.sqrt((X**2).sum(-1) + T.quadratic(z, T.G_plain))
+        if want("norm_hat"):
+            out["norm_hat"] = np.sqrt((X_hat**2).sum(-1) + self.T_hat.quadratic(z_hat, self.T_hat.G_plain))
+        if want("norm_err") or want("lyapunov_V"):
+            X_err = X - X_hat
+            z_err = z - (z_hat if self.onto is None else self.onto(z_hat))
+            q_err, q_lyap = T.quadratic(z_err, T.G_plain, T.G_lyap)
+            if want("norm_err"):
+                out["norm_err"] = np.sqrt((X_err**2).sum(-1) + q_err)
+            if want("lyapunov_V"):
+                PX = (self.P @ X_err[..., None])[..., 0]
+                out["lyapunov_V"] = 0.5 * (X_err * PX).sum(-1) + 0.5 * self.gamma_V * q_lyap
+        if want("pe_level"):
+            out["pe_level"] = np.linalg.eigvalsh(raw["pe_gram"])[..., 0]
+        if want("z"):
+            out["z"] = T.profile(z)
+        if want("z_hat"):
+            out["z_hat"] = self.T_hat.profile(z_hat)
+        return out
+
+
+@dataclasses.dataclass(slots=True, kw_only=True)
+class Trajectory:
+    """Named time series of one run at its output rate (arrays with time first)."""
+
+    t: Array  # (n,)
+    data: dict[str, Array]  # name → (n, ...): X, X_hat, U, theta, theta_hat, K1z, ..., z, z_hat
+    xi: Array  # (n_xi,) output grid of the profiles
+    names: dict[str, tuple[str, int | None]] | None = None  # series name → (array, column or None)
+    events: list[Event] = dataclasses.field(default_factory=list)
+    scenario: Any = None  # the Scenario (or None for a bare Problem)
+    status: str = "finished"
+    message: str = ""
+
+    def __getattr__(self, name: str) -> Array:
+        try:
+            return self.data[name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+    def series(self) -> dict[str, Array]:
+        """The scalar series by name (t first), as the CSV export writes them."""
+        out = {"t": self.t}
+        for name, (array, col) in (self.names or generic_names(self.data)).items():
+            out[name] = self.data[array] if col is None else self.data[array][:, col]
+        return out
+
+    def scenario_at(self, t: float):
+        """The scenario with every event up to time t applied (parameter values over time)."""
+        sc = self.scenario
+        for e in self.events:
+            if e.t <= t:
+                sc = sc.edit(e.key, e.value, t=e.t)
+        return sc
+
+
+def generic_names(data: dict[str, Array]) -> dict[str, tuple[str, int | None]]:
+    """Series names of a system that names none: ``X_1``, ``X_hat_1``, …, then the scalars."""
+    names: dict[str, tuple[str, int | None]] = {}
+    for array in ("X", "X_hat", "U", "theta", "theta_hat", "K1z", "K1z_hat", "Y1", "Y2"):
+        for col in range(data[array].shape[1]):
+            names[f"{array}_{col + 1}"] = (array, col)
+    return names | {name: (name, None) for name in SCALAR_SERIES}

@@ -1,0 +1,259 @@
+"""Stepping the plant, the measurements, the estimator and the observer together.
+
+The four form a cascade within each step: the plant (eq:originalSystems) gives the
+boundary measurements (eq:Y1, eq:Y2), which drive the estimator (Theorem 3.1),
+whose θ̂ and the measurements drive the adaptive observer (eq:observer). Their
+right-hand sides are in ``observer``, the schemes' pieces in ``stepping``.
+
+* scheme "characteristics" (order 2): the patches by the exact transport of
+  ``transport.Characteristics``, their end coefficients from an Euler predictor; the
+  lumped states by the trapezoidal rule with the tyre forces integrated by an
+  exponentially fitted rule (exact for the patches' relaxation); the estimator and
+  observer by the trapezoidal rule, A-stable for any gain (their right-hand sides
+  are linear in their own states, the inputs known at both ends of the step). Steps
+  are subdivided where the predictor's local error estimate asks for it.
+* scheme "upwind" (order 1): the paper's discretisation, explicit Euler throughout.
+
+``Simulation`` owns the state and knows nothing of files, viser or Rerun. Every array
+carries a leading batch axis B; a batch steps B variations of one problem together.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+
+from . import observer as ob
+from .estimator import Estimator
+from .outputs import Outputs
+from .problem import Problem
+from .stepping import ThetaMatrices, fitted_integral, largest_power_of_two_dividing, pick, substep_counts
+from .system import mv
+
+Array = np.ndarray
+
+
+def _batched(x, B: int, tail: tuple[int, ...]) -> Array:
+    """``x`` broadcast to (B, *tail), as a fresh float array."""
+    return np.broadcast_to(np.asarray(x, dtype=float), (B,) + tail).copy()
+
+
+class Simulation:
+    """One writer of the state. ``step()`` advances Δt; ``raw()`` reads the state,
+    ``derive()`` the outputs from it, ``sample()`` both."""
+
+    # what one step changes: a batch whose members take different substeps advances
+    # each group from the same start and picks every member's end from its own group
+    _STEP_STATE = ("X", "z", "est", "z_hat", "X_hat", "pose", "_S", "_start", "_pose_rate", "_err", "sensor")
+
+    def __init__(self, problem: Problem) -> None:
+        sys_ = problem.system
+        self.B = problem.batch
+        self.problem = problem
+        self._setup(problem)
+        B, nX, nz = self.B, sys_.nX, sys_.nz
+        self.n = 0
+        self.X = _batched(problem.X0, B, (nX,))
+        self.X_hat = _batched(problem.X_hat0, B, (nX,))
+        self.z = self.T.init(_batched(problem.z0, B, (nz,)))
+        self.z_hat = self.T_hat.init(_batched(problem.z_hat0, B, (nz,)))
+        self.est = self.estimator.initial(problem.theta_hat0)
+        self.pose = np.zeros((B, 3))
+        self.sensor = ob.Sensor.new(self._noise_std(problem), problem.sample_rate, problem.seeds)
+        self.status, self.message = "running", ""
+        W = max(1, round(problem.pe_window / problem.dt))
+        self._S = np.zeros((B, nz, nz))  # ∫₀ᵗ phi_f phi_fᵀ / (1 + |phi_f|²), for pe_level
+        self._S_ring = np.zeros((W + 1, B, nz, nz))  # its values at the last W steps
+        self._start: dict | None = None  # the point at the step's start (see ``_begin``)
+        self._pose_rate: Array | None = None
+        self._err: Array | None = None  # local error estimate of each member's last substep
+        self._k_last = np.ones(self.B, dtype=int)
+
+    # --- set-up ------------------------------------------------------------------
+    def _noise_std(self, p: Problem) -> tuple[Array, Array]:
+        nz = p.system.nz
+        return _batched(p.noise_Y1, self.B, (nz,)), _batched(p.noise_Y2, self.B, (nz,))
+
+    def _setup(self, p: Problem) -> None:
+        sys_ = p.system
+        B, nX, nz = self.B, sys_.nX, sys_.nz
+        self.h = p.dt
+        self.T = p.transport(sys_.Lambda)
+        self.T_hat = p.transport(p.lambda_hat)
+        self.L1 = _batched(p.L1, B, (nX, nz))
+        self.kmax = largest_power_of_two_dividing(p.segments_per_step) if self.T.order == 2 else 1
+        self.theta_matrices = ThetaMatrices(sys_.A1, sys_.A1 + self.L1 @ sys_.A2, self.h, self.kmax, p.vartheta)
+        self.estimator = Estimator(_batched(p.rho, B, (1,)), _batched(p.psi, B, (1,)),
+                                   _batched(p.Gamma, B, (nz, nz)), p.vartheta)
+        self.outputs = Outputs(self.T, self.T_hat, _batched(np.eye(nX) if p.P is None else p.P, B, (nX, nX)),
+                               p.gamma_V)
+
+    def retune(self, problem: Problem) -> None:
+        """Swap in new parameters at the current time, keeping the state. Profiles are
+        carried to a changed grid by the grids' own interpolation. The time step and
+        the pe_level window cannot change mid-run (``ValueError``): the scenario layer
+        refuses such edits before they get here."""
+        old = self.problem
+        for name in ("dt", "pe_window", "seeds"):
+            if getattr(problem, name) != getattr(old, name):
+                raise ValueError(f"retune cannot change {name} mid-run; start a new Simulation")
+        old_T, old_T_hat = self.T, self.T_hat
+        self.problem = problem
+        self._setup(problem)
+        for name, new, prev in (("z", self.T, old_T), ("z_hat", self.T_hat, old_T_hat)):
+            move = new.onto(prev)
+            if move is not None:
+                setattr(self, name, move(getattr(self, name)))
+        self.sensor.std = self._noise_std(problem)
+        self.sensor.noisy = bool(np.any(self.sensor.std[0]) or np.any(self.sensor.std[1]))
+        self.sensor.sample_rate = problem.sample_rate
+        self._start = None
+
+    @property
+    def t(self) -> float:
+        return self.n * self.h
+
+    # --- the point at a step's start ------------------------------------------------
+    def _point(self, t: float, theta: Array, U: Array, U_rate: Array, measured: tuple | None) -> dict:
+        sys_ = self.problem.system
+        pl = ob.plant(sys_, self.T, self.X, self.z, U, theta)
+        if measured is None:
+            m = self._measure(t, pl, U_rate, theta)
+        else:
+            m = ob.estimator_inputs(sys_, self.estimator, *measured)
+        obs = ob.observer(sys_, self.T_hat, self.L1, m, self.z_hat, U, self.est.theta_hat)
+        return dict(theta=theta, U=U, plant=pl, obs=obs)
+
+    def _measure(self, t: float, pl: dict, U_rate: Array, theta: Array) -> dict:
+        sys_ = self.problem.system
+        Y1, Y2, phi = ob.exact_measurements(sys_, pl, U_rate, theta)
+        measured = self.sensor.read(t, Y1, Y2)
+        if measured is None:
+            return ob.estimator_inputs(sys_, self.estimator, Y1, Y2, pl["v"], pl["S"], phi)
+        return ob.estimator_inputs(sys_, self.estimator, *measured)
+
+    def _begin(self) -> dict:
+        """The point at the current time; the end point of the last step unless the
+        true θ jumped or a retune happened since."""
+        theta = self.problem.theta.at(self.t)
+        s = self._start
+        if s is None or (s["theta"] is not theta and not np.array_equal(s["theta"], theta)):
+            U, U_rate = self.problem.inputs(self.t)
+            held = (s["obs"]["Y1"], s["obs"]["Y2"]) if s is not None and self.problem.sample_rate > 0 else None
+            s = self._start = self._point(self.t, theta, U, U_rate, held)
+            self._pose_rate = None
+        return s
+
+    # --- stepping --------------------------------------------------------------------
+    def step(self, count: int = 1) -> bool:
+        """Advance ``count`` steps; False (and status "diverged") once a value is not finite."""
+        with np.errstate(all="ignore"):
+            for _ in range(count):
+                if self.status != "running" or not self._step():
+                    return False
+        return True
+
+    def _step(self) -> bool:
+        self._begin()
+        self.sensor.tick()
+        p = self.problem
+        k = substep_counts(self._err, self._k_last, p.substep_tol, self.kmax, self.B)
+        if self.B == 1 or (k == k[0]).all():
+            if not self._advance(int(k[0])):
+                return False
+        else:  # members that need different substeps: advance each group from the same start
+            start = {name: getattr(self, name) for name in self._STEP_STATE}
+            merged = None
+            for kk in np.unique(k):
+                for name, value in start.items():
+                    setattr(self, name, value)
+                self.sensor = copy.deepcopy(start["sensor"])
+                if not self._advance(int(kk)):
+                    return False
+                end = {name: getattr(self, name) for name in self._STEP_STATE}
+                merged = end if merged is None else pick(k == kk, end, merged)
+            for name, value in merged.items():
+                setattr(self, name, value)
+        self._k_last = k
+        self.n += 1
+        self._S_ring[self.n % len(self._S_ring)] = self._S
+        return True
+
+    def _advance(self, k: int) -> bool:
+        for j in range(k):
+            if not self._substep(k, j):
+                return False
+        return True
+
+    def _substep(self, k: int, j: int) -> bool:
+        p, T, sys_ = self.problem, self.T, self.problem.system
+        h = self.h / k
+        s0 = self._start
+        theta, p0, o0 = s0["theta"], s0["plant"], s0["obs"]
+        t1 = self.n * self.h + (j + 1) * h
+        U1, U1_rate = p.inputs(t1)
+        a0, b0 = p0["a"], p0["b"]
+        X_euler = self.X + h * p0["f"]
+        if T.order == 2:
+            # Predictor-corrector: Euler gives the end coefficients of the patch, which is
+            # then advanced exactly; X by the trapezoidal rule, its tyre forces by the
+            # exponentially fitted quadrature, the rest at the predictor.
+            v_p = sys_.v(X_euler, U1)
+            a_p = sys_.source(theta, v_p)
+            z1 = T.step(self.z, a0, b0, a_p, sys_.h2(v_p), k)
+            C1 = T.contributions(T.W1, z1)
+            forces = fitted_integral(h, 0.5 * (a0 + a_p), p0["C"], C1, p0["rest"],
+                                     ob.drive_rest(sys_, T, z1, a_p, v_p))
+            inv, fwd = self.theta_matrices.plant[k]
+            X1 = mv(inv, mv(fwd, self.X) + mv(sys_.G1, forces))
+            self._err = np.abs(X1 - X_euler).max(axis=-1) / (1.0 + np.abs(X1).max(axis=-1))
+        else:
+            z1, X1, C1 = T.step(self.z, a0, b0, a0, b0, k), X_euler, None
+        p1 = ob.plant(sys_, T, X1, z1, U1, theta, C1)
+        m1 = self._measure(t1, p1, U1_rate, theta)
+        e0 = self.est
+        e1 = self.estimator.step(e0, o0["u"], m1["u"], (o0["Z1"], m1["Z1"]), h)
+        a_hat1 = sys_.source(e1.theta_hat, m1["vm"], m1["S"])
+        z_hat1 = self.T_hat.step(self.z_hat, o0["a_hat"], o0["Y1"], a_hat1, m1["Y1"], k)
+        o1 = ob.observer(sys_, self.T_hat, self.L1, m1, z_hat1, U1, e1.theta_hat, a_hat1)
+        Mx, M = self.theta_matrices.observer[k]
+        if p.vartheta == 0.0:
+            g_int = h * (mv(sys_.G1, o0["K1z_hat"]) + o0["g_rest"])
+        else:
+            g_int = mv(sys_.G1, fitted_integral(h, 0.5 * (o0["a_hat"] + a_hat1), o0["C"], o1["C"], None, None)) \
+                + 0.5 * h * (o0["g_rest"] + o1["g_rest"])
+        X_hat1 = mv(Mx, self.X_hat) + mv(M, g_int)
+        if not np.isfinite(X1.sum() + X_hat1.sum() + e1.theta_hat.sum()):
+            self.status = "diverged"
+            self.message = f"diverged at t = {t1:.6g} s"
+            return False
+        pose = sys_.pose
+        if pose is not None:  # Heun, display only; the end rate is reused as the next start
+            d0 = self._pose_rate if self._pose_rate is not None else pose(self.X, self.pose)
+            d1 = pose(X1, self.pose + h * d0)
+            self.pose = self.pose + 0.5 * h * (d0 + d1)
+            self._pose_rate = d1
+        self._S = self._S + 0.5 * h * (e0.P + e1.P)
+        self.X, self.z, self.est, self.z_hat, self.X_hat = X1, z1, e1, z_hat1, X_hat1
+        self._start = dict(theta=theta, U=U1, plant=p1, obs=o1)
+        return True
+
+    # --- outputs ---------------------------------------------------------------------
+    def raw(self) -> dict[str, Array]:
+        """The state at the current time (arrays are never changed in place later)."""
+        s = self._begin()
+        W = len(self._S_ring) - 1
+        S_old = self._S_ring[(self.n - W) % (W + 1)] if self.n >= W else 0.0
+        return dict(t=np.full(self.B, self.t), X=self.X, X_hat=self.X_hat, U=s["U"], theta=s["theta"],
+                    theta_hat=self.est.theta_hat, phi_f=self.est.phi_f, K1z=s["plant"]["K1z"],
+                    K1z_hat=s["obs"]["K1z_hat"], Y1=s["obs"]["Y1"], Y2=s["obs"]["Y2"],
+                    z_state=self.z, z_hat_state=self.z_hat, pose=self.pose,
+                    pe_gram=(self._S - S_old) / (W * self.h))
+
+    def derive(self, raw: dict[str, Array], fields: set[str] | None = None) -> dict[str, Array]:
+        """``Outputs.derive`` on this run's current grids."""
+        return self.outputs.derive(raw, fields)
+
+    def sample(self, fields: set[str] | None = None) -> dict[str, Array]:
+        return self.derive(self.raw(), fields)

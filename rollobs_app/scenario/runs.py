@@ -1,0 +1,141 @@
+"""Running scenarios through the core's one loop: a single run with timed edits
+(``simulate_scenario``), and B variations of one scenario stepped together
+(``simulate_batch``).
+
+A batch builds ONE ``Problem`` with a leading batch axis B (``problem_batch``) and ONE
+``Simulation``, so a step costs the same few NumPy calls whether B is 1 or 256. Any
+scenario value may vary between members (gains, θ schedules, steering, initial
+conditions, vehicle parameters, seeds) except the keys of ``build.SHARED_KEYS``.
+
+Equality with single runs: every array operation of the core acts member by member,
+each member draws its sensor noise from its own generator (seeded with its
+``run.seed``), and each member takes the substeps it would take alone; so a member of
+a batch gives its single run's numbers to rounding.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
+
+from ..core.driver import run
+from ..core.outputs import Trajectory
+from ..core.problem import Event
+from ..core.simulation import Simulation
+from ..errors import ScenarioError
+from .build import problem_batch
+from .schema import RESTART_SECTIONS, Scenario
+
+Variation = dict[str, Any]
+
+
+def check_events(events: Sequence[Event], source: str = "events") -> None:
+    """Timed edits can change any key but those of ``RESTART_SECTIONS`` (they set the
+    time grid or the outputs): one line naming the first such edit."""
+    for ev in events:
+        if ev.key.split(".")[0] in RESTART_SECTIONS:
+            raise ScenarioError(f"{source}: {ev.key} at t = {ev.t:.4g} s cannot change mid-run "
+                                f"(the {ev.key.split('.')[0]} keys are fixed for a run)")
+
+
+def simulate_scenario(scenario: Scenario, events: Sequence[Event] = (), progress=None, sinks=()) -> Trajectory:
+    """Run a scenario (with timed scenario edits) to its duration; the Trajectory."""
+    check_events(events)
+    sim = Simulation(scenario.problem())
+    state = {"scenario": scenario}
+
+    def apply(event: Event) -> None:
+        state["scenario"] = state["scenario"].edit(event.key, event.value, t=event.t)
+        sim.retune(state["scenario"].problem())
+
+    trajs = run(sim, scenario.run.duration, output_every=scenario.output_every, sinks=sinks,
+                events=events, apply_event=apply, progress=progress, scenario=scenario)
+    return trajs[0]
+
+
+_INDEXED = re.compile(r"^(?P<key>[A-Za-z_][\w.]*?)(?:\[(?P<index>\d+)\])?$")
+
+
+def apply_variation(base: Scenario, variation: Variation) -> Scenario:
+    """``base`` with every ``key: value`` of ``variation`` set (validated once).
+
+    A key is a scenario key path (``observer.rho``). ``KEY[i]`` sets element i of a
+    list value: component i of a pair (``observer.Gamma[0]``), the amplitude of sine
+    i (``steering.front.amplitude[1]``), or the θ of step i of a friction schedule
+    (``friction.theta_1[1]``: θ1 after the jump). A plain number for a list value sets
+    every element (both components of Γ); for a friction schedule it means a
+    constant θ over the whole run.
+    """
+    changes: dict[str, Any] = {}
+    for raw_key, value in variation.items():
+        key, index = split_key(raw_key)
+        current = changes.get(key, _value(base, key, raw_key))
+        changes[key] = _set(key, current, index, value, raw_key)
+    return base.edits(changes)
+
+
+def split_key(raw_key: str) -> tuple[str, int | None]:
+    m = _INDEXED.match(raw_key.strip())
+    if m is None:
+        raise ScenarioError(f"{raw_key}: not a scenario key path (e.g. observer.Gamma or observer.Gamma[0])")
+    return m["key"], None if m["index"] is None else int(m["index"])
+
+
+def _value(base: Scenario, key: str, raw_key: str) -> Any:
+    try:
+        return base.value(key)
+    except AttributeError:
+        raise ScenarioError(f"{raw_key}: unknown key") from None
+
+
+def _set(key: str, current: Any, index: int | None, value: Any, raw_key: str) -> Any:
+    is_steps = key.startswith("friction.theta_")
+    if isinstance(current, (tuple, list)):
+        items = [list(v) if isinstance(v, (tuple, list)) else v for v in current]
+        if isinstance(value, (tuple, list)):
+            if index is not None:
+                raise ScenarioError(f"{raw_key}: an indexed key takes one number")
+            return list(value)
+        if index is None:
+            return [[0.0, value]] if is_steps else [value] * len(items)
+        if index >= len(items):
+            raise ScenarioError(f"{raw_key}: index {index} out of range (the value has {len(items)} entries)")
+        if is_steps:
+            items[index][1] = value
+        else:
+            items[index] = value
+        return items
+    if index is not None:
+        raise ScenarioError(f"{raw_key}: not a list, it cannot be indexed")
+    if isinstance(current, int) and not isinstance(current, bool):
+        if not float(value).is_integer():
+            raise ScenarioError(f"{raw_key}: expected an integer, got {value!r}")
+        return int(value)
+    return value
+
+
+def members(base: Scenario, variations: Sequence[Variation | Scenario]) -> list[Scenario]:
+    return [v if isinstance(v, Scenario) else apply_variation(base, v) for v in variations]
+
+
+def simulate_batch(base: Scenario, variations: Sequence[Variation | Scenario], *,
+                   fields: Iterable[str] | None = None, block: int = 16,
+                   progress: Callable[[float], None] | None = None) -> list[Trajectory]:
+    """Run every variation of ``base`` (dicts of key path → value, see
+    ``apply_variation``, or whole Scenarios) together to the duration, sampled at the
+    output rate. One Trajectory per variation, in order.
+
+    ``fields`` keeps only the named outputs (e.g. ``("X", "X_hat", "theta",
+    "theta_hat", "norm_err")``): a batch of 256 with the profiles z, ẑ at 1 kHz
+    would need gigabytes. Samples are derived ``block`` rows at a time, so the raw
+    profiles never pile up. With ``fields=None`` the Trajectories hold everything a
+    single run's do.
+    """
+    if not variations:
+        raise ScenarioError("a batch needs at least one variation")
+    scenarios = members(base, variations)
+    sim = Simulation(problem_batch(scenarios))
+    first = scenarios[0]
+    return run(sim, first.run.duration, output_every=first.output_every, fields=fields, block=block,
+               progress=progress, scenarios=scenarios)
