@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from rollobs_app.bench import core as bench
+from rollobs_app.bench import registry, run as bench
 from rollobs_app.cli import main
 
 
@@ -112,7 +112,7 @@ def bench_paper():
 
 
 def test_registered_sections_run_in_order(tmp_path, monkeypatch):
-    monkeypatch.setattr(bench, "_SECTIONS", dict(bench._SECTIONS))
+    monkeypatch.setattr(registry, "SECTIONS", dict(registry.SECTIONS))
     seen = []
 
     @bench.section("recording", order=30)

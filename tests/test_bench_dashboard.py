@@ -6,7 +6,7 @@ import statistics
 
 import pytest
 
-from rollobs_app.bench import core as bench
+from rollobs_app.bench import run as bench
 from rollobs_app.dashboard import browser
 
 pytestmark = pytest.mark.browser

@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from rollobs_app.bench import core as bench, recording as bench_recording
+from rollobs_app.bench import recording as bench_recording, registry
 from rollobs_app.cli import main
 
 COLUMNS = ["run", "recording", "wall [s]", "CPU [s]", "n", "spread [s]", "overhead [s]", "overhead [%]",
@@ -32,8 +32,7 @@ def tables(q):
 
 
 def test_section_is_registered_in_order():
-    bench.load_plugins()
-    sec = bench._SECTIONS["recording"]
+    sec = registry.SECTIONS["recording"]
     assert sec.order == 30 and sec.func is bench_recording.recording_rows
 
 

@@ -20,6 +20,7 @@ from rollobs_app import scenario as sc  # noqa: E402
 from rollobs_app.dashboard import browser as chromium  # noqa: E402
 from rollobs_app.dashboard.app import Dashboard  # noqa: E402
 from rollobs_app.dashboard.browser import free_port, port_is_free  # noqa: E402
+from rollobs_app.dashboard.guard import uuid_of  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -63,7 +64,7 @@ class Page:
         self.ctx.close()
 
     def el(self, handle):
-        return self.page.locator(f'[id="{handle._impl.uuid}"]')
+        return self.page.locator(f'[id="{uuid_of(handle)}"]')
 
     def fill_slider(self, handle, value: float) -> None:
         box = self.el(handle).locator("xpath=..").locator("input.mantine-NumberInput-input")
@@ -93,7 +94,7 @@ class Page:
         """The data arrays the browser's uPlot chart currently holds."""
         return self.page.evaluate(
             "(id) => { const u = window.__viserTestpoints.uplots[id].chart;"
-            " return u.data.map(a => Array.from(a)); }", handle._impl.uuid)
+            " return u.data.map(a => Array.from(a)); }", uuid_of(handle))
 
     def status(self) -> str:
         """The status line at the top of the control panel (markdown has no DOM id)."""
@@ -218,11 +219,9 @@ def test_bad_uploads_then_record_download_and_replay(serve, page, tmp_path):
     upload (scrubber, pause) and the way back to live works. (Paused while the page
     uploads and downloads: a page that is not streaming answers faster.)"""
     d = serve(speed=2.0, running=False, max_upload=3 * 2**20)  # the few s recorded below: < 1 MB (20 s: ~5 MB)
-    if d.live._writer_factory is None:
-        pytest.skip("recording module not available")
     p = page(d)
     p.tab("Record")
-    sel = f'[id="file_upload_{d.upload._impl.uuid}"]'
+    sel = f'[id="file_upload_{uuid_of(d.upload)}"]'
     cases = [("notes.txt", b"hello"), ("junk.rrd", b"\x00garbage" * 50), ("big.rrd", b"\x00" * (3 * 2**20 + 1))]
     for name, content in cases:
         p.page.set_input_files(sel, files=[{"name": name, "mimeType": "application/octet-stream", "buffer": content}])
@@ -248,7 +247,7 @@ def test_bad_uploads_then_record_download_and_replay(serve, page, tmp_path):
         p.click("Download .rrd")
     rrd = tmp_path / "run.rrd"
     dl.value.save_as(rrd)
-    from rollobs_app.io.rrd import recording
+    from rollobs_app.io import rrd as recording
 
     traj = recording.read(rrd)
     assert traj.t[-1] > t_on + 1.0 and [e.key for e in traj.events] == ["friction.theta_2"]

@@ -11,7 +11,7 @@ from conftest import ROOT
 
 from rollobs_app.io import figures
 from rollobs_app.cli import main
-from rollobs_app.io.rrd.recording import read
+from rollobs_app.io.rrd import read
 
 GOLDEN = ROOT / "tests" / "data" / "golden_1s.rrd"
 NAMES = ("theta_hat", "norms", "profiles")

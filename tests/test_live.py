@@ -263,7 +263,7 @@ def test_replay_of_a_file_cut_short_serves_it_with_a_warning(tmp_path):
 
 
 def test_stop_finalises_the_recording_joins_the_threads_and_frees_the_port(paper, tmp_path):
-    recording = pytest.importorskip("rollobs_app.io.rrd.recording")
+    recording = pytest.importorskip("rollobs_app.io.rrd")
     from rollobs_app.dashboard.app import Dashboard
 
     d = Dashboard(paper, port=free_port(), record_dir=tmp_path).start()

@@ -109,7 +109,7 @@ def test_divergence_is_shown_keeps_the_recording_and_reset_recovers(tmp_path):
     and the message; the last state stays finite and paused; the file holds every
     frame up to the last finite one; reset (then Run) runs again into a new file.
     (tests/test_dashboard.py sees the message in Chromium.)"""
-    from rollobs_app.io.rrd import recording
+    from rollobs_app.io import rrd as recording
 
     paper = sc.load(sc.resolve("paper_mu_split")).edit("run.record_rate", 1000.0)
     d = Dashboard(paper, name="paper_mu_split", port=free_port(), running=False,
@@ -216,7 +216,7 @@ def test_soak_memory_stays_flat_and_the_recording_grows_linearly(tmp_path):
     the second half as in the first (±10 %). The figures are printed (-s)."""
     from rollobs_app.scenario import simulate_scenario
     from rollobs_app.dashboard.live import RECORD_BATCH, RECORD_SECONDS
-    from rollobs_app.io.rrd.recording import RrdWriter
+    from rollobs_app.io.rrd import RrdWriter
 
     ref_scenario = sc.load(sc.resolve("paper_mu_split")).edit("run.duration", 30.0)
     ref = tmp_path / "ref.rrd"

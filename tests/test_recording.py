@@ -16,7 +16,8 @@ import pytest
 
 from conftest import ROOT
 
-from rollobs_app.io.rrd import recording as R
+from rollobs_app.io import rrd as R
+from rollobs_app.io.rrd import writer as W
 from rollobs_app.cli import main
 from rollobs_app.scenario import simulate_scenario
 from rollobs_app.core.metrics import summary
@@ -169,7 +170,7 @@ def test_cut_short_file_reads_as_far_as_it_goes(tmp_path):
 KILLED = """
 import os, sys
 sys.path.insert(0, {root!r})
-from rollobs_app.io.rrd import recording as R
+from rollobs_app.io import rrd as R
 from rollobs_app.scenario import simulate_scenario
 from rollobs_app.scenario import loads
 sc = loads('[run]\\nduration = 0.5\\n')
@@ -278,10 +279,10 @@ def test_bad_files_are_refused_in_one_line(kind, message, recorded, tmp_path, ca
 
 def test_missing_file_and_newer_schema(tmp_path, capsys, monkeypatch):
     assert "no such file" in one_line_error(capsys, ["replay", tmp_path / "nope.rrd", "--summary"])
-    monkeypatch.setattr(R, "SCHEMA_VERSION", 99)
+    monkeypatch.setattr(W, "SCHEMA_VERSION", 99)
     w = R.RrdWriter(tmp_path / "new.rrd", short())
     w.close()
-    monkeypatch.setattr(R, "SCHEMA_VERSION", 1)
+    monkeypatch.setattr(W, "SCHEMA_VERSION", 1)
     with pytest.raises(R.RecordingError, match="newer rollobs .recording schema 99.; this one reads schemas up to 1"):
         R.read(tmp_path / "new.rrd")
 
@@ -302,7 +303,7 @@ def test_write_errors_are_found_up_front(tmp_path, capsys):
 NO_FRAMES = """
 import os, sys
 sys.path.insert(0, {root!r})
-from rollobs_app.io.rrd import recording as R
+from rollobs_app.io import rrd as R
 from rollobs_app.scenario import loads
 w = R.RrdWriter({path!r}, loads('[run]\\nduration = 0.5\\n'))
 os._exit(0)  # killed before the first batch of frames

@@ -20,7 +20,8 @@ import pytest
 from conftest import ROOT
 from test_recording import RERUN, damaged, record, short
 
-from rollobs_app.io.rrd import recording as R
+from rollobs_app.io import rrd as R
+from rollobs_app.io.rrd import writer as W
 from rollobs_app.scenario import simulate_scenario
 from rollobs_app.scenario import load
 from rollobs_app.core.problem import Event
@@ -282,7 +283,7 @@ RACE = """
 import sys
 sys.path.insert(0, {root!r})
 from rollobs_app import cli
-from rollobs_app.io.rrd import recording as R
+from rollobs_app.io.rrd import writer as R
 R._free_bytes = lambda d: None  # free space unknown: the failure shows only when Rerun's writer stops
 sys.exit(cli.main(["run", "paper_mu_split", "--rrd", {rrd!r}, "--quiet"]))
 """
@@ -304,7 +305,7 @@ def test_disk_full_found_by_rerun_is_one_line(small_fs, plain_export):
 def test_disk_full_simulated(tmp_path, monkeypatch):
     """Without a small file system: free space that runs out in the middle of a run."""
     free = iter([10**9] * 3)
-    monkeypatch.setattr(R, "_free_bytes", lambda d: next(free, 1000))
+    monkeypatch.setattr(W, "_free_bytes", lambda d: next(free, 1000))
     sc = short(1.0)
     path = tmp_path / "x.rrd"
     w = R.RrdWriter(path, sc, batch_frames=10)  # the start check and two batches fit, then 1 kB is left
@@ -319,7 +320,7 @@ def test_disk_full_simulated(tmp_path, monkeypatch):
 
 
 def test_too_little_space_to_start_is_refused(tmp_path, monkeypatch):
-    monkeypatch.setattr(R, "_free_bytes", lambda d: 100_000)
+    monkeypatch.setattr(W, "_free_bytes", lambda d: 100_000)
     with pytest.raises(R.RecordingError, match=r"cannot write: only 100 kB free on .* \(a recording needs at least "
                                                r"256 kB\)"):
         R.RrdWriter(tmp_path / "x.rrd", short())

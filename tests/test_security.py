@@ -26,6 +26,7 @@ from rollobs_app.dashboard import app as app_module
 from rollobs_app.dashboard import browser as chromium
 from rollobs_app.dashboard.browser import free_port
 from rollobs_app.dashboard.app import Dashboard
+from rollobs_app.dashboard.guard import uuid_of
 
 ROOT = Path(__file__).resolve().parent.parent
 GOLDEN = ROOT / "tests" / "data" / "golden_1s.rrd"
@@ -56,16 +57,16 @@ BAD = [float("nan"), float("inf"), -float("inf"), "2.0", "abc", [1.0, 2.0], {"v"
 def test_slider_values_outside_their_range_are_clamped(dash, wire):
     """θ1 ∈ [0.1, 4], log₁₀ q ∈ [0, 4], speed ∈ [0.05, 10]×, window ∈ [2, 60] s: a
     value past either end reaches the simulation as that end, never as sent."""
-    u = dash.theta[0]._impl.uuid
+    u = uuid_of(dash.theta[0])
     wire.update(u, value=1e9)
     assert wait_until(lambda: theta1_now(dash) == 4.0)
     wire.update(u, value=-5)  # an int, below the range
     assert wait_until(lambda: theta1_now(dash) == 0.1)
-    wire.update(dash.q.handle._impl.uuid, value=99.0)  # log₁₀ q = 99 would be q = 1e99
+    wire.update(uuid_of(dash.q.handle), value=99.0)  # log₁₀ q = 99 would be q = 1e99
     assert wait_until(lambda: dash.live.latest.scenario.observer.q == pytest.approx(1e4))
-    wire.update(dash.speed.handle._impl.uuid, value=1e6)
+    wire.update(uuid_of(dash.speed.handle), value=1e6)
     assert wait_until(lambda: dash.live.latest.speed == pytest.approx(10.0))
-    wire.update(dash.window._impl.uuid, value=-1e300)
+    wire.update(uuid_of(dash.window), value=-1e300)
     assert wait_until(lambda: dash.live.latest.window_seconds == 2.0)
     assert dash.guard.clamped == 5 and dash.guard.refused == 0
     assert dash.theta[0].value == 0.1 and dash.theta[0].min == 0.1 and dash.theta[0].max == 4.0
@@ -74,7 +75,7 @@ def test_slider_values_outside_their_range_are_clamped(dash, wire):
 def test_nan_inf_and_wrong_types_are_refused(dash, wire):
     """Not a finite real number (or, for a dropdown, not one of its options; for a
     checkbox, not a bool): dropped before viser stores it; the run is untouched."""
-    wire.update(dash.theta[0]._impl.uuid, value=2.5)
+    wire.update(uuid_of(dash.theta[0]), value=2.5)
     assert wait_until(lambda: theta1_now(dash) == 2.5)
     before = dash.live.latest.scenario
     targets = [dash.theta[0], dash.q.handle, dash.noise1, dash.steer_amp, dash.record_cb, dash.scheme,
@@ -84,9 +85,9 @@ def test_nan_inf_and_wrong_types_are_refused(dash, wire):
         for v in BAD:
             if v is True and h in (dash.record_cb, dash.reset_btn):
                 continue  # a valid value for these two
-            wire.update(h._impl.uuid, value=v)
+            wire.update(uuid_of(h), value=v)
             sent += 1
-    wire.update(dash.theta[0]._impl.uuid, value=3.0)  # a good value after them all is applied
+    wire.update(uuid_of(dash.theta[0]), value=3.0)  # a good value after them all is applied
     assert wait_until(lambda: theta1_now(dash) == 3.0)
     assert dash.guard.refused == sent == 88 and dash.guard.clamped == 0
     assert dash.live.latest.recording is None and dash.live.latest.t > 0.1  # no toggle, no reset
@@ -100,7 +101,7 @@ def test_nan_inf_and_wrong_types_are_refused(dash, wire):
 def test_messages_cannot_rewire_a_control(dash, wire):
     """viser setattr's any key it is sent: ``update_cb`` would unhook the server's
     callbacks, ``removed`` would kill the control. Only ``value`` passes."""
-    u = dash.theta[0]._impl.uuid
+    u = uuid_of(dash.theta[0])
     for updates in ({"update_cb": []}, {"removed": True}, {"props": {}}, {"value": 1.5, "sync_cb": None},
                     {"min": -100.0}, {}, {"value": 1.5, "label": "pwned"}):
         wire.send({"type": "GuiUpdateMessage", "uuid": u, "updates": updates})
@@ -123,7 +124,7 @@ def test_scenario_dropdown_takes_only_bundled_names(dash, wire, tmp_path, monkey
     monkeypatch.setattr(app_module, "load", lambda p: (opened.append(str(p)), real_load(p))[1])
     outside = tmp_path / "evil.toml"
     outside.write_text((ROOT / "scenarios" / "paper_mu_split.toml").read_text())
-    u = dash.scenario_dd._impl.uuid
+    u = uuid_of(dash.scenario_dd)
     for name in ("../../etc/passwd", "/etc/passwd", str(outside), "../scenarios/paper_mu_split.toml",
                  "paper_mu_split.toml", "no_excitation\x00", ""):
         wire.update(u, value=name)
@@ -140,7 +141,7 @@ def test_uploads_over_the_limit_are_refused(dash, wire):
     100 bytes and sends 3 MB is dropped as soon as its parts pass the limit (nothing
     past it is buffered); neither reaches the reader."""
     states = dash.server.gui._current_file_upload_states
-    u = dash.upload._impl.uuid
+    u = uuid_of(dash.upload)
     wire.upload(u, "big.rrd", b"\x00" * (2 * MB))
     assert wire.wait(lambda: any("big.rrd" in body for _, body in wire.notifications), timeout=5.0)
     tid = wire.upload(u, "liar.rrd", b"\x00" * (3 * MB), declared_size=100, part_size=256 * 1024)
@@ -154,7 +155,7 @@ def test_uploads_over_the_limit_are_refused(dash, wire):
 def test_upload_is_read_in_a_temp_dir_and_cleaned_up(dash, wire, tmp_path):
     """A real recording named like a server path opens for playback; neither it nor a
     junk file leaves anything behind, and nothing is written where the name points."""
-    u = dash.upload._impl.uuid
+    u = uuid_of(dash.upload)
     tmp = dash._tmp
     target = tmp_path / "escaped.rrd"
     wire.upload(u, "junk.rrd", b"\x00garbage" * 100)
@@ -169,12 +170,12 @@ def test_upload_is_read_in_a_temp_dir_and_cleaned_up(dash, wire, tmp_path):
 
 def test_a_recording_cut_short_plays_as_far_as_it_goes_with_a_warning(dash, wire):
     data = GOLDEN.read_bytes()
-    wire.upload(dash.upload._impl.uuid, "cut.rrd", data[: int(0.6 * len(data))])
+    wire.upload(uuid_of(dash.upload), "cut.rrd", data[: int(0.6 * len(data))])
     assert wait_until(lambda: dash.playback is not None, timeout=20.0)
     assert wire.wait(lambda: any(t == "Recording cut short" and b.startswith("cut.rrd: recording cut short")
                                  for t, b in wire.notifications), timeout=10.0)
     assert dash.playback.t1 < 1.0
-    assert wire.wait(lambda: "⚠ recording cut short" in (wire.content(dash.pb_md._impl.uuid) or ""), timeout=5.0)
+    assert wire.wait(lambda: "⚠ recording cut short" in (wire.content(uuid_of(dash.pb_md)) or ""), timeout=5.0)
 
 
 def _listening(port: int) -> set[str]:
@@ -231,11 +232,11 @@ def test_a_page_cannot_push_bad_values_over_its_websocket(dash, tmp_path):
 
     if chromium.unavailable():
         pytest.skip(chromium.unavailable())
-    u = dash.theta[0]._impl.uuid
+    u = uuid_of(dash.theta[0])
     msgs = [CAMERA,
             {"type": "GuiUpdateMessage", "uuid": u, "updates": {"value": 1e9}},
             {"type": "GuiUpdateMessage", "uuid": u, "updates": {"value": float("nan")}},
-            {"type": "GuiUpdateMessage", "uuid": dash.scenario_dd._impl.uuid, "updates": {"value": "/etc/passwd"}}]
+            {"type": "GuiUpdateMessage", "uuid": uuid_of(dash.scenario_dd), "updates": {"value": "/etc/passwd"}}]
     frames = [list(msgspec.msgpack.encode(m)) for m in msgs]
     with sync_playwright() as p:
         b = chromium.launch(p)

@@ -44,7 +44,7 @@ def test_characteristics_exact_for_constant_coefficients():
 
 
 def test_steady_profile_from_rest():
-    """MODEL.md §7: z_ss(ξ) = (2vμ/(θσ|v|))(1 − exp(−θσ|v|ξ/(μλ))), reached exactly."""
+    """docs/model.md §9: z_ss(ξ) = (2vμ/(θσ|v|))(1 − exp(−θσ|v|ξ/(μλ))), reached exactly."""
     theta, sigma, v, mu, vx, L = 1.2, 165.0, 0.7, 1.0, 20.0, 0.11
     lam = vx / L
     a = np.array([[-theta * sigma * abs(v) / mu]])

@@ -25,8 +25,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from .core import Table, Timing, section
+from ..dashboard.guard import uuid_of
 from .load import descendants, proc_cpu
+from .registry import Table, Timing, section
 
 # JS: count the frames a plot receives and time the first frame whose θ1 series ends
 # at the target value after the key press that sent it. Idempotent: it wraps the
@@ -76,7 +77,7 @@ class _Session:
             self.dash.live.record(True)
             self._wait(lambda: self.dash.live.latest.recording is not None, 10.0)
             for _, page in self.pages:
-                page.evaluate(_HOOK, self.dash.p_theta._impl.uuid)
+                page.evaluate(_HOOK, uuid_of(self.dash.p_theta))
         except BaseException:
             self.close()
             raise
@@ -96,7 +97,7 @@ class _Session:
         self.dash.stop()
 
     def _read(self, page, what: str):
-        page.evaluate(_HOOK, self.dash.p_theta._impl.uuid)
+        page.evaluate(_HOOK, uuid_of(self.dash.p_theta))
         return page.evaluate(f"() => window.__rollobsBench.{what}")
 
     def frames(self) -> list[int]:
@@ -126,7 +127,7 @@ class _Session:
         """Milliseconds from a θ1 key press in the first page to the new θ1 in that
         page's plot data, for ``changes`` alternating steps of the slider."""
         dash, page = self.dash, self.pages[0][1]
-        uuid = dash.theta[0]._impl.uuid
+        uuid = uuid_of(dash.theta[0])
         thumb = page.locator(f'[id="{uuid}"] [role="slider"]')
         page.get_by_role("tab", name="Tune").first.click()
         thumb.wait_for()

@@ -23,7 +23,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from .core import Table, Timing, paper_base, section
+from .accuracy import paper_base
+from .registry import Table, Timing, section
 
 LIMIT_MB = 5.0
 LIMIT_FRACTION, LIMIT_SECONDS = 0.25, 0.5
@@ -39,7 +40,7 @@ def _command(scenario: Path, rrd: Path | None) -> tuple[list[str], dict]:
     if rrd is not None:
         cmd += ["--rrd", str(rrd)]
     env = dict(os.environ)
-    root = str(Path(__file__).resolve().parent.parent)
+    root = str(Path(__file__).resolve().parents[2])  # the directory holding rollobs_app/
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     return cmd, env
 
@@ -71,7 +72,7 @@ def _verify(path: Path) -> str:
 @section("recording", order=30)
 def recording_rows(ctx) -> list[Table]:
     from ..core.metrics import summary
-    from ..io.rrd.recording import PROFILES, SCALARS, RrdWriter
+    from ..io.rrd import PROFILES, SCALARS, RrdWriter
     from ..scenario import simulate_scenario
 
     base = paper_base(ctx)

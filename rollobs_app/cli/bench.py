@@ -5,8 +5,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ..bench.core import (PLACEHOLDERS, QUICK_DURATION, _SECTIONS, _json_default, default_cache_dir, load_plugins,
-                          report, run_bench, to_json)
+from ..bench import registry
+from ..bench.accuracy import default_cache_dir
+from ..bench.registry import QUICK_DURATION
 from ..errors import UserError
 
 
@@ -22,11 +23,14 @@ def add_parser(sub) -> None:
 
 
 def cmd_bench(args) -> int:
-    load_plugins()
+    # here, not at the top: importing the runner imports every section (the dashboard's
+    # brings websockets), which the other subcommands' start-up need not pay
+    from ..bench.run import _json_default, report, run_bench, to_json
+
     if args.only:
-        unknown = [s for s in args.only if s not in _SECTIONS and s not in PLACEHOLDERS]
+        unknown = [s for s in args.only if s not in registry.SECTIONS]
         if unknown:
-            raise UserError(f"--only: unknown section {', '.join(unknown)} (known: {', '.join(_SECTIONS)})")
+            raise UserError(f"--only: unknown section {', '.join(unknown)} (known: {', '.join(registry.SECTIONS)})")
     result = run_bench(quick=args.quick, cache_dir=args.cache_dir, refresh_reference=args.refresh_reference,
                        only=args.only)
     print(report(result))

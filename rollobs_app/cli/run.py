@@ -19,7 +19,7 @@ def cmd_run(args) -> int:
         raise UserError("run: give a scenario or --from FILE.rrd, one of them")
     events = ()
     if args.from_rrd is not None:
-        from ..io.rrd.recording import info
+        from ..io.rrd import info
 
         stored = info(args.from_rrd)
         scenario, events = stored.scenario, stored.events
@@ -37,7 +37,7 @@ def cmd_run(args) -> int:
         try:
             with sigterm_as_interrupt():  # from before the writer exists: a SIGTERM at start is an interrupt too
                 if args.rrd:
-                    from ..io.rrd.recording import RrdWriter
+                    from ..io.rrd import RrdWriter
 
                     writer = RrdWriter(args.rrd, scenario)
                 if writer is None:
@@ -69,7 +69,7 @@ def _read_recording(path: str):
     """(Trajectory, RecordingInfo) of an .rrd; a cut-short file warns on stderr."""
     import warnings
 
-    from ..io.rrd.recording import RecordingTruncated, load_recording
+    from ..io.rrd import RecordingTruncated, load_recording
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RecordingTruncated)

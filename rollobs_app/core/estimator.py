@@ -1,6 +1,6 @@
 """Filters and the gradient adaptive law with integral cost (Section 3.1, Theorem 3.1).
 
-    Z1 = 1ᵀY1,  Z2 = 1ᵀY2,  phi = −Λ Σ(h2⁻¹(Y1)) Λ⁻¹ Y1                  (eq:sssss3)
+    Z1 = 1ᵀY1,  Z2 = 1ᵀY2,  phi = −Λ Σ(h2⁻¹(Y1)) Λ⁻¹ Y1  (the regressor, eq:sssss3)
     dζ1/dt = −ϱ(ζ1 − Z1),  dζ2/dt = −ϱ ζ2 + Z2,  dphi_f/dt = −ϱ phi_f + phi (eq:filters)
     dR/dt  = −ψ R + phi_f phi_fᵀ / (1 + |phi_f|²)                          (eq:RQ)
     dQ/dt  = −ψ Q − (Z1 − ζ1 − ζ2) phi_f / (1 + |phi_f|²)
@@ -61,7 +61,7 @@ class Estimator:
     """Gains ϱ, ψ (B, 1) and Γ (B, nz, nz); ``step`` advances the cascade over h."""
 
     def __init__(self, rho: Array, psi: Array, Gamma: Array, vartheta: float) -> None:
-        self.rho, self.psi, self.Gamma, self.vt = rho, psi, Gamma, vartheta
+        self.rho, self.psi, self.Gamma, self.vartheta = rho, psi, Gamma, vartheta
         self.nz = Gamma.shape[-1]
         self._eye = np.eye(self.nz)
         self._coef: dict[float, tuple] = {}
@@ -79,13 +79,13 @@ class Estimator:
     def _coefficients(self, h: float) -> tuple:
         """ϑ-method for dx/dt = −c x + u: x1 = α x0 + β0 u0 + β1 u1."""
         if h not in self._coef:
-            vt = self.vt
+            th = self.vartheta
 
             def coef(c):
-                den = 1.0 + vt * c * h
-                return (1.0 - (1.0 - vt) * c * h) / den, (1.0 - vt) * h / den, vt * h / den
+                den = 1.0 + th * c * h
+                return (1.0 - (1.0 - th) * c * h) / den, (1.0 - th) * h / den, th * h / den
 
-            self._coef[h] = coef(self.rho), coef(self.psi), (1.0 - vt) * h * self.Gamma, vt * h * self.Gamma
+            self._coef[h] = coef(self.rho), coef(self.psi), (1.0 - th) * h * self.Gamma, th * h * self.Gamma
         return self._coef[h]
 
     def step(self, s: EstimatorState, u0: Array, u1: Array, Z1: tuple[Array, Array], h: float) -> EstimatorState:
@@ -101,11 +101,11 @@ class Estimator:
         RQ = ga * s.RQ + gb0 * g0 + gb1 * g1
         R, Q = RQ[:, : nz * nz].reshape(B, nz, nz), RQ[:, nz * nz:]
         # (I + ϑhΓR1) θ̂1 = θ̂0 − (1 − ϑ)hΓ(R0 θ̂0 + Q0) − ϑhΓ Q1
-        if self.vt == 0.5:  # G0 == G1
+        if self.vartheta == 0.5:  # G0 == G1
             rhs = s.theta_hat - mv(G1, mv(s.R, s.theta_hat) + s.Q + Q)
         else:
             rhs = s.theta_hat - mv(G0, mv(s.R, s.theta_hat) + s.Q) - mv(G1, Q)
-        theta_hat = rhs if self.vt == 0.0 else solve(self._eye + G1 @ R, rhs)
+        theta_hat = rhs if self.vartheta == 0.0 else solve(self._eye + G1 @ R, rhs)
         return EstimatorState(filters, RQ, theta_hat, P1, p1)
 
 

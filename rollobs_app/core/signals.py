@@ -5,7 +5,7 @@ Signals are evaluated for a whole batch at once: ``SteeringBank`` turns B × nU
 step costs the same few NumPy calls for B = 1 and B = 256.
 
 Steering kinds (each with its exact derivative, which the simulator needs for
-``dY1/dt``, MODEL.md §2):
+``dY1/dt``, docs/model.md §2):
 
 * ``"sines"``: offset + Σ_k A_k sin(ω_k t + p_k), the paper's signal.
 * ``"lane_change"``: an ISO-3888-1-style double lane change. From ``start`` on, one full

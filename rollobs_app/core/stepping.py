@@ -2,8 +2,8 @@
 ODEs, the exponentially fitted quadrature of the tyre forces, and the choice of
 substeps from a local error estimate (docs/model.md, "Numerical schemes").
 
-Orders: the characteristics scheme is order 2 (``tests/test_simulation.py`` measures
-it), the upwind scheme order 1 (``tests/test_transport.py``).
+Orders: the characteristics scheme is order 2, the upwind scheme order 1; both are
+measured on the whole cascade in ``tests/test_simulation.py``.
 """
 
 from __future__ import annotations

@@ -128,7 +128,7 @@ class System:
         return d * v_rate if d.shape == v.shape else mv(d, v_rate)
 
     def phi(self, v: Array, Y1: Array, S: Array | None = None) -> Array:
-        """Raw regressor φ = −Λ Σ(v) Λ⁻¹ Y1 with v = h2⁻¹(Y1) (the regressor, tex label eq:sssss3); Y2 = −Θ φ + dY1/dt
+        """The raw regressor φ = −Λ Σ(v) Λ⁻¹ Y1 with v = h2⁻¹(Y1) (tex label eq:sssss3); Y2 = −Θ φ + dY1/dt
         (eq:Y2, Θ and Λ commute). S is Σ(v) if known."""
         S = self.Sigma(v) if S is None else S
         if self.sigma_diagonal:

@@ -1,6 +1,6 @@
 """Discretisations of the transport PDE  ∂z/∂t + Λ ∂z/∂ξ = a(t) z + b(t),  z(0, t) = 0.
 
-``a = Θ Σ(v)`` and ``b = h2(v)`` do not depend on ξ (MODEL.md §7), so along each
+``a = Θ Σ(v)`` and ``b = h2(v)`` do not depend on ξ (docs/model.md §9), so along each
 characteristic the PDE is the scalar linear ODE dz/dt = a z + b. Both schemes store
 the profile of every component on a grid of their own and offer the same
 operations: advance one step, the linear functionals ∫ K(ξ) z dξ (+ K2 z(1)), the

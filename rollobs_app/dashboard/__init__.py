@@ -1,6 +1,9 @@
 """The live dashboard (viser): the only package that imports viser.
 
-``Dashboard`` (app.py) serves the page; ``LiveRun`` (live.py) owns the simulation
-thread; ``Playback`` (playback.py) replays a recording; ``VehicleScene`` (scene.py)
-draws the 3D view.
+``Dashboard`` (app.py) serves the page: its controls, their callbacks and the UI loop;
+``Plots`` (plots.py) the six live charts; ``readouts`` (readouts.py) the status and
+readout text; ``numerics`` (numerics.py) the time step on a scheme switch;
+``VehicleScene`` (scene.py) the 3D view; ``LiveRun`` (live.py) owns the simulation
+thread; ``Playback`` (playback.py) replays a recording; ``guard`` (guard.py) is the one
+place that touches viser's internals; ``browser`` (browser.py) drives headless Chromium.
 """

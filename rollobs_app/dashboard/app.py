@@ -5,6 +5,11 @@ Threads (ARCHITECTURE.md): the simulation thread (``LiveRun``) owns the state; v
 callbacks (a pool of threads) only enqueue commands or swap the playback source; the
 UI thread here pushes each new immutable ``Snapshot`` (``PUBLISH_HZ``, and one at once
 after an edit) to the browser inside ``server.atomic()``. Scene nodes and GUI handles are made once.
+
+Here: ``Dashboard`` (lifecycle, the controls and their callbacks, the UI loop). Its
+parts: the six charts (``plots.Plots``), the status and readout text
+(``readouts``), the time step that goes with a scheme (``numerics``), the 3D view
+(``scene``); viser's internals are reached only through ``guard``.
 """
 
 from __future__ import annotations
@@ -25,45 +30,26 @@ from typing import Any, Callable
 
 import numpy as np
 import viser
-import viser.uplot as up
 
 from ..errors import RecordingError
 from ..io.export import csv_bytes
-from ..io.rrd.recording import read as read_recording
+from ..io.rrd import read as read_recording
 from ..scenario import Scenario, ScenarioError, bundled, load, resolve, to_dict
+from . import readouts
 from .assets import help_markdown
-from .guard import install as install_guard
-from .live import COL, COLUMNS, LiveRun, MAX_WINDOW, Snapshot
+from .guard import install as install_guard, on_upload_start, uuid_of
+from .live import COLUMNS, LiveRun, MAX_WINDOW, Snapshot
+from .numerics import lambda_max, switched as switched_numerics
 from .playback import Playback
-from .scene import DEFLECTION_SCALE, HAT_RGB, TRUE_RGB, VehicleScene
+from .plots import Pin, Plots, pin_of
+from .scene import VehicleScene
 
 UI_HZ = 25.0  # frames per second in playback (live frames follow the snapshots)
 TEXT_HZ = 5.0  # status and readout text updates per second while time runs
 MAX_UPLOAD = 200 * 1024 * 1024  # bytes
-BLUE, RED, GREEN, PURPLE, GREY = "#1f5ac8", "#d23c3c", "#2a9d4b", "#7a3cc8", "#888888"
-FAINT_BLUE, FAINT_RED = "rgba(31,90,200,0.28)", "rgba(210,60,60,0.28)"
-HAT = "#f0781e"
 STEERING_TYPES = ("paper: two sines", "one sine", "manual only", "scenario's own signal")
 SEGMENTS = ("8", "16", "32", "64")
 DXI = ("0.05", "0.02", "0.01")
-
-
-def _s(label: str, stroke: str, width: float = 1.5, dash: tuple | None = None, scale: str | None = None) -> up.Series:
-    s = up.Series(label=label, stroke=stroke, width=width)
-    if dash:
-        s["dash"] = dash
-    if scale:
-        s["scale"] = scale
-    return s
-
-
-def _fmt(v: float) -> str:
-    """3 significant digits, exponents short: 50, 0.05, 5e3, 1e12."""
-    s = f"{v:.3g}"
-    if "e" in s:
-        mantissa, exp = s.split("e")
-        s = f"{mantissa}e{int(exp)}"
-    return s
 
 
 class LogSlider:
@@ -77,13 +63,13 @@ class LogSlider:
         e0, e1 = math.log10(lo), math.log10(hi)
         decades = range(math.ceil(e0), math.floor(e1) + 1)
         stride = max(1, math.ceil(len(decades) / 6))
-        marks = tuple((float(e), _fmt(10.0 ** e)) for e in decades[::stride])
+        marks = tuple((float(e), readouts.fmt(10.0 ** e)) for e in decades[::stride])
         self.handle = gui.add_slider(self._label(value), min=e0, max=e1, step=step,
                                      initial_value=float(np.clip(math.log10(value), e0, e1)), marks=marks, hint=hint)
         self.lo, self.hi = lo, hi
 
     def _label(self, v: float) -> str:
-        return f"{self.name} = {_fmt(v)}{self.suffix}"
+        return f"{self.name} = {readouts.fmt(v)}{self.suffix}"
 
     @property
     def value(self) -> float:
@@ -126,7 +112,7 @@ class Dashboard:
         self._shown_mode = "live"
         self._synced: tuple | None = None
         self._md_cache: dict[int, str] = {}
-        self._pin: dict[str, np.ndarray] | None = None
+        self._pin: Pin | None = None
         self._theta_touched = [0.0, 0.0]
         self._theta_shown: np.ndarray | None = None
         self.frames = 0  # UI frames pushed (for tests and the bench)
@@ -196,7 +182,7 @@ class Dashboard:
             gui.add_markdown(help_markdown())
         self.plots_panel = gui.add_panel()
         with self.plots_panel.add_tab("Plots", viser.Icon.CHART_LINE):
-            self._build_plots(gui, snap)
+            self.plots = Plots(gui, snap)
         self.plots_panel.dock_right()
         self.plots_panel.set_width(560)
         self._style(gui)
@@ -208,7 +194,7 @@ class Dashboard:
         hidden (the label carries the value). viser puts a handle's uuid in the DOM id
         of its slider; the number box is the slider's next sibling."""
         logs = (self.speed, self.q, self.rho, self.psi, self.gamma, self.pb_speed)
-        hide = ", ".join(f'[id="{sl.handle._impl.uuid}"] + .mantine-NumberInput-root' for sl in logs)
+        hide = ", ".join(f'[id="{uuid_of(sl.handle)}"] + .mantine-NumberInput-root' for sl in logs)
         gui.add_html(f"<style>{hide} {{ display: none; }}</style>")
 
     def _build_run(self, gui, sc: Scenario) -> None:
@@ -330,51 +316,13 @@ class Dashboard:
             self.pb_speed = LogSlider(gui, "Speed", 0.05, 10.0, 1.0, "Playback speed", suffix="×")
             self.pb_speed.handle.on_update(self._on_pb_speed)
 
-    def _build_plots(self, gui, snap: Snapshot) -> None:
-        x = up.Scale(time=False, auto=True)
-        axis_t = up.Axis(label="t [s]", labelSize=16, labelGap=0, size=34)  # compact: six plots share the panel
-        e = np.zeros(2)
-        h = 190
-        leg = up.Legend(show=True, live=False)
-        self.p_theta = gui.add_uplot(
-            (e,) * 7, (up.Series(label="t"), _s("θ1", BLUE, 1.2, (6, 4)), _s("θ̂1", BLUE, 2),
-                       _s("θ2", RED, 1.2, (6, 4)), _s("θ̂2", RED, 2), _s("pinned θ̂1", FAINT_BLUE, 2),
-                       _s("pinned θ̂2", FAINT_RED, 2)),
-            title="θ̂ against θ  (larger θ = more slippery)", scales={"x": x, "y": up.Scale(auto=True)},
-            axes=(axis_t, up.Axis(label="θ")), legend=leg, height=h)
-        self.p_state = gui.add_uplot(
-            (e,) * 5, (up.Series(label="t"), _s("v_y", BLUE), _s("v̂_y", BLUE, 1.5, (5, 3)),
-                       _s("r", RED), _s("r̂", RED, 1.5, (5, 3))),
-            title="v_y [m/s] and r [rad/s] against their estimates", scales={"x": x}, axes=(axis_t, up.Axis()),
-            legend=leg, height=h)
-        self.p_err = gui.add_uplot(
-            (e,) * 5, (up.Series(label="t"), _s("‖(X̃, z̃)‖", PURPLE, 2), _s("|θ̂−θ|/|θ|", GREEN, 2),
-                           _s("pinned ‖(X̃, z̃)‖", "rgba(122,60,200,0.28)", 2),
-                           _s("pinned |θ̃|/|θ|", "rgba(42,157,75,0.28)", 2)),
-            title="Errors, log₁₀ (−3 = 0.001)", scales={"x": x, "y": up.Scale(auto=True)},
-            axes=(axis_t, up.Axis(label="log₁₀")), legend=leg, height=h)
-        self.p_pe = gui.add_uplot(
-            (e,) * 3, (up.Series(label="t"), _s("PE level", GREEN, 2, scale="pe"),
-                           _s("V(t)", PURPLE, 2, scale="V")),
-            title="PE level (left) and Lyapunov V(t) (right, log₁₀)",
-            scales={"x": x, "pe": up.Scale(auto=True), "V": up.Scale(auto=True)},
-            axes=(axis_t, up.Axis(scale="pe", label="PE"),
-                  up.Axis(scale="V", side=1, label="log₁₀ V", grid={"show": False})),
-            legend=leg, height=h)
-        self.p_y = gui.add_uplot(
-            (e,) * 5, (up.Series(label="t"), _s("Y1 front", BLUE, scale="y1"), _s("Y1 rear", RED, scale="y1"),
-                       _s("Y2 front", BLUE, 1.2, (5, 3), scale="y2"), _s("Y2 rear", RED, 1.2, (5, 3), scale="y2")),
-            title="Measurements Y1 [m/s] (left, solid), Y2 [m/s²] (right, dashed)",
-            scales={"x": x, "y1": up.Scale(auto=True), "y2": up.Scale(auto=True)},
-            axes=(axis_t, up.Axis(scale="y1"), up.Axis(scale="y2", side=1, grid={"show": False})),
-            legend=leg, height=h)
-        xi = np.asarray(snap.xi, float)
-        self.p_prof = gui.add_uplot(
-            (xi,) * 5, (up.Series(label="ξ"), _s("z front", BLUE, 2), _s("ẑ front", HAT, 2, (5, 3)),
-                        _s("z rear", RED, 2), _s("ẑ rear", "#b05a00", 2, (5, 3))),
-            title="Bristle profiles z(ξ), ẑ(ξ) now [m]", scales={"x": up.Scale(time=False, auto=True)},
-            axes=(up.Axis(label="ξ (0 = leading edge, 1 = trailing)", labelSize=16, labelGap=0, size=34), up.Axis()), legend=leg, height=h)
-        self.plots = (self.p_theta, self.p_state, self.p_err, self.p_pe, self.p_y, self.p_prof)
+    # the six charts (built in ``_build``), under the names the tests and the bench use
+    p_theta = property(lambda self: self.plots.theta)
+    p_state = property(lambda self: self.plots.state)
+    p_err = property(lambda self: self.plots.err)
+    p_pe = property(lambda self: self.plots.pe)
+    p_y = property(lambda self: self.plots.y)
+    p_prof = property(lambda self: self.plots.prof)
 
     # --- callbacks: enqueue only ---------------------------------------------------------
     def _on_scenario(self, event) -> None:
@@ -473,16 +421,11 @@ class Dashboard:
         self.dxi.visible = scheme == "upwind"
         if event.client is None:
             return
-        nu = self.live.latest.scenario.numerics
-        ratio = self.live.latest.scenario.observer.vx_hat_ratio
-        if scheme == "characteristics":
-            new = {"scheme": scheme, "dt": 1e-3, "segments_per_step": int(self.segments.value), "dxi": nu.dxi}
-        else:
-            dxi = float(self.dxi.value)
-            v = self.live.latest.scenario.vehicle
-            lam = v.vx / min(v.L) * max(1.0, ratio)
-            k = math.ceil(1e-3 * lam / dxi - 1e-9)  # dt = 1 ms / k keeps the output grid and CFL ≤ 1
-            new = {"scheme": scheme, "dt": 1e-3 / k, "segments_per_step": nu.segments_per_step, "dxi": dxi}
+        sc = self.live.latest.scenario
+        # dt: the loaded scenario's own for its own scheme, else what keeps its time
+        # grid (and, for upwind, the core's CFL limit): dashboard/numerics.py
+        new = switched_numerics(scheme, sc.numerics, self.live.loaded.numerics, segments=int(self.segments.value),
+                                dxi=float(self.dxi.value), Lambda_max=lambda_max(sc))
         self.live.edit("numerics", new)
 
     def _on_record(self, event) -> None:
@@ -493,9 +436,7 @@ class Dashboard:
         snap = self._snapshot()
         if snap is None:
             return
-        self._pin = {"t": snap.col("t").copy(), "theta_hat_1": snap.col("theta_hat_1").copy(),
-                     "theta_hat_2": snap.col("theta_hat_2").copy(), "norm_err": snap.col("norm_err").copy(),
-                     "rel": _rel_theta_err(snap)}
+        self._pin = pin_of(snap)
         self.unpin_btn.visible = True
         self._shown_version = -1
 
@@ -597,24 +538,17 @@ class Dashboard:
     def _register_upload_limit(self) -> None:
         """Refuse an upload over the limit as soon as the browser announces its size,
         before viser buffers it (viser has no limit of its own)."""
-        try:
-            from viser import _messages
-            api = self.server.gui
-            states = api._current_file_upload_states
-            iface = api._websock_interface
-        except (ImportError, AttributeError):
-            return
 
-        def check(client_id, message) -> None:
-            if message.size_bytes > self.max_upload:
-                states.pop(message.transfer_uuid, None)
-                client = self.server.get_clients().get(client_id)
-                if client is not None:
-                    self._notify(client, "Upload refused",
-                                 f"{message.filename}: {message.size_bytes / 2**20:.0f} MB is over the "
-                                 f"{self.max_upload / 2**20:.0f} MB limit", "red")
+        def check(client, filename: str, size_bytes: int) -> bool:
+            if size_bytes <= self.max_upload:
+                return True
+            if client is not None:
+                self._notify(client, "Upload refused",
+                             f"{filename}: {size_bytes / 2**20:.0f} MB is over the "
+                             f"{self.max_upload / 2**20:.0f} MB limit", "red")
+            return False
 
-        iface.register_handler(_messages.FileTransferStartUpload, check)
+        on_upload_start(self.server, check)
 
     # --- the UI thread ---------------------------------------------------------------------
     def _snapshot(self) -> Snapshot | None:
@@ -673,25 +607,19 @@ class Dashboard:
         text = not snap.running or now - self._text_at >= 1.0 / TEXT_HZ
         if text:
             self._text_at = now
-            self._md(self.status_md, _status(snap))
-            self._md(self.readout_md, _readouts(snap))
-        self._update_plots(snap)
+            self._md(self.status_md, readouts.status(snap))
+            self._md(self.readout_md, readouts.readouts(snap))
+        self.plots.update(snap, self._pin)
         self.scene.update(snap)
         if snap.mode == "live":
             self._sync_controls(snap)
-            rec = (f"● Recording to `{Path(snap.recording).name}`" if snap.recording else "Not recording.")
-            if snap.last_recording:
-                rec += f"  \nLast file: `{Path(snap.last_recording).name}`"
-            if self.live._writer_factory is not None:
-                self._md(self.record_md, rec)
+            self._md(self.record_md, readouts.recording(snap))
         else:
             pb = self.playback
             self.pb_time.value = round(snap.t, 2)
             if pb is not None and text:
-                self._md(self.pb_md, f"**Playback** of `{pb.name}`  \n"
-                         f"t = {snap.t:.2f} s of {pb.t0:.2f}–{pb.t1:.2f} s · "
-                         f"{'playing' if snap.running else 'paused'}"
-                         + (f"  \n⚠ {pb.traj.message}" if pb.traj.status == "truncated" else ""))
+                cut = pb.traj.message if pb.traj.status == "truncated" else None
+                self._md(self.pb_md, readouts.playback(snap, pb.name, pb.t0, pb.t1, cut))
 
     def _switch_mode(self, mode: str) -> None:
         live = mode == "live"
@@ -708,31 +636,6 @@ class Dashboard:
         if self._md_cache.get(key) != text:
             self._md_cache[key] = text
             handle.content = text
-
-    def _update_plots(self, snap: Snapshot) -> None:
-        w = snap.window
-        t = w[:, COL["t"]]
-        c = lambda n: w[:, COL[n]]  # noqa: E731
-        pin = self._pin
-        rel = _rel_theta_err(snap)
-        now = {"theta_hat_1": c("theta_hat_1"), "theta_hat_2": c("theta_hat_2"), "norm_err": c("norm_err"),
-               "rel": rel}
-
-        def pinned(k):
-            # outside the pinned run's time range the faint trace hides under the live one
-            # (uPlot's auto-range does not survive NaN)
-            if pin is None or len(pin["t"]) < 2:
-                return now[k]
-            inside = (t >= pin["t"][0]) & (t <= pin["t"][-1])
-            return np.where(inside, np.interp(t, pin["t"], pin[k]), now[k])
-        self.p_theta.data = (t, c("theta_1"), c("theta_hat_1"), c("theta_2"), c("theta_hat_2"),
-                             pinned("theta_hat_1"), pinned("theta_hat_2"))
-        self.p_state.data = (t, c("vy"), c("vy_hat"), c("r"), c("r_hat"))
-        self.p_err.data = (t, _log(c("norm_err")), _log(rel), _log(pinned("norm_err")), _log(pinned("rel")))
-        self.p_pe.data = (t, c("pe_level"), _log(c("lyapunov_V")))
-        self.p_y.data = (t, c("Y1_1"), c("Y1_2"), c("Y2_1"), c("Y2_2"))
-        xi = snap.xi
-        self.p_prof.data = (xi, snap.z[0], snap.z_hat[0], snap.z[1], snap.z_hat[1])
 
     def _sync_controls(self, snap: Snapshot) -> None:
         """Controls follow the run's scenario after a reset, restart, switch or a
@@ -801,57 +704,3 @@ def _plain(obj) -> dict:
 
 def _closest(options: tuple[str, ...], value: float) -> str:
     return min(options, key=lambda o: abs(float(o) - value))
-
-
-def _log(a: np.ndarray) -> np.ndarray:
-    """log₁₀ for a log-scale plot (uPlot's own log axes label small values as 0)."""
-    return np.log10(np.maximum(a, 1e-14))
-
-
-def _rel_theta_err(snap: Snapshot) -> np.ndarray:
-    th = np.stack([snap.col("theta_1"), snap.col("theta_2")], axis=1)
-    thh = np.stack([snap.col("theta_hat_1"), snap.col("theta_hat_2")], axis=1)
-    return np.linalg.norm(thh - th, axis=1) / np.linalg.norm(th, axis=1)
-
-
-def _status(snap: Snapshot) -> str:
-    if snap.mode == "playback":
-        state = "playing" if snap.running else "paused"
-        return (f"### Playback · t = {snap.t:.2f} s\n{state} at {snap.speed:.2g}× · "
-                f"`{snap.scenario_name}`")
-    if snap.status == "diverged":
-        return (f"### ⚠ Diverged · t = {snap.t:.3f} s\n<span style='color:#d23c3c'>**{snap.message}** — "
-                f"paused. Lower the gain you changed, or press **Reset**.</span>")
-    state = (f"**{snap.rtf:.2f}× real time** (asked {snap.speed:.2g}×)" if snap.running else "**paused**")
-    rec = " · ● rec" if snap.recording else ""
-    return f"### t = {snap.t:.2f} s\n{state} · `{snap.scenario_name}`{rec}"
-
-
-def _readouts(snap: Snapshot) -> str:
-    th = [snap.value("theta_1"), snap.value("theta_2")]
-    thh = [snap.value("theta_hat_1"), snap.value("theta_hat_2")]
-    rows = ["| | θ (true) | θ̂ | error |", "|---|---|---|---|"]
-    for i, axle in enumerate(("front", "rear")):
-        err = 100 * (thh[i] - th[i]) / th[i]
-        rows.append(f"| {axle} | {th[i]:.3f} | {thh[i]:.3f} | {err:+.1f} % |")
-    tol = "2 %"
-    if snap.t_converged is not None:
-        if snap.t_change is not None:
-            conv = (f"θ̂ converged **{snap.t_converged - snap.t_change:.2f} s** after the friction change "
-                    f"at t = {snap.t_change:.2f} s (within {tol})")
-        else:
-            conv = f"θ̂ within {tol} of θ since t = {snap.t_converged:.2f} s"
-    elif snap.t_change is not None:
-        conv = f"θ̂ converging: {snap.t - snap.t_change:.2f} s since the friction change at t = {snap.t_change:.2f} s"
-    else:
-        conv = f"θ̂ not yet within {tol} of θ"
-    ne = snap.value("norm_err")
-    scene = (f"3D view, from above: steering δ1 = {snap.value('delta_1'):+.3f} rad (red); bristles ×{DEFLECTION_SCALE:g}, "
-             f"<span style='color:{_hex(TRUE_RGB)}'>**blue = z (truth)**</span>, "
-             f"<span style='color:{_hex(HAT_RGB)}'>**orange = ẑ (observer)**</span>")
-    return ("\n".join(rows) + f"\n\n{conv}  \n‖(X̃, z̃)‖ = {ne:.2e}, PE level = {snap.value('pe_level'):.3g}"
-            f"\n\n{scene}")
-
-
-def _hex(rgb: tuple[int, int, int]) -> str:
-    return "#" + "".join(f"{c:02x}" for c in rgb)

@@ -1,5 +1,5 @@
 """The dashboard in headless Chromium (playwright), as on this kind of machine
-(STACK.md): Debian's chromium, software WebGL, a fresh context per page. Used by the
+(docs/architecture.md, "Testing the dashboard"): Debian's chromium, software WebGL, a fresh context per page. Used by the
 browser tests, the dashboard rows of ``rollobs bench`` and
 
     python -m rollobs_app.dashboard.browser docs/dashboard.png

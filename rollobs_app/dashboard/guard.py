@@ -25,6 +25,11 @@ the last call to run sees the last value (the final value wins).
 Refusals are counted (``Guard.refused``, ``Guard.clamped``, ``Guard.uploads_cut``); the
 first of each kind per control is reported on stderr in one line (a hostile client
 cannot flood the log).
+
+This module is also the one place where the dashboard touches viser's internals
+(names starting with ``_``): the small functions under "viser 1.1 internals" below,
+each saying what it relies on and why. The rest of the dashboard uses viser's public
+API and these functions only.
 """
 
 from __future__ import annotations
@@ -54,7 +59,7 @@ class Guard:
 
     # --- GUI updates ------------------------------------------------------------------
     def gui_update(self, client_id, message: _messages.GuiUpdateMessage) -> None:
-        handles = self.server.gui._gui_input_handle_from_uuid
+        handles = _input_handles(self.server)
         uuid, updates = message.uuid, message.updates
         handle = handles.get(uuid) if isinstance(uuid, str) else None
         if handle is None:
@@ -100,7 +105,7 @@ class Guard:
 
     # --- uploads ------------------------------------------------------------------------
     def upload_part(self, client_id, message: _messages.FileTransferPart) -> None:
-        states = self.server.gui._current_file_upload_states
+        states = _upload_states(self.server)
         state = states.get(message.transfer_uuid)
         if state is None:
             return
@@ -133,17 +138,17 @@ def serialize_callbacks(server: viser.ViserServer) -> int:
     The number of callbacks wrapped."""
     locks: dict[tuple, threading.Lock] = {}
     n = 0
-    for handle in list(server.gui._gui_input_handle_from_uuid.values()):
-        impl = handle._impl
+    for handle in list(_input_handles(server).values()):
+        callbacks = _update_callbacks(handle)
         wrapped = []
-        for cb in impl.update_cb:
+        for cb in callbacks:
             if inspect.iscoroutinefunction(cb) or getattr(cb, "_rollobs_serialized", False):
                 wrapped.append(cb)
                 continue
             key = (getattr(cb, "__func__", cb), id(getattr(cb, "__self__", None)))
             wrapped.append(_locked(cb, locks.setdefault(key, threading.Lock())))
             n += 1
-        impl.update_cb[:] = wrapped
+        callbacks[:] = wrapped
     return n
 
 
@@ -162,12 +167,80 @@ def install(server: viser.ViserServer, max_upload: int, notify: Notify | None = 
     such internals (then viser's own handling applies)."""
     guard = Guard(server, max_upload, notify)
     try:
-        handlers = server.gui._websock_interface._incoming_handlers
-        server.gui._gui_input_handle_from_uuid  # noqa: B018 (present in viser 1.1)
-        server.gui._current_file_upload_states  # noqa: B018
+        handlers = _incoming_handlers(server)
+        _input_handles(server)
+        _upload_states(server)
     except AttributeError:
         return None
     handlers.setdefault(_messages.GuiUpdateMessage, []).insert(0, guard.gui_update)
     handlers.setdefault(_messages.FileTransferPart, []).insert(0, guard.upload_part)
     serialize_callbacks(server)
     return guard
+
+
+# --- viser 1.1 internals ------------------------------------------------------------------
+# Everything below reaches past viser's public API; each function names what it relies
+# on. They raise AttributeError (or ImportError) where a viser lacks it.
+
+def uuid_of(handle) -> str:
+    """The id of a GUI handle: the ``id`` of its element in the page's DOM and the key
+    of its messages on the wire. viser 1.1: ``handle._impl.uuid`` (no public
+    accessor). Needed for page CSS aimed at one control (``Dashboard._style``) and by
+    tests that find a control's element or send it messages."""
+    return handle._impl.uuid
+
+
+def on_upload_start(server: viser.ViserServer,
+                    callback: Callable[[Any, str, int], bool]) -> bool:
+    """Call ``callback(client, filename, size_bytes)`` as soon as a browser announces
+    an upload (before any of its parts); when it returns False, viser forgets the
+    transfer and drops every part that follows, unbuffered. ``client`` is the
+    sender's ``ClientHandle`` (None once it has left). False if this viser lacks what
+    it relies on (then uploads are only cut by ``Guard.upload_part``).
+
+    viser 1.1 has no upload limit and no such hook. This relies on: the server's
+    message dispatch (``server.gui._websock_interface.register_handler``), the
+    announcement message (``viser._messages.FileTransferStartUpload``), and viser's
+    per-transfer state (``server.gui._current_file_upload_states``), which viser's
+    own handler creates first (it registers in ``GuiApi.__init__``, so it runs before
+    this one)."""
+    try:
+        states = _upload_states(server)
+        iface = server.gui._websock_interface
+    except AttributeError:
+        return False
+
+    def start(client_id, message: _messages.FileTransferStartUpload) -> None:
+        client = server.get_clients().get(client_id)
+        if not callback(client, message.filename, message.size_bytes):
+            states.pop(message.transfer_uuid, None)
+
+    iface.register_handler(_messages.FileTransferStartUpload, start)
+    return True
+
+
+def _input_handles(server: viser.ViserServer) -> dict[str, Any]:
+    """uuid → input handle: viser 1.1's ``GuiApi._gui_input_handle_from_uuid``, where
+    its own ``GuiUpdateMessage`` handler finds the control a browser update names
+    (the guard looks the control up the same way, to check the value against it)."""
+    return server.gui._gui_input_handle_from_uuid
+
+
+def _upload_states(server: viser.ViserServer) -> dict[str, dict]:
+    """transfer uuid → viser 1.1's buffer of an upload in progress
+    (``GuiApi._current_file_upload_states``): its announced size, the bytes so far.
+    Removing an entry makes viser drop the transfer's later parts."""
+    return server.gui._current_file_upload_states
+
+
+def _incoming_handlers(server: viser.ViserServer) -> dict[type, list]:
+    """message class → handlers, run in list order: viser 1.1's
+    ``WebsockServer._incoming_handlers``. ``register_handler`` can only append; the
+    guard must run *before* viser's own handlers, so it inserts at the front."""
+    return server.gui._websock_interface._incoming_handlers
+
+
+def _update_callbacks(handle) -> list:
+    """The list of a handle's ``on_update`` callbacks (viser 1.1: ``handle._impl.update_cb``),
+    edited in place to wrap each in its lock (viser can add callbacks, not replace them)."""
+    return handle._impl.update_cb

@@ -36,7 +36,7 @@ from ..core.metrics import CONVERGENCE_TOL
 from ..core.problem import Event
 from ..core.simulation import Simulation
 from ..errors import ScenarioError
-from ..io.rrd.recording import RrdWriter
+from ..io.rrd import RrdWriter
 from ..scenario import RESTART_SECTIONS, Scenario
 from ..vehicle import columns
 
@@ -345,13 +345,14 @@ class LiveRun:
     def _advance(self, steps: int, deadline: float) -> None:
         """Up to ``steps`` steps through the driver, until the wall-clock deadline (so
         that commands are never kept waiting long)."""
-        if not self.driver.advance(steps, deadline=deadline):
+        ok = self.driver.advance(steps, deadline=deadline)
+        self._rtf.append((time.perf_counter(), self.sim.t))
+        self._dirty = True  # time moved, if no plotted row did
+        if not ok:
             self._diverged()
 
     def _take(self, sample: dict) -> None:
         """The plot sink: a sample every ``plot_every`` steps into the ring."""
-        self._rtf.append((time.perf_counter(), float(sample["t"][0])))
-        self._dirty = True
         row = row_of(sample)
         if not np.all(np.isfinite(row)):
             return

@@ -33,29 +33,28 @@ def write_rows(path: str | Path, columns: Sequence[str], rows: Iterable[Sequence
         w.writerows([_cell(x) for x in row] for row in rows)
 
 
-def write_table(out, columns: Sequence[str], table: np.ndarray) -> None:
-    """A numeric table (rows × columns) as CSV into the text stream ``out``: the header
+def write_table(out, names: Sequence[str], columns: Sequence[np.ndarray]) -> None:
+    """Equal-length numeric columns as CSV into the text stream ``out``: the header
     through the csv module; the numbers, which never need quoting, ``CHUNK`` rows at a
     time with one %-format per chunk (5× faster than formatting cell by cell)."""
-    csv.writer(out, lineterminator="\n").writerow(columns)
-    table = np.asarray(table, dtype=float).reshape(-1, len(columns))
-    line = ",".join([NUMBER] * len(columns)) + "\n"
-    for i in range(0, len(table), CHUNK):
-        chunk = table[i:i + CHUNK]
+    csv.writer(out, lineterminator="\n").writerow(names)
+    line = ",".join([NUMBER] * len(names)) + "\n"
+    n = len(columns[0]) if len(columns) else 0
+    for i in range(0, n, CHUNK):
+        chunk = np.column_stack([np.asarray(c[i:i + CHUNK], dtype=float) for c in columns])
         out.write((line * len(chunk)) % tuple(chunk.ravel().tolist()))
 
 
 def write_csv(path: str | Path, series: dict[str, np.ndarray]) -> None:
     """Named series of equal length, one column each (the ``run --export`` CSV)."""
-    names = list(series)
     with open(path, "w", encoding="utf-8", newline="") as f:
-        write_table(f, names, np.column_stack([series[n] for n in names]))
+        write_table(f, list(series), list(series.values()))
 
 
-def csv_bytes(columns: Sequence[str], table: np.ndarray) -> bytes:
-    """The CSV of a numeric table as bytes (a download)."""
+def csv_bytes(names: Sequence[str], table: np.ndarray) -> bytes:
+    """The CSV of a numeric table (rows × columns) as bytes (a download)."""
     out = io.StringIO()
-    write_table(out, columns, table)
+    write_table(out, names, list(np.asarray(table, dtype=float).reshape(-1, len(names)).T))
     return out.getvalue().encode("utf-8")
 
 

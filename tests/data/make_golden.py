@@ -3,11 +3,11 @@ writes them). Run once, from the repository root: python tests/data/make_golden.
 
 from pathlib import Path
 
-from rollobs_app.cli import export, simulate_scenario
-from rollobs_app.metrics import summary
-from rollobs_app.recording import RrdWriter, read
-from rollobs_app.scenario import load
-from rollobs_app.simulation import Event
+from rollobs_app.core.metrics import summary
+from rollobs_app.core.problem import Event
+from rollobs_app.io.export import export
+from rollobs_app.io.rrd import RrdWriter, read
+from rollobs_app.scenario import load, simulate_scenario
 
 HERE = Path(__file__).resolve().parent
 EVENT = Event(t=0.5, step=500, key="friction.theta_1", value=0.9)

@@ -1,0 +1,1 @@
+"""``rollobs bench``: the benchmark, one module per section (``run`` imports them all)."""

@@ -1,0 +1,129 @@
+"""The six live uPlot charts of the dashboard's Plots panel: built once from a gui and
+a first ``Snapshot``, then given new data from each snapshot (UI thread only), with
+the faint traces of a pinned run."""
+
+from __future__ import annotations
+
+from typing import Iterator
+
+import numpy as np
+import viser.uplot as up
+
+from .live import COL, Snapshot
+from .readouts import rel_theta_err
+
+BLUE, RED, GREEN, PURPLE = "#1f5ac8", "#d23c3c", "#2a9d4b", "#7a3cc8"
+FAINT_BLUE, FAINT_RED = "rgba(31,90,200,0.28)", "rgba(210,60,60,0.28)"
+FAINT_PURPLE, FAINT_GREEN = "rgba(122,60,200,0.28)", "rgba(42,157,75,0.28)"
+HAT = "#f0781e"
+HAT_REAR = "#b05a00"
+HEIGHT = 190  # px per chart: six share the panel
+
+Pin = dict[str, np.ndarray]  # a pinned run: t and the traces kept of it
+
+
+def pin_of(snap: Snapshot) -> Pin:
+    """The traces of ``snap``'s window that a pin keeps (θ̂, the errors)."""
+    return {"t": snap.col("t").copy(), "theta_hat_1": snap.col("theta_hat_1").copy(),
+            "theta_hat_2": snap.col("theta_hat_2").copy(), "norm_err": snap.col("norm_err").copy(),
+            "rel": rel_theta_err(snap)}
+
+
+class Plots:
+    """``Plots(gui, snap)`` adds the six charts (in this order) where the gui is
+    placing elements; ``update(snap, pin)`` gives them the snapshot's data."""
+
+    def __init__(self, gui, snap: Snapshot) -> None:
+        x = up.Scale(time=False, auto=True)
+        axis_t = up.Axis(label="t [s]", labelSize=16, labelGap=0, size=34)  # compact: six plots share the panel
+        e = np.zeros(2)
+        h = HEIGHT
+        leg = up.Legend(show=True, live=False)
+        self.theta = gui.add_uplot(
+            (e,) * 7, (up.Series(label="t"), _s("θ1", BLUE, 1.2, (6, 4)), _s("θ̂1", BLUE, 2),
+                       _s("θ2", RED, 1.2, (6, 4)), _s("θ̂2", RED, 2), _s("pinned θ̂1", FAINT_BLUE, 2),
+                       _s("pinned θ̂2", FAINT_RED, 2)),
+            title="θ̂ against θ  (larger θ = more slippery)", scales={"x": x, "y": up.Scale(auto=True)},
+            axes=(axis_t, up.Axis(label="θ")), legend=leg, height=h)
+        self.state = gui.add_uplot(
+            (e,) * 5, (up.Series(label="t"), _s("v_y", BLUE), _s("v̂_y", BLUE, 1.5, (5, 3)),
+                       _s("r", RED), _s("r̂", RED, 1.5, (5, 3))),
+            title="v_y [m/s] and r [rad/s] against their estimates", scales={"x": x}, axes=(axis_t, up.Axis()),
+            legend=leg, height=h)
+        self.err = gui.add_uplot(
+            (e,) * 5, (up.Series(label="t"), _s("‖(X̃, z̃)‖", PURPLE, 2), _s("|θ̂−θ|/|θ|", GREEN, 2),
+                           _s("pinned ‖(X̃, z̃)‖", FAINT_PURPLE, 2),
+                           _s("pinned |θ̃|/|θ|", FAINT_GREEN, 2)),
+            title="Errors, log₁₀ (−3 = 0.001)", scales={"x": x, "y": up.Scale(auto=True)},
+            axes=(axis_t, up.Axis(label="log₁₀")), legend=leg, height=h)
+        self.pe = gui.add_uplot(
+            (e,) * 3, (up.Series(label="t"), _s("PE level", GREEN, 2, scale="pe"),
+                           _s("V(t)", PURPLE, 2, scale="V")),
+            title="PE level (left) and Lyapunov V(t) (right, log₁₀)",
+            scales={"x": x, "pe": up.Scale(auto=True), "V": up.Scale(auto=True)},
+            axes=(axis_t, up.Axis(scale="pe", label="PE"),
+                  up.Axis(scale="V", side=1, label="log₁₀ V", grid={"show": False})),
+            legend=leg, height=h)
+        self.y = gui.add_uplot(
+            (e,) * 5, (up.Series(label="t"), _s("Y1 front", BLUE, scale="y1"), _s("Y1 rear", RED, scale="y1"),
+                       _s("Y2 front", BLUE, 1.2, (5, 3), scale="y2"), _s("Y2 rear", RED, 1.2, (5, 3), scale="y2")),
+            title="Measurements Y1 [m/s] (left, solid), Y2 [m/s²] (right, dashed)",
+            scales={"x": x, "y1": up.Scale(auto=True), "y2": up.Scale(auto=True)},
+            axes=(axis_t, up.Axis(scale="y1"), up.Axis(scale="y2", side=1, grid={"show": False})),
+            legend=leg, height=h)
+        xi = np.asarray(snap.xi, float)
+        self.prof = gui.add_uplot(
+            (xi,) * 5, (up.Series(label="ξ"), _s("z front", BLUE, 2), _s("ẑ front", HAT, 2, (5, 3)),
+                        _s("z rear", RED, 2), _s("ẑ rear", HAT_REAR, 2, (5, 3))),
+            title="Bristle profiles z(ξ), ẑ(ξ) now [m]", scales={"x": up.Scale(time=False, auto=True)},
+            axes=(up.Axis(label="ξ (0 = leading edge, 1 = trailing)", labelSize=16, labelGap=0, size=34), up.Axis()),
+            legend=leg, height=h)
+        self.handles = (self.theta, self.state, self.err, self.pe, self.y, self.prof)
+
+    def __iter__(self) -> Iterator:
+        return iter(self.handles)
+
+    def __len__(self) -> int:
+        return len(self.handles)
+
+    def __getitem__(self, i: int):
+        return self.handles[i]
+
+    def update(self, snap: Snapshot, pin: Pin | None = None) -> None:
+        """Each chart's data from ``snap``; the faint traces from ``pin`` (None: they
+        hide under the live ones)."""
+        w = snap.window
+        t = w[:, COL["t"]]
+        c = lambda n: w[:, COL[n]]  # noqa: E731
+        rel = rel_theta_err(snap)
+        now = {"theta_hat_1": c("theta_hat_1"), "theta_hat_2": c("theta_hat_2"), "norm_err": c("norm_err"),
+               "rel": rel}
+
+        def pinned(k):
+            # outside the pinned run's time range the faint trace hides under the live one
+            # (uPlot's auto-range does not survive NaN)
+            if pin is None or len(pin["t"]) < 2:
+                return now[k]
+            inside = (t >= pin["t"][0]) & (t <= pin["t"][-1])
+            return np.where(inside, np.interp(t, pin["t"], pin[k]), now[k])
+        self.theta.data = (t, c("theta_1"), c("theta_hat_1"), c("theta_2"), c("theta_hat_2"),
+                           pinned("theta_hat_1"), pinned("theta_hat_2"))
+        self.state.data = (t, c("vy"), c("vy_hat"), c("r"), c("r_hat"))
+        self.err.data = (t, _log(c("norm_err")), _log(rel), _log(pinned("norm_err")), _log(pinned("rel")))
+        self.pe.data = (t, c("pe_level"), _log(c("lyapunov_V")))
+        self.y.data = (t, c("Y1_1"), c("Y1_2"), c("Y2_1"), c("Y2_2"))
+        self.prof.data = (snap.xi, snap.z[0], snap.z_hat[0], snap.z[1], snap.z_hat[1])
+
+
+def _s(label: str, stroke: str, width: float = 1.5, dash: tuple | None = None, scale: str | None = None) -> up.Series:
+    s = up.Series(label=label, stroke=stroke, width=width)
+    if dash:
+        s["dash"] = dash
+    if scale:
+        s["scale"] = scale
+    return s
+
+
+def _log(a: np.ndarray) -> np.ndarray:
+    """log₁₀ for a log-scale plot (uPlot's own log axes label small values as 0)."""
+    return np.log10(np.maximum(a, 1e-14))

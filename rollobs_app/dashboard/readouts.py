@@ -1,0 +1,92 @@
+"""The dashboard's text: the status line, the readout table, the recording and
+playback lines. Pure functions of a ``Snapshot`` (markdown strings); nothing here
+imports viser, and the UI thread (``Dashboard.show``) pushes what they return."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .live import Snapshot
+from .scene import DEFLECTION_SCALE, HAT_RGB, TRUE_RGB
+
+CONVERGED_WITHIN = "2 %"  # how the readouts name core.metrics.CONVERGENCE_TOL
+
+
+def fmt(v: float) -> str:
+    """3 significant digits, exponents short: 50, 0.05, 5e3, 1e12."""
+    s = f"{v:.3g}"
+    if "e" in s:
+        mantissa, exp = s.split("e")
+        s = f"{mantissa}e{int(exp)}"
+    return s
+
+
+def rel_theta_err(snap: Snapshot) -> np.ndarray:
+    """|θ̂ − θ| / |θ| over the snapshot's window."""
+    th = np.stack([snap.col("theta_1"), snap.col("theta_2")], axis=1)
+    thh = np.stack([snap.col("theta_hat_1"), snap.col("theta_hat_2")], axis=1)
+    return np.linalg.norm(thh - th, axis=1) / np.linalg.norm(th, axis=1)
+
+
+def status(snap: Snapshot) -> str:
+    """The line at the top of the control panel: time, running state, scenario."""
+    if snap.mode == "playback":
+        state = "playing" if snap.running else "paused"
+        return (f"### Playback · t = {snap.t:.2f} s\n{state} at {snap.speed:.2g}× · "
+                f"`{snap.scenario_name}`")
+    if snap.status == "diverged":
+        return (f"### ⚠ Diverged · t = {snap.t:.3f} s\n<span style='color:#d23c3c'>**{snap.message}** — "
+                f"paused. Lower the gain you changed, or press **Reset**.</span>")
+    state = (f"**{snap.rtf:.2f}× real time** (asked {snap.speed:.2g}×)" if snap.running else "**paused**")
+    rec = " · ● rec" if snap.recording else ""
+    return f"### t = {snap.t:.2f} s\n{state} · `{snap.scenario_name}`{rec}"
+
+
+def readouts(snap: Snapshot) -> str:
+    """The Run tab's table of θ, θ̂ and their error, convergence, and the 3D view's key."""
+    th = [snap.value("theta_1"), snap.value("theta_2")]
+    thh = [snap.value("theta_hat_1"), snap.value("theta_hat_2")]
+    rows = ["| | θ (true) | θ̂ | error |", "|---|---|---|---|"]
+    for i, axle in enumerate(("front", "rear")):
+        err = 100 * (thh[i] - th[i]) / th[i]
+        rows.append(f"| {axle} | {th[i]:.3f} | {thh[i]:.3f} | {err:+.1f} % |")
+    tol = CONVERGED_WITHIN
+    if snap.t_converged is not None:
+        if snap.t_change is not None:
+            conv = (f"θ̂ converged **{snap.t_converged - snap.t_change:.2f} s** after the friction change "
+                    f"at t = {snap.t_change:.2f} s (within {tol})")
+        else:
+            conv = f"θ̂ within {tol} of θ since t = {snap.t_converged:.2f} s"
+    elif snap.t_change is not None:
+        conv = f"θ̂ converging: {snap.t - snap.t_change:.2f} s since the friction change at t = {snap.t_change:.2f} s"
+    else:
+        conv = f"θ̂ not yet within {tol} of θ"
+    ne = snap.value("norm_err")
+    scene = (f"3D view, from above: steering δ1 = {snap.value('delta_1'):+.3f} rad (red); bristles ×{DEFLECTION_SCALE:g}, "
+             f"<span style='color:{hex_colour(TRUE_RGB)}'>**blue = z (truth)**</span>, "
+             f"<span style='color:{hex_colour(HAT_RGB)}'>**orange = ẑ (observer)**</span>")
+    return ("\n".join(rows) + f"\n\n{conv}  \n‖(X̃, z̃)‖ = {ne:.2e}, PE level = {snap.value('pe_level'):.3g}"
+            f"\n\n{scene}")
+
+
+def recording(snap: Snapshot) -> str:
+    """The Record tab's line: the file being written, and the last one finished."""
+    text = f"● Recording to `{Path(snap.recording).name}`" if snap.recording else "Not recording."
+    if snap.last_recording:
+        text += f"  \nLast file: `{Path(snap.last_recording).name}`"
+    return text
+
+
+def playback(snap: Snapshot, name: str, t0: float, t1: float, cut_short: str | None = None) -> str:
+    """The Playback folder's line for the recording ``name`` (times t0–t1); ``cut_short``:
+    why the file ends early, if it does."""
+    return (f"**Playback** of `{name}`  \n"
+            f"t = {snap.t:.2f} s of {t0:.2f}–{t1:.2f} s · "
+            f"{'playing' if snap.running else 'paused'}"
+            + (f"  \n⚠ {cut_short}" if cut_short is not None else ""))
+
+
+def hex_colour(rgb: tuple[int, int, int]) -> str:
+    return "#" + "".join(f"{c:02x}" for c in rgb)
