@@ -205,8 +205,9 @@ def test_batches_are_capped_in_wall_time_and_sent_on_request(tmp_path):
         sim.step(w.every)
         w.handle(sim.sample())
 
-    t0 = time.monotonic()
-    for _ in range(3):
+    frame()
+    t0 = time.monotonic()  # the oldest frame's age counts from here (a first step can take 60 ms)
+    for _ in range(2):
         frame()
     sent_early = w._sent
     time.sleep(max(0.0, 0.25 - (time.monotonic() - t0)))
