@@ -115,7 +115,7 @@ def test_batch_rejects_settings_that_must_be_shared():
 
 # --- variations and grids --------------------------------------------------------------------
 def test_apply_variation_paths(paper):
-    v = batch.apply_variation
+    v = apply_variation
     assert v(paper, {"observer.Gamma": 100.0}).observer.Gamma == (100.0, 100.0)
     assert v(paper, {"observer.Gamma[1]": 100.0}).observer.Gamma == (5000.0, 100.0)
     assert v(paper, {"observer.Gamma[0]": 1.0, "observer.Gamma[1]": 2.0}).observer.Gamma == (1.0, 2.0)

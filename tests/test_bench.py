@@ -139,3 +139,11 @@ def test_errors_and_repeat_policy():
     with pytest.raises(ValueError, match="output grid"):
         bench.errors(dict(s, t=t + 0.1), s)
     assert [bench.repeats_for(x, False) for x in (1.0, 30.0, 100.0)] == [3, 2, 1]
+
+
+def test_cluster_table(quick):
+    """Section 5: the same sweep in one process and on a LocalCluster; the same rows."""
+    c = tables(quick)["cluster"]
+    assert [r["same rows"] for r in c["rows"]] == ["—", "yes"]
+    assert c["rows"][0]["speed-up"] == 1.0 and c["rows"][1]["wall [s]"] > 0
+    assert "Per-task overhead" in " ".join(c["notes"])

@@ -15,6 +15,8 @@ Sections (``registry.section``) run in their ``order``, one module each:
 * 30 ``recording`` — ``.rrd`` overhead on the paper run and the file's size.
 * 40 ``dashboard`` — real-time factor with headless browsers (recording on),
   slider-to-plot latency.
+* 50 ``cluster`` — ``rollobs sweep`` through Dask on this machine's cores against one
+  process, and the per-task overhead.
 * 90 ``targets`` — the issue's targets, met or missed, from the figures above.
 
 Adding a section: write a module in this folder,
@@ -46,7 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from . import accuracy, batch, recording, dashboard, targets  # noqa: F401 — importing registers the sections
+from . import accuracy, batch, cluster, dashboard, recording, targets  # noqa: F401 — importing registers the sections
 from . import registry
 from .accuracy import VARIABLES, default_cache_dir, errors, paper_base, reference  # noqa: F401 — re-exported
 from .registry import QUICK_DURATION, Context, Table, repeats_for, section  # noqa: F401 — re-exported

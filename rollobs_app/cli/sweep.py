@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import sys
 import time
 from pathlib import Path
 
 from ..errors import UserError
 from ..scenario import load, resolve
-from ..sweep import SWEEP_COLUMNS_DOC, parse_vary, sweep, write_sweep_csv
+from ..sweep import SWEEP_COLUMNS_DOC, Interrupted, parse_vary, sweep, write_aggregate_csv, write_sweep_csv
 from .common import add_tol, progress_bar
 
 
@@ -25,7 +27,14 @@ def add_parser(sub) -> None:
                         "several --vary make the full grid")
     p.add_argument("--export", metavar="FILE.csv", required=True, help="write the sweep table here")
     add_tol(p)
-    p.add_argument("--batch-size", type=int, default=256, help="variations stepped together (default 256)")
+    p.add_argument("--batch-size", type=int, default=256,
+                   help="variations stepped together, one task each with --dask (default 256)")
+    p.add_argument("--dask", metavar="ADDRESS",
+                   help="run the batches on a Dask cluster: 'local' (a LocalCluster, one worker per core) or a "
+                        "scheduler's address, e.g. tcp://host:8786 (needs the [dask] extra)")
+    p.add_argument("--aggregate", metavar="KEY",
+                   help="one row per combination of the other --vary keys: mean, std, 5 %% and 95 %% quantiles of "
+                        "every metric over KEY's values (e.g. run.seed), and the count of failed runs")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sweep)
 
@@ -37,15 +46,40 @@ def cmd_sweep(args) -> int:
         raise UserError("--batch-size must be ≥ 1")
     base = load(resolve(args.scenario))
     varies = [parse_vary(v) for v in args.vary]
-    t0 = time.perf_counter()
-    with progress_bar(not args.quiet) as progress:
-        variations, rows = sweep(base, varies, tol=args.tol, batch_size=args.batch_size, progress=progress)
-    wall = time.perf_counter() - t0
-    try:
-        write_sweep_csv(Path(args.export), rows, [v.key for v in varies])
-    except OSError as e:
-        raise UserError(f"{args.export}: cannot write: {e.strerror}") from None
+    keys = [v.key for v in varies]
+    if args.aggregate is not None and args.aggregate not in keys:
+        raise UserError(f"--aggregate {args.aggregate}: not one of the --vary keys ({', '.join(keys)})")
+    with contextlib.ExitStack() as stack:
+        executor = None
+        if args.dask is not None:
+            from ..sweep.cluster import DaskExecutor
+
+            executor = stack.enter_context(DaskExecutor(args.dask))
+        t0 = time.perf_counter()
+        try:
+            with progress_bar(not args.quiet) as progress:
+                rows = sweep(base, varies, tol=args.tol, batch_size=args.batch_size, progress=progress,
+                             executor=executor)
+        except Interrupted as e:
+            if e.rows:
+                write(args, e.rows, keys)
+            print(f"rollobs: warning: interrupted: {len(e.rows)} of {len(e.rows) + e.missing} variations "
+                  + (f"written to {args.export}, {e.missing} missing" if e.rows else "finished, nothing written"),
+                  file=sys.stderr)
+            raise KeyboardInterrupt from None
+        wall = time.perf_counter() - t0
+    write(args, rows, keys)
     bad = sum(r["status"] != "finished" for r in rows)
     print(f"{len(rows)} variations in {wall:.2f} s ({wall / len(rows):.3g} s per run) → {args.export}"
           + (f"; {bad} not finished" if bad else ""))
     return 0 if not bad else 1
+
+
+def write(args, rows: list[dict], keys: list[str]) -> None:
+    try:
+        if args.aggregate is None:
+            write_sweep_csv(Path(args.export), rows, keys)
+        else:
+            write_aggregate_csv(Path(args.export), rows, keys, args.aggregate)
+    except OSError as e:
+        raise UserError(f"{args.export}: cannot write: {e.strerror}") from None

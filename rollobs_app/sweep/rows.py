@@ -1,0 +1,120 @@
+"""The rows of a sweep: figures of merit per variation, the sweep CSV, and statistics
+over one varied key (``aggregate``, e.g. Monte-Carlo over noise seeds)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..core.metrics import CONVERGENCE_TOL, convergence_times
+from ..core.outputs import Trajectory
+from ..io.export import write_rows
+from ..scenario import Variation
+
+
+SWEEP_COLUMNS_DOC = """\
+one row per variation:
+  <KEY> ...                 the varied values, one column per --vary
+  status                    finished | diverged (the whole batch stops at the first non-finite value)
+  t_conv_phase_<k>          convergence time of θ̂ in constant-θ phase k (1, 2, ...): the earliest
+                            time after which every sample of the phase has each component within
+                            the tolerance of θ (as `rollobs run`); nan if not converged by its end
+  rms_state_err             RMS over the run of |X − X̂| (v_y [m/s], r [rad/s]) on the output grid
+  rms_norm_err              RMS over the run of norm_err = ‖(X̃, z̃)‖
+  theta_hat_err_final_<i>   θ̂_i − θ_i at the end
+  theta_hat_relerr_final    ‖θ̂ − θ‖ / ‖θ‖ at the end
+
+with --aggregate KEY, one row per combination of the other keys, over the values of KEY:
+  <KEY> ...                 the other varied values
+  n_runs                    runs in the group
+  n_diverged                runs whose status is not finished
+  n_not_converged           finished runs with a phase in which θ̂ did not converge
+  <metric>_mean, _std, _q05, _q95
+                            mean, sample standard deviation (ddof 1), 5 % and 95 % quantiles
+                            (linear interpolation) of each metric above over the group's runs
+                            where it is finite (nan where none is)"""
+
+SWEEP_FIELDS = ("X", "X_hat", "theta", "theta_hat", "norm_err")
+
+
+def sweep_rows(variations: Sequence[Variation], trajs: Sequence[Trajectory], tol: float = CONVERGENCE_TOL) -> list[dict]:
+    rows = []
+    for var, tr in zip(variations, trajs):
+        row: dict[str, Any] = dict(var)
+        row["status"] = tr.status
+        for k, ph in enumerate(convergence_times(tr, tol), start=1):
+            row[f"t_conv_phase_{k}"] = math.nan if ph["t_converged"] is None else ph["t_converged"]
+        X_err = tr.X - tr.X_hat
+        row["rms_state_err"] = float(np.sqrt(np.mean(np.sum(X_err**2, axis=-1))))
+        row["rms_norm_err"] = float(np.sqrt(np.mean(tr.norm_err**2)))
+        d = tr.theta_hat[-1] - tr.theta[-1]
+        for i, di in enumerate(d, start=1):
+            row[f"theta_hat_err_final_{i}"] = float(di)
+        row["theta_hat_relerr_final"] = float(np.linalg.norm(d) / np.linalg.norm(tr.theta[-1]))
+        rows.append(row)
+    return pad_phases(rows)
+
+
+def pad_phases(rows: list[dict]) -> list[dict]:
+    """The same columns in every row: a schedule with fewer phases gets nan."""
+    n_phases = max(sum(1 for c in r if c.startswith("t_conv_phase_")) for r in rows)
+    for row in rows:
+        for k in range(1, n_phases + 1):
+            row.setdefault(f"t_conv_phase_{k}", math.nan)
+    return rows
+
+
+def sweep_columns(rows: Sequence[dict], keys: Sequence[str]) -> list[str]:
+    n_phases = max(sum(1 for c in r if c.startswith("t_conv_phase_")) for r in rows)
+    n_theta = sum(1 for c in rows[0] if c.startswith("theta_hat_err_final_"))
+    return [*keys, "status", *[f"t_conv_phase_{k}" for k in range(1, n_phases + 1)], "rms_state_err",
+            "rms_norm_err", *[f"theta_hat_err_final_{i}" for i in range(1, n_theta + 1)], "theta_hat_relerr_final"]
+
+
+def write_sweep_csv(path: Path, rows: Sequence[dict], keys: Sequence[str]) -> None:
+    cols = sweep_columns(rows, keys)
+    write_rows(path, cols, ([r[c] for c in cols] for r in rows))
+
+
+STATISTICS = ("mean", "std", "q05", "q95")
+
+
+def _stats(values: np.ndarray) -> dict[str, float]:
+    v = values[np.isfinite(values)]
+    if len(v) == 0:
+        return dict.fromkeys(STATISTICS, math.nan)
+    return dict(mean=float(np.mean(v)), std=float(np.std(v, ddof=1)) if len(v) > 1 else math.nan,
+                q05=float(np.quantile(v, 0.05)), q95=float(np.quantile(v, 0.95)))
+
+
+def aggregate(rows: Sequence[dict], keys: Sequence[str], over: str) -> tuple[list[dict], list[str]]:
+    """One row per combination of ``keys`` other than ``over`` (in grid order): the
+    statistics of every metric over the rows that differ only in ``over``; and the
+    columns. The metrics are the sweep columns after ``status``."""
+    others = [k for k in keys if k != over]
+    metrics = sweep_columns(rows, keys)[len(keys) + 1:]
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault(tuple(r[k] for k in others), []).append(r)
+    out = []
+    for combo, group in groups.items():
+        finished = [r for r in group if r["status"] == "finished"]
+        row: dict[str, Any] = dict(zip(others, combo))
+        row.update(n_runs=len(group), n_diverged=len(group) - len(finished),
+                   n_not_converged=sum(any(math.isnan(r[c]) for c in r if c.startswith("t_conv_phase_"))
+                                       for r in finished))
+        for m in metrics:
+            for stat, value in _stats(np.array([r[m] for r in group], dtype=float)).items():
+                row[f"{m}_{stat}"] = value
+        out.append(row)
+    columns = [*others, "n_runs", "n_diverged", "n_not_converged", *[f"{m}_{s}" for m in metrics for s in STATISTICS]]
+    return out, columns
+
+
+def write_aggregate_csv(path: Path, rows: Sequence[dict], keys: Sequence[str], over: str) -> None:
+    table, cols = aggregate(rows, keys, over)
+    write_rows(path, cols, ([r[c] for c in cols] for r in table))

@@ -1,0 +1,81 @@
+"""Running a sweep: the grid in batches of ``batch_size`` variations, each batch one
+task (``run_batch``) that needs only the scenario's TOML text and the batch's values
+and returns only its rows. Locally the tasks run one after the other in this process;
+``sweep(..., executor=...)`` hands them to another engine (``cluster.DaskExecutor``),
+which runs the same function on the same data, so the rows are the same to the bit.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Protocol
+
+from ..core.metrics import CONVERGENCE_TOL
+from ..scenario import Scenario, apply_variation, loads, simulate_batch
+from .plan import Vary, grid
+from .rows import SWEEP_FIELDS, pad_phases, sweep_rows
+
+Task = tuple[str, list[str], list[tuple], float]  # (scenario TOML, keys, values of each variation, tol)
+
+
+def run_batch(toml: str, keys: Sequence[str], values: Sequence[tuple], tol: float,
+              progress: Callable[[float], None] | None = None) -> list[dict]:
+    """One task: the variations ``dict(zip(keys, v))`` of the scenario ``toml``, run as one
+    batch; their rows, in order."""
+    base = loads(toml, source="the sweep's scenario")
+    variations = [dict(zip(keys, v)) for v in values]
+    trajs = simulate_batch(base, [apply_variation(base, v) for v in variations], fields=SWEEP_FIELDS,
+                           progress=progress)
+    return sweep_rows(variations, trajs, tol)
+
+
+class Executor(Protocol):
+    def run(self, tasks: Sequence[Task], done: Callable[[int, list[dict]], None]) -> None:
+        """Run every task; ``done(i, rows)`` as task i finishes (in any order)."""
+
+
+class Interrupted(Exception):
+    """A sweep stopped early (Ctrl-C): ``rows`` holds the finished variations' rows in
+    grid order, ``missing`` how many are not there."""
+
+    def __init__(self, rows: list[dict], missing: int) -> None:
+        super().__init__(f"{missing} variations not run")
+        self.rows, self.missing = rows, missing
+
+
+def sweep(base: Scenario, varies: Sequence[Vary], *, tol: float = CONVERGENCE_TOL, batch_size: int = 256,
+          progress: Callable[[float], None] | None = None, executor: Executor | None = None) -> list[dict]:
+    """The rows of the full grid of ``varies`` (grid order), run in batches of at most
+    ``batch_size``: here, or by ``executor``. Every member is checked before anything
+    runs. Ctrl-C raises ``Interrupted`` with the rows finished so far."""
+    variations = grid(varies)
+    for v in variations:
+        apply_variation(base, v)
+    keys = [v.key for v in varies]
+    toml = base.dumps()
+    tasks: list[Task] = [(toml, keys, [tuple(v[k] for k in keys) for v in variations[i:i + batch_size]], tol)
+                         for i in range(0, len(variations), batch_size)]
+    results: dict[int, list[dict]] = {}
+    n = len(variations)
+
+    def done(i: int, rows: list[dict]) -> None:
+        results[i] = rows
+        if progress is not None:
+            progress(sum(len(r) for r in results.values()) / n)
+
+    try:
+        if executor is None:
+            for i, task in enumerate(tasks):
+                first = i * batch_size
+
+                def within(frac: float, first=first, size=len(task[2])) -> None:
+                    if progress is not None:
+                        progress((first + frac * size) / n)
+
+                done(i, run_batch(*task, progress=within))
+        else:
+            executor.run(tasks, done)
+    except KeyboardInterrupt:
+        rows = [r for i in sorted(results) for r in results[i]]
+        raise Interrupted(pad_phases(rows) if rows else rows, n - len(rows)) from None
+    return pad_phases([r for i in range(len(tasks)) for r in results[i]])
