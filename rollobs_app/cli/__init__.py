@@ -26,7 +26,7 @@ def parser(full: bool = True) -> argparse.ArgumentParser:
     sweep.add_parser(sub)
     bench.add_parser(sub)
     dashboard.add_parser(sub)
-    run.add_recording_parsers(sub)  # after the dashboard's replay, which it extends
+    run.add_recording_parsers(sub)
     return p
 
 

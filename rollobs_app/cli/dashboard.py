@@ -1,4 +1,4 @@
-"""``rollobs serve`` and ``rollobs replay``: the dashboard until Ctrl-C. viser is
+"""``rollobs serve``, and ``rollobs replay`` without options: the dashboard until Ctrl-C. viser is
 imported only when one of them runs (so ``rollobs run`` stays fast)."""
 
 from __future__ import annotations
@@ -16,17 +16,14 @@ def add_parser(sub) -> None:
     s = sub.add_parser("serve", help="open the live dashboard in the browser (viser)")
     s.add_argument("scenario", nargs="?", default="paper_mu_split",
                    help="a scenario TOML file or the name of a bundled one (default: paper_mu_split)")
-    _net(s)
+    add_net(s)
     s.add_argument("--paused", action="store_true", help="start paused")
     s.add_argument("--record", metavar="DIR", help="record the live run from the start into DIR (created if missing)")
     s.set_defaults(func=cmd_serve)
-    r = sub.add_parser("replay", help="play a recorded .rrd back in the dashboard")
-    r.add_argument("file", help="a .rrd file written by the dashboard or `rollobs run --record`")
-    _net(r)
-    r.set_defaults(func=cmd_replay)
 
 
-def _net(p) -> None:
+def add_net(p) -> None:
+    """--host, --port (``serve``, and ``replay`` in the dashboard)."""
     p.add_argument("--host", default="127.0.0.1",
                    help="interface to bind (default 127.0.0.1; anything else is reachable from the network)")
     p.add_argument("--port", type=int, default=8080, help="port (default 8080; a busy port moves to the next free one)")
@@ -42,7 +39,8 @@ def cmd_serve(args) -> int:
     return serve(args.scenario, host=args.host, port=args.port, running=not args.paused, record=args.record)
 
 
-def cmd_replay(args) -> int:
+def play(args) -> int:
+    """``rollobs replay FILE.rrd``: the recording in the dashboard's playback."""
     path = Path(args.file)
     if not path.is_file():
         raise UserError(f"{path}: no such file")

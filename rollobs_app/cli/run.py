@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -81,12 +80,13 @@ def _read_recording(path: str):
 
 
 def cmd_replay(args) -> int:
-    """``rollobs replay FILE.rrd [--export F]``: the recorded series (at the recording
-    rate) to F, and the run's summary. Without options it opens the dashboard's
-    playback when that is installed (``replay_fallback``)."""
-    fallback = getattr(args, "replay_fallback", None)
-    if fallback is not None and not args.export and not args.summary:
-        return fallback(args)
+    """``rollobs replay FILE.rrd [--export F | --summary]``: the recorded series (at the
+    recording rate) to F, and the run's summary; without options, the dashboard's
+    playback."""
+    if not args.export and not args.summary:
+        from .dashboard import play
+
+        return play(args)
     traj, stored = _read_recording(args.file)
     if args.export:
         export(traj, args.export)
@@ -132,20 +132,17 @@ def cmd_figures(args) -> int:
 
 
 def add_recording_parsers(sub) -> None:
-    """``replay`` (extended with --export if the dashboard already defines it) and
-    ``figures``."""
-    r = sub.choices.get("replay")
-    fallback = None
-    if r is None:
-        r = sub.add_parser("replay", help="read a recording: print its summary, export its series")
-        r.add_argument("file", help="an .rrd file written by `rollobs run --rrd` or the dashboard")
-    else:
-        fallback = r.get_default("func")
+    """``replay`` and ``figures``."""
+    from .dashboard import add_net
+
+    r = sub.add_parser("replay", help="play a recorded .rrd back in the dashboard, or export its series")
+    r.add_argument("file", help="an .rrd file written by `rollobs run --rrd` or the dashboard")
     r.add_argument("--export", metavar="FILE",
                    help="write the recorded series to FILE (.csv as `run --export`, or .npz), at the recording rate")
     r.add_argument("--summary", action="store_true", help="print the run's summary instead of opening the dashboard")
     add_tol(r)
-    r.set_defaults(func=cmd_replay, replay_fallback=fallback)
+    add_net(r)
+    r.set_defaults(func=cmd_replay)
     f = sub.add_parser("figures", help="draw the paper's figures (PNG + SVG) from a scenario or a recording")
     f.add_argument("source", help="a scenario (TOML file or bundled name) or an .rrd recording")
     f.add_argument("--out", required=True, metavar="DIR", help="directory for the figures (created if missing)")
