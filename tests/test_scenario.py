@@ -75,3 +75,14 @@ def test_problem_batch_stacks_members(paper):
     np.testing.assert_array_equal(np.asarray(p.rho)[:, 0], [10.0, 20.0, 40.0])
     with pytest.raises(sc.ScenarioError, match="same for every run"):
         sc.problem_batch([paper, paper.edit("numerics.dt", 5e-4)])
+
+
+def test_a_scenario_pickles_and_deep_copies(paper):
+    """Its cached Problem holds closures; the scenario travels as its plain data."""
+    import copy
+    import pickle
+
+    edited = paper.edits({"observer.rho": 7.0, "vehicle.mu.kind": "stribeck"})
+    again = pickle.loads(pickle.dumps(edited))
+    assert again == edited and again.problem() is not None
+    assert copy.deepcopy(edited) == edited

@@ -229,6 +229,11 @@ class Scenario:
     def problem(self) -> Problem:
         return self._problem
 
+    def __reduce__(self):
+        """Pickled as its plain data (the cached Problem holds closures): rebuilt and
+        checked again on unpickling."""
+        return from_dict, (to_dict(self),)
+
     def edit(self, key: str, value: Any, t: float | None = None) -> "Scenario":
         """A copy with ``key`` (a dotted path) set to ``value``. For ``friction.theta_i``
         a number with a time t means "θ_i = value from t on"."""
