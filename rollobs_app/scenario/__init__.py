@@ -8,8 +8,8 @@ from .build import SHARED_KEYS, problem_batch
 from .library import SCENARIO_DIR, bundled, describe, resolve
 from .runs import Variation, apply_variation, check_events, members, simulate_batch, simulate_scenario
 from .schema import RESTART_SECTIONS, Scenario, from_dict, to_dict
-from .toml import decode, dumps_toml, load, loads
+from .toml import dumps_toml, load, loads
 
 __all__ = ["RESTART_SECTIONS", "SCENARIO_DIR", "SHARED_KEYS", "Scenario", "ScenarioError", "Variation",
-           "apply_variation", "bundled", "check_events", "decode", "describe", "dumps_toml", "from_dict", "load",
+           "apply_variation", "bundled", "check_events", "describe", "dumps_toml", "from_dict", "load",
            "loads", "members", "problem_batch", "resolve", "simulate_batch", "simulate_scenario", "to_dict"]
