@@ -95,14 +95,19 @@ class Sensor:
     noise: tuple[Array, Array]
     held: tuple[Array, Array] | None = None
     sample_k: int = -1
-
-    noisy: bool = False
+    noisy: bool = False  # any std > 0 (set by ``retune``)
 
     @classmethod
     def new(cls, std: tuple[Array, Array], sample_rate: float, seeds) -> "Sensor":
         zero = np.zeros(std[0].shape)
-        return cls(std, sample_rate, [np.random.default_rng(s) for s in seeds], (zero, zero),
-                   noisy=bool(np.any(std[0]) or np.any(std[1])))
+        sensor = cls(std, sample_rate, [np.random.default_rng(s) for s in seeds], (zero, zero))
+        sensor.retune(std, sample_rate)
+        return sensor
+
+    def retune(self, std: tuple[Array, Array], sample_rate: float) -> None:
+        """New noise levels and sampling from now on; generators and the held sample stay."""
+        self.std, self.sample_rate = std, sample_rate
+        self.noisy = bool(np.any(std[0]) or np.any(std[1]))
 
     def tick(self) -> None:
         """The start of a step: white noise is redrawn."""

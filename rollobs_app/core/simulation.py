@@ -105,9 +105,7 @@ class Simulation:
             move = new.onto(prev)
             if move is not None:
                 setattr(self, name, move(getattr(self, name)))
-        self.sensor.std = self._noise_std(problem)
-        self.sensor.noisy = bool(np.any(self.sensor.std[0]) or np.any(self.sensor.std[1]))
-        self.sensor.sample_rate = problem.sample_rate
+        self.sensor.retune(self._noise_std(problem), problem.sample_rate)
         self._start = None
 
     @property
