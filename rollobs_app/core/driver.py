@@ -39,20 +39,26 @@ class Collect:
     def __init__(self, sim: Simulation, every: int, fields: Iterable[str] | None = None, block: int = 256) -> None:
         self.sim, self.every, self.block = sim, every, block
         self.fields = None if fields is None else set(fields)
-        self.raw: list[dict[str, Array]] = []
+        self.raw: list[dict[str, Array]] = []  # stacked blocks of raw samples, (rows, B, ...)
+        self.rows = 0
         self.done: list[dict[str, Array]] = []
 
     def append(self, raw: dict[str, Array]) -> None:
-        self.raw.append(raw)
-        if len(self.raw) >= self.block:
+        self.add({k: v[None] for k, v in raw.items()})
+
+    def add(self, samples: dict[str, Array]) -> None:
+        """Raw samples stacked in time, (rows, B, ...)."""
+        self.raw.append(samples)
+        self.rows += len(samples["t"])
+        if self.rows >= self.block:
             self.flush()
 
     def flush(self) -> None:
         if self.raw:
             keys = [k for k in self.raw[0] if self.fields is None or k in self.fields or k in DERIVED_FROM]
-            stacked = {k: np.stack([r[k] for r in self.raw]) for k in keys}  # (n, B, ...)
+            stacked = {k: np.concatenate([r[k] for r in self.raw]) for k in keys}  # (n, B, ...)
             self.done.append(self.sim.derive(stacked, self.fields))
-            self.raw = []
+            self.raw, self.rows = [], 0
 
     def trajectories(self, scenarios: Sequence | None = None, **kw) -> list[Trajectory]:
         """One Trajectory per batch member (``scenarios``: each member's, for ``.scenario``)."""
@@ -75,11 +81,11 @@ class Driver:
         self.sim, self.collect, self.sinks = sim, collect, list(sinks)
 
     def emit(self, force: bool = False, sinks: Sequence[Sink] | None = None) -> None:
-        """Outputs due at the current step (all of them with ``force``)."""
+        """The sinks' outputs due at the current step (all of them, and a sample for
+        ``collect``, with ``force``)."""
         n = self.sim.n
-        c = self.collect
-        if c is not None and sinks is None and (force or n % c.every == 0):
-            c.append(self.sim.raw())
+        if force and self.collect is not None and sinks is None:
+            self.collect.append(self.sim.raw())
         due = [s for s in (self.sinks if sinks is None else sinks) if force or n % s.every == 0]
         if due:
             sample = self.sim.sample()
@@ -88,15 +94,20 @@ class Driver:
 
     def advance(self, steps: int, *, deadline: float = math.inf,
                 progress: Callable[[int], None] | None = None) -> bool:
-        """Up to ``steps`` steps in chunks that end where an output is due, and no further
-        once the wall clock (``time.perf_counter``) passes ``deadline``. False once the
-        run diverged (its last finite state is emitted to everything)."""
-        sim = self.sim
+        """Up to ``steps`` steps in chunks that end where a sink's output is due (``collect``
+        takes its samples within a chunk, at most a block of them), and no further once
+        the wall clock (``time.perf_counter``) passes ``deadline``. False once the run
+        diverged (its last finite state is emitted to everything)."""
+        sim, c = self.sim, self.collect
         n_end = sim.n + steps
         while sim.n < n_end:
-            strides = [s.every for s in self.sinks] + ([self.collect.every] if self.collect else [])
-            chunk = min([st - sim.n % st for st in strides] + [n_end - sim.n])
-            if not sim.step(chunk):
+            chunk = min([s.every - sim.n % s.every for s in self.sinks] + [n_end - sim.n])
+            if c is not None:
+                chunk = min(chunk, c.block * c.every - sim.n % c.every)
+            ok, samples = sim.advance(chunk, c.every if c is not None else 0)
+            if samples is not None:
+                c.add(samples)
+            if not ok:
                 self.emit(force=True)
                 return False
             self.emit()

@@ -87,7 +87,11 @@ class Sensor:
     """The sensor model on Y1, Y2: additive Gaussian noise of std ``std`` (each (B, nz)),
     white (redrawn every Δt, ``tick``) or, with ``sample_rate`` > 0, drawn once per
     sample and held with it. Member b's noise comes from its own generator, seeded with
-    its own seed, so a batch member draws exactly what its single run draws."""
+    its own seed, so a batch member draws exactly what its single run draws.
+
+    The draws come through ``pool``: standard normals drawn ahead from each member's
+    generator, in its order, and used from ``pos`` on. Both engines read the same pool,
+    so a seed gives the same noise whichever engine steps (and across a switch)."""
 
     std: tuple[Array, Array]
     sample_rate: float
@@ -96,11 +100,15 @@ class Sensor:
     held: tuple[Array, Array] | None = None
     sample_k: int = -1
     noisy: bool = False  # any std > 0 (set by ``retune``)
+    pool: Array | None = None  # (B, R, nz) standard normals drawn ahead
+    pos: Array | None = None  # (B,) the next unused row of each member
 
     @classmethod
     def new(cls, std: tuple[Array, Array], sample_rate: float, seeds) -> "Sensor":
         zero = np.zeros(std[0].shape)
-        sensor = cls(std, sample_rate, [np.random.default_rng(s) for s in seeds], (zero, zero))
+        B, nz = zero.shape
+        sensor = cls(std, sample_rate, [np.random.default_rng(s) for s in seeds], (zero, zero),
+                     pool=np.zeros((B, 0, nz)), pos=np.zeros(B, dtype=np.int64))
         sensor.retune(std, sample_rate)
         return sensor
 
@@ -109,6 +117,17 @@ class Sensor:
         self.std, self.sample_rate = std, sample_rate
         self.noisy = bool(np.any(std[0]) or np.any(std[1]))
 
+    def reserve(self, rows: int) -> None:
+        """At least ``rows`` unused rows in every member's pool (drawing ahead in blocks)."""
+        B, R, nz = self.pool.shape
+        if R - int(self.pos.max(initial=0)) >= rows:
+            return
+        keep = R - self.pos  # each member's unused rows stay first, in order
+        size = int(keep.max()) + max(rows, 256)
+        self.pool = np.stack([np.concatenate([self.pool[b, self.pos[b]:], g.standard_normal((size - keep[b], nz))])
+                              for b, g in enumerate(self.generators)])
+        self.pos = np.zeros(B, dtype=np.int64)
+
     def tick(self) -> None:
         """The start of a step: white noise is redrawn."""
         if self.noisy and self.sample_rate == 0:
@@ -116,9 +135,10 @@ class Sensor:
 
     def _draw(self) -> None:
         if self.noisy:
-            nz = self.std[0].shape[-1]
-            d1 = np.stack([g.standard_normal(nz) for g in self.generators])
-            d2 = np.stack([g.standard_normal(nz) for g in self.generators])
+            self.reserve(2)
+            rows = np.arange(len(self.pos))
+            d1, d2 = self.pool[rows, self.pos], self.pool[rows, self.pos + 1]
+            self.pos = self.pos + 2
             self.noise = (self.std[0] * d1, self.std[1] * d2)
 
     def read(self, t: float, Y1: Array, Y2: Array) -> tuple[Array, Array] | None:

@@ -55,6 +55,7 @@ class Problem:
     P: Array | None = None  # Lyapunov weight on X̃ (None: I)
     gamma_V: float = 1.0
     alpha_V: float = 1.0
+    engine: str = "auto"  # "auto" | "numpy" | "numba" (core.compiled)
 
     def __post_init__(self) -> None:
         try:

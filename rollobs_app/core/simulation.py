@@ -24,6 +24,7 @@ import copy
 
 import numpy as np
 
+from . import compiled
 from . import observer as ob
 from .estimator import Estimator
 from .outputs import Outputs
@@ -47,7 +48,7 @@ class Simulation:
     # each group from the same start and picks every member's end from its own group
     _STEP_STATE = ("X", "z", "est", "z_hat", "X_hat", "pose", "_S", "_start", "_pose_rate", "_err", "sensor")
 
-    def __init__(self, problem: Problem) -> None:
+    def __init__(self, problem: Problem, engine: str | None = None, report=None) -> None:
         sys_ = problem.system
         self.B = problem.batch
         self.problem = problem
@@ -69,6 +70,21 @@ class Simulation:
         self._pose_rate: Array | None = None
         self._err: Array | None = None  # local error estimate of each member's last substep
         self._k_last = np.ones(self.B, dtype=int)
+        self.engine, self._compiled = "numpy", None
+        self.use_engine(compiled.choose(problem.engine if engine is None else engine, problem), report)
+
+    def use_engine(self, engine: str, report=None) -> None:
+        """Step on "numpy" or "numba" from now on (at a step boundary; the state carries
+        over exactly). ``report`` hears "compiling (first run only)…" if numba compiles."""
+        if engine == self.engine:
+            return
+        if engine == "numpy":
+            self._compiled.unpack(self)
+            self._compiled = None
+        else:
+            compiled.choose("numba", self.problem)
+            self._compiled = compiled.Compiled(self, report)
+        self.engine = engine
 
     # --- set-up ------------------------------------------------------------------
     def _noise_std(self, p: Problem) -> tuple[Array, Array]:
@@ -98,6 +114,8 @@ class Simulation:
         for name in ("dt", "pe_window", "seeds"):
             if getattr(problem, name) != getattr(old, name):
                 raise ValueError(f"retune cannot change {name} mid-run; start a new Simulation")
+        engine = self.engine
+        self.use_engine("numpy")
         old_T, old_T_hat = self.T, self.T_hat
         self.problem = problem
         self._setup(problem)
@@ -107,6 +125,7 @@ class Simulation:
                 setattr(self, name, move(getattr(self, name)))
         self.sensor.retune(self._noise_std(problem), problem.sample_rate)
         self._start = None
+        self.use_engine(engine)
 
     @property
     def t(self) -> float:
@@ -146,6 +165,25 @@ class Simulation:
     # --- stepping --------------------------------------------------------------------
     def step(self, count: int = 1) -> bool:
         """Advance ``count`` steps; False (and status "diverged") once a value is not finite."""
+        return self.advance(count, 0)[0]
+
+    def advance(self, count: int, every: int) -> tuple[bool, dict[str, Array] | None]:
+        """``step(count)``, with ``raw()`` sampled after each step that ends on a multiple of
+        ``every`` (0: never): the samples stacked (rows, B, ...), or None if there are none."""
+        if self.status != "running":
+            return False, None
+        if self._compiled is not None:
+            return self._compiled.step(self, count, every)
+        if not every:
+            return self._steps(count), None
+        rows, ok, n_end = [], True, self.n + count
+        while ok and self.n < n_end:
+            ok = self._steps(min(every - self.n % every, n_end - self.n))
+            if ok and self.n % every == 0:
+                rows.append(self.raw())
+        return ok, ({k: np.stack([r[k] for r in rows]) for k in rows[0]} if rows else None)
+
+    def _steps(self, count: int) -> bool:
         with np.errstate(all="ignore"):
             for _ in range(count):
                 if self.status != "running" or not self._step():
@@ -154,6 +192,7 @@ class Simulation:
 
     def _step(self) -> bool:
         self._begin()
+        self.sensor.reserve(2 * self.kmax)  # before any split below: every group reads one pool
         self.sensor.tick()
         p = self.problem
         k = substep_counts(self._err, self._k_last, p.substep_tol, self.kmax, self.B)
@@ -240,6 +279,8 @@ class Simulation:
     # --- outputs ---------------------------------------------------------------------
     def raw(self) -> dict[str, Array]:
         """The state at the current time (arrays are never changed in place later)."""
+        if self._compiled is not None:
+            return self._compiled.raw(self)
         s = self._begin()
         W = len(self._S_ring) - 1
         S_old = self._S_ring[(self.n - W) % (W + 1)] if self.n >= W else 0.0

@@ -36,6 +36,31 @@ def mv(A: Array, x: Array) -> Array:
 
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
+class CompiledForm:
+    """How a ``System`` opts in to the compiled engine (``core.compiled``): its
+    nonlinearities said in the engine's vocabulary, each array (nz,) or (B, nz):
+
+        Σ_i(v) = −s_i |v_i| / μ_i(v_i),   μ_i(v) = μc_i + (μs_i − μc_i) exp(−|v / vs_i|)
+        h2(v) = c v,   h2⁻¹(y) = c_inv y,   h2'(v) = c
+        pose: the planar pose of a single-track vehicle at speed ``pose_speed`` (None: none)
+
+    with no K3 and no h1. ``System`` checks on construction that it agrees with the
+    Python callables, so the two engines run one model."""
+
+    s: Array
+    mu_c: Array
+    mu_s: Array
+    v_s: Array
+    c: float
+    c_inv: float
+    pose_speed: Array | None = None  # (B,) or scalar
+
+    def sigma(self, v: Array) -> Array:
+        mu = self.mu_c + (self.mu_s - self.mu_c) * np.exp(-np.abs(v / self.v_s))
+        return -self.s * np.abs(v) / mu
+
+
+@dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
 class System:
     A1: Array  # (nX, nX)
     A2: Array  # (nz, nX)
@@ -53,6 +78,7 @@ class System:
     sigma_diagonal: bool = True
     pose: Callable[[Array, Array], Array] | None = None  # (X, pose) → d pose/dt, display only
     names: dict[str, tuple[str, int]] | None = None  # series name → (array, column)
+    compiled: CompiledForm | None = None  # the opt-in to the compiled engine (None: NumPy only)
 
     def __post_init__(self) -> None:
         for name in ("A1", "A2", "G1", "G2", "Lambda", "K2"):
@@ -90,6 +116,19 @@ class System:
             raise SystemDataError("h1(v) must have the shape of v")
         if not np.allclose(self.h2_inv(self.h2(v)), v):
             raise SystemDataError("h2_inv is not the inverse of h2")
+        if self.compiled is not None:
+            self._check_compiled(v)
+
+    def _check_compiled(self, v: Array) -> None:
+        c = self.compiled
+        if not self.sigma_diagonal or self.K3 is not None or self.h1 is not None:
+            raise SystemDataError("a compiled form needs a diagonal Sigma, no K3 and no h1")
+        for probe in (v, -3.0 * v - 0.7):
+            same = (np.allclose(c.sigma(probe), self.Sigma(probe), rtol=1e-12, atol=0)
+                    and np.allclose(c.c * probe, self.h2(probe), rtol=1e-12, atol=0)
+                    and np.allclose(c.c_inv * probe, self.h2_inv(probe), rtol=1e-12, atol=0))
+            if not same:
+                raise SystemDataError("the compiled form disagrees with Sigma, h2 or h2_inv")
 
     @property
     def nX(self) -> int:

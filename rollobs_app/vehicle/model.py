@@ -17,7 +17,7 @@ from typing import Literal
 
 import numpy as np
 
-from ..core.system import System
+from ..core.system import CompiledForm, System
 from ..core.validate import at_most, nonnegative, positive
 from .columns import SERIES
 
@@ -128,10 +128,16 @@ def vehicle_system(vehicles: Vehicle | list[Vehicle]) -> System:
         return out
 
     lam = vx / L
+    stribeck = [f.kind == "stribeck" for f in frictions]
+    mu_c = np.array([f.mu_c if st else f.value for f, st in zip(frictions, stribeck)], dtype=float)
+    mu_s = np.array([f.mu_s if st else f.value for f, st in zip(frictions, stribeck)], dtype=float)
+    v_s = np.array([f.v_s if st else (1.0, 1.0) for f, st in zip(frictions, stribeck)], dtype=float)
+    compiled = CompiledForm(s=squeeze(sigma), mu_c=squeeze(mu_c), mu_s=squeeze(mu_s), v_s=squeeze(v_s),
+                            c=2.0, c_inv=0.5, pose_speed=squeeze(vx[:, 0]))
     return System(
         A1=squeeze(A1), A2=squeeze(A2), G1=squeeze(G1), G2=squeeze(G2), Lambda=squeeze(lam),
         Sigma=Sigma, K1=K1,
         h2=lambda v: 2.0 * v, h2_inv=lambda y: 0.5 * y, dh2=lambda v: np.full_like(v, 2.0),
-        pose=pose, names=SERIES,
+        pose=pose, names=SERIES, compiled=compiled,
     )
 

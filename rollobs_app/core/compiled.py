@@ -1,0 +1,252 @@
+"""The compiled engine: a ``Simulation``'s state packed for the numba kernels of
+``core.kernels``, stepped there, and unpacked again (docs/model.md, "Engines").
+
+``numerics.engine`` chooses: "numpy" (the reference, any ``System``), "numba" (this
+engine; a problem it cannot run is refused in one line) or "auto" (numba where the
+problem allows it and numba imports, NumPy otherwise). A problem runs compiled when
+
+* its ``System`` has a ``CompiledForm`` (the vehicle's has; a general system opts in
+  by giving one, see ``system.CompiledForm``),
+* its inputs are a ``SteeringBank`` and its θ a ``Schedule`` (every scenario's are).
+
+While it runs, the engine owns the state; ``unpack`` hands it back to the Simulation
+(before a retune, or a switch of engine), exactly, so a run can change engine at any
+step boundary. numba is imported on first use only.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+
+import numpy as np
+
+from .signals import Schedule, SteeringBank
+
+Array = np.ndarray
+ENGINES = ("auto", "numpy", "numba")
+_lock = threading.Lock()
+
+
+def unsupported(problem) -> str | None:
+    """Why ``problem`` cannot run on the compiled engine, or None."""
+    sys_ = problem.system
+    if sys_.compiled is None:
+        return "its System has no compiled form (System.compiled)"
+    if not isinstance(problem.inputs, SteeringBank):
+        return "its inputs are a Python callable, not a SteeringBank"
+    if not isinstance(problem.theta, Schedule):
+        return "its θ is not a Schedule"
+    if sys_.pose is not None and sys_.compiled.pose_speed is None:
+        return "its pose has no compiled form"
+    return None
+
+
+def available() -> str | None:
+    """None when numba imports, else why not."""
+    try:
+        import numba  # noqa: F401
+    except ImportError as e:  # pragma: no cover - numba is a dependency
+        return f"numba does not import ({e})"
+    return None
+
+
+def choose(engine: str, problem) -> str:
+    """The engine that runs ``problem``: "numpy" or "numba". ``engine="numba"`` on a
+    problem it cannot run raises ValueError with the reason."""
+    if engine == "numpy":
+        return "numpy"
+    why = unsupported(problem) or available()
+    if engine == "numba" and why:
+        raise ValueError(f"engine 'numba' cannot run this problem: {why}; use engine = 'numpy' or 'auto'")
+    return "numpy" if why else "numba"
+
+
+def cache_dir() -> None:
+    """Point numba's cache at a user folder when the package folder is read-only (a wheel
+    in a system site-packages): numba would otherwise compile on every start."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return
+    here = os.path.dirname(os.path.abspath(__file__))
+    probe = os.path.join(here, "__pycache__")
+    if os.access(probe if os.path.isdir(probe) else here, os.W_OK):
+        return
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    os.environ["NUMBA_CACHE_DIR"] = os.path.join(base, "rollobs", "numba")
+
+
+def kernels():
+    """The compiled kernels module (imports numba, compiles or loads from the cache)."""
+    with _lock:
+        cache_dir()
+        from . import kernels as k
+        return k
+
+
+def is_compiled() -> bool:
+    """True once the kernels are compiled, or loaded from the cache, in this process."""
+    import sys
+    k = sys.modules.get(f"{__package__}.kernels")
+    return k is not None and bool(k.advance.signatures)
+
+
+def warm(problem, report=None) -> None:
+    """Compile the kernels (or load them from numba's cache) on a copy of ``problem``'s
+    start, without stepping it; ``report(message)`` hears "compiling (first run only)…"
+    when that takes longer than a cache load. Any thread may call it (the dashboard warms
+    in the background while it steps on NumPy)."""
+    from .simulation import Simulation
+    Compiled(Simulation(problem, engine="numpy"), report)
+
+
+def _b(x, B: int, tail=None) -> Array:
+    x = np.asarray(x, dtype=float)
+    tail = x.shape[-(len(tail) if tail else 0):] if tail is None else tail
+    return np.array(np.broadcast_to(x, (B,) + tuple(tail)), dtype=float, order="C")
+
+
+def _steering(bank: SteeringBank, B: int, nU: int) -> tuple:
+    lane = np.zeros((B, nU, 8))
+    chirp = np.zeros((B, nU, 9))
+    tT, tV, tS = np.zeros((B, nU, 2)), np.zeros((B, nU, 2)), np.zeros((B, nU, 1))
+    kinds = np.array([p in bank.kinds for p in ("lane_change", "chirp", "table")])
+    for part in bank._extra:
+        name = type(part).__name__
+        if name == "_LaneChanges":
+            lane = np.stack([part.A1, part.A2, part.t0, part.T1, part.Th, part.T2, part.w1, part.w2], -1)
+        elif name == "_Chirps":
+            chirp = np.stack([part.A, part.t0, part.f0, part.f1, part.T, part.log.astype(float), part.k, part.c,
+                              part.phi_end], -1)
+        else:
+            tT, tV, tS = part.T, part.V, part.slope
+    c = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
+    return (c(bank._A2), c(bank._w2), c(bank._p2), c(bank._c2), c(lane), c(chirp), c(tT), c(tV), c(tS), kinds)
+
+
+class Compiled:
+    """A Simulation's state and parameters as the kernels take them."""
+
+    def __init__(self, sim, report=None) -> None:
+        self.k = kernels()
+        p, sys_ = sim.problem, sim.problem.system
+        B, nX, nz, nU = sim.B, sys_.nX, sys_.nz, sys_.nU
+        T, Th = sim.T, sim.T_hat
+        s0 = sim._begin()
+        est = sim.est
+        f = lambda a: np.array(a, dtype=float, copy=True, order="C")  # noqa: E731
+        pl, ob = s0["plant"], s0["obs"]
+        self.st = (f(sim.X), f(sim.X_hat), f(sim.z), f(sim.z_hat), f(est.filters), f(est.RQ), f(est.theta_hat),
+                   f(est.P), f(est.p), f(sim.pose), f(sim._S),
+                   f(np.zeros(B) if sim._err is None else sim._err), np.array(sim._k_last, dtype=np.int64))
+        prate = sim._pose_rate
+        self.start = (f(s0["theta"]), f(s0["U"]), f(pl["a"]), f(pl["b"]), f(pl["C"]), f(pl["f"]), f(pl["K1z"]),
+                      f(ob["u"]), f(ob["Z1"][:, 0]), f(ob["Y1"]), f(ob["Y2"]), f(ob["a_hat"]), f(ob["C"]),
+                      f(ob["K1z_hat"]), f(ob["g_rest"]), f(np.zeros((B, 3)) if prate is None else prate),
+                      np.full(B, prate is not None))
+        se = sim.sensor
+        held = se.held if se.held is not None else (np.zeros((B, nz)), np.zeros((B, nz)))
+        self.sens = [f(np.stack(se.std, 1)), f(np.stack(se.noise, 1)), f(np.stack(held, 1)),
+                     np.full(B, se.sample_k, dtype=np.int64), np.full(B, se.held is not None),
+                     se.pool, se.pos, np.array([float(se.sample_rate), float(se.noisy)])]
+        M = lambda d, i: np.stack([_b(d[kk][i], B, (nX, nX)) for kk in sorted(d)], 1)  # noqa: E731
+        W = lambda G: f(G.W1.reshape(B, nz, nz, -1))  # noqa: E731
+        W1, Wh = W(T), W(Th)
+        lam = lambda G: f(G.cfl / G.dt) if T.order == 1 else np.zeros((B, nz))  # noqa: E731
+        order2 = T.order == 2
+        self.par = (_b(sys_.A1, B, (nX, nX)), _b(sys_.A2, B, (nz, nX)), _b(sys_.G1, B, (nX, nz)),
+                    _b(sys_.G2, B, (nz, nU)),
+                    np.stack([_b(getattr(sys_.compiled, n), B, (nz,)) for n in ("s", "mu_c", "mu_s", "v_s")]),
+                    float(sys_.compiled.c), float(sys_.compiled.c_inv), f(sim.L1),
+                    f(sim.estimator.rho[:, 0]), f(sim.estimator.psi[:, 0]), f(sim.estimator.Gamma),
+                    float(p.vartheta), W1, np.abs(W1).sum(-1) > 0, Wh, np.abs(Wh).sum(-1) > 0,
+                    int(T.order), int(T.m) if order2 else 1, f(T.tau) if order2 else np.zeros(2),
+                    f(T._frac) if order2 else np.zeros(2), lam(T), lam(Th),
+                    M(sim.theta_matrices.observer, 0), M(sim.theta_matrices.observer, 1),
+                    M(sim.theta_matrices.plant, 0), M(sim.theta_matrices.plant, 1),
+                    _b(0.0 if sys_.compiled.pose_speed is None else sys_.compiled.pose_speed, B, ()),
+                    sys_.pose is not None)
+        self.sched = (f(p.theta.times), f(p.theta.values))
+        self.sp = _steering(p.inputs, B, nU)
+        self.meta = np.array([float(sim._err is not None), float(sim.kmax), float(p.substep_tol), 0.0])
+        self.rate = float(se.sample_rate)
+        self.kernel = self.k.advance if B == 1 or self.k.numba.get_num_threads() == 1 else self.k.advance_batch
+        if not self.kernel.signatures:  # the first use in this process: compile, or load the cache
+            timer = threading.Timer(0.5, report or (lambda _: None), ("compiling (first run only)…",))
+            timer.start()
+            try:
+                self.step(sim, 0, 0)
+            finally:
+                timer.cancel()
+
+    def _outs(self, rows: int) -> tuple:
+        """Output arrays for ``rows`` samples, in ``kernels.record``'s order."""
+        X, Xh, z, zh, filt, *_ = self.st
+        theta0, U0 = self.start[0], self.start[1]
+        like = (X, Xh, U0, theta0, theta0, theta0, theta0, theta0, theta0, theta0, z, zh, self.st[9], self.st[10])
+        return tuple(np.empty((rows,) + a.shape) for a in like)
+
+    def step(self, sim, count: int, every: int) -> tuple[bool, dict | None]:
+        """``count`` steps of ``sim`` (its n, status and ring updated), with the raw state
+        sampled after each step that ends on a multiple of ``every`` (0: never), stacked
+        (rows, B, ...) as ``Simulation.raw`` gives it. False once diverged."""
+        se = sim.sensor
+        if se.noisy:
+            draws = count if self.rate == 0 else math.ceil(count * sim.h * self.rate) + 2
+            se.reserve(2 * draws)
+            self.sens[5], self.sens[6] = se.pool, se.pos
+        n0 = sim.n
+        rows = (n0 + count) // every - n0 // every if every else 0
+        outs = self._outs(rows)
+        with np.errstate(all="ignore"):
+            done, fail = self.kernel(count, n0, sim.h, self.st, self.start, tuple(self.sens), self.par,
+                                     self.sched, self.sp, sim._S_ring, self.meta, every, outs)
+        sim.n += int(done)
+        samples = None
+        filled = (n0 + done) // every - n0 // every if every else 0
+        if filled:
+            names = ("X", "X_hat", "U", "theta", "theta_hat", "phi_f", "K1z", "K1z_hat", "Y1", "Y2", "z_state",
+                     "z_hat_state", "pose", "pe_gram")
+            samples = dict(zip(names, (a[:filled] for a in outs)))
+            t = (np.arange(filled) + n0 // every + 1) * every * sim.h
+            samples["t"] = np.repeat(t[:, None], sim.B, 1)
+        if fail >= 0:
+            sim.status, sim.message = "diverged", f"diverged at t = {fail:.6g} s"
+            return False, samples
+        return True, samples
+
+    def raw(self, sim) -> dict[str, Array]:
+        """``Simulation.raw`` from the packed state (copies: the kernels work in place)."""
+        X, Xh, z, zh, filt, RQ, th, Pm, pv, pose, Sg, err, klast = self.st
+        theta0, U0, *_ = self.start
+        s = self.start
+        W = len(sim._S_ring) - 1
+        S_old = sim._S_ring[(sim.n - W) % (W + 1)] if sim.n >= W else 0.0
+        return dict(t=np.full(sim.B, sim.t), X=X.copy(), X_hat=Xh.copy(), U=U0.copy(), theta=theta0.copy(),
+                    theta_hat=th.copy(), phi_f=filt[:, 2:].copy(), K1z=s[6].copy(), K1z_hat=s[13].copy(),
+                    Y1=s[9].copy(), Y2=s[10].copy(), z_state=z.copy(), z_hat_state=zh.copy(), pose=pose.copy(),
+                    pe_gram=(Sg - S_old) / (W * sim.h))
+
+    def unpack(self, sim) -> None:
+        """Hand the state back to ``sim`` for the NumPy engine (exactly)."""
+        from .estimator import EstimatorState
+        X, Xh, z, zh, filt, RQ, th, Pm, pv, pose, Sg, err, klast = (a.copy() for a in self.st)
+        (theta0, U0, a0, b0, C0, f0, K1z0, u0, Z1_0, Y1_0, Y2_0, ah0, Ch0, K1zh0, gr0, prate,
+         has_prate) = (a.copy() for a in self.start)
+        sim.X, sim.X_hat, sim.z, sim.z_hat, sim.pose, sim._S = X, Xh, z, zh, pose, Sg
+        sim.est = EstimatorState(filt, RQ, th, Pm, pv)
+        sim._err = err if self.meta[0] > 0 else None
+        sim._k_last = klast
+        sim._pose_rate = prate if has_prate.all() else None
+        sys_ = sim.problem.system
+        vm = sys_.h2_inv(Y1_0)
+        plant = dict(v=None, S=None, a=a0, b=b0, C=C0, K1z=K1z0, rest=None, f=f0)
+        obs = dict(vm=vm, S=sys_.Sigma(vm), Z1=Z1_0[:, None], u=u0, Y1=Y1_0, Y2=Y2_0, a_hat=ah0, C=Ch0,
+                   K1z_hat=K1zh0, g_rest=gr0)
+        sim._start = dict(theta=sim.problem.theta.at(sim.t), U=U0, plant=plant, obs=obs)
+        std, noise, held, sample_k, has_held, pool, pos, _ = self.sens
+        se = sim.sensor
+        se.noise = (noise[:, 0].copy(), noise[:, 1].copy())
+        se.held = (held[:, 0].copy(), held[:, 1].copy()) if has_held.all() else None
+        se.sample_k = int(sample_k[0])
+        se.pool, se.pos = pool, pos.copy()
