@@ -22,6 +22,7 @@ import threading
 
 import numpy as np
 
+from .outputs import SCALAR_SERIES
 from .signals import Schedule, SteeringBank
 
 Array = np.ndarray
@@ -40,6 +41,8 @@ def unsupported(problem) -> str | None:
         return "its θ is not a Schedule"
     if sys_.pose is not None and sys_.compiled.pose_speed is None:
         return "its pose has no compiled form"
+    if sys_.nz > 2:
+        return f"it has {sys_.nz} transport components (the compiled engine takes 1 or 2)"
     return None
 
 
@@ -166,6 +169,7 @@ class Compiled:
                     M(sim.theta_matrices.plant, 0), M(sim.theta_matrices.plant, 1),
                     _b(0.0 if sys_.compiled.pose_speed is None else sys_.compiled.pose_speed, B, ()),
                     sys_.pose is not None)
+        self.og = self._output_grids(sim)
         self.sched = (f(p.theta.times), f(p.theta.values))
         self.sp = _steering(p.inputs, B, nU)
         self.meta = np.array([float(sim._err is not None), float(sim.kmax), float(p.substep_tol), 0.0])
@@ -179,12 +183,31 @@ class Compiled:
             finally:
                 timer.cancel()
 
-    def _outs(self, rows: int) -> tuple:
-        """Output arrays for ``rows`` samples, in ``kernels.record``'s order."""
+    @staticmethod
+    def _output_grids(sim) -> tuple:
+        """What ``Outputs.derive`` reads of the grids, for ``kernels.derive``."""
+        T, Th, out = sim.T, sim.T_hat, sim.outputs
+        f = lambda a: np.array(a, dtype=float, order="C")  # noqa: E731
+        i = lambda a: np.array(a, dtype=np.int64, order="C")  # noqa: E731
+        onto = out.onto
+        if onto is None:  # the same grid: the identity
+            n = T.points.shape[-1]
+            idx = np.broadcast_to(np.arange(n)[:, None], T.points.shape + (2,))
+            onto = type(T.to_out)(idx, np.broadcast_to([1.0, 0.0], idx.shape))
+        return (*map(f, T.flat_gram(T.G_plain)), *map(f, Th.flat_gram(Th.G_plain)), *map(f, T.flat_gram(T.G_lyap)),
+                i(onto.idx), f(onto.w), i(T.to_out.idx), f(T.to_out.w), i(Th.to_out.idx), f(Th.to_out.w),
+                f(out.P), float(out.gamma_V))
+
+    NAMES = ("X", "X_hat", "U", "theta", "theta_hat", "phi_f", "K1z", "K1z_hat", "Y1", "Y2", "pose", "z", "z_hat")
+
+    def _outs(self, rows: int, B: int) -> tuple:
+        """Output arrays for ``rows`` samples, in ``kernels._advance``'s order."""
         X, Xh, z, zh, filt, *_ = self.st
         theta0, U0 = self.start[0], self.start[1]
-        like = (X, Xh, U0, theta0, theta0, theta0, theta0, theta0, theta0, theta0, z, zh, self.st[9], self.st[10])
-        return tuple(np.empty((rows,) + a.shape) for a in like)
+        nx = self.og[8].shape[2]
+        shapes = [a.shape for a in (X, Xh, U0, theta0, theta0, theta0, theta0, theta0, theta0, theta0, self.st[9])]
+        shapes += [(B, z.shape[1], nx), (B, z.shape[1], nx), (B, 5)]
+        return tuple(np.empty((rows,) + sh) for sh in shapes)
 
     def step(self, sim, count: int, every: int) -> tuple[bool, dict | None]:
         """``count`` steps of ``sim`` (its n, status and ring updated), with the raw state
@@ -197,17 +220,16 @@ class Compiled:
             self.sens[5], self.sens[6] = se.pool, se.pos
         n0 = sim.n
         rows = (n0 + count) // every - n0 // every if every else 0
-        outs = self._outs(rows)
+        outs = self._outs(rows, sim.B)
         with np.errstate(all="ignore"):
             done, fail = self.kernel(count, n0, sim.h, self.st, self.start, tuple(self.sens), self.par,
-                                     self.sched, self.sp, sim._S_ring, self.meta, every, outs)
+                                     self.sched, self.sp, sim._S_ring, self.meta, every, outs, self.og)
         sim.n += int(done)
         samples = None
         filled = (n0 + done) // every - n0 // every if every else 0
-        if filled:
-            names = ("X", "X_hat", "U", "theta", "theta_hat", "phi_f", "K1z", "K1z_hat", "Y1", "Y2", "z_state",
-                     "z_hat_state", "pose", "pe_gram")
-            samples = dict(zip(names, (a[:filled] for a in outs)))
+        if filled:  # the outputs, derived in the kernel (Outputs.derive passes them on)
+            samples = dict(zip(self.NAMES, (a[:filled] for a in outs)))
+            samples.update(zip(SCALAR_SERIES, np.moveaxis(outs[-1][:filled], -1, 0)))
             t = (np.arange(filled) + n0 // every + 1) * every * sim.h
             samples["t"] = np.repeat(t[:, None], sim.B, 1)
         if fail >= 0:

@@ -11,6 +11,7 @@ before the step they name; the live dashboard applies its own between chunks.
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -54,11 +55,13 @@ class Collect:
             self.flush()
 
     def flush(self) -> None:
-        if self.raw:
-            keys = [k for k in self.raw[0] if self.fields is None or k in self.fields or k in DERIVED_FROM]
-            stacked = {k: np.concatenate([r[k] for r in self.raw]) for k in keys}  # (n, B, ...)
+        # runs of raw states, or of samples the compiled engine derived already
+        for _, run_ in itertools.groupby(self.raw, key=lambda r: "z_state" in r):
+            blocks = list(run_)
+            keys = [k for k in blocks[0] if self.fields is None or k in self.fields or k in DERIVED_FROM]
+            stacked = {k: np.concatenate([r[k] for r in blocks]) for k in keys}  # (n, B, ...)
             self.done.append(self.sim.derive(stacked, self.fields))
-            self.raw, self.rows = [], 0
+        self.raw, self.rows = [], 0
 
     def trajectories(self, scenarios: Sequence | None = None, **kw) -> list[Trajectory]:
         """One Trajectory per batch member (``scenarios``: each member's, for ``.scenario``)."""

@@ -15,6 +15,7 @@ engine's does. Compiled once into numba's on-disk cache (``cache=True``).
 from __future__ import annotations
 
 import math
+import types
 
 import numba  # noqa: F401 - compiled.Compiled asks it for the thread count
 import numpy as np
@@ -170,6 +171,24 @@ def upwind_step(z, out, a0, b0, lam, dt, k):
         for q in range(1, n):
             rate = a0[i] * z[i, q] + b0[i] - lam[i] * (z[i, q] - z[i, q - 1])
             out[i, q] = z[i, q] + hk * rate
+
+
+@njit(cache=True)
+def interp(idx, w, z, q):
+    """Value q of ``Interp`` for one member's component: w0 z[idx0] + w1 z[idx1]."""
+    return w[q, 0] * z[idx[q, 0]] + w[q, 1] * z[idx[q, 1]]
+
+
+@njit(cache=True)
+def quadratic(D, O, z):
+    """Σ_q D_q z_q² + O_q z_q z_{q+1} over one member's components (``flat_gram``)."""
+    acc = 0.0
+    for i in range(z.shape[0]):
+        n = z.shape[1]
+        for q in range(n - 1):
+            acc += D[i, q] * z[i, q] * z[i, q] + O[i, q] * z[i, q] * z[i, q + 1]
+        acc += D[i, n - 1] * z[i, n - 1] * z[i, n - 1]
+    return acc
 
 
 # --- stepping.fitted_integral ---------------------------------------------------------------
@@ -660,14 +679,14 @@ def substeps(err, has_err, klast, tol, kmax, ks):
             ks[b] = min(int(2.0 ** math.ceil(0.5 * math.log2(max(need, 1.0)))), kmax)
 
 
-def _advance(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, every, outs):
+def _advance(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, every, outs, og):
     """``nsteps`` steps from step n0 (``Simulation._step`` each), a sample into ``outs``
     (``Simulation.raw``) after every step that ends on a multiple of ``every`` (0: none).
     meta: [has_err, kmax, tol, fresh]. Returns (steps done, time of divergence or −1).
     Compiled twice: ``advance`` steps the members in turn, ``advance_batch`` in parallel."""
     X, Xh, z, zh, filt, RQ, th, Pm, pv, pose, Sg, err, klast = st
     theta0, U0, a0, b0, C0, f0, K1z0, u0, Z1_0, Y1_0, Y2_0, ah0, Ch0, K1zh0, gr0, prate, has_prate = start
-    oX, oXh, oU, otheta, oth, ophi, oK1z, oK1zh, oY1, oY2, oz, ozh, opose, ogram = outs
+    oX, oXh, oU, otheta, oth, ophi, oK1z, oK1zh, oY1, oY2, opose, oz, ozh, onorm = outs
     B = klast.size
     ks = np.empty(B, dtype=np.int64)
     fail = np.empty(B)
@@ -678,7 +697,7 @@ def _advance(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, every, 
         n = n0 + s
         begin(n * h, st, start, sens, par, sched, sp, meta[3] > 0)  # Simulation._begin
         meta[3] = 0.0
-        if s > 0 and every > 0 and n % every == 0:  # Simulation.raw
+        if s > 0 and every > 0 and n % every == 0:  # Simulation.sample
             oX[row] = X
             oXh[row] = Xh
             oU[row] = U0
@@ -689,14 +708,9 @@ def _advance(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, every, 
             oK1zh[row] = K1zh0
             oY1[row] = Y1_0
             oY2[row] = Y2_0
-            oz[row] = z
-            ozh[row] = zh
             opose[row] = pose
-            old = (n - W) % (W + 1)
             for b in range(B):
-                for i in range(Sg.shape[1]):
-                    for q in range(Sg.shape[2]):
-                        ogram[row, b, i, q] = (Sg[b, i, q] - (ring[old, b, i, q] if n >= W else 0.0)) / (W * h)
+                derive(b, n, h, W, st, ring, og, oz[row, b], ozh[row, b], onorm[row, b])
             row += 1
         if s == nsteps:
             break
@@ -720,5 +734,58 @@ def _advance(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, every, 
     return nsteps, -1.0
 
 
-advance = njit(cache=True)(_advance)
-advance_batch = njit(cache=True, parallel=True)(_advance)
+@njit(cache=True)
+def derive(b, n, h, W, st, ring, og, oz, ozh, onorm):
+    """``Outputs.derive`` of member b: the profiles at the output points, and
+    norm_true, norm_hat, norm_err, pe_level, lyapunov_V into onorm."""
+    X, Xh, z, zh = st[0][b], st[1][b], st[2][b], st[3][b]
+    Sg = st[10][b]
+    D, O, Dh, Oh, Dl, Ol, on_idx, on_w, out_idx, out_w, outh_idx, outh_w, P, gamma = og
+    nz, nx = oz.shape
+    for i in range(nz):
+        for q in range(nx):
+            oz[i, q] = interp(out_idx[b, i], out_w[b, i], z[i], q)
+            ozh[i, q] = interp(outh_idx[b, i], outh_w[b, i], zh[i], q)
+    e = np.empty(z.shape)
+    for i in range(nz):
+        for q in range(z.shape[1]):
+            e[i, q] = z[i, q] - interp(on_idx[b, i], on_w[b, i], zh[i], q)
+    x2 = 0.0
+    xh2 = 0.0
+    for i in range(X.size):
+        x2 += X[i] * X[i]
+        xh2 += Xh[i] * Xh[i]
+    onorm[0] = math.sqrt(x2 + quadratic(D[b], O[b], z))
+    onorm[1] = math.sqrt(xh2 + quadratic(Dh[b], Oh[b], zh))
+    xe2 = 0.0
+    pxx = 0.0
+    for i in range(X.size):
+        xe2 += (X[i] - Xh[i]) ** 2
+        for j in range(X.size):
+            pxx += (X[i] - Xh[i]) * P[b, i, j] * (X[j] - Xh[j])
+    onorm[2] = math.sqrt(xe2 + quadratic(D[b], O[b], e))
+    onorm[4] = 0.5 * pxx + 0.5 * gamma * quadratic(Dl[b], Ol[b], e)
+    # pe_level: λ_min of the mean of phi_f phi_fᵀ / (1 + |phi_f|²) over the window
+    old = (n - W) % (W + 1)
+    g = np.empty((nz, nz))
+    for i in range(nz):
+        for j in range(nz):
+            g[i, j] = (Sg[i, j] - (ring[old, b, i, j] if n >= W else 0.0)) / (W * h)
+    if nz == 1:
+        onorm[3] = g[0, 0]
+    else:  # nz == 2 (compiled.unsupported refuses more); the lower triangle, as eigvalsh
+        m = 0.5 * (g[0, 0] + g[1, 1])
+        d = 0.5 * (g[0, 0] - g[1, 1])
+        onorm[3] = m - math.sqrt(d * d + g[1, 0] * g[1, 0])
+
+
+def _named(fn, name: str):
+    """``fn`` under another name: numba's cache files are named after the function, and the
+    two compilations of ``_advance`` must not share one."""
+    twin = types.FunctionType(fn.__code__, fn.__globals__, name, fn.__defaults__, fn.__closure__)
+    twin.__qualname__ = twin.__name__ = name
+    return twin
+
+
+advance = njit(cache=True)(_named(_advance, "advance"))
+advance_batch = njit(cache=True, parallel=True)(_named(_advance, "advance_batch"))

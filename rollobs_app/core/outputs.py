@@ -44,6 +44,8 @@ class Outputs:
             return fields is None or key in fields
 
         out = {k: v for k, v in raw.items() if k not in RAW_ONLY and (want(k) or k == "t")}
+        if "z_state" not in raw:  # derived already (by the compiled engine)
+            return out
         z, z_hat = raw["z_state"], raw["z_hat_state"]
         X, X_hat = raw["X"], raw["X_hat"]
         T = self.T

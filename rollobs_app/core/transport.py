@@ -177,6 +177,13 @@ class Characteristics(_Grid):
         w = np.exp(-alpha * (self.left + 0.5 * d * s))
         return (w * d * (1.0 - (1.0 - s) ** 3) / 3.0, w * d * (s**2 / 2.0 - s**3 / 3.0), w * d * s**3 / 3.0)
 
+    def flat_gram(self, G: tuple[Array, Array, Array]) -> tuple[Array, Array]:
+        """The Gram as weights on the stored values: Σ D_q z_q² + O_q z_q z_{q+1}, each (B, nz, 2K)."""
+        g00, g01, g11 = G
+        D = np.stack([g00, g11], axis=-1).reshape(*g00.shape[:2], -1)
+        O = np.stack([2.0 * g01, np.zeros_like(g01)], axis=-1).reshape(D.shape)
+        return D, O
+
     def quadratic(self, z: Array, *Gs: tuple[Array, Array, Array]) -> Array | tuple[Array, ...]:
         """Σ over components of ∫ weight z² for z (..., B, nz, 2K): (..., B), one per Gram."""
         zl, zr = z[..., 0::2], z[..., 1::2]
@@ -251,6 +258,10 @@ class Upwind(_Grid):
     def gram(self, alpha: float) -> Array:
         """Trapezoidal weights of ∫₀¹ e^{−αξ} z² dξ on the nodes, (B, nz, N + 1)."""
         return self.quad_weights() * np.exp(-alpha * self.points)
+
+    def flat_gram(self, G: Array) -> tuple[Array, Array]:
+        """As ``Characteristics.flat_gram``: the trapezoidal weights, no cross terms."""
+        return G, np.zeros_like(G)
 
     def quadratic(self, z: Array, *Gs: Array) -> Array | tuple[Array, ...]:
         zz = z * z
