@@ -9,6 +9,13 @@ sys.path.insert(0, str(ROOT))
 from rollobs_app import scenario as sc  # noqa: E402
 
 
+@pytest.fixture(scope="session", autouse=True)
+def compiled_engine():
+    """The compiled engine's kernels in numba's cache before any test runs (a clean clone
+    compiles them once here, ~1.5 min), so no test's timing or stderr sees a compilation."""
+    sc.warm_engine(batch=True)
+
+
 @pytest.fixture(scope="session")
 def paper():
     return sc.load(ROOT / "scenarios" / "paper_mu_split.toml")

@@ -155,7 +155,8 @@ def test_ctrl_c_in_a_terminal_writes_the_finished_rows_and_says_how_many_are_mis
     import subprocess
     import time
 
-    scen = short(tmp_path, "[run]\nduration = 4.0\n")
+    # the NumPy engine: slow enough that the sweep is still running 10 s in
+    scen = short(tmp_path, "[run]\nduration = 4.0\n[numerics]\nengine = \"numpy\"\n")
     out = tmp_path / "int.csv"
     p = subprocess.Popen([sys.executable, "-m", "rollobs_app", "sweep", str(scen), "--vary", "observer.rho=10:40:lin:16",
                           "--export", str(out), "--dask", "local", "--batch-size", "1", "--quiet"],

@@ -145,14 +145,16 @@ def test_batch_members_with_different_substeps_draw_their_own_noise():
                     "sample_rate = 4000.0\n")
     calm = base.edits({"initial.X": [0.0, 0.0], "initial.z": [0.0, 0.0], "run.seed": 1})
     members = [base, calm]  # the paper's transient takes up to 32 substeps, the calm start 1
-    sim = Simulation(sc.problem_batch(members))
+    sim = Simulation(sc.problem_batch(members), engine="numpy")  # the NumPy engine splits such a step in groups
     mixed = 0
     while sim.t < 0.05 - 1e-9:
         sim.step(1)
         mixed += len(set(sim._k_last.tolist())) > 1
     assert mixed > 0  # the case: steps whose members take different substep counts
-    trajs = simulate_batch(base, members)
-    for m, tb in zip(members, trajs):
-        single = simulate_scenario(m)
-        np.testing.assert_allclose(tb.Y1, single.Y1, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(tb.theta_hat, single.theta_hat, rtol=0, atol=1e-10)
+    for engine in ("numpy", "numba"):
+        on = [m.edits({"numerics.engine": engine}) for m in members]
+        trajs = simulate_batch(on[0], on)
+        for m, tb in zip(on, trajs):
+            single = simulate_scenario(m)
+            np.testing.assert_allclose(tb.Y1, single.Y1, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(tb.theta_hat, single.theta_hat, rtol=0, atol=1e-10)

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
+from ..scenario.schema import Numerics
 from .registry import QUICK_DURATION, Context, Table, Timing, section
 
 VARIABLES = ("v_y", "r", "theta_hat_1", "theta_hat_2")
@@ -32,10 +33,11 @@ class Resolution:
     dt: float
     dxi: float | None = None  # upwind
     segments: int | None = None  # characteristics
+    engine: str = "auto"  # numerics.engine: "auto" is the compiled engine on the vehicle
     label: str = dataclasses.field(default="", compare=False)
 
     def edits(self) -> dict[str, Any]:
-        e: dict[str, Any] = {"numerics.scheme": self.scheme, "numerics.dt": self.dt}
+        e: dict[str, Any] = {"numerics.scheme": self.scheme, "numerics.dt": self.dt, "numerics.engine": self.engine}
         if self.dxi is not None:
             e["numerics.dxi"] = self.dxi
         if self.segments is not None:
@@ -43,22 +45,29 @@ class Resolution:
         return e
 
     def describe(self) -> str:
+        on = "" if self.engine == "auto" else f" on {self.engine}"
         if self.scheme == "upwind":
-            return f"upwind Δξ={self.dxi:g} Δt={self.dt:g}"
-        return f"characteristics Δt={self.dt:g} m={self.segments}"
+            return f"upwind Δξ={self.dxi:g} Δt={self.dt:g}{on}"
+        return f"characteristics Δt={self.dt:g} m={self.segments}{on}"
+
+    @property
+    def engine_name(self) -> str:
+        return "NumPy" if self.engine == "numpy" else "numba"
 
 
 PAPER = Resolution("upwind", 1e-5, dxi=0.02, label="paper's setting (stands for Δt = 1e-6)")
-DEFAULT = Resolution("characteristics", 1e-3, segments=32, label="default")
+DEFAULT = Resolution("characteristics", Numerics().dt, segments=Numerics().segments_per_step, label="default")
+DEFAULT_NUMPY = dataclasses.replace(DEFAULT, engine="numpy", label="default on NumPy")
 REFERENCE = Resolution("characteristics", 1.25e-4, segments=32, label="reference")
 REFERENCE_COARSE = Resolution("characteristics", 2.5e-4, segments=32)
 
 
 def resolutions(quick: bool) -> list[Resolution]:
     if quick:
-        return [DEFAULT, Resolution("characteristics", 5e-4, segments=32),
+        return [DEFAULT, DEFAULT_NUMPY, Resolution("characteristics", 1e-3, segments=32),
                 Resolution("upwind", 1e-4, dxi=0.04), PAPER]
-    return [DEFAULT, Resolution("characteristics", 5e-4, segments=32), REFERENCE_COARSE,
+    return [DEFAULT, DEFAULT_NUMPY, Resolution("characteristics", 1e-3, segments=32),
+            Resolution("characteristics", 5e-4, segments=32), REFERENCE_COARSE,
             Resolution("upwind", 1e-4, dxi=0.04), Resolution("upwind", 5e-5, dxi=0.02),
             PAPER]
 
@@ -178,7 +187,7 @@ def accuracy(ctx: Context) -> list[Table]:
     ref_err = {v: d1[v] / (2 ** p[v] - 1) for v in VARIABLES}
 
     duration = float(base.run.duration)
-    cols = ["scheme", "resolution", "steps"] + [f"max {v}" for v in VARIABLES] + [f"RMS {v}" for v in VARIABLES] + \
+    cols = ["scheme", "engine", "resolution", "steps"] + [f"max {v}" for v in VARIABLES] + [f"RMS {v}" for v in VARIABLES] + \
         ["wall [s]", "CPU [s]", "n", "spread [s]", "real-time factor"]
     rows = []
     errs: dict[Resolution, dict] = {}
@@ -186,10 +195,11 @@ def accuracy(ctx: Context) -> list[Table]:
         s, tm = measured[res]
         e = errs[res] = errors(s, ref)
         name = "default (characteristics)" if res.scheme == "characteristics" else "paper (upwind)"
-        note = " ← default" if res == DEFAULT else " ← paper's setting, stands for Δt = 1e-6" if res == PAPER else ""
+        note = (" ← default" if res in (DEFAULT, DEFAULT_NUMPY) else
+                " ← paper's setting, stands for Δt = 1e-6" if res == PAPER else "")
         reso = (f"Δt={res.dt:g}, m={res.segments}" if res.scheme == "characteristics"
                 else f"Δξ={res.dxi:g}, Δt={res.dt:g}, CFL={max(_lambda(base)) * res.dt / res.dxi:.2g}") + note
-        row = {"scheme": name, "resolution": reso, "steps": round(duration / res.dt)}
+        row = {"scheme": name, "engine": res.engine_name, "resolution": reso, "steps": round(duration / res.dt)}
         row.update({f"max {v}": e[v]["max"] for v in VARIABLES})
         row.update({f"RMS {v}": e[v]["rms"] for v in VARIABLES})
         row.update({"wall [s]": tm.median, "CPU [s]": tm.cpu_median, "n": tm.n, "spread [s]": tm.spread(), "real-time factor": duration / tm.median,
@@ -202,7 +212,7 @@ def accuracy(ctx: Context) -> list[Table]:
         s1, s2 = measured[PAPER][0], measured[partner][0]
         w = (1e-6 - PAPER.dt) / (partner.dt - PAPER.dt)
         extra = {v: (s1[v] - ref[v]) + w * ((s2[v] - ref[v]) - (s1[v] - ref[v])) for v in VARIABLES}
-        row = {"scheme": "paper (upwind)", "resolution": "Δξ=0.02, Δt=1e-6 (extrapolated from Δt = 1e-5 and 5e-5, "
+        row = {"scheme": "paper (upwind)", "engine": "—", "resolution": "Δξ=0.02, Δt=1e-6 (extrapolated from Δt = 1e-5 and 5e-5, "
                "linear in Δt; not run: ~10 min)", "steps": round(duration / 1e-6)}
         row.update({f"max {v}": float(np.max(np.abs(extra[v]))) for v in VARIABLES})
         row.update({f"RMS {v}": float(np.sqrt(np.mean(extra[v] ** 2))) for v in VARIABLES})
@@ -241,8 +251,20 @@ def accuracy(ctx: Context) -> list[Table]:
         "runs, spread min–max of wall. n is 3 for rows under 20 s, 2 under 60 s, else 1. CPU = process CPU time (less "
         "disturbed by other work on the shared cores than wall). Real-time factor = simulated s / wall s.",
     ]
+    tn, tc = measured[DEFAULT_NUMPY][1], measured[DEFAULT][1]
+    sn, sc_ = measured[DEFAULT_NUMPY][0], measured[DEFAULT][0]
+    parity = max(float(np.max(np.abs(sn[v] - sc_[v])) / np.max(np.abs(sn[v]))) for v in VARIABLES)
+    engines = [{"numerics": DEFAULT.describe(), "NumPy wall [s]": tn.median, "numba wall [s]": tc.median,
+                "numba over NumPy (wall)": tn.median / tc.median, "numba over NumPy (CPU)": tn.cpu_median / tc.cpu_median,
+                f"wall per 10 s simulated, numba [s]": tc.median * 10.0 / duration,
+                "max |numba − NumPy| / max |NumPy|": parity}]
     return [Table(key="accuracy", title="1. Accuracy against cost on the paper run", columns=cols, rows=rows,
                   notes=notes),
+            Table(key="engines", title="1d. The engines side by side (paper run, default numerics, this process)",
+                  columns=list(engines[0]), rows=engines,
+                  notes=["The same runs as the two default rows of table 1 (medians of n, same process, alternating "
+                         "sizes). Parity: over v_y, r, θ̂1, θ̂2 on the 1 kHz grid; tests/test_compiled.py checks "
+                         "every series of every bundled scenario to 1e-10."]),
             Table(key="accuracy_ratios", title="1b. The ratios that matter (paper's setting over default)",
                   columns=ratio_cols, rows=ratios,
                   notes=[f"default wall {t_def:.3g} s (n={measured[DEFAULT][1].n}), paper's setting wall "

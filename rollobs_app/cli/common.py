@@ -48,6 +48,11 @@ def sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, old)
 
 
+def note(message: str) -> None:
+    """A one-line note on stderr (e.g. the compiled engine's "compiling (first run only)…")."""
+    print(f"rollobs: {message}", file=sys.stderr, flush=True)
+
+
 def add_tol(parser) -> None:
     parser.add_argument("--tol", type=float, default=CONVERGENCE_TOL,
                         help=f"relative tolerance of θ̂ convergence (default {CONVERGENCE_TOL:g})")

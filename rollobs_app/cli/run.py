@@ -10,7 +10,7 @@ import numpy as np
 from ..errors import UserError
 from ..io.export import check_export_path, export
 from ..scenario import bundled, check_events, describe, load, resolve, simulate_scenario
-from .common import add_tol, progress_bar, sigterm_as_interrupt
+from .common import add_tol, note, progress_bar, sigterm_as_interrupt
 
 
 def cmd_run(args) -> int:
@@ -40,13 +40,14 @@ def cmd_run(args) -> int:
 
                     writer = RrdWriter(args.rrd, scenario)
                 if writer is None:
-                    traj = simulate_scenario(scenario, events=events, progress=progress)
+                    traj = simulate_scenario(scenario, events=events, progress=progress, report=note)
                 else:
                     try:
                         with writer:  # finalises the file on Ctrl-C / SIGTERM too
                             for ev in events:
                                 writer.event(ev)
-                            traj = simulate_scenario(scenario, events=events, progress=progress, sinks=[writer])
+                            traj = simulate_scenario(scenario, events=events, progress=progress, sinks=[writer],
+                                                     report=note)
                             writer.close(summary(traj, args.tol))
                     except RecordingError as e:
                         rec_error = str(e)

@@ -11,7 +11,7 @@ from pathlib import Path
 from ..errors import UserError
 from ..scenario import load, resolve
 from ..sweep import SWEEP_COLUMNS_DOC, Interrupted, parse_vary, sweep, write_aggregate_csv, write_sweep_csv
-from .common import add_tol, progress_bar
+from .common import add_tol, note, progress_bar
 
 
 def add_parser(sub) -> None:
@@ -58,7 +58,7 @@ def cmd_sweep(args) -> int:
         t0 = time.perf_counter()
         try:
             with progress_bar(not args.quiet) as progress:
-                rows = sweep(base, varies, tol=args.tol, batch_size=args.batch_size, progress=progress,
+                rows = sweep(base, varies, tol=args.tol, batch_size=args.batch_size, progress=progress, report=note,
                              executor=executor)
         except Interrupted as e:
             if e.rows:

@@ -3,11 +3,11 @@
 
 ``numerics.engine`` chooses: "numpy" (the reference, any ``System``), "numba" (this
 engine; a problem it cannot run is refused in one line) or "auto" (numba where the
-problem allows it and numba imports, NumPy otherwise). A problem runs compiled when
+problem allows it and numba imports, NumPy otherwise). A problem runs compiled when (``Problem.not_compiled``)
 
 * its ``System`` has a ``CompiledForm`` (the vehicle's has; a general system opts in
-  by giving one, see ``system.CompiledForm``),
-* its inputs are a ``SteeringBank`` and its θ a ``Schedule`` (every scenario's are).
+  by giving one, see ``system.CompiledForm``) and at most two transport components,
+* its inputs are a ``SteeringBank`` (every scenario's are).
 
 While it runs, the engine owns the state; ``unpack`` hands it back to the Simulation
 (before a retune, or a switch of engine), exactly, so a run can change engine at any
@@ -23,27 +23,11 @@ import threading
 import numpy as np
 
 from .outputs import SCALAR_SERIES
-from .signals import Schedule, SteeringBank
+from .signals import SteeringBank
 
 Array = np.ndarray
 ENGINES = ("auto", "numpy", "numba")
 _lock = threading.Lock()
-
-
-def unsupported(problem) -> str | None:
-    """Why ``problem`` cannot run on the compiled engine, or None."""
-    sys_ = problem.system
-    if sys_.compiled is None:
-        return "its System has no compiled form (System.compiled)"
-    if not isinstance(problem.inputs, SteeringBank):
-        return "its inputs are a Python callable, not a SteeringBank"
-    if not isinstance(problem.theta, Schedule):
-        return "its θ is not a Schedule"
-    if sys_.pose is not None and sys_.compiled.pose_speed is None:
-        return "its pose has no compiled form"
-    if sys_.nz > 2:
-        return f"it has {sys_.nz} transport components (the compiled engine takes 1 or 2)"
-    return None
 
 
 def available() -> str | None:
@@ -56,33 +40,20 @@ def available() -> str | None:
 
 
 def choose(engine: str, problem) -> str:
-    """The engine that runs ``problem``: "numpy" or "numba". ``engine="numba"`` on a
-    problem it cannot run raises ValueError with the reason."""
+    """The engine that runs ``problem`` when ``engine`` is asked: "numpy" or "numba".
+    "numba" on a problem it cannot run is refused by ``Problem`` itself; "auto" falls back
+    to NumPy then, and when numba does not import."""
     if engine == "numpy":
         return "numpy"
-    why = unsupported(problem) or available()
+    why = problem.not_compiled() or available()
     if engine == "numba" and why:
-        raise ValueError(f"engine 'numba' cannot run this problem: {why}; use engine = 'numpy' or 'auto'")
+        raise ValueError(f"engine 'numba' cannot run this problem: {why}; use 'auto' or 'numpy'")
     return "numpy" if why else "numba"
-
-
-def cache_dir() -> None:
-    """Point numba's cache at a user folder when the package folder is read-only (a wheel
-    in a system site-packages): numba would otherwise compile on every start."""
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        return
-    here = os.path.dirname(os.path.abspath(__file__))
-    probe = os.path.join(here, "__pycache__")
-    if os.access(probe if os.path.isdir(probe) else here, os.W_OK):
-        return
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    os.environ["NUMBA_CACHE_DIR"] = os.path.join(base, "rollobs", "numba")
 
 
 def kernels():
     """The compiled kernels module (imports numba, compiles or loads from the cache)."""
-    with _lock:
-        cache_dir()
+    with _lock:  # numba caches next to the module, or in the user's cache where that is read-only
         from . import kernels as k
         return k
 
@@ -97,10 +68,19 @@ def is_compiled() -> bool:
 def warm(problem, report=None) -> None:
     """Compile the kernels (or load them from numba's cache) on a copy of ``problem``'s
     start, without stepping it; ``report(message)`` hears "compiling (first run only)…"
-    when that takes longer than a cache load. Any thread may call it (the dashboard warms
+    when numba's cache does not hold them yet. Any thread may call it (the dashboard warms
     in the background while it steps on NumPy)."""
     from .simulation import Simulation
     Compiled(Simulation(problem, engine="numpy"), report)
+
+
+def _in_cache(kernel) -> bool:
+    """Whether numba's on-disk cache holds ``kernel`` (its index file exists; numba has no
+    public call for this, so any surprise counts as "yes" and stays quiet)."""
+    try:
+        return os.path.exists(kernel._cache._cache_file._index_path)
+    except Exception:  # pragma: no cover - another numba version
+        return True
 
 
 def _b(x, B: int, tail=None) -> Array:
@@ -176,12 +156,9 @@ class Compiled:
         self.rate = float(se.sample_rate)
         self.kernel = self.k.advance if B == 1 or self.k.numba.get_num_threads() == 1 else self.k.advance_batch
         if not self.kernel.signatures:  # the first use in this process: compile, or load the cache
-            timer = threading.Timer(0.5, report or (lambda _: None), ("compiling (first run only)…",))
-            timer.start()
-            try:
-                self.step(sim, 0, 0)
-            finally:
-                timer.cancel()
+            if report is not None and not _in_cache(self.kernel):
+                report("compiling (first run only)…")
+            self.step(sim, 0, 0)
 
     @staticmethod
     def _output_grids(sim) -> tuple:

@@ -10,12 +10,13 @@ from typing import Any, Literal
 import numpy as np
 
 from ..errors import InvalidField, SystemDataError
-from .signals import Schedule
+from .signals import Schedule, SteeringBank
 from .system import System, check_hurwitz
 from .transport import Characteristics, Upwind
 
 Array = np.ndarray
 Scheme = Literal["characteristics", "upwind"]
+Engine = Literal["auto", "numpy", "numba"]
 
 
 def upwind_cfl(Lambda_max: float, dt: float, dxi: float) -> float:
@@ -55,7 +56,7 @@ class Problem:
     P: Array | None = None  # Lyapunov weight on X̃ (None: I)
     gamma_V: float = 1.0
     alpha_V: float = 1.0
-    engine: str = "auto"  # "auto" | "numpy" | "numba" (core.compiled)
+    engine: Engine = "auto"  # numba where the problem allows it (core.compiled), else NumPy
 
     def __post_init__(self) -> None:
         try:
@@ -72,12 +73,30 @@ class Problem:
             raise InvalidField("scheme", "the characteristics scheme needs a diagonal Sigma; use 'upwind'")
         if len(self.seeds) != self.batch:
             raise InvalidField("seeds", f"one seed per batch member: {self.batch}, got {len(self.seeds)}")
+        if self.engine not in ("auto", "numpy", "numba"):
+            raise InvalidField("engine", f"must be 'auto', 'numpy' or 'numba', got {self.engine!r}")
+        if self.engine == "numba" and self.not_compiled():
+            raise InvalidField("engine", f"'numba' cannot run this problem: {self.not_compiled()}; "
+                               "use 'auto' or 'numpy'")
         if self.scheme == "upwind":
             lam = max(float(np.max(self.system.Lambda)), float(np.max(self.lambda_hat)))
             cfl = upwind_cfl(lam, self.dt, self.dxi)
             if cfl > 1.0:
                 raise InvalidField("dt", f"upwind CFL number λ·dt/dxi = {cfl:.3g} exceeds 1; "
                                    f"use dt ≤ {self.dxi / lam:.3g} s")
+
+    def not_compiled(self) -> str | None:
+        """Why the compiled engine cannot run this problem (None: it can)."""
+        sys_ = self.system
+        if sys_.compiled is None:
+            return "its System has no compiled form (System.compiled)"
+        if not isinstance(self.inputs, SteeringBank):
+            return "its inputs are a Python callable, not a SteeringBank"
+        if sys_.pose is not None and sys_.compiled.pose_speed is None:
+            return "its pose has no compiled form"
+        if sys_.nz > 2:
+            return f"it has {sys_.nz} transport components (the compiled engine takes 1 or 2)"
+        return None
 
     @property
     def batch(self) -> int:

@@ -38,7 +38,7 @@ from ..scenario import Scenario, ScenarioError, bundled, load, resolve, to_dict
 from . import readouts
 from .assets import help_markdown
 from .guard import install as install_guard, on_upload_start, uuid_of
-from .live import COLUMNS, LiveRun, MAX_WINDOW, Snapshot
+from .live import COLUMNS, MAX_WINDOW, SPEEDS, LiveRun, Snapshot
 from .numerics import lambda_max, switched as switched_numerics
 from .playback import Playback
 from .plots import Pin, Plots, pin_of
@@ -212,7 +212,7 @@ class Dashboard:
         self.restart_btn = gui.add_button("Restart with these settings", icon=viser.Icon.PLAYER_SKIP_BACK,
                                           color="gray", hint="Back to t = 0 keeping the sliders as they are")
         self.restart_btn.on_click(lambda e: self.live.restart())
-        self.speed = LogSlider(gui, "Speed", 0.05, 10.0, 1.0, "Simulated seconds per wall-clock second "
+        self.speed = LogSlider(gui, "Speed", *SPEEDS, 1.0, "Simulated seconds per wall-clock second "
                                "(as far as the machine allows: the status line shows what is achieved)",
                                step=0.01, suffix="×")
         self.speed.handle.on_update(self._on_speed)

@@ -23,6 +23,8 @@ import collections
 import dataclasses
 import math
 import queue
+import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -31,6 +33,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ..core import compiled
 from ..core.driver import Driver
 from ..core.metrics import CONVERGENCE_TOL
 from ..core.problem import Event
@@ -45,7 +48,7 @@ MAX_WINDOW = 60.0  # longest plot window [s]
 PATH_SECONDS = 20.0  # vehicle path kept for the 3D view [s of simulated time]
 PUBLISH_HZ = 25.0  # snapshots per wall-clock second (the UI pushes each one)
 MAX_POINTS = 1000  # per series and frame
-SPEEDS = (0.05, 10.0)  # playback speed range, × real time
+SPEEDS = (0.05, 100.0)  # speed range, × real time
 # [s of wall time] further behind than this, the pacing gives up catching up (a run
 # that cannot go as fast as asked does not pile up a debt); below it, a run starved of
 # the CPU for a moment (ten software-rendered pages on two cores) makes up the time
@@ -136,6 +139,7 @@ class Snapshot:
     recording: str | None  # path of the .rrd being written
     last_recording: str | None  # newest finished .rrd
     run_id: int  # changes on reset, restart, scenario switch
+    engine: str = "numpy"  # what steps the run: "numpy", or "numba" (compiled)
 
     def col(self, name: str) -> np.ndarray:
         return self.window[:, COL[name]]
@@ -205,6 +209,8 @@ class LiveRun:
         self._run_id = 0
         self.rejections = 0  # edits refused so far (the UI puts those controls back)
         self._paused_by_divergence = False
+        self._warming: threading.Thread | None = None  # the compiled engine's warm-up (``_warm_engine``)
+        self._engine_ready = threading.Event()
         self._load(scenario, name or scenario.meta.name)
         self._publish()
 
@@ -302,6 +308,8 @@ class LiveRun:
             self._drain(timeout)
             if self._stop.is_set():
                 break
+            if self.sim.engine != self._engine and self._engine_ready.is_set():
+                self.sim.use_engine(self._engine)
             if self.running and self.sim.status == "running":
                 due = self._due()
                 if due > 0:
@@ -325,6 +333,25 @@ class LiveRun:
         snap = self.latest
         lagging = snap.running and snap.rtf < 0.97 * self.speed
         self.slowdown = min(2 * self.slowdown, MAX_SLOWDOWN) if lagging else max(self.slowdown // 2, 1)
+
+    def _warm_engine(self) -> None:
+        """Compile the kernels into numba's on-disk cache in a child process (compiling
+        holds the GIL for half a minute; the run goes on meanwhile), then load them here."""
+        if self._warming is not None:
+            return
+
+        def work() -> None:
+            child = subprocess.run([sys.executable, "-c", "from rollobs_app.scenario import warm_engine; "
+                                    "warm_engine()"], capture_output=True, text=True)
+            if child.returncode != 0:
+                self.notices.put(("Compiled engine unavailable", "the run stays on NumPy: "
+                                  + (child.stderr.strip().splitlines() or ["no output"])[-1], "yellow"))
+                return
+            compiled.warm(self.sim.problem)  # from the cache now: a fraction of a second
+            self._engine_ready.set()
+
+        self._warming = threading.Thread(target=work, name="rollobs-compile", daemon=True)
+        self._warming.start()
 
     def _anchor(self) -> None:
         self._anchor_wall = time.perf_counter()
@@ -466,7 +493,14 @@ class LiveRun:
         scenario = settings or loaded
         recording = self._writer is not None
         self._close_writer()  # the old run's recording ends with it
-        self.sim = Simulation(scenario.problem())
+        problem = scenario.problem()
+        self._engine = compiled.choose(problem.engine, problem)  # the engine asked for
+        # until the compiled engine is ready (compiling in a child process, the first time
+        # ever), step on NumPy; ``_switch_engine`` moves over at a step boundary
+        ready = self._engine == "numpy" or compiled.is_compiled()
+        self.sim = Simulation(problem, engine=self._engine if ready else "numpy")
+        if not ready:
+            self._warm_engine()
         if self._paused_by_divergence:
             self.running, self._paused_by_divergence = True, False
         self.loaded, self.scenario, self.name = loaded, scenario, name
@@ -542,7 +576,7 @@ class LiveRun:
             path=frozen(np.array(self.path) if self.path else np.zeros((0, 3))),
             scenario=self.scenario, scenario_name=self.name, t_change=self.conv.t_change,
             t_converged=self.conv.t_converged, recording=self._recording_path,
-            last_recording=self.last_recording, run_id=self._run_id)
+            last_recording=self.last_recording, run_id=self._run_id, engine=self.sim.engine)
         self._dirty = False
         self._edited_at = None
         self.published.set()

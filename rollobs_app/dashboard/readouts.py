@@ -41,7 +41,8 @@ def status(snap: Snapshot) -> str:
                 f"paused. Lower the gain you changed, or press **Reset**.</span>")
     state = (f"**{snap.rtf:.2f}× real time** (asked {snap.speed:.2g}×)" if snap.running else "**paused**")
     rec = " · ● rec" if snap.recording else ""
-    return f"### t = {snap.t:.2f} s\n{state} · `{snap.scenario_name}`{rec}"
+    engine = "compiled engine" if snap.engine == "numba" else "NumPy engine"
+    return f"### t = {snap.t:.2f} s\n{state} · `{snap.scenario_name}` · {engine}{rec}"
 
 
 def readouts(snap: Snapshot) -> str:

@@ -45,7 +45,7 @@ def problem_batch(scenarios: list) -> Problem:
         Gamma=ob("Gamma")[:, :, None] * np.eye(2),
         Lambda_hat=system.Lambda * ob("vx_hat_ratio")[:, None],
         scheme=num.scheme, dt=num.dt, segments_per_step=num.segments_per_step, dxi=num.dxi,
-        substep_tol=num.substep_tol,
+        substep_tol=num.substep_tol, engine=num.engine,
         noise_Y1=np.array([s.sensors.noise_Y1 for s in scenarios]),
         noise_Y2=np.array([s.sensors.noise_Y2 for s in scenarios]),
         sample_rate=first.sensors.sample_rate, seeds=tuple(s.run.seed for s in scenarios),

@@ -39,10 +39,12 @@ def check_events(events: Sequence[Event], source: str = "events") -> None:
                                 f"(the {ev.key.split('.')[0]} keys are fixed for a run)")
 
 
-def simulate_scenario(scenario: Scenario, events: Sequence[Event] = (), progress=None, sinks=()) -> Trajectory:
-    """Run a scenario (with timed scenario edits) to its duration; the Trajectory."""
+def simulate_scenario(scenario: Scenario, events: Sequence[Event] = (), progress=None, sinks=(),
+                      report: Callable[[str], None] | None = None) -> Trajectory:
+    """Run a scenario (with timed scenario edits) to its duration; the Trajectory.
+    ``report`` hears "compiling (first run only)…" if the compiled engine compiles."""
     check_events(events)
-    sim = Simulation(scenario.problem())
+    sim = Simulation(scenario.problem(), report=report)
     state = {"scenario": scenario}
 
     def apply(event: Event) -> None:
@@ -52,6 +54,18 @@ def simulate_scenario(scenario: Scenario, events: Sequence[Event] = (), progress
     trajs = run(sim, scenario.run.duration, output_every=scenario.output_every, sinks=sinks,
                 events=events, apply_event=apply, progress=progress, scenario=scenario)
     return trajs[0]
+
+
+def warm_engine(batch: bool = False, report: Callable[[str], None] | None = None) -> None:
+    """Compile the compiled engine's kernels into numba's on-disk cache (or load them):
+    the single-run kernel, and with ``batch`` the parallel one of batches and sweeps."""
+    from .library import resolve
+    from .toml import load
+
+    paper = load(resolve("paper_mu_split"))
+    Simulation(paper.problem(), engine="numba", report=report)
+    if batch:
+        Simulation(problem_batch([paper, paper]), engine="numba", report=report)
 
 
 _INDEXED = re.compile(r"^(?P<key>[A-Za-z_][\w.]*?)(?:\[(?P<index>\d+)\])?$")
@@ -121,11 +135,13 @@ def members(base: Scenario, variations: Sequence[Variation | Scenario]) -> list[
 
 def simulate_batch(base: Scenario, variations: Sequence[Variation | Scenario], *,
                    fields: Iterable[str] | None = None, block: int = 16,
-                   progress: Callable[[float], None] | None = None) -> list[Trajectory]:
+                   progress: Callable[[float], None] | None = None,
+                   report: Callable[[str], None] | None = None) -> list[Trajectory]:
     """Run every variation of ``base`` (dicts of key path → value, see
     ``apply_variation``, or whole Scenarios) together to the duration, sampled at the
     output rate. One Trajectory per variation, in order.
 
+    On the compiled engine the members of a step run in parallel on the machine's cores.
     ``fields`` keeps only the named outputs (e.g. ``("X", "X_hat", "theta",
     "theta_hat", "norm_err")``): a batch of 256 with the profiles z, ẑ at 1 kHz
     would need gigabytes. Samples are derived ``block`` rows at a time, so the raw
@@ -135,7 +151,7 @@ def simulate_batch(base: Scenario, variations: Sequence[Variation | Scenario], *
     if not variations:
         raise ScenarioError("a batch needs at least one variation")
     scenarios = members(base, variations)
-    sim = Simulation(problem_batch(scenarios))
+    sim = Simulation(problem_batch(scenarios), report=report)
     first = scenarios[0]
     return run(sim, first.run.duration, output_every=first.output_every, fields=fields, block=block,
                progress=progress, scenarios=scenarios)

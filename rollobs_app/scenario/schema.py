@@ -35,7 +35,7 @@ RESTART_SECTIONS = ("numerics", "run")
 MAX_SAMPLES = 5e5  # a Trajectory keeps every sample (profiles included: ~2 kB each)
 MAX_STEPS = 1e9
 PROBLEM_KEYS = {"L1": "observer.L1", "rho": "observer.rho", "psi": "observer.psi", "Gamma": "observer.Gamma",
-                "dt": "numerics.dt", "scheme": "numerics.scheme"}  # Problem field → scenario key
+                "dt": "numerics.dt", "scheme": "numerics.scheme", "engine": "numerics.engine"}  # Problem field → scenario key
 MAX_SEGMENTS = 2e5
 
 
@@ -128,6 +128,7 @@ class Numerics:
     segments_per_step: int = 32  # characteristics: grid segments entering per step (powers of two allow substeps)
     dxi: float = 0.02  # upwind: grid step in ξ
     substep_tol: float = 1e-5  # characteristics: local error (relative) that triggers substeps
+    engine: Literal["auto", "numpy", "numba"] = "auto"  # auto: compiled (numba) where possible, else NumPy
 
     def __post_init__(self) -> None:
         positive(self, "dt", "segments_per_step", "dxi", "substep_tol")

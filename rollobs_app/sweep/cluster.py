@@ -28,6 +28,9 @@ WAIT_FOR_WORKERS = 30.0  # [s] a remote scheduler gets to show a first worker
 # memory back at once: a batch's large temporaries are then faulted in again every step,
 # 16 % slower here (7.5 → 8.7 s for 128 runs of 2 s). A LocalCluster's workers go without.
 MALLOC_TRIM = "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_"
+# one thread per worker process: the compiled engine's batch kernel would otherwise start
+# as many threads as cores in every worker, and they would fight over the cores
+NUMBA_THREADS = "distributed.nanny.pre-spawn-environ.NUMBA_NUM_THREADS"
 
 
 def _distributed():
@@ -92,7 +95,7 @@ class DaskExecutor:
             if self.address == "local":
                 import dask
 
-                with dask.config.set({MALLOC_TRIM: None}), _workers_ignore_ctrl_c():
+                with dask.config.set({MALLOC_TRIM: None, NUMBA_THREADS: 1}), _workers_ignore_ctrl_c():
                     self.cluster = d.LocalCluster(n_workers=self.n_workers or os.cpu_count() or 1,
                                                   threads_per_worker=1, processes=True, host="127.0.0.1",
                                                   dashboard_address=None)

@@ -19,13 +19,14 @@ Task = tuple[str, list[str], list[tuple], float]  # (scenario TOML, keys, values
 
 
 def run_batch(toml: str, keys: Sequence[str], values: Sequence[tuple], tol: float,
-              progress: Callable[[float], None] | None = None) -> list[dict]:
+              progress: Callable[[float], None] | None = None,
+              report: Callable[[str], None] | None = None) -> list[dict]:
     """One task: the variations ``dict(zip(keys, v))`` of the scenario ``toml``, run as one
     batch; their rows, in order."""
     base = loads(toml, source="the sweep's scenario")
     variations = [dict(zip(keys, v)) for v in values]
     trajs = simulate_batch(base, [apply_variation(base, v) for v in variations], fields=SWEEP_FIELDS,
-                           progress=progress)
+                           progress=progress, report=report)
     return sweep_rows(variations, trajs, tol)
 
 
@@ -44,9 +45,10 @@ class Interrupted(Exception):
 
 
 def sweep(base: Scenario, varies: Sequence[Vary], *, tol: float = CONVERGENCE_TOL, batch_size: int = 256,
-          progress: Callable[[float], None] | None = None, executor: Executor | None = None) -> list[dict]:
+          progress: Callable[[float], None] | None = None, executor: Executor | None = None,
+          report: Callable[[str], None] | None = None) -> list[dict]:
     """The rows of the full grid of ``varies`` (grid order), run in batches of at most
-    ``batch_size``: here, or by ``executor``. Every member is checked before anything
+    ``batch_size``: here (``report`` hears of a compilation), or by ``executor``. Every member is checked before anything
     runs. Ctrl-C raises ``Interrupted`` with the rows finished so far."""
     variations = grid(varies)
     for v in variations:
@@ -72,7 +74,7 @@ def sweep(base: Scenario, varies: Sequence[Vary], *, tol: float = CONVERGENCE_TO
                     if progress is not None:
                         progress((first + frac * size) / n)
 
-                done(i, run_batch(*task, progress=within))
+                done(i, run_batch(*task, progress=within, report=report))
         else:
             executor.run(tasks, done)
     except KeyboardInterrupt:

@@ -1,0 +1,224 @@
+"""The compiled engine (numba) against the NumPy engine, its reference: every series of
+every bundled scenario on both schemes, random valid scenarios, events and retunes,
+batches, a switch of engine mid-run; the engine choice and its one-line refusals; and
+numba's on-disk cache where the package folder is read-only."""
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import strategies as st
+
+from rollobs_app import scenario as sc
+from rollobs_app.core.problem import Event
+from rollobs_app.core.simulation import Simulation
+from rollobs_app.core.system import CompiledForm, System
+from rollobs_app.errors import InvalidField, ScenarioError, SystemDataError
+from rollobs_app.vehicle.model import Vehicle, vehicle_system
+
+PARITY = 1e-10  # max |numba − numpy| of a series, relative to the series' max |value|
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def both(scenario, events=()):
+    """The Trajectory of ``scenario`` on each engine."""
+    return {engine: sc.simulate_scenario(scenario.edits({"numerics.engine": engine}), events=events)
+            for engine in ("numpy", "numba")}
+
+
+def worst(a, b) -> tuple[float, str]:
+    """The largest relative difference over every series and both profiles, and where."""
+    out = (0.0, "")
+    sa, sb = a.series(), b.series()
+    sa.update(z=a.z, z_hat=a.z_hat)
+    sb.update(z=b.z, z_hat=b.z_hat)
+    assert sa.keys() == sb.keys()
+    for name in sa:
+        scale = np.max(np.abs(sa[name]))
+        d = np.max(np.abs(sa[name] - sb[name])) / scale if scale > 0 else np.max(np.abs(sb[name]))
+        out = max(out, (float(d), name))
+    return out
+
+
+@pytest.mark.parametrize("scheme", ["characteristics", "upwind"])
+@pytest.mark.parametrize("name", sorted(sc.bundled()))
+def test_every_bundled_scenario_matches_numpy(name, scheme):
+    s = sc.load(sc.resolve(name))
+    if scheme == "characteristics":  # past the paper's jump at t = 5 s
+        s = s.edits({"run.duration": min(s.run.duration, 6.0)})
+    else:  # the paper's discretisation at CFL 0.56: 20 000 steps a second
+        s = s.edits({"run.duration": 1.0, "numerics.scheme": scheme, "numerics.dt": 5e-5, "numerics.dxi": 0.02})
+    runs = both(s)
+    assert runs["numpy"].status == runs["numba"].status == "finished"
+    assert len(runs["numpy"].t) == len(runs["numba"].t)
+    d, series = worst(runs["numpy"], runs["numba"])
+    assert d <= PARITY, f"{name}, {scheme}: {series} differs by {d:.3g} of its size"
+
+
+STEERING = st.sampled_from([
+    {},
+    {"steering.front.kind": "lane_change", "steering.front.amplitude": [0.03], "steering.front.omega": [],
+     "steering.front.phase": [], "steering.front.start": 0.05, "steering.front.durations": [0.2, 0.05, 0.2]},
+    {"steering.front.kind": "chirp", "steering.front.amplitude": [0.02], "steering.front.omega": [],
+     "steering.front.phase": [], "steering.front.f0": 0.5, "steering.front.f1": 4.0,
+     "steering.front.sweep_time": 0.3, "steering.front.sweep": "log"},
+    {"steering.rear.kind": "table", "steering.rear.points": [[0.0, 0.0], [0.1, 0.02], [0.3, -0.01]],
+     "steering.rear.amplitude": [], "steering.rear.omega": [], "steering.rear.phase": []},
+])
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture],
+          phases=[Phase.explicit, Phase.reuse, Phase.generate], derandomize=not os.environ.get("HYPOTHESIS_RANDOM"))
+@given(gamma=st.floats(1.0, 1e4), rho=st.floats(1.0, 200.0), psi=st.floats(1.0, 200.0), q=st.floats(1.0, 100.0),
+       theta=st.tuples(st.floats(0.3, 3.0), st.floats(0.3, 3.0)), jump=st.floats(0.05, 0.35),
+       ratio=st.floats(0.8, 1.2), noise=st.floats(0.0, 0.05), rate=st.sampled_from([0.0, 0.0, 250.0]),
+       stribeck=st.booleans(), scheme=st.sampled_from(["characteristics", "upwind"]), steering=STEERING,
+       seed=st.integers(0, 2**31))
+def test_random_scenarios_match_numpy(gamma, rho, psi, q, theta, jump, ratio, noise, rate, stribeck, scheme,
+                                      steering, seed):
+    edits = {"observer.Gamma": [gamma, gamma], "observer.rho": rho, "observer.psi": psi, "observer.q": q,
+             "friction.theta_1": [[0.0, theta[0]], [jump, theta[1]]], "observer.vx_hat_ratio": ratio,
+             "sensors.noise_Y1": [noise, noise], "sensors.noise_Y2": [10 * noise, 10 * noise],
+             "sensors.sample_rate": rate, "numerics.scheme": scheme, "run.duration": 0.4, "run.seed": seed,
+             **steering}
+    if stribeck:
+        edits["vehicle.mu.kind"] = "stribeck"
+    runs = both(sc.Scenario().edits(edits))
+    d, series = worst(runs["numpy"], runs["numba"])
+    assert d <= PARITY, f"{series} differs by {d:.3g} of its size"
+
+
+def test_events_and_retunes_match_numpy():
+    """Timed edits (gains, friction, steering, noise, speed ratio) retune the run mid-way."""
+    s = sc.load(sc.resolve("paper_mu_split")).edits({"run.duration": 1.5, "sensors.noise_Y1": [0.005, 0.005]})
+    events = [Event(0.3, 300, "observer.Gamma", [50.0, 50.0]), Event(0.5, 500, "friction.theta_2", [[0.0, 0.9]]),
+              Event(0.8, 800, "steering.front.offset", 0.01), Event(1.0, 1000, "observer.vx_hat_ratio", 1.1),
+              Event(1.2, 1200, "sensors.noise_Y2", [0.5, 0.5])]
+    runs = both(s, events)
+    d, series = worst(runs["numpy"], runs["numba"])
+    assert d <= PARITY, f"{series} differs by {d:.3g} of its size"
+
+
+def test_switching_engine_mid_run_carries_the_state_exactly():
+    """numba → numpy → numba at step boundaries gives the run of either engine alone."""
+    p = sc.load(sc.resolve("noisy_sensors")).edits({"run.duration": 1.0}).problem()
+    sim = Simulation(p, engine="numba")
+    every = 10
+    parts = []
+    for engine, steps in (("numba", 237), ("numpy", 151), ("numba", 612)):
+        sim.use_engine(engine)
+        assert sim.engine == engine
+        ok, samples = sim.advance(steps, every)
+        assert ok
+        parts.append(samples["theta_hat"] if "theta_hat" in samples else None)
+    alone = Simulation(p, engine="numpy")
+    alone.step(1000)
+    a, b = sim.raw(), alone.raw()
+    for key in ("X", "X_hat", "theta_hat", "Y1", "Y2", "z_state", "z_hat_state", "pe_gram"):
+        scale = np.max(np.abs(b[key]))
+        assert np.max(np.abs(a[key] - b[key])) <= PARITY * scale, key
+
+
+def test_batch_members_equal_their_single_runs():
+    base = sc.load(sc.resolve("paper_mu_split")).edits({"run.duration": 1.0, "sensors.noise_Y1": [0.01, 0.01]})
+    variations = [{"observer.Gamma": [g, g], "run.seed": i, "observer.vx_hat_ratio": r}
+                  for i, (g, r) in enumerate([(1.0, 1.0), (30.0, 0.9), (300.0, 1.1), (1e4, 1.0)])]
+    batch = sc.simulate_batch(base, variations)
+    for v, member in zip(variations, batch):
+        single = sc.simulate_scenario(sc.apply_variation(base, v))
+        for key in ("theta_hat", "X_hat", "norm_err", "pe_level", "z_hat"):
+            scale = np.max(np.abs(single.data[key]))
+            assert np.max(np.abs(member.data[key] - single.data[key])) <= 1e-12 * scale, key
+    numpy_batch = sc.simulate_batch(base.edits({"numerics.engine": "numpy"}), variations)
+    for a, b in zip(batch, numpy_batch):
+        assert worst(a, b)[0] <= PARITY
+
+
+def test_auto_picks_numba_for_the_vehicle_and_numpy_without_a_compiled_form():
+    p = sc.Scenario().problem()
+    assert p.engine == "auto" and p.not_compiled() is None
+    assert Simulation(p).engine == "numba"
+    plain = vehicle_system(Vehicle())
+    bare = System(**{f: getattr(plain, f) for f in ("A1", "A2", "G1", "G2", "Lambda", "Sigma", "K1", "h2", "h2_inv",
+                                                   "dh2", "pose")})
+    q = sc.Scenario().problem()
+    import dataclasses
+    fields = {f.name: getattr(q, f.name) for f in dataclasses.fields(q)}
+    fields.update(system=bare, X0=np.zeros(2), z0=np.zeros(2), X_hat0=np.zeros(2), z_hat0=np.zeros(2),
+                  theta_hat0=np.ones(2), L1=q.L1[0], rho=1.0, psi=1.0, Gamma=np.eye(2), Lambda_hat=None,
+                  noise_Y1=0.0, noise_Y2=0.0, P=None)
+    from rollobs_app.core.problem import Problem
+    assert Simulation(Problem(**fields)).engine == "numpy"
+    with pytest.raises(InvalidField, match="engine: 'numba' cannot run this problem: its System has no compiled"):
+        Problem(**dict(fields, engine="numba"))
+
+
+def test_engine_key_is_checked_in_one_line(tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text('[numerics]\nengine = "fortran"\n')
+    with pytest.raises(ScenarioError) as e:
+        sc.load(f)
+    assert "numerics.engine" in str(e.value) and "\n" not in str(e.value)
+
+
+def test_a_compiled_form_that_disagrees_with_the_callables_is_refused():
+    v = vehicle_system(Vehicle())
+    wrong = CompiledForm(s=np.array([165.0, 400.0]), mu_c=np.ones(2), mu_s=np.ones(2), v_s=np.ones(2), c=2.0,
+                         c_inv=0.5)
+    fields = {f: getattr(v, f) for f in ("A1", "A2", "G1", "G2", "Lambda", "Sigma", "K1", "h2", "h2_inv", "dh2")}
+    with pytest.raises(SystemDataError, match="compiled form disagrees"):
+        System(**fields, compiled=wrong)
+
+
+def test_the_cache_works_where_the_package_folder_is_read_only(tmp_path):
+    """A copy of the package in a folder its user cannot write (a wheel in a system
+    site-packages): the first ``rollobs run`` says it compiles, into the user's cache;
+    the second loads it from there."""
+    site = tmp_path / "site"
+    shutil.copytree(ROOT / "rollobs_app", site / "rollobs_app",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(ROOT / "scenarios", site / "rollobs_app" / "scenarios")
+    home = tmp_path / "home"
+    home.mkdir()
+    user = {}
+    if os.geteuid() == 0:  # root writes anywhere: run the child as nobody
+        user = dict(user=65534, group=65534)
+        os.chmod(tmp_path, 0o755)
+        shutil.chown(home, 65534, 65534)
+    for path in [site, *site.rglob("*")]:
+        os.chmod(path, 0o555 if path.is_dir() else 0o444)
+    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
+    env.update(PYTHONPATH=str(site), HOME=str(home), XDG_CACHE_HOME=str(home / ".cache"))
+    cmd = [sys.executable, "-m", "rollobs_app", "run", "paper_mu_split", "--quiet"]
+    first = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=home, **user)
+    assert first.returncode == 0, first.stderr
+    assert "rollobs: compiling (first run only)…" in first.stderr
+    second = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=home, **user)
+    assert second.returncode == 0, second.stderr
+    assert "compiling" not in second.stderr
+    assert first.stdout == second.stdout  # the same summary
+    assert not list(site.rglob("*.nbi")), "nothing may be written into the package folder"
+    assert list((home / ".cache").rglob("*.nbi")), "numba's user cache holds the kernels"
+
+
+def test_run_output_is_the_same_on_both_engines_through_the_cli(tmp_path):
+    env = dict(os.environ)
+    outs = {}
+    for engine in ("numpy", "numba"):
+        s = sc.load(sc.resolve("paper_mu_split")).edits({"run.duration": 0.5, "numerics.engine": engine})
+        f = tmp_path / f"{engine}.toml"
+        f.write_text(s.dumps())
+        out = tmp_path / f"{engine}.csv"
+        r = subprocess.run([sys.executable, "-m", "rollobs_app", "run", str(f), "--export", str(out), "--quiet"],
+                           capture_output=True, text=True, env=env)
+        assert r.returncode == 0, r.stderr
+        outs[engine] = np.genfromtxt(out, delimiter=",", names=True)
+    a, b = outs["numpy"], outs["numba"]
+    for name in a.dtype.names:
+        scale = np.max(np.abs(a[name]))
+        assert np.max(np.abs(a[name] - b[name])) <= max(PARITY * scale, 1e-9 * scale), name
