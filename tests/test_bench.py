@@ -77,10 +77,11 @@ def test_closing_ratios(quick):
 
 def test_batch_table(quick):
     b = tables(quick)["batch"]
-    assert [r["B"] for r in b["rows"]] == [1, 8]
+    assert [(r["engine"], r["B"]) for r in b["rows"]] == [("numba", 1), ("numba", 8), ("NumPy", 1), ("NumPy", 8)]
     for r in b["rows"]:
         assert r["per run [s]"] == pytest.approx(r["wall [s]"] / r["B"])
-    assert b["rows"][0]["wall / wall(B=1)"] == 1.0
+    assert b["rows"][0]["wall / wall(B=1)"] == 1.0 and b["rows"][2]["wall / wall(B=1)"] == 1.0
+    assert b["rows"][1]["NumPy over numba"] == pytest.approx(b["rows"][3]["wall [s]"] / b["rows"][1]["wall [s]"])
 
 
 def test_printed_report_and_hooks(quick):
@@ -88,7 +89,7 @@ def test_printed_report_and_hooks(quick):
     assert text.startswith("## rollobs bench — ")
     for title in ("### 1. Accuracy", "### 1b.", "### 2. Batched runs", "### Targets"):
         assert title in text
-    assert "| scheme | resolution |" in text
+    assert "| scheme | engine | resolution |" in text
     # the recording and dashboard rows are clearly marked hooks until those issues add them
     # the recording rows are measured (bench_recording); the dashboard's a marked hook until that issue adds them
     assert "### 3. Recording (.rrd) on the paper run" in text and "3. Recording — not measured yet" not in text

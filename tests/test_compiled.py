@@ -86,6 +86,8 @@ def test_random_scenarios_match_numpy(gamma, rho, psi, q, theta, jump, ratio, no
              "sensors.noise_Y1": [noise, noise], "sensors.noise_Y2": [10 * noise, 10 * noise],
              "sensors.sample_rate": rate, "numerics.scheme": scheme, "run.duration": 0.4, "run.seed": seed,
              **steering}
+    if scheme == "upwind":  # its CFL limit: λ̂·dt/dxi = 222 · 1.2 · 5e-5 / 0.02 ≤ 0.67
+        edits.update({"numerics.dt": 5e-5, "numerics.dxi": 0.02})
     if stribeck:
         edits["vehicle.mu.kind"] = "stribeck"
     runs = both(sc.Scenario().edits(edits))
@@ -176,34 +178,43 @@ def test_a_compiled_form_that_disagrees_with_the_callables_is_refused():
 
 
 def test_the_cache_works_where_the_package_folder_is_read_only(tmp_path):
-    """A copy of the package in a folder its user cannot write (a wheel in a system
+    """A copy of the package in a folder nobody can write to (a wheel in a system
     site-packages): the first ``rollobs run`` says it compiles, into the user's cache;
-    the second loads it from there."""
+    the second loads it from there. As root, whom permissions do not stop, the folders
+    are made immutable (chattr +i)."""
     site = tmp_path / "site"
-    shutil.copytree(ROOT / "rollobs_app", site / "rollobs_app",
-                    ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(ROOT / "rollobs_app", site / "rollobs_app", ignore=shutil.ignore_patterns("__pycache__"))
     shutil.copytree(ROOT / "scenarios", site / "rollobs_app" / "scenarios")
     home = tmp_path / "home"
     home.mkdir()
-    user = {}
-    if os.geteuid() == 0:  # root writes anywhere: run the child as nobody
-        user = dict(user=65534, group=65534)
-        os.chmod(tmp_path, 0o755)
-        shutil.chown(home, 65534, 65534)
-    for path in [site, *site.rglob("*")]:
-        os.chmod(path, 0o555 if path.is_dir() else 0o444)
-    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
-    env.update(PYTHONPATH=str(site), HOME=str(home), XDG_CACHE_HOME=str(home / ".cache"))
-    cmd = [sys.executable, "-m", "rollobs_app", "run", "paper_mu_split", "--quiet"]
-    first = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=home, **user)
-    assert first.returncode == 0, first.stderr
-    assert "rollobs: compiling (first run only)…" in first.stderr
-    second = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=home, **user)
-    assert second.returncode == 0, second.stderr
-    assert "compiling" not in second.stderr
-    assert first.stdout == second.stdout  # the same summary
-    assert not list(site.rglob("*.nbi")), "nothing may be written into the package folder"
-    assert list((home / ".cache").rglob("*.nbi")), "numba's user cache holds the kernels"
+    package = site / "rollobs_app"
+    if os.geteuid() == 0:
+        if subprocess.run(["chattr", "-R", "+i", str(package)], capture_output=True).returncode != 0:
+            pytest.skip("root, and chattr +i is not allowed here: no folder is read-only to root")
+    else:
+        for path in [package, *package.rglob("*")]:
+            os.chmod(path, 0o555 if path.is_dir() else 0o444)
+    try:
+        with pytest.raises(OSError):
+            (package / "probe").write_text("x")
+        env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
+        env.update(PYTHONPATH=str(site), HOME=str(home), XDG_CACHE_HOME=str(home / ".cache"))
+        cmd = [sys.executable, "-m", "rollobs_app", "run", "paper_mu_split", "--quiet"]
+        first = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=home)
+        assert first.returncode == 0, first.stderr
+        assert "rollobs: compiling (first run only)…" in first.stderr
+        second = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=home)
+        assert second.returncode == 0, second.stderr
+        assert "compiling" not in second.stderr
+        assert first.stdout == second.stdout  # the same summary
+        assert not list(package.rglob("*.nbi")), "nothing may be written into the package folder"
+        assert list((home / ".cache").rglob("*.nbi")), "numba's user cache holds the kernels"
+    finally:
+        if os.geteuid() == 0:
+            subprocess.run(["chattr", "-R", "-i", str(package)], capture_output=True)
+        else:
+            for path in [package, *package.rglob("*")]:
+                os.chmod(path, 0o755 if path.is_dir() else 0o644)
 
 
 def test_run_output_is_the_same_on_both_engines_through_the_cli(tmp_path):

@@ -55,7 +55,7 @@ BAD = [float("nan"), float("inf"), -float("inf"), "2.0", "abc", [1.0, 2.0], {"v"
 
 
 def test_slider_values_outside_their_range_are_clamped(dash, wire):
-    """θ1 ∈ [0.1, 4], log₁₀ q ∈ [0, 4], speed ∈ [0.05, 10]×, window ∈ [2, 60] s: a
+    """θ1 ∈ [0.1, 4], log₁₀ q ∈ [0, 4], speed ∈ [0.05, 100]×, window ∈ [2, 60] s: a
     value past either end reaches the simulation as that end, never as sent."""
     u = uuid_of(dash.theta[0])
     wire.update(u, value=1e9)
@@ -65,7 +65,7 @@ def test_slider_values_outside_their_range_are_clamped(dash, wire):
     wire.update(uuid_of(dash.q.handle), value=99.0)  # log₁₀ q = 99 would be q = 1e99
     assert wait_until(lambda: dash.live.latest.scenario.observer.q == pytest.approx(1e4))
     wire.update(uuid_of(dash.speed.handle), value=1e6)
-    assert wait_until(lambda: dash.live.latest.speed == pytest.approx(10.0))
+    assert wait_until(lambda: dash.live.latest.speed == pytest.approx(100.0))
     wire.update(uuid_of(dash.window), value=-1e300)
     assert wait_until(lambda: dash.live.latest.window_seconds == 2.0)
     assert dash.guard.clamped == 5 and dash.guard.refused == 0

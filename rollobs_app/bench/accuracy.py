@@ -256,7 +256,7 @@ def accuracy(ctx: Context) -> list[Table]:
     parity = max(float(np.max(np.abs(sn[v] - sc_[v])) / np.max(np.abs(sn[v]))) for v in VARIABLES)
     engines = [{"numerics": DEFAULT.describe(), "NumPy wall [s]": tn.median, "numba wall [s]": tc.median,
                 "numba over NumPy (wall)": tn.median / tc.median, "numba over NumPy (CPU)": tn.cpu_median / tc.cpu_median,
-                f"wall per 10 s simulated, numba [s]": tc.median * 10.0 / duration,
+                "wall per 10 s simulated, numba [s]": tc.median * 10.0 / duration,
                 "max |numba − NumPy| / max |NumPy|": parity}]
     return [Table(key="accuracy", title="1. Accuracy against cost on the paper run", columns=cols, rows=rows,
                   notes=notes),

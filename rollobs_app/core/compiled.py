@@ -65,15 +65,6 @@ def is_compiled() -> bool:
     return k is not None and bool(k.advance.signatures)
 
 
-def warm(problem, report=None) -> None:
-    """Compile the kernels (or load them from numba's cache) on a copy of ``problem``'s
-    start, without stepping it; ``report(message)`` hears "compiling (first run only)…"
-    when numba's cache does not hold them yet. Any thread may call it (the dashboard warms
-    in the background while it steps on NumPy)."""
-    from .simulation import Simulation
-    Compiled(Simulation(problem, engine="numpy"), report)
-
-
 def _in_cache(kernel) -> bool:
     """Whether numba's on-disk cache holds ``kernel`` (its index file exists; numba has no
     public call for this, so any surprise counts as "yes" and stays quiet)."""
@@ -166,14 +157,12 @@ class Compiled:
         T, Th, out = sim.T, sim.T_hat, sim.outputs
         f = lambda a: np.array(a, dtype=float, order="C")  # noqa: E731
         i = lambda a: np.array(a, dtype=np.int64, order="C")  # noqa: E731
-        onto = out.onto
-        if onto is None:  # the same grid: the identity
-            n = T.points.shape[-1]
-            idx = np.broadcast_to(np.arange(n)[:, None], T.points.shape + (2,))
-            onto = type(T.to_out)(idx, np.broadcast_to([1.0, 0.0], idx.shape))
+        onto = out.onto  # None: the same grid
+        if onto is None:
+            onto = T.to_out  # a stand-in of the right types; not read
         return (*map(f, T.flat_gram(T.G_plain)), *map(f, Th.flat_gram(Th.G_plain)), *map(f, T.flat_gram(T.G_lyap)),
                 i(onto.idx), f(onto.w), i(T.to_out.idx), f(T.to_out.w), i(Th.to_out.idx), f(Th.to_out.w),
-                f(out.P), float(out.gamma_V))
+                f(out.P), float(out.gamma_V), out.onto is None)
 
     NAMES = ("X", "X_hat", "U", "theta", "theta_hat", "phi_f", "K1z", "K1z_hat", "Y1", "Y2", "pose", "z", "z_hat")
 
@@ -213,6 +202,17 @@ class Compiled:
             sim.status, sim.message = "diverged", f"diverged at t = {fail:.6g} s"
             return False, samples
         return True, samples
+
+    def sample(self, sim) -> dict[str, Array]:
+        """``Simulation.sample`` of the current state, derived by the kernel as the samples
+        of ``step`` are (so a sink and the Trajectory see the same numbers, to the bit)."""
+        outs = self._outs(1, sim.B)
+        self.kernel(0, sim.n, sim.h, self.st, self.start, tuple(self.sens), self.par, self.sched, self.sp,
+                    sim._S_ring, self.meta, -1, outs, self.og)
+        out = dict(zip(self.NAMES, (a[0] for a in outs)))
+        out.update(zip(SCALAR_SERIES, outs[-1][0].T))
+        out["t"] = np.full(sim.B, sim.t)
+        return out
 
     def raw(self, sim) -> dict[str, Array]:
         """``Simulation.raw`` from the packed state (copies: the kernels work in place)."""

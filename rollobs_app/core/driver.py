@@ -87,11 +87,12 @@ class Driver:
         """The sinks' outputs due at the current step (all of them, and a sample for
         ``collect``, with ``force``)."""
         n = self.sim.n
-        if force and self.collect is not None and sinks is None:
-            self.collect.append(self.sim.raw())
+        collect = force and self.collect is not None and sinks is None
         due = [s for s in (self.sinks if sinks is None else sinks) if force or n % s.every == 0]
-        if due:
-            sample = self.sim.sample()
+        if due or collect:
+            sample = self.sim.sample()  # one derivation for everything: the sinks and the Trajectory agree
+            if collect:
+                self.collect.append(sample)
             for sink in due:
                 sink.handle(sample)
 

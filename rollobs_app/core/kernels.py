@@ -222,7 +222,8 @@ def pose_rate(speed, X, P, out):
 
 # --- the point at a step's end or start (observer.plant, exact_measurements, observer) ---------
 @njit(cache=True)
-def plant_point(b, A1, A2, G1, G2, cf, c_gain, W1, mask1, X, z, U, theta, v, S, a, bb, C, K1z, f, tmp):
+def plant_point(b, A1, A2, G1, G2, cf, c_gain, W1, mask1, X, z, U, theta, v, S, a, bb, C, K1z, f, tmp, have_C):
+    """``observer.plant``; C: the contributions of z, computed here unless ``have_C``."""
     nz = v.size
     matvec(A2, X, v)
     matvec(G2, U, tmp)
@@ -232,7 +233,8 @@ def plant_point(b, A1, A2, G1, G2, cf, c_gain, W1, mask1, X, z, U, theta, v, S, 
     for i in range(nz):
         a[i] = theta[i] * S[i]
         bb[i] = c_gain * v[i]
-    contributions(W1, mask1, z, C)
+    if not have_C:
+        contributions(W1, mask1, z, C)
     for i in range(nz):
         acc = 0.0
         for j in range(nz):
@@ -446,7 +448,7 @@ def begin_member(b, t, st, start, sens, par, sched, sp, use_held):
     S = np.empty(nz)
     tmp = np.empty(max(nz, X.shape[1]))
     plant_point(b, A1, A2, G1, G2, cf, c_gain, W1[b], mask1[b], X[b], z[b], U0[b], theta0[b], v, S, a0[b], b0[b],
-                C0[b], K1z0[b], f0[b], tmp)
+                C0[b], K1z0[b], f0[b], tmp, False)
     vm = np.empty(nz)
     Sm = np.empty(nz)
     phim = np.empty(nz)
@@ -506,7 +508,13 @@ def begin(t, st, start, sens, par, sched, sp, fresh):
 
 
 @njit(cache=True)
-def member_advance(b, k, n, h, st, start, sens, par, sp):
+def scratch_size(nX, nz, nU, n, nh):
+    """Floats of one member's workspace in ``member_advance``."""
+    return 2 * nU + 8 * nX + 23 * nz + 2 + 5 * nz * nz + 9 + nz * (n + nh)
+
+
+@njit(cache=True)
+def member_advance(b, k, n, h, st, start, sens, par, sp, ws):
     """``Simulation._advance``: k substeps of Δt/k for member b. Returns the time of the
     first non-finite substep, or −1."""
     X, Xh, z, zh, filt, RQ, th, Pm, pv, pose, Sg, err, klast = st
@@ -520,42 +528,44 @@ def member_advance(b, k, n, h, st, start, sens, par, sp):
     inv, fwd = plantInv[b, level], plantFwd[b, level]
     hk = h / k
     theta = theta0[b]
-    # scratch
-    U1 = np.empty(nU)
-    U1r = np.empty(nU)
-    Xe = np.empty(nX)
-    X1 = np.empty(nX)
-    v = np.empty(nz)
-    S = np.empty(nz)
-    a = np.empty(nz)
-    bb = np.empty(nz)
-    C1 = np.empty((nz, nz))
-    K1z = np.empty(nz)
-    f1 = np.empty(nX)
-    tmp = np.empty(max(nz, nX))
-    tmp2 = np.empty(max(nz, nX))
-    forces = np.empty(nz)
-    Y1 = np.empty(nz)
-    Y2 = np.empty(nz)
-    Y1m = np.empty(nz)
-    Y2m = np.empty(nz)
-    phi = np.empty(nz)
-    vm = np.empty(nz)
-    Sm = np.empty(nz)
-    u1 = np.empty(2 + nz)
-    ah1 = np.empty(nz)
-    Ch1 = np.empty((nz, nz))
-    K1zh1 = np.empty(nz)
-    gr1 = np.empty(nX)
-    gint = np.empty(nX)
-    Xh1 = np.empty(nX)
-    z1 = np.empty(z.shape[1:])
-    zh1 = np.empty(zh.shape[1:])
-    w = np.empty(2 * nz * nz + 4 * nz)
-    P0 = np.empty((nz, nz))
-    d0 = np.empty(3)
-    d1 = np.empty(3)
-    Pmid = np.empty(3)
+    # scratch: views of this member's row of the workspace (``scratch_size``)
+    o = 0
+    U1, o = ws[o:o + nU], o + nU
+    U1r, o = ws[o:o + nU], o + nU
+    Xe, o = ws[o:o + nX], o + nX
+    X1, o = ws[o:o + nX], o + nX
+    f1, o = ws[o:o + nX], o + nX
+    gr1, o = ws[o:o + nX], o + nX
+    gint, o = ws[o:o + nX], o + nX
+    Xh1, o = ws[o:o + nX], o + nX
+    tmp, o = ws[o:o + nX + nz], o + nX + nz
+    tmp2, o = ws[o:o + nX + nz], o + nX + nz
+    v, o = ws[o:o + nz], o + nz
+    S, o = ws[o:o + nz], o + nz
+    a, o = ws[o:o + nz], o + nz
+    bb, o = ws[o:o + nz], o + nz
+    K1z, o = ws[o:o + nz], o + nz
+    forces, o = ws[o:o + nz], o + nz
+    Y1, o = ws[o:o + nz], o + nz
+    Y2, o = ws[o:o + nz], o + nz
+    Y1m, o = ws[o:o + nz], o + nz
+    Y2m, o = ws[o:o + nz], o + nz
+    phi, o = ws[o:o + nz], o + nz
+    vm, o = ws[o:o + nz], o + nz
+    Sm, o = ws[o:o + nz], o + nz
+    ah1, o = ws[o:o + nz], o + nz
+    K1zh1, o = ws[o:o + nz], o + nz
+    u1, o = ws[o:o + 2 + nz], o + 2 + nz
+    C1, o = ws[o:o + nz * nz].reshape((nz, nz)), o + nz * nz
+    Ch1, o = ws[o:o + nz * nz].reshape((nz, nz)), o + nz * nz
+    P0, o = ws[o:o + nz * nz].reshape((nz, nz)), o + nz * nz
+    w, o = ws[o:o + 2 * nz * nz + 4 * nz], o + 2 * nz * nz + 4 * nz
+    d0, o = ws[o:o + 3], o + 3
+    d1, o = ws[o:o + 3], o + 3
+    Pmid, o = ws[o:o + 3], o + 3
+    n1, nh = z.shape[2], zh.shape[2]
+    z1, o = ws[o:o + nz * n1].reshape((nz, n1)), o + nz * n1
+    zh1, o = ws[o:o + nz * nh].reshape((nz, nh)), o + nz * nh
     for j in range(k):
         t1 = n * h + (j + 1) * hk
         steer(sp, b, t1, U1, U1r)
@@ -590,7 +600,7 @@ def member_advance(b, k, n, h, st, start, sens, par, sp):
             upwind_step(z[b], z1, a0[b], b0[b], lam[b], h, k)
             X1[:] = Xe
         plant_point(b, A1, A2, G1, G2, cf, c_gain, W1[b], mask1[b], X1, z1, U1, theta, v, S, a, bb, C1, K1z, f1,
-                    tmp)
+                    tmp, order == 2)  # the predictor-corrector has C1 already
         measurements(A2, G2, c_gain, theta, v, S, bb, f1, U1r, Y1, Y2, phi, tmp, tmp2)
         if read_sensor(sens, b, t1, Y1, Y2, Y1m, Y2m):
             Z1_1 = inputs_point(b, cf, c_inv, rho[b], Y1m, Y2m, vm, Sm, phi, u1)
@@ -681,7 +691,8 @@ def substeps(err, has_err, klast, tol, kmax, ks):
 
 def _advance(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, every, outs, og):
     """``nsteps`` steps from step n0 (``Simulation._step`` each), a sample into ``outs``
-    (``Simulation.raw``) after every step that ends on a multiple of ``every`` (0: none).
+    (``Simulation.sample``) after every step that ends on a multiple of ``every`` (0: none;
+    −1: one sample of the current state, before any step).
     meta: [has_err, kmax, tol, fresh]. Returns (steps done, time of divergence or −1).
     Compiled twice: ``advance`` steps the members in turn, ``advance_batch`` in parallel."""
     X, Xh, z, zh, filt, RQ, th, Pm, pv, pose, Sg, err, klast = st
@@ -690,6 +701,7 @@ def _advance(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, every, 
     B = klast.size
     ks = np.empty(B, dtype=np.int64)
     fail = np.empty(B)
+    ws = np.empty((B, scratch_size(X.shape[1], z.shape[1], U0.shape[1], z.shape[2], zh.shape[2])))
     row = 0
     W = ring.shape[0] - 1
     white = sens[7][1] > 0 and sens[7][0] == 0
@@ -697,7 +709,7 @@ def _advance(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, every, 
         n = n0 + s
         begin(n * h, st, start, sens, par, sched, sp, meta[3] > 0)  # Simulation._begin
         meta[3] = 0.0
-        if s > 0 and every > 0 and n % every == 0:  # Simulation.sample
+        if (s > 0 and every > 0 and n % every == 0) or (s == 0 and every < 0):  # Simulation.sample
             oX[row] = X
             oXh[row] = Xh
             oU[row] = U0
@@ -719,7 +731,7 @@ def _advance(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, every, 
                 draw(sens, b)
         substeps(err, meta[0] > 0, klast, meta[2], int(meta[1]), ks)
         for b in prange(B):
-            fail[b] = member_advance(b, ks[b], n, h, st, start, sens, par, sp)
+            fail[b] = member_advance(b, ks[b], n, h, st, start, sens, par, sp, ws[b])
         first = -1.0
         for b in range(B):
             if fail[b] >= 0 and (first < 0 or fail[b] < first):
@@ -735,48 +747,58 @@ def _advance(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, every, 
 
 
 @njit(cache=True)
-def derive(b, n, h, W, st, ring, og, oz, ozh, onorm):
+def derive(b, step, h, W, st, ring, og, oz, ozh, onorm):
     """``Outputs.derive`` of member b: the profiles at the output points, and
     norm_true, norm_hat, norm_err, pe_level, lyapunov_V into onorm."""
     X, Xh, z, zh = st[0][b], st[1][b], st[2][b], st[3][b]
     Sg = st[10][b]
-    D, O, Dh, Oh, Dl, Ol, on_idx, on_w, out_idx, out_w, outh_idx, outh_w, P, gamma = og
+    D, O, Dh, Oh, Dl, Ol, on_idx, on_w, out_idx, out_w, outh_idx, outh_w, P, gamma, same = og
     nz, nx = oz.shape
     for i in range(nz):
         for q in range(nx):
             oz[i, q] = interp(out_idx[b, i], out_w[b, i], z[i], q)
             ozh[i, q] = interp(outh_idx[b, i], outh_w[b, i], zh[i], q)
-    e = np.empty(z.shape)
+    # z̃ = z − ẑ on the plant's grid (ẑ carried over where the observer's grid differs),
+    # its plain and e^{−αξ}-weighted quadratic forms in one pass
+    n = z.shape[1]
+    q_err = 0.0
+    q_lyap = 0.0
     for i in range(nz):
-        for q in range(z.shape[1]):
-            e[i, q] = z[i, q] - interp(on_idx[b, i], on_w[b, i], zh[i], q)
+        e_next = z[i, 0] - (zh[i, 0] if same else interp(on_idx[b, i], on_w[b, i], zh[i], 0))
+        for q in range(n):
+            e = e_next
+            if q + 1 < n:
+                e_next = z[i, q + 1] - (zh[i, q + 1] if same else interp(on_idx[b, i], on_w[b, i], zh[i], q + 1))
+                q_err += D[b, i, q] * e * e + O[b, i, q] * e * e_next
+                q_lyap += Dl[b, i, q] * e * e + Ol[b, i, q] * e * e_next
+            else:
+                q_err += D[b, i, q] * e * e
+                q_lyap += Dl[b, i, q] * e * e
     x2 = 0.0
     xh2 = 0.0
-    for i in range(X.size):
-        x2 += X[i] * X[i]
-        xh2 += Xh[i] * Xh[i]
-    onorm[0] = math.sqrt(x2 + quadratic(D[b], O[b], z))
-    onorm[1] = math.sqrt(xh2 + quadratic(Dh[b], Oh[b], zh))
     xe2 = 0.0
     pxx = 0.0
     for i in range(X.size):
+        x2 += X[i] * X[i]
+        xh2 += Xh[i] * Xh[i]
         xe2 += (X[i] - Xh[i]) ** 2
         for j in range(X.size):
             pxx += (X[i] - Xh[i]) * P[b, i, j] * (X[j] - Xh[j])
-    onorm[2] = math.sqrt(xe2 + quadratic(D[b], O[b], e))
-    onorm[4] = 0.5 * pxx + 0.5 * gamma * quadratic(Dl[b], Ol[b], e)
+    onorm[0] = math.sqrt(x2 + quadratic(D[b], O[b], z))
+    onorm[1] = math.sqrt(xh2 + quadratic(Dh[b], Oh[b], zh))
+    onorm[2] = math.sqrt(xe2 + q_err)
+    onorm[4] = 0.5 * pxx + 0.5 * gamma * q_lyap
     # pe_level: λ_min of the mean of phi_f phi_fᵀ / (1 + |phi_f|²) over the window
-    old = (n - W) % (W + 1)
-    g = np.empty((nz, nz))
-    for i in range(nz):
-        for j in range(nz):
-            g[i, j] = (Sg[i, j] - (ring[old, b, i, j] if n >= W else 0.0)) / (W * h)
+    old = (step - W) % (W + 1)
+    g00 = (Sg[0, 0] - (ring[old, b, 0, 0] if step >= W else 0.0)) / (W * h)
     if nz == 1:
-        onorm[3] = g[0, 0]
-    else:  # nz == 2 (compiled.unsupported refuses more); the lower triangle, as eigvalsh
-        m = 0.5 * (g[0, 0] + g[1, 1])
-        d = 0.5 * (g[0, 0] - g[1, 1])
-        onorm[3] = m - math.sqrt(d * d + g[1, 0] * g[1, 0])
+        onorm[3] = g00
+    else:  # nz == 2 (Problem.not_compiled refuses more); the lower triangle, as eigvalsh
+        g11 = (Sg[1, 1] - (ring[old, b, 1, 1] if step >= W else 0.0)) / (W * h)
+        g10 = (Sg[1, 0] - (ring[old, b, 1, 0] if step >= W else 0.0)) / (W * h)
+        m = 0.5 * (g00 + g11)
+        d = 0.5 * (g00 - g11)
+        onorm[3] = m - math.sqrt(d * d + g10 * g10)
 
 
 def _named(fn, name: str):

@@ -295,4 +295,8 @@ class Simulation:
         return self.outputs.derive(raw, fields)
 
     def sample(self, fields: set[str] | None = None) -> dict[str, Array]:
+        """The outputs at the current time (``derive(raw())``; the compiled engine derives
+        them in its kernel, as it does for the samples of ``advance``)."""
+        if self._compiled is not None:
+            return self.derive(self._compiled.sample(self), fields)
         return self.derive(self.raw(), fields)

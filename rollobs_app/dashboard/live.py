@@ -347,7 +347,7 @@ class LiveRun:
                 self.notices.put(("Compiled engine unavailable", "the run stays on NumPy: "
                                   + (child.stderr.strip().splitlines() or ["no output"])[-1], "yellow"))
                 return
-            compiled.warm(self.sim.problem)  # from the cache now: a fraction of a second
+            Simulation(self.sim.problem, engine="numba")  # loads the kernels from the cache: a fraction of a second
             self._engine_ready.set()
 
         self._warming = threading.Thread(target=work, name="rollobs-compile", daemon=True)
