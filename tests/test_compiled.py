@@ -7,6 +7,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,7 @@ from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from rollobs_app import scenario as sc
+from rollobs_app.core import compiled
 from rollobs_app.core.problem import Event
 from rollobs_app.core.simulation import Simulation
 from rollobs_app.core.system import CompiledForm, System
@@ -233,3 +235,23 @@ def test_run_output_is_the_same_on_both_engines_through_the_cli(tmp_path):
     for name in a.dtype.names:
         scale = np.max(np.abs(a[name]))
         assert np.max(np.abs(a[name] - b[name])) <= max(PARITY * scale, 1e-9 * scale), name
+
+
+def test_the_dashboard_starts_on_numpy_and_moves_onto_the_compiled_engine(paper, monkeypatch):
+    """While the kernels are not ready (the first ``rollobs serve`` ever), the live run
+    starts on NumPy; once a child process has them in the cache, it moves over at a step
+    boundary, keeping its time and state, and the snapshot says which engine runs."""
+    from rollobs_app.dashboard.live import LiveRun
+
+    monkeypatch.setattr(compiled, "is_compiled", lambda: False)
+    with LiveRun(paper, running=True, speed=1.0) as live:
+        first = live.latest
+        assert first.engine == "numpy"
+        deadline = time.monotonic() + 60.0
+        while live.latest.engine != "numba" and time.monotonic() < deadline:
+            time.sleep(0.1)
+        moved = live.latest
+        assert moved.engine == "numba" and moved.status == "running"
+        time.sleep(0.5)
+        assert live.latest.t > moved.t >= first.t  # the same run goes on
+        assert live.latest.run_id == first.run_id

@@ -162,7 +162,7 @@ class Compiled:
             onto = T.to_out  # a stand-in of the right types; not read
         return (*map(f, T.flat_gram(T.G_plain)), *map(f, Th.flat_gram(Th.G_plain)), *map(f, T.flat_gram(T.G_lyap)),
                 i(onto.idx), f(onto.w), i(T.to_out.idx), f(T.to_out.w), i(Th.to_out.idx), f(Th.to_out.w),
-                f(out.P), float(out.gamma_V), out.onto is None)
+                f(out.P), float(out.gamma_V), out.onto is None, np.ones(2, dtype=np.bool_))
 
     NAMES = ("X", "X_hat", "U", "theta", "theta_hat", "phi_f", "K1z", "K1z_hat", "Y1", "Y2", "pose", "z", "z_hat")
 
@@ -175,10 +175,13 @@ class Compiled:
         shapes += [(B, z.shape[1], nx), (B, z.shape[1], nx), (B, 5)]
         return tuple(np.empty((rows,) + sh) for sh in shapes)
 
-    def step(self, sim, count: int, every: int) -> tuple[bool, dict | None]:
-        """``count`` steps of ``sim`` (its n, status and ring updated), with the raw state
+    def step(self, sim, count: int, every: int, fields: set[str] | None = None) -> tuple[bool, dict | None]:
+        """``count`` steps of ``sim`` (its n, status and ring updated), with the outputs
         sampled after each step that ends on a multiple of ``every`` (0: never), stacked
-        (rows, B, ...) as ``Simulation.raw`` gives it. False once diverged."""
+        (rows, B, ...); ``fields``: only these are needed (None: all). False once diverged."""
+        want = self.og[-1]
+        want[0] = fields is None or bool({"z", "z_hat"} & fields)
+        want[1] = fields is None or bool(set(SCALAR_SERIES) & fields)
         se = sim.sensor
         if se.noisy:
             draws = count if self.rate == 0 else math.ceil(count * sim.h * self.rate) + 2
@@ -195,7 +198,10 @@ class Compiled:
         filled = (n0 + done) // every - n0 // every if every else 0
         if filled:  # the outputs, derived in the kernel (Outputs.derive passes them on)
             samples = dict(zip(self.NAMES, (a[:filled] for a in outs)))
-            samples.update(zip(SCALAR_SERIES, np.moveaxis(outs[-1][:filled], -1, 0)))
+            if not want[0]:  # not derived (np.empty's contents)
+                del samples["z"], samples["z_hat"]
+            if want[1]:
+                samples.update(zip(SCALAR_SERIES, np.moveaxis(outs[-1][:filled], -1, 0)))
             t = (np.arange(filled) + n0 // every + 1) * every * sim.h
             samples["t"] = np.repeat(t[:, None], sim.B, 1)
         if fail >= 0:
@@ -206,6 +212,7 @@ class Compiled:
     def sample(self, sim) -> dict[str, Array]:
         """``Simulation.sample`` of the current state, derived by the kernel as the samples
         of ``step`` are (so a sink and the Trajectory see the same numbers, to the bit)."""
+        self.og[-1][:] = True
         outs = self._outs(1, sim.B)
         self.kernel(0, sim.n, sim.h, self.st, self.start, tuple(self.sens), self.par, self.sched, self.sp,
                     sim._S_ring, self.meta, -1, outs, self.og)

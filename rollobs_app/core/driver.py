@@ -108,7 +108,7 @@ class Driver:
             chunk = min([s.every - sim.n % s.every for s in self.sinks] + [n_end - sim.n])
             if c is not None:
                 chunk = min(chunk, c.block * c.every - sim.n % c.every)
-            ok, samples = sim.advance(chunk, c.every if c is not None else 0)
+            ok, samples = sim.advance(chunk, c.every, c.fields) if c is not None else sim.advance(chunk, 0)
             if samples is not None:
                 c.add(samples)
             if not ok:

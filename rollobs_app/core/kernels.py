@@ -752,12 +752,15 @@ def derive(b, step, h, W, st, ring, og, oz, ozh, onorm):
     norm_true, norm_hat, norm_err, pe_level, lyapunov_V into onorm."""
     X, Xh, z, zh = st[0][b], st[1][b], st[2][b], st[3][b]
     Sg = st[10][b]
-    D, O, Dh, Oh, Dl, Ol, on_idx, on_w, out_idx, out_w, outh_idx, outh_w, P, gamma, same = og
+    D, O, Dh, Oh, Dl, Ol, on_idx, on_w, out_idx, out_w, outh_idx, outh_w, P, gamma, same, want = og
     nz, nx = oz.shape
-    for i in range(nz):
-        for q in range(nx):
-            oz[i, q] = interp(out_idx[b, i], out_w[b, i], z[i], q)
-            ozh[i, q] = interp(outh_idx[b, i], outh_w[b, i], zh[i], q)
+    if want[0]:  # the profiles
+        for i in range(nz):
+            for q in range(nx):
+                oz[i, q] = interp(out_idx[b, i], out_w[b, i], z[i], q)
+                ozh[i, q] = interp(outh_idx[b, i], outh_w[b, i], zh[i], q)
+    if not want[1]:  # none of the norms, V, pe_level
+        return
     # z̃ = z − ẑ on the plant's grid (ẑ carried over where the observer's grid differs),
     # its plain and e^{−αξ}-weighted quadratic forms in one pass
     n = z.shape[1]

@@ -167,13 +167,15 @@ class Simulation:
         """Advance ``count`` steps; False (and status "diverged") once a value is not finite."""
         return self.advance(count, 0)[0]
 
-    def advance(self, count: int, every: int) -> tuple[bool, dict[str, Array] | None]:
-        """``step(count)``, with ``raw()`` sampled after each step that ends on a multiple of
-        ``every`` (0: never): the samples stacked (rows, B, ...), or None if there are none."""
+    def advance(self, count: int, every: int, fields: set[str] | None = None) -> tuple[bool, dict[str, Array] | None]:
+        """``step(count)``, with the state sampled after each step that ends on a multiple of
+        ``every`` (0: never): the samples stacked (rows, B, ...), or None if there are none;
+        raw states (``raw``) on NumPy, the outputs (``fields`` of them, None: all) on the
+        compiled engine, which derives them as it steps. ``derive`` takes either."""
         if self.status != "running":
             return False, None
         if self._compiled is not None:
-            return self._compiled.step(self, count, every)
+            return self._compiled.step(self, count, every, fields)
         if not every:
             return self._steps(count), None
         rows, ok, n_end = [], True, self.n + count

@@ -124,8 +124,8 @@ class Sensors:
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
 class Numerics:
     scheme: Literal["characteristics", "upwind"] = "characteristics"
-    dt: float = 1e-3  # time step [s]
-    segments_per_step: int = 32  # characteristics: grid segments entering per step (powers of two allow substeps)
+    dt: float = 5e-4  # time step [s]
+    segments_per_step: int = 16  # characteristics: grid segments entering per step (powers of two allow substeps)
     dxi: float = 0.02  # upwind: grid step in ξ
     substep_tol: float = 1e-5  # characteristics: local error (relative) that triggers substeps
     engine: Literal["auto", "numpy", "numba"] = "auto"  # auto: compiled (numba) where possible, else NumPy
