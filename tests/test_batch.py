@@ -106,7 +106,7 @@ def test_fields_keep_only_named_outputs_with_the_same_values():
 def test_batch_rejects_settings_that_must_be_shared():
     base = short()
     with pytest.raises(ScenarioError, match="numerics"):
-        simulate_batch(base, [{}, {"numerics.dt": 5e-4}])
+        simulate_batch(base, [{}, {"numerics.dt": 2.5e-4}])
     with pytest.raises(ScenarioError, match="sensors.sample_rate"):
         simulate_batch(base, [{}, {"sensors.sample_rate": 50.0}])
     with pytest.raises(ScenarioError, match="at least one"):

@@ -70,7 +70,7 @@ def test_a_recording_that_is_not_one_is_one_line(tmp_path):
 
 
 # 2. Edits a run cannot carry out mid-run ----------------------------------------------------
-@pytest.mark.parametrize("key,value", [("numerics.dt", 5e-4), ("run.pe_window", 0.5), ("run.profile_points", 21),
+@pytest.mark.parametrize("key,value", [("numerics.dt", 1e-3), ("run.pe_window", 0.5), ("run.profile_points", 21),
                                        ("numerics.scheme", "upwind")])
 def test_an_event_that_cannot_change_mid_run_is_refused(key, value):
     base = sc.loads("[run]\nduration = 0.2\n")
@@ -85,7 +85,7 @@ def test_a_recording_with_such_an_event_is_refused_when_loaded(tmp_path):
     base = sc.loads("[run]\nduration = 0.2\n")
     path = tmp_path / "dt.rrd"
     with RrdWriter(path, base) as w:
-        w.event(Event(t=0.1, step=100, key="numerics.dt", value=5e-4))
+        w.event(Event(t=0.1, step=100, key="numerics.dt", value=1e-3))
         simulate_scenario(base, sinks=[w])  # the frames, as recorded before the change was made
         w.close()
     one_line_naming(rollobs("run", "--from", str(path), "--quiet"), str(path))

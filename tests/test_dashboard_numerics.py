@@ -17,13 +17,13 @@ from rollobs_app.scenario.schema import Numerics
 
 @pytest.fixture(scope="module")
 def fine():
-    """The paper's scenario with its own dt = 0.5 ms (characteristics)."""
-    s = sc.load(sc.resolve("paper_mu_split")).edit("numerics.dt", 5e-4)
-    assert s.numerics.scheme == "characteristics" and s.numerics.dt == 5e-4
+    """The paper's scenario with its own dt = 0.25 ms (characteristics)."""
+    s = sc.load(sc.resolve("paper_mu_split")).edit("numerics.dt", 2.5e-4)
+    assert s.numerics.scheme == "characteristics" and s.numerics.dt == 2.5e-4
     return s
 
 
-def switch(scenario, own, scheme, segments=32, dxi=0.02):
+def switch(scenario, own, scheme, segments=16, dxi=0.02):
     """What the dashboard's callback does: the scenario after switching to ``scheme``."""
     new = numerics.switched(scheme, scenario.numerics, own.numerics, segments=segments, dxi=dxi,
                             Lambda_max=numerics.lambda_max(scenario))
@@ -33,16 +33,16 @@ def switch(scenario, own, scheme, segments=32, dxi=0.02):
 def test_switching_to_upwind_and_back_keeps_the_scenarios_own_dt(fine):
     up = switch(fine, fine, "upwind")
     assert up.numerics.scheme == "upwind" and up.numerics.dxi == 0.02
-    assert up.numerics.dt < 5e-4
+    assert up.numerics.dt < 2.5e-4
     back = switch(up, fine, "characteristics")
     assert back.numerics.scheme == "characteristics"
-    assert back.numerics.dt == 5e-4  # was forced to 1e-3
+    assert back.numerics.dt == 2.5e-4  # was forced to the default
     assert back.numerics == fine.numerics
 
 
 def test_characteristics_dt_is_the_default_for_a_scenario_of_the_other_scheme():
     assert numerics.characteristics_dt(Numerics(scheme="characteristics", dt=2e-3)) == 2e-3
-    assert numerics.characteristics_dt(Numerics(scheme="upwind", dt=1e-4)) == Numerics().dt == 1e-3
+    assert numerics.characteristics_dt(Numerics(scheme="upwind", dt=1e-4)) == Numerics().dt == 5e-4
 
 
 @pytest.mark.parametrize("dt_own", [1e-3, 5e-4, 2e-3, 2.5e-4])
@@ -60,7 +60,7 @@ def test_upwind_dt_is_the_largest_divisor_of_dt_own_within_the_cfl_limit(dt_own,
 def test_upwind_dt_is_accepted_by_the_core_and_keeps_the_output_grid(fine, dxi):
     up = switch(fine, fine, "upwind", dxi=dxi)
     lam = numerics.lambda_max(fine)
-    assert up.numerics.dt == numerics.upwind_dt(5e-4, lam, dxi)
+    assert up.numerics.dt == numerics.upwind_dt(2.5e-4, lam, dxi)
     assert upwind_cfl(lam, up.numerics.dt, dxi) <= 1.0
     assert up.output_every * up.numerics.dt == pytest.approx(1.0 / up.run.output_rate)
     assert up.numerics.segments_per_step == fine.numerics.segments_per_step  # the other scheme's kept
@@ -83,9 +83,9 @@ def test_the_dashboard_switches_to_upwind_and_back_to_the_scenarios_own_dt(fine,
             return d.live.latest.scenario.numerics
 
         up = choose("upwind")
-        assert up.scheme == "upwind" and up.dt == numerics.upwind_dt(5e-4, numerics.lambda_max(fine), up.dxi)
+        assert up.scheme == "upwind" and up.dt == numerics.upwind_dt(2.5e-4, numerics.lambda_max(fine), up.dxi)
         back = choose("characteristics")
-        assert back.scheme == "characteristics" and back.dt == 5e-4
+        assert back.scheme == "characteristics" and back.dt == 2.5e-4
         assert d.live.rejections == 0
     finally:
         d.stop()

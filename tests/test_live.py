@@ -20,7 +20,8 @@ ROOT = Path(__file__).resolve().parent.parent
 
 @pytest.fixture(scope="module")
 def paper():
-    return sc.load(sc.resolve("paper_mu_split"))
+    """The paper's run on a 1 ms grid: these tests count steps in milliseconds."""
+    return sc.load(sc.resolve("paper_mu_split")).edits({"numerics.dt": 1e-3, "numerics.segments_per_step": 32})
 
 
 def wait_for(pred, timeout=10.0):

@@ -31,7 +31,9 @@ EVENTS = [Event(t=0.2, step=200, key="friction.theta_1", value=0.9),
 
 
 def short(duration=0.5, extra=""):
-    return loads(f"[meta]\nname = \"short\"\n[run]\nduration = {duration}\n{extra}")
+    """A short run on the 1 ms grid of the golden file (its events name steps of 1 ms)."""
+    numerics = "" if "[numerics]" in extra else "[numerics]\ndt = 1e-3\nsegments_per_step = 32\n"
+    return loads(f"[meta]\nname = \"short\"\n[run]\nduration = {duration}\n{extra}\n{numerics}")
 
 
 def record(path, scenario, events=(), **kw):

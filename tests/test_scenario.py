@@ -12,7 +12,7 @@ def test_defaults_are_the_paper(paper):
     assert default.vehicle == Vehicle() and default.observer == paper.observer
     assert default.friction == paper.friction and default.initial == paper.initial
     assert default.numerics == paper.numerics and default.run == paper.run
-    assert paper.output_every == 1 and paper.steps == 10_000
+    assert paper.output_every == 2 and paper.steps == 20_000
 
 
 def test_dumps_round_trip(paper):
@@ -74,7 +74,7 @@ def test_problem_batch_stacks_members(paper):
     assert p.system.A1.shape == (3, 2, 2)
     np.testing.assert_array_equal(np.asarray(p.rho)[:, 0], [10.0, 20.0, 40.0])
     with pytest.raises(sc.ScenarioError, match="same for every run"):
-        sc.problem_batch([paper, paper.edit("numerics.dt", 5e-4)])
+        sc.problem_batch([paper, paper.edit("numerics.dt", 2.5e-4)])
 
 
 def test_a_scenario_pickles_and_deep_copies(paper):
