@@ -167,10 +167,11 @@ class Compiled:
     NAMES = ("X", "X_hat", "U", "theta", "theta_hat", "phi_f", "K1z", "K1z_hat", "Y1", "Y2", "pose", "z", "z_hat")
 
     def _outs(self, rows: int, B: int) -> tuple:
-        """Output arrays for ``rows`` samples, in ``kernels._advance``'s order."""
+        """Output arrays for ``rows`` samples, in ``kernels._advance``'s order (the
+        profiles with no points where they are not wanted)."""
         X, Xh, z, zh, filt, *_ = self.st
         theta0, U0 = self.start[0], self.start[1]
-        nx = self.og[8].shape[2]
+        nx = self.og[8].shape[2] if self.og[-1][0] else 0
         shapes = [a.shape for a in (X, Xh, U0, theta0, theta0, theta0, theta0, theta0, theta0, theta0, self.st[9])]
         shapes += [(B, z.shape[1], nx), (B, z.shape[1], nx), (B, 5)]
         return tuple(np.empty((rows,) + sh) for sh in shapes)

@@ -677,16 +677,21 @@ def member_advance(b, k, n, h, st, start, sens, par, sp, ws):
 
 
 @njit(cache=True)
+def substep_count(err, has_err, klast, tol, kmax):
+    """``stepping.substep_counts`` of one member."""
+    if kmax == 1 or tol == math.inf:
+        return 1
+    if not has_err:
+        return kmax
+    need = err * (klast ** 2 / tol)
+    return min(int(2.0 ** math.ceil(0.5 * math.log2(max(need, 1.0)))), kmax)
+
+
+@njit(cache=True)
 def substeps(err, has_err, klast, tol, kmax, ks):
     """``stepping.substep_counts`` into ks."""
     for b in range(ks.size):
-        if kmax == 1 or tol == math.inf:
-            ks[b] = 1
-        elif not has_err:
-            ks[b] = kmax
-        else:
-            need = err[b] * (klast[b] ** 2 / tol)
-            ks[b] = min(int(2.0 ** math.ceil(0.5 * math.log2(max(need, 1.0)))), kmax)
+        ks[b] = substep_count(err[b], has_err, klast[b], tol, kmax)
 
 
 def _advance(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, every, outs, og):
@@ -812,5 +817,113 @@ def _named(fn, name: str):
     return twin
 
 
-advance = njit(cache=True)(_named(_advance, "advance"))
-advance_batch = njit(cache=True, parallel=True)(_named(_advance, "advance_batch"))
+@njit(cache=True)
+def theta_changed(values, row, last):
+    """Whether any member's θ differs between schedule rows ``last`` and ``row`` (the
+    condition of ``Simulation._begin`` for the whole batch, from the schedule alone)."""
+    if row == last:
+        return False
+    for b in range(values.shape[0]):
+        for i in range(values.shape[2]):
+            if values[b, row, i] != values[b, last, i]:
+                return True
+    return False
+
+
+@njit(cache=True)
+def sample_member(b, row, n, h, W, st, start, ring, og, outs):
+    """``Simulation.sample`` of member b into row ``row`` of ``outs``."""
+    X, Xh, z, zh, filt, RQ, th, Pm, pv, pose, Sg, err, klast = st
+    oX, oXh, oU, otheta, oth, ophi, oK1z, oK1zh, oY1, oY2, opose, oz, ozh, onorm = outs
+    oX[row, b, :] = X[b]
+    oXh[row, b, :] = Xh[b]
+    oU[row, b, :] = start[1][b]
+    otheta[row, b, :] = start[0][b]
+    oth[row, b, :] = th[b]
+    ophi[row, b, :] = filt[b, 2:]
+    oK1z[row, b, :] = start[6][b]
+    oK1zh[row, b, :] = start[13][b]
+    oY1[row, b, :] = start[9][b]
+    oY2[row, b, :] = start[10][b]
+    opose[row, b, :] = pose[b]
+    derive(b, n, h, W, st, ring, og, oz[row, b], ozh[row, b], onorm[row, b])
+
+
+@njit(cache=True)
+def member_chunk(b, nsteps, n0, h, st, start, sens, par, times, values, sp, ring, every, outs, og, ws, row0,
+                 has_err, kmax, tol, fail_step, fail_t):
+    """Member b through the whole chunk (``_advance_blocked``). The schedule comes as two
+    arrays: numba's parallel loops cannot pass a tuple of arrays of different ranks."""
+    err, klast, Sg = st[11], st[12], st[10]
+    sched = (times, values)
+    W = ring.shape[0] - 1
+    white = sens[7][1] > 0 and sens[7][0] == 0
+    use_held = sens[7][0] > 0
+    last = row0
+    row = 0
+    for s in range(nsteps):
+        n = n0 + s
+        r = schedule_row(times, n * h)
+        if theta_changed(values, r, last):  # Simulation._begin
+            begin_member(b, n * h, st, start, sens, par, sched, sp, use_held)
+        last = r
+        if white:  # Sensor.tick
+            draw(sens, b)
+        k = substep_count(err[b], has_err, klast[b], tol, kmax)
+        t_fail = member_advance(b, k, n, h, st, start, sens, par, sp, ws)
+        if t_fail >= 0:
+            fail_step[b] = s
+            fail_t[b] = t_fail
+            return
+        klast[b] = k
+        has_err = has_err or par[16] == 2
+        ring[(n + 1) % (W + 1), b] = Sg[b]
+        if every > 0 and (n + 1) % every == 0:
+            r = schedule_row(times, (n + 1) * h)
+            if theta_changed(values, r, last):
+                begin_member(b, (n + 1) * h, st, start, sens, par, sched, sp, use_held)
+            last = r
+            sample_member(b, row, n + 1, h, W, st, start, ring, og, outs)
+            row += 1
+    r = schedule_row(times, (n0 + nsteps) * h)  # the start point of the next step
+    if theta_changed(values, r, last):
+        begin_member(b, (n0 + nsteps) * h, st, start, sens, par, sched, sp, use_held)
+
+
+def _advance_blocked(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, every, outs, og):
+    """``_advance`` for a batch, each member through the whole chunk on one core: its
+    state stays in that core's cache from step to step, where stepping all members
+    in lockstep passes over every member's profiles each step. The members meet only
+    where ``_advance`` makes them: a θ change of any member recomputes every member's
+    start point (decided from the schedule, which needs no other member's state). A
+    diverging member stops the batch at its step; the others have gone on to the end of
+    the chunk (their samples past that step are dropped)."""
+    if every < 0 or nsteps == 0:
+        return _advance_serial(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, every, outs, og)
+    B = st[12].size
+    begin(n0 * h, st, start, sens, par, sched, sp, meta[3] > 0)
+    meta[3] = 0.0
+    row0 = schedule_row(sched[0], n0 * h)
+    fail_step = np.full(B, nsteps, dtype=np.int64)
+    fail_t = np.full(B, -1.0)
+    ws = np.empty((B, scratch_size(st[0].shape[1], st[2].shape[1], start[1].shape[1], st[2].shape[2],
+                                   st[3].shape[2])))
+    has_err = meta[0] > 0
+    kmax = int(meta[1])
+    tol = meta[2]
+    times = sched[0]
+    values = sched[1]
+    for b in prange(B):
+        member_chunk(b, nsteps, n0, h, st, start, sens, par, times, values, sp, ring, every, outs, og, ws[b], row0,
+                     has_err, kmax, tol, fail_step, fail_t)
+    if par[16] == 2:
+        meta[0] = 1.0
+    first = np.argmin(fail_step)
+    if fail_step[first] < nsteps:
+        return fail_step[first], fail_t[first]
+    return nsteps, -1.0
+
+
+_advance_serial = njit(cache=True)(_named(_advance, "_advance_serial"))
+advance = _advance_serial
+advance_batch = njit(cache=True, parallel=True)(_named(_advance_blocked, "advance_batch"))
