@@ -27,6 +27,7 @@ from pathlib import Path
 
 from ..dashboard.guard import uuid_of
 from .load import descendants, proc_cpu
+from ..scenario.schema import Numerics
 from .registry import Table, Timing, section
 
 # JS: count the frames a plot receives and time the first frame whose θ1 series ends
@@ -198,7 +199,7 @@ def dashboard_rows(ctx) -> Table | list[Table]:
             browser.close()
     cores = os.cpu_count()
     notes = [
-        f"The paper's scenario at default settings (characteristics, Δt = 1 ms), recording to .rrd on, every plot "
+        f"The paper's scenario at default settings (characteristics, Δt = {Numerics().dt * 1e3:g} ms), recording to .rrd on, every plot "
         f"streaming at 25 frames/s; real-time factor = simulated s / wall s over {windows} consecutive windows of "
         f"{seconds:g} s (median, spread min–max). Asked 10×: as fast as the machine goes with the browsers open.",
         f"The browsers are headless Chromium pages (software WebGL) on the same {cores} cores as the server: their "
