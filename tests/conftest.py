@@ -12,7 +12,7 @@ from rollobs_app import scenario as sc  # noqa: E402
 @pytest.fixture(scope="session", autouse=True)
 def compiled_engine():
     """The compiled engine's kernels in numba's cache before any test runs (a clean clone
-    compiles them once here, ~1.5 min), so no test's timing or stderr sees a compilation."""
+    compiles them once here, ~3 min), so no test's timing or stderr sees a compilation."""
     sc.warm_engine(batch=True)
 
 

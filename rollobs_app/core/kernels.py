@@ -700,13 +700,11 @@ def _advance(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, every, 
     −1: one sample of the current state, before any step).
     meta: [has_err, kmax, tol, fresh]. Returns (steps done, time of divergence or −1).
     Compiled twice: ``advance`` steps the members in turn, ``advance_batch`` in parallel."""
-    X, Xh, z, zh, filt, RQ, th, Pm, pv, pose, Sg, err, klast = st
-    theta0, U0, a0, b0, C0, f0, K1z0, u0, Z1_0, Y1_0, Y2_0, ah0, Ch0, K1zh0, gr0, prate, has_prate = start
-    oX, oXh, oU, otheta, oth, ophi, oK1z, oK1zh, oY1, oY2, opose, oz, ozh, onorm = outs
+    X, z, zh, Sg, err, klast = st[0], st[2], st[3], st[10], st[11], st[12]
     B = klast.size
     ks = np.empty(B, dtype=np.int64)
     fail = np.empty(B)
-    ws = np.empty((B, scratch_size(X.shape[1], z.shape[1], U0.shape[1], z.shape[2], zh.shape[2])))
+    ws = np.empty((B, scratch_size(X.shape[1], z.shape[1], start[1].shape[1], z.shape[2], zh.shape[2])))
     row = 0
     W = ring.shape[0] - 1
     white = sens[7][1] > 0 and sens[7][0] == 0
@@ -715,19 +713,8 @@ def _advance(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, every, 
         begin(n * h, st, start, sens, par, sched, sp, meta[3] > 0)  # Simulation._begin
         meta[3] = 0.0
         if (s > 0 and every > 0 and n % every == 0) or (s == 0 and every < 0):  # Simulation.sample
-            oX[row] = X
-            oXh[row] = Xh
-            oU[row] = U0
-            otheta[row] = theta0
-            oth[row] = th
-            ophi[row] = filt[:, 2:]
-            oK1z[row] = K1z0
-            oK1zh[row] = K1zh0
-            oY1[row] = Y1_0
-            oY2[row] = Y2_0
-            opose[row] = pose
             for b in range(B):
-                derive(b, n, h, W, st, ring, og, oz[row, b], ozh[row, b], onorm[row, b])
+                sample_member(b, row, n, h, W, st, start, ring, og, outs)
             row += 1
         if s == nsteps:
             break
