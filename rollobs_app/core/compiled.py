@@ -3,7 +3,8 @@
 
 ``numerics.engine`` chooses: "numpy" (the reference, any ``System``), "numba" (this
 engine; a problem it cannot run is refused in one line) or "auto" (numba where the
-problem allows it and numba imports, NumPy otherwise). A problem runs compiled when (``Problem.not_compiled``)
+problem allows it and numba imports, NumPy otherwise). A problem runs compiled when
+(``Problem.not_compiled``)
 
 * its ``System`` has a ``CompiledForm`` (the vehicle's has; a general system opts in
   by giving one, see ``system.CompiledForm``) and at most two transport components,
@@ -26,7 +27,6 @@ from .outputs import SCALAR_SERIES
 from .signals import SteeringBank
 
 Array = np.ndarray
-ENGINES = ("auto", "numpy", "numba")
 _lock = threading.Lock()
 
 
@@ -74,10 +74,9 @@ def _in_cache(kernel) -> bool:
         return True
 
 
-def _b(x, B: int, tail=None) -> Array:
-    x = np.asarray(x, dtype=float)
-    tail = x.shape[-(len(tail) if tail else 0):] if tail is None else tail
-    return np.array(np.broadcast_to(x, (B,) + tuple(tail)), dtype=float, order="C")
+def _b(x, B: int, tail: tuple[int, ...]) -> Array:
+    """``x`` broadcast to (B, *tail), as a fresh C-ordered float array."""
+    return np.array(np.broadcast_to(np.asarray(x, dtype=float), (B,) + tail), dtype=float, order="C")
 
 
 def _steering(bank: SteeringBank, B: int, nU: int) -> tuple:
