@@ -300,21 +300,12 @@ def read_sensor(sens, b, t, Y1, Y2, Y1m, Y2m):
 def inputs_point(b, cf, c_inv, rho, Y1m, Y2m, vm, Sm, phim, u):
     """``estimator_inputs`` from measured Y1, Y2: vm = h2⁻¹(Y1), Σ(vm), phi, the filter inputs.
     Returns Z1 = 1ᵀY1."""
-    nz = Y1m.size
-    for i in range(nz):
+    for i in range(Y1m.size):
         vm[i] = c_inv * Y1m[i]
     sigma(cf, b, vm, Sm)
-    Z1 = 0.0
-    Z2 = 0.0
-    for i in range(nz):
+    for i in range(Y1m.size):
         phim[i] = -Sm[i] * Y1m[i]
-        Z1 += Y1m[i]
-        Z2 += Y2m[i]
-    u[0] = rho * Z1
-    u[1] = Z2
-    for i in range(nz):
-        u[2 + i] = phim[i]
-    return Z1
+    return exact_inputs(rho, Y1m, Y2m, phim, u)
 
 
 @njit(cache=True)
@@ -473,7 +464,8 @@ def begin_member(b, t, st, start, sens, par, sched, sp, use_held):
 
 @njit(cache=True)
 def exact_inputs(rho, Y1, Y2, phi, u):
-    """The filter inputs of exact measurements (whose v, Σ and phi are the plant's)."""
+    """The filter inputs (ϱ Z1, Z2, phi) from Y1, Y2 and the regressor phi; returns Z1.
+    Exact measurements take the plant's phi, measured ones ``inputs_point``'s."""
     nz = Y1.size
     Z1 = 0.0
     Z2 = 0.0
