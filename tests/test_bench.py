@@ -12,7 +12,9 @@ from rollobs_app.cli import main
 
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
-    """One `rollobs bench --quick --json` run, through the command line."""
+    """One `rollobs bench --quick --json` run, through the command line, of every section
+    but recording and dashboard (tests/test_bench_recording.py and
+    tests/test_bench_dashboard.py run those)."""
     d = tmp_path_factory.mktemp("bench")
     out = d / "bench.json"
     import contextlib
@@ -20,7 +22,8 @@ def quick(tmp_path_factory):
 
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
-        code = main(["bench", "--quick", "--json", str(out), "--cache-dir", str(d / "cache")])
+        code = main(["bench", "--quick", "--json", str(out), "--cache-dir", str(d / "cache"),
+                     *[a for s in ("accuracy", "batch", "cluster", "targets") for a in ("--only", s)]])
     assert code == 0
     return dict(text=buf.getvalue(), json=json.loads(out.read_text()), cache=d / "cache")
 
@@ -87,13 +90,10 @@ def test_batch_table(quick):
 def test_printed_report_and_hooks(quick):
     text = quick["text"]
     assert text.startswith("## rollobs bench — ")
-    for title in ("### 1. Accuracy", "### 1b.", "### 2. Batched runs", "### Targets"):
+    for title in ("### 1. Accuracy", "### 1b.", "### 2. Batched runs", "### 5.", "### Targets"):
         assert title in text
     assert "| scheme | engine | resolution |" in text
-    # the recording and dashboard rows are clearly marked hooks until those issues add them
-    # the recording rows are measured (bench_recording); the dashboard's a marked hook until that issue adds them
-    assert "### 3. Recording (.rrd) on the paper run" in text and "3. Recording — not measured yet" not in text
-    assert "4. Dashboard — not measured yet" in text or "### 4. Dashboard" in text
+    assert "### 3. Recording" not in text and "### 4. Dashboard" not in text  # not asked for
     m = quick["json"]["machine"]
     assert m["cores"] >= 1 and m["date"].endswith("UTC")
 

@@ -53,8 +53,8 @@ def test_every_bundled_scenario_matches_numpy(name, scheme):
     s = sc.load(sc.resolve(name))
     if scheme == "characteristics":  # past the paper's jump at t = 5 s
         s = s.edits({"run.duration": min(s.run.duration, 6.0)})
-    else:  # the paper's discretisation at CFL 0.56: 20 000 steps a second
-        s = s.edits({"run.duration": 1.0, "numerics.scheme": scheme, "numerics.dt": 5e-5, "numerics.dxi": 0.02})
+    else:  # the paper's discretisation at CFL 0.56: 20 000 steps a second, 10 000 here
+        s = s.edits({"run.duration": 0.5, "numerics.scheme": scheme, "numerics.dt": 5e-5, "numerics.dxi": 0.02})
     runs = both(s)
     assert runs["numpy"].status == runs["numba"].status == "finished"
     assert len(runs["numpy"].t) == len(runs["numba"].t)

@@ -214,25 +214,35 @@ def test_save_settings_and_switch_scenario(serve, page, tmp_path):
     assert "final θ̂" in out
 
 
-def test_bad_uploads_then_record_download_and_replay(serve, page, tmp_path):
-    """Bad uploads notify and the server lives on; a recording downloads, replays after
-    upload (scrubber, pause) and the way back to live works. (Paused while the page
-    uploads and downloads: a page that is not streaming answers faster.)"""
-    d = serve(speed=2.0, running=False, max_upload=3 * 2**20)  # the few s recorded below: < 1 MB (20 s: ~5 MB)
+def test_bad_uploads_are_refused_in_one_line_and_the_server_lives_on(serve, page):
+    """A text file, garbage and a file over the limit: each is refused with a notice that
+    names it, and the run goes on."""
+    d = serve(running=False, max_upload=3 * 2**20)
     p = page(d)
     p.tab("Record")
     sel = f'[id="file_upload_{uuid_of(d.upload)}"]'
-    cases = [("notes.txt", b"hello"), ("junk.rrd", b"\x00garbage" * 50), ("big.rrd", b"\x00" * (3 * 2**20 + 1))]
-    for name, content in cases:
+    cases = [("notes.txt", b"hello", "Cannot open this file"), ("junk.rrd", b"\x00garbage" * 50, "Cannot open this file"),
+             ("big.rrd", b"\x00" * (3 * 2**20 + 1), "Upload refused")]
+    for name, content, title in cases:
         p.page.set_input_files(sel, files=[{"name": name, "mimeType": "application/octet-stream", "buffer": content}])
-        p.page.locator(".mantine-Notification-root").filter(has_text=name).first.wait_for(timeout=10_000)
+        p.page.locator(".mantine-Notification-root").filter(has_text=title).filter(has_text=name).first.wait_for(
+            timeout=10_000)
     assert d.playback is None
     p.tab("Run")
     p.click("Run")
     assert p.wait(lambda: d.live.latest.t > 0.2, timeout=5.0)  # the server lives on
     assert p.wait(lambda: "real time" in p.status(), timeout=3.0)
-    p.tab("Record")
 
+
+def test_record_download_and_replay(serve, page, tmp_path):
+    """A recording downloads, replays after upload (scrubber, pause) and the way back to
+    live works. (Paused while the page uploads and downloads: a page that is not
+    streaming answers faster.)"""
+    d = serve(speed=2.0)
+    p = page(d)
+    sel = f'[id="file_upload_{uuid_of(d.upload)}"]'
+    assert p.wait(lambda: "real time" in p.status(), timeout=5.0)
+    p.tab("Record")
     p.el(d.record_cb).check()
     assert p.wait(lambda: d.live.latest.recording is not None, timeout=3.0)
     t_on = d.live.latest.t
@@ -267,7 +277,7 @@ def test_bad_uploads_then_record_download_and_replay(serve, page, tmp_path):
 
 def test_two_tabs_share_the_run_help_speed_step_and_divergence(serve, page):
     """Two tabs see the same run (a step, a run or a pause in one shows in the other);
-    the help panel loads from static/; the speed slider reaches 10×; an absurd Γ pauses
+    the help panel loads from static/; the speed slider reaches 100×; an absurd Γ pauses
     with a visible message in both tabs and Reset recovers."""
     d = serve(running=False)
     a, b = page(d), page(d)
@@ -277,14 +287,14 @@ def test_two_tabs_share_the_run_help_speed_step_and_divergence(serve, page):
     assert b.page.get_by_text("a larger θ is a more").first.is_visible()
 
     b.tab("Run")
-    b.press_slider(d.speed.handle, 1.0)  # log₁₀ 10
-    assert a.wait(lambda: d.live.latest.speed == 10.0, timeout=5.0)
-    assert a.wait(lambda: a.page.get_by_text("Speed = 10×", exact=True).is_visible(), timeout=5.0)
-    a.click("Step")  # one plot frame: 10 steps of 1 ms
+    b.press_slider(d.speed.handle, d.speed.handle.max)  # its top, log₁₀ 100 (one key: End)
+    assert a.wait(lambda: d.live.latest.speed == 100.0, timeout=5.0)
+    assert a.wait(lambda: a.page.get_by_text("Speed = 100×", exact=True).is_visible(), timeout=5.0)
+    a.click("Step")  # one plot frame: 0.01 s
     assert b.wait(lambda: "t = 0.01 s" in b.status(), timeout=5.0)
     assert a.wait(lambda: a.plot(d.p_theta)[0][-1] == b.plot(d.p_theta)[0][-1] == pytest.approx(0.01))
     b.click("Run")
-    assert a.wait(lambda: "asked 10×" in a.status() and "real time" in a.status(), timeout=5.0)
+    assert a.wait(lambda: "asked 100×" in a.status() and "real time" in a.status(), timeout=5.0)
     a.click("Pause")
     assert b.wait(lambda: "paused" in b.status(), timeout=5.0)
     t = d.live.latest.t

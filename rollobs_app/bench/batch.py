@@ -48,6 +48,6 @@ def batch(ctx: Context) -> Table:
                           "CPU / CPU(B=1)", "speed-up per run", "NumPy over numba"],
                  rows=rows, notes=[f"The paper run ({base.run.duration:g} s, default numerics) with Γ = γ·I, γ "
                                    "log-spaced 2e3 … 2e4 over the batch (B = 1: the paper's Γ); outputs X, X̂, θ, θ̂, "
-                                   "norm_err at 1 kHz, as `rollobs sweep` keeps them. The same code runs B = 1. "
-                                   "numba steps the members of a step in parallel on the machine's cores; CPU counts "
+                                   "norm_err at 1 kHz, as `rollobs sweep` keeps them. The same code runs B = 1. The "
+                                   "compiled engine shares the members among the machine's cores; CPU counts "
                                    "every core."])

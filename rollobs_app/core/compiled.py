@@ -144,11 +144,17 @@ class Compiled:
         self.sp = _steering(p.inputs, B, nU)
         self.meta = np.array([float(sim._err is not None), float(sim.kmax), float(p.substep_tol), 0.0])
         self.rate = float(se.sample_rate)
-        self.kernel = self.k.advance if B == 1 or self.k.numba.get_num_threads() == 1 else self.k.advance_batch
-        if not self.kernel.signatures:  # the first use in this process: compile, or load the cache
-            if report is not None and not _in_cache(self.kernel):
+        self.threads = 1 if B == 1 else min(B, self.k.numba.config.NUMBA_NUM_THREADS)
+        compiled = self.k.advance if self.threads == 1 else self.k.members_chunk
+        if not compiled.signatures:  # the first use in this process: compile, or load the cache
+            if report is not None and not _in_cache(compiled):
                 report("compiling (first run only)…")
             self.step(sim, 0, 0)
+
+    def _advance(self, *args):
+        if self.threads == 1:
+            return self.k.advance(*args)
+        return self.k.advance_batch(*args, self.threads)
 
     @staticmethod
     def _output_grids(sim) -> tuple:
@@ -166,7 +172,7 @@ class Compiled:
     NAMES = ("X", "X_hat", "U", "theta", "theta_hat", "phi_f", "K1z", "K1z_hat", "Y1", "Y2", "pose", "z", "z_hat")
 
     def _outs(self, rows: int, B: int) -> tuple:
-        """Output arrays for ``rows`` samples, in ``kernels._advance``'s order (the
+        """Output arrays for ``rows`` samples, in ``kernels.advance``'s order (the
         profiles with no points where they are not wanted)."""
         X, Xh, z, zh, filt, *_ = self.st
         theta0, U0 = self.start[0], self.start[1]
@@ -191,8 +197,8 @@ class Compiled:
         rows = (n0 + count) // every - n0 // every if every else 0
         outs = self._outs(rows, sim.B)
         with np.errstate(all="ignore"):
-            done, fail = self.kernel(count, n0, sim.h, self.st, self.start, tuple(self.sens), self.par,
-                                     self.sched, self.sp, sim._S_ring, self.meta, every, outs, self.og)
+            done, fail = self._advance(count, n0, sim.h, self.st, self.start, tuple(self.sens), self.par,
+                                       self.sched, self.sp, sim._S_ring, self.meta, every, outs, self.og)
         sim.n += int(done)
         samples = None
         filled = (n0 + done) // every - n0 // every if every else 0
@@ -214,8 +220,8 @@ class Compiled:
         of ``step`` are (so a sink and the Trajectory see the same numbers, to the bit)."""
         self.og[-1][:] = True
         outs = self._outs(1, sim.B)
-        self.kernel(0, sim.n, sim.h, self.st, self.start, tuple(self.sens), self.par, self.sched, self.sp,
-                    sim._S_ring, self.meta, -1, outs, self.og)
+        self.k.advance(0, sim.n, sim.h, self.st, self.start, tuple(self.sens), self.par, self.sched, self.sp,
+                       sim._S_ring, self.meta, -1, outs, self.og)
         out = dict(zip(self.NAMES, (a[0] for a in outs)))
         out.update(zip(SCALAR_SERIES, outs[-1][0].T))
         out["t"] = np.full(sim.B, sim.t)

@@ -7,19 +7,22 @@ The arithmetic is the same; only the order of some sums differs, so the two engi
 agree to rounding (``tests/test_compiled.py`` holds them to 1e-10 of each series'
 size). Arrays keep the NumPy engine's layout: member b first, then components.
 
-``advance`` steps a batch: the members of one step in parallel (``prange``), the steps
-in order, so that a batch stops at the step where any member diverges, as the NumPy
-engine's does. Compiled once into numba's on-disk cache (``cache=True``).
+``advance`` steps a batch of members in lockstep, one step of every member after
+another, so that a batch stops at the step where any member diverges, as the NumPy
+engine's does. ``advance_batch`` shares the members among threads and takes each
+through a whole chunk. Compiled once into numba's on-disk cache (``cache=True``); every
+callee is compiled for one signature only (no literal or unsigned arguments), which
+keeps the first compilation short.
 """
 
 from __future__ import annotations
 
 import math
-import types
+from concurrent.futures import ThreadPoolExecutor
 
-import numba  # noqa: F401 - compiled.Compiled asks it for the thread count
+import numba  # noqa: F401 - compiled.Compiled asks it for the thread count (NUMBA_NUM_THREADS)
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 HALF_PI = np.pi / 2
 
@@ -222,8 +225,8 @@ def pose_rate(speed, X, P, out):
 
 # --- the point at a step's end or start (observer.plant, exact_measurements, observer) ---------
 @njit(cache=True)
-def plant_point(b, A1, A2, G1, G2, cf, c_gain, W1, mask1, X, z, U, theta, v, S, a, bb, C, K1z, f, tmp, have_C):
-    """``observer.plant``; C: the contributions of z, computed here unless ``have_C``."""
+def plant_point(b, A1, A2, G1, G2, cf, c_gain, X, U, theta, v, S, a, bb, C, K1z, f, tmp):
+    """``observer.plant``, given C: the contributions of z (``contributions``)."""
     nz = v.size
     matvec(A2, X, v)
     matvec(G2, U, tmp)
@@ -233,8 +236,6 @@ def plant_point(b, A1, A2, G1, G2, cf, c_gain, W1, mask1, X, z, U, theta, v, S, 
     for i in range(nz):
         a[i] = theta[i] * S[i]
         bb[i] = c_gain * v[i]
-    if not have_C:
-        contributions(W1, mask1, z, C)
     for i in range(nz):
         acc = 0.0
         for j in range(nz):
@@ -438,8 +439,8 @@ def begin_member(b, t, st, start, sens, par, sched, sp, use_held):
     v = np.empty(nz)
     S = np.empty(nz)
     tmp = np.empty(max(nz, X.shape[1]))
-    plant_point(b, A1, A2, G1, G2, cf, c_gain, W1[b], mask1[b], X[b], z[b], U0[b], theta0[b], v, S, a0[b], b0[b],
-                C0[b], K1z0[b], f0[b], tmp, False)
+    contributions(W1[b], mask1[b], z[b], C0[b])
+    plant_point(b, A1, A2, G1, G2, cf, c_gain, X[b], U0[b], theta0[b], v, S, a0[b], b0[b], C0[b], K1z0[b], f0[b], tmp)
     vm = np.empty(nz)
     Sm = np.empty(nz)
     phim = np.empty(nz)
@@ -590,9 +591,9 @@ def member_advance(b, k, n, h, st, start, sens, par, sp, ws):
             err[b] = dmax / (1.0 + xmax)
         else:
             upwind_step(z[b], z1, a0[b], b0[b], lam[b], h, k)
+            contributions(W1[b], mask1[b], z1, C1)  # (the predictor-corrector has C1 already)
             X1[:] = Xe
-        plant_point(b, A1, A2, G1, G2, cf, c_gain, W1[b], mask1[b], X1, z1, U1, theta, v, S, a, bb, C1, K1z, f1,
-                    tmp, order == 2)  # the predictor-corrector has C1 already
+        plant_point(b, A1, A2, G1, G2, cf, c_gain, X1, U1, theta, v, S, a, bb, C1, K1z, f1, tmp)
         measurements(A2, G2, c_gain, theta, v, S, bb, f1, U1r, Y1, Y2, phi, tmp, tmp2)
         if read_sensor(sens, b, t1, Y1, Y2, Y1m, Y2m):
             Z1_1 = inputs_point(b, cf, c_inv, rho[b], Y1m, Y2m, vm, Sm, phi, u1)
@@ -686,18 +687,19 @@ def substeps(err, has_err, klast, tol, kmax, ks):
         ks[b] = substep_count(err[b], has_err, klast[b], tol, kmax)
 
 
-def _advance(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, every, outs, og):
+@njit(cache=True)
+def advance(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, every, outs, og):
     """``nsteps`` steps from step n0 (``Simulation._step`` each), a sample into ``outs``
     (``Simulation.sample``) after every step that ends on a multiple of ``every`` (0: none;
     −1: one sample of the current state, before any step).
     meta: [has_err, kmax, tol, fresh]. Returns (steps done, time of divergence or −1).
-    Compiled twice: ``advance`` steps the members in turn, ``advance_batch`` in parallel."""
+    ``advance_batch`` calls it for a sample before any step."""
     X, z, zh, Sg, err, klast = st[0], st[2], st[3], st[10], st[11], st[12]
     B = klast.size
     ks = np.empty(B, dtype=np.int64)
     fail = np.empty(B)
     ws = np.empty((B, scratch_size(X.shape[1], z.shape[1], start[1].shape[1], z.shape[2], zh.shape[2])))
-    row = 0
+    row = np.int64(0)  # not the literal 0: numba would compile its callees for it too
     W = ring.shape[0] - 1
     white = sens[7][1] > 0 and sens[7][0] == 0
     for s in range(nsteps + 1):
@@ -714,7 +716,7 @@ def _advance(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, every, 
             for b in range(B):
                 draw(sens, b)
         substeps(err, meta[0] > 0, klast, meta[2], int(meta[1]), ks)
-        for b in prange(B):
+        for b in range(B):
             fail[b] = member_advance(b, ks[b], n, h, st, start, sens, par, sp, ws[b])
         first = -1.0
         for b in range(B):
@@ -788,14 +790,6 @@ def derive(b, step, h, W, st, ring, og, oz, ozh, onorm):
         onorm[3] = m - math.sqrt(d * d + g10 * g10)
 
 
-def _named(fn, name: str):
-    """``fn`` under another name: numba's cache files are named after the function, and the
-    two compilations of ``_advance`` must not share one."""
-    twin = types.FunctionType(fn.__code__, fn.__globals__, name, fn.__defaults__, fn.__closure__)
-    twin.__qualname__ = twin.__name__ = name
-    return twin
-
-
 @njit(cache=True)
 def theta_changed(values, row, last):
     """Whether any member's θ differs between schedule rows ``last`` and ``row`` (the
@@ -831,15 +825,15 @@ def sample_member(b, row, n, h, W, st, start, ring, og, outs):
 @njit(cache=True)
 def member_chunk(b, nsteps, n0, h, st, start, sens, par, times, values, sp, ring, every, outs, og, ws, row0,
                  has_err, kmax, tol, fail_step, fail_t):
-    """Member b through the whole chunk (``_advance_blocked``). The schedule comes as two
-    arrays: numba's parallel loops cannot pass a tuple of arrays of different ranks."""
+    """Member b through the whole chunk (``advance_batch``). The schedule comes as its two
+    arrays."""
     err, klast, Sg = st[11], st[12], st[10]
     sched = (times, values)
     W = ring.shape[0] - 1
     white = sens[7][1] > 0 and sens[7][0] == 0
     use_held = sens[7][0] > 0
     last = row0
-    row = 0
+    row = np.int64(0)  # not the literal 0: numba would compile its callees for it too
     for s in range(nsteps):
         n = n0 + s
         r = schedule_row(times, n * h)
@@ -869,16 +863,31 @@ def member_chunk(b, nsteps, n0, h, st, start, sens, par, times, values, sp, ring
         begin_member(b, (n0 + nsteps) * h, st, start, sens, par, sched, sp, use_held)
 
 
-def _advance_blocked(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, every, outs, og):
-    """``_advance`` for a batch, each member through the whole chunk on one core: its
-    state stays in that core's cache from step to step, where stepping all members
-    in lockstep passes over every member's profiles each step. The members meet only
-    where ``_advance`` makes them: a θ change of any member recomputes every member's
-    start point (decided from the schedule, which needs no other member's state). A
-    diverging member stops the batch at its step; the others have gone on to the end of
-    the chunk (their samples past that step are dropped)."""
-    if every < 0 or nsteps == 0:
-        return _advance_serial(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, every, outs, og)
+@njit(cache=True, nogil=True)
+def members_chunk(lo, hi, nsteps, n0, h, st, start, sens, par, times, values, sp, ring, every, outs, og, ws, row0,
+                  has_err, kmax, tol, fail_step, fail_t):
+    """``member_chunk`` of members lo … hi−1, without the GIL (one thread of
+    ``advance_batch`` each)."""
+    for b in range(lo, hi):
+        member_chunk(b, nsteps, n0, h, st, start, sens, par, times, values, sp, ring, every, outs, og, ws[b], row0,
+                     has_err, kmax, tol, fail_step, fail_t)
+
+
+_POOL: list = [None]  # the threads of advance_batch, made on first use
+
+
+def advance_batch(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, every, outs, og, threads):
+    """``advance`` for a batch, each member through the whole chunk on one of ``threads``
+    threads (a contiguous share of the members each, as ``members_chunk`` releases the
+    GIL): a member's state stays in its core's cache from step to step, where stepping
+    all members in lockstep passes over every member's profiles each step. The members
+    meet only where ``advance`` makes them: a θ change of any member recomputes every
+    member's start point (decided from the schedule, which needs no other member's
+    state). A diverging member stops the batch at its step; the others have gone on to
+    the end of the chunk (their samples past that step are dropped). Python threads,
+    not numba's ``prange``: a parallel function took ~50 s more to compile."""
+    if every < 0:
+        return advance(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, every, outs, og)
     B = st[12].size
     begin(n0 * h, st, start, sens, par, sched, sp, meta[3] > 0)
     meta[3] = 0.0
@@ -887,22 +896,16 @@ def _advance_blocked(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta,
     fail_t = np.full(B, -1.0)
     ws = np.empty((B, scratch_size(st[0].shape[1], st[2].shape[1], start[1].shape[1], st[2].shape[2],
                                    st[3].shape[2])))
-    has_err = meta[0] > 0
-    kmax = int(meta[1])
-    tol = meta[2]
-    times = sched[0]
-    values = sched[1]
-    for b in prange(B):
-        member_chunk(b, nsteps, n0, h, st, start, sens, par, times, values, sp, ring, every, outs, og, ws[b], row0,
-                     has_err, kmax, tol, fail_step, fail_t)
-    if par[16] == 2:
+    args = (nsteps, n0, h, st, start, sens, par, sched[0], sched[1], sp, ring, every, outs, og, ws, row0,
+            meta[0] > 0, int(meta[1]), meta[2], fail_step, fail_t)
+    cuts = [B * j // threads for j in range(threads + 1)]
+    if _POOL[0] is None or _POOL[0]._max_workers < threads:
+        _POOL[0] = ThreadPoolExecutor(threads, thread_name_prefix="rollobs-batch")
+    for job in [_POOL[0].submit(members_chunk, lo, hi, *args) for lo, hi in zip(cuts, cuts[1:]) if hi > lo]:
+        job.result()
+    if par[16] == 2 and nsteps > 0:
         meta[0] = 1.0
-    first = np.argmin(fail_step)
+    first = int(np.argmin(fail_step))
     if fail_step[first] < nsteps:
         return fail_step[first], fail_t[first]
     return nsteps, -1.0
-
-
-_advance_serial = njit(cache=True)(_named(_advance, "_advance_serial"))
-advance = _advance_serial
-advance_batch = njit(cache=True, parallel=True)(_named(_advance_blocked, "advance_batch"))

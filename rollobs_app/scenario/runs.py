@@ -141,7 +141,7 @@ def simulate_batch(base: Scenario, variations: Sequence[Variation | Scenario], *
     ``apply_variation``, or whole Scenarios) together to the duration, sampled at the
     output rate. One Trajectory per variation, in order.
 
-    On the compiled engine the members of a step run in parallel on the machine's cores.
+    On the compiled engine the members run in parallel on the machine's cores.
     ``fields`` keeps only the named outputs (e.g. ``("X", "X_hat", "theta",
     "theta_hat", "norm_err")``): a batch of 256 with the profiles z, ẑ at 1 kHz
     would need gigabytes. Samples are derived ``block`` rows at a time, so the raw

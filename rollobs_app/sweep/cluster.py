@@ -119,9 +119,18 @@ class DaskExecutor:
         self.close()
 
     def close(self) -> None:
-        for thing in (self.client, self.cluster):
-            if thing is not None:
-                thing.close()
+        # a worker of our own cluster still busy with a cancelled task is killed after a
+        # few seconds: expected on Ctrl-C, so the nanny's warning about it is not printed
+        nanny = logging.getLogger("distributed.nanny")
+        level = nanny.level
+        if self.cluster is not None:
+            nanny.setLevel(logging.ERROR)
+        try:
+            for thing in (self.client, self.cluster):
+                if thing is not None:
+                    thing.close()
+        finally:
+            nanny.setLevel(level)
 
     def run(self, tasks: Sequence[Task], done: Callable[[int, list[dict]], None]) -> None:
         d = _distributed()
