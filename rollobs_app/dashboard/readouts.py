@@ -39,7 +39,7 @@ def status(snap: Snapshot) -> str:
     if snap.status == "diverged":
         return (f"### ⚠ Diverged · t = {snap.t:.3f} s\n<span style='color:#d23c3c'>**{snap.message}** — "
                 f"paused. Lower the gain you changed, or press **Reset**.</span>")
-    state = (f"**{snap.rtf:.2f}× real time** (asked {snap.speed:.2g}×)" if snap.running else "**paused**")
+    state = (f"**{snap.rtf:.2f}× real time** (asked {snap.speed:.3g}×)" if snap.running else "**paused**")
     rec = " · ● rec" if snap.recording else ""
     engine = "compiled engine" if snap.engine == "numba" else "NumPy engine"
     return f"### t = {snap.t:.2f} s\n{state} · `{snap.scenario_name}` · {engine}{rec}"
