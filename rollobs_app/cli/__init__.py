@@ -21,9 +21,10 @@ def parser(full: bool = True) -> argparse.ArgumentParser:
     run.add_parsers(sub)
     if not full:
         return p
-    from . import bench, dashboard, sweep  # rollobs bench, rollobs serve/replay, rollobs sweep
+    from . import bench, dashboard, estimate, sweep  # rollobs bench, serve/replay, estimate, sweep
 
     sweep.add_parser(sub)
+    estimate.add_parser(sub)
     bench.add_parser(sub)
     dashboard.add_parser(sub)
     run.add_recording_parsers(sub)

@@ -56,7 +56,7 @@ class Collect:
 
     def flush(self) -> None:
         # runs of raw states, or of samples the compiled engine derived already
-        for _, run_ in itertools.groupby(self.raw, key=lambda r: "z_state" in r):
+        for _, run_ in itertools.groupby(self.raw, key=lambda r: "z_hat_state" in r):
             blocks = list(run_)
             keys = [k for k in blocks[0] if self.fields is None or k in self.fields or k in DERIVED_FROM]
             stacked = {k: np.concatenate([r[k] for r in blocks]) for k in keys}  # (n, B, ...)

@@ -44,15 +44,21 @@ class Outputs:
             return fields is None or key in fields
 
         out = {k: v for k, v in raw.items() if k not in RAW_ONLY and (want(k) or k == "t")}
-        if "z_state" not in raw:  # derived already (by the compiled engine)
+        if "z_hat_state" not in raw:  # derived already (by the compiled engine)
             return out
-        z, z_hat = raw["z_state"], raw["z_hat_state"]
-        X, X_hat = raw["X"], raw["X_hat"]
+        z_hat, X_hat = raw["z_hat_state"], raw["X_hat"]
+        if want("norm_hat"):
+            out["norm_hat"] = np.sqrt((X_hat**2).sum(-1) + self.T_hat.quadratic(z_hat, self.T_hat.G_plain))
+        if want("pe_level"):
+            out["pe_level"] = np.linalg.eigvalsh(raw["pe_gram"])[..., 0]
+        if want("z_hat"):
+            out["z_hat"] = self.T_hat.profile(z_hat)
+        if "z_state" not in raw:  # no plant (a measured log): nothing to compare with
+            return out
+        z, X = raw["z_state"], raw["X"]
         T = self.T
         if want("norm_true"):
             out["norm_true"] = np.sqrt((X**2).sum(-1) + T.quadratic(z, T.G_plain))
-        if want("norm_hat"):
-            out["norm_hat"] = np.sqrt((X_hat**2).sum(-1) + self.T_hat.quadratic(z_hat, self.T_hat.G_plain))
         if want("norm_err") or want("lyapunov_V"):
             X_err = X - X_hat
             z_err = z - (z_hat if self.onto is None else self.onto(z_hat))
@@ -62,12 +68,8 @@ class Outputs:
             if want("lyapunov_V"):
                 PX = (self.P @ X_err[..., None])[..., 0]
                 out["lyapunov_V"] = 0.5 * (X_err * PX).sum(-1) + 0.5 * self.gamma_V * q_lyap
-        if want("pe_level"):
-            out["pe_level"] = np.linalg.eigvalsh(raw["pe_gram"])[..., 0]
         if want("z"):
             out["z"] = T.profile(z)
-        if want("z_hat"):
-            out["z_hat"] = self.T_hat.profile(z_hat)
         return out
 
 
@@ -94,7 +96,8 @@ class Trajectory:
         """The scalar series by name (t first), as the CSV export writes them."""
         out = {"t": self.t}
         for name, (array, col) in (self.names or generic_names(self.data)).items():
-            out[name] = self.data[array] if col is None else self.data[array][:, col]
+            if array in self.data:  # (a run on a measured log has no truth)
+                out[name] = self.data[array] if col is None else self.data[array][:, col]
         return out
 
     def scenario_at(self, t: float):
@@ -110,6 +113,6 @@ def generic_names(data: dict[str, Array]) -> dict[str, tuple[str, int | None]]:
     """Series names of a system that names none: ``X_1``, ``X_hat_1``, …, then the scalars."""
     names: dict[str, tuple[str, int | None]] = {}
     for array in ("X", "X_hat", "U", "theta", "theta_hat", "K1z", "K1z_hat", "Y1", "Y2"):
-        for col in range(data[array].shape[1]):
+        for col in range(data[array].shape[1] if array in data else 0):
             names[f"{array}_{col + 1}"] = (array, col)
     return names | {name: (name, None) for name in SCALAR_SERIES}

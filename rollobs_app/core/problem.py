@@ -10,6 +10,7 @@ from typing import Any, Literal
 import numpy as np
 
 from ..errors import InvalidField, SystemDataError
+from .measured import Measured
 from .signals import Schedule, SteeringBank
 from .system import System, check_hurwitz
 from .transport import Characteristics, Upwind
@@ -57,6 +58,7 @@ class Problem:
     gamma_V: float = 1.0
     alpha_V: float = 1.0
     engine: Engine = "auto"  # numba where the problem allows it (core.compiled), else NumPy
+    measured: Measured | None = None  # a log of U, Y1, Y2: no plant, the observer runs on it
 
     def __post_init__(self) -> None:
         try:
@@ -71,6 +73,8 @@ class Problem:
             raise InvalidField("Gamma", "must be symmetric positive definite")
         if self.scheme == "characteristics" and not self.system.sigma_diagonal:
             raise InvalidField("scheme", "the characteristics scheme needs a diagonal Sigma; use 'upwind'")
+        if self.measured is not None and self.batch != 1:
+            raise InvalidField("measured", f"a log drives one run, not a batch of {self.batch}")
         if len(self.seeds) != self.batch:
             raise InvalidField("seeds", f"one seed per batch member: {self.batch}, got {len(self.seeds)}")
         if self.engine not in ("auto", "numpy", "numba"):
@@ -88,6 +92,8 @@ class Problem:
     def not_compiled(self) -> str | None:
         """Why the compiled engine cannot run this problem (None: it can)."""
         sys_ = self.system
+        if self.measured is not None:
+            return "it runs on a measured log (the NumPy engine's work)"
         if sys_.compiled is None:
             return "its System has no compiled form (System.compiled)"
         if not isinstance(self.inputs, SteeringBank):

@@ -98,7 +98,9 @@ class Simulation:
         self.T = p.transport(sys_.Lambda)
         self.T_hat = p.transport(p.lambda_hat)
         self.L1 = _batched(p.L1, B, (nX, nz))
-        self.kmax = largest_power_of_two_dividing(p.segments_per_step) if self.T.order == 2 else 1
+        # substeps follow the plant's local error; a log has no plant and its own sampling
+        self.kmax = largest_power_of_two_dividing(p.segments_per_step) if self.T.order == 2 and p.measured is None \
+            else 1
         self.theta_matrices = ThetaMatrices(sys_.A1, sys_.A1 + self.L1 @ sys_.A2, self.h, self.kmax, p.vartheta)
         self.estimator = Estimator(_batched(p.rho, B, (1,)), _batched(p.psi, B, (1,)),
                                    _batched(p.Gamma, B, (nz, nz)), p.vartheta)
@@ -134,11 +136,13 @@ class Simulation:
     # --- the point at a step's start ------------------------------------------------
     def _point(self, t: float, theta: Array, U: Array, U_rate: Array, measured: tuple | None) -> dict:
         sys_ = self.problem.system
-        pl = ob.plant(sys_, self.T, self.X, self.z, U, theta)
-        if measured is None:
-            m = self._measure(t, pl, U_rate, theta)
+        log = self.problem.measured
+        if log is not None:  # no plant: the measurements are read
+            pl, m = None, ob.estimator_inputs(sys_, self.estimator, *log.read(t))
         else:
-            m = ob.estimator_inputs(sys_, self.estimator, *measured)
+            pl = ob.plant(sys_, self.T, self.X, self.z, U, theta)
+            m = self._measure(t, pl, U_rate, theta) if measured is None else \
+                ob.estimator_inputs(sys_, self.estimator, *measured)
         obs = ob.observer(sys_, self.T_hat, self.L1, m, self.z_hat, U, self.est.theta_hat)
         return dict(theta=theta, U=U, plant=pl, obs=obs)
 
@@ -226,12 +230,23 @@ class Simulation:
         return True
 
     def _substep(self, k: int, j: int) -> bool:
-        p, T, sys_ = self.problem, self.T, self.problem.system
+        p, sys_ = self.problem, self.problem.system
         h = self.h / k
-        s0 = self._start
-        theta, p0, o0 = s0["theta"], s0["plant"], s0["obs"]
         t1 = self.n * self.h + (j + 1) * h
         U1, U1_rate = p.inputs(t1)
+        if p.measured is not None:  # no plant: the measurements are read
+            m1 = ob.estimator_inputs(sys_, self.estimator, *p.measured.read(t1))
+            X1, z1, p1 = self.X, self.z, None
+        else:
+            X1, z1, p1, m1 = self._plant_substep(k, h, t1, U1, U1_rate)
+        self._observer_substep(k, h, t1, U1, X1, z1, p1, m1)
+        return self.status == "running"
+
+    def _plant_substep(self, k: int, h: float, t1: float, U1: Array, U1_rate: Array) -> tuple:
+        """The plant and its measurements over one substep, from the step's start point."""
+        T, sys_ = self.T, self.problem.system
+        s0 = self._start
+        theta, p0 = s0["theta"], s0["plant"]
         a0, b0 = p0["a"], p0["b"]
         X_euler = self.X + h * p0["f"]
         if T.order == 2:
@@ -250,7 +265,16 @@ class Simulation:
         else:
             z1, X1, C1 = T.step(self.z, a0, b0, a0, b0, k), X_euler, None
         p1 = ob.plant(sys_, T, X1, z1, U1, theta, C1)
-        m1 = self._measure(t1, p1, U1_rate, theta)
+        return X1, z1, p1, self._measure(t1, p1, U1_rate, theta)
+
+    def _observer_substep(self, k: int, h: float, t1: float, U1: Array, X1: Array, z1: Array, p1: dict | None,
+                          m1: dict) -> None:
+        """The estimator and the observer over one substep, on the measurements m1 (from
+        the plant or a log), and the step's state committed; status "diverged" if a
+        value is not finite."""
+        p, sys_ = self.problem, self.problem.system
+        s0 = self._start
+        o0 = s0["obs"]
         e0 = self.est
         e1 = self.estimator.step(e0, o0["u"], m1["u"], (o0["Z1"], m1["Z1"]), h)
         a_hat1 = sys_.source(e1.theta_hat, m1["vm"], m1["S"])
@@ -266,17 +290,16 @@ class Simulation:
         if not np.isfinite(X1.sum() + X_hat1.sum() + e1.theta_hat.sum()):
             self.status = "diverged"
             self.message = f"diverged at t = {t1:.6g} s"
-            return False
+            return
         pose = sys_.pose
-        if pose is not None:  # Heun, display only; the end rate is reused as the next start
+        if pose is not None and p1 is not None:  # Heun, display only; the end rate is reused as the next start
             d0 = self._pose_rate if self._pose_rate is not None else pose(self.X, self.pose)
             d1 = pose(X1, self.pose + h * d0)
             self.pose = self.pose + 0.5 * h * (d0 + d1)
             self._pose_rate = d1
         self._S = self._S + 0.5 * h * (e0.P + e1.P)
         self.X, self.z, self.est, self.z_hat, self.X_hat = X1, z1, e1, z_hat1, X_hat1
-        self._start = dict(theta=theta, U=U1, plant=p1, obs=o1)
-        return True
+        self._start = dict(theta=s0["theta"], U=U1, plant=p1, obs=o1)
 
     # --- outputs ---------------------------------------------------------------------
     def raw(self) -> dict[str, Array]:
@@ -286,11 +309,12 @@ class Simulation:
         s = self._begin()
         W = len(self._S_ring) - 1
         S_old = self._S_ring[(self.n - W) % (W + 1)] if self.n >= W else 0.0
-        return dict(t=np.full(self.B, self.t), X=self.X, X_hat=self.X_hat, U=s["U"], theta=s["theta"],
-                    theta_hat=self.est.theta_hat, phi_f=self.est.phi_f, K1z=s["plant"]["K1z"],
-                    K1z_hat=s["obs"]["K1z_hat"], Y1=s["obs"]["Y1"], Y2=s["obs"]["Y2"],
-                    z_state=self.z, z_hat_state=self.z_hat, pose=self.pose,
-                    pe_gram=(self._S - S_old) / (W * self.h))
+        raw = dict(t=np.full(self.B, self.t), X_hat=self.X_hat, U=s["U"], theta_hat=self.est.theta_hat,
+                   phi_f=self.est.phi_f, K1z_hat=s["obs"]["K1z_hat"], Y1=s["obs"]["Y1"], Y2=s["obs"]["Y2"],
+                   z_hat_state=self.z_hat, pe_gram=(self._S - S_old) / (W * self.h))
+        if s["plant"] is not None:  # the truth, where there is a plant (not on a log)
+            raw.update(X=self.X, theta=s["theta"], K1z=s["plant"]["K1z"], z_state=self.z, pose=self.pose)
+        return raw
 
     def derive(self, raw: dict[str, Array], fields: set[str] | None = None) -> dict[str, Array]:
         """``Outputs.derive`` on this run's current grids."""

@@ -19,7 +19,10 @@ import re
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
+import dataclasses
+
 from ..core.driver import run
+from ..core.measured import Measured
 from ..core.outputs import Trajectory
 from ..core.problem import Event
 from ..core.simulation import Simulation
@@ -131,6 +134,35 @@ def _set(key: str, current: Any, index: int | None, value: Any, raw_key: str) ->
 
 def members(base: Scenario, variations: Sequence[Variation | Scenario]) -> list[Scenario]:
     return [v if isinstance(v, Scenario) else apply_variation(base, v) for v in variations]
+
+
+# the keys a run on a log does not use: the plant's (there is none) and the sensor's
+# (the log holds what the sensors gave)
+NOT_ON_A_LOG = ("friction", "initial.X", "initial.z", "steering", "sensors")
+
+
+def estimate_log(scenario: Scenario, measured: Measured, progress=None) -> Trajectory:
+    """The estimator and the adaptive observer of ``scenario`` (its vehicle, gains and
+    numerics) run on ``measured`` instead of a simulated plant, over the whole log,
+    sampled at the scenario's output rate, on the NumPy engine. The Trajectory has no
+    truth series."""
+    problem = dataclasses.replace(scenario.problem(), measured=measured, inputs=measured.inputs, noise_Y1=0.0,
+                                  noise_Y2=0.0, sample_rate=0.0, engine="numpy")
+    return run(Simulation(problem), measured.duration, output_every=scenario.output_every, progress=progress,
+               scenario=scenario)[0]
+
+
+def unused_on_a_log(scenario: Scenario) -> list[str]:
+    """The keys of ``scenario`` a run on a log ignores that differ from their defaults."""
+    default = Scenario()
+    out = []
+    for key in NOT_ON_A_LOG:
+        try:
+            if scenario.value(key) != default.value(key):
+                out.append(key)
+        except AttributeError:
+            pass
+    return out
 
 
 def simulate_batch(base: Scenario, variations: Sequence[Variation | Scenario], *,

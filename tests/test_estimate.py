@@ -1,0 +1,176 @@
+"""`rollobs estimate`: the estimator and observer on measurement logs (docs/logs.md).
+The round trip through `run --export`, every bad-log case in one line, many logs."""
+
+import contextlib
+import csv
+import io
+
+import numpy as np
+import pytest
+
+from rollobs_app import scenario as sc
+from rollobs_app.cli import main
+from rollobs_app.core.measured import Measured
+from rollobs_app.io.logs import LogError, read_log
+
+HEADER = "t,delta_1,delta_2,Y1_1,Y1_2,Y2_1,Y2_2"
+
+
+def rollobs(*argv) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(list(argv))
+    return code, out.getvalue(), err.getvalue()
+
+
+def table(path) -> dict[str, np.ndarray]:
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    return {name: np.array([float(r[i]) for r in rows[1:]]) for i, name in enumerate(rows[0])}
+
+
+def short(tmp_path, name="paper_mu_split", **edits):
+    s = sc.load(sc.resolve(name)).edits({"run.duration": 3.0, **edits})
+    path = tmp_path / f"{name}.toml"
+    path.write_text(s.dumps())
+    return s, path
+
+
+def test_measured_interpolates_linearly_and_holds_at_the_ends():
+    t = np.array([0.0, 0.5, 2.0])
+    m = Measured(t=t, U=np.c_[t, -t], Y1=np.c_[1 + t, 2 * t], Y2=np.c_[3 * t, t * 0])
+    Y1, Y2 = m.read(1.25)
+    assert Y1.tolist() == [[2.25, 2.5]] and Y2.tolist() == [[3.75, 0.0]]
+    U, rate = m.inputs(1.0)
+    assert U.tolist() == [[1.0, -1.0]] and rate.tolist() == [[1.0, -1.0]]
+    assert m.read(-1.0)[0].tolist() == [[1.0, 0.0]] and m.read(5.0)[0].tolist() == [[3.0, 4.0]]
+    with pytest.raises(ValueError, match="increasing"):
+        Measured(t=np.array([0.0, 0.0]), U=np.zeros((2, 2)), Y1=np.zeros((2, 2)), Y2=np.zeros((2, 2)))
+
+
+def test_round_trip_through_run_export_reproduces_theta_hat_and_x_hat(tmp_path):
+    """A run's export, given back as a log, gives its θ̂ and X̂ again, up to what the
+    log's sampling loses; logged at every step (2 kHz) rather than 1 kHz, the θ̂
+    difference shrinks by more than 3× (the log's sampling is the limit)."""
+    s, path = short(tmp_path)
+    log = tmp_path / "log.csv"
+    assert rollobs("run", str(path), "--export", str(log), "--quiet")[0] == 0
+    code, out, err = rollobs("estimate", str(log), "--scenario", str(path), "--export", str(tmp_path / "e.csv"),
+                             "--quiet")
+    assert code in (0, 1) and err == "" and "final θ̂" in out and "PE level" in out
+    run, est = table(log), table(tmp_path / "e.csv")
+    assert not {"vy", "theta_1", "norm_err", "lyapunov_V"} & set(est)  # no truth without a plant
+    assert np.array_equal(run["t"], est["t"])
+    late = run["t"] >= 0.5
+    d_theta = max(np.abs(run[k] - est[k])[late].max() for k in ("theta_hat_1", "theta_hat_2"))
+    d_x = max(np.abs(run[k] - est[k])[late].max() for k in ("vy_hat", "r_hat"))
+    assert d_theta <= 2e-3 and d_x <= 1e-5, (d_theta, d_x)
+    fine = s.edits({"run.output_rate": 2000.0})
+    tr = sc.simulate_scenario(fine)
+    e = sc.estimate_log(fine, Measured(t=tr.t, U=tr.U, Y1=tr.Y1, Y2=tr.Y2))
+    d_fine = np.abs(tr.theta_hat - e.theta_hat)[tr.t >= 0.5].max()
+    assert d_fine < d_theta / 3, (d_fine, d_theta)
+
+
+def test_round_trip_on_noisy_sensors(tmp_path):
+    """Noisy measurements logged at every step: the estimate sees what the run's
+    observer saw, and θ̂ agrees to 1e-4 of its size from t = 0.5 s on."""
+    s = sc.load(sc.resolve("noisy_sensors")).edits({"run.duration": 2.0, "run.output_rate": 2000.0})
+    tr = sc.simulate_scenario(s)
+    e = sc.estimate_log(s, Measured(t=tr.t, U=tr.U, Y1=tr.Y1, Y2=tr.Y2))
+    late = tr.t >= 0.5
+    d = np.abs(tr.theta_hat - e.theta_hat)[late].max()
+    scale = np.abs(tr.theta_hat[late]).max()
+    assert d <= 1e-4 * scale, d  # measured 1.2e-6 of 1.44
+
+
+def test_no_excitation_is_not_identifiable(tmp_path):
+    s, path = short(tmp_path, "no_excitation")
+    log = tmp_path / "log.csv"
+    assert rollobs("run", str(path), "--export", str(log), "--quiet")[0] == 0
+    code, out, _ = rollobs("estimate", str(log), "--scenario", str(path), "--quiet")
+    assert code == 1 and "status: not identifiable" in out and "does not excite the tyres" in out
+
+
+def write(tmp_path, name, text: str | bytes):
+    p = tmp_path / name
+    p.write_bytes(text if isinstance(text, bytes) else text.encode())
+    return p
+
+
+ROWS = "\n".join(f"{i * 1e-3:g},0.01,0,5.2,7.28,-3000,-9000" for i in range(6))
+BAD = [
+    ("latin1.csv", HEADER.encode() + b"\n0,0,0,1,1,1,1\n\xe9\n", "not a text CSV (byte"),
+    ("binary.csv", b"\x00\x01\x02garbage", "not a text CSV"),
+    ("empty.csv", b"", "empty file"),
+    ("no_y2.csv", "t,delta_1,delta_2,Y1_1,Y1_2\n0,0,0,1,1\n1,0,0,1,1\n", "no column Y2_1, Y2_2 (Y2 cannot be derived"),
+    ("unit.csv", HEADER.replace("Y1_1", "Y1_1 [km/h]") + "\n" + ROWS, "column 'Y1_1 [km/h]': the unit must be m/s"),
+    ("word.csv", HEADER + "\n" + ROWS.replace("5.2", "abc", 1), "row 2, column Y1_1: 'abc' is not a number"),
+    ("fields.csv", HEADER + "\n0,0,0\n" + ROWS, "row 2: 3 fields, the header has 7"),
+    ("back.csv", HEADER + "\n" + ROWS.replace("0.003,", "0.0005,"),
+     "row 5, column t: t = 0.0005 s does not come after"),
+    ("no_t.csv", HEADER + "\n" + ROWS.replace("0.002,", "nan,"), "row 4, column t: no time"),
+    ("gap.csv", HEADER + "\n" + "\n".join(f"{i * 0.01:g},0,0,{'nan' if 2 <= i <= 8 else 1},1,1,1" for i in range(12)),
+     "rows 4–10, column Y1_1: a gap of 0.08 s (the longest bridged is 0.05 s)"),
+    ("start.csv", HEADER + "\n" + ",".join(["0"] * 6) + ",\n" + ROWS[ROWS.index("\n") + 1:],
+     "row 2, column Y2_2: the log starts without a value"),
+    ("one.csv", HEADER + "\n0,0,0,1,1,1,1\n", "1 samples; a log needs at least two"),
+]
+
+
+@pytest.mark.parametrize("name,content,message", BAD, ids=[b[0] for b in BAD])
+def test_a_bad_log_is_one_line(tmp_path, name, content, message):
+    path = write(tmp_path, name, content)
+    with pytest.raises(LogError) as e:
+        read_log(path)
+    assert message in str(e.value) and str(path) in str(e.value) and "\n" not in str(e.value)
+    code, out, err = rollobs("estimate", str(path), "--scenario", "paper_mu_split", "--quiet")
+    assert code == 2 and out == "" and err.count("\n") == 1 and message in err
+
+
+def test_short_gaps_are_held_and_a_cut_row_dropped_with_warnings(tmp_path):
+    rows = [f"{i * 0.01:g},0,0,{'' if i in (3, 4) else 1 + i},1,1,1" for i in range(8)]
+    path = write(tmp_path, "held.csv", "t [s],delta_1,delta_2,Y1_1 [m/s],Y1_2,Y2_1 [m/s^2],Y2_2,extra\n"
+                 + "\n".join(r + ",x" for r in rows) + "\n0.08,0,0")
+    log = read_log(path)
+    assert log.measured.Y1[:, 0].tolist() == [1, 2, 3, 3, 3, 6, 7, 8]
+    assert len(log.notes) == 2 and "row 10 is incomplete" in log.notes[0] and "Y1_1: 2 missing" in log.notes[1]
+
+
+def test_many_logs_give_one_row_each_and_a_bad_one_is_a_row(tmp_path):
+    _, path = short(tmp_path)
+    good = tmp_path / "good.csv"
+    assert rollobs("run", str(path), "--export", str(good), "--quiet")[0] == 0
+    flat = write(tmp_path, "flat.csv", HEADER + "\n" + ROWS)
+    bad = write(tmp_path, "bad.csv", b"\x00")
+    out_table = tmp_path / "table.csv"
+    code, out, err = rollobs("estimate", str(good), str(bad), str(flat), "--scenario", str(path),
+                             "--summary", str(out_table))
+    assert code == 1 and err.count("rollobs: error:") == 1 and "bad.csv" in err
+    with open(out_table, newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["log"] for r in rows] == [str(good), str(bad), str(flat)]
+    assert [r["status"] for r in rows][:2] == ["not settled" if rows[0]["settled_at"] == "" else "ok", "unreadable"]
+    single = rollobs("estimate", str(good), "--scenario", str(path), "--quiet")[1]
+    assert f"{float(rows[0]['theta_hat_1']):.4f}" in single
+    assert rollobs("estimate", str(good), str(flat), "--scenario", str(path), "--export", "x.csv")[0] == 2
+
+
+def test_the_shipped_synthetic_log_is_what_its_script_writes_and_gives_theta(tmp_path):
+    """tests/data/synthetic_log.csv (synthetic: the paper's run with sensor noise, 3 s):
+    rewritten by its script to the byte, and θ̂ ends within 2 % of the θ it was made with."""
+    import importlib.util
+    from pathlib import Path
+
+    from rollobs_app.io.export import write_csv
+
+    data = Path(__file__).resolve().parent / "data"
+    spec = importlib.util.spec_from_file_location("make_sample_log", data / "make_sample_log.py")
+    make = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(make)
+    write_csv(tmp_path / "again.csv", make.sample_series())
+    assert (tmp_path / "again.csv").read_bytes() == (data / "synthetic_log.csv").read_bytes()
+    code, out, _ = rollobs("estimate", str(data / "synthetic_log.csv"), "--scenario", "paper_mu_split", "--quiet")
+    assert code == 0 and "status: ok" in out
+    final = [float(x) for x in out.split("final θ̂ = [")[1].split("]")[0].split(",")]
+    assert np.allclose(final, [1.2, 0.8], rtol=0.02), final
