@@ -174,3 +174,22 @@ def test_the_shipped_synthetic_log_is_what_its_script_writes_and_gives_theta(tmp
     assert code == 0 and "status: ok" in out
     final = [float(x) for x in out.split("final θ̂ = [")[1].split("]")[0].split(",")]
     assert np.allclose(final, [1.2, 0.8], rtol=0.02), final
+
+
+def test_many_logs_on_a_local_dask_cluster_give_the_local_rows(tmp_path):
+    pytest.importorskip("distributed")
+    _, path = short(tmp_path, **{"run.duration": 1.0})
+    logs = []
+    for seed in (1, 2):
+        s = sc.load(path).edits({"run.seed": seed, "sensors.noise_Y1": [0.01, 0.01]})
+        scen = tmp_path / f"s{seed}.toml"
+        scen.write_text(s.dumps())
+        logs.append(tmp_path / f"log{seed}.csv")
+        assert rollobs("run", str(scen), "--export", str(logs[-1]), "--quiet")[0] == 0
+    logs.append(write(tmp_path, "bad.csv", b"\x00"))
+    args = [*map(str, logs), "--scenario", str(path), "--quiet"]
+    here, there = tmp_path / "here.csv", tmp_path / "there.csv"
+    assert rollobs("estimate", *args, "--summary", str(here))[0] == 1
+    code, _, err = rollobs("estimate", *args, "--summary", str(there), "--dask", "local")
+    assert code == 1 and "bad.csv" in err
+    assert there.read_bytes() == here.read_bytes()

@@ -2,67 +2,76 @@
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from pathlib import Path
 
 from ..errors import UserError
 from ..io.export import check_export_path, export, write_rows
-from ..io.logs import MAX_GAP, LogError, read_log
+from ..io.logs import MAX_GAP, read_log
 from ..scenario import estimate_log, load, resolve, unused_on_a_log
 from .common import progress_bar
 
-SUMMARY_COLUMNS = ("log", "status", "theta_hat_1", "theta_hat_2", "spread_1", "spread_2", "settled_at", "pe_level",
-                   "t_end", "message")
-
 
 def cmd_estimate(args) -> int:
-    from ..core.metrics import estimate_summary, format_estimate_summary
-
     scenario = load(resolve(args.scenario))
     if args.export:
         check_export_path(args.export)
-        if len(args.logs) > 1:
-            raise UserError("estimate: --export takes one log; for several, --summary TABLE.csv")
+    if len(args.logs) > 1 and args.export:
+        raise UserError("estimate: --export takes one log; for several, --summary TABLE.csv")
     if args.summary and Path(args.summary).suffix != ".csv":
         raise UserError(f"{args.summary}: --summary must be a .csv file")
+    if args.dask and len(args.logs) == 1:
+        raise UserError("estimate: --dask runs several logs, one task each")
     unused = unused_on_a_log(scenario)
     if unused:
         print(f"rollobs: note: {args.scenario}: not used on a log (there is no plant to simulate): "
               f"{', '.join(unused)}", file=sys.stderr)
-    single = len(args.logs) == 1
-    rows, worst = [], 0
-    for path in args.logs:
-        try:
-            log = read_log(path, args.max_gap)
-        except LogError as e:
-            if single:
-                raise
-            print(f"rollobs: error: {e}", file=sys.stderr)
-            rows.append(dict(log=path, status="unreadable", message=str(e)))
-            worst = 1
-            continue
-        for line in log.notes:
-            print(f"rollobs: warning: {line}", file=sys.stderr)
-        with progress_bar(not args.quiet and single) as progress:
-            traj = estimate_log(scenario, log.measured, progress=progress)
-        s = estimate_summary(traj, window=args.window)
-        if single:
-            if args.export:
-                export(traj, args.export)
-            print(format_estimate_summary(s))
+    if len(args.logs) == 1 and not args.summary:
+        return _one(args, scenario)
+    return _many(args, scenario)
+
+
+def _one(args, scenario) -> int:
+    """One log: its summary printed, its series exported."""
+    from ..core.metrics import estimate_summary, format_estimate_summary
+
+    log = read_log(args.logs[0], args.max_gap)
+    for line in log.notes:
+        print(f"rollobs: warning: {line}", file=sys.stderr)
+    with progress_bar(not args.quiet) as progress:
+        traj = estimate_log(scenario, log.measured, progress=progress)
+    s = estimate_summary(traj, window=args.window)
+    if args.export:
+        export(traj, args.export)
+    print(format_estimate_summary(s))
+    return 0 if s["status"] == "ok" else 1
+
+
+def _many(args, scenario) -> int:
+    """One row per log (``sweep.logs``), here or on a Dask cluster, into --summary."""
+    from ..sweep.logs import LOG_COLUMNS, estimate_rows
+
+    def done(row: dict) -> None:
+        if row["status"] == "unreadable":
+            print(f"rollobs: error: {row['message']}", file=sys.stderr)
         elif not args.quiet:
-            print(f"{path}: {s['status']}, final θ̂ = [{', '.join(f'{x:.4f}' for x in s['theta_hat_final'])}]")
-        rows.append(dict(log=path, status=s["status"], theta_hat_1=s["theta_hat_final"][0],
-                         theta_hat_2=s["theta_hat_final"][1], spread_1=s["spread"][0], spread_2=s["spread"][1],
-                         settled_at="" if s["settled_at"] is None else s["settled_at"], pe_level=s["pe_level"],
-                         t_end=s["t_end"], message="; ".join([*log.notes, *([s["message"]] if s["message"] else [])])))
-        worst = max(worst, 0 if s["status"] == "ok" else 1)
+            print(f"{row['log']}: {row['status']}, final θ̂ = [{row['theta_hat_1']:.4f}, {row['theta_hat_2']:.4f}]")
+
+    with contextlib.ExitStack() as stack:
+        executor = None
+        if args.dask is not None:
+            from ..sweep.cluster import DaskExecutor
+
+            executor = stack.enter_context(DaskExecutor(args.dask))
+        rows = estimate_rows(scenario, args.logs, max_gap=args.max_gap, window=args.window, executor=executor,
+                             done=done)
     if args.summary:
         try:
-            write_rows(args.summary, SUMMARY_COLUMNS, [[r.get(c, "") for c in SUMMARY_COLUMNS] for r in rows])
+            write_rows(args.summary, LOG_COLUMNS, [[r.get(c, "") for c in LOG_COLUMNS] for r in rows])
         except OSError as e:
             raise UserError(f"{args.summary}: cannot write: {e.strerror}") from None
-    return worst
+    return 0 if all(r["status"] == "ok" for r in rows) else 1
 
 
 def add_parser(sub) -> None:
@@ -76,5 +85,8 @@ def add_parser(sub) -> None:
                    help="the last window for θ̂'s spread and settling [s] (default 1)")
     e.add_argument("--max-gap", type=float, default=MAX_GAP, metavar="S",
                    help=f"the longest gap of missing samples held over [s] (default {MAX_GAP:g})")
-    e.add_argument("--quiet", action="store_true", help="no progress bar")
+    e.add_argument("--dask", metavar="ADDRESS",
+                   help="run the logs on a Dask cluster, one task each: 'local' or a scheduler's address "
+                        "(needs the [dask] extra)")
+    e.add_argument("--quiet", action="store_true", help="no progress bar, no line per log")
     e.set_defaults(func=cmd_estimate)

@@ -64,11 +64,18 @@ def _columns(path: Path, header: list[str]) -> dict[str, int]:
 
 def read_log(path: str | Path, max_gap: float = MAX_GAP) -> Log:
     """The log at ``path`` as ``Measured`` samples (``LogError`` if it cannot be)."""
-    path = Path(path)
     try:
-        text = path.read_bytes().decode("utf-8-sig")
+        data = Path(path).read_bytes()
     except OSError as e:
         raise LogError(f"{path}: cannot read: {e.strerror}") from None
+    return parse_log(data, path, max_gap)
+
+
+def parse_log(data: bytes, path: str | Path, max_gap: float = MAX_GAP) -> Log:
+    """``read_log`` of a log's bytes (``path`` names it in messages)."""
+    path = Path(path)
+    try:
+        text = data.decode("utf-8-sig")
     except UnicodeDecodeError as e:
         raise LogError(f"{path}: not a text CSV (byte {e.start} is not UTF-8)") from None
     if "\x00" in text:

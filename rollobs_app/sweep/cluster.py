@@ -17,9 +17,10 @@ import os
 import signal
 import threading
 from collections.abc import Callable, Sequence
+from typing import Any
 
 from ..errors import UserError
-from .run import Task, run_batch
+from .run import run_batch
 
 INSTALL_HINT = "pip install 'rollobs[dask]'"
 RETRIES = 3  # per task, beyond Dask's own rescheduling of a lost worker's tasks
@@ -132,9 +133,11 @@ class DaskExecutor:
         finally:
             nanny.setLevel(level)
 
-    def run(self, tasks: Sequence[Task], done: Callable[[int, list[dict]], None]) -> None:
+    def run(self, tasks: Sequence[tuple], done: Callable[[int, Any], None], fn: Callable = run_batch) -> None:
+        """``fn(*task)`` of every task on the cluster (a sweep's ``run_batch`` unless told);
+        ``done(i, result)`` as each finishes."""
         d = _distributed()
-        futures = {self.client.submit(run_batch, *task, retries=RETRIES, pure=False): i
+        futures = {self.client.submit(fn, *task, retries=RETRIES, pure=False): i
                    for i, task in enumerate(tasks)}
         try:
             for future in d.as_completed(futures):
