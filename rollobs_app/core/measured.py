@@ -6,6 +6,7 @@ observer step on these, with the same code as on a simulated plant.
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 
 import numpy as np
@@ -22,6 +23,8 @@ class Measured:
     U: Array
     Y1: Array
     Y2: Array
+    _times: list = dataclasses.field(init=False, repr=False)  # t as floats, for bisect
+    _last: list = dataclasses.field(init=False, repr=False)  # [t, k, w] of the last lookup
 
     def __post_init__(self) -> None:
         n = len(self.t)
@@ -30,21 +33,31 @@ class Measured:
         for name in ("U", "Y1", "Y2"):
             if getattr(self, name).shape[0] != n:
                 raise ValueError(f"{name} has {getattr(self, name).shape[0]} samples, t has {n}")
+        object.__setattr__(self, "_times", [float(x) for x in self.t])
+        object.__setattr__(self, "_last", [None, 0, 0.0])
 
     @property
     def duration(self) -> float:
         return float(self.t[-1] - self.t[0])
 
+    def _where(self, t: float) -> tuple[int, float]:
+        """The sample interval [k, k+1] that holds t, and t's weight w in it (in [0, 1])."""
+        last = self._last
+        if t != last[0]:
+            times = self._times
+            k = min(max(bisect.bisect_right(times, t) - 1, 0), len(times) - 2)
+            last[:] = t, k, min(max((t - times[k]) / (times[k + 1] - times[k]), 0.0), 1.0)
+        return last[1], last[2]
+
     def _at(self, series: Array, t: float) -> Array:
         """``series`` at time t (linear between samples), as a batch of one: (1, n)."""
-        k = int(np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.t) - 2))
-        w = min(max((t - self.t[k]) / (self.t[k + 1] - self.t[k]), 0.0), 1.0)
+        k, w = self._where(t)
         return ((1.0 - w) * series[k] + w * series[k + 1])[None, :]
 
     def inputs(self, t: float) -> tuple[Array, Array]:
         """U(t) and its rate (the slope of the sample interval): ``Problem.inputs``."""
-        k = int(np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.t) - 2))
-        rate = (self.U[k + 1] - self.U[k]) / (self.t[k + 1] - self.t[k])
+        k, _ = self._where(t)
+        rate = (self.U[k + 1] - self.U[k]) / (self._times[k + 1] - self._times[k])
         return self._at(self.U, t), rate[None, :]
 
     def read(self, t: float) -> tuple[Array, Array]:
