@@ -15,11 +15,10 @@ a batch gives its single run's numbers to rounding.
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
-
-import dataclasses
 
 from ..core.driver import run
 from ..core.measured import Measured
@@ -155,14 +154,7 @@ def estimate_log(scenario: Scenario, measured: Measured, progress=None) -> Traje
 def unused_on_a_log(scenario: Scenario) -> list[str]:
     """The keys of ``scenario`` a run on a log ignores that differ from their defaults."""
     default = Scenario()
-    out = []
-    for key in NOT_ON_A_LOG:
-        try:
-            if scenario.value(key) != default.value(key):
-                out.append(key)
-        except AttributeError:
-            pass
-    return out
+    return [key for key in NOT_ON_A_LOG if scenario.value(key) != default.value(key)]
 
 
 def simulate_batch(base: Scenario, variations: Sequence[Variation | Scenario], *,
