@@ -3,6 +3,7 @@ module, a fresh context per test, one server per test whose port is free after s
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 import time
@@ -65,6 +66,11 @@ class Page:
 
     def el(self, handle):
         return self.page.locator(f'[id="{uuid_of(handle)}"]')
+
+    def text_box(self, handle):
+        """A text input (viser gives its uuid to the label's ``for``, not to the input)."""
+        return self.page.locator(f'label[for="{uuid_of(handle)}"]').locator(
+            "xpath=ancestor::div[.//input][1]").locator("input").first
 
     def fill_slider(self, handle, value: float) -> None:
         box = self.el(handle).locator("xpath=..").locator("input.mantine-NumberInput-input")
@@ -192,6 +198,15 @@ def test_save_settings_and_switch_scenario(serve, page, tmp_path):
     assert p.wait(lambda: d.live.latest.scenario.observer.q == pytest.approx(q), timeout=10.0)
     assert p.wait(lambda: p.page.get_by_text(d.q._label(q), exact=True).is_visible(), timeout=5.0)  # q, not log₁₀ q
     assert p.el(d.q.handle).locator("xpath=..").locator("input.mantine-NumberInput-input").is_hidden()
+    p.text_box(d.gamma.box).fill("5e4")  # a typed gain is held exactly, and moves the slider
+    assert p.wait(lambda: d.live.latest.scenario.observer.Gamma == (50000.0, 50000.0), timeout=5.0)
+    assert p.wait(lambda: p.page.get_by_text("Γ = 5e4", exact=True).is_visible(), timeout=5.0)
+    thumb = p.el(d.gamma.handle).locator('[role="slider"]')
+    assert p.wait(lambda: abs(float(thumb.get_attribute("aria-valuenow")) - math.log10(5e4)) < 0.02, timeout=5.0)
+    p.text_box(d.psi.box).fill("fifty")  # not a number: said, and not applied
+    p.page.locator(".mantine-Notification-root").filter(has_text="'fifty' is not a number").first.wait_for(
+        timeout=5000)
+    assert d.live.latest.scenario.observer.psi == short.observer.psi
     p.tab("Run")
     with p.page.expect_download() as dl:
         p.click("Save settings (.toml)")
@@ -200,6 +215,7 @@ def test_save_settings_and_switch_scenario(serve, page, tmp_path):
     r = subprocess.Popen([sys.executable, "-m", "rollobs_app", "run", str(path), "--quiet"], cwd=ROOT,
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert sc.load(path).observer.q == pytest.approx(q)
+    assert sc.load(path).observer.Gamma == (50000.0, 50000.0) and "50000.0" in path.read_text()
 
     p.el(d.scenario_dd).click()
     p.page.get_by_role("option", name="no_excitation").click()

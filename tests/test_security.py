@@ -98,6 +98,25 @@ def test_nan_inf_and_wrong_types_are_refused(dash, wire):
     assert dash.theta[0].value == 3.0 and dash.scheme.value == "characteristics"
 
 
+def test_typed_gains_take_only_short_text_and_numbers_in_range(dash, wire):
+    """A gain's text box takes strings of at most 100 characters (the guard); a string
+    that is no number in the slider's range changes nothing; a good one applies."""
+    from rollobs_app.dashboard.app import LogSlider
+
+    before = dash.live.latest.scenario.observer
+    box = uuid_of(dash.gamma.box)
+    for v in (5.0, None, [1], "9" * 101):
+        wire.update(box, value=v)
+    assert wait_until(lambda: dash.guard.refused == 4)
+    for text in ("nan", "1e99", "-5", "abc", "0"):
+        wire.update(box, value=text)
+        time.sleep(LogSlider.TYPED_SETTLE + 0.2)
+    assert dash.live.latest.scenario.observer == before
+    wire.update(box, value=" 2.5e3 ")
+    assert wait_until(lambda: dash.live.latest.scenario.observer.Gamma == (2500.0, 2500.0))
+    assert dash.gamma.handle.label == "Γ = 2.5e3"
+
+
 def test_messages_cannot_rewire_a_control(dash, wire):
     """viser setattr's any key it is sent: ``update_cb`` would unhook the server's
     callbacks, ``removed`` would kill the control. Only ``value`` passes."""

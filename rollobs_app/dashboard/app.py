@@ -55,33 +55,103 @@ DXI = ("0.05", "0.02", "0.01")
 class LogSlider:
     """A slider over log₁₀ of a positive value, with marks at the decades (every few
     decades over a wide range); the label shows the value itself, and the page hides
-    the slider's number box, which would show the exponent (``Dashboard._style``)."""
+    the slider's number box, which would show the exponent (``Dashboard._style``).
+
+    With ``unit`` (the gains), a text box beside it takes a typed value such as ``5e4``
+    and holds it exactly (the slider's position is only log₁₀ of it). A typed value is
+    applied once the typing has paused for ``TYPED_SETTLE`` s, so that "5", "5e" on
+    the way to "5e4" are never run; one that is no number in range is not applied, and
+    the listeners hear of it (``on_refused``). ``on_change(fn)``: fn(event) after each
+    change by a user, from the slider or the box."""
+
+    TYPED_SETTLE = 0.6  # [s]
 
     def __init__(self, gui, name: str, lo: float, hi: float, value: float, hint: str, step: float = 0.02,
-                 suffix: str = "") -> None:
+                 suffix: str = "", unit: str | None = None) -> None:
         self.name, self.suffix = name, suffix
         e0, e1 = math.log10(lo), math.log10(hi)
         decades = range(math.ceil(e0), math.floor(e1) + 1)
         stride = max(1, math.ceil(len(decades) / 6))
         marks = tuple((float(e), readouts.fmt(10.0 ** e)) for e in decades[::stride])
+        self.lo, self.hi = lo, hi
+        self.exact = float(np.clip(value, lo, hi))
         self.handle = gui.add_slider(self._label(value), min=e0, max=e1, step=step,
                                      initial_value=float(np.clip(math.log10(value), e0, e1)), marks=marks, hint=hint)
-        self.lo, self.hi = lo, hi
+        self.handle.on_update(self._from_slider)
+        self._listeners: list[Callable] = []
+        self._refused: list[Callable] = []
+        self.box = None
+        if unit is not None:
+            self.box = gui.add_text(f"{name} [{unit}]" if unit else name, initial_value=readouts.exact(self.exact),
+                                    hint=f"Type a value from {readouts.fmt(lo)} to {readouts.fmt(hi)} (e.g. 5e4)")
+            self.box.on_update(self._from_box)
+        self._timer: threading.Timer | None = None
+        self._lock = threading.Lock()
 
     def _label(self, v: float) -> str:
         return f"{self.name} = {readouts.fmt(v)}{self.suffix}"
 
     @property
     def value(self) -> float:
-        return 10.0 ** float(self.handle.value)
+        return self.exact
+
+    def on_change(self, fn: Callable) -> None:
+        self._listeners.append(fn)
+
+    def on_refused(self, fn: Callable) -> None:
+        """fn(event, message) when a typed value is not applied."""
+        self._refused.append(fn)
 
     def show(self, v: float) -> None:
         """Set from Python (fires on_update with client None, which callers ignore)."""
-        self.handle.value = float(np.clip(math.log10(v), math.log10(self.lo), math.log10(self.hi)))
+        self.exact = float(np.clip(v, self.lo, self.hi))
+        self.handle.value = math.log10(self.exact)
         self.relabel()
 
     def relabel(self) -> None:
         self.handle.label = self._label(self.value)
+        if self.box is not None and _parse(self.box.value) != self.exact:
+            self.box.value = readouts.exact(self.exact)
+
+    def _from_slider(self, event) -> None:
+        if event.client is not None:  # a drag or a key: the slider's value is the value
+            self.exact = 10.0 ** float(self.handle.value)
+        self.relabel()
+        for fn in self._listeners:
+            fn(event)
+
+    def _from_box(self, event) -> None:
+        if event.client is None:
+            return
+        with self._lock:  # apply once the typing pauses
+            if self._timer is not None:
+                self._timer.cancel()
+            self._timer = threading.Timer(self.TYPED_SETTLE, self._typed, args=(event,))
+            self._timer.daemon = True
+            self._timer.start()
+
+    def _typed(self, event) -> None:
+        text = str(self.box.value).strip()
+        v = _parse(text)
+        if v is None or not self.lo <= v <= self.hi:
+            for fn in self._refused:
+                fn(event, f"{self.name}: {text[:30]!r} is not a number from {readouts.fmt(self.lo)} "
+                          f"to {readouts.fmt(self.hi)}")
+            return
+        if v == self.exact:
+            return
+        self.exact = v
+        self.handle.value = math.log10(v)  # fires _from_slider without a client: relabel only
+        for fn in self._listeners:
+            fn(event)
+
+
+def _parse(text) -> float | None:
+    try:
+        v = float(str(text).strip())
+    except ValueError:
+        return None
+    return v if math.isfinite(v) else None
 
 
 class Dashboard:
@@ -215,7 +285,7 @@ class Dashboard:
         self.speed = LogSlider(gui, "Speed", *SPEEDS, 1.0, "Simulated seconds per wall-clock second "
                                "(as far as the machine allows: the status line shows what is achieved)",
                                step=0.01, suffix="×")
-        self.speed.handle.on_update(self._on_speed)
+        self.speed.on_change(self._on_speed)
         self.window = gui.add_slider("Plot window [s]", min=2.0, max=MAX_WINDOW, step=1.0, initial_value=10.0)
         self.window.on_update(self._on_window)
         gui.add_markdown("**Readouts**")
@@ -251,13 +321,16 @@ class Dashboard:
             self.jump_btn.on_click(self._on_jump)
         with gui.add_folder("Observer gains (log scale)"):
             ob = sc.observer
-            self.q = LogSlider(gui, "q", 1.0, 1e4, ob.q, "Observer error decay rate [1/s]: L1 = −(A1 + qI)A2⁻¹")
-            self.rho = LogSlider(gui, "ϱ", 0.1, 1e4, ob.rho, "Filter gain ϱ [1/s]")
-            self.psi = LogSlider(gui, "ψ", 0.1, 1e4, ob.psi, "Forgetting rate ψ [1/s]")
-            self.gamma = LogSlider(gui, "Γ", 1.0, 1e12, ob.Gamma[0], "Adaptation gain Γ (both axles); Γ ≥ 1e11 through the initial transient makes the run diverge")
-            for sl, key in ((self.q, "observer.q"), (self.rho, "observer.rho"), (self.psi, "observer.psi")):
-                sl.handle.on_update(self._on_log(sl, key))
-            self.gamma.handle.on_update(self._on_log(self.gamma, "observer.Gamma", pair=True))
+            self.q = LogSlider(gui, "q", 1.0, 1e4, ob.q, "Observer error decay rate [1/s]: L1 = −(A1 + qI)A2⁻¹",
+                               unit="1/s")
+            self.rho = LogSlider(gui, "ϱ", 0.1, 1e4, ob.rho, "Filter gain ϱ [1/s]", unit="1/s")
+            self.psi = LogSlider(gui, "ψ", 0.1, 1e4, ob.psi, "Forgetting rate ψ [1/s]", unit="1/s")
+            self.gamma = LogSlider(gui, "Γ", 1.0, 1e12, ob.Gamma[0], "Adaptation gain Γ (both axles); Γ ≥ 1e11 "
+                                   "through the initial transient makes the run diverge", unit="")
+            for sl, key in ((self.q, "observer.q"), (self.rho, "observer.rho"), (self.psi, "observer.psi"),
+                            (self.gamma, "observer.Gamma")):
+                sl.on_change(self._on_log(sl, key, pair=key == "observer.Gamma"))
+                sl.on_refused(lambda event, message: self._notify(event.client, "Not applied", message, "yellow"))
             self.vx_ratio = gui.add_slider("Speed mismatch v̂x/vx", min=0.5, max=1.5, step=0.01,
                                            initial_value=float(ob.vx_hat_ratio),
                                            hint="The observer PDE's transport speed relative to the truth")
@@ -314,7 +387,7 @@ class Dashboard:
             self.pb_time = gui.add_slider("Time [s]", min=0.0, max=10.0, step=0.01, initial_value=0.0)
             self.pb_time.on_update(self._on_pb_seek)
             self.pb_speed = LogSlider(gui, "Speed", 0.05, 10.0, 1.0, "Playback speed", suffix="×")
-            self.pb_speed.handle.on_update(self._on_pb_speed)
+            self.pb_speed.on_change(self._on_pb_speed)
 
     # the six charts (built in ``_build``), under the names the tests and the bench use
     p_theta = property(lambda self: self.plots.theta)
@@ -341,7 +414,6 @@ class Dashboard:
         {"Run": self.live.run, "Pause": self.live.pause, "Step": self.live.step_once}[v]()
 
     def _on_speed(self, event) -> None:
-        self.speed.relabel()
         if event.client is not None:
             self.live.set_speed(self.speed.value)
 
@@ -383,7 +455,6 @@ class Dashboard:
 
     def _on_log(self, sl: LogSlider, key: str, pair: bool = False):
         def cb(event) -> None:
-            sl.relabel()
             if event.client is None:
                 return
             v = sl.value
@@ -530,7 +601,6 @@ class Dashboard:
             pb.seek(float(self.pb_time.value))
 
     def _on_pb_speed(self, event) -> None:
-        self.pb_speed.relabel()
         pb = self.playback
         if pb is not None and event.client is not None:
             pb.set_speed(self.pb_speed.value)

@@ -44,6 +44,7 @@ import viser
 from viser import _messages
 
 Notify = Callable[[Any, str, str, str], None]  # (client, title, body, color)
+MAX_TEXT = 100  # characters a text box may send (the typed gains need a dozen)
 
 
 class Guard:
@@ -101,6 +102,8 @@ class Guard:
             return (True, value) if isinstance(value, bool) else (False, None)
         if isinstance(handle, viser.GuiButtonHandle):
             return (True, True) if value is True else (False, None)
+        if isinstance(handle, viser.GuiTextHandle):  # a typed gain: parsed where it is used
+            return (True, value) if isinstance(value, str) and len(value) <= MAX_TEXT else (False, None)
         return False, None  # uploads (and any input kind this dashboard does not use)
 
     # --- uploads ------------------------------------------------------------------------

@@ -23,6 +23,16 @@ def fmt(v: float) -> str:
     return s
 
 
+def exact(v: float) -> str:
+    """All the digits a typed value may have (Python reads it back to the same float
+    where it has at most 12 significant digits): 50000 → "50000", 1e12 → "1e12"."""
+    s = f"{v:.12g}"
+    if "e" in s:
+        mantissa, exp = s.split("e")
+        s = f"{mantissa}e{int(exp)}"
+    return s
+
+
 def rel_theta_err(snap: Snapshot) -> np.ndarray:
     """|θ̂ − θ| / |θ| over the snapshot's window."""
     th = np.stack([snap.col("theta_1"), snap.col("theta_2")], axis=1)
