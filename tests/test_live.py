@@ -1,6 +1,7 @@
 """The dashboard's simulation thread, command queue and snapshots, and the server's
 command line and stops, without a browser."""
 
+import dataclasses
 import signal
 import subprocess
 import sys
@@ -278,3 +279,23 @@ def test_stop_finalises_the_recording_joins_the_threads_and_frees_the_port(paper
     traj, info = recording.load_recording(path)
     assert not info.truncated and info.end is not None  # the footer and the end property were written
     assert traj.status == "finished" and traj.t[-1] > 0.3
+
+
+def test_the_readout_says_when_the_steering_no_longer_excites(paper):
+    """No steering for a whole PE window: the readout says θ̂ is frozen and why; the
+    paper's steering does not get that warning. A negligible error prints as ≈ 0."""
+    from rollobs_app.dashboard import readouts
+
+    flat = paper.edits({"steering.front.amplitude": [], "steering.front.omega": [], "steering.front.phase": []})
+    for scenario, frozen in ((flat, True), (paper, False)):
+        with LiveRun(scenario, running=False, speed=50.0) as run:
+            run.run()
+            assert wait_for(lambda: run.latest.t > 1.2, timeout=30.0)
+            run.pause()
+            text = readouts.readouts(settled(run))
+        assert ("θ̂ frozen: the steering no longer excites the tyres" in text) == frozen, text
+    with LiveRun(paper, running=False) as run:
+        snap = settled(run)
+    row = snap.row.copy()
+    row[COL["norm_err"]], row[COL["norm_true"]] = 1e-20, 3.0
+    assert "‖(X̃, z̃)‖ = ≈ 0" in readouts.readouts(dataclasses.replace(snap, row=row))

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.metrics import PE_IDENTIFIABLE
 from .live import Snapshot
 from .scene import DEFLECTION_SCALE, HAT_RGB, TRUE_RGB
 
@@ -64,7 +65,12 @@ def readouts(snap: Snapshot) -> str:
         err = 100 * (thh[i] - th[i]) / th[i]
         rows.append(f"| {axle} | {th[i]:.3f} | {thh[i]:.3f} | {err:+.1f} % |")
     tol = CONVERGED_WITHIN
-    if snap.t_converged is not None:
+    pe, window = snap.value("pe_level"), snap.scenario.run.pe_window
+    frozen = snap.t >= window and pe < PE_IDENTIFIABLE  # a whole window without excitation
+    if frozen:
+        conv = (f"⚠ **θ̂ frozen: the steering no longer excites the tyres** (PE level {pe:.1e} < "
+                f"{PE_IDENTIFIABLE:g} over the last {window:g} s); θ is not identifiable until it does")
+    elif snap.t_converged is not None:
         if snap.t_change is not None:
             conv = (f"θ̂ converged **{snap.t_converged - snap.t_change:.2f} s** after the friction change "
                     f"at t = {snap.t_change:.2f} s (within {tol})")
@@ -75,10 +81,11 @@ def readouts(snap: Snapshot) -> str:
     else:
         conv = f"θ̂ not yet within {tol} of θ"
     ne = snap.value("norm_err")
+    ne_text = "≈ 0" if ne < 1e-12 * max(snap.value("norm_true"), 1e-300) else f"{ne:.2e}"
     scene = (f"3D view, from above: steering δ1 = {snap.value('delta_1'):+.3f} rad (red); bristles ×{DEFLECTION_SCALE:g}, "
              f"<span style='color:{hex_colour(TRUE_RGB)}'>**blue = z (truth)**</span>, "
              f"<span style='color:{hex_colour(HAT_RGB)}'>**orange = ẑ (observer)**</span>")
-    return ("\n".join(rows) + f"\n\n{conv}  \n‖(X̃, z̃)‖ = {ne:.2e}, PE level = {snap.value('pe_level'):.3g}"
+    return ("\n".join(rows) + f"\n\n{conv}  \n‖(X̃, z̃)‖ = {ne_text}, PE level = {pe:.3g}"
             f"\n\n{scene}")
 
 
