@@ -222,6 +222,8 @@ def test_save_settings_and_switch_scenario(serve, page, tmp_path):
     assert p.wait(lambda: d.live.latest.scenario_name == "no_excitation", timeout=3.0)
     assert d.live.latest.scenario.steering.front.amplitude == ()
     assert p.wait(lambda: "no_excitation" in p.status(), timeout=3.0)
+    own_text = sc.load(sc.resolve("no_excitation")).meta.description
+    assert p.wait(lambda: p.page.get_by_text(own_text, exact=True).is_visible(), timeout=3.0)  # its description
     own = sc.load(sc.resolve("no_excitation"))
     assert d.live.latest.t == 0.0 and d.live.latest.scenario == own  # a new run with its own settings (q too)
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import html
 import io
 import math
 import queue
@@ -38,7 +39,7 @@ from ..scenario import Scenario, ScenarioError, bundled, load, resolve, to_dict
 from . import readouts
 from .assets import help_markdown
 from .guard import install as install_guard, on_upload_start, uuid_of
-from .live import COLUMNS, MAX_WINDOW, SPEEDS, LiveRun, Snapshot
+from .live import COLUMNS, MAX_WINDOW, PLOT_RATE, SPEEDS, LiveRun, Snapshot
 from .numerics import lambda_max, switched as switched_numerics
 from .playback import Playback
 from .plots import Pin, Plots, pin_of
@@ -274,7 +275,10 @@ class Dashboard:
         self.scenario_dd = gui.add_dropdown("Scenario", tuple(names), initial_value=self.name,
                                             hint="The bundled scenarios; switching starts a new run")
         self.scenario_dd.on_update(self._on_scenario)
-        self.run_buttons = gui.add_button_group("Run control", ("Run", "Pause", "Step"))
+        self.scenario_md = gui.add_markdown(_description(sc))
+        self.run_buttons = gui.add_button_group("Run control", ("Run", "Pause", "Step"),
+                                                hint=f"Step: one plot frame, {1.0 / PLOT_RATE:g} s of simulated "
+                                                     "time, then pause")
         self.run_buttons.on_click(self._on_run_buttons)
         self.reset_btn = gui.add_button("Reset", icon=viser.Icon.REFRESH, color="gray",
                                         hint="Back to t = 0 with the scenario's own settings")
@@ -716,6 +720,7 @@ class Dashboard:
             self._synced = token
             if self.scenario_dd.value != snap.scenario_name and snap.scenario_name in self.scenario_dd.options:
                 self.scenario_dd.value = snap.scenario_name
+            self.scenario_md.content = _description(sc)
             ob = sc.observer
             self.q.show(ob.q)
             self.rho.show(ob.rho)
@@ -759,6 +764,11 @@ class Dashboard:
 
 
 # --- helpers ---------------------------------------------------------------------------
+def _description(sc: Scenario) -> str:
+    """The scenario's one-line description, under the scenario list."""
+    return f"<small>{html.escape(sc.meta.description)}</small>" if sc.meta.description else ""
+
+
 def _steer_type(st) -> str:
     if st.kind != "sines":
         return STEERING_TYPES[3]
