@@ -17,6 +17,7 @@ keeps the first compilation short.
 
 from __future__ import annotations
 
+import functools
 import math
 from concurrent.futures import ThreadPoolExecutor
 
@@ -823,12 +824,11 @@ def sample_member(b, row, n, h, W, st, start, ring, og, outs):
 
 
 @njit(cache=True)
-def member_chunk(b, nsteps, n0, h, st, start, sens, par, times, values, sp, ring, every, outs, og, ws, row0,
+def member_chunk(b, nsteps, n0, h, st, start, sens, par, sched, sp, ring, every, outs, og, ws, row0,
                  has_err, kmax, tol, fail_step, fail_t):
-    """Member b through the whole chunk (``advance_batch``). The schedule comes as its two
-    arrays."""
+    """Member b through the whole chunk (``advance_batch``)."""
     err, klast, Sg = st[11], st[12], st[10]
-    sched = (times, values)
+    times, values = sched
     W = ring.shape[0] - 1
     white = sens[7][1] > 0 and sens[7][0] == 0
     use_held = sens[7][0] > 0
@@ -864,16 +864,19 @@ def member_chunk(b, nsteps, n0, h, st, start, sens, par, times, values, sp, ring
 
 
 @njit(cache=True, nogil=True)
-def members_chunk(lo, hi, nsteps, n0, h, st, start, sens, par, times, values, sp, ring, every, outs, og, ws, row0,
+def members_chunk(lo, hi, nsteps, n0, h, st, start, sens, par, sched, sp, ring, every, outs, og, ws, row0,
                   has_err, kmax, tol, fail_step, fail_t):
     """``member_chunk`` of members lo … hi−1, without the GIL (one thread of
     ``advance_batch`` each)."""
     for b in range(lo, hi):
-        member_chunk(b, nsteps, n0, h, st, start, sens, par, times, values, sp, ring, every, outs, og, ws[b], row0,
+        member_chunk(b, nsteps, n0, h, st, start, sens, par, sched, sp, ring, every, outs, og, ws[b], row0,
                      has_err, kmax, tol, fail_step, fail_t)
 
 
-_POOL: list = [None]  # the threads of advance_batch, made on first use
+@functools.cache
+def _pool(threads: int) -> ThreadPoolExecutor:
+    """The threads of ``advance_batch``, made on first use."""
+    return ThreadPoolExecutor(threads, thread_name_prefix="rollobs-batch")
 
 
 def advance_batch(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, every, outs, og, threads):
@@ -896,12 +899,10 @@ def advance_batch(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, ev
     fail_t = np.full(B, -1.0)
     ws = np.empty((B, scratch_size(st[0].shape[1], st[2].shape[1], start[1].shape[1], st[2].shape[2],
                                    st[3].shape[2])))
-    args = (nsteps, n0, h, st, start, sens, par, sched[0], sched[1], sp, ring, every, outs, og, ws, row0,
+    args = (nsteps, n0, h, st, start, sens, par, sched, sp, ring, every, outs, og, ws, row0,
             meta[0] > 0, int(meta[1]), meta[2], fail_step, fail_t)
     cuts = [B * j // threads for j in range(threads + 1)]
-    if _POOL[0] is None or _POOL[0]._max_workers < threads:
-        _POOL[0] = ThreadPoolExecutor(threads, thread_name_prefix="rollobs-batch")
-    for job in [_POOL[0].submit(members_chunk, lo, hi, *args) for lo, hi in zip(cuts, cuts[1:]) if hi > lo]:
+    for job in [_pool(threads).submit(members_chunk, lo, hi, *args) for lo, hi in zip(cuts, cuts[1:]) if hi > lo]:
         job.result()
     if par[16] == 2 and nsteps > 0:
         meta[0] = 1.0

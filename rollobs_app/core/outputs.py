@@ -113,6 +113,8 @@ def generic_names(data: dict[str, Array]) -> dict[str, tuple[str, int | None]]:
     """Series names of a system that names none: ``X_1``, ``X_hat_1``, …, then the scalars."""
     names: dict[str, tuple[str, int | None]] = {}
     for array in ("X", "X_hat", "U", "theta", "theta_hat", "K1z", "K1z_hat", "Y1", "Y2"):
-        for col in range(data[array].shape[1] if array in data else 0):
+        if array not in data:  # (a run on a measured log has no truth)
+            continue
+        for col in range(data[array].shape[1]):
             names[f"{array}_{col + 1}"] = (array, col)
     return names | {name: (name, None) for name in SCALAR_SERIES}

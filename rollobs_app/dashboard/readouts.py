@@ -15,9 +15,9 @@ from .scene import DEFLECTION_SCALE, HAT_RGB, TRUE_RGB
 CONVERGED_WITHIN = "2 %"  # how the readouts name core.metrics.CONVERGENCE_TOL
 
 
-def fmt(v: float) -> str:
-    """3 significant digits, exponents short: 50, 0.05, 5e3, 1e12."""
-    s = f"{v:.3g}"
+def fmt(v: float, digits: int = 3) -> str:
+    """``digits`` significant digits, exponents short: 50, 0.05, 5e3, 1e12."""
+    s = f"{v:.{digits}g}"
     if "e" in s:
         mantissa, exp = s.split("e")
         s = f"{mantissa}e{int(exp)}"
@@ -27,11 +27,7 @@ def fmt(v: float) -> str:
 def exact(v: float) -> str:
     """All the digits a typed value may have (Python reads it back to the same float
     where it has at most 12 significant digits): 50000 → "50000", 1e12 → "1e12"."""
-    s = f"{v:.12g}"
-    if "e" in s:
-        mantissa, exp = s.split("e")
-        s = f"{mantissa}e{int(exp)}"
-    return s
+    return fmt(v, 12)
 
 
 def rel_theta_err(snap: Snapshot) -> np.ndarray:

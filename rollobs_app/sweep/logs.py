@@ -34,28 +34,23 @@ def estimate_rows(scenario: Scenario, paths: Sequence[str], *, max_gap: float, w
     """The rows of ``paths``, in order (``done`` hears each as it finishes): here, or one
     task per log on ``executor``. A file that cannot be read is an "unreadable" row."""
     toml = scenario.dumps()
-    tasks = []
-    for path in paths:
-        try:
-            data = Path(path).read_bytes()
-        except OSError as e:
-            data = None
-            reason = f"{path}: cannot read: {e.strerror}"
-        tasks.append((toml, str(path), data, max_gap, window) if data is not None else reason)
-    rows: list[dict | None] = [None] * len(tasks)
+    rows: list[dict | None] = [None] * len(paths)
+    tasks, where = [], []  # the logs read, and their places in ``rows``
 
     def finish(i: int, row: dict) -> None:
         rows[i] = row
         if done is not None:
             done(row)
 
-    for i, task in enumerate(tasks):
-        if isinstance(task, str):
-            finish(i, dict(log=str(paths[i]), status="unreadable", message=task))
-    todo = [i for i, task in enumerate(tasks) if not isinstance(task, str)]
+    for i, path in enumerate(paths):
+        try:
+            tasks.append((toml, str(path), Path(path).read_bytes(), max_gap, window))
+            where.append(i)
+        except OSError as e:
+            finish(i, dict(log=str(path), status="unreadable", message=f"{path}: cannot read: {e.strerror}"))
     if executor is None:
-        for i in todo:
-            finish(i, estimate_row(*tasks[i]))
+        for i, task in zip(where, tasks):
+            finish(i, estimate_row(*task))
     else:
-        executor.run([tasks[i] for i in todo], lambda j, row: finish(todo[j], row), fn=estimate_row)
+        executor.run(tasks, lambda j, row: finish(where[j], row), fn=estimate_row)
     return rows
