@@ -285,9 +285,11 @@ def test_record_download_and_replay(serve, page, tmp_path):
         p.page.locator(".mantine-Notification-root").all_inner_texts()
     assert p.page.get_by_role("button", name="Back to live mode").is_visible()
     p.click("Pause")
+    assert p.wait(lambda: not d.playback.playing, timeout=5.0)
     target = round(float(traj.t[0]) + 0.5, 2)  # the recording starts where the toggle was set
     p.fill_slider(d.pb_time, target)
-    assert p.wait(lambda: abs(p.plot(d.p_theta)[0][-1] - target) < 0.02, timeout=5.0)
+    assert p.wait(lambda: abs(p.plot(d.p_theta)[0][-1] - target) < 0.02, timeout=5.0), \
+        (target, p.plot(d.p_theta)[0][-1], d.playback.snapshot().t, d.pb_time.value, d.playback.playing)
     assert p.plot(d.p_theta)[0][0] >= traj.t[0] - 1e-9
     p.click("Back to live mode")
     assert p.wait(lambda: "Playback" not in p.status(), timeout=5.0)

@@ -153,6 +153,22 @@ def test_golden_file_still_reads():
     assert R.info(DATA / "golden_1s.rrd").schema == 1
 
 
+def test_paused_playback_hands_the_same_snapshot_until_a_seek():
+    """A paused playback has nothing new to send (the UI loop pushes a frame only for a
+    new snapshot); a seek gives a new one, at the sample at or before the asked time."""
+    from rollobs_app.dashboard.playback import Playback
+
+    pb = Playback(R.read(DATA / "golden_1s.rrd"), "golden_1s.rrd")
+    pb.pause()
+    a = pb.snapshot()
+    assert pb.snapshot() is a and not a.running
+    pb.seek(0.505)
+    b = pb.snapshot()
+    assert b is not a and b.version > a.version and b.t == 0.5 and pb.snapshot() is b
+    pb.play()
+    assert pb.snapshot() is not b
+
+
 # --- damaged and foreign files ---------------------------------------------------------
 def test_cut_short_file_reads_as_far_as_it_goes(tmp_path):
     path = tmp_path / "full.rrd"

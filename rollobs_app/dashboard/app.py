@@ -179,7 +179,7 @@ class Dashboard:
         self.host = host
         self._stop = threading.Event()
         self._ui_thread: threading.Thread | None = None
-        self._shown_version = -1
+        self._shown: Snapshot | None = None  # the snapshot on the page (forced again by None)
         self._shown_mode = "live"
         self._synced: tuple | None = None
         self._md_cache: dict[int, str] = {}
@@ -513,12 +513,12 @@ class Dashboard:
             return
         self._pin = pin_of(snap)
         self.unpin_btn.visible = True
-        self._shown_version = -1
+        self._shown = None
 
     def _on_unpin(self, event) -> None:
         self._pin = None
         self.unpin_btn.visible = False
-        self._shown_version = -1
+        self._shown = None
 
     def _on_save(self, event) -> None:
         snap = self._snapshot()
@@ -662,13 +662,13 @@ class Dashboard:
             for c in list(self.server.get_clients().values()):
                 self._notify(c, title, body, color)
         snap = self._snapshot()
-        if snap is None or snap.version == self._shown_version and snap.mode == self._shown_mode:
+        if snap is None or snap is self._shown:
             return
         if not self.server.get_clients():
             return
         with self.server.atomic():
             self.show(snap)
-        self._shown_version = snap.version
+        self._shown = snap
         self.frames += 1
 
     def show(self, snap: Snapshot) -> None:

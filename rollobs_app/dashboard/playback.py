@@ -47,6 +47,8 @@ class Playback:
         self._speed = 1.0
         self._wall = time.perf_counter()
         self._version = 0
+        self._key: tuple | None = None  # (t, playing, speed, window) of the last snapshot
+        self._snap: Snapshot | None = None
         self._conv = self._convergence()
 
     def _convergence(self) -> list[tuple[float, float | None, float | None]]:
@@ -104,6 +106,9 @@ class Playback:
             if t >= self.t1 and self._playing:
                 self._t, self._playing = self.t1, False
             playing, speed, window = self._playing, self._speed, self.window_seconds
+            key = (t, playing, speed, window)
+            if key == self._key:  # paused and unchanged: the same snapshot, nothing to send
+                return self._snap
         i1 = int(np.searchsorted(self.t_all, t, side="right"))
         i1 = max(i1, 1)
         i0 = int(np.searchsorted(self.t_all, t - window, side="left"))
@@ -124,7 +129,7 @@ class Playback:
             scenario = self.traj.scenario_at(t) if scenario is not None else None
         except Exception:
             pass
-        return Snapshot(
+        snap = Snapshot(
             version=self._version, mode="playback", t=float(self.t_all[k]),
             status="finished" if t >= self.t1 else "running", message="", running=playing,
             speed=speed, rtf=speed if playing else 0.0, window=frozen(self.table[idx]),
@@ -132,3 +137,6 @@ class Playback:
             row=frozen(self.table[k].copy()), path=frozen(self.table[pidx][:, -3:]),
             scenario=scenario, scenario_name=self.name, t_change=t_change, t_converged=t_conv,
             recording=None, last_recording=None, run_id=-1)
+        with self._lock:
+            self._key, self._snap = key, snap
+        return snap
