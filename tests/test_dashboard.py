@@ -295,6 +295,42 @@ def test_record_download_and_replay(serve, page, tmp_path):
     assert p.wait(lambda: "Playback" not in p.status(), timeout=5.0)
 
 
+def test_restart_and_compare_lines_a_pin_from_t_over_100_up_with_the_new_run(serve, page, tmp_path):
+    """Pinned at t > 100, then restarted with Γ ×10: the faint traces show the pinned run
+    at the same time since start (not at t > 100), under the new run, whose θ̂ differs;
+    aligned on the friction change, they move to the friction change."""
+    d = serve(running=False)
+    p = page(d)
+    assert p.wait(lambda: d.live.latest.engine == "numba", timeout=120.0)  # 100 s of run, quickly
+    d.live.step_once(round(101.0 / d.live.sim.h))
+    assert p.wait(lambda: d.live.latest.t > 100.0, timeout=60.0)
+    p.tab("Tune")
+    p.text_box(d.gamma.box).fill("5e4")
+    assert p.wait(lambda: d.live.latest.scenario.observer.Gamma == (5e4, 5e4), timeout=5.0)
+    p.tab("Run")
+    p.click("Restart and compare")
+    assert p.wait(lambda: d.live.latest.t == 0.0, timeout=5.0)
+    d.live.step_once(round(6.0 / d.live.sim.h))  # past the paper's jump at t = 5
+    assert p.wait(lambda: d.live.latest.t >= 6.0 - 1e-9, timeout=60.0)
+    pin = d._pin
+    assert pin.t[0] == 0.0 and pin.t[-1] > 100.0 and pin.t_change == pytest.approx(5.0)
+    assert "started with q = 50, ψ = 50, Γ = 5e3, 5e3 (1 change since)" in pin.label
+    assert p.wait(lambda: "Aligned on the run start" in p.page.get_by_text("Pinned (faint traces)").inner_text(),
+                  timeout=5.0)
+    t, _, live1, _, _, pin1, _ = p.plot(d.p_theta)
+    t, live1, pin1 = map(np.array, (t, live1, pin1))
+    assert t[0] < 1.0 and t[-1] == pytest.approx(6.0)
+    np.testing.assert_allclose(pin1, np.interp(t, pin.t, pin.traces["theta_hat_1"]), rtol=1e-6, atol=1e-9)
+    assert np.max(np.abs(pin1 - live1)) > 0.05  # Γ ×10 converges differently: the two traces part
+    p.page.get_by_label("Align pin on").click()
+    p.page.get_by_role("option", name="friction change").click()
+    assert p.wait(lambda: "drawn at this run's, t = 5.00 s" in p.page.get_by_text("Pinned (faint traces)").inner_text(),
+                  timeout=5.0)
+    p.page.screenshot(path=str(tmp_path / "pin.png"))
+    p.click("Clear pin")
+    assert p.wait(lambda: not p.page.get_by_text("Pinned (faint traces)").is_visible(), timeout=5.0)
+
+
 def test_two_tabs_share_the_run_help_speed_step_and_divergence(serve, page):
     """Two tabs see the same run (a step, a run or a pause in one shows in the other);
     the help panel loads from static/; the speed slider reaches 100×; an absurd Γ pauses

@@ -51,6 +51,39 @@ def test_ring_keeps_the_last_rows_and_decimates_stably():
     assert lv.decimation(6001) == 7 and lv.decimation(1000) == 1
 
 
+def test_a_pin_holds_the_run_since_t0_beyond_the_plot_ring(paper, monkeypatch):
+    """A pin keeps the run from t = 0: HISTORY_RATE rows before the ring, the ring's
+    full rate after, each row a sample the ring itself held, and the last friction change."""
+    monkeypatch.setattr(lv, "MAX_WINDOW", 1.0)  # the ring holds 1 s: 6 s of run overflow it
+    with LiveRun(paper, running=False) as run:
+        run.step_once(6000)
+        rows, t_change, start, edits = run.request(LiveRun.pin_rows)
+        s = settled(run)
+    t = rows[:, 0]
+    assert t[0] == 0.0 and t[-1] == pytest.approx(6.0) and np.all(np.diff(t) > 0)
+    np.testing.assert_allclose(np.diff(t[t < 4.9]), 1.0 / lv.HISTORY_RATE, rtol=1e-9)
+    np.testing.assert_allclose(np.diff(t[t > 5.1]), 1.0 / lv.PLOT_RATE, rtol=1e-9)
+    assert t_change == pytest.approx(5.0) and start == paper and edits == 0  # the paper's jump
+    np.testing.assert_array_equal(rows[-1], s.row[lv.PIN_IDX])
+    assert list(lv.PIN_COLUMNS) == ["t", "theta_1", "theta_2", "theta_hat_1", "theta_hat_2", "norm_err"]
+
+
+def test_a_pin_lines_up_on_the_run_start_or_the_friction_change(paper):
+    from rollobs_app.dashboard.plots import ALIGNS, Pin
+
+    rows = np.array([[0.0, 1.0, 0.5, 0.0, 0.0, 1.0], [300.0, 1.0, 0.5, 1.0, 0.5, 1e-3]])
+    pin = Pin(rows, 245.0, "paper at t = 300")
+    with LiveRun(paper, running=False) as run:
+        s = settled(run)
+    now = dataclasses.replace(s, t=12.0, t_change=2.0)
+    assert pin.shift(now, ALIGNS[0]) == (0.0, "on the run start (both count from t = 0)")
+    shift, how = pin.shift(now, ALIGNS[1])
+    assert shift == -243.0 and "245.00" in how and "2.00" in how
+    assert pin.shift(dataclasses.replace(now, t_change=None), ALIGNS[1]) == (
+        0.0, "on the run start: this run has no friction change yet")
+    np.testing.assert_allclose(pin.traces["rel"], [1.0, 0.0])
+
+
 def test_pause_step_reset(paper):
     with LiveRun(paper, running=False) as run:
         s = settled(run)

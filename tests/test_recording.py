@@ -167,6 +167,9 @@ def test_paused_playback_hands_the_same_snapshot_until_a_seek():
     assert b is not a and b.version > a.version and b.t == 0.5 and pb.snapshot() is b
     pb.play()
     assert pb.snapshot() is not b
+    rows, t_change, start, edits = pb.pin_rows(0.755)  # what a pin keeps: the recording so far
+    assert rows[0, 0] == 0.0 and rows[-1, 0] == 0.75 and len(rows) == 76
+    assert t_change == pytest.approx(0.51) and start == pb.traj.scenario and edits == 1  # first row after
 
 
 # --- damaged and foreign files ---------------------------------------------------------

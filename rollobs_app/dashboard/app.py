@@ -42,7 +42,7 @@ from .guard import install as install_guard, on_upload_start, uuid_of
 from .live import COLUMNS, MAX_WINDOW, PLOT_RATE, SPEEDS, LiveRun, Snapshot
 from .numerics import lambda_max, switched as switched_numerics
 from .playback import Playback
-from .plots import Pin, Plots, pin_of
+from .plots import ALIGNS, Pin, Plots, pin_of
 from .scene import VehicleScene
 
 UI_HZ = 25.0  # frames per second in playback (live frames follow the snapshots)
@@ -295,8 +295,16 @@ class Dashboard:
         gui.add_markdown("**Readouts**")
         self.readout_md = gui.add_markdown("")
         self.pin_btn = gui.add_button("Pin this run", icon=viser.Icon.PIN,
-                                      hint="Keep the current θ̂ and error traces as a faint reference")
-        self.pin_btn.on_click(self._on_pin)
+                                      hint="Keep this run's θ̂ and error traces since t = 0 as a faint reference")
+        self.pin_btn.on_click(lambda e: self._pin_now())
+        self.compare_btn = gui.add_button("Restart and compare", icon=viser.Icon.PIN, color="gray",
+                                          hint="Pin this run, then restart from t = 0 with the sliders as they are")
+        self.compare_btn.on_click(self._on_compare)
+        self.align_dd = gui.add_dropdown("Align pin on", ALIGNS, initial_value=ALIGNS[0], visible=False,
+                                         hint="run start: both runs count from t = 0; friction change: the "
+                                              "pinned run's last friction change is drawn at this run's")
+        self.align_dd.on_update(lambda e: self._redraw())
+        self.pin_md = gui.add_markdown("", visible=False)
         self.unpin_btn = gui.add_button("Clear pin", color="gray", visible=False)
         self.unpin_btn.on_click(self._on_unpin)
         self.save_btn = gui.add_button("Save settings (.toml)", icon=viser.Icon.DEVICE_FLOPPY,
@@ -507,18 +515,31 @@ class Dashboard:
         if event.client is not None:
             self.live.record(bool(self.record_cb.value))
 
-    def _on_pin(self, event) -> None:
-        snap = self._snapshot()
+    def _pin_now(self) -> None:
+        """Pin the run on show: the live run since its t = 0, or the recording so far."""
+        pb, snap = self.playback, self._snapshot()
         if snap is None:
             return
-        self._pin = pin_of(snap)
-        self.unpin_btn.visible = True
-        self._shown = None
+        self._pin = pin_of(*(pb.pin_rows(snap.t) if pb is not None else self.live.request(LiveRun.pin_rows)), snap)
+        self._show_pin_controls(True)
+
+    def _on_compare(self, event) -> None:
+        self._pin_now()
+        self.live.restart()
 
     def _on_unpin(self, event) -> None:
         self._pin = None
-        self.unpin_btn.visible = False
+        self._show_pin_controls(False)
+
+    def _show_pin_controls(self, pinned: bool) -> None:
+        for h in (self.unpin_btn, self.align_dd, self.pin_md):
+            h.visible = pinned
+        self._redraw()
+
+    def _redraw(self) -> None:
+        """Send the snapshot on show again (the pin or its alignment changed)."""
         self._shown = None
+        self._text_at = 0.0
 
     def _on_save(self, event) -> None:
         snap = self._snapshot()
@@ -683,7 +704,11 @@ class Dashboard:
             self._text_at = now
             self._md(self.status_md, readouts.status(snap))
             self._md(self.readout_md, readouts.readouts(snap))
-        self.plots.update(snap, self._pin)
+        pin = self._pin
+        shift, how = pin.shift(snap, str(self.align_dd.value)) if pin is not None else (0.0, "")
+        self.plots.update(snap, pin, shift)
+        if text and pin is not None:
+            self._md(self.pin_md, f"Pinned (faint traces): {html.escape(pin.label)}. Aligned {how}.")
         self.scene.update(snap)
         if snap.mode == "live":
             self._sync_controls(snap)
@@ -700,7 +725,8 @@ class Dashboard:
         self.pb_folder.visible = not live
         self.tabs.visible = True
         self.run_buttons.visible = live  # (viser button groups cannot be disabled)
-        for h in (self.scenario_dd, self.reset_btn, self.restart_btn, self.speed.handle, self.record_cb):
+        for h in (self.scenario_dd, self.reset_btn, self.restart_btn, self.compare_btn, self.speed.handle,
+                  self.record_cb):
             h.disabled = not live
         self._shown_mode = mode
         self._synced = None

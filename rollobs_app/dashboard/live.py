@@ -63,6 +63,12 @@ MAX_SLOWDOWN = 8  # a run behind its asked speed publishes down to PUBLISH_HZ / 
 # column order of the plot ring buffer (and its CSV download): t, then the schema's
 COLUMNS = ("t", *(c.name for c in columns.COLUMNS))
 COL = {name: i for i, name in enumerate(COLUMNS)}
+# what a pin keeps of a run (dashboard/plots.py); the run keeps these columns since its
+# t = 0 at HISTORY_RATE, for HISTORY_SECONDS at most, beside the ring's full rate
+PIN_COLUMNS = ("t", "theta_1", "theta_2", "theta_hat_1", "theta_hat_2", "norm_err")
+PIN_IDX = [COL[c] for c in PIN_COLUMNS]
+HISTORY_RATE = 20.0  # [Hz of simulated time]
+HISTORY_SECONDS = 3600.0
 _FROM_SAMPLE = [(c.key, c.index) for c in columns.COLUMNS]
 
 
@@ -310,6 +316,7 @@ class LiveRun:
                 break
             if self.sim.engine != self._engine and self._engine_ready.is_set():
                 self.sim.use_engine(self._engine)
+                self._dirty = True  # the status line names the engine
             if self.running and self.sim.status == "running":
                 due = self._due()
                 if due > 0:
@@ -385,6 +392,8 @@ class LiveRun:
             return
         self.ring.append(row)
         self._profiles = (sample["z"][0], sample["z_hat"][0])
+        if (self.ring.n - 1) % self._history_every == 0:
+            self.history.append(row[PIN_IDX])
         if self.ring.n % self._path_every == 0:
             self.path.append(row[[COL["heading"], COL["x"], COL["y"]]])
         self.conv.update(row[0], row[[COL["theta_1"], COL["theta_2"]]], row[[COL["theta_hat_1"], COL["theta_hat_2"]]])
@@ -511,6 +520,8 @@ class LiveRun:
         rate = 1.0 / (self.plot_every * h)
         self.ring = Ring(int(MAX_WINDOW * rate) + 1, len(COLUMNS))
         self._path_every = max(1, round(rate / 20.0))  # 20 path points per simulated second
+        self._history_every = max(1, round(rate / HISTORY_RATE))
+        self.history = Ring(int(HISTORY_SECONDS * HISTORY_RATE) + 1, len(PIN_COLUMNS))
         self.path = collections.deque(maxlen=int(PATH_SECONDS * 20) + 1)
         self.conv = Convergence()
         self._rtf: collections.deque = collections.deque(maxlen=4000)
@@ -593,6 +604,16 @@ class LiveRun:
         return (t1 - t0) / (now - w0) if now > w0 else 0.0
 
     # --- reads on the simulation thread (through ``request``) ---------------------------
+    def pin_rows(self) -> tuple[np.ndarray, float | None, Scenario, int]:
+        """The run so far in ``PIN_COLUMNS`` (the history, then the ring's last
+        ``MAX_WINDOW`` s at full rate), its last friction change, its t = 0 scenario and
+        the number of changes since."""
+        fine = self.ring.last(len(self.ring))[:, PIN_IDX]
+        coarse = self.history.last(len(self.history))
+        if len(fine):
+            coarse = coarse[coarse[:, 0] < fine[0, 0]]
+        return np.concatenate([coarse, fine]), self.conv.t_change, self.start_scenario, len(self.events)
+
     def window_table(self) -> tuple[tuple[str, ...], np.ndarray]:
         """Full-resolution rows of the current plot window (for the CSV export)."""
         k = int(round(self.window_seconds / (self.plot_every * self.sim.h))) + 1

@@ -10,7 +10,7 @@ import time
 import numpy as np
 
 from ..vehicle import columns
-from .live import COLUMNS, MAX_WINDOW, PATH_SECONDS, SPEEDS, Convergence, Snapshot, decimation, frozen
+from .live import COLUMNS, MAX_WINDOW, PATH_SECONDS, PIN_IDX, SPEEDS, Convergence, Snapshot, decimation, frozen
 
 
 def table_of(traj) -> np.ndarray:
@@ -94,6 +94,12 @@ class Playback:
     def set_window(self, seconds: float) -> None:
         with self._lock:
             self.window_seconds = float(np.clip(seconds, 1.0, MAX_WINDOW))
+
+    def pin_rows(self, t: float):
+        """``LiveRun.pin_rows`` of the recording up to ``t``."""
+        k = max(int(np.searchsorted(self.t_all, t, side="right")), 1) - 1
+        edits = sum(e.t <= self.t_all[k] for e in self.traj.events)
+        return self.table[: k + 1][:, PIN_IDX], self._conv[k][0], self.traj.scenario, edits
 
     @property
     def playing(self) -> bool:

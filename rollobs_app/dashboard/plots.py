@@ -4,13 +4,14 @@ the faint traces of a pinned run."""
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Iterator
 
 import numpy as np
 import viser.uplot as up
 
-from .live import COL, Snapshot
-from .readouts import rel_theta_err
+from .live import COL, PIN_COLUMNS, Snapshot
+from .readouts import fmt, rel_err, rel_theta_err
 
 BLUE, RED, GREEN, PURPLE = "#1f5ac8", "#d23c3c", "#2a9d4b", "#7a3cc8"
 FAINT_BLUE, FAINT_RED = "rgba(31,90,200,0.28)", "rgba(210,60,60,0.28)"
@@ -19,14 +20,53 @@ HAT = "#f0781e"
 HAT_REAR = "#b05a00"
 HEIGHT = 190  # px per chart: six share the panel
 
-Pin = dict[str, np.ndarray]  # a pinned run: t and the traces kept of it
+ALIGNS = ("run start", "friction change")  # what a pin lines up on (``Pin.shift``)
 
 
-def pin_of(snap: Snapshot) -> Pin:
-    """The traces of ``snap``'s window that a pin keeps (θ̂, the errors)."""
-    return {"t": snap.col("t").copy(), "theta_hat_1": snap.col("theta_hat_1").copy(),
-            "theta_hat_2": snap.col("theta_hat_2").copy(), "norm_err": snap.col("norm_err").copy(),
-            "rel": rel_theta_err(snap)}
+@dataclasses.dataclass(frozen=True)
+class Pin:
+    """A pinned run: its rows in ``PIN_COLUMNS`` since its t = 0 (coarse, then the last
+    ``MAX_WINDOW`` s at full rate), its last friction change, and a name for the page."""
+
+    rows: np.ndarray
+    t_change: float | None
+    label: str
+
+    def __post_init__(self) -> None:
+        r = self.rows
+        c = {n: r[:, i] for i, n in enumerate(PIN_COLUMNS)}
+        rel = rel_err(r[:, [1, 2]], r[:, [3, 4]])
+        object.__setattr__(self, "traces", {"theta_hat_1": c["theta_hat_1"], "theta_hat_2": c["theta_hat_2"],
+                                            "norm_err": c["norm_err"], "rel": rel})
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.rows[:, 0]
+
+    def shift(self, snap: Snapshot, align: str) -> tuple[float, str]:
+        """The time added to the pin's t to draw it under ``snap``, and how it lines
+        up, in words. ``align``: the run start (both count from t = 0) or the last
+        friction change of each (the run start while either has none)."""
+        if align == ALIGNS[1]:
+            if self.t_change is not None and snap.t_change is not None:
+                return snap.t_change - self.t_change, (f"on the friction change: the pinned run's, at t = "
+                                                       f"{self.t_change:.2f} s, drawn at this run's, "
+                                                       f"t = {snap.t_change:.2f} s")
+            which = "the pinned run" if self.t_change is None else "this run"
+            return 0.0, f"on the run start: {which} has no friction change yet"
+        return 0.0, "on the run start (both count from t = 0)"
+
+
+def pin_of(rows: np.ndarray, t_change: float | None, start, edits: int, snap: Snapshot) -> Pin:
+    """A ``Pin`` of ``rows`` (``PIN_COLUMNS``) taken at ``snap``, named by its scenario,
+    time and the gains it started with (``start``, its t = 0 scenario; ``edits`` since)."""
+    label = f"{snap.scenario_name} at t = {snap.t:.2f} s"
+    if start is not None:
+        o = start.observer
+        label += f", started with q = {fmt(o.q)}, ψ = {fmt(o.psi)}, Γ = {fmt(o.Gamma[0])}, {fmt(o.Gamma[1])}"
+    if edits:
+        label += f" ({edits} change{'s' if edits > 1 else ''} since)"
+    return Pin(np.array(rows, float), t_change, label)
 
 
 class Plots:
@@ -89,9 +129,9 @@ class Plots:
     def __getitem__(self, i: int):
         return self.handles[i]
 
-    def update(self, snap: Snapshot, pin: Pin | None = None) -> None:
-        """Each chart's data from ``snap``; the faint traces from ``pin`` (None: they
-        hide under the live ones)."""
+    def update(self, snap: Snapshot, pin: Pin | None = None, shift: float = 0.0) -> None:
+        """Each chart's data from ``snap``; the faint traces from ``pin``, its times
+        moved by ``shift`` (None: they hide under the live ones)."""
         w = snap.window
         t = w[:, COL["t"]]
         c = lambda n: w[:, COL[n]]  # noqa: E731
@@ -102,10 +142,11 @@ class Plots:
         def pinned(k):
             # outside the pinned run's time range the faint trace hides under the live one
             # (uPlot's auto-range does not survive NaN)
-            if pin is None or len(pin["t"]) < 2:
+            if pin is None or len(pin.t) < 2:
                 return now[k]
-            inside = (t >= pin["t"][0]) & (t <= pin["t"][-1])
-            return np.where(inside, np.interp(t, pin["t"], pin[k]), now[k])
+            tp = pin.t + shift
+            inside = (t >= tp[0]) & (t <= tp[-1])
+            return np.where(inside, np.interp(t, tp, pin.traces[k]), now[k])
         self.theta.data = (t, c("theta_1"), c("theta_hat_1"), c("theta_2"), c("theta_hat_2"),
                            pinned("theta_hat_1"), pinned("theta_hat_2"))
         self.state.data = (t, c("vy"), c("vy_hat"), c("r"), c("r_hat"))

@@ -32,9 +32,13 @@ def exact(v: float) -> str:
 
 def rel_theta_err(snap: Snapshot) -> np.ndarray:
     """|θ̂ − θ| / |θ| over the snapshot's window."""
-    th = np.stack([snap.col("theta_1"), snap.col("theta_2")], axis=1)
-    thh = np.stack([snap.col("theta_hat_1"), snap.col("theta_hat_2")], axis=1)
-    return np.linalg.norm(thh - th, axis=1) / np.linalg.norm(th, axis=1)
+    return rel_err(np.stack([snap.col("theta_1"), snap.col("theta_2")], axis=1),
+                   np.stack([snap.col("theta_hat_1"), snap.col("theta_hat_2")], axis=1))
+
+
+def rel_err(theta: np.ndarray, theta_hat: np.ndarray) -> np.ndarray:
+    """|θ̂ − θ| / |θ| row by row of (m, 2) arrays."""
+    return np.linalg.norm(theta_hat - theta, axis=1) / np.linalg.norm(theta, axis=1)
 
 
 def status(snap: Snapshot) -> str:
