@@ -44,6 +44,7 @@ from .numerics import lambda_max, switched as switched_numerics
 from .playback import Playback
 from .plots import ALIGNS, Pin, Plots, pin_of
 from .scene import VehicleScene
+from .tuning import MapTab
 
 UI_HZ = 25.0  # frames per second in playback (live frames follow the snapshots)
 TEXT_HZ = 5.0  # status and readout text updates per second while time runs
@@ -213,6 +214,7 @@ class Dashboard:
         """Finalise a recording, join both threads, stop the server (port freed)."""
         self._stop.set()
         try:
+            self.map_tab.stop()
             if self._ui_thread is not None:
                 self._ui_thread.join(5.0)
         finally:
@@ -247,6 +249,8 @@ class Dashboard:
             self._build_run(gui, sc)
         with self.tabs.add_tab("Tune", viser.Icon.SETTINGS):
             self._build_tune(gui, sc)
+        with self.tabs.add_tab("Map", viser.Icon.GRID_DOTS):
+            self.map_tab = MapTab(gui, self.live, lambda *notice: self.live.notices.put(notice))
         with self.tabs.add_tab("Record", viser.Icon.PLAYER_RECORD):
             self._build_record(gui)
         with self.tabs.add_tab("Help", viser.Icon.HELP):
@@ -740,7 +744,7 @@ class Dashboard:
     def _sync_controls(self, snap: Snapshot) -> None:
         """Controls follow the run's scenario after a reset, restart, switch or a
         rejected change, and the θ sliders follow scheduled friction jumps."""
-        token = (snap.run_id, snap.scenario_name, self.live.rejections)
+        token = (snap.run_id, snap.scenario_name, self.live.rejections, snap.follows)
         sc = snap.scenario
         if token != self._synced:
             self._synced = token

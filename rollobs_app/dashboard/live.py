@@ -146,6 +146,7 @@ class Snapshot:
     last_recording: str | None  # newest finished .rrd
     run_id: int  # changes on reset, restart, scenario switch
     engine: str = "numpy"  # what steps the run: "numpy", or "numba" (compiled)
+    follows: int = 0  # ``LiveRun.follows`` when published: the controls resync as it changes
 
     def col(self, name: str) -> np.ndarray:
         return self.window[:, COL[name]]
@@ -214,6 +215,7 @@ class LiveRun:
         self._version = 0
         self._run_id = 0
         self.rejections = 0  # edits refused so far (the UI puts those controls back)
+        self.follows = 0  # edits the controls follow (``edit(follow=True)``), in the snapshots
         self._paused_by_divergence = False
         self._warming: threading.Thread | None = None  # the compiled engine's warm-up (``_warm_engine``)
         self._engine_ready = threading.Event()
@@ -221,9 +223,10 @@ class LiveRun:
         self._publish()
 
     # --- commands (any thread) ---------------------------------------------------
-    def edit(self, key: str, value: Any) -> None:
-        """Set a scenario key from the next step on (friction: θ_i from now on)."""
-        self._q.put(("edit", key, value))
+    def edit(self, key: str, value: Any, follow: bool = False) -> None:
+        """Set a scenario key from the next step on (friction: θ_i from now on).
+        ``follow``: the page's controls follow the change (it did not come from them)."""
+        self._q.put(("edit", key, value, follow))
 
     def run(self) -> None:
         self._q.put(("run",))
@@ -417,6 +420,7 @@ class LiveRun:
         while True:
             if cmd[0] == "edit":
                 edits.append((cmd[1], cmd[2]))
+                self.follows += cmd[3]
             else:
                 if edits:
                     self._apply_edits(edits)
@@ -587,7 +591,8 @@ class LiveRun:
             path=frozen(np.array(self.path) if self.path else np.zeros((0, 3))),
             scenario=self.scenario, scenario_name=self.name, t_change=self.conv.t_change,
             t_converged=self.conv.t_converged, recording=self._recording_path,
-            last_recording=self.last_recording, run_id=self._run_id, engine=self.sim.engine)
+            last_recording=self.last_recording, run_id=self._run_id, engine=self.sim.engine,
+            follows=self.follows)
         self._dirty = False
         self._edited_at = None
         self.published.set()

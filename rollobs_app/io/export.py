@@ -28,9 +28,20 @@ def _cell(x) -> str:
 def write_rows(path: str | Path, columns: Sequence[str], rows: Iterable[Sequence]) -> None:
     """A CSV of ``rows`` (each a sequence of numbers and strings) under ``columns``."""
     with open(path, "w", encoding="utf-8", newline="") as f:
-        w = csv.writer(f, lineterminator="\n")
-        w.writerow(columns)
-        w.writerows([_cell(x) for x in row] for row in rows)
+        _rows_into(f, columns, rows)
+
+
+def rows_bytes(columns: Sequence[str], rows: Iterable[Sequence]) -> bytes:
+    """``write_rows``'s CSV as bytes (a download)."""
+    out = io.StringIO()
+    _rows_into(out, columns, rows)
+    return out.getvalue().encode("utf-8")
+
+
+def _rows_into(out, columns: Sequence[str], rows: Iterable[Sequence]) -> None:
+    w = csv.writer(out, lineterminator="\n")
+    w.writerow(columns)
+    w.writerows([_cell(x) for x in row] for row in rows)
 
 
 def write_table(out, names: Sequence[str], columns: Sequence[np.ndarray]) -> None:

@@ -42,18 +42,22 @@ def parse_vary(text: str) -> Vary:
         raise ScenarioError(f"--vary {text}: N must be an integer, got {n_s!r}") from None
     if n < 1:
         raise ScenarioError(f"--vary {text}: N must be ≥ 1")
-    if kind == "lin":
-        values = np.linspace(start, stop, n)
-    elif kind == "log":
-        if start <= 0 or stop <= 0:
-            raise ScenarioError(f"--vary {text}: log spacing needs START, STOP > 0")
-        values = np.geomspace(start, stop, n)
-    else:
+    if kind not in ("lin", "log"):
         raise ScenarioError(f"--vary {text}: spacing must be log or lin, got {kind!r}")
-    if n == 1:
-        values = np.array([start])
+    if kind == "log" and (start <= 0 or stop <= 0):
+        raise ScenarioError(f"--vary {text}: log spacing needs START, STOP > 0")
     split_key(key.strip())
-    return Vary(key.strip(), tuple(float(v) for v in values))
+    return Vary(key.strip(), spaced(start, stop, n, kind == "log"))
+
+
+def spaced(start: float, stop: float, n: int, log: bool) -> tuple[float, ...]:
+    """n values from start to stop (both included; n = 1 gives start), evenly or
+    geometrically spaced, each rounded to 12 significant digits: 5:500:log:3 gives
+    50, not 49.99999999999999, and so does the TOML a value is saved in."""
+    if n == 1:
+        return (float(start),)
+    values = np.geomspace(start, stop, n) if log else np.linspace(start, stop, n)
+    return tuple(float(f"{v:.12g}") for v in values)
 
 
 def grid(varies: Sequence[Vary]) -> list[Variation]:

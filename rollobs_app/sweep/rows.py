@@ -12,7 +12,7 @@ import numpy as np
 
 from ..core.metrics import CONVERGENCE_TOL, convergence_times
 from ..core.outputs import Trajectory
-from ..io.export import write_rows
+from ..io.export import rows_bytes, write_rows
 from ..scenario import Variation
 
 
@@ -78,6 +78,12 @@ def sweep_columns(rows: Sequence[dict], keys: Sequence[str]) -> list[str]:
 def write_sweep_csv(path: Path, rows: Sequence[dict], keys: Sequence[str]) -> None:
     cols = sweep_columns(rows, keys)
     write_rows(path, cols, ([r[c] for c in cols] for r in rows))
+
+
+def sweep_csv_bytes(rows: Sequence[dict], keys: Sequence[str]) -> bytes:
+    """``write_sweep_csv``'s file as bytes (the dashboard's map export)."""
+    cols = sweep_columns(rows, keys)
+    return rows_bytes(cols, ([r[c] for c in cols] for r in rows))
 
 
 STATISTICS = ("mean", "std", "q05", "q95")

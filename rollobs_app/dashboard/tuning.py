@@ -1,0 +1,299 @@
+"""The Map tab: a tuning map over two keys of the live run's current settings
+(``sweep.maps``), computed in the background in a worker process at a lower CPU
+priority (the live run keeps its speed), drawn as an SVG heatmap, with a cell to
+apply to the live run and the map's rows to download (the ``rollobs sweep`` table of
+the same grid)."""
+
+from __future__ import annotations
+
+import html
+import math
+import os
+import threading
+import time
+from typing import Callable
+
+import numpy as np
+
+from ..errors import ScenarioError
+from ..scenario import apply_variation
+from ..scenario.runs import split_key
+from ..sweep.maps import MAP_KEYS, MAP_METRICS, TuningMap, axis, compute_map, current
+from ..sweep.process import Cancelled, ProcessExecutor
+from ..sweep.rows import sweep_csv_bytes
+from .live import LiveRun
+from .readouts import fmt
+
+DEFAULT_X, DEFAULT_Y = "observer.Gamma", "observer.psi"
+DEFAULT_POINTS = 12
+NICE = 10  # the workers' CPU priority below the server's
+# viridis, five stops: the smaller (better) a value, the darker its cell
+STOPS = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], float)
+NO_VALUE = "#b8b8b8"  # hatched: did not converge, or did not finish
+CELL, LEFT, TOP, BAR = 22, 52, 8, 14  # px
+
+
+def colour(u: float) -> str:
+    """The colour of ``u`` ∈ [0, 1] on the five-stop scale."""
+    x = min(max(u, 0.0), 1.0) * (len(STOPS) - 1)
+    k = min(int(x), len(STOPS) - 2)
+    c = STOPS[k] + (x - k) * (STOPS[k + 1] - STOPS[k])
+    return "#%02x%02x%02x" % tuple(int(round(v)) for v in c)
+
+
+def _ticks(values, most: int = 6) -> list[int]:
+    step = max(1, math.ceil(len(values) / most))
+    return list(range(0, len(values), step))
+
+
+def _position(v: float, values, log: bool) -> float | None:
+    """Where ``v`` falls on a map axis, in cells (0.5 = the first cell's centre)."""
+    f = np.log10 if log else (lambda a: a)
+    grid = f(np.asarray(values, float))
+    if not grid[0] <= f(v) <= grid[-1]:
+        return None
+    return float(np.interp(f(v), grid, np.arange(len(grid)))) + 0.5
+
+
+def heatmap_svg(m: TuningMap, *, selected: tuple[int, int] | None = None,
+                mark: tuple[float, float] | None = None) -> str:
+    """The map as an SVG: cells coloured by value (log scale for a log metric), hatched
+    where there is none, a colour bar, ticks in the keys' values, the ``selected`` cell
+    (i, j) outlined and the current setting ``mark`` (x, y values) as a ring."""
+    kx, ky, metric = MAP_KEYS[m.x.key], MAP_KEYS[m.y.key], MAP_METRICS[m.metric]
+    nx, ny = len(m.x.values), len(m.y.values)
+    v = np.log10(np.where(m.values > 0, m.values, np.nan)) if metric.log else m.values
+    finite = v[np.isfinite(v)]
+    lo, hi = (float(finite.min()), float(finite.max())) if len(finite) else (0.0, 1.0)
+    span = hi - lo if hi > lo else 1.0
+    w, h = nx * CELL, ny * CELL
+    width, height = LEFT + w + 12 + BAR + 48, TOP + h + 46
+    out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" '
+           f'font-family="sans-serif" font-size="10" role="img" aria-label="tuning map">',
+           '<defs><pattern id="rollobs-hatch" width="6" height="6" patternUnits="userSpaceOnUse" '
+           f'patternTransform="rotate(45)"><rect width="6" height="6" fill="{NO_VALUE}"/>'
+           '<line x1="0" y1="0" x2="0" y2="6" stroke="#808080" stroke-width="2"/></pattern>'
+           '<linearGradient id="rollobs-bar" x1="0" y1="1" x2="0" y2="0">'
+           + "".join(f'<stop offset="{k / 4:g}" stop-color="{colour(k / 4)}"/>' for k in range(5))
+           + "</linearGradient></defs>"]
+    for j in range(ny):  # row j = y.values[j], drawn bottom-up
+        y0 = TOP + (ny - 1 - j) * CELL
+        for i in range(nx):
+            val = m.values[j, i]
+            ok = bool(np.isfinite(v[j, i]))
+            fill = colour((v[j, i] - lo) / span) if ok else "url(#rollobs-hatch)"
+            said = fmt(val) if ok else "no value (did not converge or finish)"
+            tip = f"{kx.label} = {fmt(m.x.values[i])}, {ky.label} = {fmt(m.y.values[j])}: {said}"
+            out.append(f'<rect x="{LEFT + i * CELL}" y="{y0}" width="{CELL}" height="{CELL}" fill="{fill}" '
+                       f'data-cell="{i},{j}"><title>{html.escape(tip)}</title></rect>')
+    if selected is not None:
+        i, j = selected
+        out.append(f'<rect x="{LEFT + i * CELL + 1}" y="{TOP + (ny - 1 - j) * CELL + 1}" width="{CELL - 2}" '
+                   f'height="{CELL - 2}" fill="none" stroke="#000" stroke-width="2" data-selected="{i},{j}"/>')
+    if mark is not None:
+        px, py = _position(mark[0], m.x.values, kx.log), _position(mark[1], m.y.values, ky.log)
+        if px is not None and py is not None:
+            cx, cy = LEFT + px * CELL, TOP + h - py * CELL
+            out.append(f'<circle cx="{cx:.1f}" cy="{cy:.1f}" r="5" fill="none" stroke="#fff" stroke-width="2.5"/>'
+                       f'<circle cx="{cx:.1f}" cy="{cy:.1f}" r="5" fill="none" stroke="#d23c3c" stroke-width="1.2" '
+                       f'data-mark="1"><title>the live run\'s setting</title></circle>')
+    for i in _ticks(m.x.values):
+        x = LEFT + (i + 0.5) * CELL
+        out.append(f'<text x="{x}" y="{TOP + h + 12}" text-anchor="middle">{fmt(m.x.values[i], 2)}</text>')
+    for j in _ticks(m.y.values):
+        y = TOP + h - (j + 0.5) * CELL + 3
+        out.append(f'<text x="{LEFT - 4}" y="{y}" text-anchor="end">{fmt(m.y.values[j], 2)}</text>')
+    out.append(f'<text x="{LEFT + w / 2}" y="{TOP + h + 28}" text-anchor="middle" font-size="11">'
+               f'{html.escape(kx.label)}</text>')
+    out.append(f'<text transform="translate(11,{TOP + h / 2}) rotate(-90)" text-anchor="middle" font-size="11">'
+               f'{html.escape(ky.label)}</text>')
+    bx = LEFT + w + 12
+    out.append(f'<rect x="{bx}" y="{TOP}" width="{BAR}" height="{h}" fill="url(#rollobs-bar)"/>')
+    for k in range(3):
+        u = k / 2
+        t = lo + u * span
+        label = fmt(10.0**t if metric.log else t, 2)
+        out.append(f'<text x="{bx + BAR + 3}" y="{TOP + h - u * h + 3}">{label}</text>')
+    out.append(f'<rect x="{LEFT}" y="{TOP + h + 34}" width="10" height="10" fill="url(#rollobs-hatch)"/>'
+               f'<text x="{LEFT + 14}" y="{TOP + h + 43}">no value: θ̂ did not converge, or the run '
+               f'did not finish</text></svg>')
+    return "".join(out)
+
+
+class MapTab:
+    """Builds the Map tab's controls where the gui is placing elements; ``stop()``
+    cancels a computation in progress. ``notify(title, body, color)`` reaches every
+    page."""
+
+    def __init__(self, gui, live: LiveRun, notify: Callable[[str, str, str], None]) -> None:
+        self.live, self.notify = live, notify
+        self.map: TuningMap | None = None
+        self._executor: ProcessExecutor | None = None
+        self._thread: threading.Thread | None = None
+        labels = [k.label for k in MAP_KEYS.values()]
+        self._key_of = {k.label: k.key for k in MAP_KEYS.values()}
+        self._metric_of = {m.label: m.name for m in MAP_METRICS.values()}
+        gui.add_markdown("A grid of runs of the current settings from t = 0, two keys varied; "
+                         "each cell coloured by the figure of merit chosen.")
+        self.axes = {}
+        for name, key in (("Horizontal", DEFAULT_X), ("Vertical", DEFAULT_Y)):
+            dd = gui.add_dropdown(name, labels, initial_value=MAP_KEYS[key].label)
+            lo = gui.add_number(f"{name}: from", 1.0)
+            hi = gui.add_number(f"{name}: to", 2.0)
+            log = gui.add_checkbox(f"{name}: log spacing", MAP_KEYS[key].log)
+            n = gui.add_number(f"{name}: points", DEFAULT_POINTS, min=2, max=64, step=1)
+            self.axes[name] = (dd, lo, hi, log, n)
+            dd.on_update(lambda e, name=name: self._defaults(name))
+            self._defaults(name)
+        self.metric_dd = gui.add_dropdown("Figure of merit", list(self._metric_of),
+                                          initial_value=next(iter(self._metric_of)))
+        self.horizon = gui.add_number("Horizon [s]", float(live.scenario.run.duration), min=0.1, max=3600.0,
+                                      hint="Each run goes from t = 0 to here (default: the scenario's end)")
+        self.compute_btn = gui.add_button("Compute map", hint="In a worker process at a lower CPU priority: "
+                                                              "the live run keeps its speed")
+        self.compute_btn.on_click(lambda e: self.start())
+        self.cancel_btn = gui.add_button("Cancel", color="red", visible=False)
+        self.cancel_btn.on_click(lambda e: self.cancel())
+        self.progress = gui.add_progress_bar(0.0, visible=False, animated=True)
+        self.status_md = gui.add_markdown("")
+        self.map_html = gui.add_html("", visible=False)
+        self.cell_x = gui.add_dropdown("Cell: horizontal", ["–"], visible=False)
+        self.cell_y = gui.add_dropdown("Cell: vertical", ["–"], visible=False)
+        for dd in (self.cell_x, self.cell_y):
+            dd.on_update(lambda e: self._draw())
+        self.cell_md = gui.add_markdown("", visible=False)
+        self.apply_btn = gui.add_button("Apply this cell to the live run", visible=False)
+        self.apply_btn.on_click(lambda e: self.apply())
+        self.export_btn = gui.add_button("Export map (.csv)", color="gray", visible=False,
+                                         hint="The rows `rollobs sweep` writes for this grid")
+        self.export_btn.on_click(self._on_export)
+
+    # --- controls -------------------------------------------------------------------------
+    def _defaults(self, name: str) -> None:
+        """A new key's range: a decade either side of the current value (log), or
+        from 0 to twice it (linear)."""
+        dd, lo, hi, log, _ = self.axes[name]
+        key = MAP_KEYS[self._key_of[dd.value]]
+        v = current(self.live.latest.scenario, key.key)
+        log.value = key.log and v > 0
+        if log.value:
+            lo.value, hi.value = float(fmt(v / 10)), float(fmt(v * 10))
+        else:
+            lo.value, hi.value = 0.0, float(fmt(2 * v)) if v > 0 else 0.1
+
+    def _axis(self, name: str, base):
+        dd, lo, hi, log, n = self.axes[name]
+        return axis(base, self._key_of[dd.value], float(lo.value), float(hi.value), int(n.value), bool(log.value))
+
+    def selected(self) -> tuple[int, int] | None:
+        m = self.map
+        if m is None:
+            return None
+        xs, ys = [fmt(v) for v in m.x.values], [fmt(v) for v in m.y.values]
+        if self.cell_x.value not in xs or self.cell_y.value not in ys:  # (while the options change)
+            return None
+        return xs.index(self.cell_x.value), ys.index(self.cell_y.value)
+
+    # --- the computation ------------------------------------------------------------------
+    def start(self) -> None:
+        if self._thread is not None and self._thread.is_alive():
+            return
+        sc = self.live.latest.scenario
+        try:
+            base = sc.edits({"run.duration": float(self.horizon.value)})
+            x, y = self._axis("Horizontal", base), self._axis("Vertical", base)
+            if x.key == y.key:
+                raise ScenarioError("the map needs two different keys")
+        except ScenarioError as e:
+            self.status_md.content = f"⚠ Not computed: {html.escape(str(e))}"
+            return
+        metric = self._metric_of[self.metric_dd.value]
+        self._executor = ProcessExecutor(workers=max(1, (os.cpu_count() or 2) - 1), nice=NICE)
+        self._thread = threading.Thread(target=self._work, args=(base, x, y, metric), name="rollobs-map",
+                                        daemon=True)
+        self.compute_btn.visible, self.cancel_btn.visible = False, True
+        self.progress.value, self.progress.visible = 0.0, True
+        n = len(x.values) * len(y.values)
+        self.status_md.content = f"Computing {n} runs of {fmt(base.run.duration)} s…"
+        self._thread.start()
+
+    def _work(self, base, x, y, metric: str) -> None:
+        t0, n = time.perf_counter(), len(x.values) * len(y.values)
+
+        def progress(frac: float) -> None:
+            self.progress.value = 100.0 * frac
+            self.status_md.content = f"{round(frac * n)} of {n} runs · {time.perf_counter() - t0:.1f} s"
+
+        try:
+            m = compute_map(base, x, y, metric, executor=self._executor, progress=progress)
+        except Cancelled:
+            self.status_md.content = "Cancelled."
+        except Exception as e:  # one line on the page; the server goes on
+            self.status_md.content = f"⚠ The map failed: {html.escape(f'{type(e).__name__}: {e}')}"
+        else:
+            self.map = m
+            wall = time.perf_counter() - t0
+            missing = int(np.sum(~np.isfinite(m.values)))
+            self.status_md.content = (f"{n} runs in {wall:.1f} s" + (f"; {missing} cells without a value"
+                                                                      if missing else ""))
+            self._show_map()
+        finally:
+            self.progress.visible = False
+            self.compute_btn.visible, self.cancel_btn.visible = True, False
+
+    def cancel(self) -> None:
+        if self._executor is not None:
+            self._executor.cancel()
+
+    def stop(self) -> None:
+        self.cancel()
+        if self._thread is not None:
+            self._thread.join(10.0)
+
+    # --- the map ---------------------------------------------------------------------------
+    def _show_map(self) -> None:
+        m = self.map
+        self.cell_x.options = [fmt(v) for v in m.x.values]
+        self.cell_y.options = [fmt(v) for v in m.y.values]
+        i, j = m.best() or (0, 0)
+        self.cell_x.value, self.cell_y.value = self.cell_x.options[i], self.cell_y.options[j]
+        for h in (self.map_html, self.cell_x, self.cell_y, self.cell_md, self.apply_btn, self.export_btn):
+            h.visible = True
+        self._draw()
+
+    def _draw(self) -> None:
+        m, sel = self.map, self.selected()
+        if m is None or sel is None:
+            return
+        sc = self.live.latest.scenario
+        self.map_html.content = heatmap_svg(m, selected=sel, mark=(current(sc, m.x.key), current(sc, m.y.key)))
+        i, j = sel
+        v = m.values[j, i]
+        metric = MAP_METRICS[m.metric]
+        said = fmt(v) if np.isfinite(v) else "no value (θ̂ did not converge, or the run did not finish)"
+        best = m.best()
+        self.cell_md.content = (f"{html.escape(MAP_KEYS[m.x.key].label)} = {fmt(m.x.values[i])}, "
+                                f"{html.escape(MAP_KEYS[m.y.key].label)} = {fmt(m.y.values[j])}: "
+                                f"{html.escape(metric.label)} = {said}" + (" (the best cell)" if sel == best else ""))
+
+    def apply(self) -> None:
+        """The selected cell's values into the live run (the Tune controls follow)."""
+        m, sel = self.map, self.selected()
+        if m is None or sel is None:
+            return
+        i, j = sel
+        variation = {m.x.key: m.x.values[i], m.y.key: m.y.values[j]}
+        try:
+            new = apply_variation(self.live.latest.scenario, variation)
+        except ScenarioError as e:
+            self.notify("Not applied", str(e), "yellow")
+            return
+        for key in dict.fromkeys(split_key(k)[0] for k in variation):
+            value = new.value(key)
+            self.live.edit(key, list(value) if isinstance(value, tuple) else value, follow=True)
+        self._draw()
+
+    def _on_export(self, event) -> None:
+        m = self.map
+        if m is not None and event.client is not None:
+            event.client.send_file_download("tuning-map.csv", sweep_csv_bytes(m.rows, m.keys), save_immediately=True)

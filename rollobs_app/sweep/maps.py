@@ -1,0 +1,132 @@
+"""A tuning map: a sweep over two keys of a scenario (``MAP_KEYS``) on a grid, each
+cell one figure of merit (``MAP_METRICS``) taken from the sweep's own rows, so that
+the map's export is the ``rollobs sweep`` table of the same grid (the dashboard's Map
+tab, docs/dashboard.md)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from ..core.metrics import CONVERGENCE_TOL
+from ..errors import ScenarioError
+from ..scenario import Scenario, apply_variation
+from ..scenario.runs import split_key
+from .plan import Vary, spaced
+from .run import Executor, sweep
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class MapKey:
+    key: str  # a sweep key path (``apply_variation``)
+    label: str  # as the page names it, with its unit
+    log: bool  # spaced geometrically by default
+
+
+MAP_KEYS = {k.key: k for k in (
+    MapKey("observer.q", "q [1/s]", True),
+    MapKey("observer.rho", "ϱ [1/s]", True),
+    MapKey("observer.psi", "ψ [1/s]", True),
+    MapKey("observer.Gamma", "Γ (both axles)", True),
+    MapKey("steering.front.amplitude[0]", "steering amplitude, first sine [rad]", False),
+    MapKey("sensors.noise_Y1", "noise on Y1 [m/s] (both axles)", False),
+    MapKey("sensors.noise_Y2", "noise on Y2 [m/s²] (both axles)", False),
+)}
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class MapMetric:
+    name: str
+    label: str
+    log: bool  # coloured on a log scale
+
+
+MAP_METRICS = {m.name: m for m in (
+    MapMetric("t_conv", f"θ̂ convergence time after the last friction change, within "
+                        f"{CONVERGENCE_TOL:.0%} [s]", False),
+    MapMetric("rms_norm_err", "RMS ‖(X̃, z̃)‖ over the run", True),
+    MapMetric("theta_hat_relerr_final", "final ‖θ̂ − θ‖ / ‖θ‖", True),
+)}
+
+
+def current(scenario: Scenario, key: str) -> float:
+    """The scenario's value of a map key (the first component of a pair)."""
+    name, index = split_key(key)
+    v = scenario.value(name)
+    if isinstance(v, (tuple, list)):
+        v = v[index or 0]
+    return float(v)
+
+
+def axis(scenario: Scenario, key: str, lo: float, hi: float, n: int, log: bool) -> Vary:
+    """The values of one map axis; ``ScenarioError`` names what is wrong."""
+    label = MAP_KEYS[key].label
+    if not (math.isfinite(lo) and math.isfinite(hi)) or lo >= hi:
+        raise ScenarioError(f"{label}: the range needs from < to, got {lo:g} … {hi:g}")
+    if log and lo <= 0:
+        raise ScenarioError(f"{label}: a log range needs from > 0, got {lo:g}")
+    if not 2 <= n <= 64:
+        raise ScenarioError(f"{label}: the grid needs 2 to 64 points, got {n}")
+    v = Vary(key, spaced(lo, hi, n, log))
+    for x in (v.values[0], v.values[-1]):  # each end checked now, not in a worker
+        apply_variation(scenario, {key: x})
+    return v
+
+
+def last_change(scenario: Scenario) -> float:
+    """The time of the last change of the true θ within the run (0 if none)."""
+    f, end = scenario.friction, scenario.run.duration
+    return max([t for steps in (f.theta_1, f.theta_2) for t, _ in steps if t < end] or [0.0])
+
+
+def metric_values(rows: Sequence[dict], metric: str, t_last: float) -> np.ndarray:
+    """Each row's figure of merit; NaN where the run did not finish or θ̂ did not
+    converge in the last phase."""
+    out = np.full(len(rows), math.nan)
+    for i, r in enumerate(rows):
+        if r["status"] != "finished":
+            continue
+        if metric == "t_conv":
+            last = max(int(c.rsplit("_", 1)[1]) for c in r if c.startswith("t_conv_phase_"))
+            out[i] = r[f"t_conv_phase_{last}"] - t_last
+        else:
+            out[i] = r[metric]
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class TuningMap:
+    """A computed map: cell (j, i) is ``x.values[i]``, ``y.values[j]``; ``rows`` are the
+    sweep's (y outer, x fastest), ``values`` (ny, nx) the metric (NaN: no value)."""
+
+    x: Vary
+    y: Vary
+    metric: str
+    rows: list[dict]
+    values: np.ndarray
+
+    @property
+    def keys(self) -> list[str]:
+        return [self.y.key, self.x.key]
+
+    def best(self) -> tuple[int, int] | None:
+        """(i, j) of the smallest value, None if no cell has one."""
+        v = self.values
+        if not np.any(np.isfinite(v)):
+            return None
+        j, i = np.unravel_index(np.nanargmin(v), v.shape)
+        return int(i), int(j)
+
+
+def compute_map(base: Scenario, x: Vary, y: Vary, metric: str, *, executor: Executor | None = None,
+                progress: Callable[[float], None] | None = None) -> TuningMap:
+    """The map of ``metric`` over the grid ``x`` × ``y`` of ``base`` (its duration the
+    horizon), one batch per grid row."""
+    if x.key == y.key:
+        raise ScenarioError(f"the map needs two different keys, got {x.key} twice")
+    rows = sweep(base, [y, x], batch_size=len(x.values), executor=executor, progress=progress)
+    values = metric_values(rows, metric, last_change(base)).reshape(len(y.values), len(x.values))
+    return TuningMap(x, y, metric, rows, values)

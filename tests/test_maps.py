@@ -1,0 +1,118 @@
+"""The tuning map (sweep.maps), its worker processes (sweep.process) and its SVG
+(dashboard.tuning), without a browser."""
+
+from __future__ import annotations
+
+import csv
+import math
+import multiprocessing
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from rollobs_app import scenario as sc
+from rollobs_app.cli import main
+from rollobs_app.dashboard.tuning import colour, heatmap_svg
+from rollobs_app.errors import ScenarioError
+from rollobs_app.sweep import maps
+from rollobs_app.sweep.maps import TuningMap
+from rollobs_app.sweep.plan import Vary, parse_vary
+from rollobs_app.sweep.process import Cancelled, ProcessExecutor
+from rollobs_app.sweep.rows import sweep_csv_bytes
+
+
+@pytest.fixture(scope="module")
+def short():
+    """The paper's run for 1 s on a 1 ms grid."""
+    return sc.load(sc.resolve("paper_mu_split")).edits({"run.duration": 1.0, "numerics.dt": 1e-3,
+                                                         "numerics.segments_per_step": 32})
+
+
+def test_grid_values_are_rounded_as_typed():
+    assert parse_vary("observer.psi=5:500:log:3").values == (5.0, 50.0, 500.0)
+    assert np.geomspace(5, 500, 3)[1] != 50.0  # what the rounding is for
+    assert parse_vary("observer.rho=0:1:lin:4").values == (0.0, 0.333333333333, 0.666666666667, 1.0)
+
+
+def test_axis_refuses_a_bad_range_naming_the_key(short):
+    for lo, hi, n, log, said in ((2.0, 1.0, 4, True, "from < to"), (0.0, 1.0, 4, True, "log range needs from > 0"),
+                                 (1.0, 2.0, 1, False, "2 to 64 points"), (1.0, math.inf, 4, False, "from < to")):
+        with pytest.raises(ScenarioError, match=said) as e:
+            maps.axis(short, "observer.Gamma", lo, hi, n, log)
+        assert str(e.value).startswith("Γ (both axles)")
+    with pytest.raises(ScenarioError, match="Gamma"):  # a value the scenario refuses, before anything runs
+        maps.axis(short, "observer.Gamma", 1.0, 1e13, 3, True)
+
+
+def test_the_map_in_a_worker_process_is_the_sweep_of_its_grid(short, tmp_path, capsys):
+    """The map's export equals `rollobs sweep`'s table for the same grid (y outer,
+    x fastest), to 1e-12; its values are the figure of merit of those rows."""
+    x = maps.axis(short, "observer.Gamma", 1e3, 1e5, 3, True)
+    y = maps.axis(short, "observer.psi", 5.0, 500.0, 2, True)
+    ex = ProcessExecutor()
+    seen = []
+    m = maps.compute_map(short, x, y, "theta_hat_relerr_final", executor=ex, progress=seen.append)
+    assert seen[-1] == 1.0 and len(seen) == 2  # one task per grid row
+    assert multiprocessing.active_children() == []  # the workers are gone
+    assert m.values.shape == (2, 3)
+    src = tmp_path / "short.toml"
+    src.write_text(short.dumps())
+    out = tmp_path / "sweep.csv"
+    assert main(["sweep", str(src), "--vary", "observer.psi=5:500:log:2", "--vary", "observer.Gamma=1e3:1e5:log:3",
+                 "--export", str(out), "--quiet"]) == 0
+    capsys.readouterr()
+    ours = list(csv.reader(sweep_csv_bytes(m.rows, m.keys).decode().splitlines()))
+    theirs = list(csv.reader(out.read_text().splitlines()))
+    assert ours[0] == theirs[0] and len(ours) == len(theirs) == 7
+    for a, b in zip(ours[1:], theirs[1:]):
+        for u, v in zip(a, b):
+            assert u == v or math.isclose(float(u), float(v), rel_tol=1e-12, abs_tol=1e-300)
+    col = theirs[0].index("theta_hat_relerr_final")
+    np.testing.assert_allclose(m.values.ravel(), [float(r[col]) for r in theirs[1:]], rtol=1e-9)
+    assert m.best() == tuple(int(k) for k in np.unravel_index(np.argmin(m.values), m.values.shape)[::-1])
+
+
+def test_convergence_time_counts_from_the_last_friction_change():
+    rows = [{"status": "finished", "t_conv_phase_1": 1.0, "t_conv_phase_2": 5.7},
+            {"status": "finished", "t_conv_phase_1": 1.0, "t_conv_phase_2": math.nan},
+            {"status": "diverged", "t_conv_phase_1": 1.0, "t_conv_phase_2": 5.2}]
+    v = maps.metric_values(rows, "t_conv", 5.0)
+    assert v[0] == pytest.approx(0.7) and math.isnan(v[1]) and math.isnan(v[2])
+    paper = sc.load(sc.resolve("paper_mu_split"))
+    assert maps.last_change(paper) == 5.0 and maps.last_change(paper.edits({"run.duration": 4.0})) == 0.0
+
+
+def test_cancel_ends_the_workers_and_a_broken_task_is_said(short):
+    x = maps.axis(short, "observer.Gamma", 1e3, 1e5, 4, True)
+    y = maps.axis(short, "observer.psi", 5.0, 500.0, 8, True)
+    ex = ProcessExecutor()
+    threading.Timer(1.0, ex.cancel).start()
+    t0 = time.perf_counter()
+    with pytest.raises(Cancelled):
+        maps.compute_map(short.edits({"run.duration": 30.0}), x, y, "rms_norm_err", executor=ex)
+    assert time.perf_counter() - t0 < 5.0 and multiprocessing.active_children() == []
+    with pytest.raises(RuntimeError, match="ScenarioError") as e:
+        ex.run([("[observer]\nq = -1\n", ["observer.q"], [(1.0,)], 0.02)], lambda i, rows: None)
+    assert "\n" not in str(e.value)
+
+
+def _map(values, metric="rms_norm_err") -> TuningMap:
+    values = np.asarray(values, float)
+    ny, nx = values.shape
+    return TuningMap(Vary("observer.Gamma", tuple(np.geomspace(1e3, 1e5, nx))),
+                     Vary("observer.psi", tuple(np.geomspace(5, 500, ny))), metric, [], values)
+
+
+def test_the_heatmap_shows_every_cell_the_gaps_the_choice_and_the_setting():
+    m = _map([[1e-3, 1e-2, math.nan], [1e-4, 1e-1, 1.0]])
+    svg = heatmap_svg(m, selected=(2, 1), mark=(1e4, 50.0))
+    assert svg.count("data-cell=") == 6 and svg.count('fill="url(#rollobs-hatch)"') == 2  # one cell, one legend
+    assert 'data-selected="2,1"' in svg and 'data-mark="1"' in svg
+    assert f'fill="{colour(0.0)}" data-cell="0,1"' in svg  # the smallest, 1e-4, darkest
+    assert f'fill="{colour(1.0)}" data-cell="2,1"' in svg  # the largest, 1.0, brightest
+    assert "0.0001" in svg and ">1<" in svg  # the colour bar in the metric's values (log scale)
+    assert "Γ (both axles) = 1e5, ψ [1/s] = 5: no value" in svg
+    assert 'data-mark' not in heatmap_svg(m, mark=(1e6, 50.0))  # outside the map: no ring
+    assert colour(0.0) == "#440154" and colour(1.0) == "#fde725" and colour(2.0) == colour(1.0)
