@@ -23,7 +23,7 @@ def result(tmp_path_factory):
 
 def test_quick_dashboard_section(result):
     tables = {t.key: t for t in result["tables"]}
-    assert list(tables) == ["dashboard", "dashboard_latency", "dashboard_targets"]
+    assert list(tables) == ["dashboard", "dashboard_latency", "dashboard_map", "dashboard_targets"]
     (row,) = tables["dashboard"].rows
     assert row["browsers"] == 1 and row["asked"] == "1×" and row["windows"] == len(row["rtf"]) == 2
     assert row["real-time factor"] == statistics.median(row["rtf"])
@@ -33,6 +33,10 @@ def test_quick_dashboard_section(result):
     (lat,) = tables["dashboard_latency"].rows
     assert lat["changes"] == len(lat["ms"]) == 2 and all(0 < ms < 10_000 for ms in lat["ms"])
     assert lat["median [ms]"] == statistics.median(lat["ms"])
+    alone, mp = tables["dashboard_map"].rows  # quick: 4 × 4 runs of 2 s, alone, then beside the live run
+    assert alone["beside"] == "nothing" and alone["engine"] == "numba" and alone["wall [s]"] > 0
+    assert mp["map"] == "4 × 4, runs of 2 s" and mp["wall [s]"] > 0 and mp["windows"] == len(mp["rtf"])
+    assert mp["beside"] == "the live run at 1×, 1 browser"
     figures = [r["figure"] for r in tables["dashboard_targets"].rows]
     assert figures == ["real-time factor, recording on, 1 browser(s)", "slider → plot latency, 1 browser(s)"]
     notes = " ".join(tables["dashboard"].notes)

@@ -22,6 +22,7 @@ from rollobs_app.dashboard import browser as chromium  # noqa: E402
 from rollobs_app.dashboard.app import Dashboard  # noqa: E402
 from rollobs_app.dashboard.browser import free_port, port_is_free  # noqa: E402
 from rollobs_app.dashboard.guard import uuid_of  # noqa: E402
+from rollobs_app.dashboard.readouts import fmt  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -329,6 +330,88 @@ def test_restart_and_compare_lines_a_pin_from_t_over_100_up_with_the_new_run(ser
     p.page.screenshot(path=str(tmp_path / "pin.png"))
     p.click("Clear pin")
     assert p.wait(lambda: not p.page.get_by_text("Pinned (faint traces)").is_visible(), timeout=5.0)
+
+
+def test_a_small_tuning_map_computes_and_a_cell_goes_to_the_live_run(serve, page, tmp_path):
+    """A 4 × 4 map of Γ × ψ over 2 s computes in the background (the page stays live),
+    shows 16 cells with the best one chosen and the live setting marked; another cell,
+    applied, changes the run's gains and the Tune sliders; the export is the sweep's table."""
+    d = serve(running=False)
+    p = page(d)
+    p.tab("Map")
+    for name in ("Horizontal: points", "Vertical: points"):
+        box = p.page.get_by_label(name)
+        box.fill("4")
+        box.press("Enter")
+    box = p.page.get_by_label("Horizon [s]")
+    box.fill("2")
+    box.press("Enter")
+    p.page.get_by_label("Figure of merit").click()
+    p.page.get_by_role("option", name="final ‖θ̂ − θ‖ / ‖θ‖").click()
+    assert p.wait(lambda: int(d.map_tab.axes["Vertical"][4].value) == 4 and d.map_tab.horizon.value == 2.0, 5.0)
+    p.click("Compute map")
+    assert p.wait(lambda: p.page.get_by_text("16 runs in").is_visible(), timeout=90.0), d.map_tab.status_md.content
+    svg = p.page.locator('svg[aria-label="tuning map"]')
+    assert svg.locator("rect[data-cell]").count() == 16 and svg.locator("[data-mark]").count() == 1
+    m = d.map_tab.map
+    assert m.values.shape == (4, 4) and np.all(np.isfinite(m.values))
+    assert svg.locator(f'[data-selected="{m.best()[0]},{m.best()[1]}"]').count() == 1
+    assert "(the best cell)" in d.map_tab.cell_md.content
+    p.page.screenshot(path=str(tmp_path / "map.png"), full_page=True)
+    with p.page.expect_download() as dl:
+        p.click("Export map (.csv)")
+    exported = (tmp_path / "map.csv")
+    dl.value.save_as(exported)
+    rows = exported.read_text().splitlines()
+    assert rows[0].startswith("observer.psi,observer.Gamma,status,") and len(rows) == 17
+    gx, gy = m.x.values[3], m.y.values[0]
+    for label, value in (("Cell: horizontal", gx), ("Cell: vertical", gy)):
+        p.page.get_by_label(label).click()
+        p.page.get_by_role("option", name=fmt(value), exact=True).click()
+    assert p.wait(lambda: d.map_tab.selected() == (3, 0), timeout=5.0)
+    p.click("Apply this cell to the live run")
+    assert p.wait(lambda: d.live.latest.scenario.observer.Gamma == (gx, gx)
+                  and d.live.latest.scenario.observer.psi == gy, timeout=5.0)
+    p.tab("Tune")
+    assert p.wait(lambda: d.gamma.value == pytest.approx(gx) and d.psi.value == pytest.approx(gy), timeout=5.0)
+    assert p.page.get_by_text(f"Γ = {fmt(gx)}", exact=True).is_visible()
+
+
+def test_the_run_waits_for_the_first_browser(serve, page):
+    d = serve(start_on_browser=True)
+    time.sleep(1.0)
+    assert d.live.latest.t == 0.0 and not d.live.latest.running  # no page yet: nothing missed
+    p = page(d)
+    assert p.wait(lambda: d.live.latest.t > 0.2, timeout=10.0)
+
+
+def test_lecture_mode_starts_paused_and_its_steps_run_the_experiments(serve, page, tmp_path):
+    """Paused at t = 0 with a browser open; "Kill the excitation" runs without steering
+    and the page says θ̂ is frozen within the PE window (1 s) after it; "Γ ×10" pins
+    and restarts with ten times Γ; every plot fits a 1600 × 1000 screen."""
+    d = serve(lecture=True, speed=2.0)
+    p = page(d)
+    p.page.set_viewport_size({"width": 1600, "height": 1000})
+    time.sleep(1.0)
+    assert d.live.latest.t == 0.0 and "paused" in p.status()
+    p.tab("Lecture")
+    p.click("3. Kill the excitation")
+    assert p.wait(lambda: d.live.latest.running and d.live.latest.scenario.steering.front.amplitude == (), 5.0)
+    pe = d.live.latest.scenario.run.pe_window
+    assert p.wait(lambda: d.live.latest.t > 0.5, timeout=10.0)
+    assert p.wait(lambda: p.page.get_by_text("θ̂ frozen: the steering no longer excites the tyres").is_visible(),
+                  timeout=20.0), p.page.locator("body").inner_text()[:2000]
+    assert d.live.latest.t < 2 * pe + 1.0, d.live.latest.t  # said within the window after the excitation stopped
+    p.click("4. Γ ×10 side by side")
+    assert p.wait(lambda: d.live.latest.scenario.observer.Gamma == (5e4, 5e4) and d._pin is not None, 5.0)
+    p.page.screenshot(path=str(tmp_path / "lecture.png"))
+    bottoms = [p.page.evaluate("(id) => window.__viserTestpoints.uplots[id].chart.root.getBoundingClientRect()"
+                               ".bottom", uuid_of(h)) for h in d.plots]
+    assert len(bottoms) == 6 and max(bottoms) <= 1000, bottoms  # all six on one screen
+    p.tab("Lecture")
+    p.page.get_by_label("Show the 3D view").check()  # the first column narrows: the 3D view shows beside it
+    left = "(id) => window.__viserTestpoints.uplots[id].chart.root.getBoundingClientRect().left"
+    assert p.wait(lambda: p.page.evaluate(left, uuid_of(d.p_theta)) > 1600 - 300 - 480 - 40, timeout=5.0)
 
 
 def test_two_tabs_share_the_run_help_speed_step_and_divergence(serve, page):

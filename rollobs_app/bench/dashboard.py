@@ -124,6 +124,28 @@ class _Session:
         return dict(rtf=rtf, fps=fps, cpu_server=(time.process_time() - c_srv) / wall,
                     cpu_browsers=(_cpu_seconds(kids) - c_br) / wall)
 
+    def map_while_live(self, points: int, horizon: float, seconds: float) -> dict:
+        """A ``points`` × ``points`` tuning map (Γ × ψ, the θ̂ convergence time) of the
+        run to ``horizon``, computed from the Map tab while the live run goes on at 1×:
+        the map's wall time and the live real-time factor in windows of ``seconds``."""
+        live, page, mt = self.dash.live, self.pages[0][1], self.dash.map_tab
+        for name in ("Horizontal", "Vertical"):
+            mt.axes[name][4].value = points
+        mt.horizon.value = horizon
+        live.set_speed(1.0)
+        page.wait_for_timeout(1500)
+        rtf, t0 = [], time.perf_counter()
+        mt.start()
+        while mt.busy:
+            s0, w0 = live.latest.t, time.perf_counter()
+            page.wait_for_timeout(seconds * 1000)
+            if mt.busy:  # a whole window of the map
+                rtf.append((live.latest.t - s0) / (time.perf_counter() - w0))
+        wall = time.perf_counter() - t0
+        if mt.map is None or mt.map.values.size != points * points:
+            raise RuntimeError(f"the map did not compute: {mt.status_md.content}")
+        return dict(wall=wall, rtf=rtf, engine=live.latest.engine)
+
     def latency(self, changes: int) -> list[float]:
         """Milliseconds from a θ1 key press in the first page to the new θ1 in that
         page's plot data, for ``changes`` alternating steps of the slider."""
@@ -150,6 +172,25 @@ class _Session:
         return out
 
 
+def _map_alone(engine: str, points: int, horizon: float) -> float:
+    """Wall time of the Map tab's default map (``map_while_live``) with no live run and
+    no browser: the same grid, figure of merit and worker processes."""
+    from ..dashboard.tuning import DEFAULT_X, DEFAULT_Y, executor
+    from ..scenario import load, resolve
+    from ..sweep.maps import axis, compute_map, default_range
+
+    base = load(resolve("paper_mu_split")).edits({"run.duration": horizon, "numerics.engine": engine})
+
+    def axis_of(key: str):
+        lo, hi, log = default_range(base, key)
+        return axis(base, key, lo, hi, points, log)
+
+    x, y = axis_of(DEFAULT_X), axis_of(DEFAULT_Y)
+    t0 = time.perf_counter()
+    compute_map(base, x, y, "t_conv", executor=executor())
+    return time.perf_counter() - t0
+
+
 @section("dashboard", order=40)
 def dashboard_rows(ctx) -> Table | list[Table]:
     from ..dashboard.browser import launch, unavailable
@@ -165,7 +206,14 @@ def dashboard_rows(ctx) -> Table | list[Table]:
     speeds = (1.0,) if quick else (1.0, 10.0)
     windows, seconds = (2, 1.0) if quick else (4, 5.0)
     changes = 2 if quick else 15
-    rows, lat_rows = [], []
+    rows, lat_rows, map_rows = [], [], []
+    points, horizon = (4, 2.0) if quick else (12, 10.0)
+    for engine in ("auto",) if quick else ("auto", "numpy"):
+        wall = _map_alone(engine, points, horizon)
+        ctx.log(f"  {points} × {points} tuning map of {horizon:g} s runs, {engine} engine, alone: {wall:.1f} s")
+        map_rows.append({"map": f"{points} × {points}, runs of {horizon:g} s", "beside": "nothing",
+                         "engine": "numba" if engine == "auto" else engine, "wall [s]": wall,
+                         "live real-time factor (median)": None, "spread": "—", "windows": 0, "rtf": []})
     load = [os.getloadavg()[0]]
     ctx.log("dashboard in headless Chromium")
     with tempfile.TemporaryDirectory(prefix="rollobs-bench-dash-") as tmp, sync_playwright() as p:
@@ -183,6 +231,16 @@ def dashboard_rows(ctx) -> Table | list[Table]:
                                      "plot frames/s (slowest browser)": statistics.median(m["fps"]),
                                      "server CPU [cores]": m["cpu_server"], "browsers CPU [cores]": m["cpu_browsers"],
                                      "rtf": m["rtf"], "fps": m["fps"]})
+                    if n == 1:
+                        mp = s.map_while_live(points, horizon, 2.0)
+                        ctx.log(f"  {points} × {points} tuning map of {horizon:g} s runs: {mp['wall']:.1f} s, "
+                                f"live real-time factor meanwhile {statistics.median(mp['rtf'] or [0]):.3g}")
+                        map_rows.append({"map": f"{points} × {points}, runs of {horizon:g} s",
+                                         "beside": "the live run at 1×, 1 browser", "engine": mp["engine"],
+                                         "wall [s]": mp["wall"], "live real-time factor (median)":
+                                         statistics.median(mp["rtf"]) if mp["rtf"] else None,
+                                         "spread": _spread(mp["rtf"]) if mp["rtf"] else "—",
+                                         "windows": len(mp["rtf"]), "rtf": mp["rtf"]})
                     s.dash.live.set_speed(1.0)
                     lat = s.latency(changes)
                     ctx.log(f"  {n} browser(s): slider → plot latency median {statistics.median(lat):.0f} ms")
@@ -223,6 +281,22 @@ def dashboard_rows(ctx) -> Table | list[Table]:
         targets.append({"figure": f"slider → plot latency, {r['browsers']} browser(s)", "target": "≤ 200 ms",
                         "measured": f"median {x:.0f} ms (spread {r['spread [ms]']}, p90 {r['p90 [ms]']:.0f})",
                         "met": "yes" if x <= 200 else "NO"})
+    for r in map_rows:
+        if r["map"].startswith("12 × 12") and r["engine"] == "numba":
+            x, live = r["wall [s]"], r["live real-time factor (median)"]
+            targets.append({"figure": f"tuning map {r['map']} ({r['engine']}), beside {r['beside']}",
+                            "target": "≤ 20 s", "measured": f"{x:.1f} s", "met": "yes" if x <= 20 else "NO"})
+            if r["windows"]:
+                targets.append({"figure": "live run while the map computes, 1 browser", "target": "≥ 0.99×",
+                                "measured": f"{live:.3g} (spread {r['spread']})",
+                                "met": "yes" if live >= 0.99 else "NO"})
+    map_notes = ["The Map tab's default keys (Γ × ψ, a decade either side of the paper's values, log spacing) and "
+                 "figure of merit (θ̂ convergence time after the last friction change), in its worker processes "
+                 "(spawned, nice +10, one per core less one); wall includes their start. Beside nothing: no live run, "
+                 "no browser. Beside the live run: started from the Map tab while the live run streams to one "
+                 "browser at 1× with recording on (the browser's software WebGL takes about 1.4 of the 2 cores, "
+                 "table 4), wall = start to the map on the page; the live real-time factor is read in whole 2 s "
+                 "windows while the map computes."]
     target_notes = ["Real time counts as kept at ≥ 0.99: the pacing holds the run at the asked speed, and a window "
                     "read from 30 Hz snapshots is exact to about 1 %."]
     return [Table(key="dashboard", title="4. Dashboard in headless Chromium: real-time factor with recording on",
@@ -232,5 +306,9 @@ def dashboard_rows(ctx) -> Table | list[Table]:
             Table(key="dashboard_latency", title="4b. Dashboard: slider change to the browser's plot data",
                   columns=["browsers", "changes", "median [ms]", "spread [ms]", "p90 [ms]"], rows=lat_rows,
                   notes=lat_notes),
-            Table(key="dashboard_targets", title="4c. Targets (issue 4)", columns=["figure", "target", "measured", "met"],
+            Table(key="dashboard_map", title="4c. Dashboard: a tuning map while the live run goes on",
+                  columns=["map", "beside", "engine", "wall [s]", "live real-time factor (median)", "spread",
+                           "windows"],
+                  rows=map_rows, notes=map_notes),
+            Table(key="dashboard_targets", title="4d. Targets (issues 4 and 12)", columns=["figure", "target", "measured", "met"],
                   rows=targets, notes=target_notes)]

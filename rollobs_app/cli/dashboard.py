@@ -17,7 +17,11 @@ def add_parser(sub) -> None:
     s.add_argument("scenario", nargs="?", default="paper_mu_split",
                    help="a scenario TOML file or the name of a bundled one (default: paper_mu_split)")
     add_net(s)
-    s.add_argument("--paused", action="store_true", help="start paused")
+    s.add_argument("--paused", action="store_true",
+                   help="start paused (else the run starts when the first browser opens the page)")
+    s.add_argument("--lecture", action="store_true",
+                   help="lecture mode: paused at t = 0, the Help's experiments as one-click steps (a Lecture tab), "
+                        "larger text and shorter plots for a projector")
     s.add_argument("--record", metavar="DIR", help="record the live run from the start into DIR (created if missing)")
     s.set_defaults(func=cmd_serve)
 
@@ -36,7 +40,8 @@ def cmd_serve(args) -> int:
             Path(args.record).mkdir(parents=True, exist_ok=True)
         except OSError as e:
             raise UserError(f"--record {args.record}: cannot create the directory: {e.strerror}") from None
-    return serve(args.scenario, host=args.host, port=args.port, running=not args.paused, record=args.record)
+    return serve(args.scenario, host=args.host, port=args.port, running=not args.paused, record=args.record,
+                 lecture=args.lecture)
 
 
 def play(args) -> int:
@@ -48,9 +53,11 @@ def play(args) -> int:
 
 
 def serve(scenario: str = "paper_mu_split", host: str = "127.0.0.1", port: int = 8080,
-          replay: str | None = None, running: bool = True, record: str | None = None, out=sys.stdout) -> int:
+          replay: str | None = None, running: bool = True, record: str | None = None, lecture: bool = False,
+          out=sys.stdout) -> int:
     """Run the dashboard until Ctrl-C (the ``rollobs serve``/``replay`` command);
-    ``record``: a directory, recording on from the start (files written there)."""
+    ``running``: from the first browser's connection on; ``record``: a directory,
+    recording on from the start (files written there); ``lecture``: lecture mode."""
     from ..dashboard.app import Dashboard
 
     if host not in ("127.0.0.1", "localhost", "::1"):
@@ -60,7 +67,8 @@ def serve(scenario: str = "paper_mu_split", host: str = "127.0.0.1", port: int =
     # `kill` stops as cleanly as Ctrl-C, from before the port is taken (a SIGTERM just
     # after the server starts listening must not kill the process unfinalised)
     with sigterm_as_interrupt():
-        dash = Dashboard(scenario, host=host, port=port, replay=replay, running=running, record_dir=record)
+        dash = Dashboard(scenario, host=host, port=port, replay=replay, running=running, record_dir=record,
+                         start_on_browser=True, lecture=lecture)
         try:
             if record is not None:
                 dash.live.record(True)  # queued before the first step: the file starts at t = 0
@@ -69,7 +77,8 @@ def serve(scenario: str = "paper_mu_split", host: str = "127.0.0.1", port: int =
                 print(f"rollobs: recording to {record}", file=out, flush=True)
             if dash.playback is not None and dash.playback.traj.status == "truncated":
                 print(f"rollobs: warning: {replay}: {dash.playback.traj.message}", file=sys.stderr, flush=True)
-            print(f"rollobs dashboard: {dash.url}  (Ctrl-C to stop)", file=out, flush=True)
+            waits = "; the run starts when a browser opens it" if running and replay is None and not lecture else ""
+            print(f"rollobs dashboard: {dash.url}  (Ctrl-C to stop{waits})", file=out, flush=True)
             # short sleeps: the kernel may hand SIGINT/SIGTERM to another thread, and Python
             # runs the handler only when the main thread next executes bytecode
             while True:

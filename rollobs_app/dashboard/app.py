@@ -43,6 +43,7 @@ from .live import COLUMNS, MAX_WINDOW, PLOT_RATE, SPEEDS, LiveRun, Snapshot
 from .numerics import lambda_max, switched as switched_numerics
 from .playback import Playback
 from .plots import ALIGNS, Pin, Plots, pin_of
+from .lecture import CSS as LECTURE_CSS, PLOT_HEIGHT, Lecture
 from .scene import VehicleScene
 from .tuning import MapTab
 
@@ -162,7 +163,10 @@ class Dashboard:
     def __init__(self, scenario: Scenario | str | Path = "paper_mu_split", *, host: str = "127.0.0.1",
                  port: int = 8080, name: str | None = None, running: bool = True, speed: float = 1.0,
                  max_upload: int = MAX_UPLOAD, record_dir: str | Path | None = None,
-                 replay: str | Path | None = None) -> None:
+                 replay: str | Path | None = None, start_on_browser: bool = False, lecture: bool = False) -> None:
+        """``running``: the run goes from the start (``start_on_browser``: from the
+        first browser's connection on); ``lecture``: paused at t = 0, the Lecture tab
+        and a projector's page (``dashboard/lecture.py``)."""
         if not isinstance(scenario, Scenario):
             path = resolve(str(scenario))
             name = name or (str(scenario) if str(scenario) in bundled() else path.stem)
@@ -170,7 +174,9 @@ class Dashboard:
         self.name = name or scenario.meta.name
         self.max_upload = max_upload
         self._tmp = Path(tempfile.mkdtemp(prefix="rollobs-dash-"))
-        self.live = LiveRun(scenario, name=self.name, running=running and replay is None, speed=speed,
+        self.lecture = lecture
+        running = running and replay is None and not lecture
+        self.live = LiveRun(scenario, name=self.name, running=running and not start_on_browser, speed=speed,
                             record_dir=record_dir or self._tmp)
         self.playback: Playback | None = None
         # a file to replay is read before any server starts (a bad one is one line, no port taken)
@@ -191,8 +197,22 @@ class Dashboard:
         self._text_at = 0.0
         self._reported: set[str] = set()
         self._build()
+        if running and start_on_browser:
+            self._run_on_first_browser()
         if traj is not None:
             self._play(traj, Path(replay).name)
+
+    def _run_on_first_browser(self) -> None:
+        """The run starts when the first browser opens the page (not before: a page
+        opened late would have missed its start)."""
+        started = threading.Event()
+
+        def connected(client) -> None:
+            if not started.is_set():
+                started.set()
+                self.live.run()
+
+        self.server.on_client_connect(connected)
 
     # --- lifecycle ---------------------------------------------------------------------
     @property
@@ -245,6 +265,9 @@ class Dashboard:
         self.status_md = gui.add_markdown("**rollobs** starting…")
         self._build_playback(gui)
         self.tabs = gui.add_tab_group()
+        if self.lecture:
+            with self.tabs.add_tab("Lecture", viser.Icon.SCHOOL):
+                self.lecture_tab = Lecture(gui, self)
         with self.tabs.add_tab("Run", viser.Icon.PLAYER_PLAY):
             self._build_run(gui, sc)
         with self.tabs.add_tab("Tune", viser.Icon.SETTINGS):
@@ -255,11 +278,16 @@ class Dashboard:
             self._build_record(gui)
         with self.tabs.add_tab("Help", viser.Icon.HELP):
             gui.add_markdown(help_markdown())
-        self.plots_panel = gui.add_panel()
-        with self.plots_panel.add_tab("Plots", viser.Icon.CHART_LINE):
-            self.plots = Plots(gui, snap)
-        self.plots_panel.dock_right()
-        self.plots_panel.set_width(560)
+        # the plots: one panel, or two side by side in lecture mode
+        self.plot_panels = [gui.add_panel() for _ in range(2 if self.lecture else 1)]
+        tabs = tuple(p.add_tab("Plots", viser.Icon.CHART_LINE) for p in self.plot_panels)
+        self.plots = Plots(gui, snap, PLOT_HEIGHT, tabs) if self.lecture else Plots(gui, snap, columns=tabs)
+        for p in self.plot_panels:
+            p.dock_right()
+        if self.lecture:
+            self.lecture_tab.layout()
+        else:
+            self.plot_panels[0].set_width(560)
         self._style(gui)
         self._register_upload_limit()
         self.guard = install_guard(self.server, self.max_upload, self._notify)  # checks what browsers send
@@ -270,7 +298,7 @@ class Dashboard:
         of its slider; the number box is the slider's next sibling."""
         logs = (self.speed, self.q, self.rho, self.psi, self.gamma, self.pb_speed)
         hide = ", ".join(f'[id="{uuid_of(sl.handle)}"] + .mantine-NumberInput-root' for sl in logs)
-        gui.add_html(f"<style>{hide} {{ display: none; }}</style>")
+        gui.add_html(f"<style>{hide} {{ display: none; }}</style>" + (LECTURE_CSS if self.lecture else ""))
 
     def _build_run(self, gui, sc: Scenario) -> None:
         names = list(bundled())
@@ -300,7 +328,7 @@ class Dashboard:
         self.readout_md = gui.add_markdown("")
         self.pin_btn = gui.add_button("Pin this run", icon=viser.Icon.PIN,
                                       hint="Keep this run's θ̂ and error traces since t = 0 as a faint reference")
-        self.pin_btn.on_click(lambda e: self._pin_now())
+        self.pin_btn.on_click(lambda e: self.pin_now())
         self.compare_btn = gui.add_button("Restart and compare", icon=viser.Icon.PIN, color="gray",
                                           hint="Pin this run, then restart from t = 0 with the sliders as they are")
         self.compare_btn.on_click(self._on_compare)
@@ -334,7 +362,7 @@ class Dashboard:
                 h.on_update(self._on_theta(i))
                 self.theta.append(h)
             self.jump_btn = gui.add_button("Friction jump now", icon=viser.Icon.BOLT)
-            self.jump_btn.on_click(self._on_jump)
+            self.jump_btn.on_click(lambda e: self.jump_now())
         with gui.add_folder("Observer gains (log scale)"):
             ob = sc.observer
             self.q = LogSlider(gui, "q", 1.0, 1e4, ob.q, "Observer error decay rate [1/s]: L1 = −(A1 + qI)A2⁻¹",
@@ -449,7 +477,8 @@ class Dashboard:
             self.live.edit(f"friction.theta_{i + 1}", float(self.theta[i].value))
         return cb
 
-    def _on_jump(self, event) -> None:
+    def jump_now(self) -> None:
+        """θ to the scenario's other level (``_jump_target``) from now on; the sliders follow."""
         snap = self.live.latest
         target = self._jump_target(snap)
         now = time.perf_counter()
@@ -519,7 +548,7 @@ class Dashboard:
         if event.client is not None:
             self.live.record(bool(self.record_cb.value))
 
-    def _pin_now(self) -> None:
+    def pin_now(self) -> None:
         """Pin the run on show: the live run since its t = 0, or the recording so far."""
         pb, snap = self.playback, self._snapshot()
         if snap is None:
@@ -528,7 +557,7 @@ class Dashboard:
         self._show_pin_controls(True)
 
     def _on_compare(self, event) -> None:
-        self._pin_now()
+        self.pin_now()
         self.live.restart()
 
     def _on_unpin(self, event) -> None:
@@ -708,6 +737,8 @@ class Dashboard:
             self._text_at = now
             self._md(self.status_md, readouts.status(snap))
             self._md(self.readout_md, readouts.readouts(snap))
+            if self.lecture:
+                self._md(self.lecture_tab.readout_md, readouts.readouts(snap))
         pin = self._pin
         shift, how = pin.shift(snap, str(self.align_dd.value)) if pin is not None else (0.0, "")
         self.plots.update(snap, pin, shift)

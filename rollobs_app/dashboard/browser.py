@@ -61,7 +61,7 @@ def open_page(browser, dash, viewport: tuple[int, int] = VIEWPORT, timeout: floa
     ctx = browser.new_context(viewport={"width": viewport[0], "height": viewport[1]}, accept_downloads=True)
     page = ctx.new_page()
     page.goto(dash.url)
-    page.get_by_text("Run control").first.wait_for(timeout=timeout * 1000)
+    page.get_by_role("tab", name="Run").first.wait_for(timeout=timeout * 1000)
     t0 = time.perf_counter()
     while not dash.server.get_clients() and time.perf_counter() - t0 < timeout:
         page.wait_for_timeout(50)

@@ -4,6 +4,7 @@ the faint traces of a pinned run."""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 from typing import Iterator
 
@@ -19,6 +20,7 @@ FAINT_PURPLE, FAINT_GREEN = "rgba(122,60,200,0.28)", "rgba(42,157,75,0.28)"
 HAT = "#f0781e"
 HAT_REAR = "#b05a00"
 HEIGHT = 190  # px per chart: six share the panel
+PADDING = (12, 10, 0, 0)  # px (top, right, bottom, left; 0: uPlot sizes it)
 
 ALIGNS = ("run start", "friction change")  # what a pin lines up on (``Pin.shift``)
 
@@ -73,30 +75,40 @@ class Plots:
     """``Plots(gui, snap)`` adds the six charts (in this order) where the gui is
     placing elements; ``update(snap, pin)`` gives them the snapshot's data."""
 
-    def __init__(self, gui, snap: Snapshot) -> None:
+    def __init__(self, gui, snap: Snapshot, height: int = HEIGHT, columns: tuple = ()) -> None:
+        """``columns``: containers (viser tabs) to spread the charts over, in order
+        (lecture mode: two side by side); none: where the gui is placing elements."""
+        cols = columns or (contextlib.nullcontext(),)
+        made: list = []
+
+        def add_uplot(*args, **kw):
+            with cols[len(made) * len(cols) // 6]:  # room above the top tick label (it was clipped)
+                made.append(gui.add_uplot(*args, padding=PADDING, **kw))
+            return made[-1]
+
         x = up.Scale(time=False, auto=True)
         axis_t = up.Axis(label="t [s]", labelSize=16, labelGap=0, size=34)  # compact: six plots share the panel
         e = np.zeros(2)
-        h = HEIGHT
+        h = height
         leg = up.Legend(show=True, live=False)
-        self.theta = gui.add_uplot(
+        self.theta = add_uplot(
             (e,) * 7, (up.Series(label="t"), _s("θ1", BLUE, 1.2, (6, 4)), _s("θ̂1", BLUE, 2),
                        _s("θ2", RED, 1.2, (6, 4)), _s("θ̂2", RED, 2), _s("pinned θ̂1", FAINT_BLUE, 2),
                        _s("pinned θ̂2", FAINT_RED, 2)),
             title="θ̂ against θ  (larger θ = more slippery)", scales={"x": x, "y": up.Scale(auto=True)},
             axes=(axis_t, up.Axis(label="θ")), legend=leg, height=h)
-        self.state = gui.add_uplot(
+        self.state = add_uplot(
             (e,) * 5, (up.Series(label="t"), _s("v_y", BLUE), _s("v̂_y", BLUE, 1.5, (5, 3)),
                        _s("r", RED), _s("r̂", RED, 1.5, (5, 3))),
             title="v_y [m/s] and r [rad/s] against their estimates", scales={"x": x}, axes=(axis_t, up.Axis()),
             legend=leg, height=h)
-        self.err = gui.add_uplot(
+        self.err = add_uplot(
             (e,) * 5, (up.Series(label="t"), _s("‖(X̃, z̃)‖", PURPLE, 2), _s("|θ̂−θ|/|θ|", GREEN, 2),
                            _s("pinned ‖(X̃, z̃)‖", FAINT_PURPLE, 2),
                            _s("pinned |θ̃|/|θ|", FAINT_GREEN, 2)),
             title="Errors, log₁₀ (−3 = 0.001)", scales={"x": x, "y": up.Scale(auto=True)},
             axes=(axis_t, up.Axis(label="log₁₀")), legend=leg, height=h)
-        self.pe = gui.add_uplot(
+        self.pe = add_uplot(
             (e,) * 3, (up.Series(label="t"), _s("PE level", GREEN, 2, scale="pe"),
                            _s("V(t)", PURPLE, 2, scale="V")),
             title="PE level (left) and Lyapunov V(t) (right, log₁₀)",
@@ -104,7 +116,7 @@ class Plots:
             axes=(axis_t, up.Axis(scale="pe", label="PE"),
                   up.Axis(scale="V", side=1, label="log₁₀ V", grid={"show": False})),
             legend=leg, height=h)
-        self.y = gui.add_uplot(
+        self.y = add_uplot(
             (e,) * 5, (up.Series(label="t"), _s("Y1 front", BLUE, scale="y1"), _s("Y1 rear", RED, scale="y1"),
                        _s("Y2 front", BLUE, 1.2, (5, 3), scale="y2"), _s("Y2 rear", RED, 1.2, (5, 3), scale="y2")),
             title="Measurements Y1 [m/s] (left, solid), Y2 [m/s²] (right, dashed)",
@@ -112,10 +124,10 @@ class Plots:
             axes=(axis_t, up.Axis(scale="y1"), up.Axis(scale="y2", side=1, grid={"show": False})),
             legend=leg, height=h)
         xi = np.asarray(snap.xi, float)
-        self.prof = gui.add_uplot(
+        self.prof = add_uplot(
             (xi,) * 5, (up.Series(label="ξ"), _s("z front", BLUE, 2), _s("ẑ front", HAT, 2, (5, 3)),
                         _s("z rear", RED, 2), _s("ẑ rear", HAT_REAR, 2, (5, 3))),
-            title="Bristle profiles z(ξ), ẑ(ξ) now [m]", scales={"x": up.Scale(time=False, auto=True)},
+            title="Bristle profiles z(ξ), ẑ(ξ) now [mm]", scales={"x": up.Scale(time=False, auto=True)},
             axes=(up.Axis(label="ξ (0 = leading edge, 1 = trailing)", labelSize=16, labelGap=0, size=34), up.Axis()),
             legend=leg, height=h)
         self.handles = (self.theta, self.state, self.err, self.pe, self.y, self.prof)
@@ -153,7 +165,8 @@ class Plots:
         self.err.data = (t, _log(c("norm_err")), _log(rel), _log(pinned("norm_err")), _log(pinned("rel")))
         self.pe.data = (t, c("pe_level"), _log(c("lyapunov_V")))
         self.y.data = (t, c("Y1_1"), c("Y1_2"), c("Y2_1"), c("Y2_2"))
-        self.prof.data = (snap.xi, snap.z[0], snap.z_hat[0], snap.z[1], snap.z_hat[1])
+        mm = 1e3 * np.stack([snap.z[0], snap.z_hat[0], snap.z[1], snap.z_hat[1]])  # readable ticks: -1.2, not -0
+        self.prof.data = (snap.xi, *mm)
 
 
 def _s(label: str, stroke: str, width: float = 1.5, dash: tuple | None = None, scale: str | None = None) -> up.Series:

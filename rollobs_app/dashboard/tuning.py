@@ -18,7 +18,7 @@ import numpy as np
 from ..errors import ScenarioError
 from ..scenario import apply_variation
 from ..scenario.runs import split_key
-from ..sweep.maps import MAP_KEYS, MAP_METRICS, TuningMap, axis, compute_map, current
+from ..sweep.maps import MAP_KEYS, MAP_METRICS, TuningMap, axis, compute_map, current, default_range
 from ..sweep.process import Cancelled, ProcessExecutor
 from ..sweep.rows import sweep_csv_bytes
 from .live import LiveRun
@@ -30,7 +30,8 @@ NICE = 10  # the workers' CPU priority below the server's
 # viridis, five stops: the smaller (better) a value, the darker its cell
 STOPS = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], float)
 NO_VALUE = "#b8b8b8"  # hatched: did not converge, or did not finish
-CELL, LEFT, TOP, BAR = 22, 52, 8, 14  # px
+WIDTH, LEFT, TOP, BAR = 250, 52, 8, 14  # px: the cells' width in all, the margins, the colour bar
+TICK_GAP = 34  # px at least between two tick labels
 
 
 def colour(u: float) -> str:
@@ -41,9 +42,13 @@ def colour(u: float) -> str:
     return "#%02x%02x%02x" % tuple(int(round(v)) for v in c)
 
 
-def _ticks(values, most: int = 6) -> list[int]:
-    step = max(1, math.ceil(len(values) / most))
-    return list(range(0, len(values), step))
+def _ticks(n: int, cell: int) -> list[int]:
+    """The cells that get a tick label: at least TICK_GAP px apart, the first and last."""
+    step = max(1, math.ceil(TICK_GAP / cell))
+    picked = list(range(0, n, step))
+    if picked[-1] != n - 1:
+        picked[-1] = n - 1
+    return picked
 
 
 def _position(v: float, values, log: bool) -> float | None:
@@ -62,11 +67,12 @@ def heatmap_svg(m: TuningMap, *, selected: tuple[int, int] | None = None,
     (i, j) outlined and the current setting ``mark`` (x, y values) as a ring."""
     kx, ky, metric = MAP_KEYS[m.x.key], MAP_KEYS[m.y.key], MAP_METRICS[m.metric]
     nx, ny = len(m.x.values), len(m.y.values)
+    cell = max(8, min(44, WIDTH // max(nx, ny)))  # px, square cells as wide as the panel allows
     v = np.log10(np.where(m.values > 0, m.values, np.nan)) if metric.log else m.values
     finite = v[np.isfinite(v)]
     lo, hi = (float(finite.min()), float(finite.max())) if len(finite) else (0.0, 1.0)
     span = hi - lo if hi > lo else 1.0
-    w, h = nx * CELL, ny * CELL
+    w, h = nx * cell, ny * cell
     width, height = LEFT + w + 12 + BAR + 48, TOP + h + 46
     out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" '
            f'font-family="sans-serif" font-size="10" role="img" aria-label="tuning map">',
@@ -77,31 +83,31 @@ def heatmap_svg(m: TuningMap, *, selected: tuple[int, int] | None = None,
            + "".join(f'<stop offset="{k / 4:g}" stop-color="{colour(k / 4)}"/>' for k in range(5))
            + "</linearGradient></defs>"]
     for j in range(ny):  # row j = y.values[j], drawn bottom-up
-        y0 = TOP + (ny - 1 - j) * CELL
+        y0 = TOP + (ny - 1 - j) * cell
         for i in range(nx):
             val = m.values[j, i]
             ok = bool(np.isfinite(v[j, i]))
             fill = colour((v[j, i] - lo) / span) if ok else "url(#rollobs-hatch)"
             said = fmt(val) if ok else "no value (did not converge or finish)"
             tip = f"{kx.label} = {fmt(m.x.values[i])}, {ky.label} = {fmt(m.y.values[j])}: {said}"
-            out.append(f'<rect x="{LEFT + i * CELL}" y="{y0}" width="{CELL}" height="{CELL}" fill="{fill}" '
+            out.append(f'<rect x="{LEFT + i * cell}" y="{y0}" width="{cell}" height="{cell}" fill="{fill}" '
                        f'data-cell="{i},{j}"><title>{html.escape(tip)}</title></rect>')
     if selected is not None:
         i, j = selected
-        out.append(f'<rect x="{LEFT + i * CELL + 1}" y="{TOP + (ny - 1 - j) * CELL + 1}" width="{CELL - 2}" '
-                   f'height="{CELL - 2}" fill="none" stroke="#000" stroke-width="2" data-selected="{i},{j}"/>')
+        out.append(f'<rect x="{LEFT + i * cell + 1}" y="{TOP + (ny - 1 - j) * cell + 1}" width="{cell - 2}" '
+                   f'height="{cell - 2}" fill="none" stroke="#000" stroke-width="2" data-selected="{i},{j}"/>')
     if mark is not None:
         px, py = _position(mark[0], m.x.values, kx.log), _position(mark[1], m.y.values, ky.log)
         if px is not None and py is not None:
-            cx, cy = LEFT + px * CELL, TOP + h - py * CELL
+            cx, cy = LEFT + px * cell, TOP + h - py * cell
             out.append(f'<circle cx="{cx:.1f}" cy="{cy:.1f}" r="5" fill="none" stroke="#fff" stroke-width="2.5"/>'
                        f'<circle cx="{cx:.1f}" cy="{cy:.1f}" r="5" fill="none" stroke="#d23c3c" stroke-width="1.2" '
                        f'data-mark="1"><title>the live run\'s setting</title></circle>')
-    for i in _ticks(m.x.values):
-        x = LEFT + (i + 0.5) * CELL
+    for i in _ticks(nx, cell):
+        x = LEFT + (i + 0.5) * cell
         out.append(f'<text x="{x}" y="{TOP + h + 12}" text-anchor="middle">{fmt(m.x.values[i], 2)}</text>')
-    for j in _ticks(m.y.values):
-        y = TOP + h - (j + 0.5) * CELL + 3
+    for j in _ticks(ny, cell):
+        y = TOP + h - (j + 0.5) * cell + 3
         out.append(f'<text x="{LEFT - 4}" y="{y}" text-anchor="end">{fmt(m.y.values[j], 2)}</text>')
     out.append(f'<text x="{LEFT + w / 2}" y="{TOP + h + 28}" text-anchor="middle" font-size="11">'
                f'{html.escape(kx.label)}</text>')
@@ -115,9 +121,13 @@ def heatmap_svg(m: TuningMap, *, selected: tuple[int, int] | None = None,
         label = fmt(10.0**t if metric.log else t, 2)
         out.append(f'<text x="{bx + BAR + 3}" y="{TOP + h - u * h + 3}">{label}</text>')
     out.append(f'<rect x="{LEFT}" y="{TOP + h + 34}" width="10" height="10" fill="url(#rollobs-hatch)"/>'
-               f'<text x="{LEFT + 14}" y="{TOP + h + 43}">no value: θ̂ did not converge, or the run '
-               f'did not finish</text></svg>')
+               f'<text x="{LEFT + 14}" y="{TOP + h + 43}">no value (not converged, or not finished)</text></svg>')
     return "".join(out)
+
+
+def executor() -> ProcessExecutor:
+    """The map's workers: one per core but one (the live run keeps its core), niced."""
+    return ProcessExecutor(workers=max(1, (os.cpu_count() or 2) - 1), nice=NICE)
 
 
 class MapTab:
@@ -170,16 +180,9 @@ class MapTab:
 
     # --- controls -------------------------------------------------------------------------
     def _defaults(self, name: str) -> None:
-        """A new key's range: a decade either side of the current value (log), or
-        from 0 to twice it (linear)."""
+        """A new key's range (``default_range``)."""
         dd, lo, hi, log, _ = self.axes[name]
-        key = MAP_KEYS[self._key_of[dd.value]]
-        v = current(self.live.latest.scenario, key.key)
-        log.value = key.log and v > 0
-        if log.value:
-            lo.value, hi.value = float(fmt(v / 10)), float(fmt(v * 10))
-        else:
-            lo.value, hi.value = 0.0, float(fmt(2 * v)) if v > 0 else 0.1
+        lo.value, hi.value, log.value = default_range(self.live.latest.scenario, self._key_of[dd.value])
 
     def _axis(self, name: str, base):
         dd, lo, hi, log, n = self.axes[name]
@@ -196,7 +199,8 @@ class MapTab:
 
     # --- the computation ------------------------------------------------------------------
     def start(self) -> None:
-        if self._thread is not None and self._thread.is_alive():
+        """Compute the map the controls describe, in the background (``busy``)."""
+        if self.busy:
             return
         sc = self.live.latest.scenario
         try:
@@ -208,7 +212,7 @@ class MapTab:
             self.status_md.content = f"⚠ Not computed: {html.escape(str(e))}"
             return
         metric = self._metric_of[self.metric_dd.value]
-        self._executor = ProcessExecutor(workers=max(1, (os.cpu_count() or 2) - 1), nice=NICE)
+        self._executor = executor()
         self._thread = threading.Thread(target=self._work, args=(base, x, y, metric), name="rollobs-map",
                                         daemon=True)
         self.compute_btn.visible, self.cancel_btn.visible = False, True
@@ -240,6 +244,11 @@ class MapTab:
         finally:
             self.progress.visible = False
             self.compute_btn.visible, self.cancel_btn.visible = True, False
+
+    @property
+    def busy(self) -> bool:
+        """A map is being computed."""
+        return self._thread is not None and self._thread.is_alive()
 
     def cancel(self) -> None:
         if self._executor is not None:

@@ -1,7 +1,7 @@
 """A tuning map: a sweep over two keys of a scenario (``MAP_KEYS``) on a grid, each
 cell one figure of merit (``MAP_METRICS``) taken from the sweep's own rows, so that
 the map's export is the ``rollobs sweep`` table of the same grid (the dashboard's Map
-tab, docs/dashboard.md)."""
+tab: README, "The dashboard")."""
 
 from __future__ import annotations
 
@@ -59,6 +59,15 @@ def current(scenario: Scenario, key: str) -> float:
     if isinstance(v, (tuple, list)):
         v = v[index or 0]
     return float(v)
+
+
+def default_range(scenario: Scenario, key: str) -> tuple[float, float, bool]:
+    """(from, to, log) of a map axis by default: a decade either side of the current
+    value (log keys), or from 0 to twice it (linear; to 0.1 if it is 0)."""
+    v = current(scenario, key)
+    if MAP_KEYS[key].log and v > 0:
+        return float(f"{v / 10:.3g}"), float(f"{v * 10:.3g}"), True
+    return 0.0, float(f"{2 * v:.3g}") if v > 0 else 0.1, False
 
 
 def axis(scenario: Scenario, key: str, lo: float, hi: float, n: int, log: bool) -> Vary:
