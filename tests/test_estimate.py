@@ -90,6 +90,11 @@ def test_no_excitation_is_not_identifiable(tmp_path):
     assert rollobs("run", str(path), "--export", str(log), "--quiet")[0] == 0
     code, out, _ = rollobs("estimate", str(log), "--scenario", str(path), "--quiet")
     assert code == 1 and "status: not identifiable" in out and "does not excite the tyres" in out
+    pe = float(out.split("PE level (median after the first 1 s): ")[1].split(",")[0])
+    lax = tmp_path / "lax.toml"  # the limit is the scenario's run.pe_threshold
+    lax.write_text(s.edits({"run.pe_threshold": pe / 2}).dumps())
+    code, out, _ = rollobs("estimate", str(log), "--scenario", str(lax), "--quiet")
+    assert "not identifiable" not in out and "does not excite" not in out
 
 
 def write(tmp_path, name, text: str | bytes):

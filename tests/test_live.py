@@ -325,8 +325,13 @@ def test_the_readout_says_when_the_steering_no_longer_excites(paper):
             run.run()
             assert wait_for(lambda: run.latest.t > 1.2, timeout=30.0)
             run.pause()
-            text = readouts.readouts(settled(run))
+            snap = settled(run)
+            text = readouts.readouts(snap)
         assert ("θ̂ frozen: the steering no longer excites the tyres" in text) == frozen, text
+    pe = snap.value("pe_level")  # the paper's steering; the threshold is the scenario's run.pe_threshold
+    below, above = (dataclasses.replace(snap, scenario=scenario.edits({"run.pe_threshold": x}))
+                    for x in (pe / 2, min(2 * pe, 1.0)))
+    assert pe > 0 and "θ̂ frozen" not in readouts.readouts(below) and "θ̂ frozen" in readouts.readouts(above)
     with LiveRun(paper, running=False) as run:
         snap = settled(run)
     row = snap.row.copy()

@@ -41,7 +41,7 @@ def _one(args, scenario) -> int:
         print(f"rollobs: warning: {line}", file=sys.stderr)
     with progress_bar(not args.quiet) as progress:
         traj = estimate_log(scenario, log.measured, progress=progress)
-    s = estimate_summary(traj, window=args.window)
+    s = estimate_summary(traj, window=args.window, threshold=scenario.run.pe_threshold)
     if args.export:
         export(traj, args.export)
     print(format_estimate_summary(s))

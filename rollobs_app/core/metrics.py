@@ -73,16 +73,18 @@ def format_summary(s: dict) -> str:
 
 
 # below this median pe_level (docs/model.md, section 3) θ is not identifiable from the
-# run: the paper's run has ~0.07, the same car without steering ~2e-6
+# run: the paper's run has ~0.07, the same car without steering ~2e-6 (the default of
+# the scenario key run.pe_threshold)
 PE_IDENTIFIABLE = 1e-3
 
 
-def estimate_summary(traj: Trajectory, window: float = 1.0, tol: float = CONVERGENCE_TOL) -> dict:
+def estimate_summary(traj: Trajectory, window: float = 1.0, tol: float = CONVERGENCE_TOL,
+                     threshold: float = PE_IDENTIFIABLE) -> dict:
     """What a run without truth (a measured log) tells of θ: the final θ̂; the time from
     which θ̂ stays within ``tol`` (relative) of it, if that leaves ``window`` seconds
     before the end (else None: not settled); θ̂'s spread (max − min) over the last
     ``window``; the median pe_level after the first window; and a status: "ok",
-    "not settled", "not identifiable" (PE below ``PE_IDENTIFIABLE``) or "diverged"."""
+    "not settled", "not identifiable" (PE below ``threshold``) or "diverged"."""
     t, th = traj.t, traj.theta_hat
     final = th[-1]
     off = np.flatnonzero(np.any(np.abs(th - final) > tol * np.abs(final), axis=1))
@@ -95,12 +97,12 @@ def estimate_summary(traj: Trajectory, window: float = 1.0, tol: float = CONVERG
     pe = float(np.median(traj.pe_level[after]))
     if traj.status != "finished":
         status = "diverged"
-    elif pe < PE_IDENTIFIABLE:
+    elif pe < threshold:
         status = "not identifiable"
     else:
         status = "ok" if settled is not None else "not settled"
     return dict(status=status, message=traj.message, t_end=float(t[-1]), theta_hat_final=final.tolist(),
-                settled_at=settled, spread=spread, window=window, tolerance=tol, pe_level=pe)
+                settled_at=settled, spread=spread, window=window, tolerance=tol, pe_level=pe, pe_threshold=threshold)
 
 
 def format_estimate_summary(s: dict) -> str:
@@ -112,7 +114,7 @@ def format_estimate_summary(s: dict) -> str:
     lines.append(f"θ̂ within {100 * s['tolerance']:g} % of its final value " +
                  (f"from t = {st:.3f} s on" if st is not None else f"not for the last {s['window']:g} s"))
     lines.append(f"PE level (median after the first {s['window']:g} s): {s['pe_level']:.3g}" +
-                 ("" if s["pe_level"] >= PE_IDENTIFIABLE else
-                  f", below {PE_IDENTIFIABLE:g}: the steering does not excite the tyres enough for θ to be "
+                 ("" if s["pe_level"] >= s["pe_threshold"] else
+                  f", below {s['pe_threshold']:g}: the steering does not excite the tyres enough for θ to be "
                   "identifiable from this log"))
     return "\n".join(lines)

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.metrics import PE_IDENTIFIABLE
 from .live import Snapshot
 from .scene import DEFLECTION_SCALE, HAT_RGB, TRUE_RGB
 
@@ -65,11 +64,11 @@ def readouts(snap: Snapshot) -> str:
         err = 100 * (thh[i] - th[i]) / th[i]
         rows.append(f"| {axle} | {th[i]:.3f} | {thh[i]:.3f} | {err:+.1f} % |")
     tol = CONVERGED_WITHIN
-    pe, window = snap.value("pe_level"), snap.scenario.run.pe_window
-    frozen = snap.t >= window and pe < PE_IDENTIFIABLE  # a whole window without excitation
+    pe, window, limit = snap.value("pe_level"), snap.scenario.run.pe_window, snap.scenario.run.pe_threshold
+    frozen = snap.t >= window and pe < limit  # a whole window without excitation
     if frozen:
         conv = (f"⚠ **θ̂ frozen: the steering no longer excites the tyres** (PE level {pe:.1e} < "
-                f"{PE_IDENTIFIABLE:g} over the last {window:g} s); θ is not identifiable until it does")
+                f"{limit:g} over the last {window:g} s); θ is not identifiable until it does")
     elif snap.t_converged is not None:
         if snap.t_change is not None:
             conv = (f"θ̂ converged **{snap.t_converged - snap.t_change:.2f} s** after the friction change "

@@ -18,6 +18,7 @@ from typing import Any, Literal
 import numpy as np
 import tomli_w
 
+from ..core.metrics import PE_IDENTIFIABLE
 from ..core.problem import Problem
 from ..core.signals import Steering
 from ..core.validate import at_most, finite, nonnegative, positive
@@ -151,10 +152,12 @@ class Run:
     seed: int = 0
     profile_points: int = 51  # output grid of z(ξ), ẑ(ξ)
     pe_window: float = 1.0  # T_w of pe_level [s]
+    pe_threshold: float = PE_IDENTIFIABLE  # below it over a window, θ is said not identifiable
 
     def __post_init__(self) -> None:
         positive(self, "duration", "output_rate", "record_rate", "profile_points", "pe_window")
-        nonnegative(self, "seed")
+        nonnegative(self, "seed", "pe_threshold")
+        at_most(self, "pe_threshold", 1.0)
         at_most(self, "duration", 86400.0)
         at_most(self, "profile_points", 1001)
         at_most(self, "pe_window", 60.0)

@@ -22,7 +22,8 @@ def estimate_row(toml: str, name: str, data: bytes, max_gap: float, window: floa
         log = parse_log(data, name, max_gap)
     except LogError as e:
         return dict(log=name, status="unreadable", message=str(e))
-    s = estimate_summary(estimate_log(loads(toml, source="the scenario"), log.measured), window=window)
+    scenario = loads(toml, source="the scenario")
+    s = estimate_summary(estimate_log(scenario, log.measured), window=window, threshold=scenario.run.pe_threshold)
     return dict(log=name, status=s["status"], theta_hat_1=s["theta_hat_final"][0], theta_hat_2=s["theta_hat_final"][1],
                 spread_1=s["spread"][0], spread_2=s["spread"][1],
                 settled_at="" if s["settled_at"] is None else s["settled_at"], pe_level=s["pe_level"],
