@@ -19,9 +19,10 @@ from playwright.sync_api import sync_playwright  # noqa: E402
 
 from rollobs_app import scenario as sc  # noqa: E402
 from rollobs_app.dashboard import browser as chromium  # noqa: E402
-from rollobs_app.dashboard.app import Dashboard  # noqa: E402
+from rollobs_app.dashboard.app import CAMERA, Dashboard  # noqa: E402
 from rollobs_app.dashboard.browser import free_port, port_is_free  # noqa: E402
 from rollobs_app.dashboard.guard import uuid_of  # noqa: E402
+from rollobs_app.dashboard import readouts  # noqa: E402
 from rollobs_app.dashboard.readouts import fmt  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -208,6 +209,10 @@ def test_save_settings_and_switch_scenario(serve, page, tmp_path):
     p.page.locator(".mantine-Notification-root").filter(has_text="'fifty' is not a number").first.wait_for(
         timeout=5000)
     assert d.live.latest.scenario.observer.psi == short.observer.psi
+    p.page.get_by_text("ψ ×/÷", exact=True).locator("xpath=ancestor::div[.//button][1]").get_by_role(
+        "button", name="×10").click()  # exactly ten times
+    assert p.wait(lambda: d.live.latest.scenario.observer.psi == 10 * short.observer.psi, timeout=5.0)
+    assert p.wait(lambda: p.text_box(d.psi.box).input_value() == readouts.exact(10 * short.observer.psi), 5.0)
     p.tab("Run")
     with p.page.expect_download() as dl:
         p.click("Save settings (.toml)")
@@ -217,6 +222,7 @@ def test_save_settings_and_switch_scenario(serve, page, tmp_path):
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert sc.load(path).observer.q == pytest.approx(q)
     assert sc.load(path).observer.Gamma == (50000.0, 50000.0) and "50000.0" in path.read_text()
+    assert sc.load(path).observer.psi == 10 * short.observer.psi
 
     p.el(d.scenario_dd).click()
     p.page.get_by_role("option", name="no_excitation").click()
@@ -339,16 +345,16 @@ def test_a_small_tuning_map_computes_and_a_cell_goes_to_the_live_run(serve, page
     d = serve(running=False)
     p = page(d)
     p.tab("Map")
-    for name in ("Horizontal: points", "Vertical: points"):
-        box = p.page.get_by_label(name)
-        box.fill("4")
-        box.press("Enter")
-    box = p.page.get_by_label("Horizon [s]")
-    box.fill("2")
-    box.press("Enter")
+    mt = d.map_tab
+    for label, handle, value in (("Horizontal: points", mt.axes["Horizontal"][4], 4),
+                                 ("Vertical: points", mt.axes["Vertical"][4], 4), ("Horizon [s]", mt.horizon, 2)):
+        box = p.page.get_by_label(label)
+        box.fill(str(value))
+        box.press("Tab")
+        assert p.wait(lambda: handle.value == value, timeout=10.0), (label, handle.value)
     p.page.get_by_label("Figure of merit").click()
     p.page.get_by_role("option", name="final ‖θ̂ − θ‖ / ‖θ‖").click()
-    assert p.wait(lambda: int(d.map_tab.axes["Vertical"][4].value) == 4 and d.map_tab.horizon.value == 2.0, 5.0)
+    assert p.wait(lambda: mt.metric_dd.value == "final ‖θ̂ − θ‖ / ‖θ‖", timeout=10.0)
     p.click("Compute map")
     assert p.wait(lambda: p.page.get_by_text("16 runs in").is_visible(), timeout=90.0), d.map_tab.status_md.content
     svg = p.page.locator('svg[aria-label="tuning map"]')
@@ -375,6 +381,24 @@ def test_a_small_tuning_map_computes_and_a_cell_goes_to_the_live_run(serve, page
     p.tab("Tune")
     assert p.wait(lambda: d.gamma.value == pytest.approx(gx) and d.psi.value == pytest.approx(gy), timeout=5.0)
     assert p.page.get_by_text(f"Γ = {fmt(gx)}", exact=True).is_visible()
+
+
+def test_flat_plots_keep_a_sensible_scale(serve, page):
+    """A car at rest on a straight road: v_y, r and the PE level are exactly zero, and
+    their axes show [-0.05, 0.05] and [0, 0.01], not uPlot's 0 to 100."""
+    rest = sc.load(sc.resolve("paper_mu_split")).edits(
+        {"initial.X": [0.0, 0.0], "initial.z": [0.0, 0.0], "steering.front.amplitude": [],
+         "steering.front.omega": [], "steering.front.phase": []})
+    d = serve(scenario=rest, running=False)
+    p = page(d)
+    d.live.step_once(400)
+    assert p.wait(lambda: d.live.latest.t >= 0.2 - 1e-9, timeout=10.0)
+    scale = "([id, key]) => { const s = window.__viserTestpoints.uplots[id].chart.scales[key]; return [s.min, s.max]; }"
+    assert p.wait(lambda: max(abs(v) for v in p.plot(d.p_state)[1]) == 0.0 and len(p.plot(d.p_state)[0]) > 10, 5.0)
+    lo, hi = p.page.evaluate(scale, [uuid_of(d.p_state), "y"])
+    assert lo == pytest.approx(-0.05) and hi == pytest.approx(0.05)
+    lo, hi = p.page.evaluate(scale, [uuid_of(d.p_pe), "pe"])
+    assert lo == pytest.approx(0.0, abs=1e-6) and hi == pytest.approx(0.01)
 
 
 def test_the_run_waits_for_the_first_browser(serve, page):
@@ -412,6 +436,12 @@ def test_lecture_mode_starts_paused_and_its_steps_run_the_experiments(serve, pag
     p.page.get_by_label("Show the 3D view").check()  # the first column narrows: the 3D view shows beside it
     left = "(id) => window.__viserTestpoints.uplots[id].chart.root.getBoundingClientRect().left"
     assert p.wait(lambda: p.page.evaluate(left, uuid_of(d.p_theta)) > 1600 - 300 - 480 - 40, timeout=5.0)
+    client = next(iter(d.server.get_clients().values()))
+    client.camera.position = (4.0, 3.0, 2.0)  # turned away; the Run tab puts it back
+    assert p.wait(lambda: np.allclose(client.camera.position, (4.0, 3.0, 2.0), atol=1e-3), timeout=5.0)
+    p.tab("Run")
+    p.click("Reset the 3D view")
+    assert p.wait(lambda: np.allclose(client.camera.position, CAMERA[0], atol=1e-3), timeout=5.0)
 
 
 def test_two_tabs_share_the_run_help_speed_step_and_divergence(serve, page):

@@ -47,6 +47,7 @@ from .lecture import CSS as LECTURE_CSS, PLOT_HEIGHT, Lecture
 from .scene import VehicleScene
 from .tuning import MapTab
 
+CAMERA = ((-0.3, 0.0, 6.0), (-0.3, 0.0, 0.0), (1.0, 0.0, 0.0))  # position, look at, up: the car from above
 UI_HZ = 25.0  # frames per second in playback (live frames follow the snapshots)
 TEXT_HZ = 5.0  # status and readout text updates per second while time runs
 MAX_UPLOAD = 200 * 1024 * 1024  # bytes
@@ -60,8 +61,8 @@ class LogSlider:
     decades over a wide range); the label shows the value itself, and the page hides
     the slider's number box, which would show the exponent (``Dashboard._style``).
 
-    With ``unit`` (the gains), a text box beside it takes a typed value such as ``5e4``
-    and holds it exactly (the slider's position is only log₁₀ of it). A typed value is
+    With ``unit`` (the gains), ÷10 and ×10 buttons, and a text box beside it that takes a
+    typed value such as ``5e4`` and holds it exactly (the slider's position is only log₁₀ of it). A typed value is
     applied once the typing has paused for ``TYPED_SETTLE`` s, so that "5", "5e" on
     the way to "5e4" are never run; one that is no number in range is not applied, and
     the listeners hear of it (``on_refused``). ``on_change(fn)``: fn(event) after each
@@ -88,6 +89,9 @@ class LogSlider:
             self.box = gui.add_text(f"{name} [{unit}]" if unit else name, initial_value=readouts.exact(self.exact),
                                     hint=f"Type a value from {readouts.fmt(lo)} to {readouts.fmt(hi)} (e.g. 5e4)")
             self.box.on_update(self._from_box)
+            self.scale_buttons = gui.add_button_group(f"{name} ×/÷", ("÷10", "×10"),
+                                                      hint=f"{name} ten times smaller or larger")
+            self.scale_buttons.on_click(self._scaled)
         self._timer: threading.Timer | None = None
         self._lock = threading.Lock()
 
@@ -132,6 +136,17 @@ class LogSlider:
             self._timer = threading.Timer(self.TYPED_SETTLE, self._typed, args=(event,))
             self._timer.daemon = True
             self._timer.start()
+
+    def _scaled(self, event) -> None:
+        """÷10 or ×10, kept within the range; exact (5e3 ×10 is 5e4, not 10^4.699)."""
+        v = float(np.clip(self.exact * (10.0 if event.target.value == "×10" else 0.1), self.lo, self.hi))
+        v = float(f"{v:.12g}")
+        if v == self.exact:
+            return
+        self.exact = v
+        self.handle.value = math.log10(v)
+        for fn in self._listeners:
+            fn(event)
 
     def _typed(self, event) -> None:
         text = str(self.box.value).strip()
@@ -255,9 +270,8 @@ class Dashboard:
         gui, snap = self.server.gui, self.live.latest
         sc = snap.scenario
         gui.configure_theme(show_share_button=False, brand_color=(31, 90, 200), control_width="large")
-        self.server.initial_camera.position = (-0.3, 0.0, 6.0)
-        self.server.initial_camera.look_at = (-0.3, 0.0, 0.0)
-        self.server.initial_camera.up = (1.0, 0.0, 0.0)
+        cam = self.server.initial_camera
+        cam.position, cam.look_at, cam.up = CAMERA
         self.scene = VehicleScene(self.server.scene, *sc.vehicle.l)
         main = gui.main_panel
         main.dock_left()
@@ -339,6 +353,9 @@ class Dashboard:
         self.pin_md = gui.add_markdown("", visible=False)
         self.unpin_btn = gui.add_button("Clear pin", color="gray", visible=False)
         self.unpin_btn.on_click(self._on_unpin)
+        self.view_btn = gui.add_button("Reset the 3D view", icon=viser.Icon.CAMERA, color="gray",
+                                       hint="The car from above, as at the start (for this page)")
+        self.view_btn.on_click(self._on_reset_view)
         self.save_btn = gui.add_button("Save settings (.toml)", icon=viser.Icon.DEVICE_FLOPPY,
                                        hint="Download the current settings as a scenario that `rollobs run` accepts")
         self.save_btn.on_click(self._on_save)
@@ -573,6 +590,13 @@ class Dashboard:
         """Send the snapshot on show again (the pin or its alignment changed)."""
         self._shown = None
         self._text_at = 0.0
+
+    @staticmethod
+    def _on_reset_view(event) -> None:
+        if event.client is not None:
+            cam = event.client.camera
+            with event.client.atomic():
+                cam.position, cam.look_at, cam.up_direction = CAMERA
 
     def _on_save(self, event) -> None:
         snap = self._snapshot()

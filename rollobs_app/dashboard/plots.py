@@ -100,7 +100,8 @@ class Plots:
         self.state = add_uplot(
             (e,) * 5, (up.Series(label="t"), _s("v_y", BLUE), _s("v̂_y", BLUE, 1.5, (5, 3)),
                        _s("r", RED), _s("r̂", RED, 1.5, (5, 3))),
-            title="v_y [m/s] and r [rad/s] against their estimates", scales={"x": x}, axes=(axis_t, up.Axis()),
+            title="v_y [m/s] and r [rad/s] against their estimates",
+            scales={"x": x, "y": up.Scale(auto=True, range=at_least(-0.05, 0.05))}, axes=(axis_t, up.Axis()),
             legend=leg, height=h)
         self.err = add_uplot(
             (e,) * 5, (up.Series(label="t"), _s("‖(X̃, z̃)‖", PURPLE, 2), _s("|θ̂−θ|/|θ|", GREEN, 2),
@@ -112,7 +113,7 @@ class Plots:
             (e,) * 3, (up.Series(label="t"), _s("PE level", GREEN, 2, scale="pe"),
                            _s("V(t)", PURPLE, 2, scale="V")),
             title="PE level (left) and Lyapunov V(t) (right, log₁₀)",
-            scales={"x": x, "pe": up.Scale(auto=True), "V": up.Scale(auto=True)},
+            scales={"x": x, "pe": up.Scale(auto=True, range=at_least(0.0, 0.01)), "V": up.Scale(auto=True)},
             axes=(axis_t, up.Axis(scale="pe", label="PE"),
                   up.Axis(scale="V", side=1, label="log₁₀ V", grid={"show": False})),
             legend=leg, height=h)
@@ -167,6 +168,13 @@ class Plots:
         self.y.data = (t, c("Y1_1"), c("Y1_2"), c("Y2_1"), c("Y2_2"))
         mm = 1e3 * np.stack([snap.z[0], snap.z_hat[0], snap.z[1], snap.z_hat[1]])  # readable ticks: -1.2, not -0
         self.prof.data = (snap.xi, *mm)
+
+
+def at_least(lo: float, hi: float) -> dict:
+    """A uPlot range config: the data's own range (padded 10 %), widened to hold
+    [lo, hi] (uPlot's "soft" limits, mode 1). Flat data keep a sensible scale: zero
+    shows as [lo, hi], not as uPlot's 0 to 100."""
+    return {"min": {"pad": 0.1, "soft": lo, "mode": 1}, "max": {"pad": 0.1, "soft": hi, "mode": 1}}
 
 
 def _s(label: str, stroke: str, width: float = 1.5, dash: tuple | None = None, scale: str | None = None) -> up.Series:
