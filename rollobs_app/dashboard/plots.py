@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 from typing import Iterator
 
 import numpy as np
@@ -34,12 +35,12 @@ class Pin:
     t_change: float | None
     label: str
 
-    def __post_init__(self) -> None:
-        r = self.rows
-        c = {n: r[:, i] for i, n in enumerate(PIN_COLUMNS)}
-        rel = rel_err(r[:, [1, 2]], r[:, [3, 4]])
-        object.__setattr__(self, "traces", {"theta_hat_1": c["theta_hat_1"], "theta_hat_2": c["theta_hat_2"],
-                                            "norm_err": c["norm_err"], "rel": rel})
+    @functools.cached_property
+    def traces(self) -> dict[str, np.ndarray]:
+        """The faint traces: θ̂1, θ̂2, ‖(X̃, z̃)‖ and |θ̂ − θ|/|θ|."""
+        c = {n: self.rows[:, i] for i, n in enumerate(PIN_COLUMNS)}
+        rel = rel_err(np.c_[c["theta_1"], c["theta_2"]], np.c_[c["theta_hat_1"], c["theta_hat_2"]])
+        return {"theta_hat_1": c["theta_hat_1"], "theta_hat_2": c["theta_hat_2"], "norm_err": c["norm_err"], "rel": rel}
 
     @property
     def t(self) -> np.ndarray:

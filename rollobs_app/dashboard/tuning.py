@@ -18,7 +18,7 @@ import numpy as np
 from ..errors import ScenarioError
 from ..scenario import apply_variation
 from ..scenario.runs import split_key
-from ..sweep.maps import MAP_KEYS, MAP_METRICS, TuningMap, axis, compute_map, current, default_range
+from ..sweep.maps import MAP_KEYS, MAP_METRICS, TuningMap, axis, check_keys, compute_map, current, default_range
 from ..sweep.process import Cancelled, ProcessExecutor
 from ..sweep.rows import sweep_csv_bytes
 from .live import LiveRun
@@ -30,6 +30,7 @@ NICE = 10  # the workers' CPU priority below the server's
 # viridis, five stops: the smaller (better) a value, the darker its cell
 STOPS = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], float)
 NO_VALUE = "#b8b8b8"  # hatched: did not converge, or did not finish
+NO_VALUE_SAID = "no value (θ̂ did not converge, or the run did not finish)"
 WIDTH, LEFT, TOP, BAR = 250, 52, 8, 14  # px: the cells' width in all, the margins, the colour bar
 TICK_GAP = 34  # px at least between two tick labels
 
@@ -88,7 +89,7 @@ def heatmap_svg(m: TuningMap, *, selected: tuple[int, int] | None = None,
             val = m.values[j, i]
             ok = bool(np.isfinite(v[j, i]))
             fill = colour((v[j, i] - lo) / span) if ok else "url(#rollobs-hatch)"
-            said = fmt(val) if ok else "no value (did not converge or finish)"
+            said = fmt(val) if ok else NO_VALUE_SAID
             tip = f"{kx.label} = {fmt(m.x.values[i])}, {ky.label} = {fmt(m.y.values[j])}: {said}"
             out.append(f'<rect x="{LEFT + i * cell}" y="{y0}" width="{cell}" height="{cell}" fill="{fill}" '
                        f'data-cell="{i},{j}"><title>{html.escape(tip)}</title></rect>')
@@ -157,7 +158,7 @@ class MapTab:
             self._defaults(name)
         self.metric_dd = gui.add_dropdown("Figure of merit", list(self._metric_of),
                                           initial_value=next(iter(self._metric_of)))
-        self.horizon = gui.add_number("Horizon [s]", float(live.scenario.run.duration), min=0.1, max=3600.0,
+        self.horizon = gui.add_number("Horizon [s]", float(live.latest.scenario.run.duration), min=0.1, max=3600.0,
                                       hint="Each run goes from t = 0 to here (default: the scenario's end)")
         self.compute_btn = gui.add_button("Compute map", hint="In a worker process at a lower CPU priority: "
                                                               "the live run keeps its speed")
@@ -206,8 +207,7 @@ class MapTab:
         try:
             base = sc.edits({"run.duration": float(self.horizon.value)})
             x, y = self._axis("Horizontal", base), self._axis("Vertical", base)
-            if x.key == y.key:
-                raise ScenarioError("the map needs two different keys")
+            check_keys(x, y)
         except ScenarioError as e:
             self.status_md.content = f"⚠ Not computed: {html.escape(str(e))}"
             return
@@ -270,16 +270,18 @@ class MapTab:
             h.visible = True
         self._draw()
 
-    def _draw(self) -> None:
+    def _draw(self, mark: tuple[float, float] | None = None) -> None:
+        """The map with the selected cell, and the live setting (or ``mark``) ringed."""
         m, sel = self.map, self.selected()
         if m is None or sel is None:
             return
         sc = self.live.latest.scenario
-        self.map_html.content = heatmap_svg(m, selected=sel, mark=(current(sc, m.x.key), current(sc, m.y.key)))
+        mark = mark or (current(sc, m.x.key), current(sc, m.y.key))
+        self.map_html.content = heatmap_svg(m, selected=sel, mark=mark)
         i, j = sel
         v = m.values[j, i]
         metric = MAP_METRICS[m.metric]
-        said = fmt(v) if np.isfinite(v) else "no value (θ̂ did not converge, or the run did not finish)"
+        said = fmt(v) if np.isfinite(v) else NO_VALUE_SAID
         best = m.best()
         self.cell_md.content = (f"{html.escape(MAP_KEYS[m.x.key].label)} = {fmt(m.x.values[i])}, "
                                 f"{html.escape(MAP_KEYS[m.y.key].label)} = {fmt(m.y.values[j])}: "
@@ -300,7 +302,7 @@ class MapTab:
         for key in dict.fromkeys(split_key(k)[0] for k in variation):
             value = new.value(key)
             self.live.edit(key, list(value) if isinstance(value, tuple) else value, follow=True)
-        self._draw()
+        self._draw(mark=(m.x.values[i], m.y.values[j]))  # the live setting, once the edit is applied
 
     def _on_export(self, event) -> None:
         m = self.map

@@ -130,12 +130,16 @@ class TuningMap:
         return int(i), int(j)
 
 
+def check_keys(x: Vary, y: Vary) -> None:
+    if x.key == y.key:
+        raise ScenarioError(f"the map needs two different keys, got {MAP_KEYS[x.key].label} twice")
+
+
 def compute_map(base: Scenario, x: Vary, y: Vary, metric: str, *, executor: Executor | None = None,
                 progress: Callable[[float], None] | None = None) -> TuningMap:
     """The map of ``metric`` over the grid ``x`` × ``y`` of ``base`` (its duration the
     horizon), one batch per grid row."""
-    if x.key == y.key:
-        raise ScenarioError(f"the map needs two different keys, got {x.key} twice")
+    check_keys(x, y)
     rows = sweep(base, [y, x], batch_size=len(x.values), executor=executor, progress=progress)
     values = metric_values(rows, metric, last_change(base)).reshape(len(y.values), len(x.values))
     return TuningMap(x, y, metric, rows, values)
