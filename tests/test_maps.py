@@ -116,3 +116,16 @@ def test_the_heatmap_shows_every_cell_the_gaps_the_choice_and_the_setting():
     assert "Γ (both axles) = 1e5, ψ [1/s] = 5: no value" in svg
     assert 'data-mark' not in heatmap_svg(m, mark=(1e6, 50.0))  # outside the map: no ring
     assert colour(0.0) == "#440154" and colour(1.0) == "#fde725" and colour(2.0) == colour(1.0)
+
+
+@pytest.mark.slow
+def test_a_worker_that_compiles_says_so(short, tmp_path, monkeypatch):
+    """On an empty numba cache the worker compiles (about a minute) and its note
+    reaches the parent, which the Map tab shows."""
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba"))  # the spawned worker's cache: empty
+    notes = []
+    ex = ProcessExecutor(report=notes.append)
+    x = maps.axis(short, "observer.Gamma", 1e3, 1e5, 2, True)
+    y = maps.axis(short, "observer.psi", 5.0, 500.0, 2, True)
+    maps.compute_map(short, x, y, "rms_norm_err", executor=ex)
+    assert notes and notes[0] == "compiling (first run only)…"

@@ -126,9 +126,9 @@ def heatmap_svg(m: TuningMap, *, selected: tuple[int, int] | None = None,
     return "".join(out)
 
 
-def executor() -> ProcessExecutor:
+def executor(report: Callable[[str], None] | None = None) -> ProcessExecutor:
     """The map's workers: one per core but one (the live run keeps its core), niced."""
-    return ProcessExecutor(workers=max(1, (os.cpu_count() or 2) - 1), nice=NICE)
+    return ProcessExecutor(workers=max(1, (os.cpu_count() or 2) - 1), nice=NICE, report=report)
 
 
 class MapTab:
@@ -212,7 +212,7 @@ class MapTab:
             self.status_md.content = f"⚠ Not computed: {html.escape(str(e))}"
             return
         metric = self._metric_of[self.metric_dd.value]
-        self._executor = executor()
+        self._executor = executor(report=self._said)
         self._thread = threading.Thread(target=self._work, args=(base, x, y, metric), name="rollobs-map",
                                         daemon=True)
         self.compute_btn.visible, self.cancel_btn.visible = False, True
@@ -220,6 +220,10 @@ class MapTab:
         n = len(x.values) * len(y.values)
         self.status_md.content = f"Computing {n} runs of {fmt(base.run.duration)} s…"
         self._thread.start()
+
+    def _said(self, note: str) -> None:
+        """A worker's engine note (its first compilation: about a minute) on the page."""
+        self.status_md.content = f"{self.status_md.content} · the worker is {html.escape(note)}"
 
     def _work(self, base, x, y, metric: str) -> None:
         t0, n = time.perf_counter(), len(x.values) * len(y.values)

@@ -24,21 +24,24 @@ class Cancelled(Exception):
 
 
 def _serve(tasks, results, nice: int) -> None:
-    """A worker: ``run_batch`` on each (i, task) until None; (i, ok, rows or reason) back."""
+    """A worker: ``run_batch`` on each (i, task) until None; (i, ok, rows or reason)
+    back, and (i, None, note) for what the engine reports (a compilation)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     os.nice(nice)
     for i, task in iter(tasks.get, None):
         try:
-            results.put((i, True, run_batch(*task)))
+            results.put((i, True, run_batch(*task, report=lambda note, i=i: results.put((i, None, note)))))
         except Exception as e:  # said in the parent, in one line
             results.put((i, False, f"{type(e).__name__}: {e}"))
 
 
 class ProcessExecutor:
-    """``workers`` processes per ``run``, at ``nice`` CPU priority below this one."""
+    """``workers`` processes per ``run``, at ``nice`` CPU priority below this one;
+    ``report(note)`` hears what a worker's engine reports (e.g. "compiling (first run
+    only)…")."""
 
-    def __init__(self, workers: int = 1, nice: int = 10) -> None:
-        self.workers, self.nice = workers, nice
+    def __init__(self, workers: int = 1, nice: int = 10, report: Callable[[str], None] | None = None) -> None:
+        self.workers, self.nice, self.report = workers, nice, report
         self._cancel = threading.Event()
 
     def run(self, tasks: Sequence[Task], done: Callable[[int, list[dict]], None]) -> None:
@@ -63,6 +66,10 @@ class ProcessExecutor:
                     if not any(p.is_alive() for p in procs):
                         codes = ", ".join(str(p.exitcode) for p in procs)
                         raise RuntimeError(f"the sweep's worker processes stopped (exit code {codes})") from None
+                    continue
+                if ok is None:
+                    if self.report is not None:
+                        self.report(value)
                     continue
                 if not ok:
                     raise RuntimeError(value)
