@@ -383,9 +383,10 @@ def test_a_small_tuning_map_computes_and_a_cell_goes_to_the_live_run(serve, page
     assert p.page.get_by_text(f"Γ = {fmt(gx)}", exact=True).is_visible()
 
 
-def test_flat_plots_keep_a_sensible_scale(serve, page):
+def test_flat_plots_keep_a_sensible_scale_and_legends_show_the_dash(serve, page):
     """A car at rest on a straight road: v_y, r and the PE level are exactly zero, and
-    their axes show [-0.05, 0.05] and [0, 0.01], not uPlot's 0 to 100."""
+    their axes show [-0.05, 0.05] and [0, 0.01], not uPlot's 0 to 100. The legends mark
+    dashed series (θ, the estimates of v_y and r, ẑ) dashed and solid ones solid."""
     rest = sc.load(sc.resolve("paper_mu_split")).edits(
         {"initial.X": [0.0, 0.0], "initial.z": [0.0, 0.0], "steering.front.amplitude": [],
          "steering.front.omega": [], "steering.front.phase": []})
@@ -399,6 +400,12 @@ def test_flat_plots_keep_a_sensible_scale(serve, page):
     assert lo == pytest.approx(-0.05) and hi == pytest.approx(0.05)
     lo, hi = p.page.evaluate(scale, [uuid_of(d.p_pe), "pe"])
     assert lo == pytest.approx(0.0, abs=1e-6) and hi == pytest.approx(0.01)
+    legend = ("(id) => [...window.__viserTestpoints.uplots[id].chart.root.querySelectorAll('.u-series')].map(r => "
+              "[r.querySelector('.u-label').textContent, getComputedStyle(r.querySelector('.u-marker')).borderTopStyle])")
+    theta, state, prof = (dict(p.page.evaluate(legend, uuid_of(h))) for h in (d.p_theta, d.p_state, d.p_prof))
+    assert theta["θ1"] == theta["θ2"] == "dashed" and theta["θ̂1"] == theta["θ̂2"] == "solid", theta
+    assert state["v̂_y"] == "dashed" and state["v_y"] == "solid", state
+    assert prof["ẑ front"] == "dashed" and prof["z front"] == "solid", prof
 
 
 def test_the_run_waits_for_the_first_browser(serve, page):

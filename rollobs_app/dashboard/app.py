@@ -42,7 +42,7 @@ from .guard import install as install_guard, on_upload_start, uuid_of
 from .live import COLUMNS, MAX_WINDOW, PLOT_RATE, SPEEDS, LiveRun, Snapshot
 from .numerics import lambda_max, switched as switched_numerics
 from .playback import Playback
-from .plots import ALIGNS, Pin, Plots, pin_of
+from .plots import ALIGNS, LEGEND_CSS, Pin, Plots, pin_of
 from .lecture import CSS as LECTURE_CSS, PLOT_HEIGHT, Lecture
 from .scene import VehicleScene
 from .tuning import MapTab
@@ -312,7 +312,7 @@ class Dashboard:
         of its slider; the number box is the slider's next sibling."""
         logs = (self.speed, self.q, self.rho, self.psi, self.gamma, self.pb_speed)
         hide = ", ".join(f'[id="{uuid_of(sl.handle)}"] + .mantine-NumberInput-root' for sl in logs)
-        gui.add_html(f"<style>{hide} {{ display: none; }}</style>" + (LECTURE_CSS if self.lecture else ""))
+        gui.add_html(f"<style>{hide} {{ display: none; }} {LEGEND_CSS}</style>" + (LECTURE_CSS if self.lecture else ""))
 
     def _build_run(self, gui, sc: Scenario) -> None:
         names = list(bundled())

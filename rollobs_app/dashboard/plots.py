@@ -178,13 +178,35 @@ def at_least(lo: float, hi: float) -> dict:
     return {"min": {"pad": 0.1, "soft": lo, "mode": 1}, "max": {"pad": 0.1, "soft": hi, "mode": 1}}
 
 
+def _dashed(stroke: str) -> str:
+    """The colour a dashed series is drawn in: ``stroke`` with its blue channel one
+    unit off (the same to the eye), which ``LEGEND_CSS`` finds in the legend marker's
+    inline style to draw the marker dashed (uPlot has one marker style per legend)."""
+    r, g, b = (int(stroke[k:k + 2], 16) for k in (1, 3, 5))
+    return f"#{r:02x}{g:02x}{b ^ 1:02x}"
+
+
+def _rgb(hex_colour: str) -> str:
+    return "rgb(" + ", ".join(str(int(hex_colour[k:k + 2], 16)) for k in (1, 3, 5)) + ")"
+
+
 def _s(label: str, stroke: str, width: float = 1.5, dash: tuple | None = None, scale: str | None = None) -> up.Series:
+    if dash:
+        stroke = _dashed(stroke)
     s = up.Series(label=label, stroke=stroke, width=width)
     if dash:
         s["dash"] = dash
     if scale:
         s["scale"] = scale
     return s
+
+
+# the legends' markers are short lines, dashed for dashed series (the page's CSS,
+# Dashboard._style), as the lines they name
+LEGEND_CSS = (".u-legend .u-marker { width: 20px !important; height: 0 !important; border-width: 2.5px 0 0 0 "
+              "!important; background: none !important; vertical-align: middle; } "
+              + ", ".join(f'.u-legend .u-marker[style*="{_rgb(_dashed(c))}"]' for c in (BLUE, RED, HAT, HAT_REAR))
+              + " { border-top-style: dashed !important; }")
 
 
 def _log(a: np.ndarray) -> np.ndarray:
