@@ -80,16 +80,22 @@ def dismiss_notifications(page) -> None:
             pass
 
 
+VIEWS = ("run", "map", "lecture")
+
+
 def screenshot(path: str | Path, *, scenario: str = "paper_mu_split", seconds: float = 9.0,
-               viewport: tuple[int, int] = (1600, 1000)) -> Path:
+               viewport: tuple[int, int] = (1600, 1000), view: str = "run") -> Path:
     """A PNG of the live page, paused once the run has reached ``seconds`` of simulated
-    time (the paper's friction jump is at 5 s, so θ̂ shows the re-convergence)."""
+    time (the paper's friction jump is at 5 s, so θ̂ shows the re-convergence).
+    ``view``: the Run tab; the Map tab with its default map computed; or lecture mode
+    after its first step."""
     from playwright.sync_api import sync_playwright
 
     from .app import Dashboard
+    from .lecture import STEPS
 
     path = Path(path)
-    dash = Dashboard(scenario, port=free_port(), speed=2.0).start()
+    dash = Dashboard(scenario, port=free_port(), speed=2.0, lecture=view == "lecture").start()
     try:
         with sync_playwright() as p:
             browser = launch(p)
@@ -97,10 +103,17 @@ def screenshot(path: str | Path, *, scenario: str = "paper_mu_split", seconds: f
                 ctx, page = open_page(browser, dash, viewport)
                 page.wait_for_timeout(1500)
                 dismiss_notifications(page)
+                if view == "lecture":
+                    page.get_by_role("button", name=STEPS[0].title).click()
                 deadline = time.perf_counter() + 120.0
                 while dash.live.latest.t < seconds and time.perf_counter() < deadline:
                     page.wait_for_timeout(200)
                 dash.live.pause()  # a still frame: plots, text and scene from one snapshot
+                if view == "map":
+                    page.get_by_role("tab", name="Map").click()
+                    page.get_by_role("button", name="Compute map").click()
+                    page.get_by_text(" runs in ").first.wait_for(timeout=300_000)
+                    page.locator('svg[aria-label="tuning map"]').scroll_into_view_if_needed()
                 page.wait_for_timeout(1500)
                 dismiss_notifications(page)
                 path.parent.mkdir(parents=True, exist_ok=True)
@@ -115,14 +128,17 @@ def screenshot(path: str | Path, *, scenario: str = "paper_mu_split", seconds: f
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    view = "run"
+    if len(argv) == 3 and argv[1] == "--view" and argv[2] in VIEWS:
+        view, argv = argv[2], argv[:1]
     if len(argv) != 1:
-        print("usage: python -m rollobs_app.dashboard.browser OUT.png", file=sys.stderr)
+        print(f"usage: python -m rollobs_app.dashboard.browser OUT.png [--view {'|'.join(VIEWS)}]", file=sys.stderr)
         return 2
     reason = unavailable()
     if reason:
         print(f"rollobs: error: the screenshot {reason}", file=sys.stderr)
         return 2
-    print(screenshot(argv[0]))
+    print(screenshot(argv[0], view=view))
     return 0
 
 
