@@ -126,19 +126,52 @@ def screenshot(path: str | Path, *, scenario: str = "paper_mu_split", seconds: f
     return path
 
 
+def rerun_screenshot(rrd: str | Path, path: str | Path, *, seconds: float = 60.0,
+                     viewport: tuple[int, int] = (1600, 1000)) -> Path:
+    """A PNG of Rerun's web viewer on the recording ``rrd`` with its stored layout
+    (``rerun --serve-web``; software rendering needs about ``seconds`` to draw it)."""
+    import subprocess
+
+    from playwright.sync_api import sync_playwright
+
+    path, web, grpc = Path(path), free_port(), free_port()
+    rerun = Path(sys.executable).with_name("rerun")
+    server = subprocess.Popen([str(rerun), "--serve-web", "--web-viewer-port", str(web), "--port", str(grpc),
+                               "--bind", "127.0.0.1", str(rrd)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        with sync_playwright() as p:
+            browser = launch(p)
+            try:
+                page = browser.new_page(viewport={"width": viewport[0], "height": viewport[1]})
+                time.sleep(3.0)  # the viewer's server starts
+                page.goto(f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}%2Fproxy")
+                page.wait_for_timeout(seconds * 1000)
+                path.parent.mkdir(parents=True, exist_ok=True)
+                page.screenshot(path=str(path))
+            finally:
+                browser.close()
+    finally:
+        server.terminate()
+        server.wait()
+    return path
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    view = "run"
+    view, rrd = "run", None
     if len(argv) == 3 and argv[1] == "--view" and argv[2] in VIEWS:
         view, argv = argv[2], argv[:1]
+    elif len(argv) == 3 and argv[1] == "--rerun":
+        rrd, argv = argv[2], argv[:1]
     if len(argv) != 1:
-        print(f"usage: python -m rollobs_app.dashboard.browser OUT.png [--view {'|'.join(VIEWS)}]", file=sys.stderr)
+        print(f"usage: python -m rollobs_app.dashboard.browser OUT.png [--view {'|'.join(VIEWS)} | --rerun FILE.rrd]",
+              file=sys.stderr)
         return 2
     reason = unavailable()
     if reason:
         print(f"rollobs: error: the screenshot {reason}", file=sys.stderr)
         return 2
-    print(screenshot(argv[0], view=view))
+    print(screenshot(argv[0], view=view) if rrd is None else rerun_screenshot(rrd, argv[0]))
     return 0
 
 

@@ -12,14 +12,14 @@ from typing import Iterator
 import numpy as np
 import viser.uplot as up
 
+from ..vehicle import columns
 from .live import COL, PIN_COLUMNS, Snapshot
 from .readouts import fmt, rel_err, rel_theta_err
 
-BLUE, RED, GREEN, PURPLE = "#1f5ac8", "#d23c3c", "#2a9d4b", "#7a3cc8"
-FAINT_BLUE, FAINT_RED = "rgba(31,90,200,0.28)", "rgba(210,60,60,0.28)"
-FAINT_PURPLE, FAINT_GREEN = "rgba(122,60,200,0.28)", "rgba(42,157,75,0.28)"
-HAT = "#f0781e"
-HAT_REAR = "#b05a00"
+BLUE, RED, GREEN, PURPLE, HAT, HAT_REAR = ("#%02x%02x%02x" % c for c in (
+    columns.FRONT, columns.REAR, columns.GREEN, columns.PURPLE, columns.HAT, columns.HAT_REAR))  # one palette
+FAINT_BLUE, FAINT_RED, FAINT_PURPLE, FAINT_GREEN = ("rgba(%d,%d,%d,0.28)" % c for c in (  # a pin's traces
+    columns.FRONT, columns.REAR, columns.PURPLE, columns.GREEN))
 HEIGHT = 190  # px per chart: six share the panel
 PADDING = (12, 10, 0, 0)  # px (top, right, bottom, left; 0: uPlot sizes it)
 

@@ -13,10 +13,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..vehicle import columns
 from .live import COL, Snapshot
 
-TRUE_RGB = (30, 90, 200)  # truth z: blue
-HAT_RGB = (240, 120, 20)  # estimate ẑ: orange
+TRUE_RGB = columns.FRONT  # truth z: blue
+HAT_RGB = columns.HAT  # estimate ẑ: orange
 BODY_RGB = (70, 70, 80)
 PATH_RGB = (120, 160, 120)
 PATCH_DRAWN = 0.9  # [m] drawn length of a contact patch

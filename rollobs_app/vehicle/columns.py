@@ -12,6 +12,12 @@ from __future__ import annotations
 import dataclasses
 
 RGB = tuple[int, int, int]
+# the dashboard's palette (its plots and 3D view): front axle (or v_y) blue, rear axle
+# (or r) red, the observer's profile ẑ orange
+FRONT, REAR = (31, 90, 200), (210, 60, 60)
+GREEN, PURPLE = (42, 157, 75), (122, 60, 200)
+HAT, HAT_REAR = (240, 120, 30), (176, 90, 0)
+# a recording's series colours (recording schema 1)
 TRUE = ((31, 119, 180), (44, 160, 44))  # per axle or state: the truth
 EST = ((255, 127, 14), (214, 39, 40))  # its estimate
 GREY = (120, 120, 120)
