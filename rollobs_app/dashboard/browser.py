@@ -130,14 +130,18 @@ def rerun_screenshot(rrd: str | Path, path: str | Path, *, seconds: float = 60.0
                      viewport: tuple[int, int] = (1600, 1000)) -> Path:
     """A PNG of Rerun's web viewer on the recording ``rrd`` with its stored layout
     (``rerun --serve-web``; software rendering needs about ``seconds`` to draw it)."""
+    import os
+    import signal
     import subprocess
 
     from playwright.sync_api import sync_playwright
 
     path, web, grpc = Path(path), free_port(), free_port()
     rerun = Path(sys.executable).with_name("rerun")
+    # its own process group: `rerun` is a launcher that starts the viewer's server as a child
     server = subprocess.Popen([str(rerun), "--serve-web", "--web-viewer-port", str(web), "--port", str(grpc),
-                               "--bind", "127.0.0.1", str(rrd)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                               "--bind", "127.0.0.1", str(rrd)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              start_new_session=True)
     try:
         with sync_playwright() as p:
             browser = launch(p)
@@ -151,7 +155,7 @@ def rerun_screenshot(rrd: str | Path, path: str | Path, *, seconds: float = 60.0
             finally:
                 browser.close()
     finally:
-        server.terminate()
+        os.killpg(server.pid, signal.SIGKILL)  # the launcher and the server it started
         server.wait()
     return path
 
