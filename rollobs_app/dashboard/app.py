@@ -42,7 +42,7 @@ from .guard import install as install_guard, on_upload_start, uuid_of
 from .live import COLUMNS, MAX_WINDOW, PLOT_RATE, SPEEDS, LiveRun, Snapshot
 from .numerics import lambda_max, switched as switched_numerics
 from .playback import Playback
-from .plots import ALIGNS, LEGEND_CSS, Pin, Plots, pin_of
+from .plots import ALIGNS, HEIGHT, LEGEND_CSS, Pin, Plots, pin_of
 from .lecture import CSS as LECTURE_CSS, PLOT_HEIGHT, Lecture
 from .scene import VehicleScene
 from .tuning import MapTab
@@ -140,13 +140,7 @@ class LogSlider:
     def _scaled(self, event) -> None:
         """÷10 or ×10, kept within the range; exact (5e3 ×10 is 5e4, not 10^4.699)."""
         v = float(np.clip(self.exact * (10.0 if event.target.value == "×10" else 0.1), self.lo, self.hi))
-        v = float(f"{v:.12g}")
-        if v == self.exact:
-            return
-        self.exact = v
-        self.handle.value = math.log10(v)
-        for fn in self._listeners:
-            fn(event)
+        self._set(float(f"{v:.12g}"), event)
 
     def _typed(self, event) -> None:
         text = str(self.box.value).strip()
@@ -156,6 +150,11 @@ class LogSlider:
                 fn(event, f"{self.name}: {text[:30]!r} is not a number from {readouts.fmt(self.lo)} "
                           f"to {readouts.fmt(self.hi)}")
             return
+        self._set(v, event)
+
+    def _set(self, v: float, event) -> None:
+        """A value from the box or the buttons: held exactly, the slider moved, the
+        listeners told (unless it is the value already)."""
         if v == self.exact:
             return
         self.exact = v
@@ -295,7 +294,7 @@ class Dashboard:
         # the plots: one panel, or two side by side in lecture mode
         self.plot_panels = [gui.add_panel() for _ in range(2 if self.lecture else 1)]
         tabs = tuple(p.add_tab("Plots", viser.Icon.CHART_LINE) for p in self.plot_panels)
-        self.plots = Plots(gui, snap, PLOT_HEIGHT, tabs) if self.lecture else Plots(gui, snap, columns=tabs)
+        self.plots = Plots(gui, snap, PLOT_HEIGHT if self.lecture else HEIGHT, tabs)
         for p in self.plot_panels:
             p.dock_right()
         if self.lecture:
@@ -760,9 +759,10 @@ class Dashboard:
         if text:
             self._text_at = now
             self._md(self.status_md, readouts.status(snap))
-            self._md(self.readout_md, readouts.readouts(snap))
+            said = readouts.readouts(snap)
+            self._md(self.readout_md, said)
             if self.lecture:
-                self._md(self.lecture_tab.readout_md, readouts.readouts(snap))
+                self._md(self.lecture_tab.readout_md, said)
         pin = self._pin
         shift, how = pin.shift(snap, str(self.align_dd.value)) if pin is not None else (0.0, "")
         self.plots.update(snap, pin, shift)

@@ -16,13 +16,12 @@ from ..scenario import load, resolve
 class Step:
     title: str
     says: str  # two sentences
-    act: Callable[[Any], None]  # act(dashboard)
+    act: Callable[[Any], None]  # act(dashboard): sets the run up; the Lecture tab then runs it
 
 
 def _scenario(name: str) -> Callable[[Any], None]:
     def act(dash) -> None:
         dash.live.load(load(resolve(name)), name)
-        dash.live.run()
     return act
 
 
@@ -30,7 +29,6 @@ def _no_steering(dash) -> None:
     st = dash.live.latest.scenario.steering.front
     dash.live.edit("steering.front", {"kind": "sines", "amplitude": [], "omega": [], "offset": st.offset},
                    follow=True)
-    dash.live.run()
 
 
 def _gamma_x10(dash) -> None:
@@ -38,17 +36,10 @@ def _gamma_x10(dash) -> None:
     dash.pin_now()
     dash.live.edit("observer.Gamma", [10 * g[0], 10 * g[1]], follow=True)
     dash.live.restart()
-    dash.live.run()
-
-
-def _jump(dash) -> None:
-    dash.jump_now()
-    dash.live.run()
 
 
 def _mismatch(dash) -> None:
     dash.live.edit("observer.vx_hat_ratio", 0.8, follow=True)
-    dash.live.run()
 
 
 STEPS = (
@@ -56,7 +47,7 @@ STEPS = (
          "better. From two sensors per axle, θ̂ finds the new values within about a second.",
          _scenario("paper_mu_split")),
     Step("2. Friction jump now", "The road changes under the car at this instant. Watch θ̂ leave the old values "
-         "and settle on the new ones; the readout gives the time it took.", _jump),
+         "and settle on the new ones; the readout gives the time it took.", lambda dash: dash.jump_now()),
     Step("3. Kill the excitation", "The steering goes straight: the tyres no longer work, so the measurements say "
          "nothing new about θ. The PE level falls to zero and θ̂ freezes where it is.", _no_steering),
     Step("4. Γ ×10 side by side", "The run so far stays as faint traces, and a new run starts from t = 0 with ten "
@@ -89,12 +80,16 @@ class Lecture:
         self.buttons = []
         for step in STEPS:
             b = gui.add_button(step.title)
-            b.on_click(lambda e, step=step: step.act(self.dash))
+            b.on_click(lambda e, step=step: self.take(step))
             gui.add_markdown(f"<small>{step.says}</small>")
             self.buttons.append(b)
         self.show_3d = gui.add_checkbox("Show the 3D view", False,
                                         hint="Off: the plots take the width of the screen, in two columns")
         self.show_3d.on_update(lambda e: self.layout())
+
+    def take(self, step: Step) -> None:
+        step.act(self.dash)
+        self.dash.live.run()
 
     def layout(self) -> None:
         """The plot columns' width: the whole screen, or room for the 3D view."""

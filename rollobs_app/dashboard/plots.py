@@ -14,9 +14,9 @@ import viser.uplot as up
 
 from ..vehicle import columns
 from .live import COL, PIN_COLUMNS, Snapshot
-from .readouts import fmt, rel_err, rel_theta_err
+from .readouts import fmt, hex_colour, rel_err, rel_theta_err
 
-BLUE, RED, GREEN, PURPLE, HAT, HAT_REAR = ("#%02x%02x%02x" % c for c in (
+BLUE, RED, GREEN, PURPLE, HAT, HAT_REAR = (hex_colour(c) for c in (
     columns.FRONT, columns.REAR, columns.GREEN, columns.PURPLE, columns.HAT, columns.HAT_REAR))  # one palette
 FAINT_BLUE, FAINT_RED, FAINT_PURPLE, FAINT_GREEN = ("rgba(%d,%d,%d,0.28)" % c for c in (  # a pin's traces
     columns.FRONT, columns.REAR, columns.PURPLE, columns.GREEN))
@@ -76,10 +76,10 @@ class Plots:
     """``Plots(gui, snap)`` adds the six charts (in this order) where the gui is
     placing elements; ``update(snap, pin)`` gives them the snapshot's data."""
 
-    def __init__(self, gui, snap: Snapshot, height: int = HEIGHT, columns: tuple = ()) -> None:
-        """``columns``: containers (viser tabs) to spread the charts over, in order
-        (lecture mode: two side by side); none: where the gui is placing elements."""
-        cols = columns or (contextlib.nullcontext(),)
+    def __init__(self, gui, snap: Snapshot, height: int = HEIGHT, containers: tuple = ()) -> None:
+        """``containers``: viser tabs to spread the charts over, in order (lecture mode:
+        two side by side); none: where the gui is placing elements."""
+        cols = containers or (contextlib.nullcontext(),)
         made: list = []
 
         def add_uplot(*args, **kw):

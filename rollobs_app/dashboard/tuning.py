@@ -22,7 +22,7 @@ from ..sweep.maps import MAP_KEYS, MAP_METRICS, TuningMap, axis, check_keys, com
 from ..sweep.process import Cancelled, ProcessExecutor
 from ..sweep.rows import sweep_csv_bytes
 from .live import LiveRun
-from .readouts import fmt
+from .readouts import fmt, hex_colour
 
 DEFAULT_X, DEFAULT_Y = "observer.Gamma", "observer.psi"
 DEFAULT_POINTS = 12
@@ -40,7 +40,7 @@ def colour(u: float) -> str:
     x = min(max(u, 0.0), 1.0) * (len(STOPS) - 1)
     k = min(int(x), len(STOPS) - 2)
     c = STOPS[k] + (x - k) * (STOPS[k + 1] - STOPS[k])
-    return "#%02x%02x%02x" % tuple(int(round(v)) for v in c)
+    return hex_colour(tuple(int(round(v)) for v in c))
 
 
 def _ticks(n: int, cell: int) -> list[int]:

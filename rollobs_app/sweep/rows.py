@@ -76,8 +76,7 @@ def sweep_columns(rows: Sequence[dict], keys: Sequence[str]) -> list[str]:
 
 
 def write_sweep_csv(path: Path, rows: Sequence[dict], keys: Sequence[str]) -> None:
-    cols = sweep_columns(rows, keys)
-    write_rows(path, cols, ([r[c] for c in cols] for r in rows))
+    Path(path).write_bytes(sweep_csv_bytes(rows, keys))
 
 
 def sweep_csv_bytes(rows: Sequence[dict], keys: Sequence[str]) -> bytes:
