@@ -104,6 +104,13 @@ class Problem:
             return f"it has {sys_.nz} transport components (the compiled engine takes 1 or 2)"
         return None
 
+    def on_log(self, measured: Measured) -> "Problem":
+        """This problem with the log ``measured`` in place of its plant (docs/logs.md):
+        the log's steering, no sensor model (the log holds what the sensors gave), the
+        NumPy engine."""
+        return dataclasses.replace(self, measured=measured, inputs=measured.inputs, noise_Y1=0.0, noise_Y2=0.0,
+                                   sample_rate=0.0, engine="numpy")
+
     @property
     def batch(self) -> int:
         return self.system.batch or 1

@@ -133,6 +133,31 @@ class Simulation:
     def t(self) -> float:
         return self.n * self.h
 
+    # --- checkpoints ------------------------------------------------------------------
+    def checkpoint(self) -> dict:
+        """The state at this step boundary, to ``restore`` later (NumPy engine): the
+        step's state, the PE window's ring, the problem. Arrays are never changed in
+        place but for the ring, which is copied."""
+        if self._compiled is not None:
+            raise ValueError("checkpoints are taken on the NumPy engine")
+        state = {name: getattr(self, name) for name in self._STEP_STATE}
+        return state | dict(sensor=copy.deepcopy(self.sensor), n=self.n, _S_ring=self._S_ring.copy(),
+                            _k_last=self._k_last, status=self.status, message=self.message, problem=self.problem)
+
+    def restore(self, cp: dict) -> None:
+        """Back to a ``checkpoint`` of this run: stepping on from it gives what stepping
+        on gave when it was taken, to the bit."""
+        if self._compiled is not None:
+            raise ValueError("checkpoints are restored on the NumPy engine")
+        if cp["problem"] is not self.problem:
+            self.problem = cp["problem"]
+            self._setup(self.problem)
+        for name, value in cp.items():
+            if name != "problem":
+                setattr(self, name, value)
+        self.sensor = copy.deepcopy(cp["sensor"])  # the checkpoint's own stays as it was
+        self._S_ring = cp["_S_ring"].copy()
+
     # --- the point at a step's start ------------------------------------------------
     def _point(self, t: float, theta: Array, U: Array, U_rate: Array, measured: tuple | None) -> dict:
         sys_ = self.problem.system
@@ -314,7 +339,18 @@ class Simulation:
                    z_hat_state=self.z_hat, pe_gram=(self._S - S_old) / (W * self.h))
         if s["plant"] is not None:  # the truth, where there is a plant (not on a log)
             raw.update(X=self.X, theta=s["theta"], K1z=s["plant"]["K1z"], z_state=self.z, pose=self.pose)
+        else:  # on a log: the measurements the observer predicts, against the measured (the innovation)
+            raw.update(zip(("Y1_hat", "Y2_hat"), self._predicted(s["U"])))
         return raw
+
+    def _predicted(self, U: Array) -> tuple[Array, Array]:
+        """Ŷ1, Ŷ2: the boundary measurements (eq:Y1, eq:Y2) of a plant in the observer's
+        state X̂, ẑ with θ = θ̂ (docs/logs.md)."""
+        sys_ = self.problem.system
+        theta_hat = self.est.theta_hat
+        pl = ob.plant(sys_, self.T_hat, self.X_hat, self.z_hat, U, theta_hat)
+        Y1, Y2, _ = ob.exact_measurements(sys_, pl, self.problem.inputs(self.t)[1], theta_hat)
+        return Y1, Y2
 
     def derive(self, raw: dict[str, Array], fields: set[str] | None = None) -> dict[str, Array]:
         """``Outputs.derive`` on this run's current grids."""

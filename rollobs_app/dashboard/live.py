@@ -13,6 +13,12 @@ latest-snapshot slot (docs/architecture.md, "Threads").
 * Memory is bounded: the ring holds at most ``MAX_WINDOW`` seconds of samples, the
   path ``PATH_SECONDS``; events (slider changes, kept so a recording re-simulates)
   are coalesced per drain.
+* On a measurement log (``open_log``, docs/logs.md) the log takes the plant's place:
+  the observer steps on its measurements at the chosen speed and stops at its end.
+  The ring then holds the whole log, and a checkpoint of the run is kept every
+  ``CHECKPOINT_SECONDS`` of it: ``seek`` goes back to the one before the time asked for
+  and steps on from there, flat out. A gain edit applies from now (the default) or
+  re-runs the log from its start (``set_from_start``).
 
 Nothing here imports viser; ``tests/test_live.py`` drives it without a browser.
 """
@@ -40,7 +46,8 @@ from ..core.problem import Event
 from ..core.simulation import Simulation
 from ..errors import ScenarioError
 from ..io.rrd import RrdWriter
-from ..scenario import RESTART_SECTIONS, Scenario
+from ..io.logs import Log
+from ..scenario import NOT_ON_A_LOG, RESTART_SECTIONS, Scenario
 from ..vehicle import columns
 
 PLOT_RATE = 100.0  # samples per simulated second in the plot ring buffers [Hz]
@@ -70,15 +77,22 @@ PIN_IDX = [COL[c] for c in PIN_COLUMNS]
 HISTORY_RATE = 20.0  # [Hz of simulated time]
 HISTORY_SECONDS = 3600.0
 _FROM_SAMPLE = [(c.key, c.index) for c in columns.COLUMNS]
+# on a log: [s of log time] between checkpoints, and the most a log keeps (a longer log
+# spaces them further); one is ~70 kB, a seek steps on from one at most this far
+CHECKPOINT_SECONDS = 1.0
+MAX_CHECKPOINTS = 600
 
 
 def row_of(sample: dict[str, np.ndarray]) -> np.ndarray:
     """One ring-buffer row (``COLUMNS``) from a ``Simulation.sample()`` (batch 0)."""
-    row = np.empty(len(COLUMNS))
+    row = np.full(len(COLUMNS), np.nan)  # what the run has not (the truth, on a log) is NaN
     row[0] = sample["t"][0]
     for i, (key, col) in enumerate(_FROM_SAMPLE, start=1):
-        v = sample[key][0]
-        row[i] = v if col is None else v[col]
+        if key in sample:
+            v = sample[key][0]
+            row[i] = v if col is None else v[col]
+        elif key == "pose":  # a car without a pose stays at the origin
+            row[i] = 0.0
     return row
 
 
@@ -96,6 +110,12 @@ class Ring:
 
     def clear(self) -> None:
         self.n = 0
+
+    def truncate(self, n: int) -> None:
+        """Keep the first ``n`` rows (of a ring that never wrapped)."""
+        if not n <= self.n <= self.capacity:
+            raise ValueError(f"cannot truncate a ring of {self.n} rows (capacity {self.capacity}) to {n}")
+        self.n = n
 
     def __len__(self) -> int:
         return min(self.n, self.capacity)
@@ -124,9 +144,9 @@ class Snapshot:
     """What the UI shows at one moment; never changed after publication."""
 
     version: int
-    mode: str  # "live" | "playback"
+    mode: str  # "live" | "playback" | "log" (the live run on a measurement log)
     t: float
-    status: str  # "running" | "diverged" | "finished" (playback at its end)
+    status: str  # "running" | "diverged" | "finished" (playback or a log at its end)
     message: str
     running: bool  # time advancing (not paused)
     speed: float  # requested, × real time
@@ -147,6 +167,9 @@ class Snapshot:
     run_id: int  # changes on reset, restart, scenario switch
     engine: str = "numpy"  # what steps the run: "numpy", or "numba" (compiled)
     follows: int = 0  # ``LiveRun.follows`` when published: the controls resync as it changes
+    log: str | None = None  # the measurement log the run is on (its name), if any
+    t_end: float | None = None  # the log's duration [s]
+    from_start: bool = False  # on a log: edits re-run it from its start
 
     def col(self, name: str) -> np.ndarray:
         return self.window[:, COL[name]]
@@ -193,7 +216,7 @@ class LiveRun:
     def __init__(self, scenario: Scenario, *, name: str | None = None, speed: float = 1.0,
                  window: float = 10.0, running: bool = True,
                  writer_factory: Callable[..., Any] = RrdWriter, record_dir: str | Path | None = None,
-                 publish_hz: float = PUBLISH_HZ) -> None:
+                 publish_hz: float = PUBLISH_HZ, log: Log | None = None) -> None:
         self._q: queue.Queue = queue.Queue()
         self.notices: queue.Queue = queue.Queue()  # (title, body, color) for the UI to show
         self.latest: Snapshot | None = None
@@ -219,6 +242,8 @@ class LiveRun:
         self._paused_by_divergence = False
         self._warming: threading.Thread | None = None  # the compiled engine's warm-up (``_warm_engine``)
         self._engine_ready = threading.Event()
+        self.log = log  # a measurement log in place of the plant (None: the simulated plant)
+        self.from_start = False  # on a log, edits re-run it from its start (else from now)
         self._load(scenario, name or scenario.meta.name)
         self._publish()
 
@@ -257,6 +282,19 @@ class LiveRun:
 
     def record(self, on: bool) -> None:
         self._q.put(("record", bool(on)))
+
+    def open_log(self, log: Log | None) -> None:
+        """Run the observer on the measurement ``log`` from its start, with the current
+        settings (None: back to the simulated plant)."""
+        self._q.put(("log", log))
+
+    def seek(self, t: float) -> None:
+        """On a log: go to time ``t`` of it (back to a checkpoint, then flat out)."""
+        self._q.put(("seek", float(t)))
+
+    def set_from_start(self, on: bool) -> None:
+        """On a log: edits re-run it from its start (True) or apply from now."""
+        self._q.put(("from_start", bool(on)))
 
     def finish_recording(self, timeout: float = 10.0) -> str | None:
         """End a recording in progress; the path of the newest finished ``.rrd`` (blocking)."""
@@ -305,7 +343,9 @@ class LiveRun:
         next_publish = time.perf_counter()
         while not self._stop.is_set():
             timeout = 0.0
-            if not (self.running and self.sim.status == "running"):
+            if self._target is not None:  # seeking: flat out
+                pass
+            elif not (self.running and self.sim.status == "running"):
                 timeout = max(0.0, next_publish - time.perf_counter()) if self._dirty else 0.05
                 if self._writer is not None:  # paused: the frames so far go to the file
                     self._writer.send()
@@ -320,10 +360,19 @@ class LiveRun:
             if self.sim.engine != self._engine and self._engine_ready.is_set():
                 self.sim.use_engine(self._engine)
                 self._dirty = True  # the status line names the engine
-            if self.running and self.sim.status == "running":
+            if self._target is not None:
+                self._advance(self._target - self.sim.n, deadline=time.perf_counter() + 0.05)
+                if self.sim.n >= self._target or self.sim.status != "running":
+                    self._target = None
+                    self._anchor()
+            elif self.running and self.sim.status == "running":
                 due = self._due()
+                if self._end_n is not None:
+                    due = min(due, self._end_n - self.sim.n)
                 if due > 0:
                     self._advance(due, deadline=time.perf_counter() + 0.02)
+                if self._at_end():
+                    self.running = False
             now = time.perf_counter()
             shown = self._edited_at is not None and self.ring.n > self._edited_at  # an edit's first plotted row
             # only what changed is published: a paused run sends the browsers nothing
@@ -391,15 +440,63 @@ class LiveRun:
     def _take(self, sample: dict) -> None:
         """The plot sink: a sample every ``plot_every`` steps into the ring."""
         row = row_of(sample)
-        if not np.all(np.isfinite(row)):
+        if self._known is None:  # the columns this run has (on a log, no truth)
+            self._known = ~np.isnan(row)
+        if not np.all(np.isfinite(row[self._known])):
             return
         self.ring.append(row)
-        self._profiles = (sample["z"][0], sample["z_hat"][0])
+        z_hat = sample["z_hat"][0]
+        self._profiles = (sample["z"][0] if "z" in sample else np.full_like(z_hat, np.nan), z_hat)
         if (self.ring.n - 1) % self._history_every == 0:
             self.history.append(row[PIN_IDX])
         if self.ring.n % self._path_every == 0:
             self.path.append(row[[COL["heading"], COL["x"], COL["y"]]])
-        self.conv.update(row[0], row[[COL["theta_1"], COL["theta_2"]]], row[[COL["theta_hat_1"], COL["theta_hat_2"]]])
+        if self.log is None:
+            self.conv.update(row[0], row[[COL["theta_1"], COL["theta_2"]]],
+                             row[[COL["theta_hat_1"], COL["theta_hat_2"]]])
+        elif (self.ring.n - 1) % self._checkpoint_every == 0 and self.ring.n not in self._checkpoints:
+            self._checkpoints[self.ring.n] = _Checkpoint(self.sim.checkpoint(), self.history.n, self._profiles,
+                                                         self.scenario, len(self.events))
+
+    # --- a measurement log (the simulation thread) ---------------------------------------
+    def _problem(self, scenario: Scenario):
+        """The scenario's problem, on the log if there is one."""
+        problem = scenario.problem()
+        return problem if self.log is None else problem.on_log(self.log.measured)
+
+    def _at_end(self) -> bool:
+        return self._end_n is not None and self.sim.n >= self._end_n
+
+    def _seek(self, t: float) -> None:
+        """Back to the newest checkpoint at or before ``t`` (or ahead to it, if the run
+        was there before), then flat out to ``t``."""
+        if self.log is None:
+            return
+        n = int(np.clip(round(t / self.sim.h), 0, self._end_n))
+        before = [k for k, cp in self._checkpoints.items() if cp.sim["n"] <= n]
+        best = max(before, key=lambda k: self._checkpoints[k].sim["n"], default=None)
+        if best is not None and (n < self.sim.n or self._checkpoints[best].sim["n"] > self.sim.n):
+            self._restore(best)
+        self._target = n if n > self.sim.n else None
+
+    def _restore(self, rows: int) -> None:
+        """The run as it was when the ring held ``rows`` rows (a checkpoint's)."""
+        cp = self._checkpoints[rows]
+        if len(self.events) > cp.n_events:  # edits are undone: what came after them no longer holds
+            self._forget_after(rows)
+        self.sim.restore(cp.sim)
+        self.ring.truncate(rows)
+        self.history.truncate(cp.history_rows)
+        self.path.clear()
+        self._profiles = cp.profiles
+        if cp.scenario is not self.scenario:
+            self.follows += 1  # the controls show the settings of that time
+        self.scenario, self.events = cp.scenario, self.events[:cp.n_events]
+        self._anchor()
+
+    def _forget_after(self, rows: int) -> None:
+        """Drop the checkpoints taken after ring row ``rows`` (the run changed there)."""
+        self._checkpoints = {k: cp for k, cp in self._checkpoints.items() if k <= rows}
 
     def _diverged(self) -> None:
         self.running = False
@@ -438,6 +535,8 @@ class LiveRun:
     def _command(self, cmd: tuple) -> None:
         kind = cmd[0]
         if kind == "run":
+            if self._at_end():  # a log played to its end plays again from its start
+                self._seek(0.0)
             if self.sim.status == "running":
                 self.running = True
                 self._anchor()
@@ -449,6 +548,8 @@ class LiveRun:
             self.running = False
             if self.sim.status == "running":
                 steps = cmd[1] or self.plot_every
+                if self._end_n is not None:
+                    steps = min(steps, self._end_n - self.sim.n)
                 n_end = self.sim.n + steps
                 while self.sim.n < n_end and self.sim.status == "running":
                     self._advance(n_end - self.sim.n, deadline=math.inf)
@@ -464,9 +565,20 @@ class LiveRun:
         elif kind == "window":
             self.window_seconds = float(np.clip(cmd[1], 1.0, MAX_WINDOW))
         elif kind == "record":
-            self._set_recording(cmd[1])
+            if cmd[1] and self.log is not None:
+                self.notices.put(("Not recorded", "A run on a measurement log is not recorded: "
+                                  "`rollobs estimate LOG --rrd FILE` records it.", "yellow"))
+            else:
+                self._set_recording(cmd[1])
         elif kind == "call":
             cmd[1](self)
+        elif kind == "log":
+            self.log = cmd[1]
+            self._load(self.loaded, self.name, settings=self.scenario)
+        elif kind == "seek":
+            self._seek(cmd[1])
+        elif kind == "from_start":
+            self.from_start = cmd[1]
 
     def _apply_edits(self, edits: list[tuple[str, Any]]) -> None:
         sc, applied, restart = self.scenario, [], False
@@ -475,9 +587,14 @@ class LiveRun:
             last.pop(key, None)
             last[key] = value
         for key, value in last.items():
+            if self.log is not None and key.startswith(NOT_ON_A_LOG):
+                self.notices.put(("Not on a log", f"{key}: the log holds what the plant did; only the "
+                                  "vehicle, the observer and the numerics apply", "yellow"))
+                self.rejections += 1
+                continue
             try:
                 new = sc.edit(key, value, t=self.sim.t if key.startswith("friction.") else None)
-                new.problem()  # the checks that need the whole problem (Hurwitz, CFL)
+                self._problem(new)  # the checks that need the whole problem (Hurwitz, CFL)
             except (ScenarioError, ValueError) as e:
                 self.notices.put(("Setting rejected", f"{key}: {e}", "yellow"))
                 self.rejections += 1
@@ -488,13 +605,16 @@ class LiveRun:
         if not applied:
             self._publish()  # let the UI put rejected controls back
             return
-        if restart:
+        if restart or (self.log is not None and self.from_start):
             names = ", ".join(e.key for e in applied)
-            self.notices.put(("Restarted", f"{names} changes the grid: the run restarts from t = 0.", "blue"))
+            why = "changes the grid" if restart else "re-runs the log"
+            self.notices.put(("Restarted", f"{names} {why}: the run restarts from t = 0.", "blue"))
             self._load(self.loaded, self.name, settings=sc)
             return
         self.scenario = sc
-        self.sim.retune(sc.problem())
+        self.sim.retune(self._problem(sc))
+        if self.log is not None:
+            self._forget_after(self.ring.n)
         self.events.extend(applied)
         if self._writer is not None:
             for ev in applied:
@@ -504,9 +624,9 @@ class LiveRun:
         """A fresh run at t = 0: the scenario as loaded (``reset``) or with the current
         ``settings`` (restart). A recording in progress ends and a new one starts."""
         scenario = settings or loaded
-        recording = self._writer is not None
+        recording = self._writer is not None and self.log is None
         self._close_writer()  # the old run's recording ends with it
-        problem = scenario.problem()
+        problem = self._problem(scenario)
         self._engine = compiled.choose(problem.engine, problem)  # the engine asked for
         # until the compiled engine is ready (compiling in a child process, the first time
         # ever), step on NumPy; ``_switch_engine`` moves over at a step boundary
@@ -522,10 +642,20 @@ class LiveRun:
         h = self.sim.h
         self.plot_every = max(1, round(1.0 / (PLOT_RATE * h)))
         rate = 1.0 / (self.plot_every * h)
-        self.ring = Ring(int(MAX_WINDOW * rate) + 1, len(COLUMNS))
+        # on a log: all of it, so that a seek back finds its rows (it never wraps)
+        seconds = MAX_WINDOW if self.log is None else self.log.measured.duration
+        self.ring = Ring(int(seconds * rate) + 2, len(COLUMNS))
         self._path_every = max(1, round(rate / 20.0))  # 20 path points per simulated second
         self._history_every = max(1, round(rate / HISTORY_RATE))
-        self.history = Ring(int(HISTORY_SECONDS * HISTORY_RATE) + 1, len(PIN_COLUMNS))
+        seconds = HISTORY_SECONDS if self.log is None else self.log.measured.duration
+        self.history = Ring(int(seconds * HISTORY_RATE) + 2, len(PIN_COLUMNS))
+        self._end_n = None if self.log is None else int(self.log.measured.duration / h + 1e-9)
+        self._target: int | None = None  # a seek's step, until reached
+        self._known: np.ndarray | None = None  # the ring columns this run has
+        self._checkpoints: dict[int, _Checkpoint] = {}  # ring rows → the run then
+        if self.log is not None:
+            spacing = max(CHECKPOINT_SECONDS, self.log.measured.duration / MAX_CHECKPOINTS)
+            self._checkpoint_every = max(1, round(spacing * rate))
         self.path = collections.deque(maxlen=int(PATH_SECONDS * 20) + 1)
         self.conv = Convergence()
         self._rtf: collections.deque = collections.deque(maxlen=4000)
@@ -582,8 +712,10 @@ class LiveRun:
         row = self.ring.buf[(self.ring.n - 1) % self.ring.capacity].copy()
         z, z_hat = self._profiles
         self._version += 1
+        log = self.log
+        status = "finished" if self._at_end() and self.sim.status == "running" else self.sim.status
         self.latest = Snapshot(
-            version=self._version, mode="live", t=self.sim.t, status=self.sim.status,
+            version=self._version, mode="live" if log is None else "log", t=self.sim.t, status=status,
             message=self.sim.message, running=self.running and self.sim.status == "running",
             speed=self.speed, rtf=self._measured_rtf(), window=frozen(window),
             window_seconds=self.window_seconds, xi=frozen(np.asarray(self.sim.problem.xi_out)),
@@ -592,7 +724,8 @@ class LiveRun:
             scenario=self.scenario, scenario_name=self.name, t_change=self.conv.t_change,
             t_converged=self.conv.t_converged, recording=self._recording_path,
             last_recording=self.last_recording, run_id=self._run_id, engine=self.sim.engine,
-            follows=self.follows)
+            follows=self.follows, log=None if log is None else log.path.name,
+            t_end=None if log is None else self._end_n * self.sim.h, from_start=self.from_start)
         self._dirty = False
         self._edited_at = None
         self.published.set()
@@ -623,6 +756,18 @@ class LiveRun:
         """Full-resolution rows of the current plot window (for the CSV export)."""
         k = int(round(self.window_seconds / (self.plot_every * self.sim.h))) + 1
         return COLUMNS, self.ring.last(min(k, len(self.ring)))
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class _Checkpoint:
+    """A run on a log as it was at one ring row: ``Simulation.checkpoint``, the history's
+    rows, the profiles shown, the settings and the number of edits then."""
+
+    sim: dict
+    history_rows: int
+    profiles: tuple
+    scenario: Scenario
+    n_events: int
 
 
 class _Sink:

@@ -15,7 +15,6 @@ a batch gives its single run's numbers to rounding.
 
 from __future__ import annotations
 
-import dataclasses
 import re
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
@@ -145,10 +144,8 @@ def estimate_log(scenario: Scenario, measured: Measured, progress=None) -> Traje
     numerics) run on ``measured`` instead of a simulated plant, over the whole log,
     sampled at the scenario's output rate, on the NumPy engine. The Trajectory has no
     truth series."""
-    problem = dataclasses.replace(scenario.problem(), measured=measured, inputs=measured.inputs, noise_Y1=0.0,
-                                  noise_Y2=0.0, sample_rate=0.0, engine="numpy")
-    return run(Simulation(problem), measured.duration, output_every=scenario.output_every, progress=progress,
-               scenario=scenario)[0]
+    return run(Simulation(scenario.problem().on_log(measured)), measured.duration, output_every=scenario.output_every,
+               progress=progress, scenario=scenario)[0]
 
 
 def unused_on_a_log(scenario: Scenario) -> list[str]:

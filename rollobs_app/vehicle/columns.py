@@ -33,7 +33,8 @@ class Column:
     unit: str  # SI unit ("" if dimensionless)
     entity: str  # the Rerun entity path that holds it
     color: RGB | None = None  # Rerun series colour (None: Rerun's own)
-    export: bool = True  # a column of `rollobs run --export`
+    export: bool = True  # a column of `rollobs run --export` (where the run has it)
+    record: bool = True  # a series of a Rerun recording (recording schema 1)
 
     @property
     def title(self) -> str:
@@ -61,6 +62,11 @@ COLUMNS: tuple[Column, ...] = (
     C("Y1_2", "Y1", 1, "Y1 rear", "m/s", "measurements/Y1"),
     C("Y2_1", "Y2", 0, "Y2 front", "m/s²", "measurements/Y2"),
     C("Y2_2", "Y2", 1, "Y2 rear", "m/s²", "measurements/Y2"),
+    # on a measured log only (no plant): what the observer predicts the sensors read
+    C("Y1_hat_1", "Y1_hat", 0, "Ŷ1 front", "m/s", "", record=False),
+    C("Y1_hat_2", "Y1_hat", 1, "Ŷ1 rear", "m/s", "", record=False),
+    C("Y2_hat_1", "Y2_hat", 0, "Ŷ2 front", "m/s²", "", record=False),
+    C("Y2_hat_2", "Y2_hat", 1, "Ŷ2 rear", "m/s²", "", record=False),
     C("norm_true", "norm_true", None, "‖(X, z)‖", "", "norms", TRUE[0]),
     C("norm_hat", "norm_hat", None, "‖(X̂, ẑ)‖", "", "norms", EST[0]),
     C("norm_err", "norm_err", None, "‖(X̃, z̃)‖", "", "norms", GREY),
@@ -84,5 +90,6 @@ def entities() -> dict[str, tuple[Column, ...]]:
     """Rerun entity → its columns, in schema order."""
     out: dict[str, list[Column]] = {}
     for c in COLUMNS:
-        out.setdefault(c.entity, []).append(c)
+        if c.record:
+            out.setdefault(c.entity, []).append(c)
     return {e: tuple(cs) for e, cs in out.items()}
