@@ -23,6 +23,10 @@ def add_parser(sub) -> None:
                    help="lecture mode: paused at t = 0, the Help's experiments as one-click steps (a Lecture tab), "
                         "larger text and shorter plots for a projector")
     s.add_argument("--record", metavar="DIR", help="record the live run from the start into DIR (created if missing)")
+    s.add_argument("--log", metavar="LOG.csv",
+                   help="run the observer on a measurement log instead of the simulated plant (docs/logs.md); "
+                        "the scenario gives the vehicle and the gains")
+    s.add_argument("--scenario", dest="scenario_opt", metavar="SCENARIO", help="the same as SCENARIO")
     s.set_defaults(func=cmd_serve)
 
 
@@ -34,14 +38,20 @@ def add_net(p) -> None:
 
 
 def cmd_serve(args) -> int:
+    if args.scenario_opt is not None:
+        if args.scenario not in ("paper_mu_split", args.scenario_opt):
+            raise UserError(f"serve: two scenarios, {args.scenario} and --scenario {args.scenario_opt}")
+        args.scenario = args.scenario_opt
     load(resolve(args.scenario))  # a bad scenario is a one-line error before any server starts
     if args.record is not None:
+        if args.log is not None:
+            raise UserError("serve: --record records the simulated plant; on a log, `rollobs estimate LOG --rrd FILE`")
         try:
             Path(args.record).mkdir(parents=True, exist_ok=True)
         except OSError as e:
             raise UserError(f"--record {args.record}: cannot create the directory: {e.strerror}") from None
     return serve(args.scenario, host=args.host, port=args.port, running=not args.paused, record=args.record,
-                 lecture=args.lecture)
+                 lecture=args.lecture, log=args.log)
 
 
 def play(args) -> int:
@@ -54,7 +64,7 @@ def play(args) -> int:
 
 def serve(scenario: str = "paper_mu_split", host: str = "127.0.0.1", port: int = 8080,
           replay: str | None = None, running: bool = True, record: str | None = None, lecture: bool = False,
-          out=sys.stdout) -> int:
+          log: str | None = None, out=sys.stdout) -> int:
     """Run the dashboard until Ctrl-C (the ``rollobs serve``/``replay`` command);
     ``running``: from the first browser's connection on; ``record``: a directory,
     recording on from the start (files written there); ``lecture``: lecture mode."""
@@ -68,13 +78,15 @@ def serve(scenario: str = "paper_mu_split", host: str = "127.0.0.1", port: int =
     # after the server starts listening must not kill the process unfinalised)
     with sigterm_as_interrupt():
         dash = Dashboard(scenario, host=host, port=port, replay=replay, running=running, record_dir=record,
-                         start_on_browser=True, lecture=lecture)
+                         start_on_browser=True, lecture=lecture, log=log)
         try:
             if record is not None:
                 dash.live.record(True)  # queued before the first step: the file starts at t = 0
             dash.start()
             if record is not None:
                 print(f"rollobs: recording to {record}", file=out, flush=True)
+            for line in dash.live.log.notes if dash.live.log is not None else ():
+                print(f"rollobs: warning: {line}", file=sys.stderr, flush=True)
             if dash.playback is not None and dash.playback.traj.status == "truncated":
                 print(f"rollobs: warning: {replay}: {dash.playback.traj.message}", file=sys.stderr, flush=True)
             waits = "; the run starts when a browser opens it" if running and replay is None and not lecture else ""

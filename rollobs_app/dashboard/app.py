@@ -34,6 +34,7 @@ import viser
 
 from ..errors import RecordingError
 from ..io.export import csv_bytes
+from ..io.logs import LogError, parse_log, read_log
 from ..io.rrd import read as read_recording
 from ..scenario import Scenario, ScenarioError, bundled, load, resolve, to_dict
 from . import readouts
@@ -54,6 +55,7 @@ MAX_UPLOAD = 200 * 1024 * 1024  # bytes
 STEERING_TYPES = ("paper: two sines", "one sine", "manual only", "scenario's own signal")
 SEGMENTS = ("8", "16", "32", "64")
 DXI = ("0.05", "0.02", "0.01")
+EDITS_FROM = ("from now", "from the log's start")  # on a log, where a gain edit re-runs the observer
 
 
 class LogSlider:
@@ -177,10 +179,12 @@ class Dashboard:
     def __init__(self, scenario: Scenario | str | Path = "paper_mu_split", *, host: str = "127.0.0.1",
                  port: int = 8080, name: str | None = None, running: bool = True, speed: float = 1.0,
                  max_upload: int = MAX_UPLOAD, record_dir: str | Path | None = None,
-                 replay: str | Path | None = None, start_on_browser: bool = False, lecture: bool = False) -> None:
+                 replay: str | Path | None = None, start_on_browser: bool = False, lecture: bool = False,
+                 log: str | Path | None = None) -> None:
         """``running``: the run goes from the start (``start_on_browser``: from the
         first browser's connection on); ``lecture``: paused at t = 0, the Lecture tab
-        and a projector's page (``dashboard/lecture.py``)."""
+        and a projector's page (``dashboard/lecture.py``); ``log``: the observer on a
+        measurement log (docs/logs.md) in place of the simulated plant."""
         if not isinstance(scenario, Scenario):
             path = resolve(str(scenario))
             name = name or (str(scenario) if str(scenario) in bundled() else path.stem)
@@ -190,8 +194,9 @@ class Dashboard:
         self._tmp = Path(tempfile.mkdtemp(prefix="rollobs-dash-"))
         self.lecture = lecture
         running = running and replay is None and not lecture
+        measured = read_log(log) if log is not None else None  # a bad log is one line, before any port is taken
         self.live = LiveRun(scenario, name=self.name, running=running and not start_on_browser, speed=speed,
-                            record_dir=record_dir or self._tmp)
+                            record_dir=record_dir or self._tmp, log=measured)
         self.playback: Playback | None = None
         # a file to replay is read before any server starts (a bad one is one line, no port taken)
         traj = self._read(Path(replay), Path(replay).name) if replay is not None else None
@@ -277,6 +282,7 @@ class Dashboard:
         main.set_width(420)
         self.status_md = gui.add_markdown("**rollobs** starting…")
         self._build_playback(gui)
+        self._build_log(gui)
         self.tabs = gui.add_tab_group()
         if self.lecture:
             with self.tabs.add_tab("Lecture", viser.Icon.SCHOOL):
@@ -435,6 +441,10 @@ class Dashboard:
         self.rrd_btn.on_click(self._on_download_rrd)
         self.upload = gui.add_upload_button("Open .rrd for playback", icon=viser.Icon.UPLOAD, mime_type="*/*")
         self.upload.on_upload(self._on_upload)
+        self.log_upload = gui.add_upload_button("Open a measurement log (.csv)", icon=viser.Icon.UPLOAD,
+                                                mime_type="*/*", hint="Run the observer on logged δ, Y1 and Y2 "
+                                                "instead of the simulated plant (docs/logs.md)")
+        self.log_upload.on_upload(self._on_log_upload)
 
     def _build_playback(self, gui) -> None:
         self.pb_folder = gui.add_folder("Playback", visible=False)
@@ -448,6 +458,20 @@ class Dashboard:
             self.pb_time.on_update(self._on_pb_seek)
             self.pb_speed = LogSlider(gui, "Speed", 0.05, 10.0, 1.0, "Playback speed", suffix="×")
             self.pb_speed.on_change(self._on_pb_speed)
+
+    def _build_log(self, gui) -> None:
+        self.log_folder = gui.add_folder("Measurement log", visible=False)
+        with self.log_folder:
+            self.log_time = gui.add_slider("Log time [s]", min=0.0, max=1.0, step=0.01, initial_value=0.0,
+                                           hint="Go to this time of the log: the observer steps on from its "
+                                                "last checkpoint before it, flat out")
+            self.log_time.on_update(self._on_log_seek)
+            self.log_from = gui.add_dropdown("Gain edits apply", EDITS_FROM, initial_value=EDITS_FROM[0],
+                                             hint="from now: the observer goes on with the new gains; from the "
+                                                  "log's start: it runs the log again with them")
+            self.log_from.on_update(self._on_log_from)
+            self.log_back = gui.add_button("Back to the simulated plant", color="red", icon=viser.Icon.ARROW_BACK_UP)
+            self.log_back.on_click(lambda e: self.live.open_log(None))
 
     # the six charts (built in ``_build``), under the names the tests and the bench use
     p_theta = property(lambda self: self.plots.theta)
@@ -614,6 +638,8 @@ class Dashboard:
             cols = COLUMNS
         else:
             cols, rows = self.live.request(lambda r: r.window_table())
+        keep = ~np.all(np.isnan(rows), axis=0) if len(rows) else np.ones(len(cols), bool)  # what this run has
+        cols, rows = tuple(c for c, k in zip(cols, keep) if k), rows[:, keep]
         event.client.send_file_download("rollobs-window.csv", csv_bytes(cols, rows), save_immediately=True)
 
     def _on_download_rrd(self, event) -> None:
@@ -667,6 +693,38 @@ class Dashboard:
         self.pb_time.max = max(pb.t1, pb.t0 + 0.01)
         self.pb_time.min = pb.t0
         self.playback = pb
+
+    def _on_log_upload(self, event) -> None:
+        f = self.log_upload.value
+        try:
+            log = self.open_log(f.content, f.name)
+        except LogError as e:
+            self._notify(event.client, "Cannot open this log", str(e), "red")
+            return
+        except Exception as e:  # a bad file must never take the server down
+            self._notify(event.client, "Cannot open this log", f"{type(e).__name__}: {e}", "red")
+            return
+        for line in log.notes:
+            self._notify(event.client, "Log read with gaps", line, "yellow")
+
+    def open_log(self, content: bytes, name: str):
+        """Run the observer on a measurement log's content (playback, if on, ends); the
+        ``io.logs.Log``, or ``LogError`` (one line) if it is not a readable log."""
+        if len(content) > self.max_upload:
+            raise LogError(f"{name}: {len(content) / 2**20:.0f} MB is over the "
+                           f"{self.max_upload / 2**20:.0f} MB limit")
+        log = parse_log(content, name)
+        self.playback = None
+        self.live.open_log(log)
+        return log
+
+    def _on_log_seek(self, event) -> None:
+        if event.client is not None:
+            self.live.seek(float(self.log_time.value))
+
+    def _on_log_from(self, event) -> None:
+        if event.client is not None:
+            self.live.set_from_start(self.log_from.value == EDITS_FROM[1])
 
     def _on_back_to_live(self, event) -> None:
         self.playback = None
@@ -769,9 +827,14 @@ class Dashboard:
         if text and pin is not None:
             self._md(self.pin_md, f"Pinned (faint traces): {html.escape(pin.label)}. Aligned {how}.")
         self.scene.update(snap)
-        if snap.mode == "live":
+        if snap.mode != "playback":
             self._sync_controls(snap)
             self._md(self.record_md, readouts.recording(snap))
+            if snap.mode == "log":
+                if self.log_time.max != snap.t_end:
+                    self.log_time.max = snap.t_end
+                self.log_time.value = round(snap.t, 2)
+                self.log_from.value = EDITS_FROM[snap.from_start]
         else:
             pb = self.playback
             self.pb_time.value = round(snap.t, 2)
@@ -780,13 +843,19 @@ class Dashboard:
                 self._md(self.pb_md, readouts.playback(snap, pb.name, pb.t0, pb.t1, cut))
 
     def _switch_mode(self, mode: str) -> None:
-        live = mode == "live"
+        live, on_log = mode != "playback", mode == "log"
         self.pb_folder.visible = not live
+        self.log_folder.visible = on_log
         self.tabs.visible = True
         self.run_buttons.visible = live  # (viser button groups cannot be disabled)
-        for h in (self.scenario_dd, self.reset_btn, self.restart_btn, self.compare_btn, self.speed.handle,
-                  self.record_cb):
+        for h in (self.scenario_dd, self.reset_btn, self.restart_btn, self.compare_btn, self.speed.handle):
             h.disabled = not live
+        self.record_cb.disabled = mode != "live"
+        # a log holds what the plant did: its friction, steering and sensors are not ours to set
+        for h in (*self.theta, self.jump_btn, self.steer_type, self.steer_amp, self.steer_omega, self.steer_offset,
+                  self.noise1, self.noise2):
+            h.disabled = on_log
+        self.scene.true.visible = not on_log
         self._shown_mode = mode
         self._synced = None
 

@@ -80,7 +80,8 @@ def dismiss_notifications(page) -> None:
             pass
 
 
-VIEWS = ("run", "map", "lecture")
+VIEWS = ("run", "map", "lecture", "log")
+SAMPLE_LOG = Path(__file__).resolve().parents[2] / "tests" / "data" / "synthetic_log.csv"  # --view log
 
 
 def screenshot(path: str | Path, *, scenario: str = "paper_mu_split", seconds: float = 9.0,
@@ -88,14 +89,15 @@ def screenshot(path: str | Path, *, scenario: str = "paper_mu_split", seconds: f
     """A PNG of the live page, paused once the run has reached ``seconds`` of simulated
     time (the paper's friction jump is at 5 s, so θ̂ shows the re-convergence).
     ``view``: the Run tab; the Map tab with its default map computed; or lecture mode
-    after its first step."""
+    after its first step; or the run on the synthetic sample log (to its end)."""
     from playwright.sync_api import sync_playwright
 
     from .app import Dashboard
     from .lecture import STEPS
 
     path = Path(path)
-    dash = Dashboard(scenario, port=free_port(), speed=2.0, lecture=view == "lecture").start()
+    dash = Dashboard(scenario, port=free_port(), speed=2.0, lecture=view == "lecture",
+                     log=SAMPLE_LOG if view == "log" else None).start()
     try:
         with sync_playwright() as p:
             browser = launch(p)
@@ -106,7 +108,8 @@ def screenshot(path: str | Path, *, scenario: str = "paper_mu_split", seconds: f
                 if view == "lecture":
                     page.get_by_role("button", name=STEPS[0].title).click()
                 deadline = time.perf_counter() + 120.0
-                while dash.live.latest.t < seconds and time.perf_counter() < deadline:
+                while dash.live.latest.t < seconds and dash.live.latest.status != "finished" \
+                        and time.perf_counter() < deadline:
                     page.wait_for_timeout(200)
                 dash.live.pause()  # a still frame: plots, text and scene from one snapshot
                 if view == "map":

@@ -24,6 +24,8 @@ HEIGHT = 190  # px per chart: six share the panel
 PADDING = (12, 10, 0, 0)  # px (top, right, bottom, left; 0: uPlot sizes it)
 
 ALIGNS = ("run start", "friction change")  # what a pin lines up on (``Pin.shift``)
+# on a log the truth series hide, drawn with the estimate's values as stand-ins
+ON_A_LOG = {"theta_1": "theta_hat_1", "theta_2": "theta_hat_2", "vy": "vy_hat", "r": "r_hat"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,38 +81,36 @@ class Plots:
     def __init__(self, gui, snap: Snapshot, height: int = HEIGHT, containers: tuple = ()) -> None:
         """``containers``: viser tabs to spread the charts over, in order (lecture mode:
         two side by side); none: where the gui is placing elements."""
-        cols = containers or (contextlib.nullcontext(),)
-        made: list = []
+        self._gui, self._cols = gui, containers or (contextlib.nullcontext(),)
+        specs: list[tuple[tuple, dict]] = []  # the charts' (data, series), and the rest
 
         def add_uplot(*args, **kw):
-            with cols[len(made) * len(cols) // 6]:  # room above the top tick label (it was clipped)
-                made.append(gui.add_uplot(*args, padding=PADDING, **kw))
-            return made[-1]
+            specs.append((args, kw))
 
         x = up.Scale(time=False, auto=True)
         axis_t = up.Axis(label="t [s]", labelSize=16, labelGap=0, size=34)  # compact: six plots share the panel
         e = np.zeros(2)
         h = height
         leg = up.Legend(show=True, live=False)
-        self.theta = add_uplot(
+        add_uplot(
             (e,) * 7, (up.Series(label="t"), _s("θ1", BLUE, 1.2, (6, 4)), _s("θ̂1", BLUE, 2),
                        _s("θ2", RED, 1.2, (6, 4)), _s("θ̂2", RED, 2), _s("pinned θ̂1", FAINT_BLUE, 2),
                        _s("pinned θ̂2", FAINT_RED, 2)),
             title="θ̂ against θ  (larger θ = more slippery)", scales={"x": x, "y": up.Scale(auto=True)},
             axes=(axis_t, up.Axis(label="θ")), legend=leg, height=h)
-        self.state = add_uplot(
+        add_uplot(
             (e,) * 5, (up.Series(label="t"), _s("v_y", BLUE), _s("v̂_y", BLUE, 1.5, (5, 3)),
                        _s("r", RED), _s("r̂", RED, 1.5, (5, 3))),
             title="v_y [m/s] and r [rad/s] against their estimates",
             scales={"x": x, "y": up.Scale(auto=True, range=at_least(-0.05, 0.05))}, axes=(axis_t, up.Axis()),
             legend=leg, height=h)
-        self.err = add_uplot(
+        add_uplot(
             (e,) * 5, (up.Series(label="t"), _s("‖(X̃, z̃)‖", PURPLE, 2), _s("|θ̂−θ|/|θ|", GREEN, 2),
                            _s("pinned ‖(X̃, z̃)‖", FAINT_PURPLE, 2),
                            _s("pinned |θ̃|/|θ|", FAINT_GREEN, 2)),
             title="Errors, log₁₀ (−3 = 0.001)", scales={"x": x, "y": up.Scale(auto=True)},
             axes=(axis_t, up.Axis(label="log₁₀")), legend=leg, height=h)
-        self.pe = add_uplot(
+        add_uplot(
             (e,) * 3, (up.Series(label="t"), _s("PE level", GREEN, 2, scale="pe"),
                            _s("V(t)", PURPLE, 2, scale="V")),
             title="PE level (left) and Lyapunov V(t) (right, log₁₀)",
@@ -118,21 +118,60 @@ class Plots:
             axes=(axis_t, up.Axis(scale="pe", label="PE"),
                   up.Axis(scale="V", side=1, label="log₁₀ V", grid={"show": False})),
             legend=leg, height=h)
-        self.y = add_uplot(
-            (e,) * 5, (up.Series(label="t"), _s("Y1 front", BLUE, scale="y1"), _s("Y1 rear", RED, scale="y1"),
-                       _s("Y2 front", BLUE, 1.2, (5, 3), scale="y2"), _s("Y2 rear", RED, 1.2, (5, 3), scale="y2")),
+        add_uplot(  # on a log, also what the observer predicts (Ŷ, orange): the innovation
+            (e,) * 9, (up.Series(label="t"), _s("Y1 front", BLUE, scale="y1"), _s("Y1 rear", RED, scale="y1"),
+                       _s("Y2 front", BLUE, 1.2, (5, 3), scale="y2"), _s("Y2 rear", RED, 1.2, (5, 3), scale="y2"),
+                       _hidden(_s("Ŷ1 front", HAT, scale="y1")), _hidden(_s("Ŷ1 rear", HAT_REAR, scale="y1")),
+                       _hidden(_s("Ŷ2 front", HAT, 1.2, (5, 3), scale="y2")),
+                       _hidden(_s("Ŷ2 rear", HAT_REAR, 1.2, (5, 3), scale="y2"))),
             title="Measurements Y1 [m/s] (left, solid), Y2 [m/s²] (right, dashed)",
             scales={"x": x, "y1": up.Scale(auto=True), "y2": up.Scale(auto=True)},
             axes=(axis_t, up.Axis(scale="y1"), up.Axis(scale="y2", side=1, grid={"show": False})),
             legend=leg, height=h)
         xi = np.asarray(snap.xi, float)
-        self.prof = add_uplot(
+        add_uplot(
             (xi,) * 5, (up.Series(label="ξ"), _s("z front", BLUE, 2), _s("ẑ front", HAT, 2, (5, 3)),
                         _s("z rear", RED, 2), _s("ẑ rear", HAT_REAR, 2, (5, 3))),
             title="Bristle profiles z(ξ), ẑ(ξ) now [mm]", scales={"x": up.Scale(time=False, auto=True)},
             axes=(up.Axis(label="ξ (0 = leading edge, 1 = trailing)", labelSize=16, labelGap=0, size=34), up.Axis()),
             legend=leg, height=h)
-        self.handles = (self.theta, self.state, self.err, self.pe, self.y, self.prof)
+        # on a measurement log there is no truth: its series hide, the errors give way to
+        # the innovation, and the titles say so. These are six other charts, shown in place
+        # of the first (viser 1.1 keeps a chart's x range relative to its data across a
+        # change of title or series, and a page opened later draws it on [0, 100])
+        t_ = up.Series(label="t")
+        theta, state, err, pe, y, prof = (args[1] for args, _ in specs)
+        on_log = [
+            ("θ̂ on the log (a log holds no true θ)", _hide(theta, 1, 3)),
+            ("v̂_y [m/s] and r̂ [rad/s] on the log (no truth)", _hide(state, 1, 3)),
+            ("Innovation, log₁₀: measured − predicted by the observer",
+             (t_, _s("‖Y1 − Ŷ1‖ [m/s]", PURPLE, 2), _s("‖Y2 − Ŷ2‖ [m/s²]", GREEN, 2), *_hide(err, 3, 4)[3:])),
+            ("PE level (V needs the truth: not on a log)", _hide(pe, 2)),
+            ("Measured Y1 (left) and Y2 (right, dashed) against the observer's Ŷ (orange)",
+             tuple({**sr, "show": True} for sr in y)),
+            ("Bristle profile ẑ(ξ) now [mm] (no truth on a log)", _hide(prof, 1, 3)),
+        ]
+        self._specs = {False: specs, True: [((args[0], series), dict(kw, title=title))
+                                           for (args, kw), (title, series) in zip(specs, on_log)]}
+        self._sets: dict[bool, tuple] = {}
+        self._on_log = False
+        self._use(False)
+
+    def _use(self, on_log: bool) -> None:
+        """Show the charts for a run on a log, or for the simulated plant (made the first
+        time they are needed, where the first were put)."""
+        if on_log not in self._sets:
+            made = []
+            for args, kw in self._specs[on_log]:
+                with self._cols[len(made) * len(self._cols) // 6]:  # room above the top tick label (it was clipped)
+                    made.append(self._gui.add_uplot(*args, padding=PADDING, **kw))
+            self._sets[on_log] = tuple(made)
+        for which, charts in self._sets.items():
+            for h in charts:
+                h.visible = which == on_log
+        self.handles = self._sets[on_log]
+        self.theta, self.state, self.err, self.pe, self.y, self.prof = self.handles
+        self._on_log = on_log
 
     def __iter__(self) -> Iterator:
         return iter(self.handles)
@@ -148,8 +187,17 @@ class Plots:
         moved by ``shift`` (None: they hide under the live ones)."""
         w = snap.window
         t = w[:, COL["t"]]
-        c = lambda n: w[:, COL[n]]  # noqa: E731
-        rel = rel_theta_err(snap)
+        on_log = snap.mode == "log"
+        if on_log != self._on_log:
+            self._use(on_log)
+        if on_log:  # hidden series: what they stand in for has no value (uPlot's auto-range does not survive NaN)
+            stand_in = {**ON_A_LOG, "z": "z_hat", "norm_err": "innovation_Y1", "rel": "innovation_Y2"}
+            w = np.column_stack([w, _innovation(w, 1), _innovation(w, 2)])
+        else:  # Ŷ exists only on a log
+            stand_in = {f"Y{k}_hat_{i}": f"Y{k}_{i}" for k in (1, 2) for i in (1, 2)}
+        cols = {**COL, "innovation_Y1": len(COL), "innovation_Y2": len(COL) + 1}
+        c = lambda n: w[:, cols[stand_in.get(n, n)]]  # noqa: E731
+        rel = c("rel") if on_log else rel_theta_err(snap)
         now = {"theta_hat_1": c("theta_hat_1"), "theta_hat_2": c("theta_hat_2"), "norm_err": c("norm_err"),
                "rel": rel}
 
@@ -165,9 +213,11 @@ class Plots:
                            pinned("theta_hat_1"), pinned("theta_hat_2"))
         self.state.data = (t, c("vy"), c("vy_hat"), c("r"), c("r_hat"))
         self.err.data = (t, _log(c("norm_err")), _log(rel), _log(pinned("norm_err")), _log(pinned("rel")))
-        self.pe.data = (t, c("pe_level"), _log(c("lyapunov_V")))
-        self.y.data = (t, c("Y1_1"), c("Y1_2"), c("Y2_1"), c("Y2_2"))
-        mm = 1e3 * np.stack([snap.z[0], snap.z_hat[0], snap.z[1], snap.z_hat[1]])  # readable ticks: -1.2, not -0
+        self.pe.data = (t, c("pe_level"), _log(c("pe_level") if on_log else c("lyapunov_V")))
+        self.y.data = (t, c("Y1_1"), c("Y1_2"), c("Y2_1"), c("Y2_2"), c("Y1_hat_1"), c("Y1_hat_2"), c("Y2_hat_1"),
+                       c("Y2_hat_2"))
+        z = snap.z_hat if on_log else snap.z
+        mm = 1e3 * np.stack([z[0], snap.z_hat[0], z[1], snap.z_hat[1]])  # readable ticks: -1.2, not -0
         self.prof.data = (snap.xi, *mm)
 
 
@@ -207,6 +257,21 @@ LEGEND_CSS = (".u-legend .u-marker { width: 20px !important; height: 0 !importan
               "!important; background: none !important; vertical-align: middle; } "
               + ", ".join(f'.u-legend .u-marker[style*="{_rgb(_dashed(c))}"]' for c in (BLUE, RED, HAT, HAT_REAR))
               + " { border-top-style: dashed !important; }")
+
+
+def _innovation(w: np.ndarray, k: int) -> np.ndarray:
+    """‖Y_k − Ŷ_k‖ over both axles, row by row of ring rows ``w``."""
+    return np.linalg.norm(w[:, [COL[f"Y{k}_1"], COL[f"Y{k}_2"]]] - w[:, [COL[f"Y{k}_hat_1"], COL[f"Y{k}_hat_2"]]],
+                          axis=1)
+
+
+def _hidden(series: up.Series) -> up.Series:
+    return {**series, "show": False}
+
+
+def _hide(series: tuple, *which: int) -> tuple:
+    """``series`` with those at the indices ``which`` hidden."""
+    return tuple(_hidden(sr) if i in which else sr for i, sr in enumerate(series))
 
 
 def _log(a: np.ndarray) -> np.ndarray:

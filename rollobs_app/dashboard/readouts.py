@@ -52,11 +52,42 @@ def status(snap: Snapshot) -> str:
     state = (f"**{snap.rtf:.2f}× real time** (asked {snap.speed:.3g}×)" if snap.running else "**paused**")
     rec = " · ● rec" if snap.recording else ""
     engine = "compiled engine" if snap.engine == "numba" else "NumPy engine"
+    if snap.mode == "log":
+        if snap.status == "finished":
+            state = "**at the log's end**"
+        return (f"### Log · t = {snap.t:.2f} of {snap.t_end:.2f} s\n{state} · `{snap.log}` with "
+                f"`{snap.scenario_name}`'s vehicle and gains")
     return f"### t = {snap.t:.2f} s\n{state} · `{snap.scenario_name}` · {engine}{rec}"
+
+
+def _frozen(snap: Snapshot) -> str | None:
+    """The warning once the PE level has stayed below the scenario's limit for a window."""
+    pe, window, limit = snap.value("pe_level"), snap.scenario.run.pe_window, snap.scenario.run.pe_threshold
+    if snap.t >= window and pe < limit:  # a whole window without excitation
+        return (f"⚠ **θ̂ frozen: the steering no longer excites the tyres** (PE level {pe:.1e} < "
+                f"{limit:g} over the last {window:g} s); θ is not identifiable until it does")
+    return None
+
+
+def on_a_log(snap: Snapshot) -> str:
+    """The readouts on a measurement log: θ̂ (no truth to compare with), the PE level,
+    the innovation, and the 3D view's key."""
+    thh = [snap.value("theta_hat_1"), snap.value("theta_hat_2")]
+    rows = ["| | θ̂ | Y1 − Ŷ1 [m/s] | Y2 − Ŷ2 [m/s²] |", "|---|---|---|---|"]
+    for i, axle in enumerate(("front", "rear")):
+        d1, d2 = (snap.value(f"Y{k}_{i + 1}") - snap.value(f"Y{k}_hat_{i + 1}") for k in (1, 2))
+        rows.append(f"| {axle} | {thh[i]:.3f} | {d1:+.2e} | {d2:+.2e} |")
+    said = _frozen(snap) or (f"A log holds no true θ: θ̂ is judged by its settling, the PE level "
+                             f"(θ is identifiable above {snap.scenario.run.pe_threshold:g}) and the innovation")
+    scene = (f"3D view, from above: steering δ1 = {snap.value('delta_1'):+.3f} rad (red); bristles ×{DEFLECTION_SCALE:g}, "
+             f"<span style='color:{hex_colour(HAT_RGB)}'>**orange = ẑ (observer)**</span>")
+    return "\n".join(rows) + f"\n\n{said}  \nPE level = {snap.value('pe_level'):.3g}\n\n{scene}"
 
 
 def readouts(snap: Snapshot) -> str:
     """The Run tab's table of θ, θ̂ and their error, convergence, and the 3D view's key."""
+    if snap.mode == "log":
+        return on_a_log(snap)
     th = [snap.value("theta_1"), snap.value("theta_2")]
     thh = [snap.value("theta_hat_1"), snap.value("theta_hat_2")]
     rows = ["| | θ (true) | θ̂ | error |", "|---|---|---|---|"]
@@ -64,11 +95,10 @@ def readouts(snap: Snapshot) -> str:
         err = 100 * (thh[i] - th[i]) / th[i]
         rows.append(f"| {axle} | {th[i]:.3f} | {thh[i]:.3f} | {err:+.1f} % |")
     tol = CONVERGED_WITHIN
-    pe, window, limit = snap.value("pe_level"), snap.scenario.run.pe_window, snap.scenario.run.pe_threshold
-    frozen = snap.t >= window and pe < limit  # a whole window without excitation
+    pe = snap.value("pe_level")
+    frozen = _frozen(snap)
     if frozen:
-        conv = (f"⚠ **θ̂ frozen: the steering no longer excites the tyres** (PE level {pe:.1e} < "
-                f"{limit:g} over the last {window:g} s); θ is not identifiable until it does")
+        conv = frozen
     elif snap.t_converged is not None:
         if snap.t_change is not None:
             conv = (f"θ̂ converged **{snap.t_converged - snap.t_change:.2f} s** after the friction change "
