@@ -494,3 +494,41 @@ def test_two_tabs_share_the_run_help_speed_step_and_divergence(serve, page):
     assert d.live.latest.scenario.observer.Gamma == d.live.loaded.observer.Gamma
     assert a.wait(lambda: a.page.get_by_text(d.gamma._label(d.live.loaded.observer.Gamma[0]), exact=True).is_visible(),
                   timeout=5.0)
+
+
+def test_a_measurement_log_opens_scrubs_and_is_re_estimated_on_a_gain_edit(serve, page):
+    """Open the synthetic log by upload, play it to its end (θ̂ without a truth line),
+    scrub back to 1.5 s, type Γ = 5e4 and play on: θ̂ before 1.5 s is as it was, after
+    it re-estimated."""
+    d = serve(running=False)
+    p = page(d)
+    p.tab("Record")
+    sample = ROOT / "tests" / "data" / "synthetic_log.csv"
+    p.page.set_input_files(f'[id="file_upload_{uuid_of(d.log_upload)}"]', files=[
+        {"name": "synthetic_log.csv", "mimeType": "text/csv", "buffer": sample.read_bytes()}])
+    assert p.wait(lambda: "Log" in p.status(), timeout=20.0), \
+        p.page.locator(".mantine-Notification-root").all_inner_texts()
+    assert p.page.get_by_role("button", name="Back to the simulated plant").is_visible()
+    d.live.set_speed(4.0)
+    p.tab("Run")
+    p.click("Run")
+    end = lambda: d.live.latest.status == "finished" and abs(p.plot(d.p_theta)[0][-1] - 3.0) < 1e-9  # noqa: E731
+    assert p.wait(end, timeout=30.0)
+    shows = p.page.evaluate("(id) => window.__viserTestpoints.uplots[id].chart.series.map(s => s.show)",
+                            uuid_of(d.p_theta))
+    assert shows[1:5] == [False, True, False, True]  # θ (no truth on a log) hidden, θ̂ shown
+    before = p.plot(d.p_theta)
+    p.fill_slider(d.log_time, 1.5)
+    assert p.wait(lambda: abs(p.plot(d.p_theta)[0][-1] - 1.5) < 0.011, timeout=10.0)
+    p.tab("Tune")
+    p.text_box(d.gamma.box).fill("5e4")
+    assert p.wait(lambda: d.live.latest.scenario.observer.Gamma == (5e4, 5e4), timeout=5.0)
+    p.tab("Run")
+    p.click("Run")
+    assert p.wait(end, timeout=30.0)
+    after = p.plot(d.p_theta)
+    k = int(np.searchsorted(before[0], 1.5 + 1e-9))
+    assert after[0] == before[0] and after[2][:k] == before[2][:k]
+    assert abs(after[2][-1] - before[2][-1]) > 0.01
+    p.click("Back to the simulated plant")
+    assert p.wait(lambda: "Log" not in p.status(), timeout=5.0)

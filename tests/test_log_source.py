@@ -1,0 +1,188 @@
+"""The observer on a measurement log as the dashboard's live source (docs/logs.md,
+"The dashboard on a log"), without a browser: checkpoints, seeks, gain edits from now
+or from the log's start, and what the observer predicts the sensors read."""
+
+import dataclasses
+import time
+
+import numpy as np
+import pytest
+
+from rollobs_app import scenario as sc
+from rollobs_app.core import observer as ob
+from rollobs_app.core.simulation import Simulation
+from rollobs_app.dashboard.live import COL, LiveRun
+from rollobs_app.io.logs import read_log
+from tests.conftest import ROOT
+
+SAMPLE = ROOT / "tests" / "data" / "synthetic_log.csv"  # 3 s, noisy, at 1 kHz
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return sc.load(sc.resolve("paper_mu_split"))
+
+
+@pytest.fixture(scope="module")
+def log():
+    return read_log(SAMPLE)
+
+
+def state(sim: Simulation) -> dict:
+    return dict(X=sim.X.copy(), X_hat=sim.X_hat.copy(), z=sim.z.copy(), z_hat=sim.z_hat.copy(),
+                theta_hat=sim.est.theta_hat.copy(), S=sim._S.copy(), n=sim.n)
+
+
+def same(a: dict, b: dict) -> bool:
+    return all(np.array_equal(a[k], b[k]) for k in a)
+
+
+@pytest.mark.parametrize("noisy", [False, True])
+def test_a_restored_checkpoint_steps_on_to_the_bit(paper, noisy):
+    """Stepping on from a restored checkpoint gives what stepping on gave when it was
+    taken, with sensor noise (the generators' state) and across a retune since."""
+    s = paper.edits({"sensors.noise_Y1": [0.01, 0.01], "sensors.noise_Y2": [5.0, 5.0]}) if noisy else paper
+    sim = Simulation(on_numpy(s.problem()))
+    sim.step(300)
+    cp = sim.checkpoint()
+    sim.step(700)
+    ref = state(sim)
+    sim.retune(s.edit("observer.Gamma", [5e4, 5e4]).problem())  # a later edit, undone by the restore
+    sim.step(50)
+    sim.restore(cp)
+    assert sim.n == 300
+    sim.step(700)
+    assert same(state(sim), ref)
+    sim.restore(cp)  # a checkpoint serves twice
+    sim.step(700)
+    assert same(state(sim), ref)
+
+
+def on_numpy(problem):
+    return dataclasses.replace(problem, engine="numpy")  # checkpoints are the NumPy engine's
+
+
+def test_the_predicted_measurements_of_an_observer_on_the_truth_are_the_measurements(paper):
+    """Ŷ1, Ŷ2 (``Simulation._predicted``) are eq:Y1, eq:Y2 of a plant in the observer's
+    state: with X̂ = X, ẑ = z and θ̂ = θ they are the plant's own Y1, Y2."""
+    p = on_numpy(paper.problem())
+    sim = Simulation(p)
+    sim.step(2000)  # 1 s in: the profiles are far from their initial zero
+    sim.X_hat, sim.z_hat = sim.X.copy(), sim.z.copy()
+    sim.est = type(sim.est)(**{**{f: getattr(sim.est, f) for f in sim.est.__dataclass_fields__},
+                               "theta_hat": p.theta.at(sim.t).copy()})
+    U, U_rate = p.inputs(sim.t)
+    pl = ob.plant(p.system, sim.T, sim.X, sim.z, U, p.theta.at(sim.t))
+    Y1, Y2, _ = ob.exact_measurements(p.system, pl, U_rate, p.theta.at(sim.t))
+    Y1_hat, Y2_hat = sim._predicted(U)
+    np.testing.assert_allclose(Y1_hat, Y1, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(Y2_hat, Y2, rtol=1e-12, atol=1e-12)
+
+
+def rows(run: LiveRun) -> np.ndarray:
+    return run.request(lambda r: r.ring.last(len(r.ring)).copy())
+
+
+def played(run: LiveRun) -> None:
+    """Step to the log's end (flat out) and wait for the thread."""
+    run.step_once(10**9)
+    run.request(lambda r: None, timeout=120.0)
+
+
+def test_a_log_runs_the_estimate_commands_observer_to_its_end(paper, log):
+    """The live source on a log is ``rollobs estimate``'s observer: the same θ̂ and X̂ at
+    every plotted sample, to the bit; no truth; it stops at the log's end."""
+    traj = sc.estimate_log(paper, log.measured)
+    with LiveRun(paper, running=False, log=log) as run:
+        played(run)
+        snap = run.request(lambda r: (r._publish(), r.latest)[1])
+        got = rows(run)
+    assert snap.mode == "log" and snap.status == "finished" and snap.t == pytest.approx(3.0) and snap.t_end == 3.0
+    every = round(0.01 / paper.numerics.dt) // paper.output_every  # the ring's 100 Hz against the export's 1 kHz
+    idx = np.arange(0, len(traj.t), every)
+    assert len(got) == len(idx)
+    np.testing.assert_array_equal(got[:, COL["t"]], traj.t[idx])
+    np.testing.assert_array_equal(got[:, [COL["theta_hat_1"], COL["theta_hat_2"]]], traj.theta_hat[idx])
+    np.testing.assert_array_equal(got[:, [COL["vy_hat"], COL["r_hat"]]], traj.X_hat[idx])
+    assert np.isnan(got[:, COL["theta_1"]]).all() and np.isnan(got[:, COL["norm_err"]]).all()
+    # the innovation: with the sensors' noise (0.01 m/s on Y1), Y1 − Ŷ1 settles at that level
+    late = got[got[:, 0] > 1.0]
+    innovation = late[:, [COL["Y1_1"], COL["Y1_2"]]] - late[:, [COL["Y1_hat_1"], COL["Y1_hat_2"]]]
+    assert 0.005 < np.sqrt(np.mean(innovation**2)) < 0.05
+
+
+def test_a_seek_back_and_on_gives_the_same_run(paper, log):
+    with LiveRun(paper, running=False, log=log) as run:
+        played(run)
+        before = rows(run)
+        run.seek(1.234)
+        t = run.request(lambda r: (r._target, r.sim.t))
+        assert t[1] <= 1.234  # back to a checkpoint (one per second of log), then on
+        run.request(lambda r: None)
+        assert wait_until(lambda: run.request(lambda r: r._target is None and r.sim.t > 1.23), 30.0)
+        assert run.request(lambda r: r.sim.t) == pytest.approx(1.234, abs=1e-9)
+        assert len(rows(run)) == np.searchsorted(before[:, 0], 1.234 + 1e-9)
+        played(run)
+        np.testing.assert_array_equal(rows(run), before)
+        run.seek(2.5)  # ahead, where it has been: from the checkpoint at 2 s, not from 1.234
+        assert run.request(lambda r: r.sim.t) == pytest.approx(2.0)
+
+
+def wait_until(pred, timeout):
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < timeout:
+        if pred():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def test_a_gain_edit_applies_from_now_and_a_seek_before_it_undoes_it(paper, log):
+    with LiveRun(paper, running=False, log=log) as run:
+        played(run)
+        before = rows(run)
+        run.seek(1.5)
+        assert wait_until(lambda: run.request(lambda r: r._target is None), 30.0)
+        follows = run.follows
+        run.edit("observer.Gamma", [5e4, 5e4])
+        played(run)
+        after = rows(run)
+        k = np.searchsorted(before[:, 0], 1.5 + 1e-9)
+        np.testing.assert_array_equal(after[:k], before[:k])  # before the edit: the run as it was
+        th = [COL["theta_hat_1"], COL["theta_hat_2"]]
+        assert np.abs(after[-1, th] - before[-1, th]).max() > 0.01  # after it: re-estimated
+        assert run.request(lambda r: r.scenario.observer.Gamma) == (5e4, 5e4)
+        run.seek(1.0)  # before the edit: the settings of that time, and the controls follow
+        assert wait_until(lambda: run.request(lambda r: r._target is None), 30.0)
+        assert run.request(lambda r: r.scenario.observer.Gamma) == paper.observer.Gamma
+        assert run.follows > follows
+        played(run)
+        np.testing.assert_array_equal(rows(run), before)
+
+
+def test_a_gain_edit_from_the_start_re_runs_the_log(paper, log):
+    new = paper.edit("observer.Gamma", [5e4, 5e4])
+    traj = sc.estimate_log(new, log.measured)
+    with LiveRun(paper, running=False, log=log) as run:
+        run.step_once(2000)
+        run.set_from_start(True)
+        run.edit("observer.Gamma", [5e4, 5e4])
+        assert run.request(lambda r: r.sim.n) == 0
+        played(run)
+        got = rows(run)
+    np.testing.assert_array_equal(got[-1, [COL["theta_hat_1"], COL["theta_hat_2"]]], traj.theta_hat[-1])
+
+
+def test_on_a_log_the_plant_keys_and_recording_are_refused(paper, log):
+    with LiveRun(paper, running=False, log=log) as run:
+        run.edit("friction.theta_1", 2.0)
+        run.edit("steering.front", {"kind": "sines", "amplitude": [], "omega": [], "offset": 0.0})
+        run.record(True)
+        snap = run.request(lambda r: (r._publish(), r.latest)[1])
+        notes = [run.notices.get(timeout=1.0) for _ in range(3)]
+        assert run.rejections == 2 and snap.recording is None
+        assert [n[0] for n in notes] == ["Not on a log", "Not on a log", "Not recorded"]
+        run.open_log(None)  # back to the simulated plant: truth again
+        run.step_once()
+        snap = run.request(lambda r: (r._publish(), r.latest)[1])
+        assert snap.mode == "live" and np.isfinite(snap.value("theta_1"))
