@@ -11,7 +11,9 @@ import pytest
 from rollobs_app import scenario as sc
 from rollobs_app.cli import main
 from rollobs_app.core.measured import Measured
+from rollobs_app.core.problem import Event
 from rollobs_app.io.logs import LogError, read_log
+from tests.conftest import ROOT
 
 HEADER = "t,delta_1,delta_2,Y1_1,Y1_2,Y2_1,Y2_2"
 
@@ -120,6 +122,10 @@ BAD = [
     ("start.csv", HEADER + "\n" + ",".join(["0"] * 6) + ",\n" + ROWS[ROWS.index("\n") + 1:],
      "row 2, column Y2_2: the log starts without a value"),
     ("one.csv", HEADER + "\n0,0,0,1,1,1,1\n", "1 samples; a log needs at least two"),
+    ("one_rate.csv", HEADER + ",ddelta_1\n" + "\n".join(r + ",0" for r in ROWS.splitlines()),
+     "column ddelta_1 without ddelta_2: give both steering rates or neither"),
+    ("rate_unit.csv", HEADER + ",ddelta_1 [rad],ddelta_2\n" + "\n".join(r + ",0,0" for r in ROWS.splitlines()),
+     "column 'ddelta_1 [rad]': the unit must be rad/s"),
 ]
 
 
@@ -198,3 +204,76 @@ def test_many_logs_on_a_local_dask_cluster_give_the_local_rows(tmp_path):
     code, _, err = rollobs("estimate", *args, "--summary", str(there), "--dask", "local")
     assert code == 1 and "bad.csv" in err
     assert there.read_bytes() == here.read_bytes()
+
+
+def test_run_export_has_the_exact_steering_rates_and_derived_ones_are_second_order(tmp_path):
+    """`run --export` writes dδ/dt of the scenario's signal exactly (with a steering edit
+    mid-run); a log without them derives them by central differences: on the paper's
+    run at 1 kHz within 2e-7 rad/s inside (second order: halving the rate ×4 the error),
+    1.6e-4 rad/s at the two ends (one-sided), of rates up to 0.14 rad/s."""
+    s, path = short(tmp_path)
+    log = tmp_path / "log.csv"
+    assert rollobs("run", str(path), "--export", str(log), "--quiet")[0] == 0
+    c = table(log)
+    front = s.steering.front
+    w, A = np.array(front.omega), np.array(front.amplitude)
+    phase = np.r_[front.phase, np.zeros(len(w) - len(front.phase))]
+    exact = (A * w * np.cos(np.outer(c["t"], w) + phase)).sum(axis=1)
+    np.testing.assert_allclose(c["ddelta_1"], exact, rtol=1e-9, atol=1e-15)  # the CSV's 10 digits
+    assert np.all(c["ddelta_2"] == 0.0)
+    given = read_log(log).measured.U_rate
+    np.testing.assert_array_equal(given[:, 0], c["ddelta_1"])
+    errors = []
+    for every in (1, 2):
+        t, U = c["t"][::every], np.c_[c["delta_1"], c["delta_2"]][::every]
+        derived = Measured(t=t, U=U, Y1=U, Y2=U).U_rate
+        err = np.abs(derived[:, 0] - c["ddelta_1"][::every])
+        errors.append(err[1:-1].max())
+        if every == 1:
+            assert err[1:-1].max() < 2e-7 and max(err[0], err[-1]) < 1.6e-4
+    assert 3.5 < errors[1] / errors[0] < 4.5  # second order
+    # an edit of the steering mid-run: the rate follows it from the edit on
+    sc_ = sc.load(path)
+    ev = [Event(1.0, round(1.0 / sc_.numerics.dt), "steering.front",
+                {"kind": "sines", "amplitude": [], "omega": [], "offset": 0.0})]
+    traj = sc.simulate_scenario(sc_, events=ev)
+    after = traj.t > 1.0 + 1e-9
+    assert np.all(traj.U_rate[after] == 0.0) and np.any(traj.U_rate[~after, 0] != 0.0)
+
+
+def test_estimate_records_without_truth_and_a_recording_is_a_log(tmp_path):
+    """--rrd records the estimate's series (θ̂, X̂, ẑ, Y, the predicted Ŷ), none of the
+    truth's, equal to its export at the recording's rate; that file, and a run's own
+    recording, are logs for `rollobs estimate` and for the dashboard's playback."""
+    from rollobs_app.dashboard.playback import Playback
+    from rollobs_app.io import rrd
+
+    sample = ROOT / "tests" / "data" / "synthetic_log.csv"
+    out, exp = tmp_path / "e.rrd", tmp_path / "e.csv"
+    code, text, err = rollobs("estimate", str(sample), "--scenario", "paper_mu_split", "--rrd", str(out),
+                              "--export", str(exp), "--quiet")
+    assert code == 0 and err == ""
+    traj = rrd.read(out)
+    assert rrd.info(out).properties["truth"] is False
+    assert not {"theta", "X", "z", "norm_err", "pose"} & set(traj.data) and {"Y1_hat", "z_hat"} <= set(traj.data)
+    c = table(exp)
+    assert {"Y1_hat_1", "Y2_hat_2"} <= set(c) and "theta_1" not in c
+    full = sc.estimate_log(sc.load(sc.resolve("paper_mu_split")), read_log(sample).measured)
+    every = round(len(full.t) / len(traj.t))  # the export's 1 kHz, the recording's 100 Hz
+    np.testing.assert_array_equal(traj.t, full.t[::every])
+    for key in ("theta_hat", "X_hat", "Y1_hat", "Y2_hat"):
+        np.testing.assert_array_equal(traj.data[key], full.data[key][::every], err_msg=key)
+    pb = Playback(traj, "e.rrd")
+    pb.pause()
+    assert not pb.snapshot().truth and pb.snapshot().t_change is None
+    code, text, err = rollobs("estimate", str(out), "--scenario", "paper_mu_split", "--quiet")
+    assert code in (0, 1) and "final θ̂" in text
+    # a run's own recording (100 Hz) as a log: the run's θ̂ again, to 5e-3 from 1 s after
+    # the jump at 5 s (measured 3.2e-3; at the export's 1 kHz it is 3.8e-3 over the whole run)
+    s, path = short(tmp_path, **{"run.duration": 10.0})
+    run_rrd = tmp_path / "run.rrd"
+    assert rollobs("run", str(path), "--rrd", str(run_rrd), "--quiet")[0] == 0
+    ran = rrd.read(run_rrd)
+    e = sc.estimate_log(s, read_log(run_rrd).measured)
+    late = ran.t >= 6.0
+    assert np.abs(e.theta_hat[np.searchsorted(e.t, ran.t[late])] - ran.theta_hat[late]).max() < 5e-3

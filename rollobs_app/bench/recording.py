@@ -72,7 +72,7 @@ def _verify(path: Path) -> str:
 @section("recording", order=30)
 def recording_rows(ctx) -> list[Table]:
     from ..core.metrics import summary
-    from ..io.rrd import PROFILES, SCALARS, RrdWriter
+    from ..io.rrd import RrdWriter, profiles, scalars
     from ..scenario import simulate_scenario
 
     base = paper_base(ctx)
@@ -130,7 +130,7 @@ def recording_rows(ctx) -> list[Table]:
     ]
     notes = [
         f"The paper scenario ({duration:g} s simulated, recording at {rate:g} Hz: {round(duration * rate) + 1} frames "
-        f"of {sum(map(len, SCALARS.values()))} scalars and {len(PROFILES)} profiles of {base.run.profile_points} "
+        f"of {sum(map(len, scalars().values()))} scalars and {len(profiles())} profiles of {base.run.profile_points} "
         "points). Plain and recorded runs alternate, so both see the same load; medians of n, spread min–max of "
         "wall. CPU includes child processes (the command rows).",
         "Overhead = recorded − plain (medians); the limit is max(25 % of plain, 0.5 s). CPU overhead: the same on "

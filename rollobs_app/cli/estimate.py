@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 import sys
 from pathlib import Path
 
@@ -10,15 +11,18 @@ from ..errors import UserError
 from ..io.export import check_export_path, export, write_rows
 from ..io.logs import MAX_GAP, read_log
 from ..scenario import estimate_log, load, resolve, unused_on_a_log
-from .common import progress_bar
+from .common import progress_bar, sigterm_as_interrupt
 
 
 def cmd_estimate(args) -> int:
     scenario = load(resolve(args.scenario))
     if args.export:
         check_export_path(args.export)
-    if len(args.logs) > 1 and args.export:
-        raise UserError("estimate: --export takes one log; for several, --summary TABLE.csv")
+    if len(args.logs) > 1 and (args.export or args.rrd):
+        raise UserError(f"estimate: --{'export' if args.export else 'rrd'} takes one log; for several, "
+                        "--summary TABLE.csv")
+    if args.rrd and Path(args.rrd).suffix != ".rrd":
+        raise UserError(f"{args.rrd}: --rrd must be an .rrd file")
     if args.summary and Path(args.summary).suffix != ".csv":
         raise UserError(f"{args.summary}: --summary must be a .csv file")
     if args.dask and len(args.logs) == 1:
@@ -39,9 +43,17 @@ def _one(args, scenario) -> int:
     log = read_log(args.logs[0], args.max_gap)
     for line in log.notes:
         print(f"rollobs: warning: {line}", file=sys.stderr)
-    with progress_bar(not args.quiet) as progress:
-        traj = estimate_log(scenario, log.measured, progress=progress)
-    s = estimate_summary(traj, window=args.window, threshold=scenario.run.pe_threshold)
+    summarise = functools.partial(estimate_summary, window=args.window, threshold=scenario.run.pe_threshold)
+    with progress_bar(not args.quiet) as progress, sigterm_as_interrupt():
+        if not args.rrd:
+            traj = estimate_log(scenario, log.measured, progress=progress)
+        else:  # the same blueprint, without the truth's series; finalised on Ctrl-C too
+            from ..io.rrd import RrdWriter
+
+            with RrdWriter(args.rrd, scenario, truth=False) as writer:
+                traj = estimate_log(scenario, log.measured, progress=progress, sinks=[writer])
+                writer.close(summarise(traj))
+    s = summarise(traj)
     if args.export:
         export(traj, args.export)
     print(format_estimate_summary(s))
@@ -80,6 +92,8 @@ def add_parser(sub) -> None:
     e.add_argument("--scenario", required=True,
                    help="the vehicle, the observer's gains and the numerics (a TOML file or a bundled name)")
     e.add_argument("--export", metavar="FILE", help="write θ̂, X̂, the measurements and the PE level (.csv or .npz)")
+    e.add_argument("--rrd", metavar="FILE.rrd",
+                   help="record θ̂, X̂, ẑ, the measurements and the PE level to a Rerun file (no truth series)")
     e.add_argument("--summary", metavar="TABLE.csv", help="one row per log: final θ̂, its spread, PE level, status")
     e.add_argument("--window", type=float, default=1.0, metavar="S",
                    help="the last window for θ̂'s spread and settling [s] (default 1)")

@@ -2,6 +2,11 @@
 measurements Y1(t), Y2(t) of one run, between samples by linear interpolation
 (docs/logs.md). A ``Problem`` with ``measured`` set has no plant: its estimator and
 observer step on these, with the same code as on a simulated plant.
+
+The steering rate dU/dt is the log's own where it has one; else it is derived, by
+central differences at the samples (second order; one-sided, first order, at the two
+ends), then interpolated linearly. Only what the observer predicts the sensors read
+(Ŷ2, the innovation) uses it: the estimator and the observer take U alone.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ class Measured:
     U: Array
     Y1: Array
     Y2: Array
+    U_rate: Array | None = None  # (n, nU) dU/dt at the samples (None: derived from U)
     _times: list = dataclasses.field(init=False, repr=False)  # t as floats, for bisect
     _last: list = dataclasses.field(init=False, repr=False)  # [t, k, w] of the last lookup
 
@@ -30,7 +36,9 @@ class Measured:
         n = len(self.t)
         if n < 2 or np.any(np.diff(self.t) <= 0):
             raise ValueError("a log needs at least two samples at increasing times")
-        for name in ("U", "Y1", "Y2"):
+        if self.U_rate is None:
+            object.__setattr__(self, "U_rate", np.gradient(self.U, self.t, axis=0))
+        for name in ("U", "Y1", "Y2", "U_rate"):
             if getattr(self, name).shape[0] != n:
                 raise ValueError(f"{name} has {getattr(self, name).shape[0]} samples, t has {n}")
         object.__setattr__(self, "_times", [float(x) for x in self.t])
@@ -55,10 +63,8 @@ class Measured:
         return ((1.0 - w) * series[k] + w * series[k + 1])[None, :]
 
     def inputs(self, t: float) -> tuple[Array, Array]:
-        """U(t) and its rate (the slope of the sample interval): ``Problem.inputs``."""
-        k, _ = self._where(t)
-        rate = (self.U[k + 1] - self.U[k]) / (self._times[k + 1] - self._times[k])
-        return self._at(self.U, t), rate[None, :]
+        """U(t) and dU/dt (t): ``Problem.inputs``."""
+        return self._at(self.U, t), self._at(self.U_rate, t)
 
     def read(self, t: float) -> tuple[Array, Array]:
         """Y1(t), Y2(t), each (1, nz)."""

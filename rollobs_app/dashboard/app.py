@@ -855,7 +855,6 @@ class Dashboard:
         for h in (*self.theta, self.jump_btn, self.steer_type, self.steer_amp, self.steer_omega, self.steer_offset,
                   self.noise1, self.noise2):
             h.disabled = on_log
-        self.scene.true.visible = not on_log
         self._shown_mode = mode
         self._synced = None
 

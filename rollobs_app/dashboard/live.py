@@ -170,6 +170,7 @@ class Snapshot:
     log: str | None = None  # the measurement log the run is on (its name), if any
     t_end: float | None = None  # the log's duration [s]
     from_start: bool = False  # on a log: edits re-run it from its start
+    truth: bool = True  # the run has a plant (not a log): θ, the states and z are known
 
     def col(self, name: str) -> np.ndarray:
         return self.window[:, COL[name]]
@@ -725,7 +726,8 @@ class LiveRun:
             t_converged=self.conv.t_converged, recording=self._recording_path,
             last_recording=self.last_recording, run_id=self._run_id, engine=self.sim.engine,
             follows=self.follows, log=None if log is None else log.path.name,
-            t_end=None if log is None else self._end_n * self.sim.h, from_start=self.from_start)
+            t_end=None if log is None else self._end_n * self.sim.h, from_start=self.from_start,
+            truth=log is None)
         self._dirty = False
         self._edited_at = None
         self.published.set()

@@ -49,11 +49,14 @@ class Playback:
         self._version = 0
         self._key: tuple | None = None  # (t, playing, speed, window) of the last snapshot
         self._snap: Snapshot | None = None
+        self.truth = "theta" in traj.data  # false: a recording of a run on a measured log
         self._conv = self._convergence()
 
     def _convergence(self) -> list[tuple[float, float | None, float | None]]:
         """(t, t_change, t_converged) per sample, once, for the readouts."""
         c, out = Convergence(), []
+        if not self.truth:  # no θ to converge to
+            return [(None, None)] * len(self.t_all)
         th = self.table[:, [COLUMNS.index("theta_1"), COLUMNS.index("theta_2")]]
         thh = self.table[:, [COLUMNS.index("theta_hat_1"), COLUMNS.index("theta_hat_2")]]
         for i in range(len(self.t_all)):
@@ -142,7 +145,7 @@ class Playback:
             window_seconds=window, xi=frozen(self.xi), z=frozen(np.array(z)), z_hat=frozen(np.array(z_hat)),
             row=frozen(self.table[k].copy()), path=frozen(self.table[pidx][:, -3:]),
             scenario=scenario, scenario_name=self.name, t_change=t_change, t_converged=t_conv,
-            recording=None, last_recording=None, run_id=-1)
+            recording=None, last_recording=None, run_id=-1, truth=self.truth)
         with self._lock:
             self._key, self._snap = key, snap
         return snap

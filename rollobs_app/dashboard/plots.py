@@ -118,12 +118,9 @@ class Plots:
             axes=(axis_t, up.Axis(scale="pe", label="PE"),
                   up.Axis(scale="V", side=1, label="log₁₀ V", grid={"show": False})),
             legend=leg, height=h)
-        add_uplot(  # on a log, also what the observer predicts (Ŷ, orange): the innovation
-            (e,) * 9, (up.Series(label="t"), _s("Y1 front", BLUE, scale="y1"), _s("Y1 rear", RED, scale="y1"),
-                       _s("Y2 front", BLUE, 1.2, (5, 3), scale="y2"), _s("Y2 rear", RED, 1.2, (5, 3), scale="y2"),
-                       _hidden(_s("Ŷ1 front", HAT, scale="y1")), _hidden(_s("Ŷ1 rear", HAT_REAR, scale="y1")),
-                       _hidden(_s("Ŷ2 front", HAT, 1.2, (5, 3), scale="y2")),
-                       _hidden(_s("Ŷ2 rear", HAT_REAR, 1.2, (5, 3), scale="y2"))),
+        add_uplot(
+            (e,) * 5, (up.Series(label="t"), _s("Y1 front", BLUE, scale="y1"), _s("Y1 rear", RED, scale="y1"),
+                       _s("Y2 front", BLUE, 1.2, (5, 3), scale="y2"), _s("Y2 rear", RED, 1.2, (5, 3), scale="y2")),
             title="Measurements Y1 [m/s] (left, solid), Y2 [m/s²] (right, dashed)",
             scales={"x": x, "y1": up.Scale(auto=True), "y2": up.Scale(auto=True)},
             axes=(axis_t, up.Axis(scale="y1"), up.Axis(scale="y2", side=1, grid={"show": False})),
@@ -145,13 +142,15 @@ class Plots:
             ("θ̂ on the log (a log holds no true θ)", _hide(theta, 1, 3)),
             ("v̂_y [m/s] and r̂ [rad/s] on the log (no truth)", _hide(state, 1, 3)),
             ("Innovation, log₁₀: measured − predicted by the observer",
-             (t_, _s("‖Y1 − Ŷ1‖ [m/s]", PURPLE, 2), _s("‖Y2 − Ŷ2‖ [m/s²]", GREEN, 2), *_hide(err, 3, 4)[3:])),
+             (t_, _s("‖Y1 − Ŷ1‖ [m/s]", PURPLE, 2), _s("‖Y2 − Ŷ2‖ [m/s²]", GREEN, 2),
+              *_hide(err, 3, 4)[3:])),
             ("PE level (V needs the truth: not on a log)", _hide(pe, 2)),
             ("Measured Y1 (left) and Y2 (right, dashed) against the observer's Ŷ (orange)",
-             tuple({**sr, "show": True} for sr in y)),
+             (*y, _s("Ŷ1 front", HAT, scale="y1"), _s("Ŷ1 rear", HAT_REAR, scale="y1"),
+              _s("Ŷ2 front", HAT, 1.2, (5, 3), scale="y2"), _s("Ŷ2 rear", HAT_REAR, 1.2, (5, 3), scale="y2"))),
             ("Bristle profile ẑ(ξ) now [mm] (no truth on a log)", _hide(prof, 1, 3)),
         ]
-        self._specs = {False: specs, True: [((args[0], series), dict(kw, title=title))
+        self._specs = {False: specs, True: [(((args[0][0],) * len(series), series), dict(kw, title=title))
                                            for (args, kw), (title, series) in zip(specs, on_log)]}
         self._sets: dict[bool, tuple] = {}
         self._on_log = False
@@ -187,14 +186,14 @@ class Plots:
         moved by ``shift`` (None: they hide under the live ones)."""
         w = snap.window
         t = w[:, COL["t"]]
-        on_log = snap.mode == "log"
+        on_log = not snap.truth  # a run on a measured log, or its recording
         if on_log != self._on_log:
             self._use(on_log)
         if on_log:  # hidden series: what they stand in for has no value (uPlot's auto-range does not survive NaN)
             stand_in = {**ON_A_LOG, "z": "z_hat", "norm_err": "innovation_Y1", "rel": "innovation_Y2"}
             w = np.column_stack([w, _innovation(w, 1), _innovation(w, 2)])
-        else:  # Ŷ exists only on a log
-            stand_in = {f"Y{k}_hat_{i}": f"Y{k}_{i}" for k in (1, 2) for i in (1, 2)}
+        else:
+            stand_in = {}
         cols = {**COL, "innovation_Y1": len(COL), "innovation_Y2": len(COL) + 1}
         c = lambda n: w[:, cols[stand_in.get(n, n)]]  # noqa: E731
         rel = c("rel") if on_log else rel_theta_err(snap)
@@ -214,8 +213,8 @@ class Plots:
         self.state.data = (t, c("vy"), c("vy_hat"), c("r"), c("r_hat"))
         self.err.data = (t, _log(c("norm_err")), _log(rel), _log(pinned("norm_err")), _log(pinned("rel")))
         self.pe.data = (t, c("pe_level"), _log(c("pe_level") if on_log else c("lyapunov_V")))
-        self.y.data = (t, c("Y1_1"), c("Y1_2"), c("Y2_1"), c("Y2_2"), c("Y1_hat_1"), c("Y1_hat_2"), c("Y2_hat_1"),
-                       c("Y2_hat_2"))
+        predicted = (c("Y1_hat_1"), c("Y1_hat_2"), c("Y2_hat_1"), c("Y2_hat_2")) if on_log else ()
+        self.y.data = (t, c("Y1_1"), c("Y1_2"), c("Y2_1"), c("Y2_2"), *predicted)
         z = snap.z_hat if on_log else snap.z
         mm = 1e3 * np.stack([z[0], snap.z_hat[0], z[1], snap.z_hat[1]])  # readable ticks: -1.2, not -0
         self.prof.data = (snap.xi, *mm)
@@ -265,13 +264,9 @@ def _innovation(w: np.ndarray, k: int) -> np.ndarray:
                           axis=1)
 
 
-def _hidden(series: up.Series) -> up.Series:
-    return {**series, "show": False}
-
-
 def _hide(series: tuple, *which: int) -> tuple:
     """``series`` with those at the indices ``which`` hidden."""
-    return tuple(_hidden(sr) if i in which else sr for i, sr in enumerate(series))
+    return tuple({**sr, "show": False} if i in which else sr for i, sr in enumerate(series))
 
 
 def _log(a: np.ndarray) -> np.ndarray:

@@ -79,14 +79,20 @@ def on_a_log(snap: Snapshot) -> str:
         rows.append(f"| {axle} | {thh[i]:.3f} | {d1:+.2e} | {d2:+.2e} |")
     said = _frozen(snap) or (f"A log holds no true θ: θ̂ is judged by its settling, the PE level "
                              f"(θ is identifiable above {snap.scenario.run.pe_threshold:g}) and the innovation")
-    scene = (f"3D view, from above: steering δ1 = {snap.value('delta_1'):+.3f} rad (red); bristles ×{DEFLECTION_SCALE:g}, "
-             f"<span style='color:{hex_colour(HAT_RGB)}'>**orange = ẑ (observer)**</span>")
-    return "\n".join(rows) + f"\n\n{said}  \nPE level = {snap.value('pe_level'):.3g}\n\n{scene}"
+    return "\n".join(rows) + f"\n\n{said}  \nPE level = {snap.value('pe_level'):.3g}\n\n{_scene_key(snap)}"
+
+
+def _scene_key(snap: Snapshot) -> str:
+    """The 3D view's key (no true profile on a log)."""
+    truth = f"<span style='color:{hex_colour(TRUE_RGB)}'>**blue = z (truth)**</span>, " if snap.truth else ""
+    return (f"3D view, from above: steering δ1 = {snap.value('delta_1'):+.3f} rad (red); "
+            f"bristles ×{DEFLECTION_SCALE:g}, {truth}"
+            f"<span style='color:{hex_colour(HAT_RGB)}'>**orange = ẑ (observer)**</span>")
 
 
 def readouts(snap: Snapshot) -> str:
     """The Run tab's table of θ, θ̂ and their error, convergence, and the 3D view's key."""
-    if snap.mode == "log":
+    if not snap.truth:
         return on_a_log(snap)
     th = [snap.value("theta_1"), snap.value("theta_2")]
     thh = [snap.value("theta_hat_1"), snap.value("theta_hat_2")]
@@ -111,11 +117,8 @@ def readouts(snap: Snapshot) -> str:
         conv = f"θ̂ not yet within {tol} of θ"
     ne = snap.value("norm_err")
     ne_text = "≈ 0" if ne < 1e-12 * max(snap.value("norm_true"), 1e-300) else f"{ne:.2e}"
-    scene = (f"3D view, from above: steering δ1 = {snap.value('delta_1'):+.3f} rad (red); bristles ×{DEFLECTION_SCALE:g}, "
-             f"<span style='color:{hex_colour(TRUE_RGB)}'>**blue = z (truth)**</span>, "
-             f"<span style='color:{hex_colour(HAT_RGB)}'>**orange = ẑ (observer)**</span>")
     return ("\n".join(rows) + f"\n\n{conv}  \n‖(X̃, z̃)‖ = {ne_text}, PE level = {pe:.3g}"
-            f"\n\n{scene}")
+            f"\n\n{_scene_key(snap)}")
 
 
 def recording(snap: Snapshot) -> str:

@@ -108,8 +108,9 @@ class VehicleScene:
         U = (row[COL["delta_1"]], row[COL["delta_2"]])
         self.wheels.points = _lift(self._wheels(*U))
         self.steer.points = _lift(self._steer(U[0]))
-        z = snap.z if np.isfinite(snap.z).all() else snap.z_hat  # (hidden) on a log, which has no truth
-        self.true.points = _lift(self._bristles(z, snap.xi, U), Z + 0.01)
+        self.true.visible = snap.truth  # a log has no true profile
+        if snap.truth:
+            self.true.points = _lift(self._bristles(snap.z, snap.xi, U), Z + 0.01)
         self.hat.points = _lift(self._bristles(snap.z_hat, snap.xi, U), Z + 0.02)
         psi, x, y = row[COL["heading"]], row[COL["x"]], row[COL["y"]]
         to_car = _rot(-psi)

@@ -1,7 +1,8 @@
 """Measurement logs (docs/logs.md): a CSV with a header row and one row per sample.
 
 Columns (any order, others ignored): ``t`` [s], increasing; ``delta_1``, ``delta_2``
-[rad]; ``Y1_1``, ``Y1_2`` [m/s]; ``Y2_1``, ``Y2_2`` [m/s²]. A header may carry its unit
+[rad]; ``Y1_1``, ``Y1_2`` [m/s]; ``Y2_1``, ``Y2_2`` [m/s²]; optionally the steering
+rates ``ddelta_1``, ``ddelta_2`` [rad/s] (else derived: ``core.measured``). A header may carry its unit
 in brackets (``t [s]``); a unit that differs from the one above is refused. Every
 ``rollobs run --export`` CSV is a log.
 
@@ -10,6 +11,9 @@ holding the last sample (and reported); a longer one, or a gap at the start, sto
 read, saying where. An incomplete last row (a file cut short) is dropped and reported.
 Every refusal is one ``LogError`` line naming the file, and the row and column where
 there is one.
+
+A rollobs recording (``.rrd``) is a log too: its δ, Y1 and Y2 series at its recording
+rate (``read_log`` takes either).
 """
 
 from __future__ import annotations
@@ -25,9 +29,10 @@ import numpy as np
 from ..core.measured import Measured
 from ..errors import UserError
 
-UNITS = {"t": "s", "delta": "rad", "Y1": "m/s", "Y2": "m/s²"}
+UNITS = {"t": "s", "delta": "rad", "Y1": "m/s", "Y2": "m/s²", "ddelta": "rad/s"}
 SERIES = ("delta", "Y1", "Y2")  # Measured's U, Y1, Y2, each _1 (front) and _2 (rear)
 NEED = {"t": UNITS["t"], **{f"{s}_{k}": UNITS[s] for s in SERIES for k in (1, 2)}}  # column → its unit
+OPTIONAL = {f"ddelta_{k}": UNITS["ddelta"] for k in (1, 2)}  # Measured's U_rate, both or neither
 MAX_GAP = 0.05  # [s] the longest gap bridged by holding the last sample
 _HEADER = re.compile(r"^\s*(?P<name>[^\[\]]+?)\s*(?:\[(?P<unit>[^\]]*)\])?\s*$")
 
@@ -46,11 +51,12 @@ class Log:
 def _columns(path: Path, header: list[str]) -> dict[str, int]:
     """Where each needed column is; a wrong unit or a missing column is a LogError."""
     found: dict[str, int] = {}
+    known = NEED | OPTIONAL
     for i, cell in enumerate(header):
         m = _HEADER.match(cell)
-        if not m or m["name"] not in NEED:
+        if not m or m["name"] not in known:
             continue
-        unit, want = m["unit"], NEED[m["name"]]
+        unit, want = m["unit"], known[m["name"]]
         if unit is not None and unit.strip() not in (want, want.replace("²", "^2")):
             raise LogError(f"{path}: column {cell.strip()!r}: the unit must be {want}, not {unit.strip()!r}")
         found.setdefault(m["name"], i)
@@ -59,11 +65,18 @@ def _columns(path: Path, header: list[str]) -> dict[str, int]:
         why = " (Y2 cannot be derived from Y1: θ enters the measurements only through Y2 − dY1/dt)" \
             if any(n.startswith("Y2") for n in missing) else ""
         raise LogError(f"{path}: no column {', '.join(missing)}{why}; a log needs {', '.join(NEED)} (docs/logs.md)")
+    rates = [n for n in OPTIONAL if n in found]
+    if len(rates) == 1:
+        other = next(n for n in OPTIONAL if n not in found)
+        raise LogError(f"{path}: column {rates[0]} without {other}: give both steering rates or neither")
     return found
 
 
 def read_log(path: str | Path, max_gap: float = MAX_GAP) -> Log:
-    """The log at ``path`` as ``Measured`` samples (``LogError`` if it cannot be)."""
+    """The log at ``path`` (a CSV, or a rollobs ``.rrd``) as ``Measured`` samples
+    (``LogError`` if it cannot be)."""
+    if Path(path).suffix.lower() == ".rrd":
+        return _recorded(Path(path))
     try:
         data = Path(path).read_bytes()
     except OSError as e:
@@ -113,8 +126,34 @@ def parse_log(data: bytes, path: str | Path, max_gap: float = MAX_GAP) -> Log:
         raise LogError(f"{path}, row {r + 2}, column t: t = {t[r]:g} s does not come after {t[r - 1]:g} s")
     for j, name in enumerate(names[1:], start=1):
         _bridge(path, name, t, values[:, j], max_gap, notes)
-    series = {s: values[:, [names.index(f"{s}_1"), names.index(f"{s}_2")]] for s in SERIES}
-    return Log(path, Measured(t=t - t[0], U=series["delta"], Y1=series["Y1"], Y2=series["Y2"]), tuple(notes))
+    series = {s: values[:, [names.index(f"{s}_1"), names.index(f"{s}_2")]] for s in (*SERIES, "ddelta")
+              if f"{s}_1" in names}
+    return Log(path, Measured(t=t - t[0], U=series["delta"], Y1=series["Y1"], Y2=series["Y2"],
+                              U_rate=series.get("ddelta")), tuple(notes))
+
+
+def _recorded(path: Path) -> Log:
+    """The δ, Y1 and Y2 series of a rollobs recording, at its recording rate."""
+    import warnings
+
+    from ..errors import RecordingError
+    from .rrd import RecordingTruncated, read
+
+    notes = []
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", RecordingTruncated)
+            traj = read(path)
+    except RecordingError as e:
+        raise LogError(str(e)) from None
+    notes += [f"{path}: {traj.message}" for w in caught if issubclass(w.category, RecordingTruncated)]
+    if len(traj.t) < 2:
+        raise LogError(f"{path}: {len(traj.t)} frames; a log needs at least two")
+    t = np.asarray(traj.t, float)
+    rate = traj.data.get("U_rate")
+    return Log(path, Measured(t=t - t[0], U=np.asarray(traj.U, float), Y1=np.asarray(traj.Y1, float),
+                              Y2=np.asarray(traj.Y2, float), U_rate=None if rate is None else np.asarray(rate, float)),
+               tuple(notes))
 
 
 def _bridge(path: Path, name: str, t: np.ndarray, x: np.ndarray, max_gap: float, notes: list[str]) -> None:

@@ -19,6 +19,8 @@ import re
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
+import numpy as np
+
 from ..core.driver import run
 from ..core.measured import Measured
 from ..core.outputs import Trajectory
@@ -54,7 +56,27 @@ def simulate_scenario(scenario: Scenario, events: Sequence[Event] = (), progress
 
     trajs = run(sim, scenario.run.duration, output_every=scenario.output_every, sinks=sinks,
                 events=events, apply_event=apply, progress=progress, scenario=scenario)
-    return trajs[0]
+    traj = trajs[0]
+    traj.data["U_rate"] = steering_rates(scenario, events, traj.t)
+    return traj
+
+
+def steering_rates(scenario: Scenario, events: Sequence[Event], t: np.ndarray) -> np.ndarray:
+    """dU/dt at the sample times ``t`` of a run of ``scenario`` with ``events``, exactly,
+    from its steering signal and its edits (a sample at an edit's step, taken before the
+    edit, has the signal before it): ``rollobs run --export``'s ddelta columns."""
+    pending = sorted((e for e in events if e.key.startswith("steering")), key=lambda e: e.step)
+    sc, inputs = scenario, scenario.problem().inputs
+    steps = np.round(np.asarray(t) / scenario.numerics.dt)
+    out = []
+    for ti, n in zip(t, steps):
+        if pending and pending[0].step < n:
+            while pending and pending[0].step < n:
+                sc = sc.edit(pending[0].key, pending[0].value, t=pending[0].t)
+                pending.pop(0)
+            inputs = sc.problem().inputs
+        out.append(inputs(float(ti))[1][0])
+    return np.array(out).reshape(len(out), -1)
 
 
 def warm_engine(batch: bool = False, report: Callable[[str], None] | None = None) -> None:
@@ -139,13 +161,13 @@ def members(base: Scenario, variations: Sequence[Variation | Scenario]) -> list[
 NOT_ON_A_LOG = ("friction", "initial.X", "initial.z", "steering", "sensors")
 
 
-def estimate_log(scenario: Scenario, measured: Measured, progress=None) -> Trajectory:
+def estimate_log(scenario: Scenario, measured: Measured, progress=None, sinks=()) -> Trajectory:
     """The estimator and the adaptive observer of ``scenario`` (its vehicle, gains and
     numerics) run on ``measured`` instead of a simulated plant, over the whole log,
     sampled at the scenario's output rate, on the NumPy engine. The Trajectory has no
-    truth series."""
+    truth series; ``sinks`` (a recording) get samples as in ``simulate_scenario``."""
     return run(Simulation(scenario.problem().on_log(measured)), measured.duration, output_every=scenario.output_every,
-               progress=progress, scenario=scenario)[0]
+               progress=progress, sinks=sinks, scenario=scenario)[0]
 
 
 def unused_on_a_log(scenario: Scenario) -> list[str]:

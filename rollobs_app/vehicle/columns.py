@@ -34,7 +34,6 @@ class Column:
     entity: str  # the Rerun entity path that holds it
     color: RGB | None = None  # Rerun series colour (None: Rerun's own)
     export: bool = True  # a column of `rollobs run --export` (where the run has it)
-    record: bool = True  # a series of a Rerun recording (recording schema 1)
 
     @property
     def title(self) -> str:
@@ -50,6 +49,9 @@ COLUMNS: tuple[Column, ...] = (
     C("r_hat", "X_hat", 1, "r̂", "rad/s", "states/r", EST[1]),
     C("delta_1", "U", 0, "δ₁", "rad", "steering"),
     C("delta_2", "U", 1, "δ₂", "rad", "steering"),
+    # the exact steering rates of a simulated run (its export is then a log with them)
+    C("ddelta_1", "U_rate", 0, "dδ₁/dt", "rad/s", ""),
+    C("ddelta_2", "U_rate", 1, "dδ₂/dt", "rad/s", ""),
     C("theta_1", "theta", 0, "θ₁ (true)", "", "theta/front", TRUE[0]),
     C("theta_2", "theta", 1, "θ₂ (true)", "", "theta/rear", TRUE[1]),
     C("theta_hat_1", "theta_hat", 0, "θ̂₁", "", "theta/front", EST[0]),
@@ -63,10 +65,10 @@ COLUMNS: tuple[Column, ...] = (
     C("Y2_1", "Y2", 0, "Y2 front", "m/s²", "measurements/Y2"),
     C("Y2_2", "Y2", 1, "Y2 rear", "m/s²", "measurements/Y2"),
     # on a measured log only (no plant): what the observer predicts the sensors read
-    C("Y1_hat_1", "Y1_hat", 0, "Ŷ1 front", "m/s", "", record=False),
-    C("Y1_hat_2", "Y1_hat", 1, "Ŷ1 rear", "m/s", "", record=False),
-    C("Y2_hat_1", "Y2_hat", 0, "Ŷ2 front", "m/s²", "", record=False),
-    C("Y2_hat_2", "Y2_hat", 1, "Ŷ2 rear", "m/s²", "", record=False),
+    C("Y1_hat_1", "Y1_hat", 0, "Ŷ1 front", "m/s", "measurements/Y1_hat"),
+    C("Y1_hat_2", "Y1_hat", 1, "Ŷ1 rear", "m/s", "measurements/Y1_hat"),
+    C("Y2_hat_1", "Y2_hat", 0, "Ŷ2 front", "m/s²", "measurements/Y2_hat"),
+    C("Y2_hat_2", "Y2_hat", 1, "Ŷ2 rear", "m/s²", "measurements/Y2_hat"),
     C("norm_true", "norm_true", None, "‖(X, z)‖", "", "norms", TRUE[0]),
     C("norm_hat", "norm_hat", None, "‖(X̂, ẑ)‖", "", "norms", EST[0]),
     C("norm_err", "norm_err", None, "‖(X̃, z̃)‖", "", "norms", GREY),
@@ -87,9 +89,9 @@ SERIES = {c.name: (c.key, c.index) for c in EXPORT}
 
 
 def entities() -> dict[str, tuple[Column, ...]]:
-    """Rerun entity → its columns, in schema order."""
+    """Rerun entity → its columns, in schema order (a column without one is not recorded)."""
     out: dict[str, list[Column]] = {}
     for c in COLUMNS:
-        if c.record:
+        if c.entity:
             out.setdefault(c.entity, []).append(c)
     return {e: tuple(cs) for e, cs in out.items()}

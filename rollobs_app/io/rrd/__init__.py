@@ -7,7 +7,8 @@ re-simulates to the same numbers (``resimulate``) and reads back into the Trajec
 live run produces (``read``).
 
 - ``layout``: the file layout (recording schema ``SCHEMA_VERSION``: the timeline, the
-  entities ``SCALARS`` and ``PROFILES``, the properties) and the ``blueprint``;
+  entities, ``scalars()`` and ``profiles()`` of a run with a plant or on a log, the
+  properties) and the ``blueprint``;
 - ``writer``: ``RrdWriter`` and its checks of free space;
 - ``reader``: ``read``, ``load_recording``, ``info``, ``recordings``, ``resimulate``.
 
@@ -16,12 +17,12 @@ package import each other directly, never this face.
 """
 
 from ...errors import RecordingError
-from .layout import APPLICATION_ID, PROFILES, SCALARS, SCHEMA_VERSION, TIMELINE, blueprint
+from .layout import APPLICATION_ID, SCHEMA_VERSION, TIMELINE, blueprint, profiles, scalars
 from .reader import RecordingInfo, RecordingTruncated, info, load_recording, read, recordings, resimulate
 from .writer import MIN_FREE, RrdWriter
 
 __all__ = [
-    "APPLICATION_ID", "MIN_FREE", "PROFILES", "SCALARS", "SCHEMA_VERSION", "TIMELINE", "RecordingError",
-    "RecordingInfo", "RecordingTruncated", "RrdWriter", "blueprint", "info", "load_recording", "read",
-    "recordings", "resimulate",
+    "APPLICATION_ID", "MIN_FREE", "SCHEMA_VERSION", "TIMELINE", "RecordingError", "RecordingInfo",
+    "RecordingTruncated", "RrdWriter", "blueprint", "info", "load_recording", "profiles", "read", "recordings",
+    "resimulate", "scalars",
 ]

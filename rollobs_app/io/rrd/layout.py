@@ -30,6 +30,12 @@ them), and at ``close``: ``summary`` (JSON of ``metrics.summary``, or null) and
 ``end`` (JSON {status, t_end, frames}). A recording stopped early by a full disk has
 no summary and ``end`` = {status: "stopped", t_end, frames, message}.
 
+A run on a measured log (``rollobs estimate --rrd``) has no plant: its file holds
+the same entities without the truth's series (``TRUTH``: θ, the states, the forces,
+the norms and V that need the truth, the pose and z), and with what the observer
+predicts the sensors read, ``measurements/Y1_hat``, ``/Y2_hat`` [Ŷ_k front, Ŷ_k rear];
+its ``rollobs`` property says ``truth = false``.
+
 ``blueprint`` is the default Rerun layout stored in every file.
 """
 
@@ -45,7 +51,8 @@ TIMELINE = "sim_time"
 _TRUE = [(31, 119, 180), (44, 160, 44)]  # profiles per axle: truth
 _EST = [(255, 127, 14), (214, 39, 40)]  # its estimate
 
-# entity → [(data key, column or None, series name)], in the frame's column order,
+# entity → [(data key, column or None, series name)], in the frame's column order (all
+# there are: ``scalars`` picks a run's, with a plant or on a log),
 # and the series colours: from the one column schema (``vehicle.columns``)
 SCALARS: dict[str, list[tuple[str, int | None, str]]] = {
     entity: [(c.key, c.index, c.title) for c in cols] for entity, cols in entities().items()}
@@ -57,6 +64,30 @@ PROFILES = {
     "profiles/rear/z": ("z", 1), "profiles/rear/z_hat": ("z_hat", 1),
 }
 _PROFILE_STYLE = {"z": ("z (true)", _TRUE[0]), "z_hat": ("ẑ (estimate)", _EST[0])}
+# the data keys only a plant gives, and those only a run on a measured log gives
+TRUTH = ("X", "theta", "K1z", "norm_true", "norm_err", "lyapunov_V", "pose", "z")
+LOG_ONLY = ("Y1_hat", "Y2_hat")
+
+
+def _kept(key: str, truth: bool) -> bool:
+    return key not in (LOG_ONLY if truth else TRUTH)
+
+
+def scalars(truth: bool = True) -> dict[str, list[tuple[str, int | None, str]]]:
+    """The scalar entities of a run with a plant (``truth``), or on a measured log."""
+    out = {e: [c for c in cols if _kept(c[0], truth)] for e, cols in SCALARS.items()}
+    return {e: cols for e, cols in out.items() if cols}
+
+
+def colours(truth: bool = True) -> dict[str, list]:
+    """The series colours of ``scalars(truth)``."""
+    return {e: [c for col, c in zip(SCALARS[e], cs) if _kept(col[0], truth)]
+            for e, cs in _COLORS.items() if e in scalars(truth)}
+
+
+def profiles(truth: bool = True) -> dict[str, tuple[str, int]]:
+    """``PROFILES``, or without z."""
+    return {e: spec for e, spec in PROFILES.items() if _kept(spec[0], truth)}
 
 
 def blueprint():

@@ -27,7 +27,7 @@ from ...core.problem import Event
 from ...errors import RecordingError, ScenarioError
 from ...scenario import loads, simulate_scenario
 from ...vehicle.columns import SERIES
-from .layout import APPLICATION_ID, PROFILES, SCALARS, SCHEMA_VERSION, TIMELINE
+from .layout import APPLICATION_ID, SCHEMA_VERSION, TIMELINE, profiles, scalars
 from .sdk import _first_line, _rrd_reader
 
 
@@ -270,18 +270,17 @@ def recordings(path: str | Path) -> list[str]:
             raise RecordingError(f"{path}: {str(e).splitlines()[0][:160]}") from None
 
 
-def _stack_scalars(chunks: _Chunks, entity: str) -> tuple[np.ndarray, np.ndarray]:
+def _stack_scalars(chunks: _Chunks, entity: str, k: int) -> tuple[np.ndarray, np.ndarray]:
     t_parts, v_parts = [], []
     for rb in chunks.temporal.get(entity, []):
         if TIMELINE not in rb.schema.names or "Scalars:scalars" not in rb.schema.names:
             continue
         col = rb.column("Scalars:scalars")
-        k = len(SCALARS[entity])
         vals = col.flatten().to_numpy(zero_copy_only=False).reshape(-1, k)
         t_parts.append(rb.column(TIMELINE).cast("int64").to_numpy(zero_copy_only=False))
         v_parts.append(vals)
     if not t_parts:
-        return np.zeros(0, dtype=np.int64), np.zeros((0, len(SCALARS[entity])))
+        return np.zeros(0, dtype=np.int64), np.zeros((0, k))
     t, v = np.concatenate(t_parts), np.concatenate(v_parts)
     order = np.argsort(t, kind="stable")
     return t[order], v[order]
@@ -338,7 +337,9 @@ def load_recording(path: str | Path, *, recording_id: str | None = None,
 def _read_v1(chunks: _Chunks, rec: RecordingInfo) -> Trajectory:
     path = chunks.path
     prof = chunks.prop("profiles")
-    per_entity = {e: _stack_scalars(chunks, e) for e in SCALARS}
+    truth = bool(rec.properties.get("truth", True))  # false: a run on a measured log
+    entities, strip_entities = scalars(truth), profiles(truth)
+    per_entity = {e: _stack_scalars(chunks, e, len(cols)) for e, cols in entities.items()}
     if all(len(t) == 0 for t, _ in per_entity.values()):
         raise RecordingError(f"{path}: the recording has no frames on {TIMELINE}")
     # frames present in every entity (a file cut short may end with some entities ahead)
@@ -354,11 +355,11 @@ def _read_v1(chunks: _Chunks, rec: RecordingInfo) -> Trajectory:
             raise RecordingError(f"{path}: the profiles property is unreadable: the ξ grid has shape {xi.shape}")
     else:  # no grid property: the scenario's output grid, as Scenario.problem() makes it
         xi = np.linspace(0.0, 1.0, rec.scenario.run.profile_points)
-    profiles = {}
-    if any(chunks.temporal.get(e) for e in PROFILES):
-        for entity in PROFILES:
+    strips = {}
+    if any(chunks.temporal.get(e) for e in strip_entities):
+        for entity in strip_entities:
             t, v = _stack_profiles(chunks, entity, len(xi))
-            profiles[entity] = (t, v)
+            strips[entity] = (t, v)
             common = np.intersect1d(common, t)
     if len(common) == 0:
         raise RecordingError(f"{path}: the recording has no complete frame")
@@ -368,7 +369,7 @@ def _read_v1(chunks: _Chunks, rec: RecordingInfo) -> Trajectory:
         return v[idx]
 
     cols: dict[str, dict[int | None, np.ndarray]] = {}
-    for entity, spec in SCALARS.items():
+    for entity, spec in entities.items():
         values = pick(*per_entity[entity])
         for j, (key, c, _) in enumerate(spec):
             cols.setdefault(key, {})[c] = values[:, j]
@@ -378,9 +379,9 @@ def _read_v1(chunks: _Chunks, rec: RecordingInfo) -> Trajectory:
             data[key] = by_col[None]
         else:
             data[key] = np.stack([by_col[c] for c in sorted(by_col)], axis=-1)
-    if profiles:
-        for key in ("z", "z_hat"):
-            axles = [pick(*profiles[e]) for e, (k, _) in PROFILES.items() if k == key]
+    for key in ("z", "z_hat") if strips else ():
+        axles = [pick(*strips[e]) for e, (k, _) in strip_entities.items() if k == key]
+        if axles:
             data[key] = -np.stack(axles, axis=1).astype(float) / 1000.0
     end = rec.end or {}
     t = common.astype(float) * 1e-9

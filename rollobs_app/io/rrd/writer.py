@@ -16,7 +16,7 @@ import numpy as np
 from ... import __version__
 from ...core.problem import Event
 from ...errors import RecordingError
-from .layout import _COLORS, _PROFILE_STYLE, APPLICATION_ID, PROFILES, SCALARS, SCHEMA_VERSION, TIMELINE, blueprint
+from .layout import _PROFILE_STYLE, APPLICATION_ID, SCHEMA_VERSION, TIMELINE, blueprint, colours, profiles, scalars
 from .sdk import _first_line, _rr, _rrd_reader
 
 
@@ -100,8 +100,9 @@ class RrdWriter:
 
     def __init__(self, path: str | Path, scenario, *, recording_id: str | None = None,
                  application_id: str = APPLICATION_ID, batch_frames: int = 50,
-                 batch_seconds: float | None = None) -> None:
+                 batch_seconds: float | None = None, truth: bool = True) -> None:
         rr = _rr()
+        self._scalars, self._profiles = scalars(truth), profiles(truth)  # no truth: a run on a measured log
         self.path = Path(path)
         self.scenario = scenario
         dt = scenario.numerics.dt
@@ -122,7 +123,7 @@ class RrdWriter:
         self._lock = threading.RLock()
         self._frames: list[tuple[float, dict]] = []  # (t, the sample) to send
         self._dir = self.path.parent if str(self.path.parent) else Path(".")
-        n_scalars = sum(len(cols) for cols in SCALARS.values())
+        n_scalars = sum(len(cols) for cols in self._scalars.values())
         # bytes one frame takes in the file, generously (float64 scalars, float32 strips)
         self._frame_bytes = int(1.5 * (8 * n_scalars + 4 * 8 * scenario.run.profile_points)) + 64
         _check_writable(self.path)
@@ -136,7 +137,8 @@ class RrdWriter:
         self.rec.send_recording_name(f"{scenario.meta.name}")
         self.rec.send_property("rollobs", rr.AnyValues(
             schema=SCHEMA_VERSION, version=__version__, application=application_id, seed=scenario.run.seed,
-            dt=dt, steps_per_frame=self.every, record_rate=1.0 / (self.every * dt), timeline=TIMELINE))
+            dt=dt, steps_per_frame=self.every, record_rate=1.0 / (self.every * dt), timeline=TIMELINE,
+            truth=truth))
         self.rec.send_property("scenario", rr.AnyValues(toml=scenario.dumps()))
         # the output grid of the profiles, as Scenario.problem() makes it
         self._xi = np.linspace(0.0, 1.0, scenario.run.profile_points)
@@ -144,12 +146,13 @@ class RrdWriter:
         self._x_mm = (1000.0 * L[:, None] * self._xi).astype(np.float32)
         self.rec.send_property("profiles", rr.AnyValues(xi=self._xi, L=L))
         self._send_events()
-        for entity, cols in SCALARS.items():
+        colors = colours(truth)
+        for entity, cols in self._scalars.items():
             style = dict(names=[name for _, _, name in cols])
-            if entity in _COLORS:
-                style["colors"] = _COLORS[entity]
+            if entity in colors:
+                style["colors"] = colors[entity]
             self.rec.log(entity, rr.SeriesLines(**style), static=True)
-        for entity, (key, axle) in PROFILES.items():
+        for entity, (key, axle) in self._profiles.items():
             label, color = _PROFILE_STYLE[key]
             self.rec.log(entity, rr.LineStrips2D.from_fields(colors=[color], labels=[label], radii=[0.25],
                                                              show_labels=False), static=True)
@@ -167,10 +170,10 @@ class RrdWriter:
         """Record one frame from a ``Simulation.sample()`` (leading batch axis, B = 1).
         The sample is kept as it is (its arrays are never changed later) and turned into
         columns a batch at a time, in ``_send_frames``."""
-        if sample["z"].shape[-1] != len(self._xi):  # run.profile_points changed mid-run: keep the recorded grid
-            old = np.linspace(0.0, 1.0, sample["z"].shape[-1])
+        if sample["z_hat"].shape[-1] != len(self._xi):  # run.profile_points changed mid-run: keep the recorded grid
+            old = np.linspace(0.0, 1.0, sample["z_hat"].shape[-1])
             sample = dict(sample, **{k: np.apply_along_axis(lambda f: np.interp(self._xi, old, f), -1, sample[k])
-                                     for k in ("z", "z_hat")})
+                                     for k in ("z", "z_hat") if k in sample})
         t = float(sample["t"][0])
         with self._lock:
             if self.failure is not None:  # stopped by a write failure: the run goes on
@@ -310,7 +313,7 @@ class RrdWriter:
         free = _free_bytes(self._dir)
         # this batch, the frames and properties that may follow before close, the footer
         # (its manifest: a few hundred bytes per chunk) and a margin
-        need = self._frame_bytes * (n + self.batch_frames) + 400 * (self._chunks + 2 * len(SCALARS)) + _MARGIN
+        need = self._frame_bytes * (n + self.batch_frames) + 400 * (self._chunks + 2 * len(self._scalars)) + _MARGIN
         if free is not None and free < need:
             self._stop(f"disk nearly full ({free / 1e3:.0f} kB free on {self._dir})", clean=True)
             return
@@ -324,21 +327,19 @@ class RrdWriter:
             return stacked[key]
 
         A = np.column_stack([series(k) if c is None else series(k)[:, c]
-                             for cols in SCALARS.values() for k, c, _ in cols])
+                             for cols in self._scalars.values() for k, c, _ in cols])
         j = 0
-        for entity, cols in SCALARS.items():
+        for entity, cols in self._scalars.items():
             k = len(cols)
             self.rec.send_columns(entity, indexes=index,
                                   columns=rr.Scalars.columns(scalars=A[:, j:j + k]).partition([k] * n))
             j += k
-        Z = np.stack([series("z"), series("z_hat")], axis=1)  # (n, 2 kinds, 2 axles, n_xi)
-        kinds = {"z": 0, "z_hat": 1}
-        for entity, (key, axle) in PROFILES.items():
+        for entity, (key, axle) in self._profiles.items():
             with np.errstate(over="ignore", invalid="ignore"):  # a diverging run: inf is the honest value
-                y = (-1000.0 * Z[:, kinds[key], axle]).astype(np.float32)
+                y = (-1000.0 * series(key)[:, axle]).astype(np.float32)
             pts = np.stack([np.broadcast_to(self._x_mm[axle], y.shape), y], axis=-1)  # (n, n_xi, 2)
             self.rec.send_columns(entity, indexes=index, columns=rr.LineStrips2D.columns(strips=np.ascontiguousarray(pts)))
         self._frames = []
         self._sent += n
         self._t_sent = times[-1]
-        self._chunks += len(SCALARS) + len(PROFILES)
+        self._chunks += len(self._scalars) + len(self._profiles)
