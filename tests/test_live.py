@@ -280,11 +280,27 @@ def test_replay_of_a_bad_file_is_one_line_and_starts_no_server(tmp_path):
     assert r.stderr.startswith("rollobs: error: ") and r.stderr.count("\n") == 1, r.stderr
 
 
-def test_replay_of_a_file_cut_short_serves_it_with_a_warning(tmp_path):
-    data = (ROOT / "tests" / "data" / "golden_1s.rrd").read_bytes()
-    cut = tmp_path / "cut.rrd"
-    cut.write_bytes(data[: int(0.6 * len(data))])
-    p = subprocess.Popen([sys.executable, "-m", "rollobs_app", "replay", str(cut), "--port", str(free_port())],
+@pytest.mark.parametrize("args,message", [
+    (["--log", "{bad}"], "not a text CSV"),
+    (["--log", "{missing}"], "cannot read"),
+    (["--log", "{good}", "--record", "{dir}"], "--record records the simulated plant"),
+    (["other.toml", "--scenario", "paper_mu_split"], "two scenarios"),
+])
+def test_serve_on_a_bad_log_is_one_line_and_starts_no_server(tmp_path, args, message):
+    bad = tmp_path / "bad.csv"
+    bad.write_bytes(b"\x00\x01 binary")
+    names = dict(bad=bad, missing=tmp_path / "none.csv", good=ROOT / "tests" / "data" / "synthetic_log.csv",
+                 dir=tmp_path / "rec")
+    argv = [a.format(**names) for a in args]
+    r = subprocess.run([sys.executable, "-m", "rollobs_app", "serve", *argv, "--port", str(free_port())],
+                       cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and r.stdout == "", r.stderr
+    assert r.stderr.startswith("rollobs: error: ") and r.stderr.count("\n") == 1 and message in r.stderr, r.stderr
+
+
+def served(*argv) -> tuple[int, str]:
+    """``rollobs *argv`` (a dashboard) until it prints its URL, then SIGTERM: (exit status, stderr)."""
+    p = subprocess.Popen([sys.executable, "-m", "rollobs_app", *argv, "--port", str(free_port())],
                          cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert p.stdout.readline().startswith("rollobs dashboard: http://127.0.0.1:")
@@ -292,7 +308,21 @@ def test_replay_of_a_file_cut_short_serves_it_with_a_warning(tmp_path):
         out, err = p.communicate(timeout=30)
     finally:
         p.kill()
-    assert p.returncode == 0
+    return p.returncode, err
+
+
+def test_serve_on_a_log_prints_the_url_and_stops_cleanly():
+    code, err = served("serve", "--scenario", "paper_mu_split", "--log",
+                       str(ROOT / "tests" / "data" / "synthetic_log.csv"))
+    assert code == 0 and err == "", err
+
+
+def test_replay_of_a_file_cut_short_serves_it_with_a_warning(tmp_path):
+    data = (ROOT / "tests" / "data" / "golden_1s.rrd").read_bytes()
+    cut = tmp_path / "cut.rrd"
+    cut.write_bytes(data[: int(0.6 * len(data))])
+    code, err = served("replay", str(cut))
+    assert code == 0
     assert err.startswith(f"rollobs: warning: {cut}: recording cut short (no footer): read up to t = ")
     assert err.count("\n") == 1, err
 
