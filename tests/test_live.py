@@ -154,7 +154,7 @@ def test_divergence_pauses_with_a_message_and_reset_recovers(paper):
         s = run.latest
         assert not s.running and "diverged at t" in s.message
         assert "diverged" in run.notices.get(timeout=1)[0]
-        assert np.all(np.isfinite(s.window))
+        assert np.all(np.isfinite(s.window[:, s.known]))
         run.run()  # refused while diverged
         assert not settled(run).running
         run.reset()  # the divergence paused it, not the user: reset runs again

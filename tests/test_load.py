@@ -128,7 +128,7 @@ def test_divergence_is_shown_keeps_the_recording_and_reset_recovers(tmp_path):
             assert wait_until(lambda: d.live.latest.status == "diverged", timeout=20.0)
             snap = d.live.latest
             assert snap.message.startswith("diverged at t = ") and not snap.running
-            for a in (snap.window, snap.row, snap.z, snap.z_hat, snap.path):
+            for a in (snap.window[:, snap.known], snap.row[snap.known], snap.z, snap.z_hat, snap.path):
                 assert np.all(np.isfinite(a))
             t_div = float(STATUS_T.search(snap.message).group(1))
             assert 0 < snap.t <= t_div

@@ -142,7 +142,8 @@ def test_golden_file_still_reads():
     expected = np.loadtxt(DATA / "golden_1s.csv", delimiter=",", skiprows=1)
     header = (DATA / "golden_1s.csv").read_text().splitlines()[0].split(",")
     series = traj.series()
-    assert list(series) == header
+    # what 0.1.0 wrote reads the same; later versions derive the steering rates too
+    assert [n for n in series if n not in ("ddelta_1", "ddelta_2")] == header
     for j, name in enumerate(header):
         np.testing.assert_allclose(series[name], expected[:, j], rtol=1e-9, atol=1e-12, err_msg=name)
     # the profiles: the plant starts at z = 0.3 on the whole patch, the observer at 0

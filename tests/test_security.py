@@ -94,7 +94,8 @@ def test_nan_inf_and_wrong_types_are_refused(dash, wire):
     after = dash.live.latest.scenario
     assert after.observer == before.observer and after.sensors == before.sensors
     assert after.steering == before.steering and after.numerics == before.numerics
-    assert dash.live.latest.status == "running" and np.all(np.isfinite(dash.live.latest.row))
+    snap = dash.live.latest
+    assert snap.status == "running" and np.all(np.isfinite(snap.row[snap.known]))
     assert dash.theta[0].value == 3.0 and dash.scheme.value == "characteristics"
 
 

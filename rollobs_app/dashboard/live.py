@@ -171,6 +171,7 @@ class Snapshot:
     t_end: float | None = None  # the log's duration [s]
     from_start: bool = False  # on a log: edits re-run it from its start
     truth: bool = True  # the run has a plant (not a log): θ, the states and z are known
+    known: np.ndarray | None = None  # (len(COLUMNS),) the columns the run has (the others are NaN)
 
     def col(self, name: str) -> np.ndarray:
         return self.window[:, COL[name]]
@@ -442,7 +443,7 @@ class LiveRun:
         """The plot sink: a sample every ``plot_every`` steps into the ring."""
         row = row_of(sample)
         if self._known is None:  # the columns this run has (on a log, no truth)
-            self._known = ~np.isnan(row)
+            self._known = frozen(~np.isnan(row))
         if not np.all(np.isfinite(row[self._known])):
             return
         self.ring.append(row)
@@ -645,11 +646,11 @@ class LiveRun:
         rate = 1.0 / (self.plot_every * h)
         # on a log: all of it, so that a seek back finds its rows (it never wraps)
         seconds = MAX_WINDOW if self.log is None else self.log.measured.duration
-        self.ring = Ring(int(seconds * rate) + 2, len(COLUMNS))
+        self.ring = Ring(math.ceil(seconds * rate - 1e-9) + 1, len(COLUMNS))
         self._path_every = max(1, round(rate / 20.0))  # 20 path points per simulated second
         self._history_every = max(1, round(rate / HISTORY_RATE))
         seconds = HISTORY_SECONDS if self.log is None else self.log.measured.duration
-        self.history = Ring(int(seconds * HISTORY_RATE) + 2, len(PIN_COLUMNS))
+        self.history = Ring(math.ceil(seconds * HISTORY_RATE - 1e-9) + 1, len(PIN_COLUMNS))
         self._end_n = None if self.log is None else int(self.log.measured.duration / h + 1e-9)
         self._target: int | None = None  # a seek's step, until reached
         self._known: np.ndarray | None = None  # the ring columns this run has
@@ -727,7 +728,7 @@ class LiveRun:
             last_recording=self.last_recording, run_id=self._run_id, engine=self.sim.engine,
             follows=self.follows, log=None if log is None else log.path.name,
             t_end=None if log is None else self._end_n * self.sim.h, from_start=self.from_start,
-            truth=log is None)
+            truth=log is None, known=self._known)
         self._dirty = False
         self._edited_at = None
         self.published.set()

@@ -50,6 +50,7 @@ class Playback:
         self._key: tuple | None = None  # (t, playing, speed, window) of the last snapshot
         self._snap: Snapshot | None = None
         self.truth = "theta" in traj.data  # false: a recording of a run on a measured log
+        self.known = frozen(~np.isnan(self.table).all(axis=0))  # the columns it has
         self._conv = self._convergence()
 
     def _convergence(self) -> list[tuple[float, float | None, float | None]]:
@@ -145,7 +146,7 @@ class Playback:
             window_seconds=window, xi=frozen(self.xi), z=frozen(np.array(z)), z_hat=frozen(np.array(z_hat)),
             row=frozen(self.table[k].copy()), path=frozen(self.table[pidx][:, -3:]),
             scenario=scenario, scenario_name=self.name, t_change=t_change, t_converged=t_conv,
-            recording=None, last_recording=None, run_id=-1, truth=self.truth)
+            recording=None, last_recording=None, run_id=-1, truth=self.truth, known=self.known)
         with self._lock:
             self._key, self._snap = key, snap
         return snap

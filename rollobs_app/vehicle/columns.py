@@ -82,6 +82,11 @@ COLUMNS: tuple[Column, ...] = (
 )
 del C
 
+# the data keys only a plant gives, and those only a run on a measured log gives (what
+# the observer predicts the sensors read): a run has the one or the other
+PLANT_ONLY = ("X", "theta", "K1z", "norm_true", "norm_err", "lyapunov_V", "pose", "z")
+LOG_ONLY = ("Y1_hat", "Y2_hat")
+
 BY_NAME = {c.name: c for c in COLUMNS}
 EXPORT = tuple(c for c in COLUMNS if c.export)
 # series name → (array, column) for ``Trajectory.series``: the export's columns after t

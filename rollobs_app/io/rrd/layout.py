@@ -31,7 +31,7 @@ them), and at ``close``: ``summary`` (JSON of ``metrics.summary``, or null) and
 no summary and ``end`` = {status: "stopped", t_end, frames, message}.
 
 A run on a measured log (``rollobs estimate --rrd``) has no plant: its file holds
-the same entities without the truth's series (``TRUTH``: θ, the states, the forces,
+the same entities without the truth's series (``PLANT_ONLY``: θ, the states, the forces,
 the norms and V that need the truth, the pose and z), and with what the observer
 predicts the sensors read, ``measurements/Y1_hat``, ``/Y2_hat`` [Ŷ_k front, Ŷ_k rear];
 its ``rollobs`` property says ``truth = false``.
@@ -41,7 +41,7 @@ its ``rollobs`` property says ``truth = false``.
 
 from __future__ import annotations
 
-from ...vehicle.columns import entities
+from ...vehicle.columns import LOG_ONLY, PLANT_ONLY, entities
 from .sdk import _rr
 
 SCHEMA_VERSION = 1
@@ -64,13 +64,8 @@ PROFILES = {
     "profiles/rear/z": ("z", 1), "profiles/rear/z_hat": ("z_hat", 1),
 }
 _PROFILE_STYLE = {"z": ("z (true)", _TRUE[0]), "z_hat": ("ẑ (estimate)", _EST[0])}
-# the data keys only a plant gives, and those only a run on a measured log gives
-TRUTH = ("X", "theta", "K1z", "norm_true", "norm_err", "lyapunov_V", "pose", "z")
-LOG_ONLY = ("Y1_hat", "Y2_hat")
-
-
 def _kept(key: str, truth: bool) -> bool:
-    return key not in (LOG_ONLY if truth else TRUTH)
+    return key not in (LOG_ONLY if truth else PLANT_ONLY)
 
 
 def scalars(truth: bool = True) -> dict[str, list[tuple[str, int | None, str]]]:

@@ -25,7 +25,7 @@ import numpy as np
 from ...core.outputs import Trajectory
 from ...core.problem import Event
 from ...errors import RecordingError, ScenarioError
-from ...scenario import loads, simulate_scenario
+from ...scenario import loads, simulate_scenario, steering_rates
 from ...vehicle.columns import SERIES
 from .layout import APPLICATION_ID, SCHEMA_VERSION, TIMELINE, profiles, scalars
 from .sdk import _first_line, _rrd_reader
@@ -390,6 +390,8 @@ def _read_v1(chunks: _Chunks, rec: RecordingInfo) -> Trajectory:
         n = np.round(t / dt)
         if np.all(np.abs(n * dt - t) < 1e-7):
             t = n * dt
+    if truth:  # the exact steering rates, as the run's export has them
+        data["U_rate"] = steering_rates(rec.scenario, rec.events, t)
     return Trajectory(t=t, data=data, xi=xi, names=dict(SERIES),
                       events=list(rec.events), scenario=rec.scenario, status=end.get("status", "finished"),
                       message=(rec.summary.get("message", "") if isinstance(rec.summary, dict)
