@@ -47,3 +47,21 @@ def test_the_report_prints_the_dashboard_tables(result):
     text = bench.report(result)
     assert "### 4. Dashboard in headless Chromium" in text and "### 4b. Dashboard" in text
     assert "4. Dashboard — not measured yet" not in text
+
+
+def test_quick_log_section(tmp_path):
+    """`rollobs bench --only log --quick`: a 30 s log in the dashboard with one browser;
+    its table holds an edit latency per edit, the longest time between frames, and the
+    target row compares the larger with 200 ms."""
+    if browser.unavailable():
+        pytest.skip(browser.unavailable())
+    result = bench.run_bench(quick=True, cache_dir=tmp_path, only=["log"], log=lambda s: None)
+    tables = {t.key: t for t in result["tables"]}
+    assert list(tables) == ["log_source", "log_targets"]
+    rows = {r["figure"]: r["value"] for r in tables["log_source"].rows}
+    assert rows["the log"] == "0.5 min at 1 kHz (30001 rows)"
+    assert rows["slider edit → its frame on the page (3 edits)"].startswith("median ")
+    (target,) = tables["log_targets"].rows
+    assert target["target"] == "≤ 200 ms" and target["met"] in ("yes", "NO")
+    longest = float(rows["longest time between two frames while playing and editing"].split()[0])
+    assert float(target["measured"].split()[0]) >= longest > 0

@@ -24,12 +24,15 @@ from .registry import Table, Timing, section
 
 
 def _log_file(path: Path, seconds: float) -> None:
-    """The paper's run for ``seconds``, its log columns at 1 kHz, as CSV."""
+    """The paper's run for ``seconds``, its log columns at 1 kHz, as CSV (stepped by the
+    core's driver: a scenario caps its output at 500 000 samples)."""
+    from ..core.driver import run
+    from ..core.simulation import Simulation
     from ..io.export import write_csv
-    from ..scenario import load, resolve, simulate_batch
+    from ..scenario import load, resolve
 
-    traj = simulate_batch(load(resolve("paper_mu_split")).edits({"run.duration": seconds}), [{}],
-                          fields=("U", "Y1", "Y2"))[0]
+    problem = load(resolve("paper_mu_split")).problem()
+    traj = run(Simulation(problem), seconds, output_every=round(1e-3 / problem.dt), fields=("U", "Y1", "Y2"))[0]
     write_csv(path, {"t": traj.t, **{f"{k}_{i + 1}": traj.data[key][:, i] for k, key in
                                       (("delta", "U"), ("Y1", "Y1"), ("Y2", "Y2")) for i in range(2)}})
 
