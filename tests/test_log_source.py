@@ -11,8 +11,10 @@ import pytest
 from rollobs_app import scenario as sc
 from rollobs_app.core import observer as ob
 from rollobs_app.core.simulation import Simulation
+from rollobs_app.dashboard.browser import free_port
 from rollobs_app.dashboard.live import COL, LiveRun
-from rollobs_app.io.logs import read_log
+from rollobs_app.io.logs import LogError, read_log
+from rollobs_app.io.rrd import RrdWriter
 from tests.conftest import ROOT
 
 SAMPLE = ROOT / "tests" / "data" / "synthetic_log.csv"  # 3 s, noisy, at 1 kHz
@@ -186,3 +188,26 @@ def test_on_a_log_the_plant_keys_and_recording_are_refused(paper, log):
         run.step_once()
         snap = run.request(lambda r: (r._publish(), r.latest)[1])
         assert snap.mode == "live" and np.isfinite(snap.value("theta_1"))
+
+
+def test_the_dashboard_opens_a_log_upload_csv_or_rrd_and_refuses_garbage_in_one_line(tmp_path):
+    """What the upload button hands over: a CSV log, a recording as a log (named as the
+    user's file), and bytes that are neither (one line naming the file, no temp path)."""
+    from rollobs_app.dashboard.app import Dashboard  # (viser: only this test)
+
+    rec = tmp_path / "run.rrd"
+    traj = sc.simulate_scenario(sc.load(sc.resolve("paper_mu_split")).edits({"run.duration": 0.5}))
+    with RrdWriter(rec, traj.scenario) as w:
+        for i in range(len(traj.t)):
+            w.handle({k: v[i][None] for k, v in traj.data.items()} | {"t": traj.t[i:i + 1]})
+    d = Dashboard("paper_mu_split", port=free_port(), running=False, record_dir=tmp_path)
+    try:
+        assert d.open_log(SAMPLE.read_bytes(), "mine.csv").measured.duration == pytest.approx(3.0)
+        log = d.open_log(rec.read_bytes(), "my run.rrd")
+        assert log.path.name == "my run.rrd" and log.measured.duration == pytest.approx(0.5)
+        for name, data in (("junk.csv", b"\x00\xff" * 100), ("junk.rrd", b"RRF2" + b"\x00" * 50)):
+            with pytest.raises(LogError) as e:
+                d.open_log(data, name)
+            assert str(e.value).startswith(name) and "\n" not in str(e.value) and "upload-" not in str(e.value)
+    finally:
+        d.stop()

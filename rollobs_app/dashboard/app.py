@@ -441,7 +441,7 @@ class Dashboard:
         self.rrd_btn.on_click(self._on_download_rrd)
         self.upload = gui.add_upload_button("Open .rrd for playback", icon=viser.Icon.UPLOAD, mime_type="*/*")
         self.upload.on_upload(self._on_upload)
-        self.log_upload = gui.add_upload_button("Open a measurement log (.csv)", icon=viser.Icon.UPLOAD,
+        self.log_upload = gui.add_upload_button("Open a measurement log (.csv, .rrd)", icon=viser.Icon.UPLOAD,
                                                 mime_type="*/*", hint="Run the observer on logged δ, Y1 and Y2 "
                                                 "instead of the simulated plant (docs/logs.md)")
         self.log_upload.on_upload(self._on_log_upload)
@@ -668,15 +668,19 @@ class Dashboard:
             raise RecordingError(f"{name}: {len(content) / 2**20:.0f} MB is over the {self.max_upload / 2**20:.0f} MB limit")
         if not name.lower().endswith(".rrd"):
             raise RecordingError(f"{name}: not an .rrd file")
-        path = self._tmp / f"upload-{time.time_ns()}.rrd"
+        self._play(self._read_upload(content, name, lambda path: self._read(path, name), RecordingError), name)
+
+    def _read_upload(self, content: bytes, name: str, read: Callable[[Path], Any], error: type[Exception]):
+        """``read(path)`` of an upload's content, written to a temporary file for it;
+        an ``error`` it raises names the user's file, never the server's temporary path."""
+        path = self._tmp / f"upload-{time.time_ns()}{Path(name).suffix}"
         path.write_bytes(content)
         try:
-            traj = self._read(path, name)
-        except RecordingError as e:  # name the user's file, never the server's temp path
-            raise RecordingError(str(e).replace(str(path), name)) from None
+            return read(path)
+        except error as e:
+            raise error(str(e).replace(str(path), name)) from None
         finally:
             path.unlink(missing_ok=True)
-        self._play(traj, name)
 
     def _read(self, path: Path, name: str):
         """The Trajectory of a recording; ``RecordingError`` (one line) if it cannot be read."""
@@ -713,7 +717,15 @@ class Dashboard:
         if len(content) > self.max_upload:
             raise LogError(f"{name}: {len(content) / 2**20:.0f} MB is over the "
                            f"{self.max_upload / 2**20:.0f} MB limit")
-        log = parse_log(content, name)
+        if name.lower().endswith(".rrd"):  # a recording's δ, Y1, Y2 (Rerun reads files)
+            def read(path: Path):  # named as the user's file
+                log = read_log(path)
+                return dataclasses.replace(log, path=Path(name),
+                                           notes=tuple(n.replace(str(path), name) for n in log.notes))
+
+            log = self._read_upload(content, name, read, LogError)
+        else:
+            log = parse_log(content, name)
         self.playback = None
         self.live.open_log(log)
         return log
