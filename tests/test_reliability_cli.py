@@ -8,6 +8,7 @@ from __future__ import annotations
 import os
 import re
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -149,9 +150,28 @@ def good(tmp_path_factory):
     return path
 
 
+def message_starts(data: bytes) -> list[int]:
+    """Where the messages of an RRD stream start (rerun 0.41 framing, as
+    ``reader._scan_cut`` reads it: a 12-byte header, then u64 kind, u64 length, payload)."""
+    off, starts = 12, []
+    while off + 16 <= len(data):
+        kind, length = struct.unpack_from("<QQ", data, off)
+        starts.append(off)
+        if kind == 0:
+            break
+        off += 16 + length
+    return starts
+
+
 def flipped(path: Path, good: Path, where: str) -> Path:
+    """``good`` with 64 bytes flipped: at its head, at its tail (in the footer), or at the
+    start of the payload of the chunks a third, half and two thirds into the file (the
+    chunk's own header: a spot that always fails to decode, wherever the chunks fall;
+    Rerun finds the chunks through the footer, so a flipped message header goes unseen)."""
     data = bytearray(good.read_bytes())
-    spots = {"head": [0], "chunks": [len(data) // 3, len(data) // 2, 2 * len(data) // 3], "tail": [len(data) - 300]}
+    starts = message_starts(bytes(data))
+    chunks = [16 + max(o for o in starts if o <= len(data) * k // 6) for k in (2, 3, 4)]
+    spots = {"head": [0], "chunks": chunks, "tail": [len(data) - 300]}
     for at in spots[where]:
         data[at:at + 64] = bytes(b ^ 0xA5 for b in data[at:at + 64])
     path.write_bytes(bytes(data))

@@ -22,7 +22,13 @@ exactly; the profiles are float32 line strips.
                                    views point y down, hence the sign)
     events                         TextLog "key = value" at the time of each change
 
-Series names, colours and strip colours are static. Properties (static, under
+Series names, colours, widths and strip colours are static, and so are each patch's
+axes (``profiles/{front,rear}/axes``: ξ·L and deflection lines, ticks and labels in
+mm). ``norms_log10`` and ``pe/lyapunov_V_log10`` hold log₁₀ of ``norms`` and
+``pe/lyapunov_V``, which span decades: the views draw those, as the dashboard does.
+The events' text log rounds values to 4 digits, as the controls show them, and one
+line stands for the changes of a key less than ``SETTLE`` s of simulated time apart
+(a slider drag); the ``events`` property keeps every change exactly. Properties (static, under
 ``/__properties``): ``rollobs`` (schema, package version, application, seed, dt,
 steps per frame, record rate, the ξ grid), ``scenario`` (TOML text), ``events`` (JSON
 list of {t, step, key, value}, re-sent at every change so a file cut short still has
@@ -41,31 +47,55 @@ its ``rollobs`` property says ``truth = false``.
 
 from __future__ import annotations
 
-from ...vehicle.columns import LOG_ONLY, PLANT_ONLY, entities
+from ...vehicle.columns import FRONT, HAT, HAT_REAR, LOG10, LOG_ONLY, PLANT_ONLY, REAR, THICK, THIN, entities
 from .sdk import _rr
 
 SCHEMA_VERSION = 1
 APPLICATION_ID = "rollobs"
 TIMELINE = "sim_time"
 
-_TRUE = [(31, 119, 180), (44, 160, 44)]  # profiles per axle: truth
-_EST = [(255, 127, 14), (214, 39, 40)]  # its estimate
-
 # entity → [(data key, column or None, series name)], in the frame's column order (all
-# there are: ``scalars`` picks a run's, with a plant or on a log),
-# and the series colours: from the one column schema (``vehicle.columns``)
+# there are: ``scalars`` picks a run's, with a plant or on a log), from the one column
+# schema (``vehicle.columns``), as are the series' colours and widths
 SCALARS: dict[str, list[tuple[str, int | None, str]]] = {
     entity: [(c.key, c.index, c.title) for c in cols] for entity, cols in entities().items()}
-_COLORS = {entity: [c.color for c in cols] for entity, cols in entities().items()
-           if all(c.color is not None for c in cols)}
-# profile entity → (data key, axle)
+_STYLES = {entity: [(c.color, c.width) for c in cols] for entity, cols in entities().items()}
+# profile entity → (data key, axle), and its (label, colour, radius in mm)
 PROFILES = {
     "profiles/front/z": ("z", 0), "profiles/front/z_hat": ("z_hat", 0),
     "profiles/rear/z": ("z", 1), "profiles/rear/z_hat": ("z_hat", 1),
 }
-_PROFILE_STYLE = {"z": ("z (true)", _TRUE[0]), "z_hat": ("ẑ (estimate)", _EST[0])}
+PROFILE_STYLE = {
+    "profiles/front/z": ("z₁ true", FRONT, 0.1 * THIN), "profiles/front/z_hat": ("z₁ estimate", HAT, 0.1 * THICK),
+    "profiles/rear/z": ("z₂ true", REAR, 0.1 * THIN), "profiles/rear/z_hat": ("z₂ estimate", HAT_REAR, 0.1 * THICK),
+}
+# a patch view's axes: a tick on ξ·L every AXIS_STEP mm, and on the deflection at ± Y_TICK mm
+AXIS_STEP = 25.0
+Y_TICK = {"front": 10.0, "rear": 5.0}
+
+
 def _kept(key: str, truth: bool) -> bool:
     return key not in (LOG_ONLY if truth else PLANT_ONLY)
+
+
+def log10_entity(entity: str) -> str:
+    """Where a recording holds log₁₀ of the series of ``entity`` (one of ``LOG10``)."""
+    return f"{entity}_log10"
+
+
+def styles(truth: bool = True) -> dict[str, dict]:
+    """The static ``SeriesLines`` of every scalar entity a run records (``scalars``),
+    and of the log₁₀ copies: names, colours, widths."""
+    out = {}
+    for e, cols in scalars(truth).items():
+        kept = [st for col, st in zip(SCALARS[e], _STYLES[e]) if _kept(col[0], truth)]
+        style = dict(names=[name for _, _, name in cols], widths=[w for _, w in kept])
+        if all(c is not None for c, _ in kept):
+            style["colors"] = [c for c, _ in kept]
+        out[e] = style
+        if e in LOG10:
+            out[log10_entity(e)] = dict(style, names=[f"log₁₀ {n}" for n in style["names"]])
+    return out
 
 
 def scalars(truth: bool = True) -> dict[str, list[tuple[str, int | None, str]]]:
@@ -74,10 +104,6 @@ def scalars(truth: bool = True) -> dict[str, list[tuple[str, int | None, str]]]:
     return {e: cols for e, cols in out.items() if cols}
 
 
-def colours(truth: bool = True) -> dict[str, list]:
-    """The series colours of ``scalars(truth)``."""
-    return {e: [c for col, c in zip(SCALARS[e], cs) if _kept(col[0], truth)]
-            for e, cs in _COLORS.items() if e in scalars(truth)}
 
 
 def profiles(truth: bool = True) -> dict[str, tuple[str, int]]:
@@ -94,13 +120,13 @@ def blueprint():
     return rrb.Blueprint(
         rrb.Vertical(
             rrb.Horizontal(
-                ts(origin="/theta", name="θ̂ against θ (per axle)"),
-                ts(origin="/states", name="states against estimates"),
-                ts(origin="/norms", name="error norms"),
+                ts(origin="/theta", name="θ estimate (thick) against θ true (thin), per axle"),
+                ts(origin="/states", name="v_y, r: estimate (thick) against true (thin)"),
+                ts(origin="/" + log10_entity("norms"), name="norms, log₁₀ (−3 = 0.001)"),
             ),
             rrb.Horizontal(
                 rrb.Vertical(ts(origin="/pe/pe_level", name="PE level"),
-                             ts(origin="/pe/lyapunov_V", name="Lyapunov V")),
+                             ts(origin="/" + log10_entity("pe/lyapunov_V"), name="Lyapunov V, log₁₀")),
                 rrb.Tabs(
                     ts(origin="/measurements", name="measurements Y1, Y2"),
                     ts(origin="/steering", name="steering"),
@@ -109,9 +135,11 @@ def blueprint():
                 ),
             ),
             rrb.Horizontal(
-                rrb.Spatial2DView(origin="/profiles/front", name="front patch: z₁, ẑ₁ [mm] over ξ·L₁ [mm]",
+                rrb.Spatial2DView(origin="/profiles/front", name="front patch: z₁ true (thin), estimate (thick) "
+                                                                 "[mm] over ξ·L₁ [mm]",
                                   visual_bounds=rrb.VisualBounds2D(x_range=[-5.0, 115.0], y_range=[-20.0, 20.0])),
-                rrb.Spatial2DView(origin="/profiles/rear", name="rear patch: z₂, ẑ₂ [mm] over ξ·L₂ [mm]",
+                rrb.Spatial2DView(origin="/profiles/rear", name="rear patch: z₂ true (thin), estimate (thick) "
+                                                                "[mm] over ξ·L₂ [mm]",
                                   visual_bounds=rrb.VisualBounds2D(x_range=[-5.0, 95.0], y_range=[-12.0, 12.0])),
             ),
         ),

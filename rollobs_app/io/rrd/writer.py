@@ -16,7 +16,9 @@ import numpy as np
 from ... import __version__
 from ...core.problem import Event
 from ...errors import RecordingError
-from .layout import _PROFILE_STYLE, APPLICATION_ID, SCHEMA_VERSION, TIMELINE, blueprint, colours, profiles, scalars
+from ...vehicle.columns import LOG10
+from .layout import (APPLICATION_ID, AXIS_STEP, PROFILE_STYLE, SCHEMA_VERSION, TIMELINE, Y_TICK, blueprint,
+                     log10_entity, profiles, scalars, styles)
 from .sdk import _first_line, _rr, _rrd_reader
 
 
@@ -29,6 +31,20 @@ def _jsonable(x: Any) -> Any:
         return [_jsonable(v) for v in x]
     if isinstance(x, dict):
         return {str(k): _jsonable(v) for k, v in x.items()}
+    return x
+
+
+SETTLE = 0.5  # [s of simulated time] changes of one key closer than this are one line of the text log
+
+
+def _rounded(x: Any) -> Any:
+    """``x`` (plain data) with its floats to 4 significant digits, as the controls show them."""
+    if isinstance(x, float):
+        return float(f"{x:.4g}")
+    if isinstance(x, list):
+        return [_rounded(v) for v in x]
+    if isinstance(x, dict):
+        return {k: _rounded(v) for k, v in x.items()}
     return x
 
 
@@ -108,6 +124,7 @@ class RrdWriter:
         dt = scenario.numerics.dt
         self.every = max(1, round(1.0 / (scenario.run.record_rate * dt)))
         self.events: list[Event] = []
+        self._said: dict[str, tuple[float, float, Any]] = {}  # key → (first t, last t, value): a drag not yet in the text log
         self.batch_frames = max(1, int(batch_frames))
         self.batch_seconds = batch_seconds
         self._first_at = 0.0  # wall time (monotonic) of the oldest buffered frame
@@ -123,7 +140,7 @@ class RrdWriter:
         self._lock = threading.RLock()
         self._frames: list[tuple[float, dict]] = []  # (t, the sample) to send
         self._dir = self.path.parent if str(self.path.parent) else Path(".")
-        n_scalars = sum(len(cols) for cols in self._scalars.values())
+        n_scalars = sum(len(cols) * (2 if e in LOG10 else 1) for e, cols in self._scalars.items())
         # bytes one frame takes in the file, generously (float64 scalars, float32 strips)
         self._frame_bytes = int(1.5 * (8 * n_scalars + 4 * 8 * scenario.run.profile_points)) + 64
         _check_writable(self.path)
@@ -146,16 +163,14 @@ class RrdWriter:
         self._x_mm = (1000.0 * L[:, None] * self._xi).astype(np.float32)
         self.rec.send_property("profiles", rr.AnyValues(xi=self._xi, L=L))
         self._send_events()
-        colors = colours(truth)
-        for entity, cols in self._scalars.items():
-            style = dict(names=[name for _, _, name in cols])
-            if entity in colors:
-                style["colors"] = colors[entity]
+        for entity, style in styles(truth).items():
             self.rec.log(entity, rr.SeriesLines(**style), static=True)
-        for entity, (key, axle) in self._profiles.items():
-            label, color = _PROFILE_STYLE[key]
-            self.rec.log(entity, rr.LineStrips2D.from_fields(colors=[color], labels=[label], radii=[0.25],
+        for entity in self._profiles:
+            label, color, radius = PROFILE_STYLE[entity]
+            self.rec.log(entity, rr.LineStrips2D.from_fields(colors=[color], labels=[label], radii=[radius],
                                                              show_labels=False), static=True)
+        for axle, L in zip(("front", "rear"), self._x_mm[:, -1]):
+            self._axes(f"profiles/{axle}/axes", float(L), Y_TICK[axle])
         # static logs go through Rerun's batcher, columns do not: flush so the properties
         # are at the head of the file, and a file cut short still carries them
         try:
@@ -197,19 +212,35 @@ class RrdWriter:
             if not self.closed:
                 self._send_frames()
 
-    def event(self, ev: Event) -> None:
-        """Record a parameter change at its time and keep it in the ``events`` property."""
+    def _axes(self, entity: str, L: float, y: float) -> None:
+        """A patch view's axes (static): ξ·L from 0 to L and the deflection from −y to y
+        [mm], ticks every ``AXIS_STEP`` mm and at L, labelled (Rerun's 2D y points down, and the
+        deflection is drawn upward: −z)."""
         rr = _rr()
+        ticks = np.unique(np.r_[np.arange(0.0, L - 1e-9, AXIS_STEP), L])  # and L itself
+        strips = [[[0.0, 0.0], [L, 0.0]], [[0.0, -y], [0.0, y]]]
+        strips += [[[x, -0.04 * y], [x, 0.04 * y]] for x in ticks]
+        self.rec.log(entity, rr.LineStrips2D(strips, colors=[(150, 150, 150)], radii=[0.08]), static=True)
+        at = [[x, 0.12 * y] for x in ticks] + [[-0.02 * L, -y], [-0.02 * L, y]]
+        labels = [f"{x:g} mm" for x in ticks] + [f"+{y:g} mm", f"−{y:g} mm"]
+        self.rec.log(f"{entity}/ticks", rr.Points2D(at, labels=labels, radii=[0.01], colors=[(150, 150, 150)],
+                                                    show_labels=True), static=True)
+
+    def event(self, ev: Event) -> None:
+        """Record a parameter change at its time and keep it in the ``events`` property;
+        the text log gets one line per settled change (``SETTLE``)."""
         with self._lock:
             if self.closed and self.failure is None:
                 raise RecordingError(f"{self.path}: the recording is closed")
             self.events.append(ev)
             if self.failure is not None:
                 return
-            text = f"{ev.key} = {json.dumps(_jsonable(ev.value), ensure_ascii=False)}"
-            self.rec.send_columns("events", indexes=[rr.TimeColumn(TIMELINE, duration=[float(ev.t)])],
-                                  columns=rr.TextLog.columns(text=[text], level=["INFO"]))
-            self._chunks += 1
+            said = self._said.get(ev.key)
+            if said is not None and ev.t - said[1] < SETTLE:  # the same drag: one line once it settles
+                self._said[ev.key] = (said[0], float(ev.t), ev.value)
+            else:
+                self._say(ev.key)
+                self._said[ev.key] = (float(ev.t), float(ev.t), ev.value)
             self._send_events()
             try:
                 self.rec.flush()  # the change reaches the file before later frames
@@ -229,6 +260,7 @@ class RrdWriter:
                 try:
                     self._send_frames()
                     if self.failure is None:
+                        self._say()
                         self._send_events()
                         self.rec.send_property("summary", rr.AnyValues(json=json.dumps(_jsonable(summary))))
                         status = self._status
@@ -298,6 +330,23 @@ class RrdWriter:
         self._status = status
 
     # --- internals -------------------------------------------------------------------
+    def _say(self, key: str | None = None, before: float | None = None) -> None:
+        """Write the text log's line of the change of ``key`` (None: of every key whose
+        last change is more than ``SETTLE`` s before ``before``; or all, without it)."""
+        rr = _rr()
+        keys = [key] if key is not None else [k for k, (_, last, _) in self._said.items()
+                                             if before is None or last < before - SETTLE]
+        for k in keys:
+            if k not in self._said:
+                continue
+            first, last, value = self._said.pop(k)
+            text = f"{k} = {json.dumps(_rounded(_jsonable(value)), ensure_ascii=False)}"
+            if last > first:
+                text += f" (changed over t = {first:.2f}–{last:.2f} s)"
+            self.rec.send_columns("events", indexes=[rr.TimeColumn(TIMELINE, duration=[first])],
+                                  columns=rr.TextLog.columns(text=[text], level=["INFO"]))
+            self._chunks += 1
+
     def _send_events(self) -> None:
         evs = [dict(t=float(e.t), step=int(e.step), key=e.key, value=_jsonable(e.value)) for e in self.events]
         self.rec.send_property("events", _rr().AnyValues(json=json.dumps(evs)))
@@ -333,6 +382,11 @@ class RrdWriter:
             k = len(cols)
             self.rec.send_columns(entity, indexes=index,
                                   columns=rr.Scalars.columns(scalars=A[:, j:j + k]).partition([k] * n))
+            if entity in LOG10:  # as the dashboard draws them (dashboard.plots._log)
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    logs = np.log10(np.maximum(A[:, j:j + k], 1e-14))
+                self.rec.send_columns(log10_entity(entity), indexes=index,
+                                      columns=rr.Scalars.columns(scalars=logs).partition([k] * n))
             j += k
         for entity, (key, axle) in self._profiles.items():
             with np.errstate(over="ignore", invalid="ignore"):  # a diverging run: inf is the honest value
@@ -342,4 +396,5 @@ class RrdWriter:
         self._frames = []
         self._sent += n
         self._t_sent = times[-1]
-        self._chunks += len(self._scalars) + len(self._profiles)
+        self._chunks += len(self._scalars) + len(LOG10) + len(self._profiles)
+        self._say(before=times[-1])  # the drags that settled before these frames
