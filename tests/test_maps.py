@@ -129,3 +129,32 @@ def test_a_worker_that_compiles_says_so(short, tmp_path, monkeypatch):
     y = maps.axis(short, "observer.psi", 5.0, 500.0, 2, True)
     maps.compute_map(short, x, y, "rms_norm_err", executor=ex)
     assert notes and notes[0] == "compiling (first run only)…"
+
+
+def test_a_map_over_noise_seeds_is_the_mean_of_the_sweep_over_them(short, tmp_path, capsys):
+    """The noise-seed figure of merit: K = 3 runs per cell (run.seed from the scenario's
+    on, fastest in the rows); each cell is the mean of its runs' RMS ‖θ̂ − θ‖ over the
+    last second; the export is `rollobs sweep … --vary run.seed=…`'s table to 1e-12;
+    different seeds do give different noise."""
+    noisy = short.edits({"sensors.noise_Y1": [0.02, 0.02], "sensors.noise_Y2": [10.0, 10.0], "run.seed": 5})
+    x = maps.axis(noisy, "observer.Gamma", 1e3, 1e4, 2, True)
+    y = maps.axis(noisy, "observer.psi", 5.0, 50.0, 2, True)
+    m = maps.compute_map(noisy, x, y, "rms_theta_hat_err_last_1s", seeds=3)
+    assert m.keys == ["observer.psi", "observer.Gamma", "run.seed"] and m.seeds.values == (5.0, 6.0, 7.0)
+    per_run = np.array([r["rms_theta_hat_err_last_1s"] for r in m.rows]).reshape(2, 2, 3)
+    np.testing.assert_array_equal(m.values, per_run.mean(axis=2))
+    assert np.all(np.ptp(per_run, axis=2) > 0)  # the seeds differ
+    src = tmp_path / "noisy.toml"
+    src.write_text(noisy.dumps())
+    out = tmp_path / "sweep.csv"
+    assert main(["sweep", str(src), "--vary", "observer.psi=5:50:log:2", "--vary", "observer.Gamma=1e3:1e4:log:2",
+                 "--vary", "run.seed=5:7:lin:3", "--export", str(out), "--quiet"]) == 0
+    capsys.readouterr()
+    ours = list(csv.reader(sweep_csv_bytes(m.rows, m.keys).decode().splitlines()))
+    theirs = list(csv.reader(out.read_text().splitlines()))
+    assert ours[0] == theirs[0] and len(ours) == len(theirs) == 13
+    for a, b in zip(ours[1:], theirs[1:]):
+        for u, v in zip(a, b):
+            assert u == v or math.isclose(float(u), float(v), rel_tol=1e-12, abs_tol=1e-300)
+    with pytest.raises(ScenarioError, match="noise seeds: 2 to 32"):
+        maps.seed_axis(noisy, 1)

@@ -60,6 +60,8 @@ def cmd_run(args) -> int:
     if args.export:
         export(traj, args.export)
     print(format_summary(summary(traj, args.tol)))
+    for name, v in traj.variants.items():  # on the same plant and measurements
+        print(f"\nobserver variant {name!r}:\n" + format_summary(summary(v, args.tol)))
     if rec_error is not None:
         raise UserError(rec_error)
     return 0 if traj.status == "finished" else 1

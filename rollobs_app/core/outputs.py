@@ -12,6 +12,7 @@ taken on.
 from __future__ import annotations
 
 import dataclasses
+import re
 from typing import Any
 
 import numpy as np
@@ -20,6 +21,9 @@ from .problem import Event
 
 Array = np.ndarray
 SCALAR_SERIES = ("norm_true", "norm_hat", "norm_err", "pe_level", "lyapunov_V")
+# what depends on the observer (an observer variant's run has its own of these; the
+# plant's series and the measurements are the main run's)
+ESTIMATES = ("X_hat", "theta_hat", "K1z_hat", "norm_hat", "norm_err", "pe_level", "lyapunov_V", "phi_f", "z_hat")
 RAW_ONLY = ("z_state", "z_hat_state", "pe_gram")  # raw keys that are no output themselves
 DERIVED_FROM = ("t", "X", "X_hat", *RAW_ONLY)  # the raw keys ``Outputs.derive`` reads
 
@@ -85,6 +89,7 @@ class Trajectory:
     scenario: Any = None  # the Scenario (or None for a bare Problem)
     status: str = "finished"
     message: str = ""
+    variants: dict[str, "Trajectory"] = dataclasses.field(default_factory=dict)  # name → an observer variant's run
 
     def __getattr__(self, name: str) -> Array:
         try:
@@ -95,9 +100,14 @@ class Trajectory:
     def series(self) -> dict[str, Array]:
         """The scalar series by name (t first), as the CSV export writes them."""
         out = {"t": self.t}
-        for name, (array, col) in (self.names or generic_names(self.data)).items():
+        names = self.names or generic_names(self.data)
+        for name, (array, col) in names.items():
             if array in self.data:  # (a run on a measured log has no truth)
                 out[name] = self.data[array] if col is None else self.data[array][:, col]
+        for variant, tr in self.variants.items():  # its estimates, the column names suffixed
+            for name, (array, col) in names.items():
+                if array in ESTIMATES and array in tr.data:
+                    out[f"{name}__{column_suffix(variant)}"] = tr.data[array] if col is None else tr.data[array][:, col]
         return out
 
     def scenario_at(self, t: float):
@@ -107,6 +117,12 @@ class Trajectory:
             if e.t <= t:
                 sc = sc.edit(e.key, e.value, t=e.t)
         return sc
+
+
+def column_suffix(name: str) -> str:
+    """An observer variant's name as a column suffix: runs of other characters than
+    letters and digits as one ``_`` ("Γ ×10" → "Γ_10")."""
+    return re.sub(r"\W+", "_", name).strip("_")
 
 
 def generic_names(data: dict[str, Array]) -> dict[str, tuple[str, int | None]]:

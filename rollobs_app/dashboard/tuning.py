@@ -18,7 +18,8 @@ import numpy as np
 from ..errors import ScenarioError
 from ..scenario import apply_variation
 from ..scenario.runs import split_key
-from ..sweep.maps import MAP_KEYS, MAP_METRICS, TuningMap, axis, check_keys, compute_map, current, default_range
+from ..sweep.maps import (DEFAULT_SEEDS, MAP_KEYS, MAP_METRICS, TuningMap, axis, check_keys, compute_map, current,
+                          default_range, seed_axis)
 from ..sweep.process import Cancelled, ProcessExecutor
 from ..sweep.rows import sweep_csv_bytes
 from .live import LiveRun
@@ -158,6 +159,11 @@ class MapTab:
             self._defaults(name)
         self.metric_dd = gui.add_dropdown("Figure of merit", list(self._metric_of),
                                           initial_value=next(iter(self._metric_of)))
+        self.seeds = gui.add_number("Noise seeds K", DEFAULT_SEEDS, min=2, max=32, step=1, visible=False,
+                                    hint="Runs per cell, each with its own sensor noise (seeds from the "
+                                         "scenario's run.seed on); the cell is their mean")
+        self.metric_dd.on_update(lambda e: setattr(self.seeds, "visible",
+                                                   MAP_METRICS[self._metric_of[self.metric_dd.value]].seeds))
         self.horizon = gui.add_number("Horizon [s]", float(live.latest.scenario.run.duration), min=0.1, max=3600.0,
                                       hint="Each run goes from t = 0 to here (default: the scenario's end)")
         self.compute_btn = gui.add_button("Compute map", hint="In a worker process at a lower CPU priority: "
@@ -208,16 +214,17 @@ class MapTab:
             base = sc.edits({"run.duration": float(self.horizon.value)})
             x, y = self._axis("Horizontal", base), self._axis("Vertical", base)
             check_keys(x, y)
+            metric = self._metric_of[self.metric_dd.value]
+            k = len(seed_axis(base, int(self.seeds.value)).values) if MAP_METRICS[metric].seeds else 1  # checked now
         except ScenarioError as e:
             self.status_md.content = f"⚠ Not computed: {html.escape(str(e))}"
             return
-        metric = self._metric_of[self.metric_dd.value]
         self._executor = executor(report=self._said)
-        self._thread = threading.Thread(target=self._work, args=(base, x, y, metric), name="rollobs-map",
+        self._thread = threading.Thread(target=self._work, args=(base, x, y, metric, k), name="rollobs-map",
                                         daemon=True)
         self.compute_btn.visible, self.cancel_btn.visible = False, True
         self.progress.value, self.progress.visible = 0.0, True
-        n = len(x.values) * len(y.values)
+        n = len(x.values) * len(y.values) * k
         self.status_md.content = f"Computing {n} runs of {fmt(base.run.duration)} s…"
         self._thread.start()
 
@@ -225,15 +232,15 @@ class MapTab:
         """A worker's engine note (its first compilation: about a minute) on the page."""
         self.status_md.content = f"{self.status_md.content} · the worker is {html.escape(note)}"
 
-    def _work(self, base, x, y, metric: str) -> None:
-        t0, n = time.perf_counter(), len(x.values) * len(y.values)
+    def _work(self, base, x, y, metric: str, k: int) -> None:
+        t0, n = time.perf_counter(), len(x.values) * len(y.values) * k
 
         def progress(frac: float) -> None:
             self.progress.value = 100.0 * frac
             self.status_md.content = f"{round(frac * n)} of {n} runs · {time.perf_counter() - t0:.1f} s"
 
         try:
-            m = compute_map(base, x, y, metric, executor=self._executor, progress=progress)
+            m = compute_map(base, x, y, metric, seeds=k, executor=self._executor, progress=progress)
         except Cancelled:
             self.status_md.content = "Cancelled."
         except Exception as e:  # one line on the page; the server goes on

@@ -24,7 +24,7 @@ import numpy as np
 from ..core.driver import run
 from ..core.measured import Measured
 from ..core.outputs import Trajectory
-from ..core.problem import Event
+from ..core.problem import Event, Problem
 from ..core.simulation import Simulation
 from ..errors import ScenarioError
 from .build import problem_batch
@@ -44,21 +44,33 @@ def check_events(events: Sequence[Event], source: str = "events") -> None:
 
 def simulate_scenario(scenario: Scenario, events: Sequence[Event] = (), progress=None, sinks=(),
                       report: Callable[[str], None] | None = None) -> Trajectory:
-    """Run a scenario (with timed scenario edits) to its duration; the Trajectory.
+    """Run a scenario (with timed scenario edits) to its duration; the Trajectory, with
+    its observer variants' runs in ``.variants`` (sinks see the main observer's).
     ``report`` hears "compiling (first run only)…" if the compiled engine compiles."""
     check_events(events)
-    sim = Simulation(scenario.problem(), report=report)
+    sim = Simulation(observers(scenario), report=report)
     state = {"scenario": scenario}
 
     def apply(event: Event) -> None:
         state["scenario"] = state["scenario"].edit(event.key, event.value, t=event.t)
-        sim.retune(state["scenario"].problem())
+        sim.retune(observers(state["scenario"]))
 
-    trajs = run(sim, scenario.run.duration, output_every=scenario.output_every, sinks=sinks,
-                events=events, apply_event=apply, progress=progress, scenario=scenario)
-    traj = trajs[0]
+    traj, *others = run(sim, scenario.run.duration, output_every=scenario.output_every, sinks=sinks,
+                        events=events, apply_event=apply, progress=progress, scenario=scenario)
     traj.data["U_rate"] = steering_rates(scenario, events, traj.t)
+    for (variant, vs), tr in zip(scenario.variants(), others):
+        tr.scenario = vs
+        traj.variants[variant.name] = tr
     return traj
+
+
+def observers(scenario: Scenario) -> Problem:
+    """The problem of a run of ``scenario``: its observer, and its observer variants
+    beside it, a batch on one plant (member 0 the main observer; the members share the
+    plant, the steering, the sensors and the seed, so they see the same measurements)."""
+    if not scenario.observer.variant:
+        return scenario.problem()
+    return problem_batch([scenario.main, *(vs for _, vs in scenario.variants())])
 
 
 def steering_rates(scenario: Scenario, events: Sequence[Event], t: np.ndarray) -> np.ndarray:

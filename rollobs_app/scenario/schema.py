@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import types
 import typing
 from typing import Any, Literal
@@ -19,6 +20,7 @@ import numpy as np
 import tomli_w
 
 from ..core.metrics import PE_IDENTIFIABLE
+from ..core.outputs import column_suffix
 from ..core.problem import Problem
 from ..core.signals import Steering
 from ..core.validate import at_most, finite, nonnegative, positive
@@ -82,6 +84,32 @@ class Initial:
 
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
+class ObserverVariant:
+    """Another observer on the same plant and measurements (``[[observer.variant]]``):
+    its name, and the gains it sets; an unset gain is the main observer's."""
+
+    name: str
+    q: float | None = None
+    rho: float | None = None
+    psi: float | None = None
+    Gamma: Pair | None = None
+    vx_hat_ratio: float | None = None
+
+    def __post_init__(self) -> None:
+        if not VARIANT_NAME.fullmatch(self.name):
+            raise InvalidField("name", f"must be 1 to 30 letters, digits, spaces or - _ × = . , got {self.name!r}")
+
+    @property
+    def slug(self) -> str:
+        """The name as a column suffix (``core.outputs.column_suffix``)."""
+        return column_suffix(self.name)
+
+
+VARIANT_NAME = re.compile(r"[\w ×=.,+\-]{1,30}")
+MAX_VARIANTS = 3  # besides the main observer: four side by side
+
+
+@dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
 class Observer:
     q: float = 50.0  # L1 = −(A1 + q I) A2⁻¹ [1/s], used unless L1 is given
     L1: tuple[Pair, Pair] | None = None  # explicit observer gain (2×2)
@@ -89,8 +117,20 @@ class Observer:
     psi: float = 50.0  # ψ, forgetting rate of R, Q [1/s]
     Gamma: Pair = (5000.0, 5000.0)  # diagonal of Γ, adaptation gain
     vx_hat_ratio: float = 1.0  # v̂_x / v_x in the observer PDE (speed mismatch)
+    variant: tuple[ObserverVariant, ...] = ()  # other observers beside this one (docs/scenarios.md)
 
     def __post_init__(self) -> None:
+        if len(self.variant) > MAX_VARIANTS:
+            raise InvalidField("variant", f"at most {MAX_VARIANTS} besides the main observer, got {len(self.variant)}")
+        slugs = [v.slug for v in self.variant]
+        for i, v in enumerate(self.variant):
+            where = f"observer.variant[{i}]"  # (a path with a dot is the whole path: the observer's is fixed)
+            if not v.slug or slugs.index(v.slug) != i:
+                raise InvalidField(f"{where}.name", f"{v.name!r} is not a name of its own among the variants")
+            try:
+                self.of(v)
+            except InvalidField as e:
+                raise InvalidField(f"{where}.{e.field}", e.reason) from None
         positive(self, "q", "rho", "psi", "Gamma", "vx_hat_ratio")
         at_most(self, "Gamma", 1e12)
         for name, limit in (("q", 1e6), ("rho", 1e6), ("psi", 1e6), ("vx_hat_ratio", 10.0)):
@@ -100,6 +140,13 @@ class Observer:
                 raise InvalidField(name, f"must be ≥ 0.001, got {getattr(self, name):g}")
         if self.L1 is not None:
             finite(self, "L1")
+
+    def of(self, variant: ObserverVariant) -> "Observer":
+        """The observer ``variant`` is: this one with the gains it sets, and no variants."""
+        gains = {f: getattr(variant, f) for f in ("q", "rho", "psi", "Gamma", "vx_hat_ratio")
+                 if getattr(variant, f) is not None}
+        L1 = None if "q" in gains else self.L1  # a variant's q is its gain, not the main's explicit L1
+        return dataclasses.replace(self, **gains, L1=L1, variant=())
 
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
@@ -232,6 +279,17 @@ class Scenario:
 
     def problem(self) -> Problem:
         return self._problem
+
+    def variants(self) -> list[tuple[ObserverVariant, "Scenario"]]:
+        """Each observer variant with its scenario: this one with that observer, and none
+        beside it (the same plant, steering, sensors and seed: the same measurements)."""
+        return [(v, dataclasses.replace(self, observer=self.observer.of(v))) for v in self.observer.variant]
+
+    @property
+    def main(self) -> "Scenario":
+        """This scenario without its observer variants."""
+        return dataclasses.replace(self, observer=dataclasses.replace(self.observer, variant=())) \
+            if self.observer.variant else self
 
     def __reduce__(self):
         """Pickled as its plain data (the cached Problem holds closures): rebuilt and

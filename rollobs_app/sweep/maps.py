@@ -42,6 +42,7 @@ class MapMetric:
     name: str
     label: str
     log: bool  # coloured on a log scale
+    seeds: bool = False  # a mean over runs with K noise seeds (the sensors' noise matters)
 
 
 MAP_METRICS = {m.name: m for m in (
@@ -49,7 +50,10 @@ MAP_METRICS = {m.name: m for m in (
                         f"{CONVERGENCE_TOL:.0%} [s]", False),
     MapMetric("rms_norm_err", "RMS ‖(X̃, z̃)‖ over the run", True),
     MapMetric("theta_hat_relerr_final", "final ‖θ̂ − θ‖ / ‖θ‖", True),
+    MapMetric("rms_theta_hat_err_last_1s", "RMS ‖θ̂ − θ‖ over the last second, mean over K noise seeds", True,
+              seeds=True),
 )}
+DEFAULT_SEEDS = 4  # K, for a metric over noise seeds
 
 
 def current(scenario: Scenario, key: str) -> float:
@@ -116,10 +120,11 @@ class TuningMap:
     metric: str
     rows: list[dict]
     values: np.ndarray
+    seeds: Vary | None = None  # run.seed, fastest in ``rows``, for a metric over noise seeds
 
     @property
     def keys(self) -> list[str]:
-        return [self.y.key, self.x.key]
+        return [self.y.key, self.x.key] + ([self.seeds.key] if self.seeds is not None else [])
 
     def best(self) -> tuple[int, int] | None:
         """(i, j) of the smallest value, None if no cell has one."""
@@ -135,11 +140,22 @@ def check_keys(x: Vary, y: Vary) -> None:
         raise ScenarioError(f"the map needs two different keys, got {MAP_KEYS[x.key].label} twice")
 
 
-def compute_map(base: Scenario, x: Vary, y: Vary, metric: str, *, executor: Executor | None = None,
-                progress: Callable[[float], None] | None = None) -> TuningMap:
+def seed_axis(base: Scenario, k: int) -> Vary:
+    """K noise seeds from the scenario's own on: ``--vary run.seed=S:S+K-1:lin:K``."""
+    if not 2 <= k <= 32:
+        raise ScenarioError(f"noise seeds: 2 to 32, got {k}")
+    s = base.run.seed
+    return Vary("run.seed", spaced(s, s + k - 1, k, False))
+
+
+def compute_map(base: Scenario, x: Vary, y: Vary, metric: str, *, seeds: int = DEFAULT_SEEDS,
+                executor: Executor | None = None, progress: Callable[[float], None] | None = None) -> TuningMap:
     """The map of ``metric`` over the grid ``x`` × ``y`` of ``base`` (its duration the
-    horizon), one batch per grid row."""
+    horizon), one batch per grid row; a metric over noise seeds is the mean over
+    ``seeds`` runs per cell (no value if one of them has none)."""
     check_keys(x, y)
-    rows = sweep(base, [y, x], batch_size=len(x.values), executor=executor, progress=progress)
-    values = metric_values(rows, metric, last_change(base)).reshape(len(y.values), len(x.values))
-    return TuningMap(x, y, metric, rows, values)
+    s = seed_axis(base, seeds) if MAP_METRICS[metric].seeds else None
+    grid, k = ([y, x], 1) if s is None else ([y, x, s], len(s.values))
+    rows = sweep(base, grid, batch_size=len(x.values) * k, executor=executor, progress=progress)
+    values = metric_values(rows, metric, last_change(base)).reshape(len(y.values), len(x.values), k).mean(axis=2)
+    return TuningMap(x, y, metric, rows, values, s)

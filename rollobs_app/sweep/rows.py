@@ -27,6 +27,7 @@ one row per variation:
   rms_norm_err              RMS over the run of norm_err = ‖(X̃, z̃)‖
   theta_hat_err_final_<i>   θ̂_i − θ_i at the end
   theta_hat_relerr_final    ‖θ̂ − θ‖ / ‖θ‖ at the end
+  rms_theta_hat_err_last_1s RMS of ‖θ̂ − θ‖ over the last second of the run (all of it if shorter)
 
 with --aggregate KEY, one row per combination of the other keys, over the values of KEY:
   <KEY> ...                 the other varied values
@@ -39,6 +40,7 @@ with --aggregate KEY, one row per combination of the other keys, over the values
                             where it is finite (nan where none is)"""
 
 SWEEP_FIELDS = ("X", "X_hat", "theta", "theta_hat", "norm_err")
+LAST_SECONDS = 1.0  # [s] the window of rms_theta_hat_err_last_1s
 
 
 def sweep_rows(variations: Sequence[Variation], trajs: Sequence[Trajectory], tol: float = CONVERGENCE_TOL) -> list[dict]:
@@ -55,6 +57,9 @@ def sweep_rows(variations: Sequence[Variation], trajs: Sequence[Trajectory], tol
         for i, di in enumerate(d, start=1):
             row[f"theta_hat_err_final_{i}"] = float(di)
         row["theta_hat_relerr_final"] = float(np.linalg.norm(d) / np.linalg.norm(tr.theta[-1]))
+        last = tr.t >= tr.t[-1] - LAST_SECONDS - 1e-9
+        err = np.linalg.norm(tr.theta_hat[last] - tr.theta[last], axis=-1)
+        row["rms_theta_hat_err_last_1s"] = float(np.sqrt(np.mean(err**2)))
         rows.append(row)
     return pad_phases(rows)
 
@@ -72,7 +77,8 @@ def sweep_columns(rows: Sequence[dict], keys: Sequence[str]) -> list[str]:
     n_phases = max(sum(1 for c in r if c.startswith("t_conv_phase_")) for r in rows)
     n_theta = sum(1 for c in rows[0] if c.startswith("theta_hat_err_final_"))
     return [*keys, "status", *[f"t_conv_phase_{k}" for k in range(1, n_phases + 1)], "rms_state_err",
-            "rms_norm_err", *[f"theta_hat_err_final_{i}" for i in range(1, n_theta + 1)], "theta_hat_relerr_final"]
+            "rms_norm_err", *[f"theta_hat_err_final_{i}" for i in range(1, n_theta + 1)], "theta_hat_relerr_final",
+            "rms_theta_hat_err_last_1s"]
 
 
 def write_sweep_csv(path: Path, rows: Sequence[dict], keys: Sequence[str]) -> None:
