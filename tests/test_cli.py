@@ -9,8 +9,8 @@ from conftest import ROOT
 
 from rollobs_app import __version__
 
-SERIES = ("t vy r vy_hat r_hat delta_1 delta_2 ddelta_1 ddelta_2 theta_1 theta_2 theta_hat_1 theta_hat_2 F_y1 F_y2 F_y1_hat "
-          "F_y2_hat Y1_1 Y1_2 Y2_1 Y2_2 norm_true norm_hat norm_err pe_level lyapunov_V").split()
+SERIES = ("t vy r vy_hat r_hat delta_1 delta_2 ddelta_1 ddelta_2 theta_1 theta_2 theta_hat_1 theta_hat_2 F_y1 F_y2 "
+          "F_y1_hat F_y2_hat Y1_1 Y1_2 Y2_1 Y2_2 norm_true norm_hat norm_err pe_level lyapunov_V").split()
 
 
 def rollobs(*args, cwd=None):

@@ -13,5 +13,6 @@ from .toml import dumps_toml, load, loads
 
 __all__ = ["NOT_ON_A_LOG", "RESTART_SECTIONS", "SCENARIO_DIR", "SHARED_KEYS", "Scenario", "ScenarioError", "Variation",
            "apply_variation", "bundled", "check_events", "describe", "dumps_toml", "estimate_log", "from_dict", "load",
-           "loads", "members", "problem_batch", "resolve", "simulate_batch", "simulate_scenario", "steering_rates", "to_dict",
+           "loads", "members", "problem_batch", "resolve", "simulate_batch", "simulate_scenario", "steering_rates",
+           "to_dict",
            "unused_on_a_log", "warm_engine"]

@@ -39,7 +39,8 @@ no summary and ``end`` = {status: "stopped", t_end, frames, message}.
 A run on a measured log (``rollobs estimate --rrd``) has no plant: its file holds
 the same entities without the truth's series (``PLANT_ONLY``: θ, the states, the forces,
 the norms and V that need the truth, the pose and z), and with what the observer
-predicts the sensors read, ``measurements/Y1_hat``, ``/Y2_hat`` [Ŷ_k front, Ŷ_k rear];
+predicts the sensors read, ``measurements/Y1/predicted``, ``/Y2/predicted`` [Ŷ_k
+front, Ŷ_k rear] (drawn with Y1, Y2);
 its ``rollobs`` property says ``truth = false``.
 
 ``blueprint`` is the default Rerun layout stored in every file.
@@ -128,7 +129,8 @@ def blueprint():
                 rrb.Vertical(ts(origin="/pe/pe_level", name="PE level"),
                              ts(origin="/" + log10_entity("pe/lyapunov_V"), name="Lyapunov V, log₁₀")),
                 rrb.Tabs(
-                    ts(origin="/measurements", name="measurements Y1, Y2"),
+                    ts(origin="/measurements/Y1", name="Y1 [m/s]"),
+                    ts(origin="/measurements/Y2", name="Y2 [m/s²]"),
                     ts(origin="/steering", name="steering"),
                     ts(origin="/forces", name="tyre forces"),
                     rrb.TextLogView(origin="/events", name="parameter changes"),

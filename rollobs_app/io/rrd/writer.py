@@ -124,7 +124,8 @@ class RrdWriter:
         dt = scenario.numerics.dt
         self.every = max(1, round(1.0 / (scenario.run.record_rate * dt)))
         self.events: list[Event] = []
-        self._said: dict[str, tuple[float, float, Any]] = {}  # key → (first t, last t, value): a drag not yet in the text log
+        # key → (first t, last t, value) of a change (a drag) not yet in the text log
+        self._said: dict[str, tuple[float, float, Any]] = {}
         self.batch_frames = max(1, int(batch_frames))
         self.batch_seconds = batch_seconds
         self._first_at = 0.0  # wall time (monotonic) of the oldest buffered frame
