@@ -243,7 +243,7 @@ def test_the_dashboard_starts_on_numpy_and_moves_onto_the_compiled_engine(paper,
     boundary, keeping its time and state, and the snapshot says which engine runs."""
     from rollobs_app.dashboard.live import LiveRun
 
-    monkeypatch.setattr(compiled, "is_compiled", lambda: False)
+    monkeypatch.setattr(compiled, "is_compiled", lambda batch=False: False)
     with LiveRun(paper, running=True, speed=1.0) as live:
         first = live.latest
         assert first.engine == "numpy"

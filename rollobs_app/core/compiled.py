@@ -58,11 +58,12 @@ def kernels():
         return k
 
 
-def is_compiled() -> bool:
-    """True once the kernels are compiled, or loaded from the cache, in this process."""
+def is_compiled(batch: bool = False) -> bool:
+    """True once the kernels are compiled, or loaded from the cache, in this process
+    (``batch``: the parallel kernel of a batch of more than one)."""
     import sys
     k = sys.modules.get(f"{__package__}.kernels")
-    return k is not None and bool(k.advance.signatures)
+    return k is not None and bool((k.members_chunk if batch else k.advance).signatures)
 
 
 def _in_cache(kernel) -> bool:

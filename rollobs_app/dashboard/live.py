@@ -47,7 +47,7 @@ from ..core.simulation import Simulation
 from ..errors import ScenarioError
 from ..io.rrd import RrdWriter
 from ..io.logs import Log
-from ..scenario import NOT_ON_A_LOG, RESTART_SECTIONS, Scenario
+from ..scenario import NOT_ON_A_LOG, RESTART_SECTIONS, Scenario, observers
 from ..vehicle import columns
 
 PLOT_RATE = 100.0  # samples per simulated second in the plot ring buffers [Hz]
@@ -172,6 +172,8 @@ class Snapshot:
     from_start: bool = False  # on a log: edits re-run it from its start
     truth: bool = True  # the run has a plant (not a log): θ, the states and z are known
     known: np.ndarray | None = None  # (len(COLUMNS),) the columns the run has (the others are NaN)
+    variants: tuple[str, ...] = ()  # the observer variants beside the main one (their names)
+    variant_window: np.ndarray | None = None  # (m, 3 × variants): θ̂1, θ̂2, ‖(X̃, z̃)‖ of each, row by row of window
 
     def col(self, name: str) -> np.ndarray:
         return self.window[:, COL[name]]
@@ -242,8 +244,10 @@ class LiveRun:
         self.rejections = 0  # edits refused so far (the UI puts those controls back)
         self.follows = 0  # edits the controls follow (``edit(follow=True)``), in the snapshots
         self._paused_by_divergence = False
-        self._warming: threading.Thread | None = None  # the compiled engine's warm-up (``_warm_engine``)
-        self._engine_ready = threading.Event()
+        # the compiled engine's warm-up (``_warm_engine``) and its end, of the single-run
+        # kernel (False) and of the batch's (True: a run with observer variants)
+        self._warming: dict[bool, threading.Thread] = {}
+        self._engine_ready = {False: threading.Event(), True: threading.Event()}
         self.log = log  # a measurement log in place of the plant (None: the simulated plant)
         self.from_start = False  # on a log, edits re-run it from its start (else from now)
         self._load(scenario, name or scenario.meta.name)
@@ -359,7 +363,7 @@ class LiveRun:
             self._drain(timeout)
             if self._stop.is_set():
                 break
-            if self.sim.engine != self._engine and self._engine_ready.is_set():
+            if self.sim.engine != self._engine and self._engine_ready[self.sim.B > 1].is_set():
                 self.sim.use_engine(self._engine)
                 self._dirty = True  # the status line names the engine
             if self._target is not None:
@@ -398,21 +402,23 @@ class LiveRun:
     def _warm_engine(self) -> None:
         """Compile the kernels into numba's on-disk cache in a child process (compiling
         holds the GIL for half a minute; the run goes on meanwhile), then load them here."""
-        if self._warming is not None:
+        batch = self.sim.B > 1
+        if batch in self._warming:
             return
+        problem = self.sim.problem
 
         def work() -> None:
             child = subprocess.run([sys.executable, "-c", "from rollobs_app.scenario import warm_engine; "
-                                    "warm_engine()"], capture_output=True, text=True)
+                                    f"warm_engine(batch={batch})"], capture_output=True, text=True)
             if child.returncode != 0:
                 self.notices.put(("Compiled engine unavailable", "the run stays on NumPy: "
                                   + (child.stderr.strip().splitlines() or ["no output"])[-1], "yellow"))
                 return
-            Simulation(self.sim.problem, engine="numba")  # loads the kernels from the cache: a fraction of a second
-            self._engine_ready.set()
+            Simulation(problem, engine="numba")  # loads the kernels from the cache: a fraction of a second
+            self._engine_ready[batch].set()
 
-        self._warming = threading.Thread(target=work, name="rollobs-compile", daemon=True)
-        self._warming.start()
+        self._warming[batch] = threading.Thread(target=work, name="rollobs-compile", daemon=True)
+        self._warming[batch].start()
 
     def _anchor(self) -> None:
         self._anchor_wall = time.perf_counter()
@@ -447,6 +453,8 @@ class LiveRun:
         if not np.all(np.isfinite(row[self._known])):
             return
         self.ring.append(row)
+        if self.variant_ring.buf.shape[1]:  # members 1… of the batch: the observer variants
+            self.variant_ring.append(np.column_stack([sample["theta_hat"][1:], sample["norm_err"][1:]]).ravel())
         z_hat = sample["z_hat"][0]
         self._profiles = (sample["z"][0] if "z" in sample else np.full_like(z_hat, np.nan), z_hat)
         if (self.ring.n - 1) % self._history_every == 0:
@@ -462,9 +470,9 @@ class LiveRun:
 
     # --- a measurement log (the simulation thread) ---------------------------------------
     def _problem(self, scenario: Scenario):
-        """The scenario's problem, on the log if there is one."""
-        problem = scenario.problem()
-        return problem if self.log is None else problem.on_log(self.log.measured)
+        """The scenario's problem, with its observer variants beside the main observer (a
+        batch on one plant), or on the log if there is one (the main observer alone)."""
+        return observers(scenario) if self.log is None else scenario.problem().on_log(self.log.measured)
 
     def _at_end(self) -> bool:
         return self._end_n is not None and self.sim.n >= self._end_n
@@ -604,12 +612,14 @@ class LiveRun:
             sc = new
             applied.append(Event(self.sim.t, self.sim.n, key, value))
             restart |= key.split(".")[0] in RESTART_SECTIONS
+        # a variant more or fewer is a batch of another size: a new run (a rename or new gains are not)
+        resized = self.log is None and len(sc.observer.variant) != len(self.scenario.observer.variant)
         if not applied:
             self._publish()  # let the UI put rejected controls back
             return
-        if restart or (self.log is not None and self.from_start):
+        if restart or resized or (self.log is not None and self.from_start):
             names = ", ".join(e.key for e in applied)
-            why = "changes the grid" if restart else "re-runs the log"
+            why = "changes the grid" if restart else "changes the observers" if resized else "re-runs the log"
             self.notices.put(("Restarted", f"{names} {why}: the run restarts from t = 0.", "blue"))
             self._load(self.loaded, self.name, settings=sc)
             return
@@ -632,7 +642,7 @@ class LiveRun:
         self._engine = compiled.choose(problem.engine, problem)  # the engine asked for
         # until the compiled engine is ready (compiling in a child process, the first time
         # ever), step on NumPy; ``_switch_engine`` moves over at a step boundary
-        ready = self._engine == "numpy" or compiled.is_compiled()
+        ready = self._engine == "numpy" or compiled.is_compiled(batch=problem.batch > 1)
         self.sim = Simulation(problem, engine=self._engine if ready else "numpy")
         if not ready:
             self._warm_engine()
@@ -647,6 +657,7 @@ class LiveRun:
         # on a log: all of it, so that a seek back finds its rows (it never wraps)
         seconds = MAX_WINDOW if self.log is None else self.log.measured.duration
         self.ring = Ring(math.ceil(seconds * rate - 1e-9) + 1, len(COLUMNS))
+        self.variant_ring = Ring(self.ring.capacity, 3 * (self.sim.B - 1))  # beside ring, row for row
         self._path_every = max(1, round(rate / 20.0))  # 20 path points per simulated second
         self._history_every = max(1, round(rate / HISTORY_RATE))
         seconds = HISTORY_SECONDS if self.log is None else self.log.measured.duration
@@ -711,6 +722,7 @@ class LiveRun:
         k = int(round(self.window_seconds / (self.plot_every * self.sim.h))) + 1
         rows = min(k, len(self.ring))
         window = self.ring.last(rows, decimation(rows))
+        variants = tuple(v.name for v in self.scenario.observer.variant) if self.sim.B > 1 else ()
         row = self.ring.buf[(self.ring.n - 1) % self.ring.capacity].copy()
         z, z_hat = self._profiles
         self._version += 1
@@ -728,7 +740,8 @@ class LiveRun:
             last_recording=self.last_recording, run_id=self._run_id, engine=self.sim.engine,
             follows=self.follows, log=None if log is None else log.path.name,
             t_end=None if log is None else self._end_n * self.sim.h, from_start=self.from_start,
-            truth=log is None, known=self._known)
+            truth=log is None, known=self._known, variants=variants,
+            variant_window=frozen(self.variant_ring.last(rows, decimation(rows))) if variants else None)
         self._dirty = False
         self._edited_at = None
         self.published.set()
