@@ -532,3 +532,32 @@ def test_a_measurement_log_opens_scrubs_and_is_re_estimated_on_a_gain_edit(serve
     assert abs(after[2][-1] - before[2][-1]) > 0.01
     p.click("Back to the simulated plant")
     assert p.wait(lambda: "Log" not in p.status(), timeout=5.0)
+
+
+def test_a_variant_added_from_the_page_runs_beside_the_main_observer(serve, page):
+    """Tune → Observer variants: name one and add it with the gains as they are, then
+    raise the main Γ: the θ̂ plot holds the variant's θ̂ beside the main one's, equal to
+    a run of the variant's own scenario at the same time, and the readouts name it;
+    removing it leaves the main observer alone."""
+    d = serve(running=False)
+    p = page(d)
+    p.tab("Tune")
+    p.page.get_by_text("Observer variants").first.click()
+    p.text_box(d.variant_name).fill("paper gains")
+    p.click("Add a variant with these gains")
+    assert p.wait(lambda: d.live.latest.variants == ("paper gains",), timeout=10.0)
+    p.text_box(d.gamma.box).fill("5e4")
+    assert p.wait(lambda: d.live.latest.scenario.observer.Gamma == (5e4, 5e4), timeout=5.0)
+    d.live.step_once(round(2.0 / d.live.sim.h))
+    assert p.wait(lambda: d.live.latest.t >= 2.0 - 1e-9, timeout=60.0)
+    p.tab("Run")
+    assert p.wait(lambda: len(p.plot(d.p_theta)) == 9 and p.plot(d.p_theta)[0][-1] >= 2.0 - 1e-9, timeout=10.0)
+    data = p.plot(d.p_theta)
+    main, variant = np.array(data[2]), np.array(data[7])
+    assert np.abs(main - variant).max() > 0.01  # two θ̂ traces: Γ = 5e4 against the paper's 5e3
+    own = sc.simulate_scenario(d.live.latest.scenario.variants()[0][1].edits({"run.duration": 2.0}))
+    assert variant[-1] == pytest.approx(own.theta_hat[-1, 0], rel=1e-9)
+    assert p.page.get_by_text("paper gains").first.is_visible()
+    p.tab("Tune")
+    p.click("Remove")
+    assert p.wait(lambda: d.live.latest.variants == (), timeout=10.0)

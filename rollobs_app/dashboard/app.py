@@ -37,6 +37,8 @@ from ..io.export import csv_bytes
 from ..io.logs import LogError, parse_log, read_log
 from ..io.rrd import read as read_recording
 from ..scenario import Scenario, ScenarioError, bundled, load, resolve, to_dict
+from ..scenario.schema import MAX_VARIANTS
+from ..vehicle.columns import VARIANTS
 from . import readouts
 from .assets import help_markdown
 from .guard import install as install_guard, on_upload_start, uuid_of
@@ -56,6 +58,8 @@ STEERING_TYPES = ("paper: two sines", "one sine", "manual only", "scenario's own
 SEGMENTS = ("8", "16", "32", "64")
 DXI = ("0.05", "0.02", "0.01")
 EDITS_FROM = ("from now", "from the log's start")  # on a log, where a gain edit re-runs the observer
+VARIANT_ACTIONS = ("Rename", "Remove", "Make main")  # on the variant chosen (rename: to the name typed)
+GAINS = ("q", "rho", "psi", "Gamma", "vx_hat_ratio")  # what a variant sets
 
 
 class LogSlider:
@@ -401,6 +405,18 @@ class Dashboard:
                                            initial_value=float(ob.vx_hat_ratio),
                                            hint="The observer PDE's transport speed relative to the truth")
             self.vx_ratio.on_update(self._on_simple("observer.vx_hat_ratio"))
+        with gui.add_folder("Observer variants", expand_by_default=False):
+            gui.add_markdown("Up to three more observers on the same car and measurements, drawn beside the "
+                             "main one in the θ̂ and error plots.")
+            self.variants_md = gui.add_markdown("")
+            self.variant_name = gui.add_text("Name", initial_value="", hint="Letters, digits, spaces, - _ × = . ,")
+            self.add_variant_btn = gui.add_button("Add a variant with these gains", icon=viser.Icon.PLUS,
+                                                  hint="The main observer's gains as they are now; then change the "
+                                                       "main one's to compare")
+            self.add_variant_btn.on_click(lambda e: self.variant_action("add"))
+            self.variant_dd = gui.add_dropdown("Variant", ("–",))
+            self.variant_btns = gui.add_button_group("Variant action", VARIANT_ACTIONS)
+            self.variant_btns.on_click(lambda e: self.variant_action(e.target.value))
         with gui.add_folder("Steering (front)"):
             st = sc.steering.front
             self.steer_type = gui.add_dropdown("Signal", STEERING_TYPES, initial_value=_steer_type(st))
@@ -583,6 +599,36 @@ class Dashboard:
         new = switched_numerics(scheme, sc.numerics, self.live.loaded.numerics, segments=int(self.segments.value),
                                 dxi=float(self.dxi.value), Lambda_max=lambda_max(sc))
         self.live.edit("numerics", new)
+
+    def variant_action(self, action: str) -> None:
+        """Add a variant with the main observer's gains, or rename, remove or make main
+        the one chosen: one edit of ``observer.variant`` (the controls follow; a variant
+        more or fewer restarts the run)."""
+        ob = self.live.latest.scenario.observer
+        gains = {g: (list(v) if isinstance(v := getattr(ob, g), tuple) else v) for g in GAINS}
+        variants = [_plain(v) for v in ob.variant]
+        names = [v.name for v in ob.variant]
+        typed = str(self.variant_name.value).strip()
+        chosen = names.index(self.variant_dd.value) if self.variant_dd.value in names else None
+        if action == "add":
+            if len(variants) == MAX_VARIANTS:
+                self.live.notices.put(("Not added", f"at most {MAX_VARIANTS} variants beside the main observer",
+                                       "yellow"))
+                return
+            variants.append({"name": typed or f"variant {len(variants) + 1}", **gains})
+        elif chosen is None:
+            return
+        elif action == "Rename":
+            variants[chosen]["name"] = typed
+        elif action == "Remove":
+            del variants[chosen]
+        elif action == "Make main":  # the chosen one's gains to the main observer, which takes its place
+            mine = ob.of(ob.variant[chosen])
+            variants[chosen] = {"name": "previous main", **gains}
+            for g in GAINS:
+                v = getattr(mine, g)
+                self.live.edit(f"observer.{g}", list(v) if isinstance(v, tuple) else v, follow=True)
+        self.live.edit("observer.variant", variants, follow=True)
 
     def _on_record(self, event) -> None:
         if event.client is not None:
@@ -908,6 +954,7 @@ class Dashboard:
             self.dxi.visible = nu.scheme == "upwind"
             self.record_cb.value = snap.recording is not None
             self._theta_shown = None
+            self._sync_variants(sc)
         theta = np.array([snap.value("theta_1"), snap.value("theta_2")])
         if self._theta_shown is None or not np.array_equal(theta, self._theta_shown):
             now = time.perf_counter()
@@ -919,6 +966,19 @@ class Dashboard:
         label = f"Friction jump now → θ = [{target[0]:.2f}, {target[1]:.2f}]"
         if self.jump_btn.label != label:
             self.jump_btn.label = label
+
+    def _sync_variants(self, sc: Scenario) -> None:
+        """The Observer variants folder from the scenario's variants."""
+        ob = sc.observer
+        names = tuple(v.name for v in ob.variant)
+        self.variant_dd.options = names or ("–",)
+        rows = []
+        for v, colour in zip(ob.variant, VARIANTS):
+            set_ = ", ".join(f"{g} = {readouts.fmt(x[0] if isinstance(x, tuple) else x)}"
+                             for g in GAINS if (x := getattr(v, g)) is not None)
+            rows.append(f"- <span style='color:{readouts.hex_colour(colour)}'>**{html.escape(v.name)}**</span>: "
+                        f"{html.escape(set_) or 'the main gains'}")
+        self.variants_md.content = "\n".join(rows) or "No variants: the main observer alone."
 
     @staticmethod
     def _notify(client, title: str, body: str, color: str = "blue") -> None:

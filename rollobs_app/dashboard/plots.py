@@ -26,6 +26,7 @@ PADDING = (12, 10, 0, 0)  # px (top, right, bottom, left; 0: uPlot sizes it)
 ALIGNS = ("run start", "friction change")  # what a pin lines up on (``Pin.shift``)
 # on a log the truth series hide, drawn with the estimate's values as stand-ins
 ON_A_LOG = {"theta_1": "theta_hat_1", "theta_2": "theta_hat_2", "vy": "vy_hat", "r": "r_hat"}
+VARIANT_COLOURS = tuple(hex_colour(c) for c in columns.VARIANTS)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -152,25 +153,34 @@ class Plots:
         ]
         self._specs = {False: specs, True: [(((args[0][0],) * len(series), series), dict(kw, title=title))
                                            for (args, kw), (title, series) in zip(specs, on_log)]}
-        self._sets: dict[bool, tuple] = {}
-        self._on_log = False
-        self._use(False)
+        self._sets: dict[tuple, tuple] = {}  # (on a log, the variants' names) → its six charts
+        self._key: tuple = ()
+        self._use((False, ()))
 
-    def _use(self, on_log: bool) -> None:
-        """Show the charts for a run on a log, or for the simulated plant (made the first
-        time they are needed, where the first were put)."""
-        if on_log not in self._sets:
+    def _use(self, key: tuple[bool, tuple[str, ...]]) -> None:
+        """Show the charts for a run on a log or on the simulated plant, with these
+        observer variants (made the first time they are needed, where the first were put;
+        the variants' traces follow the pins' in the θ̂ and error charts)."""
+        if key not in self._sets:
+            on_log, names = key
+            specs = [list(spec) for spec in self._specs[on_log]]
+            for k, extra in ((0, [(f"{n}: θ̂{i}", c, 2.0 if i == 1 else 1.2) for n, c in zip(names, VARIANT_COLOURS)
+                                  for i in (1, 2)]),
+                             (2, [(f"{n}: ‖(X̃, z̃)‖", c, 2.0) for n, c in zip(names, VARIANT_COLOURS)])):
+                (data, series), kw = specs[k]
+                series = (*series, *(_s(label, c, w) for label, c, w in extra))
+                specs[k] = (((data[0],) * len(series), series), kw)
             made = []
-            for args, kw in self._specs[on_log]:
+            for args, kw in specs:
                 with self._cols[len(made) * len(self._cols) // 6]:  # room above the top tick label (it was clipped)
                     made.append(self._gui.add_uplot(*args, padding=PADDING, **kw))
-            self._sets[on_log] = tuple(made)
+            self._sets[key] = tuple(made)
         for which, charts in self._sets.items():
             for h in charts:
-                h.visible = which == on_log
-        self.handles = self._sets[on_log]
+                h.visible = which == key
+        self.handles = self._sets[key]
         self.theta, self.state, self.err, self.pe, self.y, self.prof = self.handles
-        self._on_log = on_log
+        self._key = key
 
     def __iter__(self) -> Iterator:
         return iter(self.handles)
@@ -187,8 +197,9 @@ class Plots:
         w = snap.window
         t = w[:, COL["t"]]
         on_log = not snap.truth  # a run on a measured log, or its recording
-        if on_log != self._on_log:
-            self._use(on_log)
+        key = (on_log, snap.variants)
+        if key != self._key:
+            self._use(key)
         if on_log:  # hidden series: what they stand in for has no value (uPlot's auto-range does not survive NaN)
             stand_in = {**ON_A_LOG, "z": "z_hat", "norm_err": "innovation_Y1", "rel": "innovation_Y2"}
             w = np.column_stack([w, _innovation(w, 1), _innovation(w, 2)])
@@ -208,10 +219,15 @@ class Plots:
             tp = pin.t + shift
             inside = (t >= tp[0]) & (t <= tp[-1])
             return np.where(inside, np.interp(t, tp, pin.traces[k]), now[k])
+        vw = snap.variant_window  # each variant's θ̂1, θ̂2, ‖(X̃, z̃)‖
+        variant = (lambda j: [vw[:, 3 * i + j] for i in range(len(snap.variants))]) if snap.variants else \
+            (lambda j: [])
         self.theta.data = (t, c("theta_1"), c("theta_hat_1"), c("theta_2"), c("theta_hat_2"),
-                           pinned("theta_hat_1"), pinned("theta_hat_2"))
+                           pinned("theta_hat_1"), pinned("theta_hat_2"),
+                           *(a for pair in zip(variant(0), variant(1)) for a in pair))
         self.state.data = (t, c("vy"), c("vy_hat"), c("r"), c("r_hat"))
-        self.err.data = (t, _log(c("norm_err")), _log(rel), _log(pinned("norm_err")), _log(pinned("rel")))
+        self.err.data = (t, _log(c("norm_err")), _log(rel), _log(pinned("norm_err")), _log(pinned("rel")),
+                         *(_log(a) for a in variant(2)))
         self.pe.data = (t, c("pe_level"), _log(c("pe_level") if on_log else c("lyapunov_V")))
         predicted = (c("Y1_hat_1"), c("Y1_hat_2"), c("Y2_hat_1"), c("Y2_hat_2")) if on_log else ()
         self.y.data = (t, c("Y1_1"), c("Y1_2"), c("Y2_1"), c("Y2_2"), *predicted)

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..vehicle import columns
 from .live import Snapshot
 from .scene import DEFLECTION_SCALE, HAT_RGB, TRUE_RGB
 
@@ -118,7 +119,23 @@ def readouts(snap: Snapshot) -> str:
     ne = snap.value("norm_err")
     ne_text = "≈ 0" if ne < 1e-12 * max(snap.value("norm_true"), 1e-300) else f"{ne:.2e}"
     return ("\n".join(rows) + f"\n\n{conv}  \n‖(X̃, z̃)‖ = {ne_text}, PE level = {pe:.3g}"
-            f"\n\n{_scene_key(snap)}")
+            + variants(snap) + f"\n\n{_scene_key(snap)}")
+
+
+def variants(snap: Snapshot) -> str:
+    """The observer variants beside the main one, now: θ̂, its error, ‖(X̃, z̃)‖ ("" if none)."""
+    if not snap.variants:
+        return ""
+    th = np.array([snap.value("theta_1"), snap.value("theta_2")])
+    rows = ["\n\n| observer | θ̂ front | θ̂ rear | \\|θ̂ − θ\\|/\\|θ\\| | ‖(X̃, z̃)‖ |", "|---|---|---|---|---|"]
+    last = snap.variant_window[-1]
+    main = np.array([snap.value("theta_hat_1"), snap.value("theta_hat_2")])
+    for name, colour, (t1, t2, ne) in (("main", "inherit", (*main, snap.value("norm_err"))),
+                                       *zip(snap.variants, map(hex_colour, columns.VARIANTS), last.reshape(-1, 3))):
+        err = np.linalg.norm(np.array([t1, t2]) - th) / np.linalg.norm(th)
+        rows.append(f"| <span style='color:{colour}'>**{name}**</span> | {t1:.3f} | {t2:.3f} | {100 * err:.1f} % | "
+                    f"{ne:.2e} |")
+    return "\n".join(rows)
 
 
 def recording(snap: Snapshot) -> str:

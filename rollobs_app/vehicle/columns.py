@@ -20,6 +20,7 @@ GREEN, PURPLE = (42, 157, 75), (122, 60, 200)
 HAT, HAT_REAR = (240, 120, 30), (176, 90, 0)
 GREY = (120, 120, 120)
 DARK = (100, 100, 100)
+VARIANTS = ((190, 40, 160), (140, 86, 75), (0, 150, 136))  # the observer variants' (magenta, brown, teal)
 # a recording's line widths: Rerun draws no dashes, so the truth is thin and the
 # estimate thick where the dashboard draws the truth dashed (in the same colour)
 THIN, THICK = 1.0, 2.5
