@@ -187,7 +187,7 @@ def test_sweep_command_writes_one_row_per_variation(tmp_path):
     header = lines[0].split(",")
     assert header == ["observer.Gamma", "observer.rho", "status", "t_conv_phase_1", "t_conv_phase_2",
                       "rms_state_err", "rms_norm_err", "theta_hat_err_final_1", "theta_hat_err_final_2",
-                      "theta_hat_relerr_final"]
+                      "theta_hat_relerr_final", "rms_theta_hat_err_last_1s"]
     rows = [dict(zip(header, line.split(","))) for line in lines[1:]]
     assert len(rows) == 6
     assert [float(r["observer.Gamma"]) for r in rows[::2]] == pytest.approx([1000.0, 10000.0, 100000.0])

@@ -76,3 +76,30 @@ def test_run_exports_the_variants_in_suffixed_columns_and_summarises_each(base, 
     j = head.index("theta_hat_1__Γ_10")
     np.testing.assert_allclose([float(r[j]) for r in rows[1:]], traj.variants["Γ ×10"].theta_hat[:, 0], rtol=1e-9)
     assert main_cols == list(sc.simulate_scenario(base).series())  # the main observer's, as without variants
+
+
+def test_a_recording_holds_the_variants_and_plays_them_back(base, tmp_path):
+    """`run --rrd` records each variant's θ̂ and ‖(X̃, z̃)‖ beside the main observer's
+    (float64: exact); the reader gives them back as ``.variants``, the replay's export
+    has their columns, and the dashboard's playback draws them."""
+    from rollobs_app.dashboard.playback import Playback
+    from rollobs_app.io import rrd
+
+    s = base.edit("observer.variant", VARIANTS)
+    toml, out = tmp_path / "v.toml", tmp_path / "v.rrd"
+    toml.write_text(s.dumps())
+    assert main(["run", str(toml), "--rrd", str(out), "--quiet"]) == 0
+    traj, ran = rrd.read(out), sc.simulate_scenario(s)
+    idx = np.round(traj.t / s.numerics.dt / s.output_every).astype(int)
+    assert list(traj.variants) == ["Γ ×10", "q = 10"]
+    for name, v in traj.variants.items():
+        np.testing.assert_array_equal(v.theta_hat, ran.variants[name].theta_hat[idx])
+        np.testing.assert_array_equal(v.norm_err, ran.variants[name].norm_err[idx])
+    assert {"theta_hat_1__Γ_10", "norm_err__q_10"} <= set(traj.series())
+    pb = Playback(traj, "v.rrd")
+    pb.seek(1.0)
+    pb.pause()
+    snap = pb.snapshot()
+    assert snap.variants == ("Γ ×10", "q = 10") and snap.variant_window.shape == (len(snap.window), 6)
+    np.testing.assert_array_equal(snap.variant_window[-1, :2],
+                                  traj.variants["Γ ×10"].theta_hat[np.searchsorted(traj.t, snap.t)])

@@ -22,6 +22,10 @@ exactly; the profiles are float32 line strips.
                                    views point y down, hence the sign)
     events                         TextLog "key = value" at the time of each change
 
+Observer variants (``[[observer.variant]]``, batch members 1…) add ``theta/front/<suffix>``,
+``theta/rear/<suffix>`` [θ̂_i] and ``norms/<suffix>`` [‖(X̃, z̃)‖] (with its log₁₀ at
+``norms_log10/<suffix>``), so the views draw them beside the main observer's.
+
 Series names, colours, widths and strip colours are static, and so are each patch's
 axes (``profiles/{front,rear}/axes``: ξ·L and deflection lines, ticks and labels in
 mm). ``norms_log10`` and ``pe/lyapunov_V_log10`` hold log₁₀ of ``norms`` and
@@ -48,7 +52,7 @@ its ``rollobs`` property says ``truth = false``.
 
 from __future__ import annotations
 
-from ...vehicle.columns import FRONT, HAT, HAT_REAR, LOG10, LOG_ONLY, PLANT_ONLY, REAR, THICK, THIN, entities
+from ...vehicle.columns import FRONT, HAT, HAT_REAR, LOG10, LOG_ONLY, PLANT_ONLY, REAR, THICK, THIN, VARIANTS, entities
 from .sdk import _rr
 
 SCHEMA_VERSION = 1
@@ -82,6 +86,18 @@ def _kept(key: str, truth: bool) -> bool:
 def log10_entity(entity: str) -> str:
     """Where a recording holds log₁₀ of the series of ``entity`` (one of ``LOG10``)."""
     return f"{entity}_log10"
+
+
+def variant_entities(scenario) -> dict[str, tuple[int, str, int | None, str, tuple]]:
+    """Entity → (batch member, data key, column, series name, colour) of the observer
+    variants' series: θ̂ beside each axle's θ, ‖(X̃, z̃)‖ beside the norms (and its log₁₀
+    beside theirs, drawn by the views). Empty without variants."""
+    out = {}
+    for m, (v, colour) in enumerate(zip(scenario.observer.variant, VARIANTS), start=1):
+        out[f"theta/front/{v.slug}"] = (m, "theta_hat", 0, f"θ₁ {v.name}", colour)
+        out[f"theta/rear/{v.slug}"] = (m, "theta_hat", 1, f"θ₂ {v.name}", colour)
+        out[f"norms/{v.slug}"] = (m, "norm_err", None, f"‖(X, z)‖ of the observer error, {v.name}", colour)
+    return out
 
 
 def styles(truth: bool = True) -> dict[str, dict]:

@@ -27,7 +27,7 @@ from ...core.problem import Event
 from ...errors import RecordingError, ScenarioError
 from ...scenario import loads, simulate_scenario, steering_rates
 from ...vehicle.columns import SERIES
-from .layout import APPLICATION_ID, SCHEMA_VERSION, TIMELINE, profiles, scalars
+from .layout import APPLICATION_ID, SCHEMA_VERSION, TIMELINE, profiles, scalars, variant_entities
 from .sdk import _first_line, _rrd_reader
 
 
@@ -340,6 +340,12 @@ def _read_v1(chunks: _Chunks, rec: RecordingInfo) -> Trajectory:
     truth = bool(rec.properties.get("truth", True))  # false: a run on a measured log
     entities, strip_entities = scalars(truth), profiles(truth)
     per_entity = {e: _stack_scalars(chunks, e, len(cols)) for e, cols in entities.items()}
+    # the observer variants' series, where the file has them (a file before them has none)
+    variants = {e: spec for e, spec in variant_entities(rec.scenario).items() if chunks.temporal.get(e)}
+    if truth and len(variants) == 3 * len(rec.scenario.observer.variant):
+        per_entity.update({e: _stack_scalars(chunks, e, 1) for e in variants})
+    else:
+        variants = {}
     if all(len(t) == 0 for t, _ in per_entity.values()):
         raise RecordingError(f"{path}: the recording has no frames on {TIMELINE}")
     # frames present in every entity (a file cut short may end with some entities ahead)
@@ -392,10 +398,17 @@ def _read_v1(chunks: _Chunks, rec: RecordingInfo) -> Trajectory:
             t = n * dt
     if truth:  # the exact steering rates, as the run's export has them
         data["U_rate"] = steering_rates(rec.scenario, rec.events, t)
-    return Trajectory(t=t, data=data, xi=xi, names=dict(SERIES),
+    traj = Trajectory(t=t, data=data, xi=xi, names=dict(SERIES),
                       events=list(rec.events), scenario=rec.scenario, status=end.get("status", "finished"),
                       message=(rec.summary.get("message", "") if isinstance(rec.summary, dict)
                                else str(end.get("message", ""))))
+    for v, vs in rec.scenario.variants() if variants else ():
+        got = {key: pick(*per_entity[f"{where}/{v.slug}"])[:, 0] for key, where in
+               (("theta_1", "theta/front"), ("theta_2", "theta/rear"), ("norm_err", "norms"))}
+        traj.variants[v.name] = Trajectory(t=t, data=dict(theta_hat=np.c_[got["theta_1"], got["theta_2"]],
+                                                          norm_err=got["norm_err"]),
+                                           xi=xi, names=dict(SERIES), scenario=vs, status=traj.status)
+    return traj
 
 
 _READERS = {1: _read_v1}  # schema version → reader; older schemas keep their reader here
