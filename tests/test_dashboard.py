@@ -561,3 +561,28 @@ def test_a_variant_added_from_the_page_runs_beside_the_main_observer(serve, page
     p.tab("Tune")
     p.click("Remove")
     assert p.wait(lambda: d.live.latest.variants == (), timeout=10.0)
+
+
+def test_keys_on_a_focused_control_stay_there_and_the_3d_view_keeps_its_own(serve, page):
+    """Arrow keys on a focused slider move the slider, not the 3D camera (viser's
+    keyboard camera listens on the document); on the 3D view itself they still turn it."""
+    d = serve(running=False)
+    p = page(d)
+    client = next(iter(d.server.get_clients().values()))
+    before = np.array(client.camera.wxyz)
+    p.tab("Tune")
+    thumb = p.el(d.theta[0]).locator('[role="slider"]')
+    thumb.focus()
+    start = d.theta[0].value
+    for _ in range(8):
+        p.page.keyboard.down("ArrowRight")
+        p.page.wait_for_timeout(60)
+        p.page.keyboard.up("ArrowRight")
+    assert p.wait(lambda: d.theta[0].value > start, timeout=5.0)
+    p.page.wait_for_timeout(500)
+    assert np.allclose(client.camera.wxyz, before, atol=1e-6), (client.camera.wxyz, before)
+    p.page.mouse.click(800, 500)  # the 3D view: its keys turn the camera
+    p.page.keyboard.down("ArrowLeft")
+    p.page.wait_for_timeout(400)
+    p.page.keyboard.up("ArrowLeft")
+    assert p.wait(lambda: not np.allclose(client.camera.wxyz, before, atol=1e-6), timeout=5.0)

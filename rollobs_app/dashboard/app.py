@@ -41,7 +41,7 @@ from ..scenario.schema import MAX_VARIANTS
 from ..vehicle.columns import VARIANTS
 from . import readouts
 from .assets import help_markdown
-from .guard import install as install_guard, on_upload_start, uuid_of
+from .guard import KEYS_STAY_IN_CONTROLS, install as install_guard, on_upload_start, uuid_of
 from .live import COLUMNS, MAX_WINDOW, PLOT_RATE, SPEEDS, LiveRun, Snapshot
 from .numerics import lambda_max, switched as switched_numerics
 from .playback import Playback
@@ -321,7 +321,8 @@ class Dashboard:
         of its slider; the number box is the slider's next sibling."""
         logs = (self.speed, self.q, self.rho, self.psi, self.gamma, self.pb_speed)
         hide = ", ".join(f'[id="{uuid_of(sl.handle)}"] + .mantine-NumberInput-root' for sl in logs)
-        gui.add_html(f"<style>{hide} {{ display: none; }} {LEGEND_CSS}</style>" + (LECTURE_CSS if self.lecture else ""))
+        gui.add_html(f"<style>{hide} {{ display: none; }} {LEGEND_CSS}</style>" + (LECTURE_CSS if self.lecture else "")
+                     + KEYS_STAY_IN_CONTROLS)
 
     def _build_run(self, gui, sc: Scenario) -> None:
         names = list(bundled())

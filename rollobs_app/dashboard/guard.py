@@ -185,6 +185,22 @@ def install(server: viser.ViserServer, max_upload: int, notify: Notify | None = 
 # Everything below reaches past viser's public API; each function names what it relies
 # on. They raise AttributeError (or ImportError) where a viser lacks it.
 
+# viser 1.1's keyboard camera (client/src/CameraControls.tsx) listens for W A S D Q E and
+# the arrows on ``document``, skipping only INPUT, TEXTAREA and SELECT targets: the arrow
+# keys on a focused slider (a div with role="slider") or button also turned the camera.
+# This page snippet stops those keys at <body> when they come from anything but the page
+# itself or the 3D canvas: React, whose root is inside <body>, has handled them by then,
+# and ``document`` never sees them. viser renders HTML with innerHTML, where a <script>
+# does not run; an image that fails to load runs its onerror, once per page.
+_CAMERA_KEYS = ("KeyW", "KeyA", "KeyS", "KeyD", "KeyQ", "KeyE", "ArrowUp", "ArrowDown", "ArrowLeft", "ArrowRight")
+KEYS_STAY_IN_CONTROLS = (
+    '<img alt="" src="data:," style="display:none" onerror="if (!window.__rollobsKeys) { window.__rollobsKeys = 1; '
+    f"const keys = new Set({list(_CAMERA_KEYS)!r}); "
+    "document.body.addEventListener('keydown', (e) => { const t = e.target; "
+    "if (keys.has(e.code) && t !== document.body && !(t instanceof HTMLCanvasElement)) e.stopPropagation(); }); }"
+    '">')
+
+
 def uuid_of(handle) -> str:
     """The id of a GUI handle: the ``id`` of its element in the page's DOM and the key
     of its messages on the wire. viser 1.1: ``handle._impl.uuid`` (no public
