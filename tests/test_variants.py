@@ -29,7 +29,7 @@ def test_variants_read_write_and_refuse_in_one_line(base, tmp_path):
     assert s.main == base
     for variants, said in (([{"name": "a", "Gamma": [-1.0, 1.0]}], "observer.variant[0].Gamma: must be > 0"),
                            ([{"name": "a"}, {"name": "a"}], "observer.variant[1].name: 'a' is not a name of its own"),
-                           ([{"name": "a", "L1": 1}], "observer.variant[0].L1: unknown key"),
+                           ([{"name": "a", "theta": 1}], "observer.variant[0].theta: unknown key"),
                            ([{"name": "a/b"}], "observer.variant[0].name: must be 1 to 30"),
                            ([{"name": f"v{i}"} for i in range(4)], "observer.variant: at most 3")):
         with pytest.raises(sc.ScenarioError) as e:
@@ -103,3 +103,15 @@ def test_a_recording_holds_the_variants_and_plays_them_back(base, tmp_path):
     assert snap.variants == ("Γ ×10", "q = 10") and snap.variant_window.shape == (len(snap.window), 6)
     np.testing.assert_array_equal(snap.variant_window[-1, :2],
                                   traj.variants["Γ ×10"].theta_hat[np.searchsorted(traj.t, snap.t)])
+
+
+def test_a_variant_may_give_its_own_l1_or_q(base):
+    gain = lambda q: np.asarray(base.edit("observer.q", q).problem().L1)[0].tolist()  # noqa: E731 (Hurwitz ones)
+    main_l1 = base.edit("observer.L1", gain(40.0))
+    s = main_l1.edit("observer.variant", [{"name": "own L1", "L1": gain(30.0)}, {"name": "q", "q": 20.0},
+                                          {"name": "same"}])
+    (_, a), (_, b), (_, c) = s.variants()
+    assert a.observer.L1 == tuple(map(tuple, gain(30.0)))
+    assert b.observer.L1 is None and b.observer.q == 20.0  # its q is its gain
+    assert c.observer.L1 == main_l1.observer.L1  # nothing set: the main observer's
+    assert sc.loads(s.dumps()) == s

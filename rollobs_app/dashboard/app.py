@@ -59,7 +59,7 @@ SEGMENTS = ("8", "16", "32", "64")
 DXI = ("0.05", "0.02", "0.01")
 EDITS_FROM = ("from now", "from the log's start")  # on a log, where a gain edit re-runs the observer
 VARIANT_ACTIONS = ("Rename", "Remove", "Make main")  # on the variant chosen (rename: to the name typed)
-GAINS = ("q", "rho", "psi", "Gamma", "vx_hat_ratio")  # what a variant sets
+GAINS = ("q", "L1", "rho", "psi", "Gamma", "vx_hat_ratio")  # what a variant sets
 
 
 class LogSlider:
@@ -606,7 +606,7 @@ class Dashboard:
         the one chosen: one edit of ``observer.variant`` (the controls follow; a variant
         more or fewer restarts the run)."""
         ob = self.live.latest.scenario.observer
-        gains = {g: (list(v) if isinstance(v := getattr(ob, g), tuple) else v) for g in GAINS}
+        gains = {g: (_plain_value(v)) for g in GAINS if (v := getattr(ob, g)) is not None}
         variants = [_plain(v) for v in ob.variant]
         names = [v.name for v in ob.variant]
         typed = str(self.variant_name.value).strip()
@@ -627,8 +627,8 @@ class Dashboard:
             mine = ob.of(ob.variant[chosen])
             variants[chosen] = {"name": "previous main", **gains}
             for g in GAINS:
-                v = getattr(mine, g)
-                self.live.edit(f"observer.{g}", list(v) if isinstance(v, tuple) else v, follow=True)
+                if (v := getattr(mine, g)) is not None:
+                    self.live.edit(f"observer.{g}", _plain_value(v), follow=True)
         self.live.edit("observer.variant", variants, follow=True)
 
     def _on_record(self, event) -> None:
@@ -975,7 +975,7 @@ class Dashboard:
         self.variant_dd.options = names or ("–",)
         rows = []
         for v, colour in zip(ob.variant, VARIANTS):
-            set_ = ", ".join(f"{g} = {readouts.fmt(x[0] if isinstance(x, tuple) else x)}"
+            set_ = ", ".join("L1 explicit" if g == "L1" else f"{g} = {readouts.fmt(x[0] if isinstance(x, tuple) else x)}"
                              for g in GAINS if (x := getattr(v, g)) is not None)
             rows.append(f"- <span style='color:{readouts.hex_colour(colour)}'>**{html.escape(v.name)}**</span>: "
                         f"{html.escape(set_) or 'the main gains'}")
@@ -1006,6 +1006,11 @@ def _steer_type(st) -> str:
 def _plain(obj) -> dict:
     """A dataclass as plain TOML-able values (for an event that re-simulates)."""
     return to_dict(obj)
+
+
+def _plain_value(v):
+    """A scenario value as plain data for an edit: tuples as lists."""
+    return [_plain_value(x) for x in v] if isinstance(v, tuple) else v
 
 
 def _closest(options: tuple[str, ...], value: float) -> str:

@@ -90,6 +90,7 @@ class ObserverVariant:
 
     name: str
     q: float | None = None
+    L1: tuple[Pair, Pair] | None = None  # an explicit gain instead of q
     rho: float | None = None
     psi: float | None = None
     Gamma: Pair | None = None
@@ -143,10 +144,11 @@ class Observer:
 
     def of(self, variant: ObserverVariant) -> "Observer":
         """The observer ``variant`` is: this one with the gains it sets, and no variants."""
-        gains = {f: getattr(variant, f) for f in ("q", "rho", "psi", "Gamma", "vx_hat_ratio")
+        gains = {f: getattr(variant, f) for f in ("q", "L1", "rho", "psi", "Gamma", "vx_hat_ratio")
                  if getattr(variant, f) is not None}
-        L1 = None if "q" in gains else self.L1  # a variant's q is its gain, not the main's explicit L1
-        return dataclasses.replace(self, **gains, L1=L1, variant=())
+        if "q" in gains and "L1" not in gains:  # a variant's q is its gain, not the main's explicit L1
+            gains["L1"] = None
+        return dataclasses.replace(self, **{"L1": self.L1, **gains}, variant=())
 
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
