@@ -4,7 +4,6 @@ of the norms and V, axes on the patch views, and a text log of settled, rounded
 changes beside the exact ``events`` property."""
 
 import unicodedata
-from pathlib import Path
 
 import numpy as np
 import pytest

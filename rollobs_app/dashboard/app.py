@@ -975,7 +975,8 @@ class Dashboard:
         self.variant_dd.options = names or ("–",)
         rows = []
         for v, colour in zip(ob.variant, VARIANTS):
-            set_ = ", ".join("L1 explicit" if g == "L1" else f"{g} = {readouts.fmt(x[0] if isinstance(x, tuple) else x)}"
+            set_ = ", ".join("L1 explicit" if g == "L1" else
+                             f"{g} = {readouts.fmt(x[0] if isinstance(x, tuple) else x)}"
                              for g in GAINS if (x := getattr(v, g)) is not None)
             rows.append(f"- <span style='color:{readouts.hex_colour(colour)}'>**{html.escape(v.name)}**</span>: "
                         f"{html.escape(set_) or 'the main gains'}")
