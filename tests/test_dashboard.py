@@ -569,6 +569,9 @@ def test_keys_on_a_focused_control_stay_there_and_the_3d_view_keeps_its_own(serv
     d = serve(running=False)
     p = page(d)
     client = next(iter(d.server.get_clients().values()))
+    # the page's own camera first (the car from above): until it has reported it, the
+    # server holds a default one
+    assert p.wait(lambda: np.allclose(client.camera.position, CAMERA[0], atol=1e-3), timeout=10.0)
     before = np.array(client.camera.wxyz)
     p.tab("Tune")
     thumb = p.el(d.theta[0]).locator('[role="slider"]')
