@@ -80,7 +80,9 @@ def dismiss_notifications(page) -> None:
             pass
 
 
-VIEWS = ("run", "map", "lecture", "log")
+VIEWS = ("run", "map", "lecture", "log", "variants")
+# --view variants: the paper's gains as a variant beside a main observer with Γ ×10
+VARIANT = {"name": "paper gains", "Gamma": [5000.0, 5000.0]}
 SAMPLE_LOG = Path(__file__).resolve().parents[2] / "tests" / "data" / "synthetic_log.csv"  # --view log
 
 
@@ -89,7 +91,8 @@ def screenshot(path: str | Path, *, scenario: str = "paper_mu_split", seconds: f
     """A PNG of the live page, paused once the run has reached ``seconds`` of simulated
     time (the paper's friction jump is at 5 s, so θ̂ shows the re-convergence).
     ``view``: the Run tab; the Map tab with its default map computed; or lecture mode
-    after its first step; or the run on the synthetic sample log (to its end)."""
+    after its first step; or the run on the synthetic sample log (to its end); or with
+    an observer variant beside the main one."""
     from playwright.sync_api import sync_playwright
 
     from .app import Dashboard
@@ -107,6 +110,11 @@ def screenshot(path: str | Path, *, scenario: str = "paper_mu_split", seconds: f
                 dismiss_notifications(page)
                 if view == "lecture":
                     page.get_by_role("button", name=STEPS[0].title).click()
+                if view == "variants":
+                    dash.live.edit("observer.variant", [VARIANT])
+                    dash.live.edit("observer.Gamma", [5e4, 5e4], follow=True)
+                    while not dash.live.latest.variants:  # applied: the run restarts from t = 0
+                        page.wait_for_timeout(100)
                 deadline = time.perf_counter() + 120.0
                 while dash.live.latest.t < seconds and dash.live.latest.status != "finished" \
                         and time.perf_counter() < deadline:
