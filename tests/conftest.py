@@ -1,4 +1,5 @@
 import signal
+import time
 import sys
 from pathlib import Path
 
@@ -13,6 +14,16 @@ from rollobs_app import scenario as sc  # noqa: E402
 # processes the tests start would inherit that: their Ctrl-C tests would see no Ctrl-C.
 if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
+def wait_for(pred, timeout=10.0):
+    """Poll ``pred`` until it holds (True) or ``timeout`` s pass (False)."""
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < timeout:
+        if pred():
+            return True
+        time.sleep(0.01)
+    return False
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -15,6 +15,7 @@ from rollobs_app import scenario as sc
 from rollobs_app.dashboard import live as lv
 from rollobs_app.dashboard.browser import free_port, port_is_free
 from rollobs_app.dashboard.live import COL, LiveRun, Ring
+from tests.conftest import wait_for
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -23,15 +24,6 @@ ROOT = Path(__file__).resolve().parent.parent
 def paper():
     """The paper's run on a 1 ms grid: these tests count steps in milliseconds."""
     return sc.load(sc.resolve("paper_mu_split")).edits({"numerics.dt": 1e-3, "numerics.segments_per_step": 32})
-
-
-def wait_for(pred, timeout=10.0):
-    t0 = time.perf_counter()
-    while time.perf_counter() - t0 < timeout:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return False
 
 
 def settled(run: LiveRun):

@@ -3,7 +3,6 @@
 or from the log's start, and what the observer predicts the sensors read."""
 
 import dataclasses
-import time
 
 import numpy as np
 import pytest
@@ -15,7 +14,7 @@ from rollobs_app.dashboard.browser import free_port
 from rollobs_app.dashboard.live import COL, LiveRun
 from rollobs_app.io.logs import LogError, read_log
 from rollobs_app.io.rrd import RrdWriter
-from tests.conftest import ROOT
+from tests.conftest import ROOT, wait_for
 
 SAMPLE = ROOT / "tests" / "data" / "synthetic_log.csv"  # 3 s, noisy, at 1 kHz
 
@@ -121,7 +120,7 @@ def test_a_seek_back_and_on_gives_the_same_run(paper, log):
         t = run.request(lambda r: (r._target, r.sim.t))
         assert t[1] <= 1.234  # back to a checkpoint (one per second of log), then on
         run.request(lambda r: None)
-        assert wait_until(lambda: run.request(lambda r: r._target is None and r.sim.t > 1.23), 30.0)
+        assert wait_for(lambda: run.request(lambda r: r._target is None and r.sim.t > 1.23), 30.0)
         assert run.request(lambda r: r.sim.t) == pytest.approx(1.234, abs=1e-9)
         assert len(rows(run)) == np.searchsorted(before[:, 0], 1.234 + 1e-9)
         played(run)
@@ -130,21 +129,12 @@ def test_a_seek_back_and_on_gives_the_same_run(paper, log):
         assert run.request(lambda r: r.sim.t) == pytest.approx(2.0)
 
 
-def wait_until(pred, timeout):
-    t0 = time.perf_counter()
-    while time.perf_counter() - t0 < timeout:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return False
-
-
 def test_a_gain_edit_applies_from_now_and_a_seek_before_it_undoes_it(paper, log):
     with LiveRun(paper, running=False, log=log) as run:
         played(run)
         before = rows(run)
         run.seek(1.5)
-        assert wait_until(lambda: run.request(lambda r: r._target is None), 30.0)
+        assert wait_for(lambda: run.request(lambda r: r._target is None), 30.0)
         follows = run.follows
         run.edit("observer.Gamma", [5e4, 5e4])
         played(run)
@@ -155,7 +145,7 @@ def test_a_gain_edit_applies_from_now_and_a_seek_before_it_undoes_it(paper, log)
         assert np.abs(after[-1, th] - before[-1, th]).max() > 0.01  # after it: re-estimated
         assert run.request(lambda r: r.scenario.observer.Gamma) == (5e4, 5e4)
         run.seek(1.0)  # before the edit: the settings of that time, and the controls follow
-        assert wait_until(lambda: run.request(lambda r: r._target is None), 30.0)
+        assert wait_for(lambda: run.request(lambda r: r._target is None), 30.0)
         assert run.request(lambda r: r.scenario.observer.Gamma) == paper.observer.Gamma
         assert run.follows > follows
         played(run)

@@ -153,9 +153,9 @@ class Simulation:
             self.problem = cp["problem"]
             self._setup(self.problem)
         for name, value in cp.items():
-            if name != "problem":
+            if name not in ("problem", "sensor", "_S_ring"):
                 setattr(self, name, value)
-        self.sensor = copy.deepcopy(cp["sensor"])  # the checkpoint's own stays as it was
+        self.sensor = copy.deepcopy(cp["sensor"])  # the checkpoint's own stay as they were
         self._S_ring = cp["_S_ring"].copy()
 
     # --- the point at a step's start ------------------------------------------------

@@ -37,7 +37,7 @@ from ..io.export import csv_bytes
 from ..io.logs import LogError, parse_log, read_log
 from ..io.rrd import read as read_recording
 from ..scenario import Scenario, ScenarioError, bundled, load, resolve, to_dict
-from ..scenario.schema import MAX_VARIANTS
+from ..scenario.schema import MAX_VARIANTS, VARIANT_GAINS as GAINS
 from ..vehicle.columns import VARIANTS
 from . import readouts
 from .assets import help_markdown
@@ -59,7 +59,6 @@ SEGMENTS = ("8", "16", "32", "64")
 DXI = ("0.05", "0.02", "0.01")
 EDITS_FROM = ("from now", "from the log's start")  # on a log, where a gain edit re-runs the observer
 VARIANT_ACTIONS = ("Rename", "Remove", "Make main")  # on the variant chosen (rename: to the name typed)
-GAINS = ("q", "L1", "rho", "psi", "Gamma", "vx_hat_ratio")  # what a variant sets
 
 
 class LogSlider:

@@ -107,6 +107,7 @@ class ObserverVariant:
 
 
 VARIANT_NAME = re.compile(r"[\w ×=.,+\-]{1,30}")
+VARIANT_GAINS = ("q", "L1", "rho", "psi", "Gamma", "vx_hat_ratio")  # what a variant may set
 MAX_VARIANTS = 3  # besides the main observer: four side by side
 
 
@@ -144,8 +145,7 @@ class Observer:
 
     def of(self, variant: ObserverVariant) -> "Observer":
         """The observer ``variant`` is: this one with the gains it sets, and no variants."""
-        gains = {f: getattr(variant, f) for f in ("q", "L1", "rho", "psi", "Gamma", "vx_hat_ratio")
-                 if getattr(variant, f) is not None}
+        gains = {f: getattr(variant, f) for f in VARIANT_GAINS if getattr(variant, f) is not None}
         if "q" in gains and "L1" not in gains:  # a variant's q is its gain, not the main's explicit L1
             gains["L1"] = None
         return dataclasses.replace(self, **{"L1": self.L1, **gains}, variant=())

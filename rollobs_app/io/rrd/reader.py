@@ -342,7 +342,7 @@ def _read_v1(chunks: _Chunks, rec: RecordingInfo) -> Trajectory:
     per_entity = {e: _stack_scalars(chunks, e, len(cols)) for e, cols in entities.items()}
     # the observer variants' series, where the file has them (a file before them has none)
     variants = {e: spec for e, spec in variant_entities(rec.scenario).items() if chunks.temporal.get(e)}
-    if truth and len(variants) == 3 * len(rec.scenario.observer.variant):
+    if truth and variants and len(variants) == len(variant_entities(rec.scenario)):
         per_entity.update({e: _stack_scalars(chunks, e, 1) for e in variants})
     else:
         variants = {}

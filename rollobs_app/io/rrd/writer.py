@@ -167,10 +167,8 @@ class RrdWriter:
         self._send_events()
         for entity, style in styles(truth).items():
             self.rec.log(entity, rr.SeriesLines(**style), static=True)
-        for entity, (_, key, _, name, colour) in self._variants.items():
-            for e, label in ((entity, name), *(((log10_entity("norms") + entity[5:], f"log₁₀ {name}"),)
-                                               if key == "norm_err" else ())):
-                self.rec.log(e, rr.SeriesLines(names=[label], colors=[colour], widths=[THICK]), static=True)
+        for entity, (_, _, _, name, colour, _) in self._variants.items():
+            self.rec.log(entity, rr.SeriesLines(names=[name], colors=[colour], widths=[THICK]), static=True)
         for entity in self._profiles:
             label, color, radius = PROFILE_STYLE[entity]
             self.rec.log(entity, rr.LineStrips2D.from_fields(colors=[color], labels=[label], radii=[radius],
@@ -394,15 +392,13 @@ class RrdWriter:
                 self.rec.send_columns(log10_entity(entity), indexes=index,
                                       columns=rr.Scalars.columns(scalars=logs).partition([k] * n))
             j += k
-        for entity, (m, key, c, _, _) in self._variants.items():
+        for entity, (m, key, c, _, _, log) in self._variants.items():
             v = np.stack([f[1][key][m] for f in self._frames]).astype(float)
             v = (v if c is None else v[:, c])[:, None]
-            self.rec.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=v).partition([1] * n))
-            if key == "norm_err":
+            if log:
                 with np.errstate(divide="ignore", invalid="ignore"):
-                    logs = np.log10(np.maximum(v, 1e-14))
-                self.rec.send_columns(log10_entity("norms") + entity[5:], indexes=index,
-                                      columns=rr.Scalars.columns(scalars=logs).partition([1] * n))
+                    v = np.log10(np.maximum(v, 1e-14))
+            self.rec.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=v).partition([1] * n))
         for entity, (key, axle) in self._profiles.items():
             with np.errstate(over="ignore", invalid="ignore"):  # a diverging run: inf is the honest value
                 y = (-1000.0 * series(key)[:, axle]).astype(np.float32)
@@ -411,5 +407,5 @@ class RrdWriter:
         self._frames = []
         self._sent += n
         self._t_sent = times[-1]
-        self._chunks += len(self._scalars) + len(LOG10) + len(self._profiles) + 4 * len(self._variants) // 3
+        self._chunks += len(self._scalars) + len(LOG10) + len(self._profiles) + len(self._variants)
         self._say(before=times[-1])  # the drags that settled before these frames
