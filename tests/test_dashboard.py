@@ -241,9 +241,11 @@ def test_save_settings_and_switch_scenario(serve, page, tmp_path):
 
 def test_bad_uploads_are_refused_in_one_line_and_the_server_lives_on(serve, page):
     """A text file, garbage and a file over the limit: each is refused with a notice that
-    names it, and the run goes on."""
+    names it, and the run goes on. Another page with the upload button on screen sees no
+    upload progress of its own (viser 1.1 sent it every page: "Uploading undefined")."""
     d = serve(running=False, max_upload=3 * 2**20)
-    p = page(d)
+    p, other = page(d), page(d)
+    other.tab("Record")
     p.tab("Record")
     sel = f'[id="file_upload_{uuid_of(d.upload)}"]'
     cases = [("notes.txt", b"hello", "Cannot open this file"), ("junk.rrd", b"\x00garbage" * 50, "Cannot open this file"),
@@ -252,6 +254,9 @@ def test_bad_uploads_are_refused_in_one_line_and_the_server_lives_on(serve, page
         p.page.set_input_files(sel, files=[{"name": name, "mimeType": "application/octet-stream", "buffer": content}])
         p.page.locator(".mantine-Notification-root").filter(has_text=title).filter(has_text=name).first.wait_for(
             timeout=10_000)
+    p.page.locator(".mantine-Notification-root").filter(has_text="Uploading notes.txt").first.wait_for(timeout=1000)
+    other.page.wait_for_timeout(300)
+    assert other.page.locator(".mantine-Notification-root").filter(has_text="Uploading").count() == 0
     assert d.playback is None
     p.tab("Run")
     p.click("Run")

@@ -14,6 +14,8 @@ viser's own handlers (same task, same message object, run first):
   transfers). Anything else is refused: the message is dropped before viser sees it.
 * an upload stops being buffered as soon as its parts pass ``max_upload`` bytes,
   whatever size it announced.
+* an upload's progress (``FileTransferPartAck``) goes to the page that uploads only
+  (``acks_to_uploader``); viser 1.1 sends it to every page.
 
 viser runs ``def`` callbacks on a pool of 32 threads, and a callback reads the control's
 value when it runs, not the value its message carried: two quick updates can be read
@@ -177,6 +179,7 @@ def install(server: viser.ViserServer, max_upload: int, notify: Notify | None = 
         return None
     handlers.setdefault(_messages.GuiUpdateMessage, []).insert(0, guard.gui_update)
     handlers.setdefault(_messages.FileTransferPart, []).insert(0, guard.upload_part)
+    acks_to_uploader(server)
     serialize_callbacks(server)
     return guard
 
@@ -236,6 +239,54 @@ def on_upload_start(server: viser.ViserServer,
 
     iface.register_handler(_messages.FileTransferStartUpload, start)
     return True
+
+
+def acks_to_uploader(server: viser.ViserServer) -> int:
+    """Make viser's upload handlers send their progress messages to the uploading page
+    only; the number of handlers so routed (2, or 0 where this viser lacks them).
+
+    viser 1.1's ``GuiApi._handle_file_transfer_start`` and ``_handle_file_transfer_part``
+    queue each ``FileTransferPartAck`` on ``self._websock_interface``, the server's
+    broadcast. Every other page with an upload button on screen then showed "Uploading
+    undefined (1.9M)", a transfer it never started, next to its own downloads. Here each
+    of the two handlers, as registered in ``server.gui._websock_interface``'s list, is
+    replaced by a call of the same function on a view of the ``GuiApi`` whose
+    ``_websock_interface`` is the uploading client's own connection
+    (``ClientHandle._websock_connection``, as ``send_file_download`` uses). A sender that
+    has left gets viser's handler unchanged (its acks reach no one)."""
+    gui = server.gui
+    try:
+        handlers = _incoming_handlers(server)
+    except AttributeError:
+        return 0
+    routed = 0
+    for cls, name in ((_messages.FileTransferStartUpload, "_handle_file_transfer_start"),
+                      (_messages.FileTransferPart, "_handle_file_transfer_part")):
+        method = getattr(gui, name, None)
+        listed = handlers.get(cls, [])
+        if method is None or method not in listed:
+            continue
+
+        def to_sender(client_id, message, function=method.__func__, method=method):
+            client = server.get_clients().get(client_id)
+            if client is None:
+                return method(client_id, message)
+            return function(_SendsTo(gui, client._websock_connection), client_id, message)
+
+        listed[listed.index(method)] = to_sender
+        routed += 1
+    return routed
+
+
+class _SendsTo:
+    """``gui`` as its own methods see it, but sending on ``connection``."""
+
+    def __init__(self, gui, connection) -> None:
+        self._gui = gui
+        self._websock_interface = connection
+
+    def __getattr__(self, name: str):
+        return getattr(self._gui, name)
 
 
 def _input_handles(server: viser.ViserServer) -> dict[str, Any]:
