@@ -98,10 +98,12 @@ def test_random_scenarios_match_numpy(gamma, rho, psi, q, theta, jump, ratio, no
 
 
 def test_events_and_retunes_match_numpy():
-    """Timed edits (gains, friction, steering, noise, speed ratio) retune the run mid-way."""
+    """Timed edits (gains, friction, steering, noise, speed ratio) retune the run mid-way;
+    the steering edits ramp (a second one, and a gain edit, inside the first's ramp)."""
     s = sc.load(sc.resolve("paper_mu_split")).edits({"run.duration": 1.5, "sensors.noise_Y1": [0.005, 0.005]})
     events = [Event(0.3, 300, "observer.Gamma", [50.0, 50.0]), Event(0.5, 500, "friction.theta_2", [[0.0, 0.9]]),
-              Event(0.8, 800, "steering.front.offset", 0.01), Event(1.0, 1000, "observer.vx_hat_ratio", 1.1),
+              Event(0.8, 800, "steering.front.offset", 0.01), Event(0.85, 850, "observer.psi", 2.0),
+              Event(0.9, 900, "steering.front.amplitude", [0.03, 0.01]), Event(1.0, 1000, "observer.vx_hat_ratio", 1.1),
               Event(1.2, 1200, "sensors.noise_Y2", [0.5, 0.5])]
     runs = both(s, events)
     d, series = worst(runs["numpy"], runs["numba"])

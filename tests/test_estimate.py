@@ -232,13 +232,21 @@ def test_run_export_has_the_exact_steering_rates_and_derived_ones_are_second_ord
         if every == 1:
             assert err[1:-1].max() < 2e-7 and max(err[0], err[-1]) < 1.6e-4
     assert 3.5 < errors[1] / errors[0] < 4.5  # second order
-    # an edit of the steering mid-run: the rate follows it from the edit on
-    sc_ = sc.load(path)
+    # an edit of the steering mid-run, ramped over steering.ramp: the exported rate is the
+    # derivative of the run's own angle through the ramp (central differences at 1 kHz,
+    # away from the ramp's two ends, where dδ/dt has a kink), and 0 after it
+    sc_ = sc.load(path).edits({"run.output_rate": 1000.0})
     ev = [Event(1.0, round(1.0 / sc_.numerics.dt), "steering.front",
                 {"kind": "sines", "amplitude": [], "omega": [], "offset": 0.0})]
     traj = sc.simulate_scenario(sc_, events=ev)
-    after = traj.t > 1.0 + 1e-9
-    assert np.all(traj.U_rate[after] == 0.0) and np.any(traj.U_rate[~after, 0] != 0.0)
+    end = 1.0 + sc_.steering.ramp
+    after = traj.t > end + 1e-9
+    assert np.all(traj.U_rate[after] == 0.0) and np.all(traj.U[after] == 0.0)
+    inside = (traj.t > 1.0 + 1.5e-3) & (traj.t < end - 1.5e-3)
+    du = np.gradient(traj.U[:, 0], traj.t)
+    assert np.abs(du[inside] - traj.U_rate[inside, 0]).max() < 1e-4
+    assert np.abs(traj.U_rate[inside, 0]).max() > 0.2  # the ramp: 0.038 rad in 0.2 s
+    assert np.abs(np.diff(traj.U[:, 0])).max() < 1e-3  # no step in δ
 
 
 def test_estimate_records_without_truth_and_a_recording_is_a_log(tmp_path):

@@ -27,6 +27,7 @@ from rollobs_app.core.problem import Event
 DATA = ROOT / "tests" / "data"
 RERUN = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
 EVENTS = [Event(t=0.2, step=200, key="friction.theta_1", value=0.9),
+          Event(t=0.3, step=300, key="steering.front.offset", value=0.02),  # ramps over 0.2 s
           Event(t=0.35, step=350, key="observer.Gamma", value=[3000.0, 3000.0])]
 
 
@@ -136,7 +137,8 @@ def test_every_follows_the_record_rate(tmp_path):
 def test_golden_file_still_reads():
     """A recording written by rollobs 0.1.0 (schema 1): later versions must read it."""
     traj = R.read(DATA / "golden_1s.rrd")
-    assert traj.scenario == load(DATA / "golden_1s.toml")
+    # 0.1.0 applied a steering edit at once: a recording without steering.ramp re-runs so
+    assert traj.scenario == load(DATA / "golden_1s.toml").edit("steering.ramp", 0.0)
     assert traj.events == [Event(t=0.5, step=500, key="friction.theta_1", value=0.9)]
     assert traj.status == "finished" and len(traj.t) == 101
     expected = np.loadtxt(DATA / "golden_1s.csv", delimiter=",", skiprows=1)

@@ -184,3 +184,72 @@ points = [[0.0, 0.0], [1.0, 0.01]]
     assert "\n" not in str(e.value)
     with pytest.raises(ScenarioError, match="steering.front.kind: must be one of"):
         loads('[steering.front]\nkind = "square"\n')
+
+
+# --- steering edits ramp (SteeringBank.edited_from) ------------------------------------------
+def _bank(front: Steering, ramp: float = 0.2) -> SteeringBank:
+    return SteeringBank([(front, Steering())], ramp=ramp)
+
+
+def test_a_steering_edit_ramps_from_the_old_signal_onto_the_new_one_c1():
+    """At the edit the plant keeps the old value and rate; from t_e + T on it has the new
+    signal exactly; in between the rate is the derivative of the angle. U is C¹ at the
+    ramp's end: the distance to the new signal shrinks as ε² (measured order 2)."""
+    old, new = _bank(PAPER), _bank(Steering(amplitude=(0.02,), omega=(3.0,), offset=0.05))
+    te, T = 1.234, 0.2
+    ramp = new.edited_from(old, te)
+    assert ramp is not new and new.blend is None
+    for a, b in zip(ramp(te), old(te)):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-15)
+    for a, b in zip(ramp(te + T), new(te + T)):  # (te + T) − te may round to just under T
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-15)
+    for t in (te + T + 1e-9, te + 3.0):
+        for a, b in zip(ramp(t), new(t)):
+            assert a.tobytes() == b.tobytes()
+    h = 1e-6
+    for t in np.linspace(te + 1e-4, te + T - 1e-4, 37):
+        du = (ramp(t + h)[0] - ramp(t - h)[0]) / (2 * h)
+        np.testing.assert_allclose(ramp(t)[1], du, rtol=0, atol=1e-8)
+    gaps = []
+    for eps in (1e-2, 5e-3, 2.5e-3):
+        gaps.append(abs(ramp(te + T - eps)[0][0, 0] - new(te + T - eps)[0][0, 0]))
+    for a, b in zip(gaps, gaps[1:]):
+        assert 3.7 < a / b < 4.3, gaps
+    # the rate is continuous at both ends
+    assert abs(ramp(te + T - 1e-7)[1][0, 0] - new(te + T)[1][0, 0]) < 1e-5
+    assert abs(ramp(te + 1e-7)[1][0, 0] - old(te)[1][0, 0]) < 1e-5
+
+
+def test_an_edit_during_a_ramp_starts_from_the_moment_and_equal_signals_keep_it():
+    """A slider drag: a second edit mid-ramp keeps U and its rate continuous. A retune
+    that leaves the steering as it is (a gain edit) keeps the ramp in progress. Ramp 0
+    is a step, as before ramps existed."""
+    a, b, c = _bank(PAPER), _bank(Steering(offset=0.05)), _bank(Steering(offset=-0.02))
+    first = b.edited_from(a, 1.0)
+    second = c.edited_from(first, 1.05)
+    for x, y in zip(second(1.05), first(1.05)):
+        np.testing.assert_allclose(x, y, rtol=0, atol=1e-15)
+    for x, y in zip(second(1.2501), c(1.2501)):
+        assert x.tobytes() == y.tobytes()
+    assert _bank(Steering(offset=0.05)).edited_from(first, 1.1) is first
+    step = _bank(Steering(offset=0.05), ramp=0.0).edited_from(_bank(PAPER, ramp=0.0), 1.0)
+    assert step.blend is None and step(1.0)[0][0, 0] == 0.05
+
+
+def test_the_ramp_is_per_member_and_a_member_without_change_keeps_its_signal_bit_for_bit():
+    before = SteeringBank([(PAPER, Steering()), (PAPER, Steering())], ramp=[0.2, 0.0])
+    after = SteeringBank([(Steering(offset=0.05), Steering()), (Steering(offset=0.05), Steering())], ramp=[0.2, 0.0])
+    ramp = after.edited_from(before, 2.0)
+    U, _ = ramp(2.1)
+    assert 0 < U[0, 0] < 0.05 and U[1, 0] == 0.05  # member 1 steps
+    same = SteeringBank([(PAPER, Steering()), (Steering(offset=0.05), Steering())], ramp=0.2)
+    U, rate = same.edited_from(SteeringBank([(PAPER, Steering()), (PAPER, Steering())], ramp=0.2), 2.0)(2.1)
+    U0, r0 = _bank(PAPER)(2.1)
+    assert U[0].tobytes() == U0[0].tobytes() and rate[0].tobytes() == r0[0].tobytes()
+
+
+@pytest.mark.parametrize("bad, why", [(-0.1, "must be ≥ 0"), (11.0, "must be ≤ 10")])
+def test_a_bad_ramp_is_one_line_naming_the_key(bad, why):
+    with pytest.raises(ScenarioError) as e:
+        loads(f"[steering]\nramp = {bad}\n", source="x.toml")
+    assert "steering.ramp" in str(e.value) and why in str(e.value) and "\n" not in str(e.value)

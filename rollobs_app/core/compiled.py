@@ -94,8 +94,10 @@ def _steering(bank: SteeringBank, B: int, nU: int) -> tuple:
                               part.phi_end], -1)
         else:
             tT, tV, tS = part.T, part.V, part.slope
+    blend = np.zeros((B, nU, 4)) if bank.blend is None else bank.blend
     c = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
-    return (c(bank._A2), c(bank._w2), c(bank._p2), c(bank._c2), c(lane), c(chirp), c(tT), c(tV), c(tS), kinds)
+    return (c(bank._A2), c(bank._w2), c(bank._p2), c(bank._c2), c(lane), c(chirp), c(tT), c(tV), c(tS), kinds,
+            c(blend))
 
 
 class Compiled:

@@ -31,8 +31,9 @@ HALF_PI = np.pi / 2
 # --- signals.SteeringBank ------------------------------------------------------------------
 @njit(cache=True)
 def steer(sp, b, t, U, rate):
-    """U(t), dU/dt of member b into U, rate (nU,): the sines, then each other kind present."""
-    A2, w2, p2, c2, lane, chirp, tT, tV, tS, kinds = sp
+    """U(t), dU/dt of member b into U, rate (nU,): the sines, then each other kind present,
+    then the ramp of a steering edit in progress (signals._ramp)."""
+    A2, w2, p2, c2, lane, chirp, tT, tV, tS, kinds, blend = sp
     nU, K = A2.shape[1], A2.shape[3]
     for i in range(nU):
         u = 0.0
@@ -86,6 +87,14 @@ def steer(sp, b, t, U, rate):
             else:
                 u += tV[b, i, kseg] + tS[b, i, kseg] * (t - tT[b, i, kseg])
                 r += tS[b, i, kseg]
+        E = blend[b, i]  # t_e, T, ΔU, ΔU'
+        tau = t - E[0]
+        if E[1] > 0 and tau >= 0 and tau < E[1]:
+            Ts = E[1]
+            x = tau / Ts
+            om = 1.0 - x
+            u += E[2] * om * om * (1.0 + 2.0 * x) + E[3] * Ts * x * om * om
+            r += -6.0 * E[2] * x * om / Ts + E[3] * om * (1.0 - 3.0 * x)
         U[i] = u
         rate[i] = r
 

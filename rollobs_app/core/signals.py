@@ -22,10 +22,20 @@ Steering kinds (each with its exact derivative, which the simulator needs for
   [t_k, t_k+1) that holds t (right-continuous), 0 outside.
 
 ``offset`` is added to every kind (it is also the dashboard's manual steering).
+
+A steering edit mid-run (``SteeringBank.edited_from``) reaches the plant over a ramp of
+``ramp`` seconds: from the edit at t_e, U(t) = U_new(t) + ΔU h(τ) + ΔU' g(τ), τ = t − t_e,
+where ΔU and ΔU' are the old signal's value and rate minus the new one's at t_e, and
+h, g are the cubic Hermite basis on [0, T] (h(0) = 1, g'(0) = 1, the other ends and
+slopes 0). So U and dU/dt are continuous at both ends of the ramp (U is C¹: the
+measurement Y2 contains dY1/dt, which a step of U would make a Dirac), and from t_e + T
+on U is the new signal exactly. An edit during a ramp starts a new one from the value
+and rate of the moment, so a slider drag of many edits stays C¹ too.
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from typing import Literal
 
@@ -117,8 +127,11 @@ class SteeringBank:
     of NumPy calls per kind. A bank of sines only runs exactly the arithmetic it always
     has (bit-identical results)."""
 
-    def __init__(self, members: list[tuple[Steering, ...]]) -> None:
+    def __init__(self, members: list[tuple[Steering, ...]], ramp: Array | float = 0.0) -> None:
         B, nU = len(members), len(members[0])
+        self.members = tuple(tuple(m) for m in members)
+        self.ramp = np.broadcast_to(np.asarray(ramp, dtype=float), (B,)).copy()  # [s] per member, for edits
+        self.blend: Array | None = None  # (B, nU, 4): t_e, T, ΔU, ΔU' of the ramp in progress (edited_from)
         flat = [s for m in members for s in m]
         self.kinds = {s.kind for s in flat}
         K = max([len(s.amplitude) for s in flat if s.kind == "sines"] + [0])
@@ -148,12 +161,49 @@ class SteeringBank:
             self._extra.append(_Tables(members))
 
     def __call__(self, t: float) -> tuple[Array, Array]:
+        U, rate = self._signal(t)
+        if self.blend is not None:
+            dU, drate = _ramp(self.blend, t)
+            U, rate = U + dU, rate + drate
+        return U, rate
+
+    def _signal(self, t: float) -> tuple[Array, Array]:
         both = (self._A2 * np.sin(self._w2 * t + self._p2)).sum(axis=-1) + self._c2  # (B, nU, 2)
         U, rate = both[..., 0], both[..., 1]
         for part in self._extra:
             dU, drate = part(t)
             U, rate = U + dU, rate + drate
         return U, rate
+
+    def edited_from(self, before: "SteeringBank", t: float) -> "SteeringBank":
+        """The inputs when this bank's signals replace ``before``'s at time ``t`` (a
+        steering edit): ``before`` itself when the signals and ramps are the same (a ramp
+        in progress goes on), else this bank with a ramp from ``before``'s value and rate
+        at ``t`` to its own signal, over each member's ``ramp`` seconds (module doc).
+        A member whose ramp is 0 gets the new signal at once."""
+        if self.members == before.members and np.array_equal(self.ramp, before.ramp):
+            return before
+        if not self.ramp.any() or self.c.shape != before.c.shape:
+            return self
+        (U0, r0), (U1, r1) = before(t), self._signal(t)
+        out = copy.copy(self)
+        T = np.broadcast_to(self.ramp[:, None], U1.shape)
+        out.blend = np.stack([np.full(U1.shape, float(t)), T, U0 - U1, r0 - r1], axis=-1)
+        return out
+
+
+def _ramp(blend: Array, t: float) -> tuple[Array, Array]:
+    """The ramp's correction to U and dU/dt at t: ΔU h + ΔU' g (module doc), 0 outside
+    [t_e, t_e + T) and where T = 0."""
+    t0, T, dU, dr = blend[..., 0], blend[..., 1], blend[..., 2], blend[..., 3]
+    tau = t - t0
+    on = (T > 0) & (tau >= 0) & (tau < T)
+    Ts = np.where(on, T, 1.0)
+    x = np.where(on, tau / Ts, 0.0)
+    om = 1.0 - x
+    U = dU * om * om * (1.0 + 2.0 * x) + dr * Ts * x * om * om
+    rate = -6.0 * dU * x * om / Ts + dr * om * (1.0 - 3.0 * x)
+    return np.where(on, U, 0.0), np.where(on, rate, 0.0)
 
 
 def _params(members: list[tuple[Steering, ...]], kind: str, get, n: int, fill: float = 0.0) -> Array:

@@ -21,6 +21,7 @@ carries a leading batch axis B; a batch steps B variations of one problem togeth
 from __future__ import annotations
 
 import copy
+import dataclasses
 
 import numpy as np
 
@@ -29,6 +30,7 @@ from . import observer as ob
 from .estimator import Estimator
 from .outputs import Outputs
 from .problem import Problem
+from .signals import SteeringBank
 from .stepping import ThetaMatrices, fitted_integral, largest_power_of_two_dividing, pick, substep_counts
 from .system import mv
 
@@ -116,6 +118,9 @@ class Simulation:
         for name in ("dt", "pe_window", "seeds"):
             if getattr(problem, name) != getattr(old, name):
                 raise ValueError(f"retune cannot change {name} mid-run; start a new Simulation")
+        if isinstance(problem.inputs, SteeringBank) and isinstance(old.inputs, SteeringBank):
+            # a steering edit ramps from the signal of the moment (signals.SteeringBank.edited_from)
+            problem = dataclasses.replace(problem, inputs=problem.inputs.edited_from(old.inputs, self.t))
         engine = self.engine
         self.use_engine("numpy")
         old_T, old_T_hat = self.T, self.T_hat

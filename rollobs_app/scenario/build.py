@@ -38,7 +38,8 @@ def problem_batch(scenarios: list) -> Problem:
     ini = lambda name: np.array([getattr(s.initial, name) for s in scenarios], dtype=float)  # noqa: E731
     return Problem(
         system=system,
-        inputs=SteeringBank([(s.steering.front, s.steering.rear) for s in scenarios]),
+        inputs=SteeringBank([(s.steering.front, s.steering.rear) for s in scenarios],
+                            ramp=[s.steering.ramp for s in scenarios]),
         theta=Schedule([(s.friction.theta_1, s.friction.theta_2) for s in scenarios]),
         X0=ini("X"), z0=ini("z"), X_hat0=ini("X_hat"), z_hat0=ini("z_hat"), theta_hat0=ini("theta_hat"),
         L1=np.array(L1), rho=ob("rho")[:, None], psi=ob("psi")[:, None],

@@ -76,17 +76,18 @@ def observers(scenario: Scenario) -> Problem:
 def steering_rates(scenario: Scenario, events: Sequence[Event], t: np.ndarray) -> np.ndarray:
     """dU/dt at the sample times ``t`` of a run of ``scenario`` with ``events``, exactly,
     from its steering signal and its edits (a sample at an edit's step, taken before the
-    edit, has the signal before it): ``rollobs run --export``'s ddelta columns."""
+    edit, has the signal before it; each edit ramps as in the run, ``Simulation.retune``):
+    ``rollobs run --export``'s ddelta columns."""
     pending = sorted((e for e in events if e.key.startswith("steering")), key=lambda e: e.step)
     sc, inputs = scenario, scenario.problem().inputs
-    steps = np.round(np.asarray(t) / scenario.numerics.dt)
+    dt = scenario.numerics.dt
+    steps = np.round(np.asarray(t) / dt)
     out = []
     for ti, n in zip(t, steps):
-        if pending and pending[0].step < n:
-            while pending and pending[0].step < n:
-                sc = sc.edit(pending[0].key, pending[0].value, t=pending[0].t)
-                pending.pop(0)
-            inputs = sc.problem().inputs
+        while pending and pending[0].step < n:
+            e = pending.pop(0)
+            sc = sc.edit(e.key, e.value, t=e.t)
+            inputs = sc.problem().inputs.edited_from(inputs, e.step * dt)
         out.append(inputs(float(ti))[1][0])
     return np.array(out).reshape(len(out), -1)
 

@@ -155,6 +155,11 @@ class Observer:
 class SteeringPair:
     front: Steering = Steering(amplitude=(0.05, 0.01), omega=(2.0, 4.0))
     rear: Steering = Steering()
+    ramp: float = 0.2  # [s] a steering edit mid-run reaches the plant over this time, C¹ (0: at once)
+
+    def __post_init__(self) -> None:
+        nonnegative(self, "ramp")
+        at_most(self, "ramp", 10.0)
 
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)

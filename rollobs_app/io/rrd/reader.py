@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import struct
 import tempfile
+import tomllib
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -218,6 +219,8 @@ def _info(chunks: _Chunks) -> RecordingInfo:
     try:
         toml = _text(sc["toml"])
         scenario = loads(toml, source=f"{path} (stored scenario)")
+        if "ramp" not in tomllib.loads(toml).get("steering", {}):  # written before steering edits ramped
+            scenario = scenario.edit("steering.ramp", 0.0)
         name = "events"
         stored = js(name)
         if stored is not None and not isinstance(stored, list):
