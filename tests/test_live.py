@@ -359,3 +359,23 @@ def test_the_readout_says_when_the_steering_no_longer_excites(paper):
     row = snap.row.copy()
     row[COL["norm_err"]], row[COL["norm_true"]] = 1e-20, 3.0
     assert "‖(X̃, z̃)‖ = ≈ 0" in readouts.readouts(dataclasses.replace(snap, row=row))
+
+
+def test_a_steering_edit_from_the_page_ramps_the_angle_and_y1_has_no_jump(paper):
+    """The offset control raised by 0.05 rad at t = 0.5: with the default ramp (0.2 s), δ
+    moves by at most 1.5 × 0.05 × 10 ms / 0.2 s (the Hermite ramp's top rate) plus the
+    signal's own 1.4 mrad per plot frame, and Y1 changes over 5× less per frame than with a step
+    (measured: 0.19 against 2.06 m/s)."""
+    jumps = {}
+    for ramp in (0.0, 0.2):
+        with LiveRun(paper.edits({"steering.ramp": ramp}), running=False) as run:
+            run.step_once(500)
+            settled(run)
+            run.edit("steering.front.offset", 0.05)
+            run.step_once(500)
+            s = settled(run)
+            after = s.col("t") > 0.3  # past the start's transient
+            jumps[ramp] = [np.abs(np.diff(s.col(c)[after])).max() for c in ("delta_1", "Y1_1")]
+            assert s.value("delta_1") == pytest.approx(paper.steering.front(1.0)[0] + 0.05, abs=1e-15)
+    assert jumps[0.0][0] > 0.045 and jumps[0.2][0] < 1.5 * 0.05 * 0.01 / 0.2 + 0.0014
+    assert jumps[0.2][1] < jumps[0.0][1] / 5
