@@ -24,6 +24,7 @@ from rollobs_app.dashboard.browser import free_port, port_is_free  # noqa: E402
 from rollobs_app.dashboard.guard import uuid_of  # noqa: E402
 from rollobs_app.dashboard import readouts  # noqa: E402
 from rollobs_app.dashboard.readouts import fmt  # noqa: E402
+from rollobs_app.io.logs import read_log  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -504,7 +505,8 @@ def test_two_tabs_share_the_run_help_speed_step_and_divergence(serve, page):
 def test_a_measurement_log_opens_scrubs_and_is_re_estimated_on_a_gain_edit(serve, page):
     """Open the synthetic log by upload, play it to its end (θ̂ without a truth line),
     scrub back to 1.5 s, type Γ = 5e4 and play on: θ̂ before 1.5 s is as it was, after
-    it re-estimated."""
+    it re-estimated. Then an observer variant runs beside the main one on the log: each
+    θ̂ equals its own scenario's estimate, and the error chart shows the innovation."""
     d = serve(running=False)
     p = page(d)
     p.tab("Record")
@@ -535,6 +537,28 @@ def test_a_measurement_log_opens_scrubs_and_is_re_estimated_on_a_gain_edit(serve
     k = int(np.searchsorted(before[0], 1.5 + 1e-9))
     assert after[0] == before[0] and after[2][:k] == before[2][:k]
     assert abs(after[2][-1] - before[2][-1]) > 0.01
+    # a variant on the log: added with Γ = 5e4 (the log re-runs), then the main Γ back to 5e3
+    p.tab("Tune")
+    p.page.get_by_text("Observer variants").first.click()
+    p.text_box(d.variant_name).fill("Γ 5e4")
+    p.click("Add a variant with these gains")
+    assert p.wait(lambda: d.live.latest.variants == ("Γ 5e4",) and d.live.latest.t < 0.5, timeout=10.0)
+    p.text_box(d.gamma.box).fill("5e3")
+    assert p.wait(lambda: d.live.latest.scenario.observer.Gamma == (5e3, 5e3), timeout=5.0)
+    p.tab("Run")
+    p.click("Run")
+    assert p.wait(lambda: end() and len(p.plot(d.p_theta)) == 9, timeout=30.0)
+    data = p.plot(d.p_theta)
+    variant = sc.estimate_log(d.live.latest.scenario.variants()[0][1], read_log(sample).measured)
+    assert data[7][-1] == pytest.approx(variant.theta_hat[-1, 0], rel=1e-9)
+    edit = d.live.events[-1]  # Γ back to 5e3 at t = 0 (the re-run waits, paused): the main observer is its own
+    assert (edit.key, edit.step) == ("observer.Gamma", 0)
+    main = sc.estimate_log(d.live.latest.scenario.main, read_log(sample).measured)
+    assert data[2][-1] == pytest.approx(main.theta_hat[-1, 0], rel=1e-9)
+    assert abs(data[2][-1] - data[7][-1]) > 0.01  # two θ̂ traces
+    labels = p.page.evaluate("(id) => window.__viserTestpoints.uplots[id].chart.series.map(s => s.label)",
+                             uuid_of(d.p_err))
+    assert "Γ 5e4: ‖Y1 − Ŷ1‖" in labels
     p.click("Back to the simulated plant")
     assert p.wait(lambda: "Log" not in p.status(), timeout=5.0)
 

@@ -16,6 +16,7 @@ from rollobs_app.io.logs import LogError, read_log
 from tests.conftest import ROOT
 
 HEADER = "t,delta_1,delta_2,Y1_1,Y1_2,Y2_1,Y2_2"
+SAMPLE = ROOT / "tests" / "data" / "synthetic_log.csv"  # 3 s, noisy, at 1 kHz
 
 
 def rollobs(*argv) -> tuple[int, str, str]:
@@ -285,3 +286,23 @@ def test_estimate_records_without_truth_and_a_recording_is_a_log(tmp_path):
     e = sc.estimate_log(s, read_log(run_rrd).measured)
     late = ran.t >= 6.0
     assert np.abs(e.theta_hat[np.searchsorted(e.t, ran.t[late])] - ran.theta_hat[late]).max() < 5e-3
+
+
+def test_estimate_runs_the_observer_variants_on_the_log(tmp_path):
+    """A scenario's variants run on the log beside the main observer: a summary each, their
+    estimates in suffixed columns (the predicted Ŷ too), and in the recording their θ̂,
+    equal to the export at the recording's rate."""
+    from rollobs_app.io import rrd
+
+    s, path = short(tmp_path, **{"observer.variant": [{"name": "Γ ×10", "Gamma": [5e4, 5e4]}]})
+    out, rec = tmp_path / "est.csv", tmp_path / "est.rrd"
+    code, said, _ = rollobs("estimate", str(SAMPLE), "--scenario", str(path), "--export", str(out), "--rrd", str(rec),
+                            "--quiet")
+    assert code in (0, 1) and "observer variant 'Γ ×10':" in said and said.count("final θ̂") == 2
+    c = table(out)
+    own = sc.estimate_log(s.variants()[0][1], read_log(SAMPLE).measured)
+    np.testing.assert_allclose(c["theta_hat_1__Γ_10"], own.theta_hat[:, 0], rtol=1e-9)  # the CSV's 10 digits
+    assert "Y1_hat_1__Γ_10" in c and "norm_err__Γ_10" not in c  # no truth on a log
+    got = rrd.read(rec)
+    idx = np.searchsorted(own.t, got.t - 1e-9)
+    np.testing.assert_array_equal(got.variants["Γ ×10"].theta_hat, own.theta_hat[idx])

@@ -201,3 +201,38 @@ def test_the_dashboard_opens_a_log_upload_csv_or_rrd_and_refuses_garbage_in_one_
             assert str(e.value).startswith(name) and "\n" not in str(e.value) and "upload-" not in str(e.value)
     finally:
         d.stop()
+
+
+def test_observer_variants_run_on_a_log_beside_the_main_observer(paper, log):
+    """Variants on a log (``estimate``, the dashboard): every member reads the same log;
+    each variant's θ̂ equals its own scenario's estimate on it, to the bit, and the main
+    observer's is unchanged. In the live source a variant added restarts the log; its
+    third value is its innovation ‖Y1 − Ŷ1‖ (no truth), and a seek back and on gives the
+    same rows."""
+    from rollobs_app.dashboard import readouts
+
+    both = paper.edit("observer.variant", [{"name": "Γ ×10", "Gamma": [5e4, 5e4]}])
+    traj = sc.estimate_log(both, log.measured)
+    alone, own = sc.estimate_log(paper, log.measured), sc.estimate_log(both.variants()[0][1], log.measured)
+    np.testing.assert_array_equal(traj.theta_hat, alone.theta_hat)
+    np.testing.assert_array_equal(traj.variants["Γ ×10"].theta_hat, own.theta_hat)
+    with LiveRun(paper, running=False, log=log) as run:
+        run.step_once(500)
+        run.edit("observer.variant", [{"name": "Γ ×10", "Gamma": [5e4, 5e4]}])
+        assert run.request(lambda r: r.sim.n) == 0  # one member more: the log re-runs
+        played(run)
+        snap = run.request(lambda r: (r._publish(), r.latest)[1])
+        got = run.request(lambda r: r.variant_ring.last(len(r.variant_ring)).copy())
+        ring = rows(run)
+        run.seek(1.2)
+        assert wait_for(lambda: run.request(lambda r: r._target is None), 30.0)
+        played(run)
+        np.testing.assert_array_equal(run.request(lambda r: r.variant_ring.last(len(r.variant_ring)).copy()), got)
+    assert snap.variants == ("Γ ×10",) and not snap.truth
+    every = round(0.01 / paper.numerics.dt) // paper.output_every
+    np.testing.assert_array_equal(got[:, :2], own.theta_hat[::every])
+    late = ring[:, 0] > 1.0
+    innovation = np.linalg.norm(own.data["Y1"] - own.data["Y1_hat"], axis=1)[::every]
+    np.testing.assert_allclose(got[late, 2], innovation[late], rtol=1e-12)
+    text = readouts.variants(snap)
+    assert "‖Y1 − Ŷ1‖" in text and "Γ ×10" in text and "%" not in text

@@ -57,6 +57,8 @@ def _one(args, scenario) -> int:
     if args.export:
         export(traj, args.export)
     print(format_estimate_summary(s))
+    for name, v in traj.variants.items():  # on the same log
+        print(f"\nobserver variant {name!r}:\n" + format_estimate_summary(summarise(v)))
     return 0 if s["status"] == "ok" else 1
 
 

@@ -29,6 +29,7 @@ class Measured:
     Y1: Array
     Y2: Array
     U_rate: Array | None = None  # (n, nU) dU/dt at the samples (None: derived from U)
+    batch: int = 1  # members that read it: observer variants on one log (Problem.on_log)
     _times: list = dataclasses.field(init=False, repr=False)  # t as floats, for bisect
     _last: list = dataclasses.field(init=False, repr=False)  # [t, k, w] of the last lookup
 
@@ -58,9 +59,10 @@ class Measured:
         return last[1], last[2]
 
     def _at(self, series: Array, t: float) -> Array:
-        """``series`` at time t (linear between samples), as a batch of one: (1, n)."""
+        """``series`` at time t (linear between samples), once per member: (batch, n)."""
         k, w = self._where(t)
-        return ((1.0 - w) * series[k] + w * series[k + 1])[None, :]
+        row = ((1.0 - w) * series[k] + w * series[k + 1])[None, :]
+        return row if self.batch == 1 else np.repeat(row, self.batch, axis=0)
 
     def inputs(self, t: float) -> tuple[Array, Array]:
         """U(t) and dU/dt (t): ``Problem.inputs``."""

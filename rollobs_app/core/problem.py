@@ -73,8 +73,9 @@ class Problem:
             raise InvalidField("Gamma", "must be symmetric positive definite")
         if self.scheme == "characteristics" and not self.system.sigma_diagonal:
             raise InvalidField("scheme", "the characteristics scheme needs a diagonal Sigma; use 'upwind'")
-        if self.measured is not None and self.batch != 1:
-            raise InvalidField("measured", f"a log drives one run, not a batch of {self.batch}")
+        if self.measured is not None and self.measured.batch != self.batch:
+            raise InvalidField("measured", f"the log is read by {self.measured.batch} members, the batch has "
+                                           f"{self.batch}")
         if len(self.seeds) != self.batch:
             raise InvalidField("seeds", f"one seed per batch member: {self.batch}, got {len(self.seeds)}")
         if self.engine not in ("auto", "numpy", "numba"):
@@ -107,7 +108,9 @@ class Problem:
     def on_log(self, measured: Measured) -> "Problem":
         """This problem with the log ``measured`` in place of its plant (docs/logs.md):
         the log's steering, no sensor model (the log holds what the sensors gave), the
-        NumPy engine."""
+        NumPy engine. Every member of a batch (the observer variants) reads the same log."""
+        if measured.batch != self.batch:
+            measured = dataclasses.replace(measured, batch=self.batch)
         return dataclasses.replace(self, measured=measured, inputs=measured.inputs, noise_Y1=0.0, noise_Y2=0.0,
                                    sample_rate=0.0, engine="numpy")
 

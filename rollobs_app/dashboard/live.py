@@ -96,6 +96,14 @@ def row_of(sample: dict[str, np.ndarray]) -> np.ndarray:
     return row
 
 
+def _off(sample: dict[str, np.ndarray]) -> np.ndarray:
+    """How far each member's observer is off, (B,): ‖(X̃, z̃)‖ on a plant; on a log, which
+    has no truth, the innovation ‖Y1 − Ŷ1‖."""
+    if "norm_err" in sample:
+        return sample["norm_err"]
+    return np.linalg.norm(sample["Y1"] - sample["Y1_hat"], axis=-1)
+
+
 class Ring:
     """A fixed-capacity ring of rows; ``n`` counts every row ever appended."""
 
@@ -173,7 +181,8 @@ class Snapshot:
     truth: bool = True  # the run has a plant (not a log): θ, the states and z are known
     known: np.ndarray | None = None  # (len(COLUMNS),) the columns the run has (the others are NaN)
     variants: tuple[str, ...] = ()  # the observer variants beside the main one (their names)
-    variant_window: np.ndarray | None = None  # (m, 3 × variants): θ̂1, θ̂2, ‖(X̃, z̃)‖ of each, row by row of window
+    # (m, 3 × variants): θ̂1, θ̂2 and ‖(X̃, z̃)‖ (on a log ‖Y1 − Ŷ1‖) of each, row by row of window
+    variant_window: np.ndarray | None = None
 
     def col(self, name: str) -> np.ndarray:
         return self.window[:, COL[name]]
@@ -454,7 +463,7 @@ class LiveRun:
             return
         self.ring.append(row)
         if self.variant_ring.buf.shape[1]:  # members 1… of the batch: the observer variants
-            self.variant_ring.append(np.column_stack([sample["theta_hat"][1:], sample["norm_err"][1:]]).ravel())
+            self.variant_ring.append(np.column_stack([sample["theta_hat"][1:], _off(sample)[1:]]).ravel())
         z_hat = sample["z_hat"][0]
         self._profiles = (sample["z"][0] if "z" in sample else np.full_like(z_hat, np.nan), z_hat)
         if (self.ring.n - 1) % self._history_every == 0:
@@ -471,8 +480,8 @@ class LiveRun:
     # --- a measurement log (the simulation thread) ---------------------------------------
     def _problem(self, scenario: Scenario):
         """The scenario's problem, with its observer variants beside the main observer (a
-        batch on one plant), or on the log if there is one (the main observer alone)."""
-        return observers(scenario) if self.log is None else scenario.problem().on_log(self.log.measured)
+        batch on one plant), on the log if there is one (each member reads it)."""
+        return observers(scenario) if self.log is None else observers(scenario).on_log(self.log.measured)
 
     def _at_end(self) -> bool:
         return self._end_n is not None and self.sim.n >= self._end_n
@@ -496,6 +505,8 @@ class LiveRun:
             self._forget_after(rows)
         self.sim.restore(cp.sim)
         self.ring.truncate(rows)
+        if self.variant_ring.buf.shape[1]:  # the variants' rows, beside the ring's
+            self.variant_ring.truncate(rows)
         self.history.truncate(cp.history_rows)
         self.path.clear()
         self._profiles = cp.profiles
@@ -613,7 +624,7 @@ class LiveRun:
             applied.append(Event(self.sim.t, self.sim.n, key, value))
             restart |= key.split(".")[0] in RESTART_SECTIONS
         # a variant more or fewer is a batch of another size: a new run (a rename or new gains are not)
-        resized = self.log is None and len(sc.observer.variant) != len(self.scenario.observer.variant)
+        resized = len(sc.observer.variant) != len(self.scenario.observer.variant)
         if not applied:
             self._publish()  # let the UI put rejected controls back
             return

@@ -166,7 +166,8 @@ class Plots:
             specs = [list(spec) for spec in self._specs[on_log]]
             for k, extra in ((0, [(f"{n}: θ̂{i}", c, 2.0 if i == 1 else 1.2) for n, c in zip(names, VARIANT_COLOURS)
                                   for i in (1, 2)]),
-                             (2, [(f"{n}: ‖(X̃, z̃)‖", c, 2.0) for n, c in zip(names, VARIANT_COLOURS)])):
+                             (2, [(f"{n}: {'‖Y1 − Ŷ1‖' if on_log else '‖(X̃, z̃)‖'}", c, 2.0)
+                                  for n, c in zip(names, VARIANT_COLOURS)])):
                 (data, series), kw = specs[k]
                 series = (*series, *(_s(label, c, w) for label, c, w in extra))
                 specs[k] = (((data[0],) * len(series), series), kw)
@@ -219,7 +220,7 @@ class Plots:
             tp = pin.t + shift
             inside = (t >= tp[0]) & (t <= tp[-1])
             return np.where(inside, np.interp(t, tp, pin.traces[k]), now[k])
-        vw = snap.variant_window  # each variant's θ̂1, θ̂2, ‖(X̃, z̃)‖
+        vw = snap.variant_window  # each variant's θ̂1, θ̂2, ‖(X̃, z̃)‖ (on a log ‖Y1 − Ŷ1‖)
         variant = (lambda j: [vw[:, 3 * i + j] for i in range(len(snap.variants))]) if snap.variants else \
             (lambda j: [])
         self.theta.data = (t, c("theta_1"), c("theta_hat_1"), c("theta_2"), c("theta_hat_2"),

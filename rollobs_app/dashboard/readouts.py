@@ -123,18 +123,22 @@ def readouts(snap: Snapshot) -> str:
 
 
 def variants(snap: Snapshot) -> str:
-    """The observer variants beside the main one, now: θ̂, its error, ‖(X̃, z̃)‖ ("" if none)."""
+    """The observer variants beside the main one, now: θ̂, its error, ‖(X̃, z̃)‖ ("" if none);
+    on a log, which has no truth, θ̂ and the innovation ‖Y1 − Ŷ1‖."""
     if not snap.variants:
         return ""
     th = np.array([snap.value("theta_1"), snap.value("theta_2")])
-    rows = ["\n\n| observer | θ̂ front | θ̂ rear | \\|θ̂ − θ\\|/\\|θ\\| | ‖(X̃, z̃)‖ |", "|---|---|---|---|---|"]
+    head = "\\|θ̂ − θ\\|/\\|θ\\| | ‖(X̃, z̃)‖" if snap.truth else "‖Y1 − Ŷ1‖"
+    rows = [f"\n\n| observer | θ̂ front | θ̂ rear | {head} |", "|---|---|---|---|" + "---|" * snap.truth]
     last = snap.variant_window[-1]
     main = np.array([snap.value("theta_hat_1"), snap.value("theta_hat_2")])
-    for name, colour, (t1, t2, ne) in (("main", "inherit", (*main, snap.value("norm_err"))),
+    off = snap.value("norm_err") if snap.truth else float(np.linalg.norm(
+        [snap.value(f"Y1_{i}") - snap.value(f"Y1_hat_{i}") for i in (1, 2)]))
+    for name, colour, (t1, t2, ne) in (("main", "inherit", (*main, off)),
                                        *zip(snap.variants, map(hex_colour, columns.VARIANTS), last.reshape(-1, 3))):
         err = np.linalg.norm(np.array([t1, t2]) - th) / np.linalg.norm(th)
-        rows.append(f"| <span style='color:{colour}'>**{name}**</span> | {t1:.3f} | {t2:.3f} | {100 * err:.1f} % | "
-                    f"{ne:.2e} |")
+        rows.append(f"| <span style='color:{colour}'>**{name}**</span> | {t1:.3f} | {t2:.3f} | "
+                    + (f"{100 * err:.1f} % | " if snap.truth else "") + f"{ne:.2e} |")
     return "\n".join(rows)
 
 

@@ -58,6 +58,11 @@ def simulate_scenario(scenario: Scenario, events: Sequence[Event] = (), progress
     traj, *others = run(sim, scenario.run.duration, output_every=scenario.output_every, sinks=sinks,
                         events=events, apply_event=apply, progress=progress, scenario=scenario)
     traj.data["U_rate"] = steering_rates(scenario, events, traj.t)
+    return _with_variants(scenario, traj, others)
+
+
+def _with_variants(scenario: Scenario, traj: Trajectory, others: Sequence[Trajectory]) -> Trajectory:
+    """``traj`` (the main observer's) with the variants' runs ``others`` in ``.variants``."""
     for (variant, vs), tr in zip(scenario.variants(), others):
         tr.scenario = vs
         traj.variants[variant.name] = tr
@@ -177,10 +182,12 @@ NOT_ON_A_LOG = ("friction", "initial.X", "initial.z", "steering", "sensors")
 def estimate_log(scenario: Scenario, measured: Measured, progress=None, sinks=()) -> Trajectory:
     """The estimator and the adaptive observer of ``scenario`` (its vehicle, gains and
     numerics) run on ``measured`` instead of a simulated plant, over the whole log,
-    sampled at the scenario's output rate, on the NumPy engine. The Trajectory has no
-    truth series; ``sinks`` (a recording) get samples as in ``simulate_scenario``."""
-    return run(Simulation(scenario.problem().on_log(measured)), measured.duration, output_every=scenario.output_every,
-               progress=progress, sinks=sinks, scenario=scenario)[0]
+    sampled at the scenario's output rate, on the NumPy engine, with its observer
+    variants beside it on the same log (in ``.variants``). The Trajectory has no truth
+    series; ``sinks`` (a recording) get samples as in ``simulate_scenario``."""
+    traj, *others = run(Simulation(observers(scenario).on_log(measured)), measured.duration,
+                        output_every=scenario.output_every, progress=progress, sinks=sinks, scenario=scenario)
+    return _with_variants(scenario, traj, others)
 
 
 def unused_on_a_log(scenario: Scenario) -> list[str]:

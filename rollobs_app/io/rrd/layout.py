@@ -88,17 +88,19 @@ def log10_entity(entity: str) -> str:
     return f"{entity}_log10"
 
 
-def variant_entities(scenario) -> dict[str, tuple[int, str, int | None, str, tuple, bool]]:
+def variant_entities(scenario, truth: bool = True) -> dict[str, tuple[int, str, int | None, str, tuple, bool]]:
     """Entity → (batch member, data key, column, series name, colour, log₁₀) of the
-    observer variants' series: θ̂ beside each axle's θ, ‖(X̃, z̃)‖ beside the norms, and
-    its log₁₀ beside theirs (drawn by the views). Empty without variants."""
+    observer variants' series: θ̂ beside each axle's θ; with a plant (``truth``) also
+    ‖(X̃, z̃)‖ beside the norms, and its log₁₀ beside theirs (drawn by the views). Empty
+    without variants."""
     out = {}
     for m, (v, colour) in enumerate(zip(scenario.observer.variant, VARIANTS), start=1):
-        err = f"‖(X, z)‖ of the observer error, {v.name}"
         out[f"theta/front/{v.slug}"] = (m, "theta_hat", 0, f"θ₁ {v.name}", colour, False)
         out[f"theta/rear/{v.slug}"] = (m, "theta_hat", 1, f"θ₂ {v.name}", colour, False)
-        out[f"norms/{v.slug}"] = (m, "norm_err", None, err, colour, False)
-        out[f"{log10_entity('norms')}/{v.slug}"] = (m, "norm_err", None, f"log₁₀ {err}", colour, True)
+        if truth:
+            err = f"‖(X, z)‖ of the observer error, {v.name}"
+            out[f"norms/{v.slug}"] = (m, "norm_err", None, err, colour, False)
+            out[f"{log10_entity('norms')}/{v.slug}"] = (m, "norm_err", None, f"log₁₀ {err}", colour, True)
     return out
 
 

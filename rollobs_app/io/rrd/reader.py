@@ -344,8 +344,8 @@ def _read_v1(chunks: _Chunks, rec: RecordingInfo) -> Trajectory:
     entities, strip_entities = scalars(truth), profiles(truth)
     per_entity = {e: _stack_scalars(chunks, e, len(cols)) for e, cols in entities.items()}
     # the observer variants' series, where the file has them (a file before them has none)
-    variants = {e: spec for e, spec in variant_entities(rec.scenario).items() if chunks.temporal.get(e)}
-    if truth and variants and len(variants) == len(variant_entities(rec.scenario)):
+    variants = {e: spec for e, spec in variant_entities(rec.scenario, truth).items() if chunks.temporal.get(e)}
+    if variants and len(variants) == len(variant_entities(rec.scenario, truth)):
         per_entity.update({e: _stack_scalars(chunks, e, 1) for e in variants})
     else:
         variants = {}
@@ -407,10 +407,10 @@ def _read_v1(chunks: _Chunks, rec: RecordingInfo) -> Trajectory:
                                else str(end.get("message", ""))))
     for v, vs in rec.scenario.variants() if variants else ():
         got = {key: pick(*per_entity[f"{where}/{v.slug}"])[:, 0] for key, where in
-               (("theta_1", "theta/front"), ("theta_2", "theta/rear"), ("norm_err", "norms"))}
-        traj.variants[v.name] = Trajectory(t=t, data=dict(theta_hat=np.c_[got["theta_1"], got["theta_2"]],
-                                                          norm_err=got["norm_err"]),
-                                           xi=xi, names=dict(SERIES), scenario=vs, status=traj.status)
+               (("theta_1", "theta/front"), ("theta_2", "theta/rear"), ("norm_err", "norms"))[:3 if truth else 2]}
+        data = dict(theta_hat=np.c_[got.pop("theta_1"), got.pop("theta_2")], **got)  # and norm_err with a plant
+        traj.variants[v.name] = Trajectory(t=t, data=data, xi=xi, names=dict(SERIES), scenario=vs,
+                                           status=traj.status)
     return traj
 
 

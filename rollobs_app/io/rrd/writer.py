@@ -119,7 +119,7 @@ class RrdWriter:
                  batch_seconds: float | None = None, truth: bool = True) -> None:
         rr = _rr()
         self._scalars, self._profiles = scalars(truth), profiles(truth)  # no truth: a run on a measured log
-        self._variants = variant_entities(scenario) if truth else {}  # members 1… of the batch
+        self._variants = variant_entities(scenario, truth)  # members 1… of the batch
         self.path = Path(path)
         self.scenario = scenario
         dt = scenario.numerics.dt
