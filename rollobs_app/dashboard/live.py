@@ -481,7 +481,8 @@ class LiveRun:
     def _problem(self, scenario: Scenario):
         """The scenario's problem, with its observer variants beside the main observer (a
         batch on one plant), on the log if there is one (each member reads it)."""
-        return observers(scenario) if self.log is None else observers(scenario).on_log(self.log.measured)
+        problem = observers(scenario)
+        return problem if self.log is None else problem.on_log(self.log.measured)
 
     def _at_end(self) -> bool:
         return self._end_n is not None and self.sim.n >= self._end_n

@@ -407,8 +407,9 @@ def _read_v1(chunks: _Chunks, rec: RecordingInfo) -> Trajectory:
                                else str(end.get("message", ""))))
     for v, vs in rec.scenario.variants() if variants else ():
         got = {key: pick(*per_entity[f"{where}/{v.slug}"])[:, 0] for key, where in
-               (("theta_1", "theta/front"), ("theta_2", "theta/rear"), ("norm_err", "norms"))[:3 if truth else 2]}
-        data = dict(theta_hat=np.c_[got.pop("theta_1"), got.pop("theta_2")], **got)  # and norm_err with a plant
+               (("theta_1", "theta/front"), ("theta_2", "theta/rear"), ("norm_err", "norms"))
+               if f"{where}/{v.slug}" in variants}  # ‖(X̃, z̃)‖ with a plant only
+        data = dict(theta_hat=np.c_[got.pop("theta_1"), got.pop("theta_2")], **got)
         traj.variants[v.name] = Trajectory(t=t, data=data, xi=xi, names=dict(SERIES), scenario=vs,
                                            status=traj.status)
     return traj
