@@ -234,5 +234,5 @@ def test_observer_variants_run_on_a_log_beside_the_main_observer(paper, log):
     late = ring[:, 0] > 1.0
     innovation = np.linalg.norm(own.data["Y1"] - own.data["Y1_hat"], axis=1)[::every]
     np.testing.assert_allclose(got[late, 2], innovation[late], rtol=1e-12)
-    text = readouts.variants(snap)
-    assert "‖Y1 − Ŷ1‖" in text and "Γ ×10" in text and "%" not in text
+    table = readouts.variants(snap)
+    assert "‖Y1 − Ŷ1‖" in table and "Γ ×10" in table and "%" not in table and table in readouts.readouts(snap)

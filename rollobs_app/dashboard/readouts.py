@@ -72,7 +72,7 @@ def _frozen(snap: Snapshot) -> str | None:
 
 def on_a_log(snap: Snapshot) -> str:
     """The readouts on a measurement log: θ̂ (no truth to compare with), the PE level,
-    the innovation, and the 3D view's key."""
+    the innovation, the observer variants', and the 3D view's key."""
     thh = [snap.value("theta_hat_1"), snap.value("theta_hat_2")]
     rows = ["| | θ̂ | Y1 − Ŷ1 [m/s] | Y2 − Ŷ2 [m/s²] |", "|---|---|---|---|"]
     for i, axle in enumerate(("front", "rear")):
@@ -80,7 +80,8 @@ def on_a_log(snap: Snapshot) -> str:
         rows.append(f"| {axle} | {thh[i]:.3f} | {d1:+.2e} | {d2:+.2e} |")
     said = _frozen(snap) or (f"A log holds no true θ: θ̂ is judged by its settling, the PE level "
                              f"(θ is identifiable above {snap.scenario.run.pe_threshold:g}) and the innovation")
-    return "\n".join(rows) + f"\n\n{said}  \nPE level = {snap.value('pe_level'):.3g}\n\n{_scene_key(snap)}"
+    return ("\n".join(rows) + f"\n\n{said}  \nPE level = {snap.value('pe_level'):.3g}" + variants(snap)
+            + f"\n\n{_scene_key(snap)}")
 
 
 def _scene_key(snap: Snapshot) -> str:
