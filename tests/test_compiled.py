@@ -110,6 +110,26 @@ def test_events_and_retunes_match_numpy():
     assert d <= PARITY, f"{series} differs by {d:.3g} of its size"
 
 
+@pytest.mark.parametrize("scheme", ["characteristics", "upwind"])
+def test_a_measured_log_runs_on_the_compiled_engine_as_on_numpy(scheme):
+    """The observer on a log (no plant: the log's δ, Y1, Y2 read between samples), with an
+    observer variant beside it: every series, the variant's and the predicted Ŷ1, Ŷ2
+    included, and ẑ agree; no truth series on either engine."""
+    from rollobs_app.io.logs import read_log
+
+    log = read_log(Path(__file__).parent / "data" / "synthetic_log.csv").measured
+    s = sc.load(sc.resolve("paper_mu_split")).edits({
+        "numerics.scheme": scheme, "numerics.dt": 5e-4 if scheme == "characteristics" else 5e-5,
+        "observer.variant": [{"name": "Γ ×10", "Gamma": [5e4, 5e4]}]})
+    runs = {e: sc.estimate_log(s.edits({"numerics.engine": e}), log) for e in ("numpy", "numba")}
+    a, b = runs["numpy"].series(), runs["numba"].series()
+    assert a.keys() == b.keys() and "Y1_hat_1" in a and "theta_hat_1__Γ_10" in a and "theta_1" not in a
+    for name in a:
+        assert np.max(np.abs(a[name] - b[name])) <= PARITY * np.max(np.abs(a[name])), name
+    zh = runs["numpy"].z_hat
+    assert np.max(np.abs(zh - runs["numba"].z_hat)) <= PARITY * np.max(np.abs(zh))
+
+
 def test_switching_engine_mid_run_carries_the_state_exactly():
     """numba → numpy → numba at step boundaries gives the run of either engine alone."""
     p = sc.load(sc.resolve("noisy_sensors")).edits({"run.duration": 1.0}).problem()

@@ -24,7 +24,7 @@ import threading
 import numpy as np
 
 from .outputs import SCALAR_SERIES
-from .signals import SteeringBank
+from .signals import Steering, SteeringBank
 
 Array = np.ndarray
 _lock = threading.Lock()
@@ -80,7 +80,17 @@ def _b(x, B: int, tail: tuple[int, ...]) -> Array:
     return np.array(np.broadcast_to(np.asarray(x, dtype=float), (B,) + tail), dtype=float, order="C")
 
 
-def _steering(bank: SteeringBank, B: int, nU: int) -> tuple:
+def _steering(problem, B: int, nU: int, nz: int) -> tuple:
+    """The inputs as ``kernels.steer`` takes them: a ``SteeringBank``'s parameters, and a
+    measured log's samples (t, U, dU/dt, Y1, Y2, whether there is one)."""
+    m = problem.measured
+    bank = problem.inputs if m is None else SteeringBank([(Steering(),) * nU] * B)
+    if m is None:
+        log = (np.zeros(2), np.zeros((2, nU)), np.zeros((2, nU)), np.zeros((2, nz)), np.zeros((2, nz)),
+               np.zeros(1, dtype=np.bool_))
+    else:
+        log = tuple(np.ascontiguousarray(a, dtype=float) for a in (m.t, m.U, m.U_rate, m.Y1, m.Y2)) \
+            + (np.ones(1, dtype=np.bool_),)
     lane = np.zeros((B, nU, 8))
     chirp = np.zeros((B, nU, 9))
     tT, tV, tS = np.zeros((B, nU, 2)), np.zeros((B, nU, 2)), np.zeros((B, nU, 1))
@@ -97,7 +107,7 @@ def _steering(bank: SteeringBank, B: int, nU: int) -> tuple:
     blend = np.zeros((B, nU, 4)) if bank.blend is None else bank.blend
     c = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
     return (c(bank._A2), c(bank._w2), c(bank._p2), c(bank._c2), c(lane), c(chirp), c(tT), c(tV), c(tS), kinds,
-            c(blend))
+            c(blend), log)
 
 
 class Compiled:
@@ -112,6 +122,10 @@ class Compiled:
         est = sim.est
         f = lambda a: np.array(a, dtype=float, copy=True, order="C")  # noqa: E731
         pl, ob = s0["plant"], s0["obs"]
+        if pl is None:  # a measured log: no plant; its arrays are placeholders the kernels keep as they are
+            pl = dict(a=np.zeros((B, nz)), b=np.zeros((B, nz)), C=np.zeros((B, nz, nz)), f=np.zeros((B, nX)),
+                      K1z=np.zeros((B, nz)))
+        self.logged = p.measured is not None
         self.st = (f(sim.X), f(sim.X_hat), f(sim.z), f(sim.z_hat), f(est.filters), f(est.RQ), f(est.theta_hat),
                    f(est.P), f(est.p), f(sim.pose), f(sim._S),
                    f(np.zeros(B) if sim._err is None else sim._err), np.array(sim._k_last, dtype=np.int64))
@@ -144,7 +158,7 @@ class Compiled:
                     sys_.pose is not None)
         self.og = self._output_grids(sim)
         self.sched = (f(p.theta.times), f(p.theta.values))
-        self.sp = _steering(p.inputs, B, nU)
+        self.sp = _steering(p, B, nU, nz)
         self.meta = np.array([float(sim._err is not None), float(sim.kmax), float(p.substep_tol), 0.0])
         self.rate = float(se.sample_rate)
         self.threads = 1 if B == 1 else min(B, self.k.numba.config.NUMBA_NUM_THREADS)
@@ -173,6 +187,8 @@ class Compiled:
                 f(out.P), float(out.gamma_V), out.onto is None, np.ones(2, dtype=np.bool_))
 
     NAMES = ("X", "X_hat", "U", "theta", "theta_hat", "phi_f", "K1z", "K1z_hat", "Y1", "Y2", "pose", "z", "z_hat")
+    # on a measured log: no truth (``vehicle.columns.PLANT_ONLY``'s outputs), Ŷ1 and Ŷ2 instead
+    TRUTH = ("X", "theta", "K1z", "pose", "z", "norm_true", "norm_err", "lyapunov_V")
 
     def _outs(self, rows: int, B: int) -> tuple:
         """Output arrays for ``rows`` samples, in ``kernels.advance``'s order (the
@@ -181,8 +197,20 @@ class Compiled:
         theta0, U0 = self.start[0], self.start[1]
         nx = self.og[8].shape[2] if self.og[-1][0] else 0
         shapes = [a.shape for a in (X, Xh, U0, theta0, theta0, theta0, theta0, theta0, theta0, theta0, self.st[9])]
-        shapes += [(B, z.shape[1], nx), (B, z.shape[1], nx), (B, 5)]
+        shapes += [(B, z.shape[1], nx), (B, z.shape[1], nx), (B, 5), theta0.shape, theta0.shape]
         return tuple(np.empty((rows,) + sh) for sh in shapes)
+
+    def _named(self, outs: tuple, rows: slice | int, scalars: bool) -> dict:
+        """The samples ``rows`` of ``outs`` by output name (on a log without the truth's,
+        with Ŷ1, Ŷ2)."""
+        out = dict(zip(self.NAMES, (a[rows] for a in outs)))
+        if scalars:
+            out.update(zip(SCALAR_SERIES, np.moveaxis(outs[13][rows], -1, 0)))
+        if self.logged:
+            for name in self.TRUTH:
+                out.pop(name, None)
+            out["Y1_hat"], out["Y2_hat"] = outs[14][rows], outs[15][rows]
+        return out
 
     def step(self, sim, count: int, every: int, fields: set[str] | None = None) -> tuple[bool, dict | None]:
         """``count`` steps of ``sim`` (its n, status and ring updated), with the outputs
@@ -206,11 +234,10 @@ class Compiled:
         samples = None
         filled = (n0 + done) // every - n0 // every if every else 0
         if filled:  # the outputs, derived in the kernel (Outputs.derive passes them on)
-            samples = dict(zip(self.NAMES, (a[:filled] for a in outs)))
+            samples = self._named(outs, slice(0, filled), want[1])
             if not want[0]:  # not derived (np.empty's contents)
-                del samples["z"], samples["z_hat"]
-            if want[1]:
-                samples.update(zip(SCALAR_SERIES, np.moveaxis(outs[-1][:filled], -1, 0)))
+                samples.pop("z", None)
+                del samples["z_hat"]
             t = (np.arange(filled) + n0 // every + 1) * every * sim.h
             samples["t"] = np.repeat(t[:, None], sim.B, 1)
         if fail >= 0:
@@ -225,8 +252,7 @@ class Compiled:
         outs = self._outs(1, sim.B)
         self.k.advance(0, sim.n, sim.h, self.st, self.start, tuple(self.sens), self.par, self.sched, self.sp,
                        sim._S_ring, self.meta, -1, outs, self.og)
-        out = dict(zip(self.NAMES, (a[0] for a in outs)))
-        out.update(zip(SCALAR_SERIES, outs[-1][0].T))
+        out = self._named(outs, 0, True)
         out["t"] = np.full(sim.B, sim.t)
         return out
 
@@ -237,10 +263,16 @@ class Compiled:
         s = self.start
         W = len(sim._S_ring) - 1
         S_old = sim._S_ring[(sim.n - W) % (W + 1)] if sim.n >= W else 0.0
-        return dict(t=np.full(sim.B, sim.t), X=X.copy(), X_hat=Xh.copy(), U=U0.copy(), theta=theta0.copy(),
-                    theta_hat=th.copy(), phi_f=filt[:, 2:].copy(), K1z=s[6].copy(), K1z_hat=s[13].copy(),
-                    Y1=s[9].copy(), Y2=s[10].copy(), z_state=z.copy(), z_hat_state=zh.copy(), pose=pose.copy(),
-                    pe_gram=(Sg - S_old) / (W * sim.h))
+        raw = dict(t=np.full(sim.B, sim.t), X=X.copy(), X_hat=Xh.copy(), U=U0.copy(), theta=theta0.copy(),
+                   theta_hat=th.copy(), phi_f=filt[:, 2:].copy(), K1z=s[6].copy(), K1z_hat=s[13].copy(),
+                   Y1=s[9].copy(), Y2=s[10].copy(), z_state=z.copy(), z_hat_state=zh.copy(), pose=pose.copy(),
+                   pe_gram=(Sg - S_old) / (W * sim.h))
+        if self.logged:  # as Simulation.raw on a log: no truth, the predicted measurements
+            for name in ("X", "theta", "K1z", "z_state", "pose"):
+                del raw[name]
+            now = self.sample(sim)
+            raw["Y1_hat"], raw["Y2_hat"] = now["Y1_hat"], now["Y2_hat"]
+        return raw
 
     def unpack(self, sim) -> None:
         """Hand the state back to ``sim`` for the NumPy engine (exactly)."""
@@ -255,7 +287,7 @@ class Compiled:
         sim._pose_rate = prate if has_prate.all() else None
         sys_ = sim.problem.system
         vm = sys_.h2_inv(Y1_0)
-        plant = dict(v=None, S=None, a=a0, b=b0, C=C0, K1z=K1z0, rest=None, f=f0)
+        plant = None if self.logged else dict(v=None, S=None, a=a0, b=b0, C=C0, K1z=K1z0, rest=None, f=f0)
         obs = dict(vm=vm, S=sys_.Sigma(vm), Z1=Z1_0[:, None], u=u0, Y1=Y1_0, Y2=Y2_0, a_hat=ah0, C=Ch0,
                    K1z_hat=K1zh0, g_rest=gr0)
         sim._start = dict(theta=sim.problem.theta.at(sim.t), U=U0, plant=plant, obs=obs)

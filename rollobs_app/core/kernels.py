@@ -32,8 +32,12 @@ HALF_PI = np.pi / 2
 @njit(cache=True)
 def steer(sp, b, t, U, rate):
     """U(t), dU/dt of member b into U, rate (nU,): the sines, then each other kind present,
-    then the ramp of a steering edit in progress (signals._ramp)."""
-    A2, w2, p2, c2, lane, chirp, tT, tV, tS, kinds, blend = sp
+    then the ramp of a steering edit in progress (signals._ramp); on a measured log, the
+    log's (``log_read``)."""
+    A2, w2, p2, c2, lane, chirp, tT, tV, tS, kinds, blend, log = sp
+    if log[5][0]:
+        log_read(log[0], log[1], log[2], t, U, rate)
+        return
     nU, K = A2.shape[1], A2.shape[3]
     for i in range(nU):
         u = 0.0
@@ -97,6 +101,19 @@ def steer(sp, b, t, U, rate):
             r += -6.0 * E[2] * x * om / Ts + E[3] * om * (1.0 - 3.0 * x)
         U[i] = u
         rate[i] = r
+
+
+# --- measured.Measured ---------------------------------------------------------------------
+@njit(cache=True)
+def log_read(lt, a, b, t, out_a, out_b):
+    """``Measured._at`` of the series a and b (n, m) at time t into out_a, out_b (m,):
+    linear between samples, held before the first and after the last."""
+    n = lt.size
+    k = min(max(np.searchsorted(lt, t, side="right") - 1, 0), n - 2)
+    w = min(max((t - lt[k]) / (lt[k + 1] - lt[k]), 0.0), 1.0)
+    for i in range(out_a.size):
+        out_a[i] = (1.0 - w) * a[k, i] + w * a[k + 1, i]
+        out_b[i] = (1.0 - w) * b[k, i] + w * b[k + 1, i]
 
 
 # --- signals.Schedule ---------------------------------------------------------------------
@@ -449,11 +466,19 @@ def begin_member(b, t, st, start, sens, par, sched, sp, use_held):
     v = np.empty(nz)
     S = np.empty(nz)
     tmp = np.empty(max(nz, X.shape[1]))
-    contributions(W1[b], mask1[b], z[b], C0[b])
-    plant_point(b, A1, A2, G1, G2, cf, c_gain, X[b], U0[b], theta0[b], v, S, a0[b], b0[b], C0[b], K1z0[b], f0[b], tmp)
     vm = np.empty(nz)
     Sm = np.empty(nz)
     phim = np.empty(nz)
+    log = sp[11]
+    if log[5][0]:  # a measured log: no plant, the measurements are read
+        log_read(log[0], log[3], log[4], t, Y1_0[b], Y2_0[b])
+        Z1_0[b] = inputs_point(b, cf, c_inv, rho[b], Y1_0[b], Y2_0[b], vm, Sm, phim, u0[b])
+        observer_point(G2, L1[b], Wh[b], maskh[b], vm, Sm, U0[b], th[b], zh[b], ah0[b], Ch0[b], K1zh0[b],
+                       gr0[b], tmp)
+        has_prate[b] = False
+        return
+    contributions(W1[b], mask1[b], z[b], C0[b])
+    plant_point(b, A1, A2, G1, G2, cf, c_gain, X[b], U0[b], theta0[b], v, S, a0[b], b0[b], C0[b], K1z0[b], f0[b], tmp)
     if use_held:  # sample and hold: the last start's measurements stay
         Z1_0[b] = inputs_point(b, cf, c_inv, rho[b], Y1_0[b].copy(), Y2_0[b].copy(), vm, Sm, phim, u0[b])
     else:
@@ -569,50 +594,63 @@ def member_advance(b, k, n, h, st, start, sens, par, sp, ws):
     n1, nh = z.shape[2], zh.shape[2]
     z1, o = ws[o:o + nz * n1].reshape((nz, n1)), o + nz * n1
     zh1, o = ws[o:o + nz * nh].reshape((nz, nh)), o + nz * nh
+    log = sp[11]
+    logged = log[5][0]
     for j in range(k):
         t1 = n * h + (j + 1) * hk
         steer(sp, b, t1, U1, U1r)
-        for i in range(nX):
-            Xe[i] = X[b, i] + hk * f0[b, i]
-        if order == 2:
-            # predictor: v, a, b at the Euler point; the patch exactly; X by the trapezoidal
-            # rule with the fitted quadrature of the forces
-            matvec(A2, Xe, v)
-            matvec(G2, U1, tmp)
-            for i in range(nz):
-                v[i] += tmp[i]
-            sigma(cf, b, v, S)
-            for i in range(nz):
-                a[i] = theta[i] * S[i]
-                bb[i] = c_gain * v[i]
-            characteristics_step(z[b], z1, a0[b], b0[b], a, bb, k, m, tau, frac2)
-            contributions(W1[b], mask1[b], z1, C1)
-            fitted_integral(hk, a0[b], a, C0[b], C1, forces)
-            matvec(fwd, X[b], tmp)
-            matvec(G1, forces, tmp2)
-            for i in range(nX):
-                tmp[i] += tmp2[i]
-            matvec(inv, tmp, X1)
-            dmax = 0.0
-            xmax = 0.0
-            for i in range(nX):
-                dmax = max(dmax, abs(X1[i] - Xe[i]))
-                xmax = max(xmax, abs(X1[i]))
-            err[b] = dmax / (1.0 + xmax)
-        else:
-            upwind_step(z[b], z1, a0[b], b0[b], lam[b], h, k)
-            contributions(W1[b], mask1[b], z1, C1)  # (the predictor-corrector has C1 already)
-            X1[:] = Xe
-        plant_point(b, A1, A2, G1, G2, cf, c_gain, X1, U1, theta, v, S, a, bb, C1, K1z, f1, tmp)
-        measurements(A2, G2, c_gain, theta, v, S, bb, f1, U1r, Y1, Y2, phi, tmp, tmp2)
-        if read_sensor(sens, b, t1, Y1, Y2, Y1m, Y2m):
+        if logged:  # a measured log: no plant (it stays as it is), the measurements are read
+            log_read(log[0], log[3], log[4], t1, Y1m, Y2m)
             Z1_1 = inputs_point(b, cf, c_inv, rho[b], Y1m, Y2m, vm, Sm, phi, u1)
+            X1[:] = X[b]
+            z1[:, :] = z[b]
+            a[:] = a0[b]
+            bb[:] = b0[b]
+            C1[:, :] = C0[b]
+            f1[:] = f0[b]
+            K1z[:] = K1z0[b]
         else:
-            Y1m[:] = Y1
-            Y2m[:] = Y2
-            Z1_1 = exact_inputs(rho[b], Y1, Y2, phi, u1)
-            vm[:] = v
-            Sm[:] = S
+            for i in range(nX):
+                Xe[i] = X[b, i] + hk * f0[b, i]
+            if order == 2:
+                # predictor: v, a, b at the Euler point; the patch exactly; X by the trapezoidal
+                # rule with the fitted quadrature of the forces
+                matvec(A2, Xe, v)
+                matvec(G2, U1, tmp)
+                for i in range(nz):
+                    v[i] += tmp[i]
+                sigma(cf, b, v, S)
+                for i in range(nz):
+                    a[i] = theta[i] * S[i]
+                    bb[i] = c_gain * v[i]
+                characteristics_step(z[b], z1, a0[b], b0[b], a, bb, k, m, tau, frac2)
+                contributions(W1[b], mask1[b], z1, C1)
+                fitted_integral(hk, a0[b], a, C0[b], C1, forces)
+                matvec(fwd, X[b], tmp)
+                matvec(G1, forces, tmp2)
+                for i in range(nX):
+                    tmp[i] += tmp2[i]
+                matvec(inv, tmp, X1)
+                dmax = 0.0
+                xmax = 0.0
+                for i in range(nX):
+                    dmax = max(dmax, abs(X1[i] - Xe[i]))
+                    xmax = max(xmax, abs(X1[i]))
+                err[b] = dmax / (1.0 + xmax)
+            else:
+                upwind_step(z[b], z1, a0[b], b0[b], lam[b], h, k)
+                contributions(W1[b], mask1[b], z1, C1)  # (the predictor-corrector has C1 already)
+                X1[:] = Xe
+            plant_point(b, A1, A2, G1, G2, cf, c_gain, X1, U1, theta, v, S, a, bb, C1, K1z, f1, tmp)
+            measurements(A2, G2, c_gain, theta, v, S, bb, f1, U1r, Y1, Y2, phi, tmp, tmp2)
+            if read_sensor(sens, b, t1, Y1, Y2, Y1m, Y2m):
+                Z1_1 = inputs_point(b, cf, c_inv, rho[b], Y1m, Y2m, vm, Sm, phi, u1)
+            else:
+                Y1m[:] = Y1
+                Y2m[:] = Y2
+                Z1_1 = exact_inputs(rho[b], Y1, Y2, phi, u1)
+                vm[:] = v
+                Sm[:] = S
         P0[:, :] = Pm[b]
         estimator_step(hk, vt, rho[b], psi[b], Gamma[b], filt[b], RQ[b], th[b], Pm[b], pv[b], u0[b], u1,
                        Z1_0[b], Z1_1, w)
@@ -718,7 +756,7 @@ def advance(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, every, o
         meta[3] = 0.0
         if (s > 0 and every > 0 and n % every == 0) or (s == 0 and every < 0):  # Simulation.sample
             for b in range(B):
-                sample_member(b, row, n, h, W, st, start, ring, og, outs)
+                sample_member(b, row, n, h, W, st, start, ring, og, outs, par, sp)
             row += 1
         if s == nsteps:
             break
@@ -814,10 +852,32 @@ def theta_changed(values, row, last):
 
 
 @njit(cache=True)
-def sample_member(b, row, n, h, W, st, start, ring, og, outs):
-    """``Simulation.sample`` of member b into row ``row`` of ``outs``."""
+def predicted(b, t, st, start, par, sp, Y1h, Y2h):
+    """``Simulation._predicted`` of member b: Ŷ1, Ŷ2, the measurements of a plant in the
+    observer's state X̂, ẑ with θ = θ̂, into Y1h, Y2h."""
+    Xh, zh, th = st[1][b], st[3][b], st[6][b]
+    A1, A2, G1, G2, cf, c_gain = par[0][b], par[1][b], par[2][b], par[3][b], par[4], par[5]
+    nX, nz, nU = Xh.size, zh.shape[0], start[1].shape[1]
+    U, U_rate = np.empty(nU), np.empty(nU)
+    steer(sp, b, t, U, U_rate)
+    C = np.empty((nz, nz))
+    v, S, a, bb = np.empty(nz), np.empty(nz), np.empty(nz), np.empty(nz)
+    K1z, phi, tmp2 = np.empty(nz), np.empty(nz), np.empty(nz)
+    f = np.empty(nX)
+    tmp = np.empty(max(nz, nX))
+    contributions(par[14][b], par[15][b], zh, C)
+    plant_point(b, A1, A2, G1, G2, cf, c_gain, Xh, start[1][b], th, v, S, a, bb, C, K1z, f, tmp)
+    measurements(A2, G2, c_gain, th, v, S, bb, f, U_rate, Y1h, Y2h, phi, tmp, tmp2)
+
+
+@njit(cache=True)
+def sample_member(b, row, n, h, W, st, start, ring, og, outs, par, sp):
+    """``Simulation.sample`` of member b into row ``row`` of ``outs`` (on a measured log
+    with the predicted measurements)."""
     X, Xh, z, zh, filt, RQ, th, Pm, pv, pose, Sg, err, klast = st
-    oX, oXh, oU, otheta, oth, ophi, oK1z, oK1zh, oY1, oY2, opose, oz, ozh, onorm = outs
+    oX, oXh, oU, otheta, oth, ophi, oK1z, oK1zh, oY1, oY2, opose, oz, ozh, onorm, oY1h, oY2h = outs
+    if sp[11][5][0]:
+        predicted(b, n * h, st, start, par, sp, oY1h[row, b], oY2h[row, b])
     oX[row, b, :] = X[b]
     oXh[row, b, :] = Xh[b]
     oU[row, b, :] = start[1][b]
@@ -865,7 +925,7 @@ def member_chunk(b, nsteps, n0, h, st, start, sens, par, sched, sp, ring, every,
             if theta_changed(values, r, last):
                 begin_member(b, (n + 1) * h, st, start, sens, par, sched, sp, use_held)
             last = r
-            sample_member(b, row, n + 1, h, W, st, start, ring, og, outs)
+            sample_member(b, row, n + 1, h, W, st, start, ring, og, outs, par, sp)
             row += 1
     r = schedule_row(times, (n0 + nsteps) * h)  # the start point of the next step
     if theta_changed(values, r, last):

@@ -93,11 +93,9 @@ class Problem:
     def not_compiled(self) -> str | None:
         """Why the compiled engine cannot run this problem (None: it can)."""
         sys_ = self.system
-        if self.measured is not None:
-            return "it runs on a measured log (the NumPy engine's work)"
         if sys_.compiled is None:
             return "its System has no compiled form (System.compiled)"
-        if not isinstance(self.inputs, SteeringBank):
+        if self.measured is None and not isinstance(self.inputs, SteeringBank):
             return "its inputs are a Python callable, not a SteeringBank"
         if sys_.pose is not None and sys_.compiled.pose_speed is None:
             return "its pose has no compiled form"
@@ -107,12 +105,12 @@ class Problem:
 
     def on_log(self, measured: Measured) -> "Problem":
         """This problem with the log ``measured`` in place of its plant (docs/logs.md):
-        the log's steering, no sensor model (the log holds what the sensors gave), the
-        NumPy engine. Every member of a batch (the observer variants) reads the same log."""
+        the log's steering, no sensor model (the log holds what the sensors gave). Every
+        member of a batch (the observer variants) reads the same log."""
         if measured.batch != self.batch:
             measured = dataclasses.replace(measured, batch=self.batch)
         return dataclasses.replace(self, measured=measured, inputs=measured.inputs, noise_Y1=0.0, noise_Y2=0.0,
-                                   sample_rate=0.0, engine="numpy")
+                                   sample_rate=0.0)
 
     @property
     def batch(self) -> int:

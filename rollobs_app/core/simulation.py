@@ -140,20 +140,20 @@ class Simulation:
 
     # --- checkpoints ------------------------------------------------------------------
     def checkpoint(self) -> dict:
-        """The state at this step boundary, to ``restore`` later (NumPy engine): the
-        step's state, the PE window's ring, the problem. Arrays are never changed in
-        place but for the ring, which is copied."""
+        """The state at this step boundary, to ``restore`` later: the step's state, the PE
+        window's ring, the problem. Arrays are never changed in place but for the ring,
+        which is copied. On the compiled engine the state is unpacked first (exactly, as
+        for a switch of engine), and the engine steps on from its own copy."""
         if self._compiled is not None:
-            raise ValueError("checkpoints are taken on the NumPy engine")
+            self._compiled.unpack(self)
         state = {name: getattr(self, name) for name in self._STEP_STATE}
         return state | dict(sensor=copy.deepcopy(self.sensor), n=self.n, _S_ring=self._S_ring.copy(),
                             _k_last=self._k_last, status=self.status, message=self.message, problem=self.problem)
 
     def restore(self, cp: dict) -> None:
         """Back to a ``checkpoint`` of this run: stepping on from it gives what stepping
-        on gave when it was taken, to the bit."""
-        if self._compiled is not None:
-            raise ValueError("checkpoints are restored on the NumPy engine")
+        on gave when it was taken, to the bit (on the compiled engine, the state is
+        packed for it again)."""
         if cp["problem"] is not self.problem:
             self.problem = cp["problem"]
             self._setup(self.problem)
@@ -162,6 +162,8 @@ class Simulation:
                 setattr(self, name, value)
         self.sensor = copy.deepcopy(cp["sensor"])  # the checkpoint's own stay as they were
         self._S_ring = cp["_S_ring"].copy()
+        if self._compiled is not None:
+            self._compiled = compiled.Compiled(self)
 
     # --- the point at a step's start ------------------------------------------------
     def _point(self, t: float, theta: Array, U: Array, U_rate: Array, measured: tuple | None) -> dict:
