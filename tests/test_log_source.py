@@ -59,6 +59,26 @@ def test_a_restored_checkpoint_steps_on_to_the_bit(paper, noisy):
     assert same(state(sim), ref)
 
 
+@pytest.mark.parametrize("engine", ["numpy", "numba"])
+def test_a_checkpoint_on_a_log_restores_to_the_bit_on_either_engine(paper, log, engine):
+    """The dashboard's seeks on a log: a checkpoint (on the compiled engine, its state
+    unpacked) restored after a retune steps on to what stepping on gave, to the bit."""
+    sim = Simulation(paper.problem().on_log(log.measured), engine=engine)
+    assert sim.engine == engine
+    sim.step(300)
+    cp = sim.checkpoint()
+    sim.step(700)
+    ref = sim.raw()
+    sim.retune(paper.edit("observer.Gamma", [5e4, 5e4]).problem().on_log(log.measured))
+    sim.step(50)
+    sim.restore(cp)
+    assert sim.n == 300 and sim.engine == engine
+    sim.step(700)
+    got = sim.raw()
+    assert got.keys() == ref.keys() and "Y1_hat" in got and "X" not in got
+    assert all(np.array_equal(got[k], ref[k]) for k in ref)
+
+
 def on_numpy(problem):
     return dataclasses.replace(problem, engine="numpy")  # checkpoints are the NumPy engine's
 
@@ -99,6 +119,7 @@ def test_a_log_runs_the_estimate_commands_observer_to_its_end(paper, log):
         snap = run.request(lambda r: (r._publish(), r.latest)[1])
         got = rows(run)
     assert snap.mode == "log" and snap.status == "finished" and snap.t == pytest.approx(3.0) and snap.t_end == 3.0
+    assert snap.engine == "numba"  # the compiled engine runs logs too (its kernels are warm in the tests)
     every = round(0.01 / paper.numerics.dt) // paper.output_every  # the ring's 100 Hz against the export's 1 kHz
     idx = np.arange(0, len(traj.t), every)
     assert len(got) == len(idx)
@@ -127,6 +148,13 @@ def test_a_seek_back_and_on_gives_the_same_run(paper, log):
         np.testing.assert_array_equal(rows(run), before)
         run.seek(2.5)  # ahead, where it has been: from the checkpoint at 2 s, not from 1.234
         assert run.request(lambda r: r.sim.t) == pytest.approx(2.0)
+        assert wait_for(lambda: run.request(lambda r: r._target is None), 30.0)
+        run.seek(0.5)  # back, then straight ahead again (it crashed the thread: the ring could only shrink)
+        assert wait_for(lambda: run.request(lambda r: r._target is None), 30.0)
+        run.seek(2.7)
+        assert wait_for(lambda: run.request(lambda r: r._target is None and r.sim.t > 2.69), 30.0)
+        np.testing.assert_array_equal(rows(run), before[:np.searchsorted(before[:, 0], 2.7 + 1e-9)])
+        assert run._thread.is_alive()
 
 
 def test_a_gain_edit_applies_from_now_and_a_seek_before_it_undoes_it(paper, log):

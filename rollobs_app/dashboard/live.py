@@ -111,18 +111,22 @@ class Ring:
         self.buf = np.zeros((capacity, ncols))
         self.capacity = capacity
         self.n = 0
+        self.held = 0  # the most rows it has held (the rows a ``rewind`` may go forward to again)
 
     def append(self, row: np.ndarray) -> None:
         self.buf[self.n % self.capacity] = row
         self.n += 1
+        self.held = max(self.held, self.n)
 
     def clear(self) -> None:
-        self.n = 0
+        self.n = self.held = 0
 
-    def truncate(self, n: int) -> None:
-        """Keep the first ``n`` rows (of a ring that never wrapped)."""
-        if not n <= self.n <= self.capacity:
-            raise ValueError(f"cannot truncate a ring of {self.n} rows (capacity {self.capacity}) to {n}")
+    def rewind(self, n: int) -> None:
+        """Back to the first ``n`` rows, or forward again to rows it held before (of a
+        ring that never wrapped: a log's). The caller knows those rows still hold its
+        run (the log source keeps checkpoints only where they do)."""
+        if not n <= self.held <= self.capacity:
+            raise ValueError(f"cannot rewind a ring that held {self.held} rows (capacity {self.capacity}) to {n}")
         self.n = n
 
     def __len__(self) -> int:
@@ -505,10 +509,10 @@ class LiveRun:
         if len(self.events) > cp.n_events:  # edits are undone: what came after them no longer holds
             self._forget_after(rows)
         self.sim.restore(cp.sim)
-        self.ring.truncate(rows)
+        self.ring.rewind(rows)
         if self.variant_ring.buf.shape[1]:  # the variants' rows, beside the ring's
-            self.variant_ring.truncate(rows)
-        self.history.truncate(cp.history_rows)
+            self.variant_ring.rewind(rows)
+        self.history.rewind(cp.history_rows)
         self.path.clear()
         self._profiles = cp.profiles
         if cp.scenario is not self.scenario:
