@@ -8,7 +8,7 @@ problem allows it and numba imports, NumPy otherwise). A problem runs compiled w
 
 * its ``System`` has a ``CompiledForm`` (the vehicle's has; a general system opts in
   by giving one, see ``system.CompiledForm``) and at most two transport components,
-* its inputs are a ``SteeringBank`` (every scenario's are).
+* its inputs are a ``SteeringBank`` (every scenario's are), or a measured log.
 
 While it runs, the engine owns the state; ``unpack`` hands it back to the Simulation
 (before a retune, or a switch of engine), exactly, so a run can change engine at any
