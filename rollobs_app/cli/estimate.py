@@ -11,7 +11,7 @@ from ..errors import UserError
 from ..io.export import check_export_path, export, write_rows
 from ..io.logs import MAX_GAP, read_log
 from ..scenario import estimate_log, load, resolve, unused_on_a_log
-from .common import progress_bar, sigterm_as_interrupt
+from .common import note, progress_bar, sigterm_as_interrupt
 
 
 def cmd_estimate(args) -> int:
@@ -46,12 +46,12 @@ def _one(args, scenario) -> int:
     summarise = functools.partial(estimate_summary, window=args.window, threshold=scenario.run.pe_threshold)
     with progress_bar(not args.quiet) as progress, sigterm_as_interrupt():
         if not args.rrd:
-            traj = estimate_log(scenario, log.measured, progress=progress)
+            traj = estimate_log(scenario, log.measured, progress=progress, report=note)
         else:  # the same blueprint, without the truth's series; finalised on Ctrl-C too
             from ..io.rrd import RrdWriter
 
             with RrdWriter(args.rrd, scenario, truth=False) as writer:
-                traj = estimate_log(scenario, log.measured, progress=progress, sinks=[writer])
+                traj = estimate_log(scenario, log.measured, progress=progress, sinks=[writer], report=note)
                 writer.close(summarise(traj))
     s = summarise(traj)
     if args.export:

@@ -179,13 +179,15 @@ def members(base: Scenario, variations: Sequence[Variation | Scenario]) -> list[
 NOT_ON_A_LOG = ("friction", "initial.X", "initial.z", "steering", "sensors")
 
 
-def estimate_log(scenario: Scenario, measured: Measured, progress=None, sinks=()) -> Trajectory:
+def estimate_log(scenario: Scenario, measured: Measured, progress=None, sinks=(),
+                 report: Callable[[str], None] | None = None) -> Trajectory:
     """The estimator and the adaptive observer of ``scenario`` (its vehicle, gains and
     numerics) run on ``measured`` instead of a simulated plant, over the whole log,
     sampled at the scenario's output rate, on its engine, with its observer
     variants beside it on the same log (in ``.variants``). The Trajectory has no truth
-    series; ``sinks`` (a recording) get samples as in ``simulate_scenario``."""
-    traj, *others = run(Simulation(observers(scenario).on_log(measured)), measured.duration,
+    series; ``sinks`` (a recording) get samples as in ``simulate_scenario``, and ``report``
+    hears "compiling (first run only)…"."""
+    traj, *others = run(Simulation(observers(scenario).on_log(measured), report=report), measured.duration,
                         output_every=scenario.output_every, progress=progress, sinks=sinks, scenario=scenario)
     return _with_variants(scenario, traj, others)
 
