@@ -599,17 +599,7 @@ def member_advance(b, k, n, h, st, start, sens, par, sp, ws):
     for j in range(k):
         t1 = n * h + (j + 1) * hk
         steer(sp, b, t1, U1, U1r)
-        if logged:  # a measured log: no plant (it stays as it is), the measurements are read
-            log_read(log[0], log[3], log[4], t1, Y1m, Y2m)
-            Z1_1 = inputs_point(b, cf, c_inv, rho[b], Y1m, Y2m, vm, Sm, phi, u1)
-            X1[:] = X[b]
-            z1[:, :] = z[b]
-            a[:] = a0[b]
-            bb[:] = b0[b]
-            C1[:, :] = C0[b]
-            f1[:] = f0[b]
-            K1z[:] = K1z0[b]
-        else:
+        if not logged:  # the plant's half of the substep, and the sensors
             for i in range(nX):
                 Xe[i] = X[b, i] + hk * f0[b, i]
             if order == 2:
@@ -651,6 +641,16 @@ def member_advance(b, k, n, h, st, start, sens, par, sp, ws):
                 Z1_1 = exact_inputs(rho[b], Y1, Y2, phi, u1)
                 vm[:] = v
                 Sm[:] = S
+        else:  # a measured log: no plant (it stays as it is), the measurements are read
+            log_read(log[0], log[3], log[4], t1, Y1m, Y2m)
+            Z1_1 = inputs_point(b, cf, c_inv, rho[b], Y1m, Y2m, vm, Sm, phi, u1)
+            X1[:] = X[b]
+            z1[:, :] = z[b]
+            a[:] = a0[b]
+            bb[:] = b0[b]
+            C1[:, :] = C0[b]
+            f1[:] = f0[b]
+            K1z[:] = K1z0[b]
         P0[:, :] = Pm[b]
         estimator_step(hk, vt, rho[b], psi[b], Gamma[b], filt[b], RQ[b], th[b], Pm[b], pv[b], u0[b], u1,
                        Z1_0[b], Z1_1, w)
