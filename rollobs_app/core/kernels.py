@@ -641,16 +641,10 @@ def member_advance(b, k, n, h, st, start, sens, par, sp, ws):
                 Z1_1 = exact_inputs(rho[b], Y1, Y2, phi, u1)
                 vm[:] = v
                 Sm[:] = S
-        else:  # a measured log: no plant (it stays as it is), the measurements are read
+        else:  # a measured log: no plant (it stays as it is: not committed below), the measurements are read
             log_read(log[0], log[3], log[4], t1, Y1m, Y2m)
             Z1_1 = inputs_point(b, cf, c_inv, rho[b], Y1m, Y2m, vm, Sm, phi, u1)
             X1[:] = X[b]
-            z1[:, :] = z[b]
-            a[:] = a0[b]
-            bb[:] = b0[b]
-            C1[:, :] = C0[b]
-            f1[:] = f0[b]
-            K1z[:] = K1z0[b]
         P0[:, :] = Pm[b]
         estimator_step(hk, vt, rho[b], psi[b], Gamma[b], filt[b], RQ[b], th[b], Pm[b], pv[b], u0[b], u1,
                        Z1_0[b], Z1_1, w)
@@ -696,16 +690,17 @@ def member_advance(b, k, n, h, st, start, sens, par, sp, ws):
             for q in range(nz):
                 Sg[b, i, q] = Sg[b, i, q] + 0.5 * hk * (P0[i, q] + Pm[b, i, q])
         # commit: the end point becomes the next start
-        X[b, :] = X1
-        z[b, :, :] = z1
+        if not logged:
+            X[b, :] = X1
+            z[b, :, :] = z1
+            a0[b, :] = a
+            b0[b, :] = bb
+            C0[b, :, :] = C1
+            f0[b, :] = f1
+            K1z0[b, :] = K1z
         zh[b, :, :] = zh1
         Xh[b, :] = Xh1
         U0[b, :] = U1
-        a0[b, :] = a
-        b0[b, :] = bb
-        C0[b, :, :] = C1
-        f0[b, :] = f1
-        K1z0[b, :] = K1z
         u0[b, :] = u1
         Z1_0[b] = Z1_1
         Y1_0[b, :] = Y1m
