@@ -7,7 +7,7 @@ import statistics
 import pytest
 
 from rollobs_app.bench import run as bench
-from rollobs_app.dashboard import browser
+from rollobs_app.bench import browser
 
 pytestmark = pytest.mark.browser
 

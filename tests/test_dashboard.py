@@ -18,9 +18,9 @@ pytestmark = pytest.mark.browser
 from playwright.sync_api import sync_playwright  # noqa: E402
 
 from rollobs_app import scenario as sc  # noqa: E402
-from rollobs_app.dashboard import browser as chromium  # noqa: E402
+from rollobs_app.bench import browser as chromium  # noqa: E402
 from rollobs_app.dashboard.app import CAMERA, Dashboard  # noqa: E402
-from rollobs_app.dashboard.browser import free_port, port_is_free  # noqa: E402
+from rollobs_app.bench.browser import free_port, port_is_free  # noqa: E402
 from rollobs_app.dashboard.guard import uuid_of  # noqa: E402
 from rollobs_app.dashboard import readouts  # noqa: E402
 from rollobs_app.dashboard.readouts import fmt  # noqa: E402

@@ -69,7 +69,7 @@ def test_upwind_dt_is_accepted_by_the_core_and_keeps_the_output_grid(fine, dxi):
 def test_the_dashboard_switches_to_upwind_and_back_to_the_scenarios_own_dt(fine, tmp_path):
     """The Scheme dropdown's callback, as a browser change calls it (no browser needed)."""
     from rollobs_app.dashboard.app import Dashboard
-    from rollobs_app.dashboard.browser import free_port
+    from rollobs_app.bench.browser import free_port
 
     d = Dashboard(fine, port=free_port(), running=False, record_dir=tmp_path).start()
     browser_change = SimpleNamespace(client=object())

@@ -13,7 +13,7 @@ import pytest
 
 from rollobs_app import scenario as sc
 from rollobs_app.dashboard import live as lv
-from rollobs_app.dashboard.browser import free_port, port_is_free
+from rollobs_app.bench.browser import free_port, port_is_free
 from rollobs_app.dashboard.live import COL, LiveRun, Ring
 from tests.conftest import wait_for
 

@@ -32,8 +32,8 @@ import pytest
 
 from rollobs_app import scenario as sc
 from rollobs_app.bench.load import WireClient, descendants, proc_cpu, proc_rss, proc_threads, wait_until
-from rollobs_app.dashboard import browser as chromium
-from rollobs_app.dashboard.browser import free_port, port_is_free
+from rollobs_app.bench import browser as chromium
+from rollobs_app.bench.browser import free_port, port_is_free
 from rollobs_app.dashboard.app import Dashboard
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -10,7 +10,7 @@ import pytest
 from rollobs_app import scenario as sc
 from rollobs_app.core import observer as ob
 from rollobs_app.core.simulation import Simulation
-from rollobs_app.dashboard.browser import free_port
+from rollobs_app.bench.browser import free_port
 from rollobs_app.dashboard.live import COL, LiveRun
 from rollobs_app.io.logs import LogError, read_log
 from rollobs_app.io.rrd import RrdWriter

@@ -229,7 +229,7 @@ def test_damaged_recordings_through_rollobs_replay(what, make, outcome, message,
 @pytest.fixture(scope="module")
 def dashboard():
     from rollobs_app.dashboard.app import Dashboard
-    from rollobs_app.dashboard.browser import free_port
+    from rollobs_app.bench.browser import free_port
 
     d = Dashboard("paper_mu_split", port=free_port(), running=False)
     yield d

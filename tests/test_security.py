@@ -23,8 +23,8 @@ import pytest
 from rollobs_app import scenario as sc
 from rollobs_app.bench.load import CAMERA, WireClient, viser_protocol, wait_until
 from rollobs_app.dashboard import app as app_module
-from rollobs_app.dashboard import browser as chromium
-from rollobs_app.dashboard.browser import free_port
+from rollobs_app.bench import browser as chromium
+from rollobs_app.bench.browser import free_port
 from rollobs_app.dashboard.app import Dashboard
 from rollobs_app.dashboard.guard import uuid_of
 

@@ -68,7 +68,7 @@ class _Session:
 
     def __init__(self, browser, clients: int, record_dir: Path) -> None:
         from ..dashboard.app import Dashboard
-        from ..dashboard.browser import free_port, open_page
+        from .browser import free_port, open_page
 
         self.dash = Dashboard("paper_mu_split", port=free_port(), record_dir=record_dir).start()
         self.pages = []
@@ -193,7 +193,7 @@ def _map_alone(engine: str, points: int, horizon: float) -> float:
 
 @section("dashboard", order=40)
 def dashboard_rows(ctx) -> Table | list[Table]:
-    from ..dashboard.browser import launch, unavailable
+    from .browser import launch, unavailable
 
     reason = unavailable()
     if reason:

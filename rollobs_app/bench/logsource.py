@@ -63,7 +63,7 @@ class _Frames:
 
 @section("log", order=45)
 def log_rows(ctx) -> list[Table]:
-    from ..dashboard.browser import free_port, launch, open_page, unavailable
+    from .browser import free_port, launch, open_page, unavailable
 
     title = "4e. Dashboard on a measurement log: responsiveness"
     reason = unavailable()

@@ -5,5 +5,6 @@
 readout text; ``numerics`` (numerics.py) the time step on a scheme switch;
 ``VehicleScene`` (scene.py) the 3D view; ``LiveRun`` (live.py) owns the simulation
 thread; ``Playback`` (playback.py) replays a recording; ``guard`` (guard.py) is the one
-place that touches viser's internals; ``browser`` (browser.py) drives headless Chromium.
+place that touches viser's internals. What drives the page in headless Chromium (for
+the tests, the bench and the screenshots) is tooling, in ``bench/browser.py``.
 """

@@ -1,25 +1,34 @@
 """The dashboard in headless Chromium (playwright), as on this kind of machine
-(docs/architecture.md, "Testing the dashboard"): Debian's chromium, software WebGL, a fresh context per page. Used by the
-browser tests, the dashboard rows of ``rollobs bench`` and
+(docs/architecture.md, "Testing the dashboard"): software WebGL, a fresh context per
+page. Test and bench tooling, not the product: used by the browser tests, the
+dashboard rows of ``rollobs bench`` and
 
-    python -m rollobs_app.dashboard.browser docs/dashboard.png
+    python -m rollobs_app.bench.browser docs/dashboard.png
 
-which takes the README's screenshot of the real page. playwright comes with the
-``test`` extra; nothing here imports it before it is needed.
+which takes the docs' screenshot of the real page. The browser is the Chromium at
+``$ROLLOBS_CHROMIUM``, by default Debian's ``/usr/bin/chromium``. playwright comes
+with the ``bench`` extra (``pip install 'rollobs[bench]'``, which ``test`` includes);
+nothing here imports it before it is needed.
 """
 
 from __future__ import annotations
 
+import os
 import socket
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
-CHROMIUM = "/usr/bin/chromium"
+DEFAULT_CHROMIUM = "/usr/bin/chromium"  # Debian's; ROLLOBS_CHROMIUM names another
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
         "--disable-component-update", "--disable-sync"]
 VIEWPORT = (1500, 950)
+
+
+def executable() -> str:
+    """The Chromium to launch: ``$ROLLOBS_CHROMIUM``, else Debian's path."""
+    return os.environ.get("ROLLOBS_CHROMIUM") or DEFAULT_CHROMIUM
 
 
 def unavailable() -> str | None:
@@ -27,15 +36,15 @@ def unavailable() -> str | None:
     try:
         import playwright.sync_api  # noqa: F401
     except ImportError:
-        return "needs playwright (pip install 'rollobs[test]')"
-    if not Path(CHROMIUM).exists():
-        return f"needs Debian's chromium at {CHROMIUM}"
+        return "needs playwright (pip install 'rollobs[bench]')"
+    if not Path(executable()).exists():
+        return f"needs Chromium at {executable()} (set ROLLOBS_CHROMIUM to its path)"
     return None
 
 
 def launch(p) -> Any:
     """A headless Chromium from a started ``sync_playwright()``."""
-    return p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+    return p.chromium.launch(executable_path=executable(), headless=True, args=ARGS)
 
 
 def free_port() -> int:
@@ -95,8 +104,8 @@ def screenshot(path: str | Path, *, scenario: str = "paper_mu_split", seconds: f
     an observer variant beside the main one."""
     from playwright.sync_api import sync_playwright
 
-    from .app import Dashboard
-    from .lecture import STEPS
+    from ..dashboard.app import Dashboard
+    from ..dashboard.lecture import STEPS
 
     path = Path(path)
     dash = Dashboard(scenario, port=free_port(), speed=2.0, lecture=view == "lecture",
@@ -179,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     elif len(argv) == 3 and argv[1] == "--rerun":
         rrd, argv = argv[2], argv[:1]
     if len(argv) != 1:
-        print(f"usage: python -m rollobs_app.dashboard.browser OUT.png [--view {'|'.join(VIEWS)} | --rerun FILE.rrd]",
+        print(f"usage: python -m rollobs_app.bench.browser OUT.png [--view {'|'.join(VIEWS)} | --rerun FILE.rrd]",
               file=sys.stderr)
         return 2
     reason = unavailable()
