@@ -6,7 +6,7 @@
 * SIGINT and SIGTERM to `rollobs serve --record DIR` (a subprocess): the process
   exits by itself, the port is free, the .rrd passes `rerun rrd verify` and replays up
   to the interruption;
-* slow (``-m slow``; RELIABILITY.md has the figures of the last run):
+* slow (``-m slow``; docs/reliability.md has the figures of the last run):
   ten Chromium contexts plus lightweight websocket clients on one server for 60 s;
   a slider storm (50 updates/s from several clients for 60 s); the soak (one hour of
   simulated time at the fastest playback with recording on).
@@ -117,7 +117,7 @@ def test_divergence_is_shown_keeps_the_recording_and_reset_recovers(tmp_path):
     try:
         with WireClient(d.url) as w:
             # after the first frame: it puts every control to the run's settings (a value
-            # that arrives while that happens can be overwritten: RELIABILITY.md, "Browser input")
+            # that arrives while that happens can be overwritten: docs/reliability.md, "Browser input")
             assert w.wait(lambda: d.frames >= 1, timeout=10.0)
             w.update(d.record_cb._impl.uuid, value=True)
             w.update(d.gamma.handle._impl.uuid, value=10.5)
@@ -474,7 +474,7 @@ def test_ten_browsers_and_lightweight_clients_hold_real_time():
     and opens the pages in a browser started elsewhere. ROLLOBS_SERVER_SESSION=shared
     starts it in the test's session instead, beside the browsers: Linux then shares
     the CPU among all their threads, and ten pages' software WebGL starve the run
-    (RELIABILITY.md has both figures)."""
+    (docs/reliability.md has both figures)."""
     pytest.importorskip("playwright.sync_api")
     from playwright.sync_api import sync_playwright
 

@@ -1,7 +1,7 @@
 """Issue 6, recordings and the command line: interruption (SIGINT, SIGTERM, kill -9)
 of `rollobs run --rrd`, damaged recordings given to `rollobs replay`, a full disk and
 unwritable output paths, divergence. Each runs the real command in a subprocess; the
-figures they give are in RELIABILITY.md ("Recordings and the command line")."""
+figures they give are in docs/reliability.md ("Recordings and the command line")."""
 
 from __future__ import annotations
 

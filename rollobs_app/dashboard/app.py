@@ -1,10 +1,11 @@
 """The viser dashboard: controls, streaming uPlot plots, the 3D view, recording and
 playback, for one ``LiveRun`` shared by every browser tab.
 
-Threads (ARCHITECTURE.md): the simulation thread (``LiveRun``) owns the state; viser
+Threads (docs/architecture.md, "Threads"): the simulation thread (``LiveRun``) owns the state; viser
 callbacks (a pool of threads) only enqueue commands or swap the playback source; the
 UI thread here pushes each new immutable ``Snapshot`` (``PUBLISH_HZ``, and one at once
-after an edit) to the browser inside ``server.atomic()``. Scene nodes and GUI handles are made once.
+after an edit) to the browser inside ``server.atomic()``. Scene nodes and controls are made once;
+the charts once per set of observer variants (``plots.Plots._use``: six each, the other sets hidden).
 
 Here: ``Dashboard`` (lifecycle, the controls and their callbacks, the UI loop). Its
 parts: the six charts (``plots.Plots``), the status and readout text
