@@ -53,6 +53,9 @@ def note(message: str) -> None:
     print(f"rollobs: {message}", file=sys.stderr, flush=True)
 
 
+SCENARIO_HELP = "a bundled scenario's name (`rollobs scenarios` lists them) or a scenario TOML file"
+
+
 def add_tol(parser) -> None:
     parser.add_argument("--tol", type=float, default=CONVERGENCE_TOL,
                         help=f"relative tolerance of θ̂ convergence (default {CONVERGENCE_TOL:g})")

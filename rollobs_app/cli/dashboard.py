@@ -9,16 +9,20 @@ from pathlib import Path
 
 from ..errors import UserError
 from ..scenario import load, resolve
-from .common import sigterm_as_interrupt
+from .common import SCENARIO_HELP, sigterm_as_interrupt
 
 
 def add_parser(sub) -> None:
-    s = sub.add_parser("serve", help="open the live dashboard in the browser (viser)")
+    s = sub.add_parser("serve", help="serve the live dashboard (viser) and print its URL to open in a browser",
+                       description="Serve the live dashboard and print its URL; open it in a browser. The run "
+                                   "starts when the first browser opens the page (unless --paused or --lecture); "
+                                   "every tab shares it. Ctrl-C stops the server.")
     s.add_argument("scenario", nargs="?", default="paper_mu_split",
-                   help="a scenario TOML file or the name of a bundled one (default: paper_mu_split)")
+                   help=f"{SCENARIO_HELP} (default: paper_mu_split)")
     add_net(s)
     s.add_argument("--paused", action="store_true",
-                   help="start paused (else the run starts when the first browser opens the page)")
+                   help="start paused, until Run is pressed on the page (else the run starts when the first "
+                        "browser opens the page)")
     s.add_argument("--lecture", action="store_true",
                    help="lecture mode: paused at t = 0, the Help's experiments as one-click steps (a Lecture tab), "
                         "larger text and shorter plots for a projector")
@@ -26,7 +30,9 @@ def add_parser(sub) -> None:
     s.add_argument("--log", metavar="LOG.csv",
                    help="run the observer on a measurement log instead of the simulated plant (docs/logs.md); "
                         "the scenario gives the vehicle and the gains")
-    s.add_argument("--scenario", dest="scenario_opt", metavar="SCENARIO", help="the same as SCENARIO")
+    s.add_argument("--scenario", dest="scenario_opt", metavar="SCENARIO",
+                   help="the scenario to serve, given as an option instead of the positional SCENARIO (a bundled "
+                        "name or a TOML file)")
     s.set_defaults(func=cmd_serve)
 
 
@@ -34,7 +40,8 @@ def add_net(p) -> None:
     """--host, --port (``serve``, and ``replay`` in the dashboard)."""
     p.add_argument("--host", default="127.0.0.1",
                    help="interface to bind (default 127.0.0.1; anything else is reachable from the network)")
-    p.add_argument("--port", type=int, default=8080, help="port (default 8080; a busy port moves to the next free one)")
+    p.add_argument("--port", type=int, default=8080,
+                   help="TCP port to serve on (default 8080; if it is busy, the next free one, as the URL shows)")
 
 
 def cmd_serve(args) -> int:

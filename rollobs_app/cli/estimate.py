@@ -89,10 +89,15 @@ def _many(args, scenario) -> int:
 
 
 def add_parser(sub) -> None:
-    e = sub.add_parser("estimate", help="run the estimator and the observer on measurement logs (docs/logs.md)")
+    e = sub.add_parser("estimate", help="run the estimator and the observer on measurement logs (docs/logs.md)",
+                       description="Run the estimator and the adaptive observer on measurement logs (CSV, "
+                                   "docs/logs.md), with the vehicle, the gains and the numerics of --scenario. One "
+                                   "log: its summary (final θ̂, its spread, the PE level, a status); several: a line "
+                                   "each, and a table with --summary. Exit status 1 if a log's status is not ok.")
     e.add_argument("logs", nargs="+", metavar="LOG", help="a measurement log (.csv); several give one row each")
     e.add_argument("--scenario", required=True,
-                   help="the vehicle, the observer's gains and the numerics (a TOML file or a bundled name)")
+                   help="the vehicle, the observer's gains and the numerics: a bundled scenario's name "
+                        "(`rollobs scenarios` lists them) or a scenario TOML file")
     e.add_argument("--export", metavar="FILE", help="write θ̂, X̂, the measurements and the PE level (.csv or .npz)")
     e.add_argument("--rrd", metavar="FILE.rrd",
                    help="record θ̂, X̂, ẑ, the measurements and the PE level to a Rerun file (no truth series)")

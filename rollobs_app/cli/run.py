@@ -10,7 +10,7 @@ import numpy as np
 from ..errors import UserError
 from ..io.export import check_export_path, export
 from ..scenario import bundled, check_events, describe, load, resolve, simulate_scenario
-from .common import add_tol, note, progress_bar, sigterm_as_interrupt
+from .common import SCENARIO_HELP, add_tol, note, progress_bar, sigterm_as_interrupt
 
 
 def cmd_run(args) -> int:
@@ -138,21 +138,31 @@ def add_recording_parsers(sub) -> None:
     """``replay`` and ``figures``."""
     from .dashboard import add_net
 
-    r = sub.add_parser("replay", help="play a recorded .rrd back in the dashboard, or export its series")
+    r = sub.add_parser("replay", help="play a recorded .rrd back in the dashboard, or export its series",
+                       description="Without --export or --summary, serve the dashboard's playback of FILE.rrd "
+                                   "and print its URL (open it in a browser; Ctrl-C stops). With --export or "
+                                   "--summary, write the recorded series or print the run's summary, and exit.")
     r.add_argument("file", help="an .rrd file written by `rollobs run --rrd` or the dashboard")
     r.add_argument("--export", metavar="FILE",
-                   help="write the recorded series to FILE (.csv as `run --export`, or .npz), at the recording rate")
-    r.add_argument("--summary", action="store_true", help="print the run's summary instead of opening the dashboard")
+                   help="write the recorded series to FILE (.csv as `run --export`, or .npz), at the recording rate, "
+                        "instead of serving the dashboard")
+    r.add_argument("--summary", action="store_true",
+                   help="print what the recording holds (frames, rate, parameter changes) and the run's summary "
+                        "instead of serving the dashboard")
     add_tol(r)
     add_net(r)
     r.set_defaults(func=cmd_replay)
-    f = sub.add_parser("figures", help="draw the paper's figures (PNG + SVG) from a scenario or a recording")
-    f.add_argument("source", help="a scenario (TOML file or bundled name) or an .rrd recording")
+    f = sub.add_parser("figures", help="draw the paper's figures (PNG + SVG) from a scenario or a recording",
+                       description="Draw the paper's figures (θ̂ against θ, the error norms, the bristle profiles) "
+                                   "into DIR: from a scenario, run headless first, or from the series of an .rrd "
+                                   "recording. Prints each file's path. Needs the [plot] extra (matplotlib).")
+    f.add_argument("source", help="a bundled scenario's name, a scenario TOML file, or an .rrd recording")
     f.add_argument("--out", required=True, metavar="DIR", help="directory for the figures (created if missing)")
     f.add_argument("--profile-times", default="0.01,1,5.5", metavar="T1,T2,...",
                    help="times [s] of the bristle-profile snapshots (default 0.01,1,5.5)")
-    f.add_argument("--formats", default="png,svg", help="file formats (default png,svg)")
-    f.add_argument("--quiet", action="store_true", help="no progress bar")
+    f.add_argument("--formats", default="png,svg", metavar="F1,F2,...",
+                   help="the file formats to write, separated by commas: png, svg, pdf (default png,svg)")
+    f.add_argument("--quiet", action="store_true", help="no progress bar while a scenario runs")
     f.set_defaults(func=cmd_figures)
 
 
@@ -164,14 +174,22 @@ def cmd_scenarios(args) -> int:
 
 def add_parsers(sub) -> None:
     """``run`` and ``scenarios`` (the ones ``rollobs run`` needs without the rest)."""
-    r = sub.add_parser("run", help="run a scenario headless and print its summary")
-    r.add_argument("scenario", nargs="?", help="a scenario TOML file or the name of a bundled one")
+    r = sub.add_parser("run", help="run a scenario headless and print its summary",
+                       description="Run a scenario headless (no dashboard), or re-run a recording with --from, and "
+                                   "print its summary: the status, the final θ̂ against θ, when θ̂ converged in each "
+                                   "phase, and when the error norm settled. Exit status 1 if the run did not "
+                                   "finish (e.g. diverged).")
+    r.add_argument("scenario", nargs="?", help=SCENARIO_HELP)
     r.add_argument("--from", dest="from_rrd", metavar="FILE.rrd",
                    help="re-run a recording: its stored scenario and parameter changes, to the same numbers")
     r.add_argument("--export", metavar="FILE", help="write the series to FILE (.csv, or .npz with profiles)")
-    r.add_argument("--rrd", metavar="FILE.rrd", help="record the run to a Rerun file (with --export too)")
+    r.add_argument("--rrd", metavar="FILE.rrd",
+                   help="record the run to a Rerun file, for `rollobs replay` or Rerun's viewer (--export may "
+                        "be given too)")
     add_tol(r)
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
-    s = sub.add_parser("scenarios", help="list the bundled scenarios")
+    s = sub.add_parser("scenarios", help="list the bundled scenarios",
+                       description="List the bundled scenarios, one a line: the name, which every command that "
+                                   "takes a scenario accepts in place of a TOML file, and its description.")
     s.set_defaults(func=cmd_scenarios)

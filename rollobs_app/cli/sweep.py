@@ -11,23 +11,24 @@ from pathlib import Path
 from ..errors import UserError
 from ..scenario import load, resolve
 from ..sweep import SWEEP_COLUMNS_DOC, Interrupted, parse_vary, sweep, write_aggregate_csv, write_sweep_csv
-from .common import add_tol, note, progress_bar
+from .common import SCENARIO_HELP, add_tol, note, progress_bar
 
 
 def add_parser(sub) -> None:
     """Register ``rollobs sweep`` on the CLI's subparsers."""
     p = sub.add_parser("sweep", help="run a grid of variations of a scenario as batches",
-                       description="Run every combination of the --vary values as batched runs of one "
-                                   "scenario and write one CSV row per variation.",
+                       description="Run every combination of the --vary values as batched runs of one scenario\n"
+                                   "and write one CSV row per variation.",
                        epilog=SWEEP_COLUMNS_DOC, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("scenario", help="a scenario TOML file or the name of a bundled one")
+    p.add_argument("scenario", help=SCENARIO_HELP)
     p.add_argument("--vary", action="append", required=True, metavar="KEY=START:STOP:log|lin:N",
                    help="a scenario key path (e.g. observer.Gamma, observer.Gamma[0], observer.rho, "
                         "friction.theta_1[1], steering.front.amplitude[0], run.seed) and its values; "
                         "several --vary make the full grid")
-    p.add_argument("--export", metavar="FILE.csv", required=True, help="write the sweep table here")
+    p.add_argument("--export", metavar="FILE.csv", required=True,
+                   help="the sweep table to write (.csv; its columns below)")
     add_tol(p)
-    p.add_argument("--batch-size", type=int, default=256,
+    p.add_argument("--batch-size", type=int, default=256, metavar="N",
                    help="variations stepped together, one task each with --dask (default 256)")
     p.add_argument("--dask", metavar="ADDRESS",
                    help="run the batches on a Dask cluster: 'local' (a LocalCluster, one worker per core) or a "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import difflib
 from pathlib import Path
 
 from ..errors import ScenarioError
@@ -18,11 +19,19 @@ def bundled() -> dict[str, Path]:
 
 
 def resolve(name_or_path: str) -> Path:
-    """A bundled scenario's name, or a path to a TOML file."""
+    """A bundled scenario's name, or a path to a TOML file. What is neither (no such
+    file, and no folder or suffix that makes it a path) is a ``ScenarioError`` line
+    with the closest bundled name; a missing path is left to ``load`` to say so."""
     named = bundled()
     if name_or_path in named:
         return named[name_or_path]
-    return Path(name_or_path)
+    path = Path(name_or_path)
+    if path.exists() or path.suffix or len(path.parts) != 1:
+        return path
+    close = difflib.get_close_matches(name_or_path, named, n=1)
+    hint = f"; did you mean {close[0]}?" if close else ""
+    raise ScenarioError(f"{name_or_path}: no bundled scenario and no file of that name{hint} "
+                        "(`rollobs scenarios` lists them)")
 
 
 def describe(path: Path) -> str:
