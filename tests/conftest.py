@@ -1,5 +1,4 @@
 import signal
-import time
 import sys
 from pathlib import Path
 
@@ -9,28 +8,46 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from rollobs_app import scenario as sc  # noqa: E402
+from helpers import wait_for  # noqa: E402, F401  (tests import it from here too)
 
 # A shell without job control starts background commands with SIGINT ignored, and the
 # processes the tests start would inherit that: their Ctrl-C tests would see no Ctrl-C.
 if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
-
-def wait_for(pred, timeout=10.0):
-    """Poll ``pred`` until it holds (True) or ``timeout`` s pass (False)."""
-    t0 = time.perf_counter()
-    while time.perf_counter() - t0 < timeout:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return False
+# The tiers (docs/contributing.md): every test carries exactly one of these markers
+# (pyproject.toml registers them), a module by ``pytestmark``, a test by its decorator;
+# ``slow`` comes on top of one of them.
+TIERS = ("unit", "integration", "browser")
 
 
-@pytest.fixture(scope="session", autouse=True)
+@pytest.hookimpl(tryfirst=True)  # before ``-m`` deselects: every collected test is checked
+def pytest_collection_modifyitems(config, items):
+    wrong = []
+    for item in items:
+        tiers = {m.name for m in item.iter_markers() if m.name in TIERS}
+        if len(tiers) != 1:
+            wrong.append(f"{item.nodeid}: {', '.join(sorted(tiers)) or 'no tier'}")
+    if wrong:
+        raise pytest.UsageError("each test needs exactly one of the markers " + ", ".join(TIERS)
+                                + " (tests/conftest.py):\n  " + "\n  ".join(wrong))
+
+
+@pytest.fixture(scope="session")
 def compiled_engine():
-    """The compiled engine's kernels in numba's cache before any test runs (a clean clone
-    compiles them once here, ~3 min), so no test's timing or stderr sees a compilation."""
+    """The compiled engine's kernels in numba's cache, loaded in this process (a clean
+    clone compiles them once here, ~3 min), so that the test's timing or stderr sees no
+    compilation. The integration and browser tiers have it (``_engine_for_the_tier``);
+    a unit test that needs it asks for it by name."""
     sc.warm_engine(batch=True)
+
+
+@pytest.fixture(autouse=True)
+def _engine_for_the_tier(request):
+    """Commands, servers and pages run the compiled engine: the tests of those tiers get
+    it warm; the unit tier compiles only what a test itself runs."""
+    if request.node.get_closest_marker("unit") is None:
+        request.getfixturevalue("compiled_engine")
 
 
 @pytest.fixture(scope="session")

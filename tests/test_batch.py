@@ -6,13 +6,18 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
+from helpers import short
 
+from rollobs_app import scenario as sc
 from rollobs_app import sweep as batch
+from rollobs_app.core.simulation import Simulation
 from rollobs_app.scenario import apply_variation, simulate_batch
 from rollobs_app.cli import main
 from rollobs_app.scenario import simulate_scenario
 from rollobs_app.core.metrics import convergence_times
 from rollobs_app.scenario import ScenarioError, load
+
+pytestmark = pytest.mark.unit
 
 COMPARED = ("X", "X_hat", "theta", "theta_hat", "U", "Y1", "Y2", "norm_true", "norm_hat", "norm_err", "lyapunov_V",
             "z", "z_hat")
@@ -31,13 +36,12 @@ VARIATIONS = [
 ]
 
 
-def short(scheme="characteristics", duration=0.25, **extra):
-    """The paper run, shortened (an odd segments_per_step fixes the substep count to 1)."""
-    base = load(ROOT / "scenarios" / "paper_mu_split.toml")
-    changes = {"run.duration": duration, **extra}
+def on_scheme(scheme="characteristics", duration=0.25, **extra):
+    """The paper run, shortened, on ``scheme`` (an odd segments_per_step fixes the
+    substep count to 1)."""
     if scheme == "upwind":
-        changes.update({"numerics.scheme": "upwind", "numerics.dt": 1e-4, "numerics.dxi": 0.05})
-    return base.edits(changes)
+        extra.update({"numerics.scheme": "upwind", "numerics.dt": 1e-4, "numerics.dxi": 0.05})
+    return short(duration, base="paper_mu_split", edits=extra)
 
 
 def max_diff(a, b):
@@ -61,7 +65,7 @@ def assert_batch_equals_singles(base, variations, tol=1e-10):
 
 @pytest.mark.parametrize("scheme", ["characteristics", "upwind"])
 def test_batch_equals_single_runs(scheme):
-    base = short(scheme, **({"numerics.segments_per_step": 33} if scheme == "characteristics" else {}))
+    base = on_scheme(scheme, **({"numerics.segments_per_step": 33} if scheme == "characteristics" else {}))
     trajs = assert_batch_equals_singles(base, VARIATIONS)
     # every variation reaches the numbers: all members end with different θ̂
     finals = {tuple(t.theta_hat[-1]) for t in trajs}
@@ -71,7 +75,7 @@ def test_batch_equals_single_runs(scheme):
 
 def test_batch_equals_single_runs_with_noise_and_seeds():
     """Each member draws its sensor noise from its own seed, as a single run does."""
-    base = short("characteristics", **{"numerics.segments_per_step": 33, "sensors.noise_Y1": [0.02, 0.02],
+    base = on_scheme("characteristics", **{"numerics.segments_per_step": 33, "sensors.noise_Y1": [0.02, 0.02],
                                         "sensors.noise_Y2": [0.5, 0.5]})
     variations = [{"run.seed": 0}, {"run.seed": 7}, {"run.seed": 7, "observer.Gamma[0]": 1000.0}, {"run.seed": 123}]
     trajs = assert_batch_equals_singles(base, variations)
@@ -83,9 +87,9 @@ def test_batch_equals_single_runs_with_noise_and_seeds():
 def test_batch_equals_single_runs_default_adaptive_substeps():
     """With adaptive substeps each member takes the substeps it would take alone, and
     the members' noise stays their own while groups of them step apart."""
-    trajs = assert_batch_equals_singles(short(), VARIATIONS)
+    trajs = assert_batch_equals_singles(on_scheme(), VARIATIONS)
     assert len({tuple(t.theta_hat[-1]) for t in trajs}) == len(VARIATIONS)
-    noisy = short(duration=0.1, **{"sensors.noise_Y1": [0.02, 0.02], "sensors.noise_Y2": [0.5, 0.5]})
+    noisy = on_scheme(duration=0.1, **{"sensors.noise_Y1": [0.02, 0.02], "sensors.noise_Y2": [0.5, 0.5]})
     assert_batch_equals_singles(noisy, [{"run.seed": 1}, {"run.seed": 2, "observer.Gamma[0]": 20000.0},
                                         {"run.seed": 3, "friction.theta_1": 2.0}])
     held = noisy.edits({"sensors.sample_rate": 250.0})
@@ -93,7 +97,7 @@ def test_batch_equals_single_runs_default_adaptive_substeps():
 
 
 def test_fields_keep_only_named_outputs_with_the_same_values():
-    base = short(**{"numerics.segments_per_step": 33})
+    base = on_scheme(**{"numerics.segments_per_step": 33})
     full = simulate_batch(base, VARIATIONS[:3])
     light = simulate_batch(base, VARIATIONS[:3], fields=batch.SWEEP_FIELDS, block=7)
     for f, lt in zip(full, light):
@@ -104,7 +108,7 @@ def test_fields_keep_only_named_outputs_with_the_same_values():
 
 
 def test_batch_rejects_settings_that_must_be_shared():
-    base = short()
+    base = on_scheme()
     with pytest.raises(ScenarioError, match="numerics"):
         simulate_batch(base, [{}, {"numerics.dt": 2.5e-4}])
     with pytest.raises(ScenarioError, match="sensors.sample_rate"):
@@ -221,3 +225,47 @@ def test_sweep_command_errors_are_one_line(tmp_path, capsys):
     code = main(["sweep", "paper_mu_split", "--vary", "observer.nope=1:2:lin:2", "--export", str(tmp_path / "s.csv")])
     assert code == 2 and "observer.nope" in capsys.readouterr().err
     assert not (tmp_path / "s.csv").exists()
+
+
+# problem_batch took the first member's shared values (a code review found it)
+@pytest.mark.parametrize("key,value", [("sensors.sample_rate", 50.0), ("lyapunov.gamma", 2.0),
+                                       ("lyapunov.alpha", 0.5)])
+def test_problem_batch_refuses_members_that_differ_in_a_shared_key(key, value):
+    a = short(0.05)
+    with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):
+        sc.problem_batch([a, a.edit(key, value)])
+
+
+NOISY = "[sensors]\nnoise_Y1 = [0.05, 0.05]\nnoise_Y2 = [1.0, 1.0]\n"
+
+
+def test_problem_batch_gives_each_member_its_own_seed():
+    members = [short(0.05, NOISY).edit("run.seed", s) for s in (4, 9)]
+    sim = Simulation(sc.problem_batch(members))
+    assert sim.step(50)
+    for b, m in enumerate(members):
+        single = Simulation(m.problem())
+        assert single.step(50)
+        np.testing.assert_array_equal(sim.raw()["Y1"][b], single.raw()["Y1"][0])
+
+
+def test_batch_members_with_different_substeps_draw_their_own_noise():
+    """Sample and hold faster than 1/dt: a member taking more substeps draws more samples;
+    each member's noise must still be its single run's (members shared the noise
+    generator's end state, before a code review found it)."""
+    base = short(0.05, NOISY + "sample_rate = 4000.0\n")
+    calm = base.edits({"initial.X": [0.0, 0.0], "initial.z": [0.0, 0.0], "run.seed": 1})
+    members = [base, calm]  # the paper's transient takes up to 32 substeps, the calm start 1
+    sim = Simulation(sc.problem_batch(members), engine="numpy")  # the NumPy engine splits such a step in groups
+    mixed = 0
+    while sim.t < 0.05 - 1e-9:
+        sim.step(1)
+        mixed += len(set(sim.substeps.tolist())) > 1
+    assert mixed > 0  # the case: steps whose members take different substep counts
+    for engine in ("numpy", "numba"):
+        on = [m.edits({"numerics.engine": engine}) for m in members]
+        trajs = simulate_batch(on[0], on)
+        for m, tb in zip(on, trajs):
+            single = simulate_scenario(m)
+            np.testing.assert_allclose(tb.Y1, single.Y1, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(tb.theta_hat, single.theta_hat, rtol=0, atol=1e-10)

@@ -32,6 +32,7 @@ def tables(q):
     return {t["key"]: t for t in q["json"]["tables"]}
 
 
+@pytest.mark.integration
 def test_accuracy_table_has_both_schemes_and_the_paper_row(quick):
     acc = tables(quick)["accuracy"]
     for v in bench.VARIABLES:
@@ -54,6 +55,7 @@ def test_accuracy_table_has_both_schemes_and_the_paper_row(quick):
     assert "reference" in notes and "Richardson" in notes and "1e-6" in notes
 
 
+@pytest.mark.integration
 def test_default_scheme_is_more_accurate_than_upwind(quick):
     """Real behaviour, not timing: second order and exact transport beat first-order upwind."""
     rows = tables(quick)["accuracy"]["rows"]
@@ -63,6 +65,7 @@ def test_default_scheme_is_more_accurate_than_upwind(quick):
         assert paper[f"max {v}"] > 5 * default[f"max {v}"]
 
 
+@pytest.mark.integration
 def test_closing_ratios(quick):
     t = tables(quick)
     ratios = t["accuracy_ratios"]["rows"]
@@ -78,6 +81,7 @@ def test_closing_ratios(quick):
     assert set(t["reference"]["columns"]) == {"variable", "estimated max error", "observed order"}
 
 
+@pytest.mark.integration
 def test_batch_table(quick):
     b = tables(quick)["batch"]
     assert [(r["engine"], r["B"]) for r in b["rows"]] == [("numba", 1), ("numba", 8), ("NumPy", 1), ("NumPy", 8)]
@@ -87,6 +91,7 @@ def test_batch_table(quick):
     assert b["rows"][1]["NumPy over numba"] == pytest.approx(b["rows"][3]["wall [s]"] / b["rows"][1]["wall [s]"])
 
 
+@pytest.mark.integration
 def test_printed_report_and_hooks(quick):
     text = quick["text"]
     assert text.startswith("## rollobs bench — ")
@@ -98,6 +103,7 @@ def test_printed_report_and_hooks(quick):
     assert m["cores"] >= 1 and m["date"].endswith("UTC")
 
 
+@pytest.mark.integration
 def test_reference_is_cached(quick, tmp_path):
     cached = list(quick["cache"].glob("reference-*.npz"))
     assert len(cached) == 1
@@ -112,6 +118,7 @@ def bench_paper():
     return SCENARIO_DIR / "paper_mu_split.toml"
 
 
+@pytest.mark.unit
 def test_registered_sections_run_in_order(tmp_path, monkeypatch):
     monkeypatch.setattr(registry, "SECTIONS", dict(registry.SECTIONS))
     seen = []
@@ -131,6 +138,7 @@ def test_registered_sections_run_in_order(tmp_path, monkeypatch):
     assert "### 3. Recording" in bench.report(result)
 
 
+@pytest.mark.unit
 def test_errors_and_repeat_policy():
     t = np.linspace(0, 1, 5)
     s = {"t": t, **{v: np.zeros(5) for v in bench.VARIABLES}}
@@ -142,6 +150,7 @@ def test_errors_and_repeat_policy():
     assert [bench.repeats_for(x, False) for x in (1.0, 30.0, 100.0)] == [3, 2, 1]
 
 
+@pytest.mark.integration
 def test_cluster_table(quick):
     """Section 5: the same sweep in one process and on a LocalCluster; the same rows."""
     c = tables(quick)["cluster"]

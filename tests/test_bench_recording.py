@@ -31,11 +31,13 @@ def tables(q):
     return {t["key"]: t for t in q["json"]["tables"]}
 
 
+@pytest.mark.unit
 def test_section_is_registered_in_order():
     sec = registry.SECTIONS["recording"]
     assert sec.order == 30 and sec.func is bench_recording.recording_rows
 
 
+@pytest.mark.integration
 def test_recording_table_pairs_plain_and_recorded_runs(quick):
     t = tables(quick)
     assert list(t) == ["recording", "recording_targets"]
@@ -59,6 +61,7 @@ def test_recording_table_pairs_plain_and_recorded_runs(quick):
     assert "3. Recording — not measured yet" not in quick["text"]
 
 
+@pytest.mark.integration
 def test_targets_state_the_file(quick):
     rows = tables(quick)["recording_targets"]["rows"]
     assert [r["figure"].split(",")[0] for r in rows] == ["recording overhead", ".rrd size", "`rerun rrd verify` on the file"]

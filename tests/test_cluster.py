@@ -22,6 +22,8 @@ from rollobs_app.errors import UserError  # noqa: E402
 from rollobs_app.scenario import loads  # noqa: E402
 from rollobs_app.sweep.cluster import DaskExecutor, check_workers  # noqa: E402
 
+pytestmark = pytest.mark.integration
+
 SHORT = "[run]\nduration = 0.5\n"
 VARY = ["observer.Gamma=1000:8000:log:4", "observer.rho=10:30:lin:2"]  # 8 variations
 

@@ -47,6 +47,7 @@ def worst(a, b) -> tuple[float, str]:
     return out
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("scheme", ["characteristics", "upwind"])
 @pytest.mark.parametrize("name", sorted(sc.bundled()))
 def test_every_bundled_scenario_matches_numpy(name, scheme):
@@ -74,6 +75,7 @@ STEERING = st.sampled_from([
 ])
 
 
+@pytest.mark.unit
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture],
           phases=[Phase.explicit, Phase.reuse, Phase.generate], derandomize=not os.environ.get("HYPOTHESIS_RANDOM"))
 @given(gamma=st.floats(1.0, 1e4), rho=st.floats(1.0, 200.0), psi=st.floats(1.0, 200.0), q=st.floats(1.0, 100.0),
@@ -97,6 +99,7 @@ def test_random_scenarios_match_numpy(gamma, rho, psi, q, theta, jump, ratio, no
     assert d <= PARITY, f"{series} differs by {d:.3g} of its size"
 
 
+@pytest.mark.unit
 def test_events_and_retunes_match_numpy():
     """Timed edits (gains, friction, steering, noise, speed ratio) retune the run mid-way;
     the steering edits ramp (a second one, and a gain edit, inside the first's ramp)."""
@@ -110,6 +113,7 @@ def test_events_and_retunes_match_numpy():
     assert d <= PARITY, f"{series} differs by {d:.3g} of its size"
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("scheme", ["characteristics", "upwind"])
 def test_a_measured_log_runs_on_the_compiled_engine_as_on_numpy(scheme):
     """The observer on a log (no plant: the log's δ, Y1, Y2 read between samples), with an
@@ -130,6 +134,7 @@ def test_a_measured_log_runs_on_the_compiled_engine_as_on_numpy(scheme):
     assert np.max(np.abs(zh - runs["numba"].z_hat)) <= PARITY * np.max(np.abs(zh))
 
 
+@pytest.mark.unit
 def test_switching_engine_mid_run_carries_the_state_exactly():
     """numba → numpy → numba at step boundaries gives the run of either engine alone."""
     p = sc.load(sc.resolve("noisy_sensors")).edits({"run.duration": 1.0}).problem()
@@ -150,6 +155,7 @@ def test_switching_engine_mid_run_carries_the_state_exactly():
         assert np.max(np.abs(a[key] - b[key])) <= PARITY * scale, key
 
 
+@pytest.mark.unit
 def test_batch_members_equal_their_single_runs():
     base = sc.load(sc.resolve("paper_mu_split")).edits({"run.duration": 1.0, "sensors.noise_Y1": [0.01, 0.01]})
     variations = [{"observer.Gamma": [g, g], "run.seed": i, "observer.vx_hat_ratio": r}
@@ -165,6 +171,7 @@ def test_batch_members_equal_their_single_runs():
         assert worst(a, b)[0] <= PARITY
 
 
+@pytest.mark.unit
 def test_auto_picks_numba_for_the_vehicle_and_numpy_without_a_compiled_form():
     p = sc.Scenario().problem()
     assert p.engine == "auto" and p.not_compiled() is None
@@ -184,6 +191,7 @@ def test_auto_picks_numba_for_the_vehicle_and_numpy_without_a_compiled_form():
         Problem(**dict(fields, engine="numba"))
 
 
+@pytest.mark.unit
 def test_engine_key_is_checked_in_one_line(tmp_path):
     f = tmp_path / "s.toml"
     f.write_text('[numerics]\nengine = "fortran"\n')
@@ -192,6 +200,7 @@ def test_engine_key_is_checked_in_one_line(tmp_path):
     assert "numerics.engine" in str(e.value) and "\n" not in str(e.value)
 
 
+@pytest.mark.unit
 def test_a_compiled_form_that_disagrees_with_the_callables_is_refused():
     v = vehicle_system(Vehicle())
     wrong = CompiledForm(s=np.array([165.0, 400.0]), mu_c=np.ones(2), mu_s=np.ones(2), v_s=np.ones(2), c=2.0,
@@ -201,6 +210,7 @@ def test_a_compiled_form_that_disagrees_with_the_callables_is_refused():
         System(**fields, compiled=wrong)
 
 
+@pytest.mark.integration
 def test_the_cache_works_where_the_package_folder_is_read_only(tmp_path):
     """A copy of the package in a folder nobody can write to (a wheel in a system
     site-packages): the first ``rollobs run`` says it compiles, into the user's cache;
@@ -241,6 +251,7 @@ def test_the_cache_works_where_the_package_folder_is_read_only(tmp_path):
                 os.chmod(path, 0o755 if path.is_dir() else 0o644)
 
 
+@pytest.mark.unit
 def test_run_output_is_the_same_on_both_engines_through_the_cli(tmp_path):
     env = dict(os.environ)
     outs = {}
@@ -259,6 +270,7 @@ def test_run_output_is_the_same_on_both_engines_through_the_cli(tmp_path):
         assert np.max(np.abs(a[name] - b[name])) <= max(PARITY * scale, 1e-9 * scale), name
 
 
+@pytest.mark.integration
 def test_the_dashboard_starts_on_numpy_and_moves_onto_the_compiled_engine(paper, monkeypatch):
     """While the kernels are not ready (the first ``rollobs serve`` ever), the live run
     starts on NumPy; once a child process has them in the cache, it moves over at a step

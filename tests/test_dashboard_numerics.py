@@ -30,6 +30,7 @@ def switch(scenario, own, scheme, segments=16, dxi=0.02):
     return scenario.edit("numerics", new)  # the core's checks (CFL, output grid) run here
 
 
+@pytest.mark.unit
 def test_switching_to_upwind_and_back_keeps_the_scenarios_own_dt(fine):
     up = switch(fine, fine, "upwind")
     assert up.numerics.scheme == "upwind" and up.numerics.dxi == 0.02
@@ -40,11 +41,13 @@ def test_switching_to_upwind_and_back_keeps_the_scenarios_own_dt(fine):
     assert back.numerics == fine.numerics
 
 
+@pytest.mark.unit
 def test_characteristics_dt_is_the_default_for_a_scenario_of_the_other_scheme():
     assert numerics.characteristics_dt(Numerics(scheme="characteristics", dt=2e-3)) == 2e-3
     assert numerics.characteristics_dt(Numerics(scheme="upwind", dt=1e-4)) == Numerics().dt == 5e-4
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("dt_own", [1e-3, 5e-4, 2e-3, 2.5e-4])
 @pytest.mark.parametrize("lam", [1.0, 181.8, 222.2222222222222, 333.3, 2000.0, 20.0 / 0.11])
 @pytest.mark.parametrize("dxi", [0.05, 0.02, 0.01])
@@ -56,6 +59,7 @@ def test_upwind_dt_is_the_largest_divisor_of_dt_own_within_the_cfl_limit(dt_own,
     assert k == 1 or upwind_cfl(lam, dt_own / (k - 1), dxi) > 1.0  # the largest such dt
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("dxi", [0.05, 0.02, 0.01])
 def test_upwind_dt_is_accepted_by_the_core_and_keeps_the_output_grid(fine, dxi):
     up = switch(fine, fine, "upwind", dxi=dxi)
@@ -66,6 +70,7 @@ def test_upwind_dt_is_accepted_by_the_core_and_keeps_the_output_grid(fine, dxi):
     assert up.numerics.segments_per_step == fine.numerics.segments_per_step  # the other scheme's kept
 
 
+@pytest.mark.integration
 def test_the_dashboard_switches_to_upwind_and_back_to_the_scenarios_own_dt(fine, tmp_path):
     """The Scheme dropdown's callback, as a browser change calls it (no browser needed)."""
     from rollobs_app.dashboard.app import Dashboard

@@ -39,6 +39,7 @@ def short(tmp_path, name="paper_mu_split", **edits):
     return s, path
 
 
+@pytest.mark.unit
 def test_measured_interpolates_linearly_and_holds_at_the_ends():
     t = np.array([0.0, 0.5, 2.0])
     m = Measured(t=t, U=np.c_[t, -t], Y1=np.c_[1 + t, 2 * t], Y2=np.c_[3 * t, t * 0])
@@ -51,6 +52,7 @@ def test_measured_interpolates_linearly_and_holds_at_the_ends():
         Measured(t=np.array([0.0, 0.0]), U=np.zeros((2, 2)), Y1=np.zeros((2, 2)), Y2=np.zeros((2, 2)))
 
 
+@pytest.mark.unit
 def test_round_trip_through_run_export_reproduces_theta_hat_and_x_hat(tmp_path):
     """A run's export, given back as a log, gives its θ̂ and X̂ again, up to what the
     log's sampling loses; logged at every step (2 kHz) rather than 1 kHz, the θ̂
@@ -75,6 +77,7 @@ def test_round_trip_through_run_export_reproduces_theta_hat_and_x_hat(tmp_path):
     assert d_fine < d_theta / 3, (d_fine, d_theta)
 
 
+@pytest.mark.unit
 def test_round_trip_on_noisy_sensors(tmp_path):
     """Noisy measurements logged at every step: the estimate sees what the run's
     observer saw, and θ̂ agrees to 1e-4 of its size from t = 0.5 s on."""
@@ -87,6 +90,7 @@ def test_round_trip_on_noisy_sensors(tmp_path):
     assert d <= 1e-4 * scale, d  # measured 1.2e-6 of 1.44
 
 
+@pytest.mark.unit
 def test_no_excitation_is_not_identifiable(tmp_path):
     s, path = short(tmp_path, "no_excitation")
     log = tmp_path / "log.csv"
@@ -130,6 +134,7 @@ BAD = [
 ]
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("name,content,message", BAD, ids=[b[0] for b in BAD])
 def test_a_bad_log_is_one_line(tmp_path, name, content, message):
     path = write(tmp_path, name, content)
@@ -140,6 +145,7 @@ def test_a_bad_log_is_one_line(tmp_path, name, content, message):
     assert code == 2 and out == "" and err.count("\n") == 1 and message in err
 
 
+@pytest.mark.unit
 def test_short_gaps_are_held_and_a_cut_row_dropped_with_warnings(tmp_path):
     rows = [f"{i * 0.01:g},0,0,{'' if i in (3, 4) else 1 + i},1,1,1" for i in range(8)]
     path = write(tmp_path, "held.csv", "t [s],delta_1,delta_2,Y1_1 [m/s],Y1_2,Y2_1 [m/s^2],Y2_2,extra\n"
@@ -149,6 +155,7 @@ def test_short_gaps_are_held_and_a_cut_row_dropped_with_warnings(tmp_path):
     assert len(log.notes) == 2 and "row 10 is incomplete" in log.notes[0] and "Y1_1: 2 missing" in log.notes[1]
 
 
+@pytest.mark.unit
 def test_many_logs_give_one_row_each_and_a_bad_one_is_a_row(tmp_path):
     _, path = short(tmp_path)
     good = tmp_path / "good.csv"
@@ -168,6 +175,7 @@ def test_many_logs_give_one_row_each_and_a_bad_one_is_a_row(tmp_path):
     assert rollobs("estimate", str(good), str(flat), "--scenario", str(path), "--export", "x.csv")[0] == 2
 
 
+@pytest.mark.unit
 def test_the_shipped_synthetic_log_is_what_its_script_writes_and_gives_theta(tmp_path):
     """tests/data/synthetic_log.csv (synthetic: the paper's run with sensor noise, 3 s):
     rewritten by its script to the byte, and θ̂ ends within 2 % of the θ it was made with."""
@@ -188,6 +196,7 @@ def test_the_shipped_synthetic_log_is_what_its_script_writes_and_gives_theta(tmp
     assert np.allclose(final, [1.2, 0.8], rtol=0.02), final
 
 
+@pytest.mark.integration
 def test_many_logs_on_a_local_dask_cluster_give_the_local_rows(tmp_path):
     pytest.importorskip("distributed")
     _, path = short(tmp_path, **{"run.duration": 1.0})
@@ -207,6 +216,7 @@ def test_many_logs_on_a_local_dask_cluster_give_the_local_rows(tmp_path):
     assert there.read_bytes() == here.read_bytes()
 
 
+@pytest.mark.unit
 def test_run_export_has_the_exact_steering_rates_and_derived_ones_are_second_order(tmp_path):
     """`run --export` writes dδ/dt of the scenario's signal exactly (with a steering edit
     mid-run); a log without them derives them by central differences: on the paper's
@@ -250,6 +260,7 @@ def test_run_export_has_the_exact_steering_rates_and_derived_ones_are_second_ord
     assert np.abs(np.diff(traj.U[:, 0])).max() < 1e-3  # no step in δ
 
 
+@pytest.mark.integration
 def test_estimate_records_without_truth_and_a_recording_is_a_log(tmp_path):
     """--rrd records the estimate's series (θ̂, X̂, ẑ, Y, the predicted Ŷ), none of the
     truth's, equal to its export at the recording's rate; that file, and a run's own
@@ -288,6 +299,7 @@ def test_estimate_records_without_truth_and_a_recording_is_a_log(tmp_path):
     assert np.abs(e.theta_hat[np.searchsorted(e.t, ran.t[late])] - ran.theta_hat[late]).max() < 5e-3
 
 
+@pytest.mark.integration
 def test_estimate_runs_the_observer_variants_on_the_log(tmp_path):
     """A scenario's variants run on the log beside the main observer: a summary each, their
     estimates in suffixed columns (the predicted Ŷ too), and in the recording their θ̂,

@@ -13,6 +13,8 @@ from rollobs_app.io import figures
 from rollobs_app.cli import main
 from rollobs_app.io.rrd import read
 
+pytestmark = pytest.mark.unit
+
 GOLDEN = ROOT / "tests" / "data" / "golden_1s.rrd"
 NAMES = ("theta_hat", "norms", "profiles")
 

@@ -4,6 +4,10 @@ the layers below it (docs/architecture.md, "Layers"). Imports inside functions c
 import ast
 from pathlib import Path
 
+import pytest
+
+pytestmark = pytest.mark.unit
+
 PACKAGE = Path(__file__).resolve().parent.parent / "rollobs_app"
 # lowest first; a module may import its own layer and any layer before it
 LAYERS = ("errors", "core", "vehicle", "scenario", "io", "sweep", "dashboard", "bench", "cli")

@@ -31,6 +31,7 @@ def settled(run: LiveRun):
     return run.request(lambda r: (r._publish(), r.latest)[1])
 
 
+@pytest.mark.unit
 def test_ring_keeps_the_last_rows_and_decimates_stably():
     r = Ring(10, 1)
     for i in range(25):
@@ -43,6 +44,7 @@ def test_ring_keeps_the_last_rows_and_decimates_stably():
     assert lv.decimation(6001) == 7 and lv.decimation(1000) == 1
 
 
+@pytest.mark.unit
 def test_a_pin_holds_the_run_since_t0_beyond_the_plot_ring(paper, monkeypatch):
     """A pin keeps the run from t = 0: HISTORY_RATE rows before the ring, the ring's
     full rate after, each row a sample the ring itself held, and the last friction change."""
@@ -60,6 +62,7 @@ def test_a_pin_holds_the_run_since_t0_beyond_the_plot_ring(paper, monkeypatch):
     assert list(lv.PIN_COLUMNS) == ["t", "theta_1", "theta_2", "theta_hat_1", "theta_hat_2", "norm_err"]
 
 
+@pytest.mark.unit
 def test_a_pin_lines_up_on_the_run_start_or_the_friction_change(paper):
     from rollobs_app.dashboard.plots import ALIGNS, Pin
 
@@ -76,6 +79,7 @@ def test_a_pin_lines_up_on_the_run_start_or_the_friction_change(paper):
     np.testing.assert_allclose(pin.traces["rel"], [1.0, 0.0])
 
 
+@pytest.mark.unit
 def test_pause_step_reset(paper):
     with LiveRun(paper, running=False) as run:
         s = settled(run)
@@ -94,6 +98,7 @@ def test_pause_step_reset(paper):
         assert s.t == 0.0 and len(s.window) == 1
 
 
+@pytest.mark.unit
 def test_real_time_pacing(paper):
     with LiveRun(paper, running=True, speed=0.5) as run:
         time.sleep(1.0)
@@ -103,6 +108,7 @@ def test_real_time_pacing(paper):
         assert 0.3 < s.rtf < 0.6
 
 
+@pytest.mark.unit
 def test_edits_are_coalesced_applied_and_logged(paper):
     with LiveRun(paper, running=False) as run:
         run.step_once(200)
@@ -117,6 +123,7 @@ def test_edits_are_coalesced_applied_and_logged(paper):
         assert settled(run).value("theta_1") == 2.0
 
 
+@pytest.mark.unit
 def test_a_bad_value_is_rejected_with_a_notice(paper):
     with LiveRun(paper, running=False) as run:
         run.edit("observer.q", -1.0)
@@ -127,6 +134,7 @@ def test_a_bad_value_is_rejected_with_a_notice(paper):
         assert "rejected" in title and "observer.q" in body
 
 
+@pytest.mark.unit
 def test_a_numerics_change_restarts(paper):
     with LiveRun(paper, running=False) as run:
         run.step_once(100)
@@ -138,6 +146,7 @@ def test_a_numerics_change_restarts(paper):
         assert settled(run).t == pytest.approx(0.01)
 
 
+@pytest.mark.unit
 def test_divergence_pauses_with_a_message_and_reset_recovers(paper):
     with LiveRun(paper, running=False) as run:
         run.edit("observer.Gamma", [1e12, 1e12])  # from t = 0: through the initial transient
@@ -162,6 +171,7 @@ def test_divergence_pauses_with_a_message_and_reset_recovers(paper):
         assert s.t == 0.0 and s.status == "running" and not s.running
 
 
+@pytest.mark.unit
 def test_memory_stays_bounded_and_frames_are_decimated(paper, monkeypatch):
     monkeypatch.setattr(lv, "MAX_WINDOW", 2.0)
     monkeypatch.setattr(lv, "PATH_SECONDS", 1.0)
@@ -174,6 +184,7 @@ def test_memory_stays_bounded_and_frames_are_decimated(paper, monkeypatch):
         assert s.window[0, COL["t"]] >= 3.5 - 2.0 - 1e-9
 
 
+@pytest.mark.unit
 def test_a_run_behind_its_speed_publishes_less_often(paper):
     """Asked 10× of a run that cannot go that fast, the snapshots slow to PUBLISH_HZ / MAX_SLOWDOWN
     (the browsers then take less of the CPU); asked a speed it keeps, they stay at
@@ -215,6 +226,7 @@ class FakeWriter:
         self.closed = True
 
 
+@pytest.mark.unit
 def test_recording_starts_from_t0_and_restarts_on_reset(paper, tmp_path):
     FakeWriter.made = []
     run = LiveRun(paper, running=False, writer_factory=FakeWriter, record_dir=tmp_path).start()
@@ -242,6 +254,7 @@ def test_recording_starts_from_t0_and_restarts_on_reset(paper, tmp_path):
 
 
 # --- the server without a browser: `rollobs serve`, binding, clean stops ----------------------
+@pytest.mark.integration
 @pytest.mark.parametrize("sig, host", [(signal.SIGTERM, "127.0.0.1"), (signal.SIGINT, "127.0.0.2")])
 def test_serve_prints_the_url_warns_off_loopback_and_stops_cleanly(sig, host):
     """`rollobs serve` prints its URL (only that), warns when bound beyond 127.0.0.1,
@@ -263,6 +276,7 @@ def test_serve_prints_the_url_warns_off_loopback_and_stops_cleanly(sig, host):
     assert port_is_free(port, host)
 
 
+@pytest.mark.unit
 def test_replay_of_a_bad_file_is_one_line_and_starts_no_server(tmp_path):
     bad = tmp_path / "notes.rrd"
     bad.write_bytes(b"not a recording")
@@ -278,6 +292,7 @@ def test_replay_of_a_bad_file_is_one_line_and_starts_no_server(tmp_path):
     (["--log", "{good}", "--record", "{dir}"], "--record records the simulated plant"),
     (["other.toml", "--scenario", "paper_mu_split"], "two scenarios"),
 ])
+@pytest.mark.unit
 def test_serve_on_a_bad_log_is_one_line_and_starts_no_server(tmp_path, args, message):
     bad = tmp_path / "bad.csv"
     bad.write_bytes(b"\x00\x01 binary")
@@ -303,12 +318,14 @@ def served(*argv) -> tuple[int, str]:
     return p.returncode, err
 
 
+@pytest.mark.integration
 def test_serve_on_a_log_prints_the_url_and_stops_cleanly():
     code, err = served("serve", "--scenario", "paper_mu_split", "--log",
                        str(ROOT / "tests" / "data" / "synthetic_log.csv"))
     assert code == 0 and err == "", err
 
 
+@pytest.mark.integration
 def test_replay_of_a_file_cut_short_serves_it_with_a_warning(tmp_path):
     data = (ROOT / "tests" / "data" / "golden_1s.rrd").read_bytes()
     cut = tmp_path / "cut.rrd"
@@ -319,6 +336,7 @@ def test_replay_of_a_file_cut_short_serves_it_with_a_warning(tmp_path):
     assert err.count("\n") == 1, err
 
 
+@pytest.mark.integration
 def test_stop_finalises_the_recording_joins_the_threads_and_frees_the_port(paper, tmp_path):
     recording = pytest.importorskip("rollobs_app.io.rrd")
     from rollobs_app.dashboard.app import Dashboard
@@ -336,6 +354,7 @@ def test_stop_finalises_the_recording_joins_the_threads_and_frees_the_port(paper
     assert traj.status == "finished" and traj.t[-1] > 0.3
 
 
+@pytest.mark.unit
 def test_the_readout_says_when_the_steering_no_longer_excites(paper):
     """No steering for a whole PE window: the readout says θ̂ is frozen and why; the
     paper's steering does not get that warning. A negligible error prints as ≈ 0."""
@@ -361,6 +380,7 @@ def test_the_readout_says_when_the_steering_no_longer_excites(paper):
     assert "‖(X̃, z̃)‖ = ≈ 0" in readouts.readouts(dataclasses.replace(snap, row=row))
 
 
+@pytest.mark.unit
 def test_a_steering_edit_from_the_page_ramps_the_angle_and_y1_has_no_jump(paper):
     """The offset control raised by 0.05 rad at t = 0.5: with the default ramp (0.2 s), δ
     moves by at most 1.5 × 0.05 × 10 ms / 0.2 s (the Hermite ramp's top rate) plus the

@@ -103,6 +103,7 @@ def speed_uuid(wire: WireClient) -> str:
 
 
 # --- divergence ----------------------------------------------------------------------------
+@pytest.mark.integration
 def test_divergence_is_shown_keeps_the_recording_and_reset_recovers(tmp_path):
     """Γ = 10^10.5 from t = 0 (paper scenario; it diverges within a few ms), sent as the
     slider sends it, with recording on at 1 kHz: every client is sent "Diverged · t = …"
@@ -161,6 +162,7 @@ def test_divergence_is_shown_keeps_the_recording_and_reset_recovers(tmp_path):
 
 
 # --- interruption of rollobs serve --record ------------------------------------------------
+@pytest.mark.integration
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_serve_interrupted_while_recording(tmp_path, sig):
     """The process ends by itself (all threads), frees its port; the file verifies
@@ -206,6 +208,7 @@ def _fit_slope(x: np.ndarray, y: np.ndarray) -> float:
     return float(np.polyfit(x, y, 1)[0])
 
 
+@pytest.mark.integration
 @pytest.mark.slow
 def test_soak_memory_stays_flat_and_the_recording_grows_linearly(tmp_path):
     """One hour of simulated time (ROLLOBS_SOAK_SIM_SECONDS) at the fastest playback
@@ -275,6 +278,7 @@ def test_soak_memory_stays_flat_and_the_recording_grows_linearly(tmp_path):
     assert abs(second / first - 1) <= 0.10
 
 
+@pytest.mark.integration
 def test_a_failed_ui_frame_is_reported_once_and_sent_again(tmp_path, capfd):
     """A UI frame that raises is reported once per kind on stderr (viser's known race
     of its message buffer with its event loop in one line, anything else with its
@@ -303,6 +307,7 @@ def test_a_failed_ui_frame_is_reported_once_and_sent_again(tmp_path, capfd):
     assert err.count("Traceback") == 1 and err.count("UI frame failed: ValueError: boom") == 1
 
 
+@pytest.mark.integration
 def test_quick_updates_from_two_clients_keep_their_order(tmp_path):
     """Two clients each send 300 strictly increasing values to one slider of their own
     and interleave on a shared one, as fast as the socket takes them (viser runs the
@@ -342,6 +347,7 @@ STORM_SECONDS = float(os.environ.get("ROLLOBS_STORM_SECONDS", "60"))
 STORM_RATE = 50.0  # updates per second per client
 
 
+@pytest.mark.integration
 @pytest.mark.slow
 def test_slider_storm_loses_and_reorders_nothing(tmp_path):
     """Four clients send 50 updates/s each for 60 s (ROLLOBS_STORM_SECONDS), every other

@@ -38,6 +38,7 @@ def same(a: dict, b: dict) -> bool:
     return all(np.array_equal(a[k], b[k]) for k in a)
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("noisy", [False, True])
 def test_a_restored_checkpoint_steps_on_to_the_bit(paper, noisy):
     """Stepping on from a restored checkpoint gives what stepping on gave when it was
@@ -59,6 +60,7 @@ def test_a_restored_checkpoint_steps_on_to_the_bit(paper, noisy):
     assert same(state(sim), ref)
 
 
+@pytest.mark.unit
 @pytest.mark.parametrize("engine", ["numpy", "numba"])
 def test_a_checkpoint_on_a_log_restores_to_the_bit_on_either_engine(paper, log, engine):
     """The dashboard's seeks on a log: a checkpoint (on the compiled engine, its state
@@ -83,6 +85,7 @@ def on_numpy(problem):
     return dataclasses.replace(problem, engine="numpy")  # checkpoints are the NumPy engine's
 
 
+@pytest.mark.unit
 def test_the_predicted_measurements_of_an_observer_on_the_truth_are_the_measurements(paper):
     """Ŷ1, Ŷ2 (``Simulation._predicted``) are eq:Y1, eq:Y2 of a plant in the observer's
     state: with X̂ = X, ẑ = z and θ̂ = θ they are the plant's own Y1, Y2."""
@@ -110,6 +113,7 @@ def played(run: LiveRun) -> None:
     run.request(lambda r: None, timeout=120.0)
 
 
+@pytest.mark.unit
 def test_a_log_runs_the_estimate_commands_observer_to_its_end(paper, log):
     """The live source on a log is ``rollobs estimate``'s observer: the same θ̂ and X̂ at
     every plotted sample, to the bit; no truth; it stops at the log's end."""
@@ -133,6 +137,7 @@ def test_a_log_runs_the_estimate_commands_observer_to_its_end(paper, log):
     assert 0.005 < np.sqrt(np.mean(innovation**2)) < 0.05
 
 
+@pytest.mark.unit
 def test_a_seek_back_and_on_gives_the_same_run(paper, log):
     with LiveRun(paper, running=False, log=log) as run:
         played(run)
@@ -157,6 +162,7 @@ def test_a_seek_back_and_on_gives_the_same_run(paper, log):
         assert run._thread.is_alive()
 
 
+@pytest.mark.unit
 def test_a_gain_edit_applies_from_now_and_a_seek_before_it_undoes_it(paper, log):
     with LiveRun(paper, running=False, log=log) as run:
         played(run)
@@ -180,6 +186,7 @@ def test_a_gain_edit_applies_from_now_and_a_seek_before_it_undoes_it(paper, log)
         np.testing.assert_array_equal(rows(run), before)
 
 
+@pytest.mark.unit
 def test_a_gain_edit_from_the_start_re_runs_the_log(paper, log):
     new = paper.edit("observer.Gamma", [5e4, 5e4])
     traj = sc.estimate_log(new, log.measured)
@@ -193,6 +200,7 @@ def test_a_gain_edit_from_the_start_re_runs_the_log(paper, log):
     np.testing.assert_array_equal(got[-1, [COL["theta_hat_1"], COL["theta_hat_2"]]], traj.theta_hat[-1])
 
 
+@pytest.mark.unit
 def test_on_a_log_the_plant_keys_and_recording_are_refused(paper, log):
     with LiveRun(paper, running=False, log=log) as run:
         run.edit("friction.theta_1", 2.0)
@@ -208,6 +216,7 @@ def test_on_a_log_the_plant_keys_and_recording_are_refused(paper, log):
         assert snap.mode == "live" and np.isfinite(snap.value("theta_1"))
 
 
+@pytest.mark.integration
 def test_the_dashboard_opens_a_log_upload_csv_or_rrd_and_refuses_garbage_in_one_line(tmp_path):
     """What the upload button hands over: a CSV log, a recording as a log (named as the
     user's file), and bytes that are neither (one line naming the file, no temp path)."""
@@ -231,6 +240,7 @@ def test_the_dashboard_opens_a_log_upload_csv_or_rrd_and_refuses_garbage_in_one_
         d.stop()
 
 
+@pytest.mark.unit
 def test_observer_variants_run_on_a_log_beside_the_main_observer(paper, log):
     """Variants on a log (``estimate``, the dashboard): every member reads the same log;
     each variant's θ̂ equals its own scenario's estimate on it, to the bit, and the main

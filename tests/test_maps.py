@@ -30,12 +30,14 @@ def short():
                                                          "numerics.segments_per_step": 32})
 
 
+@pytest.mark.unit
 def test_grid_values_are_rounded_as_typed():
     assert parse_vary("observer.psi=5:500:log:3").values == (5.0, 50.0, 500.0)
     assert np.geomspace(5, 500, 3)[1] != 50.0  # what the rounding is for
     assert parse_vary("observer.rho=0:1:lin:4").values == (0.0, 0.333333333333, 0.666666666667, 1.0)
 
 
+@pytest.mark.unit
 def test_axis_refuses_a_bad_range_naming_the_key(short):
     for lo, hi, n, log, said in ((2.0, 1.0, 4, True, "from < to"), (0.0, 1.0, 4, True, "log range needs from > 0"),
                                  (1.0, 2.0, 1, False, "2 to 64 points"), (1.0, math.inf, 4, False, "from < to")):
@@ -46,6 +48,7 @@ def test_axis_refuses_a_bad_range_naming_the_key(short):
         maps.axis(short, "observer.Gamma", 1.0, 1e13, 3, True)
 
 
+@pytest.mark.integration
 def test_the_map_in_a_worker_process_is_the_sweep_of_its_grid(short, tmp_path, capsys):
     """The map's export equals `rollobs sweep`'s table for the same grid (y outer,
     x fastest), to 1e-12; its values are the figure of merit of those rows."""
@@ -74,6 +77,7 @@ def test_the_map_in_a_worker_process_is_the_sweep_of_its_grid(short, tmp_path, c
     assert m.best() == tuple(int(k) for k in np.unravel_index(np.argmin(m.values), m.values.shape)[::-1])
 
 
+@pytest.mark.unit
 def test_convergence_time_counts_from_the_last_friction_change():
     rows = [{"status": "finished", "t_conv_phase_1": 1.0, "t_conv_phase_2": 5.7},
             {"status": "finished", "t_conv_phase_1": 1.0, "t_conv_phase_2": math.nan},
@@ -84,6 +88,7 @@ def test_convergence_time_counts_from_the_last_friction_change():
     assert maps.last_change(paper) == 5.0 and maps.last_change(paper.edits({"run.duration": 4.0})) == 0.0
 
 
+@pytest.mark.integration
 def test_cancel_ends_the_workers_and_a_broken_task_is_said(short):
     x = maps.axis(short, "observer.Gamma", 1e3, 1e5, 4, True)
     y = maps.axis(short, "observer.psi", 5.0, 500.0, 8, True)
@@ -105,6 +110,7 @@ def _map(values, metric="rms_norm_err") -> TuningMap:
                      Vary("observer.psi", tuple(np.geomspace(5, 500, ny))), metric, [], values)
 
 
+@pytest.mark.unit
 def test_the_heatmap_shows_every_cell_the_gaps_the_choice_and_the_setting():
     m = _map([[1e-3, 1e-2, math.nan], [1e-4, 1e-1, 1.0]])
     svg = heatmap_svg(m, selected=(2, 1), mark=(1e4, 50.0))
@@ -118,6 +124,7 @@ def test_the_heatmap_shows_every_cell_the_gaps_the_choice_and_the_setting():
     assert colour(0.0) == "#440154" and colour(1.0) == "#fde725" and colour(2.0) == colour(1.0)
 
 
+@pytest.mark.integration
 @pytest.mark.slow
 def test_a_worker_that_compiles_says_so(short, tmp_path, monkeypatch):
     """On an empty numba cache the worker compiles (about a minute) and its note
@@ -131,6 +138,7 @@ def test_a_worker_that_compiles_says_so(short, tmp_path, monkeypatch):
     assert notes and notes[0] == "compiling (first run only)…"
 
 
+@pytest.mark.unit
 def test_a_map_over_noise_seeds_is_the_mean_of_the_sweep_over_them(short, tmp_path, capsys):
     """The noise-seed figure of merit: K = 3 runs per cell (run.seed from the scenario's
     on, fastest in the rows); each cell is the mean of its runs' RMS ‖θ̂ − θ‖ over the

@@ -6,11 +6,14 @@ import math
 import os
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from rollobs_app import scenario as sc
 from rollobs_app.scenario import simulate_scenario
+
+pytestmark = pytest.mark.unit
 
 # no shrinking: a failing case is printed as generated (each example is a simulation);
 # derandomised, so CI tries the same cases every run (HYPOTHESIS_RANDOM=1 explores anew)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import ROOT
+from helpers import ROOT, assert_one_line_error, rollobs, scenario_file, short
 
 from rollobs_app.io import rrd as R
 from rollobs_app.io.rrd import writer as W
@@ -31,12 +31,6 @@ EVENTS = [Event(t=0.2, step=200, key="friction.theta_1", value=0.9),
           Event(t=0.35, step=350, key="observer.Gamma", value=[3000.0, 3000.0])]
 
 
-def short(duration=0.5, extra=""):
-    """A short run on the 1 ms grid of the golden file (its events name steps of 1 ms)."""
-    numerics = "" if "[numerics]" in extra else "[numerics]\ndt = 1e-3\nsegments_per_step = 32\n"
-    return loads(f"[meta]\nname = \"short\"\n[run]\nduration = {duration}\n{extra}\n{numerics}")
-
-
 def record(path, scenario, events=(), **kw):
     """A live run recorded to ``path``; the live Trajectory (at 1000 Hz)."""
     with R.RrdWriter(path, scenario, **kw) as w:
@@ -50,26 +44,12 @@ def record(path, scenario, events=(), **kw):
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     path = tmp_path_factory.mktemp("rec") / "short.rrd"
-    live = record(path, short(), EVENTS)
+    live = record(path, short(fine=True), EVENTS)
     return path, live
 
 
-def rollobs(*args, **kw):
-    return subprocess.run([sys.executable, "-m", "rollobs_app", *map(str, args)], capture_output=True, text=True,
-                          cwd=ROOT, timeout=180, **kw)
-
-
-def one_line_error(capsys, argv) -> str:
-    code = main(list(map(str, argv)))
-    err = capsys.readouterr().err
-    assert code == 2, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("rollobs: error: "), err
-    assert "Traceback" not in err
-    return lines[0]
-
-
 # --- writing and reading back ---------------------------------------------------------
+@pytest.mark.unit
 def test_read_back_equals_the_live_run(recorded):
     path, live = recorded
     traj = R.read(path)
@@ -87,17 +67,18 @@ def test_read_back_equals_the_live_run(recorded):
         else:  # float64 scalars: exact
             np.testing.assert_array_equal(value, expected, err_msg=key)
     assert traj.events == EVENTS
-    assert traj.scenario == short()
+    assert traj.scenario == short(fine=True)
     np.testing.assert_array_equal(traj.xi, live.xi)
     assert list(traj.series()) == list(live.series())
 
 
+@pytest.mark.integration
 def test_properties_blueprint_and_verify(recorded):
     path, _ = recorded
     info = R.info(path)
     assert info.schema == R.SCHEMA_VERSION and info.version and info.seed == 0
     assert info.application_id == "rollobs" and info.end["status"] == "finished" and info.end["frames"] == 51
-    assert info.summary["theta_hat_final"] and loads(info.toml) == short()
+    assert info.summary["theta_hat_final"] and loads(info.toml) == short(fine=True)
     from rerun.chunk import RrdReader
 
     assert len(RrdReader(path).blueprints()) == 1
@@ -105,6 +86,7 @@ def test_properties_blueprint_and_verify(recorded):
     assert out.returncode == 0, out.stderr
 
 
+@pytest.mark.unit
 def test_resimulate_reproduces_the_numbers_with_the_changes(recorded):
     path, live = recorded
     again = R.resimulate(path)
@@ -115,25 +97,28 @@ def test_resimulate_reproduces_the_numbers_with_the_changes(recorded):
     assert again.theta[200, 0] == 1.2 and again.theta[201, 0] == 0.9
 
 
+@pytest.mark.unit
 def test_every_writer_is_its_own_recording(tmp_path):
-    a = R.RrdWriter(tmp_path / "a.rrd", short())
-    b = R.RrdWriter(tmp_path / "b.rrd", short())
+    a = R.RrdWriter(tmp_path / "a.rrd", short(fine=True))
+    b = R.RrdWriter(tmp_path / "b.rrd", short(fine=True))
     a.close()
     b.close()
     assert a.recording_id != b.recording_id
     assert R.recordings(tmp_path / "a.rrd") == [a.recording_id]
-    w = R.RrdWriter(tmp_path / "c.rrd", short(), recording_id="fixed-id")
+    w = R.RrdWriter(tmp_path / "c.rrd", short(fine=True), recording_id="fixed-id")
     w.close()
     assert R.info(tmp_path / "c.rrd").recording_id == "fixed-id"
 
 
+@pytest.mark.unit
 def test_every_follows_the_record_rate(tmp_path):
-    w = R.RrdWriter(tmp_path / "r.rrd", short(extra="record_rate = 50.0\n"))
+    w = R.RrdWriter(tmp_path / "r.rrd", short(0.5, "record_rate = 50.0\n", fine=True))
     w.close()
     assert w.every == 20
-    assert R.RrdWriter(tmp_path / "s.rrd", short()).every == 10
+    assert R.RrdWriter(tmp_path / "s.rrd", short(fine=True)).every == 10
 
 
+@pytest.mark.unit
 def test_golden_file_still_reads():
     """A recording written by rollobs 0.1.0 (schema 1): later versions must read it."""
     traj = R.read(DATA / "golden_1s.rrd")
@@ -156,6 +141,7 @@ def test_golden_file_still_reads():
     assert R.info(DATA / "golden_1s.rrd").schema == 1
 
 
+@pytest.mark.unit
 def test_paused_playback_hands_the_same_snapshot_until_a_seek():
     """A paused playback has nothing new to send (the UI loop pushes a frame only for a
     new snapshot); a seek gives a new one, at the sample at or before the asked time."""
@@ -176,9 +162,10 @@ def test_paused_playback_hands_the_same_snapshot_until_a_seek():
 
 
 # --- damaged and foreign files ---------------------------------------------------------
+@pytest.mark.unit
 def test_cut_short_file_reads_as_far_as_it_goes(tmp_path):
     path = tmp_path / "full.rrd"
-    live = record(path, short(), EVENTS, batch_frames=5)  # frames reach the file in batches of 5
+    live = record(path, short(fine=True), EVENTS, batch_frames=5)  # frames reach the file in batches of 5
     data = path.read_bytes()
     cut = tmp_path / "cut.rrd"
     cut.write_bytes(data[: int(len(data) * 0.6)])  # ends inside a message, no footer
@@ -205,6 +192,7 @@ os._exit(0)  # killed: no close, no footer
 """
 
 
+@pytest.mark.integration
 def test_file_of_a_killed_writer(tmp_path):
     path = tmp_path / "killed.rrd"
     subprocess.run([sys.executable, "-c", KILLED.format(root=str(ROOT), path=str(path))], check=True, timeout=120)
@@ -216,12 +204,13 @@ def test_file_of_a_killed_writer(tmp_path):
     assert R.info(path).end is None
 
 
+@pytest.mark.unit
 def test_batches_are_capped_in_wall_time_and_sent_on_request(tmp_path):
     """A writer with large batches (a live recording) hands its frames to Rerun once the
     oldest is ``batch_seconds`` old, or when asked (``send``), not only when a batch fills."""
     from rollobs_app.core.simulation import Simulation
 
-    sc = short()
+    sc = short(fine=True)
     sim = Simulation(sc.problem())
     w = R.RrdWriter(tmp_path / "capped.rrd", sc, batch_frames=1000, batch_seconds=0.2)
 
@@ -229,18 +218,20 @@ def test_batches_are_capped_in_wall_time_and_sent_on_request(tmp_path):
         sim.step(w.every)
         w.handle(sim.sample())
 
-    frame()
-    t0 = time.monotonic()  # the oldest frame's age counts from here (a first step can take 60 ms)
+    now = [100.0]
+    w.clock = lambda: now[0]  # the wall clock, as the test says it is
+    frame()  # the oldest frame's age counts from here
     for _ in range(2):
+        now[0] += 0.09
         frame()
-    sent_early = w._sent
-    time.sleep(max(0.0, 0.25 - (time.monotonic() - t0)))
+    sent_early = w.sent  # 0.18 s old
+    now[0] += 0.07
     frame()  # the oldest buffered frame is now over 0.2 s old: all four go
-    sent_late = w._sent
+    sent_late = w.sent
     frame()
     frame()
     w.send()
-    assert (sent_early, sent_late, w._sent) == (0, 4, 6)
+    assert (sent_early, sent_late, w.sent) == (0, 4, 6)
     w.close()
     assert len(R.read(tmp_path / "capped.rrd").t) == 6
 
@@ -252,7 +243,7 @@ def make_other(path: Path, app="other_app", timeline="sim_time", properties=Fals
     rec.save(path)
     if properties:
         rec.send_property("rollobs", rr.AnyValues(schema=1, version="0.1.0", seed=0))
-        rec.send_property("scenario", rr.AnyValues(toml=short().dumps()))
+        rec.send_property("scenario", rr.AnyValues(toml=short(fine=True).dumps()))
     for k in range(5):
         if timeline == "sim_time":
             rec.set_time("sim_time", duration=0.01 * k)
@@ -291,6 +282,7 @@ def damaged(kind: str, tmp_path: Path, good: Path) -> Path:
     ("no_sim_time", "has no sim_time timeline"),
     ("no_properties", "not a rollobs recording"),
 ])
+@pytest.mark.unit
 def test_bad_files_are_refused_in_one_line(kind, message, recorded, tmp_path, capsys):
     path = damaged(kind, tmp_path, recorded[0])
     with warnings.catch_warnings():
@@ -298,32 +290,34 @@ def test_bad_files_are_refused_in_one_line(kind, message, recorded, tmp_path, ca
         with pytest.raises(R.RecordingError, match=message) as e:
             R.read(path)
     assert "\n" not in str(e.value) and str(path) in str(e.value)
-    line = one_line_error(capsys, ["replay", path, "--summary"])
+    line = assert_one_line_error(rollobs("replay", path, "--summary"))
     assert message in line
 
 
+@pytest.mark.unit
 def test_missing_file_and_newer_schema(tmp_path, capsys, monkeypatch):
-    assert "no such file" in one_line_error(capsys, ["replay", tmp_path / "nope.rrd", "--summary"])
+    assert "no such file" in assert_one_line_error(rollobs("replay", tmp_path / "nope.rrd", "--summary"))
     monkeypatch.setattr(W, "SCHEMA_VERSION", 99)
-    w = R.RrdWriter(tmp_path / "new.rrd", short())
+    w = R.RrdWriter(tmp_path / "new.rrd", short(fine=True))
     w.close()
     monkeypatch.setattr(W, "SCHEMA_VERSION", 1)
     with pytest.raises(R.RecordingError, match="newer rollobs .recording schema 99.; this one reads schemas up to 1"):
         R.read(tmp_path / "new.rrd")
 
 
+@pytest.mark.unit
 def test_write_errors_are_found_up_front(tmp_path, capsys):
     with pytest.raises(R.RecordingError, match="does not exist"):
-        R.RrdWriter(tmp_path / "missing" / "x.rrd", short())
+        R.RrdWriter(tmp_path / "missing" / "x.rrd", short(fine=True))
     with pytest.raises(R.RecordingError, match="is a directory"):
-        R.RrdWriter(tmp_path, short())
-    line = one_line_error(capsys, ["run", "paper_mu_split", "--rrd", tmp_path / "missing" / "x.rrd", "--quiet"])
+        R.RrdWriter(tmp_path, short(fine=True))
+    line = assert_one_line_error(rollobs("run", "paper_mu_split", "--rrd", tmp_path / "missing" / "x.rrd", "--quiet"))
     assert "does not exist" in line
     if os.geteuid() != 0:  # root writes anywhere
         ro = tmp_path / "ro"
         ro.mkdir(mode=0o500)
         with pytest.raises(R.RecordingError, match="cannot write"):
-            R.RrdWriter(ro / "x.rrd", short())
+            R.RrdWriter(ro / "x.rrd", short(fine=True))
 
 NO_FRAMES = """
 import os, sys
@@ -335,17 +329,19 @@ os._exit(0)  # killed before the first batch of frames
 """
 
 
+@pytest.mark.integration
 def test_killed_before_the_first_frame_is_refused_in_one_line(tmp_path, capsys):
     path = tmp_path / "empty-run.rrd"
     subprocess.run([sys.executable, "-c", NO_FRAMES.format(root=str(ROOT), path=str(path))], check=True, timeout=120)
     assert path.stat().st_size > 0  # the properties went in at start
-    line = one_line_error(capsys, ["replay", path, "--summary"])
+    line = assert_one_line_error(rollobs("replay", path, "--summary"))
     assert "cut short (no footer) before its first frame" in line
 
 
 
+@pytest.mark.unit
 def test_closed_writer_refuses_frames(tmp_path):
-    w = R.RrdWriter(tmp_path / "x.rrd", short())
+    w = R.RrdWriter(tmp_path / "x.rrd", short(fine=True))
     w.close()
     w.close()  # idempotent
     with pytest.raises(R.RecordingError, match="closed"):
@@ -353,9 +349,38 @@ def test_closed_writer_refuses_frames(tmp_path):
 
 
 # --- the command line ------------------------------------------------------------------
+@pytest.mark.unit
+def test_a_recording_that_is_not_one_is_one_line(tmp_path):
+    """--from, replay and figures read .rrd files: text or garbage given as one is one line."""
+    from test_scenario import NOT_UTF8
+
+    for data in (NOT_UTF8["random bytes"], NOT_UTF8["UTF-16 with BOM"], b""):
+        path = tmp_path / "bad.rrd"
+        path.write_bytes(data)
+        for cmd in (["run", "--from", str(path), "--quiet"], ["replay", str(path), "--summary"],
+                    ["figures", str(path), "--out", str(tmp_path / "fig")]):
+            out = rollobs(*cmd)
+            if cmd[0] == "figures" and "matplotlib" in out.stderr:
+                continue
+            assert_one_line_error(out, str(path))
+
+
+@pytest.mark.unit
+def test_a_recording_with_an_event_a_run_cannot_carry_out_is_refused_when_loaded(tmp_path):
+    base = short(0.2)
+    path = tmp_path / "dt.rrd"
+    with R.RrdWriter(path, base) as w:
+        w.event(Event(t=0.1, step=100, key="numerics.dt", value=1e-3))
+        simulate_scenario(base, sinks=[w])  # the frames, as recorded before the change was made
+        w.close()
+    assert_one_line_error(rollobs("run", "--from", path, "--quiet"), str(path))
+    # the recording's series still replay
+    assert rollobs("replay", path, "--summary").returncode == 0
+
+
+@pytest.mark.integration
 def test_replay_export_equals_the_live_export(tmp_path):
-    scen = tmp_path / "short.toml"
-    scen.write_text("[run]\nduration = 0.5\n")
+    scen = scenario_file(tmp_path, short(0.5))
     rrd, live_csv, rep_csv = tmp_path / "run.rrd", tmp_path / "live.csv", tmp_path / "replay.csv"
     out = rollobs("run", scen, "--rrd", rrd, "--export", live_csv, "--quiet")
     assert out.returncode == 0, out.stderr
@@ -378,6 +403,7 @@ def test_replay_export_equals_the_live_export(tmp_path):
     assert again.read_text() == live_csv.read_text()
 
 
+@pytest.mark.integration
 def test_run_from_carries_the_changes(recorded, tmp_path, capsys):
     path, live = recorded
     rrd2 = tmp_path / "again.rrd"
@@ -387,8 +413,8 @@ def test_run_from_carries_the_changes(recorded, tmp_path, capsys):
     assert again.events == EVENTS  # a re-run's own recording re-simulates too
     idx = np.round(again.t / 1e-3).astype(int)
     np.testing.assert_array_equal(again.theta_hat, live.theta_hat[idx])
-    assert "give a scenario or --from" in one_line_error(capsys, ["run", "paper_mu_split", "--from", str(path)])
-    assert "give a scenario or --from" in one_line_error(capsys, ["run"])
+    assert "give a scenario or --from" in assert_one_line_error(rollobs("run", "paper_mu_split", "--from", str(path)))
+    assert "give a scenario or --from" in assert_one_line_error(rollobs("run"))
 
 
 def live_recording(tmp_path, scenario, drive, record=True):
@@ -407,6 +433,7 @@ def live_recording(tmp_path, scenario, drive, record=True):
     return [p for i, p in enumerate(paths) if p not in paths[:i]]
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("from_start", [True, False], ids=["recording from t = 0", "recording from t = 0.25"])
 def test_dashboard_slider_changes_resimulate_to_the_same_numbers(from_start, tmp_path, capsys):
     """A live run with slider changes mid-run (a drag of θ₁, two gains, one of them
@@ -423,7 +450,7 @@ def test_dashboard_slider_changes_resimulate_to_the_same_numbers(from_start, tmp
         run.edit("observer.Gamma", [3000.0, 3000.0])  # at t = 0.483: not on a frame
         run.step_once(317)
 
-    (path,) = live_recording(tmp_path, short(0.8), drive, record=from_start)
+    (path,) = live_recording(tmp_path, short(0.8, fine=True), drive, record=from_start)
     rec = R.read(path)
     assert [(e.t, e.key, e.value) for e in rec.events] == [
         (0.15, "friction.theta_1", 2.0), (0.15, "observer.q", 80.0), (0.483, "observer.Gamma", [3000.0, 3000.0])]
@@ -443,6 +470,7 @@ def test_dashboard_slider_changes_resimulate_to_the_same_numbers(from_start, tmp
     np.testing.assert_array_equal(R.read(rrd2).theta_hat[round(rec.t[0] / 0.01):], rec.theta_hat)
 
 
+@pytest.mark.integration
 def test_reset_and_scenario_switch_start_new_recordings(tmp_path):
     def drive(run, mark):
         run.step_once(200)
@@ -450,10 +478,10 @@ def test_reset_and_scenario_switch_start_new_recordings(tmp_path):
         run.reset()
         run.step_once(100)
         mark()
-        run.load(short(0.3, "record_rate = 50.0\n").edit("meta.name", "other"))
+        run.load(short(0.3, "record_rate = 50.0\n", fine=True).edit("meta.name", "other"))
         run.step_once(300)
 
-    paths = live_recording(tmp_path, short(0.3), drive)
+    paths = live_recording(tmp_path, short(0.3, fine=True), drive)
     assert len(paths) == 3
     ids = [R.info(p).recording_id for p in paths]
     assert len(set(ids)) == 3
@@ -468,8 +496,9 @@ def test_reset_and_scenario_switch_start_new_recordings(tmp_path):
     assert R.info(paths[2]).scenario.meta.name == "other" and R.info(paths[2]).properties["record_rate"] == 50.0
 
 
+@pytest.mark.unit
 def test_replay_truncated_warns_on_stderr(tmp_path, capsys):
-    record(tmp_path / "full.rrd", short(), batch_frames=5)
+    record(tmp_path / "full.rrd", short(fine=True), batch_frames=5)
     data = (tmp_path / "full.rrd").read_bytes()
     cut = tmp_path / "cut.rrd"
     cut.write_bytes(data[: int(len(data) * 0.6)])
@@ -479,6 +508,7 @@ def test_replay_truncated_warns_on_stderr(tmp_path, capsys):
     assert "summary from the recorded frames" in captured.out
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
 def test_interrupt_finalises_the_file(sig, tmp_path):
     rrd = tmp_path / "int.rrd"
@@ -500,6 +530,7 @@ def test_interrupt_finalises_the_file(sig, tmp_path):
     assert R.info(rrd).end["status"] == "interrupted"
 
 
+@pytest.mark.unit
 @pytest.mark.slow
 def test_limits_of_the_paper_run(tmp_path, paper):
     """10 s paper run at 100 Hz: the file is at most 5 MB and recording adds at most

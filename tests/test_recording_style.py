@@ -15,6 +15,8 @@ from rollobs_app.io.rrd.layout import log10_entity
 from rollobs_app.io.rrd.reader import _Chunks, _stack_scalars
 from rollobs_app.vehicle import columns
 
+pytestmark = pytest.mark.unit
+
 
 def argb(rgb) -> int:
     """Rerun's packed RGBA (opaque) of an RGB triple."""

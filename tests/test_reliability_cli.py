@@ -19,13 +19,16 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
-from test_recording import RERUN, damaged, record, short
+from helpers import short
+from test_recording import RERUN, damaged, record
 
 from rollobs_app.io import rrd as R
 from rollobs_app.io.rrd import writer as W
 from rollobs_app.scenario import simulate_scenario
 from rollobs_app.scenario import load
 from rollobs_app.core.problem import Event
+
+pytestmark = pytest.mark.integration
 
 PROMPT = 10.0  # [s] from the signal to the exit, on this loaded 2-core machine
 
@@ -146,7 +149,7 @@ def schema_file(path: Path, schema) -> Path:
 @pytest.fixture(scope="module")
 def good(tmp_path_factory):
     path = tmp_path_factory.mktemp("good") / "good.rrd"
-    record(path, short(), [Event(t=0.2, step=200, key="friction.theta_1", value=0.9)], batch_frames=5)
+    record(path, short(fine=True), [Event(t=0.2, step=200, key="friction.theta_1", value=0.9)], batch_frames=5)
     return path
 
 
@@ -326,7 +329,7 @@ def test_disk_full_simulated(tmp_path, monkeypatch):
     """Without a small file system: free space that runs out in the middle of a run."""
     free = iter([10**9] * 3)
     monkeypatch.setattr(W, "_free_bytes", lambda d: next(free, 1000))
-    sc = short(1.0)
+    sc = short(1.0, fine=True)
     path = tmp_path / "x.rrd"
     w = R.RrdWriter(path, sc, batch_frames=10)  # the start check and two batches fit, then 1 kB is left
     traj = simulate_scenario(sc, sinks=[w])
@@ -343,7 +346,7 @@ def test_too_little_space_to_start_is_refused(tmp_path, monkeypatch):
     monkeypatch.setattr(W, "_free_bytes", lambda d: 100_000)
     with pytest.raises(R.RecordingError, match=r"cannot write: only 100 kB free on .* \(a recording needs at least "
                                                r"256 kB\)"):
-        R.RrdWriter(tmp_path / "x.rrd", short())
+        R.RrdWriter(tmp_path / "x.rrd", short(fine=True))
 
 
 def read_only_dir(tmp_path: Path) -> Path | None:
@@ -421,7 +424,7 @@ def test_divergence_after_a_change_mid_run(tmp_path):
     keeps everything recorded before (the same numbers as the source recording)."""
     change = [Event(t=0.3, step=300, key="friction.theta_1", value=1e4)]
     src = tmp_path / "src.rrd"
-    record(src, short(1.0), change)
+    record(src, short(1.0, fine=True), change)
     rrd = tmp_path / "again.rrd"
     traj = check_diverged(rollobs("run", "--from", src, "--rrd", rrd, "--quiet"), rrd, after=0.3)
     assert traj.events == change and R.read(src).status == "diverged"

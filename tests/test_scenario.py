@@ -3,8 +3,14 @@
 import numpy as np
 import pytest
 
+from helpers import assert_one_line_error, rollobs, short
+
 from rollobs_app import scenario as sc
+from rollobs_app.core.problem import Event
+from rollobs_app.scenario import ScenarioError, simulate_scenario
 from rollobs_app.vehicle.model import Vehicle
+
+pytestmark = pytest.mark.unit
 
 
 def test_defaults_are_the_paper(paper):
@@ -86,3 +92,44 @@ def test_a_scenario_pickles_and_deep_copies(paper):
     again = pickle.loads(pickle.dumps(edited))
     assert again == edited and again.problem() is not None
     assert copy.deepcopy(edited) == edited
+
+
+# A scenario file that is not UTF-8 (a code review found that it gave a traceback)
+NOT_UTF8 = {
+    "random bytes": bytes(np.random.default_rng(3).integers(128, 256, 400, dtype=np.uint8)),
+    "UTF-16 with BOM": "[run]\nduration = 0.1\n".encode("utf-16"),
+    "Latin-1": "[meta]\nname = \"caf\xe9\"\n".encode("latin-1"),
+    "cut inside a UTF-8 character": "[meta]\nname = \"θ\"\n".encode()[:-4],
+}
+
+
+@pytest.mark.parametrize("kind", NOT_UTF8)
+def test_a_scenario_that_is_not_utf8_is_one_line(tmp_path, kind):
+    path = tmp_path / "bad.toml"
+    path.write_bytes(NOT_UTF8[kind])
+    with pytest.raises(ScenarioError) as e:
+        sc.load(path)
+    assert "\n" not in str(e.value) and str(e.value).startswith(str(path))
+    for cmd in (["run", str(path), "--quiet"], ["sweep", str(path), "--vary", "observer.rho=1:2:lin:2",
+                                                 "--export", str(tmp_path / "s.csv"), "--quiet"]):
+        assert_one_line_error(rollobs(*cmd), str(path))
+
+
+def test_a_scenario_with_a_utf8_bom_loads(tmp_path):
+    path = tmp_path / "bom.toml"
+    path.write_bytes("[run]\nduration = 0.1\n".encode("utf-8-sig"))
+    assert sc.load(path).run.duration == 0.1
+
+
+# Edits a run cannot carry out mid-run
+@pytest.mark.parametrize("key,value", [("numerics.dt", 1e-3), ("run.pe_window", 0.5), ("run.profile_points", 21),
+                                       ("numerics.scheme", "upwind")])
+def test_an_event_that_cannot_change_mid_run_is_refused(key, value):
+    with pytest.raises(ScenarioError, match=key.replace(".", r"\.")) as e:
+        simulate_scenario(short(0.2), events=[Event(t=0.1, step=100, key=key, value=value)])
+    assert "\n" not in str(e.value) and "mid-run" in str(e.value)
+
+
+def test_an_event_the_run_can_carry_out_still_applies():
+    tr = simulate_scenario(short(0.2), events=[Event(t=0.1, step=100, key="observer.rho", value=5.0)])
+    assert tr.status == "finished" and tr.t[-1] == pytest.approx(0.2)

@@ -11,6 +11,8 @@ from rollobs_app.scenario import simulate_scenario
 from rollobs_app.core.metrics import convergence_times
 from rollobs_app.scenario import bundled, load
 
+pytestmark = pytest.mark.unit
+
 LIBRARY = ["paper_mu_split", "speed_mismatch", "no_excitation", "lane_change", "sine_sweep", "noisy_sensors",
            "stribeck", "icy_road"]
 

@@ -54,6 +54,7 @@ def theta1_now(dash) -> float:
 BAD = [float("nan"), float("inf"), -float("inf"), "2.0", "abc", [1.0, 2.0], {"v": 1}, None, True]
 
 
+@pytest.mark.integration
 def test_slider_values_outside_their_range_are_clamped(dash, wire):
     """θ1 ∈ [0.1, 4], log₁₀ q ∈ [0, 4], speed ∈ [0.05, 100]×, window ∈ [2, 60] s: a
     value past either end reaches the simulation as that end, never as sent."""
@@ -72,6 +73,7 @@ def test_slider_values_outside_their_range_are_clamped(dash, wire):
     assert dash.theta[0].value == 0.1 and dash.theta[0].min == 0.1 and dash.theta[0].max == 4.0
 
 
+@pytest.mark.integration
 def test_nan_inf_and_wrong_types_are_refused(dash, wire):
     """Not a finite real number (or, for a dropdown, not one of its options; for a
     checkbox, not a bool): dropped before viser stores it; the run is untouched."""
@@ -99,6 +101,7 @@ def test_nan_inf_and_wrong_types_are_refused(dash, wire):
     assert dash.theta[0].value == 3.0 and dash.scheme.value == "characteristics"
 
 
+@pytest.mark.integration
 def test_typed_gains_take_only_short_text_and_numbers_in_range(dash, wire):
     """A gain's text box takes strings of at most 100 characters (the guard); a string
     that is no number in the slider's range changes nothing; a good one applies."""
@@ -118,6 +121,7 @@ def test_typed_gains_take_only_short_text_and_numbers_in_range(dash, wire):
     assert dash.gamma.handle.label == "Γ = 2.5e3"
 
 
+@pytest.mark.integration
 def test_messages_cannot_rewire_a_control(dash, wire):
     """viser setattr's any key it is sent: ``update_cb`` would unhook the server's
     callbacks, ``removed`` would kill the control. Only ``value`` passes."""
@@ -136,6 +140,7 @@ def test_messages_cannot_rewire_a_control(dash, wire):
     assert dash.live.latest.scenario.friction.theta_1[-1][1] != 1.5
 
 
+@pytest.mark.integration
 def test_scenario_dropdown_takes_only_bundled_names(dash, wire, tmp_path, monkeypatch):
     """Server paths, traversal, a valid TOML elsewhere on disk: refused before any file
     is opened; a bundled name loads."""
@@ -156,6 +161,7 @@ def test_scenario_dropdown_takes_only_bundled_names(dash, wire, tmp_path, monkey
     assert opened == [str(sc.bundled()["no_excitation"])]
 
 
+@pytest.mark.integration
 def test_uploads_over_the_limit_are_refused(dash, wire):
     """1 MB limit: a file announced over it is dropped at the start; one that announces
     100 bytes and sends 3 MB is dropped as soon as its parts pass the limit (nothing
@@ -172,6 +178,7 @@ def test_uploads_over_the_limit_are_refused(dash, wire):
     assert any("liar.rrd" in body and "limit" in body for _, body in wire.notifications)
 
 
+@pytest.mark.integration
 def test_upload_is_read_in_a_temp_dir_and_cleaned_up(dash, wire, tmp_path):
     """A real recording named like a server path opens for playback; neither it nor a
     junk file leaves anything behind, and nothing is written where the name points."""
@@ -188,6 +195,7 @@ def test_upload_is_read_in_a_temp_dir_and_cleaned_up(dash, wire, tmp_path):
     assert dash.live.latest.status == "running"
 
 
+@pytest.mark.integration
 def test_a_recording_cut_short_plays_as_far_as_it_goes_with_a_warning(dash, wire):
     data = GOLDEN.read_bytes()
     wire.upload(uuid_of(dash.upload), "cut.rrd", data[: int(0.6 * len(data))])
@@ -222,6 +230,7 @@ def _serve(*args: str) -> tuple[subprocess.Popen, int]:
     return proc, port
 
 
+@pytest.mark.integration
 def test_binds_loopback_by_default_and_warns_for_other_hosts():
     """`rollobs serve` listens on 127.0.0.1 only; `--host 0.0.0.0` says that anyone on
     the network can drive the simulation."""

@@ -12,6 +12,8 @@ from hypothesis import strategies as st
 from rollobs_app.scenario import ScenarioError, loads
 from rollobs_app.core.signals import Steering, SteeringBank
 
+pytestmark = pytest.mark.unit
+
 PAPER = Steering(amplitude=(0.05, 0.01), omega=(2.0, 4.0))
 LANE = Steering(kind="lane_change", amplitude=(0.06, 0.085), start=0.5, durations=(1.5, 1.25, 1.25))
 CHIRP_LIN = Steering(kind="chirp", amplitude=(0.03,), f0=0.2, f1=3.0, sweep_time=10.0, start=0.3)

@@ -12,6 +12,8 @@ from rollobs_app.scenario import simulate_scenario
 from rollobs_app.core.driver import run
 from rollobs_app.core.simulation import Simulation
 
+pytestmark = pytest.mark.unit
+
 
 def solve(scenario, dt, duration, every_s, extra=None, **problem_kw):
     """X and θ̂ sampled every ``every_s`` seconds, with substeps off unless asked."""

@@ -13,6 +13,8 @@ from rollobs_app.core.problem import Problem
 from rollobs_app.core.system import System, check_hurwitz, observer_gain_from_q
 from rollobs_app.errors import SystemDataError
 
+pytestmark = pytest.mark.unit
+
 
 def scalar_system(**over):
     """nX = nz = nU = 1: a rigid body on one bristle patch with every term of the class."""

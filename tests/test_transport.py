@@ -6,6 +6,8 @@ from scipy.special import exprel
 
 from rollobs_app.core.transport import Characteristics, Upwind
 
+pytestmark = pytest.mark.unit
+
 XI = np.linspace(0.0, 1.0, 51)
 
 

@@ -19,6 +19,7 @@ def base():
                                                          "sensors.noise_Y2": [5.0, 5.0], "run.seed": 3})
 
 
+@pytest.mark.unit
 def test_variants_read_write_and_refuse_in_one_line(base, tmp_path):
     s = base.edit("observer.variant", VARIANTS)
     assert sc.loads(s.dumps()) == s and "[[observer.variant]]" in s.dumps()
@@ -37,6 +38,7 @@ def test_variants_read_write_and_refuse_in_one_line(base, tmp_path):
         assert said in str(e.value) and "\n" not in str(e.value)
 
 
+@pytest.mark.unit
 def test_variants_see_the_same_plant_and_each_equals_its_own_run(base):
     """One batch: the plant and the (noisy) measurements of every member are the main
     run's, to the bit; each variant's estimates are those of a run of its own scenario,
@@ -56,6 +58,7 @@ def test_variants_see_the_same_plant_and_each_equals_its_own_run(base):
         assert np.abs(v.theta_hat - traj.theta_hat).max() > 1e-3 or np.abs(v.X_hat - traj.X_hat).max() > 1e-3
 
 
+@pytest.mark.unit
 def test_run_exports_the_variants_in_suffixed_columns_and_summarises_each(base, tmp_path, capsys):
     s = base.edit("observer.variant", VARIANTS)
     toml, out = tmp_path / "v.toml", tmp_path / "v.csv"
@@ -78,6 +81,7 @@ def test_run_exports_the_variants_in_suffixed_columns_and_summarises_each(base, 
     assert main_cols == list(sc.simulate_scenario(base).series())  # the main observer's, as without variants
 
 
+@pytest.mark.integration
 def test_a_recording_holds_the_variants_and_plays_them_back(base, tmp_path):
     """`run --rrd` records each variant's θ̂ and ‖(X̃, z̃)‖ beside the main observer's
     (float64: exact); the reader gives them back as ``.variants``, the replay's export
@@ -105,6 +109,7 @@ def test_a_recording_holds_the_variants_and_plays_them_back(base, tmp_path):
                                   traj.variants["Γ ×10"].theta_hat[np.searchsorted(traj.t, snap.t)])
 
 
+@pytest.mark.unit
 def test_a_variant_may_give_its_own_l1_or_q(base):
     gain = lambda q: np.asarray(base.edit("observer.q", q).problem().L1)[0].tolist()  # noqa: E731 (Hurwitz ones)
     main_l1 = base.edit("observer.L1", gain(40.0))

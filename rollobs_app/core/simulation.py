@@ -138,6 +138,11 @@ class Simulation:
     def t(self) -> float:
         return self.n * self.h
 
+    @property
+    def substeps(self) -> Array:
+        """The substeps each member took in the last step (a copy)."""
+        return self._k_last.copy()
+
     # --- checkpoints ------------------------------------------------------------------
     def checkpoint(self) -> dict:
         """The state at this step boundary, to ``restore`` later: the step's state, the PE
@@ -349,6 +354,10 @@ class Simulation:
         else:  # on a log: the measurements the observer predicts, against the measured (the innovation)
             raw.update(zip(("Y1_hat", "Y2_hat"), self._predicted(s["U"])))
         return raw
+
+    def predicted(self, U: Array) -> tuple[Array, Array]:
+        """Ŷ1, Ŷ2 now, at the input ``U``: what the observer predicts the sensors read."""
+        return self._predicted(U)
 
     def _predicted(self, U: Array) -> tuple[Array, Array]:
         """Ŷ1, Ŷ2: the boundary measurements (eq:Y1, eq:Y2) of a plant in the observer's

@@ -114,6 +114,8 @@ class RrdWriter:
     ``RecordingError`` with that message.
     """
 
+    clock = staticmethod(time.monotonic)  # the wall clock of ``batch_seconds`` (a test gives its own)
+
     def __init__(self, path: str | Path, scenario, *, recording_id: str | None = None,
                  application_id: str = APPLICATION_ID, batch_frames: int = 50,
                  batch_seconds: float | None = None, truth: bool = True) -> None:
@@ -200,7 +202,7 @@ class RrdWriter:
                 return
             if self.closed:
                 raise RecordingError(f"{self.path}: the recording is closed")
-            now = time.monotonic()
+            now = self.clock()
             if not self._frames:
                 self._first_at = now
             self._frames.append((t, sample))  # one append: a Ctrl-C cannot leave half a frame
@@ -209,6 +211,11 @@ class RrdWriter:
             if len(self._frames) >= self.batch_frames or (
                     self.batch_seconds is not None and now - self._first_at >= self.batch_seconds):
                 self._send_frames()
+
+    @property
+    def sent(self) -> int:
+        """Frames handed to Rerun so far (the rest wait in the buffer)."""
+        return self._sent
 
     def send(self) -> None:
         """Send the buffered frames now (a paused run: nothing waits in memory)."""
