@@ -21,6 +21,7 @@ def cmd_run(args) -> int:
         from ..io.rrd import info
 
         stored = info(args.from_rrd)
+        stored.require_plant()  # a recording without truth (on a measured log) has no plant to re-run: one line
         scenario, events = stored.scenario, stored.events
         check_events(events, source=args.from_rrd)  # a file whose changes cannot be re-run: one line now
     else:
@@ -85,21 +86,37 @@ def _read_recording(path: str):
 def cmd_replay(args) -> int:
     """``rollobs replay FILE.rrd [--export F | --summary]``: the recorded series (at the
     recording rate) to F, and the run's summary; without options, the dashboard's
-    playback."""
+    playback. A recording without truth (a run on a measured log) gets the summary of
+    an estimate (``estimate``'s) and a note that says what it lacks."""
     if not args.export and not args.summary:
         from .dashboard import play
 
         return play(args)
     traj, stored = _read_recording(args.file)
+    lacks = stored.without_truth()
+    if lacks:
+        what = "the series and the summary" if args.export else "the summary"
+        print(f"rollobs: note: {lacks}; {what} of the estimate only", file=sys.stderr)
     if args.export:
         export(traj, args.export)
-    from ..core.metrics import format_summary, summary
+    from ..core.metrics import estimate_summary, format_estimate_summary, format_summary, summary
 
     rate = float(stored.properties.get("record_rate") or 0.0) or (
         1.0 / float(np.median(np.diff(traj.t))) if len(traj.t) > 1 else float("nan"))
-    print(f"recording of {stored.scenario.meta.name!r}: {len(traj.t)} frames at {rate:.4g} Hz, "
+    what = f"an estimate on a measured log with {stored.scenario.meta.name!r}" if lacks else \
+        repr(stored.scenario.meta.name)
+    print(f"recording of {what}: {len(traj.t)} frames at {rate:.4g} Hz, "
           f"t = {traj.t[0]:.4g} to {traj.t[-1]:.4g} s, {len(traj.events)} parameter change(s), "
           f"rollobs {stored.version}, schema {stored.schema}")
+    if lacks:  # ``estimate``'s summary: the one the writer stored (its window), else from the frames
+        kept = stored.summary if isinstance(stored.summary, dict) and not stored.truncated else {}
+        if "settled_at" in kept:
+            print(format_estimate_summary(kept))
+        else:
+            print("(summary from the recorded frames)")
+            print(format_estimate_summary(estimate_summary(traj, window=float(kept.get("window", 1.0)), tol=args.tol,
+                                                           threshold=stored.scenario.run.pe_threshold)))
+        return 0
     if isinstance(stored.summary, dict) and not stored.truncated:
         print(format_summary(stored.summary))
     else:
@@ -109,8 +126,9 @@ def cmd_replay(args) -> int:
 
 
 def cmd_figures(args) -> int:
-    """``rollobs figures (SCENARIO | FILE.rrd) --out DIR``: the paper's figures."""
-    from ..io.figures import check_formats, draw, require_matplotlib, split_profile_times
+    """``rollobs figures (SCENARIO | FILE.rrd) --out DIR``: the paper's figures, or on a
+    recording without truth those of the estimate (``figures.plan`` says which)."""
+    from ..io.figures import check_formats, draw, plan, require_matplotlib, split_profile_times
 
     formats = tuple(f.strip() for f in args.formats.split(",") if f.strip())
     require_matplotlib()
@@ -120,8 +138,10 @@ def cmd_figures(args) -> int:
     except ValueError:
         raise UserError(f"--profile-times: expected numbers separated by commas, got {args.profile_times!r}") from None
     source = Path(args.source)
+    lacks = None
     if source.suffix == ".rrd":
-        traj, _ = _read_recording(args.source)
+        traj, stored = _read_recording(args.source)
+        lacks = stored.without_truth()
     else:
         scenario = load(resolve(args.source))
         with progress_bar(not args.quiet) as progress:
@@ -129,6 +149,11 @@ def cmd_figures(args) -> int:
     for t in split_profile_times(traj, times)[1]:
         print(f"rollobs: note: profile time {t:g} s is outside the run "
               f"({traj.t[0]:g} to {traj.t[-1]:g} s), left out", file=sys.stderr)
+    drawn, skipped = plan(traj)
+    if skipped:
+        stem = lacks or f"{args.source}: the run has no truth (no θ, X or z)"
+        print(f"rollobs: note: {stem}; figures of the estimate only ({', '.join(drawn)}; "
+              f"not {', '.join(skipped)}, which need the truth)", file=sys.stderr)
     for path in draw(traj, Path(args.out), profile_times=times, formats=formats):
         print(path)
     return 0

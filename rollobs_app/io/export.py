@@ -78,13 +78,15 @@ def check_export_path(path: str | Path) -> Path:
 
 def export(traj: Trajectory, path: str | Path) -> None:
     """CSV: one column per scalar series, header row of their names. NPZ: the series
-    plus the profiles z, z_hat (time × component × ξ), xi and the planar pose.
+    plus the profiles z, z_hat (time × component × ξ), xi and the planar pose, those
+    the run has (a run on a measured log has no z and no pose: no truth).
     A path that cannot be written is one ``UserError`` line."""
     path = check_export_path(path)
     series = traj.series()
     try:
         if path.suffix == ".npz":
-            np.savez_compressed(path, **series, xi=traj.xi, z=traj.z, z_hat=traj.z_hat, pose=traj.pose)
+            arrays = {k: traj.data[k] for k in ("z", "z_hat", "pose") if k in traj.data}
+            np.savez_compressed(path, **series, xi=traj.xi, **arrays)
         else:
             write_csv(path, series)
     except OSError as e:

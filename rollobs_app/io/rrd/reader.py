@@ -53,6 +53,22 @@ class RecordingInfo:
     end: dict | None = None  # {status, t_end, frames}; None if the file was cut short
     truncated: bool = False
     properties: dict = field(default_factory=dict)
+    truth: bool = True  # false: a run on a measured log (``estimate --rrd``, the dashboard on a log)
+
+    def without_truth(self) -> str | None:
+        """None for a recording with a plant; else what it lacks, as the stem of a one-line
+        note: "FILE: a recording without truth (a run on a measured log): no θ, X or z"."""
+        if self.truth:
+            return None
+        return f"{self.path}: a recording without truth (a run on a measured log): no θ, X or z"
+
+    def require_plant(self) -> None:
+        """A recording re-simulates only with a plant: ``RecordingError`` (one line) for one
+        without truth, which holds measurements instead (and is itself a log)."""
+        if not self.truth:
+            raise RecordingError(f"{self.path}: a recording without truth (a run on a measured log) has no "
+                                 f"plant to re-simulate; it is a log: `rollobs estimate {self.path} "
+                                 f"--scenario SCENARIO` runs the observer on it again")
 
 
 _MESSAGE_KINDS = {0, 1, 2, 3}  # end of stream, store info, Arrow chunk, blueprint activation
@@ -246,7 +262,8 @@ def _info(chunks: _Chunks) -> RecordingInfo:
     return RecordingInfo(path=path, application_id=chunks.application_id, recording_id=chunks.recording_id,
                          schema=schema, version=str(meta.get("version", "?")), seed=seed,
                          scenario=scenario, toml=toml, events=events, summary=summary, end=end,
-                         truncated=chunks.truncated or end is None, properties=meta)
+                         truncated=chunks.truncated or end is None, properties=meta,
+                         truth=bool(meta.get("truth", True)))
 
 
 def _open(path: str | Path, recording_id: str | None) -> _Chunks:
@@ -340,7 +357,7 @@ def load_recording(path: str | Path, *, recording_id: str | None = None,
 def _read_v1(chunks: _Chunks, rec: RecordingInfo) -> Trajectory:
     path = chunks.path
     prof = chunks.prop("profiles")
-    truth = bool(rec.properties.get("truth", True))  # false: a run on a measured log
+    truth = rec.truth  # false: a run on a measured log, whose Trajectory has none of PLANT_ONLY's keys
     entities, strip_entities = scalars(truth), profiles(truth)
     per_entity = {e: _stack_scalars(chunks, e, len(cols)) for e, cols in entities.items()}
     # the observer variants' series, where the file has them (a file before them has none)
@@ -420,6 +437,8 @@ _READERS = {1: _read_v1}  # schema version → reader; older schemas keep their 
 
 def resimulate(path: str | Path, *, recording_id: str | None = None, progress=None, sinks=()) -> Trajectory:
     """Run the stored scenario again with the stored parameter changes, at the output
-    rate of a live run; deterministic, so it reproduces the recorded numbers."""
+    rate of a live run; deterministic, so it reproduces the recorded numbers. A recording
+    without truth (a run on a measured log) is a ``RecordingError``: it has no plant."""
     rec = info(path, recording_id=recording_id)
+    rec.require_plant()
     return simulate_scenario(rec.scenario, events=rec.events, progress=progress, sinks=sinks)
