@@ -2,9 +2,7 @@
 over seeds (`--aggregate`), and the one-line errors. A LocalCluster of 2 worker
 processes on loopback; under a minute in all."""
 
-import contextlib
 import importlib.metadata
-import io
 import os
 import signal
 import sys
@@ -12,12 +10,11 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import ROOT
+from helpers import ROOT, rollobs, scenario_file, wait_for
 
 pytest.importorskip("distributed")
 
 from rollobs_app import sweep as sw  # noqa: E402
-from rollobs_app.cli import main  # noqa: E402
 from rollobs_app.errors import UserError  # noqa: E402
 from rollobs_app.scenario import loads  # noqa: E402
 from rollobs_app.sweep.cluster import DaskExecutor, check_workers  # noqa: E402
@@ -28,26 +25,13 @@ SHORT = "[run]\nduration = 0.5\n"
 VARY = ["observer.Gamma=1000:8000:log:4", "observer.rho=10:30:lin:2"]  # 8 variations
 
 
-def short(tmp_path, text=SHORT):
-    path = tmp_path / "short.toml"
-    path.write_text(text)
-    return path
-
-
-def rollobs(*args):
-    err = io.StringIO()
-    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
-        code = main(list(args))
-    return code, err.getvalue()
-
-
 def test_a_dask_sweep_writes_the_bytes_of_the_local_one(tmp_path):
-    scen = short(tmp_path)
+    scen = scenario_file(tmp_path, SHORT)
     vary = [a for v in VARY for a in ("--vary", v)]
-    code, err = rollobs("sweep", str(scen), *vary, "--export", str(tmp_path / "local.csv"), "--batch-size", "2",
+    code, _, err = rollobs("sweep", str(scen), *vary, "--export", str(tmp_path / "local.csv"), "--batch-size", "2",
                         "--quiet")
     assert code == 0, err
-    code, err = rollobs("sweep", str(scen), *vary, "--export", str(tmp_path / "dask.csv"), "--batch-size", "2",
+    code, _, err = rollobs("sweep", str(scen), *vary, "--export", str(tmp_path / "dask.csv"), "--batch-size", "2",
                         "--quiet", "--dask", "local")
     assert code == 0, err
     local = (tmp_path / "local.csv").read_bytes()
@@ -76,10 +60,10 @@ def test_a_lost_worker_is_replaced_and_the_rows_are_complete(tmp_path):
 
 
 def test_aggregate_over_seeds_against_a_hand_computation(tmp_path):
-    scen = short(tmp_path, SHORT + "[sensors]\nnoise_Y1 = [0.05, 0.05]\nnoise_Y2 = [1.0, 1.0]\n")
+    scen = scenario_file(tmp_path, SHORT + "[sensors]\nnoise_Y1 = [0.05, 0.05]\nnoise_Y2 = [1.0, 1.0]\n")
     vary = ["--vary", "observer.rho=10:30:lin:2", "--vary", "run.seed=0:3:lin:4"]
     assert rollobs("sweep", str(scen), *vary, "--export", str(tmp_path / "all.csv"), "--quiet")[0] == 0
-    code, err = rollobs("sweep", str(scen), *vary, "--export", str(tmp_path / "agg.csv"), "--quiet",
+    code, _, err = rollobs("sweep", str(scen), *vary, "--export", str(tmp_path / "agg.csv"), "--quiet",
                         "--aggregate", "run.seed")
     assert code == 0, err
     all_rows = np.genfromtxt(tmp_path / "all.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
@@ -102,14 +86,14 @@ def test_aggregate_over_seeds_against_a_hand_computation(tmp_path):
 
 def test_without_the_extra_dask_is_one_line(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed → ImportError
-    code, err = rollobs("sweep", str(short(tmp_path)), "--vary", VARY[0], "--export", str(tmp_path / "x.csv"),
-                        "--quiet", "--dask", "local")
+    code, _, err = rollobs("sweep", scenario_file(tmp_path, SHORT), "--vary", VARY[0], "--export", tmp_path / "x.csv",
+                           "--quiet", "--dask", "local")
     assert code == 2 and err.count("\n") == 1 and "pip install 'rollobs[dask]'" in err
 
 
 def test_an_unreachable_scheduler_is_one_line(tmp_path):
-    code, err = rollobs("sweep", str(short(tmp_path)), "--vary", VARY[0], "--export", str(tmp_path / "x.csv"),
-                        "--quiet", "--dask", "tcp://127.0.0.1:9")
+    code, _, err = rollobs("sweep", scenario_file(tmp_path, SHORT), "--vary", VARY[0], "--export", tmp_path / "x.csv",
+                           "--quiet", "--dask", "tcp://127.0.0.1:9")
     assert code == 2 and err.count("\n") == 1 and "tcp://127.0.0.1:9" in err
 
 
@@ -140,8 +124,8 @@ def test_ctrl_c_keeps_the_finished_rows_in_grid_order():
 
 
 def test_aggregate_needs_a_varied_key(tmp_path):
-    code, err = rollobs("sweep", str(short(tmp_path)), "--vary", VARY[0], "--export", str(tmp_path / "x.csv"),
-                        "--aggregate", "run.seed")
+    code, _, err = rollobs("sweep", scenario_file(tmp_path, SHORT), "--vary", VARY[0], "--export", tmp_path / "x.csv",
+                           "--aggregate", "run.seed")
     assert code == 2 and "--aggregate run.seed" in err and err.count("\n") == 1
 
 
@@ -155,15 +139,19 @@ def test_ctrl_c_in_a_terminal_writes_the_finished_rows_and_says_how_many_are_mis
     process cancels the tasks, writes the rows so far and closes the cluster."""
     import re
     import subprocess
-    import time
 
-    # the NumPy engine: slow enough that the sweep is still running 10 s in
-    scen = short(tmp_path, "[run]\nduration = 4.0\n[numerics]\nengine = \"numpy\"\n")
+    from rollobs_app.bench.load import proc_cpu
+
+    # the NumPy engine: slow enough that the sweep is still running once its workers have
+    # computed for 10 CPU seconds (16 runs of 4 s take several times that)
+    scen = scenario_file(tmp_path, "[run]\nduration = 4.0\n[numerics]\nengine = \"numpy\"\n")
     out = tmp_path / "int.csv"
     p = subprocess.Popen([sys.executable, "-m", "rollobs_app", "sweep", str(scen), "--vary", "observer.rho=10:40:lin:16",
                           "--export", str(out), "--dask", "local", "--batch-size", "1", "--quiet"],
                          cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    time.sleep(10)
+    assert wait_for(lambda: proc_cpu(p.pid, children=True) - proc_cpu(p.pid) >= 10.0 or p.poll() is not None,
+                    timeout=300.0)
+    assert p.poll() is None, p.communicate()
     os.killpg(p.pid, signal.SIGINT)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 130, err

@@ -7,13 +7,14 @@ import os
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
+
+from helpers import rollobs, scenario_file, short, wait_for
 
 from rollobs_app import scenario as sc
 from rollobs_app.core import compiled
@@ -253,15 +254,12 @@ def test_the_cache_works_where_the_package_folder_is_read_only(tmp_path):
 
 @pytest.mark.unit
 def test_run_output_is_the_same_on_both_engines_through_the_cli(tmp_path):
-    env = dict(os.environ)
     outs = {}
     for engine in ("numpy", "numba"):
-        s = sc.load(sc.resolve("paper_mu_split")).edits({"run.duration": 0.5, "numerics.engine": engine})
-        f = tmp_path / f"{engine}.toml"
-        f.write_text(s.dumps())
+        f = scenario_file(tmp_path, short(0.5, base="paper_mu_split", edits={"numerics.engine": engine}),
+                          f"{engine}.toml")
         out = tmp_path / f"{engine}.csv"
-        r = subprocess.run([sys.executable, "-m", "rollobs_app", "run", str(f), "--export", str(out), "--quiet"],
-                           capture_output=True, text=True, env=env)
+        r = rollobs("run", f, "--export", out, "--quiet")
         assert r.returncode == 0, r.stderr
         outs[engine] = np.genfromtxt(out, delimiter=",", names=True)
     a, b = outs["numpy"], outs["numba"]
@@ -281,11 +279,9 @@ def test_the_dashboard_starts_on_numpy_and_moves_onto_the_compiled_engine(paper,
     with LiveRun(paper, running=True, speed=1.0) as live:
         first = live.latest
         assert first.engine == "numpy"
-        deadline = time.monotonic() + 60.0
-        while live.latest.engine != "numba" and time.monotonic() < deadline:
-            time.sleep(0.1)
+        assert wait_for(lambda: live.latest.engine == "numba", timeout=300.0)  # a child compiles: minutes, cold
         moved = live.latest
         assert moved.engine == "numba" and moved.status == "running"
-        time.sleep(0.5)
-        assert live.latest.t > moved.t >= first.t  # the same run goes on
+        assert wait_for(lambda: live.latest.t > moved.t)  # the same run goes on
+        assert live.latest.t > moved.t >= first.t
         assert live.latest.run_id == first.run_id

@@ -4,9 +4,9 @@ module, a fresh context per test, one server per test whose port is free after s
 from __future__ import annotations
 
 import math
+import re
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +25,11 @@ from rollobs_app.dashboard.guard import uuid_of  # noqa: E402
 from rollobs_app.dashboard import readouts  # noqa: E402
 from rollobs_app.dashboard.readouts import fmt  # noqa: E402
 from rollobs_app.io.logs import read_log  # noqa: E402
+from helpers import wait_for  # noqa: E402
+
+# [s] the most a wait here takes: a machine that other work shares (CI) can be slow; each
+# wait returns as soon as its condition holds
+DEADLINE = 60.0
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -107,15 +112,11 @@ class Page:
 
     def status(self) -> str:
         """The status line at the top of the control panel (markdown has no DOM id)."""
-        return self.page.locator("h3", has_text="t = ").first.locator("xpath=..").inner_text(timeout=5000)
+        return self.page.locator("h3", has_text="t = ").first.locator("xpath=..").inner_text(timeout=60_000)
 
-    def wait(self, pred, timeout: float = 10.0, step: int = 50) -> bool:
-        t0 = time.perf_counter()
-        while time.perf_counter() - t0 < timeout:
-            if pred():
-                return True
-            self.page.wait_for_timeout(step)
-        return False
+    def wait(self, pred, timeout: float = DEADLINE, step: int = 50) -> bool:
+        """``pred`` holds within ``timeout`` s (the page's own wait between polls)."""
+        return wait_for(pred, max(timeout, DEADLINE), step / 1000, sleep=lambda s: self.page.wait_for_timeout(s * 1000))
 
 
 @pytest.fixture
@@ -153,10 +154,10 @@ def test_live_view_streams_and_reacts_to_the_controls(serve, page):
 
     # after the scenario's own jump at t = 5 s: it moves θ2 too, and θ̂1 would be
     # disturbed by it within the 5 s checked below (up to 5.5 s to settle, offline)
-    assert p.wait(lambda: d.live.latest.t > 5.5, timeout=30.0)
+    assert p.wait(lambda: d.live.latest.t > 5.5)
     p.tab("Tune")
     p.fill_slider(d.theta[0], 2.0)
-    assert p.wait(lambda: d.live.latest.value("theta_1") == 2.0, timeout=3.0)
+    assert p.wait(lambda: d.live.latest.value("theta_1") == 2.0)
     steps = d.live.latest.scenario.friction.theta_1
     t_change = steps[-1][0]
     assert steps[-1][1] == 2.0
@@ -177,13 +178,12 @@ def test_live_view_streams_and_reacts_to_the_controls(serve, page):
 
     p.tab("Run")
     p.click("Pause")
-    assert p.wait(lambda: "paused" in p.status(), timeout=3.0)
-    t = d.live.latest.t
+    assert p.wait(lambda: "paused" in p.status())
+    t = d.live.snapshot().t
     shown = p.status()
-    p.page.wait_for_timeout(500)
-    assert d.live.latest.t == t and p.status() == shown
+    assert [d.live.snapshot().t for _ in range(3)] == [t, t, t] and p.status() == shown
     p.click("Reset")
-    assert p.wait(lambda: "t = 0.00 s" in p.status(), timeout=3.0)
+    assert p.wait(lambda: "t = 0.00 s" in p.status())
     assert d.live.latest.t == 0.0
 
 
@@ -198,22 +198,22 @@ def test_save_settings_and_switch_scenario(serve, page, tmp_path):
     shown = p.press_slider(d.q.handle, 2.0)  # log₁₀ q ≈ 2 (arrow steps of 0.02 from log₁₀ 50)
     assert abs(shown - 2.0) <= 0.02
     q = 10.0 ** shown
-    assert p.wait(lambda: d.live.latest.scenario.observer.q == pytest.approx(q), timeout=10.0)
-    assert p.wait(lambda: p.page.get_by_text(d.q._label(q), exact=True).is_visible(), timeout=5.0)  # q, not log₁₀ q
+    assert p.wait(lambda: d.live.latest.scenario.observer.q == pytest.approx(q))
+    assert p.wait(lambda: p.page.get_by_text(d.q.label(q), exact=True).is_visible())  # q, not log₁₀ q
     assert p.el(d.q.handle).locator("xpath=..").locator("input.mantine-NumberInput-input").is_hidden()
     p.text_box(d.gamma.box).fill("5e4")  # a typed gain is held exactly, and moves the slider
-    assert p.wait(lambda: d.live.latest.scenario.observer.Gamma == (50000.0, 50000.0), timeout=5.0)
-    assert p.wait(lambda: p.page.get_by_text("Γ = 5e4", exact=True).is_visible(), timeout=5.0)
+    assert p.wait(lambda: d.live.latest.scenario.observer.Gamma == (50000.0, 50000.0))
+    assert p.wait(lambda: p.page.get_by_text("Γ = 5e4", exact=True).is_visible())
     thumb = p.el(d.gamma.handle).locator('[role="slider"]')
-    assert p.wait(lambda: abs(float(thumb.get_attribute("aria-valuenow")) - math.log10(5e4)) < 0.02, timeout=5.0)
+    assert p.wait(lambda: abs(float(thumb.get_attribute("aria-valuenow")) - math.log10(5e4)) < 0.02)
     p.text_box(d.psi.box).fill("fifty")  # not a number: said, and not applied
     p.page.locator(".mantine-Notification-root").filter(has_text="'fifty' is not a number").first.wait_for(
-        timeout=5000)
+        timeout=60_000)
     assert d.live.latest.scenario.observer.psi == short.observer.psi
     p.page.get_by_text("ψ ×/÷", exact=True).locator("xpath=ancestor::div[.//button][1]").get_by_role(
         "button", name="×10").click()  # exactly ten times
-    assert p.wait(lambda: d.live.latest.scenario.observer.psi == 10 * short.observer.psi, timeout=5.0)
-    assert p.wait(lambda: p.text_box(d.psi.box).input_value() == readouts.exact(10 * short.observer.psi), 5.0)
+    assert p.wait(lambda: d.live.latest.scenario.observer.psi == 10 * short.observer.psi)
+    assert p.wait(lambda: p.text_box(d.psi.box).input_value() == readouts.exact(10 * short.observer.psi))
     p.tab("Run")
     with p.page.expect_download() as dl:
         p.click("Save settings (.toml)")
@@ -227,11 +227,11 @@ def test_save_settings_and_switch_scenario(serve, page, tmp_path):
 
     p.el(d.scenario_dd).click()
     p.page.get_by_role("option", name="no_excitation").click()
-    assert p.wait(lambda: d.live.latest.scenario_name == "no_excitation", timeout=3.0)
+    assert p.wait(lambda: d.live.latest.scenario_name == "no_excitation")
     assert d.live.latest.scenario.steering.front.amplitude == ()
-    assert p.wait(lambda: "no_excitation" in p.status(), timeout=3.0)
+    assert p.wait(lambda: "no_excitation" in p.status())
     own_text = sc.load(sc.resolve("no_excitation")).meta.description
-    assert p.wait(lambda: p.page.get_by_text(own_text, exact=True).is_visible(), timeout=3.0)  # its description
+    assert p.wait(lambda: p.page.get_by_text(own_text, exact=True).is_visible())  # its description
     own = sc.load(sc.resolve("no_excitation"))
     assert d.live.latest.t == 0.0 and d.live.latest.scenario == own  # a new run with its own settings (q too)
 
@@ -251,18 +251,19 @@ def test_bad_uploads_are_refused_in_one_line_and_the_server_lives_on(serve, page
     sel = f'[id="file_upload_{uuid_of(d.upload)}"]'
     cases = [("notes.txt", b"hello", "Cannot open this file"), ("junk.rrd", b"\x00garbage" * 50, "Cannot open this file"),
              ("big.rrd", b"\x00" * (3 * 2**20 + 1), "Upload refused")]
+    notices = p.page.locator(".mantine-Notification-root")
     for name, content, title in cases:
         p.page.set_input_files(sel, files=[{"name": name, "mimeType": "application/octet-stream", "buffer": content}])
-        p.page.locator(".mantine-Notification-root").filter(has_text=title).filter(has_text=name).first.wait_for(
-            timeout=10_000)
-    p.page.locator(".mantine-Notification-root").filter(has_text="Uploading notes.txt").first.wait_for(timeout=1000)
+        # its own progress (closed a few seconds after the upload ends: looked for at once)
+        notices.filter(has_text=f"Uploading {name}").first.wait_for(timeout=60_000)
+        notices.filter(has_text=title).filter(has_text=name).first.wait_for(timeout=60_000)
     other.page.wait_for_timeout(300)
     assert other.page.locator(".mantine-Notification-root").filter(has_text="Uploading").count() == 0
     assert d.playback is None
     p.tab("Run")
     p.click("Run")
-    assert p.wait(lambda: d.live.latest.t > 0.2, timeout=5.0)  # the server lives on
-    assert p.wait(lambda: "real time" in p.status(), timeout=3.0)
+    assert p.wait(lambda: d.live.latest.t > 0.2)  # the server lives on
+    assert p.wait(lambda: "real time" in p.status())
 
 
 def test_record_download_and_replay(serve, page, tmp_path):
@@ -272,15 +273,15 @@ def test_record_download_and_replay(serve, page, tmp_path):
     d = serve(speed=2.0)
     p = page(d)
     sel = f'[id="file_upload_{uuid_of(d.upload)}"]'
-    assert p.wait(lambda: "real time" in p.status(), timeout=5.0)
+    assert p.wait(lambda: "real time" in p.status())
     p.tab("Record")
     p.el(d.record_cb).check()
-    assert p.wait(lambda: d.live.latest.recording is not None, timeout=3.0)
+    assert p.wait(lambda: d.live.latest.recording is not None)
     t_on = d.live.latest.t
     p.tab("Tune")
     p.fill_slider(d.theta[1], 1.5)
-    assert p.wait(lambda: d.live.latest.value("theta_2") == 1.5, timeout=3.0)
-    assert p.wait(lambda: d.live.latest.t > t_on + 1.0, timeout=10.0)
+    assert p.wait(lambda: d.live.latest.value("theta_2") == 1.5)
+    assert p.wait(lambda: d.live.latest.t > t_on + 1.0)
     p.tab("Run")
     p.click("Pause")
     p.tab("Record")
@@ -294,18 +295,18 @@ def test_record_download_and_replay(serve, page, tmp_path):
     assert traj.t[-1] > t_on + 1.0 and [e.key for e in traj.events] == ["friction.theta_2"]
     p.page.set_input_files(sel, files=[{"name": "run.rrd", "mimeType": "application/octet-stream",
                                         "buffer": rrd.read_bytes()}])
-    assert p.wait(lambda: "Playback" in p.status(), timeout=20.0), \
+    assert p.wait(lambda: "Playback" in p.status()), \
         p.page.locator(".mantine-Notification-root").all_inner_texts()
     assert p.page.get_by_role("button", name="Back to live mode").is_visible()
     p.click("Pause")
-    assert p.wait(lambda: not d.playback.playing, timeout=5.0)
+    assert p.wait(lambda: not d.playback.playing)
     target = round(float(traj.t[0]) + 0.5, 2)  # the recording starts where the toggle was set
     p.fill_slider(d.pb_time, target)
-    assert p.wait(lambda: abs(p.plot(d.p_theta)[0][-1] - target) < 0.02, timeout=5.0), \
+    assert p.wait(lambda: abs(p.plot(d.p_theta)[0][-1] - target) < 0.02), \
         (target, p.plot(d.p_theta)[0][-1], d.playback.snapshot().t, d.pb_time.value, d.playback.playing)
     assert p.plot(d.p_theta)[0][0] >= traj.t[0] - 1e-9
     p.click("Back to live mode")
-    assert p.wait(lambda: "Playback" not in p.status(), timeout=5.0)
+    assert p.wait(lambda: "Playback" not in p.status())
 
 
 def test_restart_and_compare_lines_a_pin_from_t_over_100_up_with_the_new_run(serve, page, tmp_path):
@@ -319,13 +320,13 @@ def test_restart_and_compare_lines_a_pin_from_t_over_100_up_with_the_new_run(ser
     assert p.wait(lambda: d.live.latest.t > 100.0, timeout=60.0)
     p.tab("Tune")
     p.text_box(d.gamma.box).fill("5e4")
-    assert p.wait(lambda: d.live.latest.scenario.observer.Gamma == (5e4, 5e4), timeout=5.0)
+    assert p.wait(lambda: d.live.latest.scenario.observer.Gamma == (5e4, 5e4))
     p.tab("Run")
     p.click("Restart and compare")
-    assert p.wait(lambda: d.live.latest.t == 0.0, timeout=5.0)
+    assert p.wait(lambda: d.live.latest.t == 0.0)
     d.live.step_once(round(6.0 / d.live.sim.h))  # past the paper's jump at t = 5
     assert p.wait(lambda: d.live.latest.t >= 6.0 - 1e-9, timeout=60.0)
-    pin = d._pin
+    pin = d.pin
     assert pin.t[0] == 0.0 and pin.t[-1] > 100.0 and pin.t_change == pytest.approx(5.0)
     assert "started with q = 50, ψ = 50, Γ = 5e3, 5e3 (1 change since)" in pin.label
     assert p.wait(lambda: "Aligned on the run start" in p.page.get_by_text("Pinned (faint traces)").inner_text(),
@@ -341,7 +342,7 @@ def test_restart_and_compare_lines_a_pin_from_t_over_100_up_with_the_new_run(ser
                   timeout=5.0)
     p.page.screenshot(path=str(tmp_path / "pin.png"))
     p.click("Clear pin")
-    assert p.wait(lambda: not p.page.get_by_text("Pinned (faint traces)").is_visible(), timeout=5.0)
+    assert p.wait(lambda: not p.page.get_by_text("Pinned (faint traces)").is_visible())
 
 
 def test_a_small_tuning_map_computes_and_a_cell_goes_to_the_live_run(serve, page, tmp_path):
@@ -357,14 +358,16 @@ def test_a_small_tuning_map_computes_and_a_cell_goes_to_the_live_run(serve, page
         box = p.page.get_by_label(label)
         box.fill(str(value))
         box.press("Tab")
-        assert p.wait(lambda: handle.value == value, timeout=10.0), (label, handle.value)
+        assert p.wait(lambda: handle.value == value), (label, handle.value)
     p.page.get_by_label("Figure of merit").click()
     p.page.get_by_role("option", name="final ‖θ̂ − θ‖ / ‖θ‖").click()
-    assert p.wait(lambda: mt.metric_dd.value == "final ‖θ̂ − θ‖ / ‖θ‖", timeout=10.0)
+    assert p.wait(lambda: mt.metric_dd.value == "final ‖θ̂ − θ‖ / ‖θ‖")
     p.click("Compute map")
-    assert p.wait(lambda: p.page.get_by_text("16 runs in").is_visible(), timeout=90.0), d.map_tab.status_md.content
+    assert p.wait(lambda: p.page.get_by_text("16 runs in").is_visible(), timeout=180.0), d.map_tab.status_md.content
     svg = p.page.locator('svg[aria-label="tuning map"]')
-    assert svg.locator("rect[data-cell]").count() == 16 and svg.locator("[data-mark]").count() == 1
+    # the status line and the map are two messages: the page may show the first before it draws the second
+    assert p.wait(lambda: svg.locator("rect[data-cell]").count() == 16), svg.locator("rect[data-cell]").count()
+    assert svg.locator("[data-mark]").count() == 1
     m = d.map_tab.map
     assert m.values.shape == (4, 4) and np.all(np.isfinite(m.values))
     assert svg.locator(f'[data-selected="{m.best()[0]},{m.best()[1]}"]').count() == 1
@@ -380,12 +383,12 @@ def test_a_small_tuning_map_computes_and_a_cell_goes_to_the_live_run(serve, page
     for label, value in (("Cell: horizontal", gx), ("Cell: vertical", gy)):
         p.page.get_by_label(label).click()
         p.page.get_by_role("option", name=fmt(value), exact=True).click()
-    assert p.wait(lambda: d.map_tab.selected() == (3, 0), timeout=5.0)
+    assert p.wait(lambda: d.map_tab.selected() == (3, 0))
     p.click("Apply this cell to the live run")
     assert p.wait(lambda: d.live.latest.scenario.observer.Gamma == (gx, gx)
-                  and d.live.latest.scenario.observer.psi == gy, timeout=5.0)
+                  and d.live.latest.scenario.observer.psi == gy)
     p.tab("Tune")
-    assert p.wait(lambda: d.gamma.value == pytest.approx(gx) and d.psi.value == pytest.approx(gy), timeout=5.0)
+    assert p.wait(lambda: d.gamma.value == pytest.approx(gx) and d.psi.value == pytest.approx(gy))
     assert p.page.get_by_text(f"Γ = {fmt(gx)}", exact=True).is_visible()
 
 
@@ -399,9 +402,9 @@ def test_flat_plots_keep_a_sensible_scale_and_legends_show_the_dash(serve, page)
     d = serve(scenario=rest, running=False)
     p = page(d)
     d.live.step_once(400)
-    assert p.wait(lambda: d.live.latest.t >= 0.2 - 1e-9, timeout=10.0)
+    assert p.wait(lambda: d.live.latest.t >= 0.2 - 1e-9)
     scale = "([id, key]) => { const s = window.__viserTestpoints.uplots[id].chart.scales[key]; return [s.min, s.max]; }"
-    assert p.wait(lambda: max(abs(v) for v in p.plot(d.p_state)[1]) == 0.0 and len(p.plot(d.p_state)[0]) > 10, 5.0)
+    assert p.wait(lambda: max(abs(v) for v in p.plot(d.p_state)[1]) == 0.0 and len(p.plot(d.p_state)[0]) > 10)
     lo, hi = p.page.evaluate(scale, [uuid_of(d.p_state), "y"])
     assert lo == pytest.approx(-0.05) and hi == pytest.approx(0.05)
     lo, hi = p.page.evaluate(scale, [uuid_of(d.p_pe), "pe"])
@@ -416,10 +419,27 @@ def test_flat_plots_keep_a_sensible_scale_and_legends_show_the_dash(serve, page)
 
 def test_the_run_waits_for_the_first_browser(serve, page):
     d = serve(start_on_browser=True)
-    time.sleep(1.0)
-    assert d.live.latest.t == 0.0 and not d.live.latest.running  # no page yet: nothing missed
+    s = d.live.snapshot()
+    assert s.t == 0.0 and not s.running  # no page yet: nothing missed
     p = page(d)
-    assert p.wait(lambda: d.live.latest.t > 0.2, timeout=10.0)
+    assert p.wait(lambda: d.live.latest.t > 0.2)
+
+
+# A MutationObserver that keeps the status line ("t = … s") the page shows when the text
+# it is given first becomes visible: what the page said, whenever the test looks
+SAID_AT = """(text) => {
+  window.__said = null;
+  const deepest = `//*[contains(., "${text}") and not(*[contains(., "${text}")])]`;
+  const status = () => [...document.querySelectorAll("h3")].find(h => h.textContent.includes("t = "));
+  const seen = new MutationObserver(() => {
+    if (window.__said !== null || !document.body.textContent.includes(text)) return;
+    const el = document.evaluate(deepest, document.body, null, XPathResult.FIRST_ORDERED_NODE_TYPE, null)
+      .singleNodeValue;
+    const line = status();
+    if (el && el.checkVisibility() && line) { window.__said = line.parentElement.textContent; seen.disconnect(); }
+  });
+  seen.observe(document.body, {subtree: true, childList: true, characterData: true, attributes: true});
+}"""
 
 
 def test_lecture_mode_starts_paused_and_its_steps_run_the_experiments(serve, page, tmp_path):
@@ -429,18 +449,22 @@ def test_lecture_mode_starts_paused_and_its_steps_run_the_experiments(serve, pag
     d = serve(lecture=True, speed=2.0)
     p = page(d)
     p.page.set_viewport_size({"width": 1600, "height": 1000})
-    time.sleep(1.0)
-    assert d.live.latest.t == 0.0 and "paused" in p.status()
+    assert p.wait(lambda: "paused" in p.status())
+    s = d.live.snapshot()
+    assert s.t == 0.0 and not s.running and "t = 0.00 s" in p.status()
     p.tab("Lecture")
+    frozen = "θ̂ frozen: the steering no longer excites the tyres"
+    p.page.evaluate(SAID_AT, frozen)  # the page notes its own time when it first shows the warning
     p.click("3. Kill the excitation")
-    assert p.wait(lambda: d.live.latest.running and d.live.latest.scenario.steering.front.amplitude == (), 5.0)
+    assert p.wait(lambda: d.live.latest.running and d.live.latest.scenario.steering.front.amplitude == ())
     pe = d.live.latest.scenario.run.pe_window
-    assert p.wait(lambda: d.live.latest.t > 0.5, timeout=10.0)
-    assert p.wait(lambda: p.page.get_by_text("θ̂ frozen: the steering no longer excites the tyres").is_visible(),
-                  timeout=20.0), p.page.locator("body").inner_text()[:2000]
-    assert d.live.latest.t < 2 * pe + 1.0, d.live.latest.t  # said within the window after the excitation stopped
+    assert p.wait(lambda: d.live.latest.t > 0.5)
+    assert p.wait(lambda: p.page.get_by_text(frozen).is_visible()), p.page.locator("body").inner_text()[:2000]
+    said = p.page.evaluate("() => window.__said")
+    t_said = float(re.search(r"t = ([0-9.]+) s", said)[1])
+    assert 0.0 < t_said < 2 * pe + 1.0, said  # the page said it within the window after the excitation stopped
     p.click("4. Γ ×10 side by side")
-    assert p.wait(lambda: d.live.latest.scenario.observer.Gamma == (5e4, 5e4) and d._pin is not None, 5.0)
+    assert p.wait(lambda: d.live.latest.scenario.observer.Gamma == (5e4, 5e4) and d.pin is not None)
     p.page.screenshot(path=str(tmp_path / "lecture.png"))
     bottoms = [p.page.evaluate("(id) => window.__viserTestpoints.uplots[id].chart.root.getBoundingClientRect()"
                                ".bottom", uuid_of(h)) for h in d.plots]
@@ -448,13 +472,13 @@ def test_lecture_mode_starts_paused_and_its_steps_run_the_experiments(serve, pag
     p.tab("Lecture")
     p.page.get_by_label("Show the 3D view").check()  # the first column narrows: the 3D view shows beside it
     left = "(id) => window.__viserTestpoints.uplots[id].chart.root.getBoundingClientRect().left"
-    assert p.wait(lambda: p.page.evaluate(left, uuid_of(d.p_theta)) > 1600 - 300 - 480 - 40, timeout=5.0)
+    assert p.wait(lambda: p.page.evaluate(left, uuid_of(d.p_theta)) > 1600 - 300 - 480 - 40)
     client = next(iter(d.server.get_clients().values()))
     client.camera.position = (4.0, 3.0, 2.0)  # turned away; the Run tab puts it back
-    assert p.wait(lambda: np.allclose(client.camera.position, (4.0, 3.0, 2.0), atol=1e-3), timeout=5.0)
+    assert p.wait(lambda: np.allclose(client.camera.position, (4.0, 3.0, 2.0), atol=1e-3))
     p.tab("Run")
     p.click("Reset the 3D view")
-    assert p.wait(lambda: np.allclose(client.camera.position, CAMERA[0], atol=1e-3), timeout=5.0)
+    assert p.wait(lambda: np.allclose(client.camera.position, CAMERA[0], atol=1e-3))
 
 
 def test_two_tabs_share_the_run_help_speed_step_and_divergence(serve, page):
@@ -470,35 +494,35 @@ def test_two_tabs_share_the_run_help_speed_step_and_divergence(serve, page):
 
     b.tab("Run")
     b.press_slider(d.speed.handle, d.speed.handle.max)  # its top, log₁₀ 100 (one key: End)
-    assert a.wait(lambda: d.live.latest.speed == 100.0, timeout=5.0)
-    assert a.wait(lambda: a.page.get_by_text("Speed = 100×", exact=True).is_visible(), timeout=5.0)
+    assert a.wait(lambda: d.live.latest.speed == 100.0)
+    assert a.wait(lambda: a.page.get_by_text("Speed = 100×", exact=True).is_visible())
     a.click("Step")  # one plot frame: 0.01 s
-    assert b.wait(lambda: "t = 0.01 s" in b.status(), timeout=5.0)
+    assert b.wait(lambda: "t = 0.01 s" in b.status())
     assert a.wait(lambda: a.plot(d.p_theta)[0][-1] == b.plot(d.p_theta)[0][-1] == pytest.approx(0.01))
     b.click("Run")
-    assert a.wait(lambda: "asked 100×" in a.status() and "real time" in a.status(), timeout=5.0)
+    assert a.wait(lambda: "asked 100×" in a.status() and "real time" in a.status())
     a.click("Pause")
-    assert b.wait(lambda: "paused" in b.status(), timeout=5.0)
+    assert b.wait(lambda: "paused" in b.status())
     t = d.live.latest.t
     assert t > 0.01 and not d.live.latest.running
-    assert a.wait(lambda: f"t = {t:.2f} s" in a.status() and f"t = {t:.2f} s" in b.status(), timeout=5.0)
+    assert a.wait(lambda: f"t = {t:.2f} s" in a.status() and f"t = {t:.2f} s" in b.status())
 
     a.click("Reset")  # t = 0, still paused
-    assert a.wait(lambda: d.live.latest.t == 0.0, timeout=5.0)
+    assert a.wait(lambda: d.live.latest.t == 0.0)
     a.tab("Tune")
     a.press_slider(d.gamma.handle, 12.0)  # Γ = 1e12 in the initial transient: the estimator blows up
-    assert a.wait(lambda: d.live.latest.scenario.observer.Gamma == (1e12, 1e12), timeout=5.0)
+    assert a.wait(lambda: d.live.latest.scenario.observer.Gamma == (1e12, 1e12))
     b.click("Run")
     for p in (a, b):
-        assert p.wait(lambda: "Diverged" in p.status(), timeout=15.0)
+        assert p.wait(lambda: "Diverged" in p.status())
         p.page.locator(".mantine-Notification-root").filter(has_text="Simulation diverged").first.wait_for(
-            timeout=5000)
+            timeout=60_000)
     assert "press Reset" in b.status() and d.live.latest.status == "diverged"
     b.click("Reset")
-    assert b.wait(lambda: d.live.latest.status == "running" and d.live.latest.t > 0.2, timeout=10.0)
-    assert a.wait(lambda: "real time" in a.status() and "Diverged" not in a.status(), timeout=5.0)
+    assert b.wait(lambda: d.live.latest.status == "running" and d.live.latest.t > 0.2)
+    assert a.wait(lambda: "real time" in a.status() and "Diverged" not in a.status())
     assert d.live.latest.scenario.observer.Gamma == d.live.loaded.observer.Gamma
-    assert a.wait(lambda: a.page.get_by_text(d.gamma._label(d.live.loaded.observer.Gamma[0]), exact=True).is_visible(),
+    assert a.wait(lambda: a.page.get_by_text(d.gamma.label(d.live.loaded.observer.Gamma[0]), exact=True).is_visible(),
                   timeout=5.0)
 
 
@@ -513,26 +537,26 @@ def test_a_measurement_log_opens_scrubs_and_is_re_estimated_on_a_gain_edit(serve
     sample = ROOT / "tests" / "data" / "synthetic_log.csv"
     p.page.set_input_files(f'[id="file_upload_{uuid_of(d.log_upload)}"]', files=[
         {"name": "synthetic_log.csv", "mimeType": "text/csv", "buffer": sample.read_bytes()}])
-    assert p.wait(lambda: "Log" in p.status(), timeout=20.0), \
+    assert p.wait(lambda: "Log" in p.status()), \
         p.page.locator(".mantine-Notification-root").all_inner_texts()
     assert p.page.get_by_role("button", name="Back to the simulated plant").is_visible()
     d.live.set_speed(4.0)
     p.tab("Run")
     p.click("Run")
     end = lambda: d.live.latest.status == "finished" and abs(p.plot(d.p_theta)[0][-1] - 3.0) < 1e-9  # noqa: E731
-    assert p.wait(end, timeout=30.0)
+    assert p.wait(end)
     shows = p.page.evaluate("(id) => window.__viserTestpoints.uplots[id].chart.series.map(s => s.show)",
                             uuid_of(d.p_theta))
     assert shows[1:5] == [False, True, False, True]  # θ (no truth on a log) hidden, θ̂ shown
     before = p.plot(d.p_theta)
     p.fill_slider(d.log_time, 1.5)
-    assert p.wait(lambda: abs(p.plot(d.p_theta)[0][-1] - 1.5) < 0.011, timeout=10.0)
+    assert p.wait(lambda: abs(p.plot(d.p_theta)[0][-1] - 1.5) < 0.011)
     p.tab("Tune")
     p.text_box(d.gamma.box).fill("5e4")
-    assert p.wait(lambda: d.live.latest.scenario.observer.Gamma == (5e4, 5e4), timeout=5.0)
+    assert p.wait(lambda: d.live.latest.scenario.observer.Gamma == (5e4, 5e4))
     p.tab("Run")
     p.click("Run")
-    assert p.wait(end, timeout=30.0)
+    assert p.wait(end)
     after = p.plot(d.p_theta)
     k = int(np.searchsorted(before[0], 1.5 + 1e-9))
     assert after[0] == before[0] and after[2][:k] == before[2][:k]
@@ -542,12 +566,12 @@ def test_a_measurement_log_opens_scrubs_and_is_re_estimated_on_a_gain_edit(serve
     p.page.get_by_text("Observer variants").first.click()
     p.text_box(d.variant_name).fill("Γ 5e4")
     p.click("Add a variant with these gains")
-    assert p.wait(lambda: d.live.latest.variants == ("Γ 5e4",) and d.live.latest.t < 0.5, timeout=10.0)
+    assert p.wait(lambda: d.live.latest.variants == ("Γ 5e4",) and d.live.latest.t < 0.5)
     p.text_box(d.gamma.box).fill("5e3")
-    assert p.wait(lambda: d.live.latest.scenario.observer.Gamma == (5e3, 5e3), timeout=5.0)
+    assert p.wait(lambda: d.live.latest.scenario.observer.Gamma == (5e3, 5e3))
     p.tab("Run")
     p.click("Run")
-    assert p.wait(lambda: end() and len(p.plot(d.p_theta)) == 9, timeout=30.0)
+    assert p.wait(lambda: end() and len(p.plot(d.p_theta)) == 9)
     data = p.plot(d.p_theta)
     variant = sc.estimate_log(d.live.latest.scenario.variants()[0][1], read_log(sample).measured)
     assert data[7][-1] == pytest.approx(variant.theta_hat[-1, 0], rel=1e-9)
@@ -560,7 +584,7 @@ def test_a_measurement_log_opens_scrubs_and_is_re_estimated_on_a_gain_edit(serve
                              uuid_of(d.p_err))
     assert "Γ 5e4: ‖Y1 − Ŷ1‖" in labels
     p.click("Back to the simulated plant")
-    assert p.wait(lambda: "Log" not in p.status(), timeout=5.0)
+    assert p.wait(lambda: "Log" not in p.status())
 
 
 def test_a_variant_added_from_the_page_runs_beside_the_main_observer(serve, page):
@@ -574,13 +598,13 @@ def test_a_variant_added_from_the_page_runs_beside_the_main_observer(serve, page
     p.page.get_by_text("Observer variants").first.click()
     p.text_box(d.variant_name).fill("paper gains")
     p.click("Add a variant with these gains")
-    assert p.wait(lambda: d.live.latest.variants == ("paper gains",), timeout=10.0)
+    assert p.wait(lambda: d.live.latest.variants == ("paper gains",))
     p.text_box(d.gamma.box).fill("5e4")
-    assert p.wait(lambda: d.live.latest.scenario.observer.Gamma == (5e4, 5e4), timeout=5.0)
+    assert p.wait(lambda: d.live.latest.scenario.observer.Gamma == (5e4, 5e4))
     d.live.step_once(round(2.0 / d.live.sim.h))
     assert p.wait(lambda: d.live.latest.t >= 2.0 - 1e-9, timeout=60.0)
     p.tab("Run")
-    assert p.wait(lambda: len(p.plot(d.p_theta)) == 9 and p.plot(d.p_theta)[0][-1] >= 2.0 - 1e-9, timeout=10.0)
+    assert p.wait(lambda: len(p.plot(d.p_theta)) == 9 and p.plot(d.p_theta)[0][-1] >= 2.0 - 1e-9)
     data = p.plot(d.p_theta)
     main, variant = np.array(data[2]), np.array(data[7])
     assert np.abs(main - variant).max() > 0.01  # two θ̂ traces: Γ = 5e4 against the paper's 5e3
@@ -589,7 +613,7 @@ def test_a_variant_added_from_the_page_runs_beside_the_main_observer(serve, page
     assert p.page.get_by_text("paper gains").first.is_visible()
     p.tab("Tune")
     p.click("Remove")
-    assert p.wait(lambda: d.live.latest.variants == (), timeout=10.0)
+    assert p.wait(lambda: d.live.latest.variants == ())
 
 
 def test_keys_on_a_focused_control_stay_there_and_the_3d_view_keeps_its_own(serve, page):
@@ -600,7 +624,7 @@ def test_keys_on_a_focused_control_stay_there_and_the_3d_view_keeps_its_own(serv
     client = next(iter(d.server.get_clients().values()))
     # the page's own camera first (the car from above): until it has reported it, the
     # server holds a default one
-    assert p.wait(lambda: np.allclose(client.camera.position, CAMERA[0], atol=1e-3), timeout=10.0)
+    assert p.wait(lambda: np.allclose(client.camera.position, CAMERA[0], atol=1e-3))
     before = np.array(client.camera.wxyz)
     p.tab("Tune")
     thumb = p.el(d.theta[0]).locator('[role="slider"]')
@@ -610,11 +634,11 @@ def test_keys_on_a_focused_control_stay_there_and_the_3d_view_keeps_its_own(serv
         p.page.keyboard.down("ArrowRight")
         p.page.wait_for_timeout(60)
         p.page.keyboard.up("ArrowRight")
-    assert p.wait(lambda: d.theta[0].value > start, timeout=5.0)
+    assert p.wait(lambda: d.theta[0].value > start)
     p.page.wait_for_timeout(500)
     assert np.allclose(client.camera.wxyz, before, atol=1e-6), (client.camera.wxyz, before)
     p.page.mouse.click(800, 500)  # the 3D view: its keys turn the camera
     p.page.keyboard.down("ArrowLeft")
     p.page.wait_for_timeout(400)
     p.page.keyboard.up("ArrowLeft")
-    assert p.wait(lambda: not np.allclose(client.camera.wxyz, before, atol=1e-6), timeout=5.0)
+    assert p.wait(lambda: not np.allclose(client.camera.wxyz, before, atol=1e-6))

@@ -1,29 +1,19 @@
 """`rollobs estimate`: the estimator and observer on measurement logs (docs/logs.md).
 The round trip through `run --export`, every bad-log case in one line, many logs."""
 
-import contextlib
 import csv
-import io
 
 import numpy as np
 import pytest
 
 from rollobs_app import scenario as sc
-from rollobs_app.cli import main
 from rollobs_app.core.measured import Measured
 from rollobs_app.core.problem import Event
 from rollobs_app.io.logs import LogError, read_log
-from tests.conftest import ROOT
+from helpers import ROOT, rollobs, scenario_file, short
 
 HEADER = "t,delta_1,delta_2,Y1_1,Y1_2,Y2_1,Y2_2"
 SAMPLE = ROOT / "tests" / "data" / "synthetic_log.csv"  # 3 s, noisy, at 1 kHz
-
-
-def rollobs(*argv) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = main(list(argv))
-    return code, out.getvalue(), err.getvalue()
 
 
 def table(path) -> dict[str, np.ndarray]:
@@ -32,11 +22,10 @@ def table(path) -> dict[str, np.ndarray]:
     return {name: np.array([float(r[i]) for r in rows[1:]]) for i, name in enumerate(rows[0])}
 
 
-def short(tmp_path, name="paper_mu_split", **edits):
-    s = sc.load(sc.resolve(name)).edits({"run.duration": 3.0, **edits})
-    path = tmp_path / f"{name}.toml"
-    path.write_text(s.dumps())
-    return s, path
+def scenario(tmp_path, name="paper_mu_split", duration=3.0, **edits):
+    """The bundled scenario ``name`` for ``duration`` s (the sample log's 3 s), and its file."""
+    s = short(duration, base=name, edits=edits)
+    return s, scenario_file(tmp_path, s, f"{name}.toml")
 
 
 @pytest.mark.unit
@@ -57,7 +46,7 @@ def test_round_trip_through_run_export_reproduces_theta_hat_and_x_hat(tmp_path):
     """A run's export, given back as a log, gives its θ̂ and X̂ again, up to what the
     log's sampling loses; logged at every step (2 kHz) rather than 1 kHz, the θ̂
     difference shrinks by more than 3× (the log's sampling is the limit)."""
-    s, path = short(tmp_path)
+    s, path = scenario(tmp_path)
     log = tmp_path / "log.csv"
     assert rollobs("run", str(path), "--export", str(log), "--quiet")[0] == 0
     code, out, err = rollobs("estimate", str(log), "--scenario", str(path), "--export", str(tmp_path / "e.csv"),
@@ -92,7 +81,7 @@ def test_round_trip_on_noisy_sensors(tmp_path):
 
 @pytest.mark.unit
 def test_no_excitation_is_not_identifiable(tmp_path):
-    s, path = short(tmp_path, "no_excitation")
+    s, path = scenario(tmp_path, "no_excitation")
     log = tmp_path / "log.csv"
     assert rollobs("run", str(path), "--export", str(log), "--quiet")[0] == 0
     code, out, _ = rollobs("estimate", str(log), "--scenario", str(path), "--quiet")
@@ -157,7 +146,7 @@ def test_short_gaps_are_held_and_a_cut_row_dropped_with_warnings(tmp_path):
 
 @pytest.mark.unit
 def test_many_logs_give_one_row_each_and_a_bad_one_is_a_row(tmp_path):
-    _, path = short(tmp_path)
+    _, path = scenario(tmp_path)
     good = tmp_path / "good.csv"
     assert rollobs("run", str(path), "--export", str(good), "--quiet")[0] == 0
     flat = write(tmp_path, "flat.csv", HEADER + "\n" + ROWS)
@@ -199,7 +188,7 @@ def test_the_shipped_synthetic_log_is_what_its_script_writes_and_gives_theta(tmp
 @pytest.mark.integration
 def test_many_logs_on_a_local_dask_cluster_give_the_local_rows(tmp_path):
     pytest.importorskip("distributed")
-    _, path = short(tmp_path, **{"run.duration": 1.0})
+    _, path = scenario(tmp_path, duration=1.0)
     logs = []
     for seed in (1, 2):
         s = sc.load(path).edits({"run.seed": seed, "sensors.noise_Y1": [0.01, 0.01]})
@@ -222,7 +211,7 @@ def test_run_export_has_the_exact_steering_rates_and_derived_ones_are_second_ord
     mid-run); a log without them derives them by central differences: on the paper's
     run at 1 kHz within 2e-7 rad/s inside (second order: halving the rate ×4 the error),
     1.6e-4 rad/s at the two ends (one-sided), of rates up to 0.14 rad/s."""
-    s, path = short(tmp_path)
+    s, path = scenario(tmp_path)
     log = tmp_path / "log.csv"
     assert rollobs("run", str(path), "--export", str(log), "--quiet")[0] == 0
     c = table(log)
@@ -290,7 +279,7 @@ def test_estimate_records_without_truth_and_a_recording_is_a_log(tmp_path):
     assert code in (0, 1) and "final θ̂" in text
     # a run's own recording (100 Hz) as a log: the run's θ̂ again, to 5e-3 from 1 s after
     # the jump at 5 s (measured 3.2e-3; at the export's 1 kHz it is 3.8e-3 over the whole run)
-    s, path = short(tmp_path, **{"run.duration": 10.0})
+    s, path = scenario(tmp_path, duration=10.0)
     run_rrd = tmp_path / "run.rrd"
     assert rollobs("run", str(path), "--rrd", str(run_rrd), "--quiet")[0] == 0
     ran = rrd.read(run_rrd)
@@ -306,7 +295,7 @@ def test_estimate_runs_the_observer_variants_on_the_log(tmp_path):
     equal to the export at the recording's rate."""
     from rollobs_app.io import rrd
 
-    s, path = short(tmp_path, **{"observer.variant": [{"name": "Γ ×10", "Gamma": [5e4, 5e4]}]})
+    s, path = scenario(tmp_path, **{"observer.variant": [{"name": "Γ ×10", "Gamma": [5e4, 5e4]}]})
     out, rec = tmp_path / "est.csv", tmp_path / "est.rrd"
     code, said, _ = rollobs("estimate", str(SAMPLE), "--scenario", str(path), "--export", str(out), "--rrd", str(rec),
                             "--quiet")

@@ -15,20 +15,25 @@ from rollobs_app import scenario as sc
 from rollobs_app.dashboard import live as lv
 from rollobs_app.bench.browser import free_port, port_is_free
 from rollobs_app.dashboard.live import COL, LiveRun, Ring
-from tests.conftest import wait_for
-
-ROOT = Path(__file__).resolve().parent.parent
+from helpers import ROOT, rollobs, wait_for
 
 
 @pytest.fixture(scope="module")
-def paper():
-    """The paper's run on a 1 ms grid: these tests count steps in milliseconds."""
+def paper(compiled_engine):
+    """The paper's run on a 1 ms grid: these tests count steps in milliseconds. (With
+    the kernels loaded, a live run starts on the compiled engine, without a child
+    process to compile them.)"""
     return sc.load(sc.resolve("paper_mu_split")).edits({"numerics.dt": 1e-3, "numerics.segments_per_step": 32})
 
 
-def settled(run: LiveRun):
-    """The newest snapshot once the thread has drained every command sent so far."""
-    return run.request(lambda r: (r._publish(), r.latest)[1])
+class Clock:
+    """The wall clock a live run paces itself by, moved by the test."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
 
 
 @pytest.mark.unit
@@ -52,7 +57,7 @@ def test_a_pin_holds_the_run_since_t0_beyond_the_plot_ring(paper, monkeypatch):
     with LiveRun(paper, running=False) as run:
         run.step_once(6000)
         rows, t_change, start, edits = run.request(LiveRun.pin_rows)
-        s = settled(run)
+        s = run.snapshot()
     t = rows[:, 0]
     assert t[0] == 0.0 and t[-1] == pytest.approx(6.0) and np.all(np.diff(t) > 0)
     np.testing.assert_allclose(np.diff(t[t < 4.9]), 1.0 / lv.HISTORY_RATE, rtol=1e-9)
@@ -69,7 +74,7 @@ def test_a_pin_lines_up_on_the_run_start_or_the_friction_change(paper):
     rows = np.array([[0.0, 1.0, 0.5, 0.0, 0.0, 1.0], [300.0, 1.0, 0.5, 1.0, 0.5, 1e-3]])
     pin = Pin(rows, 245.0, "paper at t = 300")
     with LiveRun(paper, running=False) as run:
-        s = settled(run)
+        s = run.snapshot()
     now = dataclasses.replace(s, t=12.0, t_change=2.0)
     assert pin.shift(now, ALIGNS[0]) == (0.0, "on the run start (both count from t = 0)")
     shift, how = pin.shift(now, ALIGNS[1])
@@ -81,31 +86,40 @@ def test_a_pin_lines_up_on_the_run_start_or_the_friction_change(paper):
 
 @pytest.mark.unit
 def test_pause_step_reset(paper):
-    with LiveRun(paper, running=False) as run:
-        s = settled(run)
+    clock = Clock()
+    with LiveRun(paper, running=False, clock=clock) as run:
+        s = run.snapshot()
         assert s.t == 0.0 and not s.running
         run.step_once()
-        s = settled(run)
+        s = run.snapshot()
         assert s.t == pytest.approx(run.plot_every * run.sim.h)
         run.run()
+        assert run.snapshot().running  # the run goes from the clock's now
+        clock.now += 0.3
         assert wait_for(lambda: run.latest.t > 0.2)
         run.pause()
-        t = settled(run).t
-        time.sleep(0.2)
-        assert settled(run).t == t
+        t = run.snapshot().t
+        clock.now += 1.0  # a second later: paused, the run stays where it is
+        assert [run.snapshot().t for _ in range(3)] == [t, t, t]
         run.reset()
-        s = settled(run)
+        s = run.snapshot()
         assert s.t == 0.0 and len(s.window) == 1
 
 
 @pytest.mark.unit
 def test_real_time_pacing(paper):
-    with LiveRun(paper, running=True, speed=0.5) as run:
-        time.sleep(1.0)
-        s = run.latest
-        # half speed: about 0.5 s simulated per second, and never ahead of the clock
-        assert 0.3 < s.t < 0.56
-        assert 0.3 < s.rtf < 0.6
+    """Half speed: 0.5 s simulated per second of the clock, never ahead of it, and the
+    speed measured as such."""
+    clock = Clock()
+    h = paper.numerics.dt
+    with LiveRun(paper, running=True, speed=0.5, clock=clock) as run:
+        assert run.snapshot().t == 0.0
+        for k in range(1, 21):  # two seconds, a tenth at a time
+            clock.now = 0.1 * k
+            assert wait_for(lambda: run.latest.t >= 0.05 * k - h - 1e-9), (k, run.latest.t)
+            t = run.snapshot().t
+            assert 0.05 * k - h - 1e-9 <= t <= 0.05 * k + 1e-9, (k, t)
+        assert 0.45 < run.snapshot().rtf < 0.55
 
 
 @pytest.mark.unit
@@ -115,19 +129,19 @@ def test_edits_are_coalesced_applied_and_logged(paper):
         for v in (1.5, 1.7, 2.0):  # a slider drag
             run.edit("friction.theta_1", v)
         run.edit("observer.q", 80.0)
-        s = settled(run)
+        s = run.snapshot()
         assert s.scenario.friction.theta_1 == ((0.0, 1.2), (0.2, 2.0))
         assert s.scenario.observer.q == 80.0
         assert [(e.key, e.value) for e in run.events] == [("friction.theta_1", 2.0), ("observer.q", 80.0)]
         run.step_once()
-        assert settled(run).value("theta_1") == 2.0
+        assert run.snapshot().value("theta_1") == 2.0
 
 
 @pytest.mark.unit
 def test_a_bad_value_is_rejected_with_a_notice(paper):
     with LiveRun(paper, running=False) as run:
         run.edit("observer.q", -1.0)
-        s = settled(run)
+        s = run.snapshot()
         assert s.scenario.observer.q == paper.observer.q
         assert run.rejections == 1
         title, body, _ = run.notices.get(timeout=1)
@@ -139,11 +153,11 @@ def test_a_numerics_change_restarts(paper):
     with LiveRun(paper, running=False) as run:
         run.step_once(100)
         run.edit("numerics", {"scheme": "upwind", "dt": 1e-3 / 12, "dxi": 0.02, "segments_per_step": 32})
-        s = settled(run)
+        s = run.snapshot()
         assert s.t == 0.0 and s.scenario.numerics.scheme == "upwind"
         assert "Restarted" in run.notices.get(timeout=1)[0]
         run.step_once()
-        assert settled(run).t == pytest.approx(0.01)
+        assert run.snapshot().t == pytest.approx(0.01)
 
 
 @pytest.mark.unit
@@ -157,7 +171,7 @@ def test_divergence_pauses_with_a_message_and_reset_recovers(paper):
         assert "diverged" in run.notices.get(timeout=1)[0]
         assert np.all(np.isfinite(s.window[:, s.known]))
         run.run()  # refused while diverged
-        assert not settled(run).running
+        assert not run.snapshot().running
         run.reset()  # the divergence paused it, not the user: reset runs again
         assert wait_for(lambda: run.latest.t > 0.1 and run.latest.status == "running")
         assert run.latest.running
@@ -167,7 +181,7 @@ def test_divergence_pauses_with_a_message_and_reset_recovers(paper):
         assert wait_for(lambda: run.latest.status == "diverged")
         run.pause()  # the user's own pause is kept through a reset
         run.reset()
-        s = settled(run)
+        s = run.snapshot()
         assert s.t == 0.0 and s.status == "running" and not s.running
 
 
@@ -177,7 +191,7 @@ def test_memory_stays_bounded_and_frames_are_decimated(paper, monkeypatch):
     monkeypatch.setattr(lv, "PATH_SECONDS", 1.0)
     with LiveRun(paper, running=False, window=60.0) as run:
         run.step_once(3500)
-        s = settled(run)
+        s = run.snapshot()
         assert run.ring.capacity == 201 and len(run.path) <= 21
         assert len(s.window) <= lv.MAX_POINTS + 1
         assert s.window[-1, COL["t"]] == pytest.approx(3.5)
@@ -189,19 +203,25 @@ def test_a_run_behind_its_speed_publishes_less_often(paper):
     """Asked 10× of a run that cannot go that fast, the snapshots slow to PUBLISH_HZ / MAX_SLOWDOWN
     (the browsers then take less of the CPU); asked a speed it keeps, they stay at
     PUBLISH_HZ."""
-    def rate(run, seconds=1.5):
+    def rate(run, n=5):
+        """Snapshots a second over the time the next ``n`` take."""
         v0, t0 = run.latest.version, time.perf_counter()
-        time.sleep(seconds)
+        assert wait_for(lambda: run.latest.version >= v0 + n)
         return (run.latest.version - v0) / (time.perf_counter() - t0)
 
     slow = paper.edit("numerics.dt", 2e-5).edit("numerics.dxi", 0.01).edit("numerics.scheme", "upwind")
     with LiveRun(slow, speed=10.0) as run:
-        assert wait_for(lambda: run.slowdown == lv.MAX_SLOWDOWN, timeout=10.0)
+        assert wait_for(lambda: run.slowdown == lv.MAX_SLOWDOWN)
         assert rate(run) <= lv.PUBLISH_HZ / lv.MAX_SLOWDOWN * 1.25
         assert run.latest.rtf < 9.7
-    with LiveRun(paper, speed=0.1) as run:
-        time.sleep(2.5)
-        assert run.slowdown == 1 and rate(run) >= 0.8 * lv.PUBLISH_HZ
+    clock = Clock()  # a run that keeps up, on a clock the test moves: a little over one interval at a time
+    with LiveRun(paper, speed=0.1, clock=clock) as run:
+        v0 = run.latest.version
+        for _ in range(3 * int(lv.PUBLISH_HZ)):  # three seconds of it: the rate is checked (and kept) each second
+            v = run.latest.version
+            clock.now += 1.025 / lv.PUBLISH_HZ
+            assert wait_for(lambda: run.latest.version > v)
+        assert run.slowdown == 1 and (run.latest.version - v0) / clock.now >= 0.8 * lv.PUBLISH_HZ
 
 
 class FakeWriter:
@@ -237,7 +257,7 @@ def test_recording_starts_from_t0_and_restarts_on_reset(paper, tmp_path):
         run.record(True)
         run.step_once(50)
         run.edit("observer.psi", 40.0)
-        s = settled(run)
+        s = run.snapshot()
         w = FakeWriter.made[0]
         assert s.recording is not None
         # the file re-simulates: the run's t = 0 scenario plus every change so far
@@ -245,12 +265,12 @@ def test_recording_starts_from_t0_and_restarts_on_reset(paper, tmp_path):
         assert [(e.t, e.value) for e in w.events] == [(pytest.approx(0.1), 30.0), (pytest.approx(0.25), 40.0)]
         assert w.frames == pytest.approx([0.2, 0.21, 0.22, 0.23, 0.24, 0.25])
         run.reset()
-        settled(run)
+        run.snapshot()
         assert w.closed and len(FakeWriter.made) == 2 and FakeWriter.made[1].scenario == paper
     finally:
         run.stop()
     assert FakeWriter.made[1].closed
-    assert not run._thread.is_alive()
+    assert not run.alive
 
 
 # --- the server without a browser: `rollobs serve`, binding, clean stops ----------------------
@@ -280,8 +300,7 @@ def test_serve_prints_the_url_warns_off_loopback_and_stops_cleanly(sig, host):
 def test_replay_of_a_bad_file_is_one_line_and_starts_no_server(tmp_path):
     bad = tmp_path / "notes.rrd"
     bad.write_bytes(b"not a recording")
-    r = subprocess.run([sys.executable, "-m", "rollobs_app", "replay", str(bad), "--port", str(free_port())],
-                       cwd=ROOT, capture_output=True, text=True, timeout=60)
+    r = rollobs("replay", bad, "--port", free_port())
     assert r.returncode == 2 and r.stdout == ""
     assert r.stderr.startswith("rollobs: error: ") and r.stderr.count("\n") == 1, r.stderr
 
@@ -299,8 +318,7 @@ def test_serve_on_a_bad_log_is_one_line_and_starts_no_server(tmp_path, args, mes
     names = dict(bad=bad, missing=tmp_path / "none.csv", good=ROOT / "tests" / "data" / "synthetic_log.csv",
                  dir=tmp_path / "rec")
     argv = [a.format(**names) for a in args]
-    r = subprocess.run([sys.executable, "-m", "rollobs_app", "serve", *argv, "--port", str(free_port())],
-                       cwd=ROOT, capture_output=True, text=True, timeout=60)
+    r = rollobs("serve", *argv, "--port", free_port())
     assert r.returncode == 2 and r.stdout == "", r.stderr
     assert r.stderr.startswith("rollobs: error: ") and r.stderr.count("\n") == 1 and message in r.stderr, r.stderr
 
@@ -347,7 +365,7 @@ def test_stop_finalises_the_recording_joins_the_threads_and_frees_the_port(paper
     assert wait_for(lambda: d.live.latest.recording is not None and d.live.latest.t > 0.3)
     path = d.live.latest.recording
     d.stop()
-    assert not d.live._thread.is_alive() and not d._ui_thread.is_alive()
+    assert not d.alive
     assert port_is_free(port)
     traj, info = recording.load_recording(path)
     assert not info.truncated and info.end is not None  # the footer and the end property were written
@@ -364,9 +382,9 @@ def test_the_readout_says_when_the_steering_no_longer_excites(paper):
     for scenario, frozen in ((flat, True), (paper, False)):
         with LiveRun(scenario, running=False, speed=50.0) as run:
             run.run()
-            assert wait_for(lambda: run.latest.t > 1.2, timeout=30.0)
+            assert wait_for(lambda: run.latest.t > 1.2)
             run.pause()
-            snap = settled(run)
+            snap = run.snapshot()
             text = readouts.readouts(snap)
         assert ("θ̂ frozen: the steering no longer excites the tyres" in text) == frozen, text
     pe = snap.value("pe_level")  # the paper's steering; the threshold is the scenario's run.pe_threshold
@@ -374,7 +392,7 @@ def test_the_readout_says_when_the_steering_no_longer_excites(paper):
                     for x in (pe / 2, min(2 * pe, 1.0)))
     assert pe > 0 and "θ̂ frozen" not in readouts.readouts(below) and "θ̂ frozen" in readouts.readouts(above)
     with LiveRun(paper, running=False) as run:
-        snap = settled(run)
+        snap = run.snapshot()
     row = snap.row.copy()
     row[COL["norm_err"]], row[COL["norm_true"]] = 1e-20, 3.0
     assert "‖(X̃, z̃)‖ = ≈ 0" in readouts.readouts(dataclasses.replace(snap, row=row))
@@ -390,10 +408,10 @@ def test_a_steering_edit_from_the_page_ramps_the_angle_and_y1_has_no_jump(paper)
     for ramp in (0.0, 0.2):
         with LiveRun(paper.edits({"steering.ramp": ramp}), running=False) as run:
             run.step_once(500)
-            settled(run)
+            run.snapshot()
             run.edit("steering.front.offset", 0.05)
             run.step_once(500)
-            s = settled(run)
+            s = run.snapshot()
             after = s.col("t") > 0.3  # past the start's transient
             jumps[ramp] = [np.abs(np.diff(s.col(c)[after])).max() for c in ("delta_1", "Y1_1")]
             assert s.value("delta_1") == pytest.approx(paper.steering.front(1.0)[0] + 0.05, abs=1e-15)

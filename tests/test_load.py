@@ -31,10 +31,12 @@ import numpy as np
 import pytest
 
 from rollobs_app import scenario as sc
-from rollobs_app.bench.load import WireClient, descendants, proc_cpu, proc_rss, proc_threads, wait_until
+from helpers import wait_for as wait_until
+from rollobs_app.bench.load import WireClient, descendants, proc_cpu, proc_rss, proc_threads
 from rollobs_app.bench import browser as chromium
 from rollobs_app.bench.browser import free_port, port_is_free
 from rollobs_app.dashboard.app import Dashboard
+from rollobs_app.dashboard.guard import uuid_of
 
 ROOT = Path(__file__).resolve().parent.parent
 RERUN = Path(sys.executable).with_name("rerun")
@@ -89,7 +91,7 @@ def status_uuid(wire: WireClient) -> str:
                 return u
         return None
 
-    assert wire.wait(lambda: find() is not None, timeout=20.0), "no status line"
+    assert wire.wait(lambda: find() is not None, timeout=60.0), "no status line"
     return find()
 
 
@@ -119,31 +121,30 @@ def test_divergence_is_shown_keeps_the_recording_and_reset_recovers(tmp_path):
         with WireClient(d.url) as w:
             # after the first frame: it puts every control to the run's settings (a value
             # that arrives while that happens can be overwritten: docs/reliability.md, "Browser input")
-            assert w.wait(lambda: d.frames >= 1, timeout=10.0)
-            w.update(d.record_cb._impl.uuid, value=True)
-            w.update(d.gamma.handle._impl.uuid, value=10.5)
+            assert w.wait(lambda: d.frames >= 1, timeout=60.0)
+            w.update(uuid_of(d.record_cb), value=True)
+            w.update(uuid_of(d.gamma.handle), value=10.5)
             assert wait_until(lambda: d.live.latest.recording is not None
                               and d.live.latest.scenario.observer.Gamma[0] == pytest.approx(10**10.5), timeout=10.0)
             rec = d.live.latest.recording
-            w.update(d.run_buttons._impl.uuid, value="Run")
-            assert wait_until(lambda: d.live.latest.status == "diverged", timeout=20.0)
+            w.update(uuid_of(d.run_buttons), value="Run")
+            assert wait_until(lambda: d.live.latest.status == "diverged", timeout=60.0)
             snap = d.live.latest
             assert snap.message.startswith("diverged at t = ") and not snap.running
             for a in (snap.window[:, snap.known], snap.row[snap.known], snap.z, snap.z_hat, snap.path):
                 assert np.all(np.isfinite(a))
             t_div = float(STATUS_T.search(snap.message).group(1))
             assert 0 < snap.t <= t_div
-            su = d.status_md._impl.uuid
-            assert w.wait(lambda: "Diverged" in (w.content(su) or ""), timeout=5.0)
+            su = uuid_of(d.status_md)
+            assert w.wait(lambda: "Diverged" in (w.content(su) or ""), timeout=60.0)
             assert snap.message in w.content(su) and "Reset" in w.content(su)
-            assert w.wait(lambda: any("diverged" in title.lower() for title, _ in w.notifications), timeout=5.0)
-            time.sleep(0.4)
-            assert d.live.latest.t == snap.t  # stays paused
+            assert w.wait(lambda: any("diverged" in title.lower() for title, _ in w.notifications), timeout=60.0)
+            assert [d.live.snapshot().t for _ in range(3)] == [snap.t] * 3  # stays paused
 
-            w.click(d.reset_btn._impl.uuid)
-            w.update(d.run_buttons._impl.uuid, value="Run")
-            assert wait_until(lambda: d.live.latest.status == "running" and d.live.latest.t > 0.2, timeout=10.0)
-            assert w.wait(lambda: "real time" in (w.content(su) or ""), timeout=5.0)
+            w.click(uuid_of(d.reset_btn))
+            w.update(uuid_of(d.run_buttons), value="Run")
+            assert wait_until(lambda: d.live.latest.status == "running" and d.live.latest.t > 0.2, timeout=60.0)
+            assert w.wait(lambda: "real time" in (w.content(su) or ""), timeout=60.0)
             assert d.live.latest.scenario.observer.Gamma == paper.observer.Gamma
             assert d.live.latest.recording not in (None, rec)  # a reset starts a new file
             assert d.live.latest.last_recording == rec
@@ -298,7 +299,7 @@ def test_a_failed_ui_frame_is_reported_once_and_sent_again(tmp_path, capfd):
     d.show = show
     try:
         with WireClient(d.url, decode=False):
-            assert wait_until(lambda: shown, timeout=20.0)
+            assert wait_until(lambda: shown, timeout=60.0)
     finally:
         d.stop()
     err = capfd.readouterr().err
@@ -319,15 +320,16 @@ def test_quick_updates_from_two_clients_keep_their_order(tmp_path):
     qa, qb = 1.0 + np.arange(n) * 1e-3, 2.5 + np.arange(n) * 1e-3  # log₁₀ q
     try:
         with WireClient(d.url, decode=False) as ca, WireClient(d.url, decode=False) as cb:
-            assert wait_until(lambda: len(d.server.get_clients()) == 2 and d.frames >= 1, timeout=20.0)
+            assert wait_until(lambda: len(d.server.get_clients()) == 2 and d.frames >= 1, timeout=60.0)
             for i in range(n):
-                ca.update(d.theta[0]._impl.uuid, value=float(a[i]))
-                cb.update(d.vx_ratio._impl.uuid, value=float(b[i]))
-                ca.update(d.q.handle._impl.uuid, value=float(qa[i]))
-                cb.update(d.q.handle._impl.uuid, value=float(qb[i]))
+                ca.update(uuid_of(d.theta[0]), value=float(a[i]))
+                cb.update(uuid_of(d.vx_ratio), value=float(b[i]))
+                ca.update(uuid_of(d.q.handle), value=float(qa[i]))
+                cb.update(uuid_of(d.q.handle), value=float(qb[i]))
             assert wait_until(lambda: d.live.latest.scenario.friction.theta_1[-1][1] == a[-1]
                               and d.live.latest.scenario.observer.vx_hat_ratio == b[-1], timeout=10.0)
-            time.sleep(0.3)
+            assert wait_until(lambda: d.live.latest.scenario.observer.q in (pytest.approx(10 ** qa[-1]),
+                                                                            pytest.approx(10 ** qb[-1])))
             events = d.live.request(lambda r: list(r.events))
     finally:
         d.stop()
@@ -364,10 +366,10 @@ def test_slider_storm_loses_and_reorders_nothing(tmp_path):
     errors: list[str] = []
     clients = [WireClient(d.url, decode=False).start() for _ in own]
     try:
-        assert wait_until(lambda: len(d.server.get_clients()) == len(own) and d.frames >= 1, timeout=20.0)
+        assert wait_until(lambda: len(d.server.get_clients()) == len(own) and d.frames >= 1, timeout=60.0)
 
         def storm(k: int) -> None:
-            c, u_own, u_q = clients[k], own[k][0]._impl.uuid, d.q.handle._impl.uuid
+            c, u_own, u_q = clients[k], uuid_of(own[k][0]), uuid_of(d.q.handle)
             t0 = time.perf_counter()
             try:
                 for i in range(n):
@@ -397,7 +399,7 @@ def test_slider_storm_loses_and_reorders_nothing(tmp_path):
         wall, cpu = time.perf_counter() - w0, time.process_time() - c0
         assert not errors, errors
         last_q = 2.9  # the value sent last, after the storm, by client 0
-        clients[0].update(d.q.handle._impl.uuid, value=last_q)
+        clients[0].update(uuid_of(d.q.handle), value=last_q)
         sc_final = None
 
         def settled():
@@ -405,12 +407,12 @@ def test_slider_storm_loses_and_reorders_nothing(tmp_path):
             sc_final = d.live.latest.scenario
             return sc_final.observer.q == pytest.approx(10**last_q)
 
-        assert wait_until(settled, timeout=10.0)
+        assert wait_until(settled, timeout=60.0)
         time.sleep(0.5)
         sc_final = d.live.latest.scenario
         events = d.live.request(lambda r: list(r.events))
         with WireClient(d.url) as late:
-            assert late.wait(lambda: "real time" in str(late.content(d.status_md._impl.uuid)), timeout=10.0)
+            assert late.wait(lambda: "real time" in str(late.content(uuid_of(d.status_md))), timeout=60.0)
         assert d.live._thread.is_alive() and d.live.latest.status == "running"
     finally:
         for c in clients:

@@ -14,13 +14,15 @@ from rollobs_app.bench.browser import free_port
 from rollobs_app.dashboard.live import COL, LiveRun
 from rollobs_app.io.logs import LogError, read_log
 from rollobs_app.io.rrd import RrdWriter
-from tests.conftest import ROOT, wait_for
+from helpers import ROOT, wait_for
 
 SAMPLE = ROOT / "tests" / "data" / "synthetic_log.csv"  # 3 s, noisy, at 1 kHz
 
 
 @pytest.fixture(scope="module")
-def paper():
+def paper(compiled_engine):
+    """(With the kernels loaded, a live run starts on the compiled engine, without a
+    child process to compile them.)"""
     return sc.load(sc.resolve("paper_mu_split"))
 
 
@@ -87,7 +89,7 @@ def on_numpy(problem):
 
 @pytest.mark.unit
 def test_the_predicted_measurements_of_an_observer_on_the_truth_are_the_measurements(paper):
-    """Ŷ1, Ŷ2 (``Simulation._predicted``) are eq:Y1, eq:Y2 of a plant in the observer's
+    """Ŷ1, Ŷ2 (``Simulation.predicted``) are eq:Y1, eq:Y2 of a plant in the observer's
     state: with X̂ = X, ẑ = z and θ̂ = θ they are the plant's own Y1, Y2."""
     p = on_numpy(paper.problem())
     sim = Simulation(p)
@@ -98,7 +100,7 @@ def test_the_predicted_measurements_of_an_observer_on_the_truth_are_the_measurem
     U, U_rate = p.inputs(sim.t)
     pl = ob.plant(p.system, sim.T, sim.X, sim.z, U, p.theta.at(sim.t))
     Y1, Y2, _ = ob.exact_measurements(p.system, pl, U_rate, p.theta.at(sim.t))
-    Y1_hat, Y2_hat = sim._predicted(U)
+    Y1_hat, Y2_hat = sim.predicted(U)
     np.testing.assert_allclose(Y1_hat, Y1, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(Y2_hat, Y2, rtol=1e-12, atol=1e-12)
 
@@ -120,7 +122,7 @@ def test_a_log_runs_the_estimate_commands_observer_to_its_end(paper, log):
     traj = sc.estimate_log(paper, log.measured)
     with LiveRun(paper, running=False, log=log) as run:
         played(run)
-        snap = run.request(lambda r: (r._publish(), r.latest)[1])
+        snap = run.snapshot()
         got = rows(run)
     assert snap.mode == "log" and snap.status == "finished" and snap.t == pytest.approx(3.0) and snap.t_end == 3.0
     assert snap.engine == "numba"  # the compiled engine runs logs too (its kernels are warm in the tests)
@@ -143,23 +145,23 @@ def test_a_seek_back_and_on_gives_the_same_run(paper, log):
         played(run)
         before = rows(run)
         run.seek(1.234)
-        t = run.request(lambda r: (r._target, r.sim.t))
+        t = run.request(lambda r: (r.seeking, r.sim.t))
         assert t[1] <= 1.234  # back to a checkpoint (one per second of log), then on
         run.request(lambda r: None)
-        assert wait_for(lambda: run.request(lambda r: r._target is None and r.sim.t > 1.23), 30.0)
+        assert wait_for(lambda: run.request(lambda r: not r.seeking and r.sim.t > 1.23))
         assert run.request(lambda r: r.sim.t) == pytest.approx(1.234, abs=1e-9)
         assert len(rows(run)) == np.searchsorted(before[:, 0], 1.234 + 1e-9)
         played(run)
         np.testing.assert_array_equal(rows(run), before)
         run.seek(2.5)  # ahead, where it has been: from the checkpoint at 2 s, not from 1.234
         assert run.request(lambda r: r.sim.t) == pytest.approx(2.0)
-        assert wait_for(lambda: run.request(lambda r: r._target is None), 30.0)
+        assert wait_for(lambda: run.request(lambda r: not r.seeking))
         run.seek(0.5)  # back, then straight ahead again (it crashed the thread: the ring could only shrink)
-        assert wait_for(lambda: run.request(lambda r: r._target is None), 30.0)
+        assert wait_for(lambda: run.request(lambda r: not r.seeking))
         run.seek(2.7)
-        assert wait_for(lambda: run.request(lambda r: r._target is None and r.sim.t > 2.69), 30.0)
+        assert wait_for(lambda: run.request(lambda r: not r.seeking and r.sim.t > 2.69))
         np.testing.assert_array_equal(rows(run), before[:np.searchsorted(before[:, 0], 2.7 + 1e-9)])
-        assert run._thread.is_alive()
+        assert run.alive
 
 
 @pytest.mark.unit
@@ -168,7 +170,7 @@ def test_a_gain_edit_applies_from_now_and_a_seek_before_it_undoes_it(paper, log)
         played(run)
         before = rows(run)
         run.seek(1.5)
-        assert wait_for(lambda: run.request(lambda r: r._target is None), 30.0)
+        assert wait_for(lambda: run.request(lambda r: not r.seeking))
         follows = run.follows
         run.edit("observer.Gamma", [5e4, 5e4])
         played(run)
@@ -179,7 +181,7 @@ def test_a_gain_edit_applies_from_now_and_a_seek_before_it_undoes_it(paper, log)
         assert np.abs(after[-1, th] - before[-1, th]).max() > 0.01  # after it: re-estimated
         assert run.request(lambda r: r.scenario.observer.Gamma) == (5e4, 5e4)
         run.seek(1.0)  # before the edit: the settings of that time, and the controls follow
-        assert wait_for(lambda: run.request(lambda r: r._target is None), 30.0)
+        assert wait_for(lambda: run.request(lambda r: not r.seeking))
         assert run.request(lambda r: r.scenario.observer.Gamma) == paper.observer.Gamma
         assert run.follows > follows
         played(run)
@@ -206,13 +208,13 @@ def test_on_a_log_the_plant_keys_and_recording_are_refused(paper, log):
         run.edit("friction.theta_1", 2.0)
         run.edit("steering.front", {"kind": "sines", "amplitude": [], "omega": [], "offset": 0.0})
         run.record(True)
-        snap = run.request(lambda r: (r._publish(), r.latest)[1])
+        snap = run.snapshot()
         notes = [run.notices.get(timeout=1.0) for _ in range(3)]
         assert run.rejections == 2 and snap.recording is None
         assert [n[0] for n in notes] == ["Not on a log", "Not on a log", "Not recorded"]
         run.open_log(None)  # back to the simulated plant: truth again
         run.step_once()
-        snap = run.request(lambda r: (r._publish(), r.latest)[1])
+        snap = run.snapshot()
         assert snap.mode == "live" and np.isfinite(snap.value("theta_1"))
 
 
@@ -259,11 +261,11 @@ def test_observer_variants_run_on_a_log_beside_the_main_observer(paper, log):
         run.edit("observer.variant", [{"name": "Γ ×10", "Gamma": [5e4, 5e4]}])
         assert run.request(lambda r: r.sim.n) == 0  # one member more: the log re-runs
         played(run)
-        snap = run.request(lambda r: (r._publish(), r.latest)[1])
+        snap = run.snapshot()
         got = run.request(lambda r: r.variant_ring.last(len(r.variant_ring)).copy())
         ring = rows(run)
         run.seek(1.2)
-        assert wait_for(lambda: run.request(lambda r: r._target is None), 30.0)
+        assert wait_for(lambda: run.request(lambda r: not r.seeking))
         played(run)
         np.testing.assert_array_equal(run.request(lambda r: r.variant_ring.last(len(r.variant_ring)).copy()), got)
     assert snap.variants == ("Γ ×10",) and not snap.truth

@@ -12,6 +12,7 @@ import time
 import numpy as np
 import pytest
 
+import helpers
 from rollobs_app import scenario as sc
 from rollobs_app.cli import main
 from rollobs_app.dashboard.tuning import colour, heatmap_svg
@@ -24,10 +25,9 @@ from rollobs_app.sweep.rows import sweep_csv_bytes
 
 
 @pytest.fixture(scope="module")
-def short():
+def one_second():
     """The paper's run for 1 s on a 1 ms grid."""
-    return sc.load(sc.resolve("paper_mu_split")).edits({"run.duration": 1.0, "numerics.dt": 1e-3,
-                                                         "numerics.segments_per_step": 32})
+    return helpers.short(1.0, base="paper_mu_split", fine=True)
 
 
 @pytest.mark.unit
@@ -38,30 +38,30 @@ def test_grid_values_are_rounded_as_typed():
 
 
 @pytest.mark.unit
-def test_axis_refuses_a_bad_range_naming_the_key(short):
+def test_axis_refuses_a_bad_range_naming_the_key(one_second):
     for lo, hi, n, log, said in ((2.0, 1.0, 4, True, "from < to"), (0.0, 1.0, 4, True, "log range needs from > 0"),
                                  (1.0, 2.0, 1, False, "2 to 64 points"), (1.0, math.inf, 4, False, "from < to")):
         with pytest.raises(ScenarioError, match=said) as e:
-            maps.axis(short, "observer.Gamma", lo, hi, n, log)
+            maps.axis(one_second, "observer.Gamma", lo, hi, n, log)
         assert str(e.value).startswith("Γ (both axles)")
     with pytest.raises(ScenarioError, match="Gamma"):  # a value the scenario refuses, before anything runs
-        maps.axis(short, "observer.Gamma", 1.0, 1e13, 3, True)
+        maps.axis(one_second, "observer.Gamma", 1.0, 1e13, 3, True)
 
 
 @pytest.mark.integration
-def test_the_map_in_a_worker_process_is_the_sweep_of_its_grid(short, tmp_path, capsys):
+def test_the_map_in_a_worker_process_is_the_sweep_of_its_grid(one_second, tmp_path, capsys):
     """The map's export equals `rollobs sweep`'s table for the same grid (y outer,
     x fastest), to 1e-12; its values are the figure of merit of those rows."""
-    x = maps.axis(short, "observer.Gamma", 1e3, 1e5, 3, True)
-    y = maps.axis(short, "observer.psi", 5.0, 500.0, 2, True)
+    x = maps.axis(one_second, "observer.Gamma", 1e3, 1e5, 3, True)
+    y = maps.axis(one_second, "observer.psi", 5.0, 500.0, 2, True)
     ex = ProcessExecutor()
     seen = []
-    m = maps.compute_map(short, x, y, "theta_hat_relerr_final", executor=ex, progress=seen.append)
+    m = maps.compute_map(one_second, x, y, "theta_hat_relerr_final", executor=ex, progress=seen.append)
     assert seen[-1] == 1.0 and len(seen) == 2  # one task per grid row
     assert multiprocessing.active_children() == []  # the workers are gone
     assert m.values.shape == (2, 3)
-    src = tmp_path / "short.toml"
-    src.write_text(short.dumps())
+    src = tmp_path / "one_second.toml"
+    src.write_text(one_second.dumps())
     out = tmp_path / "sweep.csv"
     assert main(["sweep", str(src), "--vary", "observer.psi=5:500:log:2", "--vary", "observer.Gamma=1e3:1e5:log:3",
                  "--export", str(out), "--quiet"]) == 0
@@ -89,14 +89,14 @@ def test_convergence_time_counts_from_the_last_friction_change():
 
 
 @pytest.mark.integration
-def test_cancel_ends_the_workers_and_a_broken_task_is_said(short):
-    x = maps.axis(short, "observer.Gamma", 1e3, 1e5, 4, True)
-    y = maps.axis(short, "observer.psi", 5.0, 500.0, 8, True)
+def test_cancel_ends_the_workers_and_a_broken_task_is_said(one_second):
+    x = maps.axis(one_second, "observer.Gamma", 1e3, 1e5, 4, True)
+    y = maps.axis(one_second, "observer.psi", 5.0, 500.0, 8, True)
     ex = ProcessExecutor()
     threading.Timer(1.0, ex.cancel).start()
     t0 = time.perf_counter()
     with pytest.raises(Cancelled):
-        maps.compute_map(short.edits({"run.duration": 30.0}), x, y, "rms_norm_err", executor=ex)
+        maps.compute_map(one_second.edits({"run.duration": 30.0}), x, y, "rms_norm_err", executor=ex)
     assert time.perf_counter() - t0 < 5.0 and multiprocessing.active_children() == []
     with pytest.raises(RuntimeError, match="ScenarioError") as e:
         ex.run([("[observer]\nq = -1\n", ["observer.q"], [(1.0,)], 0.02)], lambda i, rows: None)
@@ -126,25 +126,25 @@ def test_the_heatmap_shows_every_cell_the_gaps_the_choice_and_the_setting():
 
 @pytest.mark.integration
 @pytest.mark.slow
-def test_a_worker_that_compiles_says_so(short, tmp_path, monkeypatch):
+def test_a_worker_that_compiles_says_so(one_second, tmp_path, monkeypatch):
     """On an empty numba cache the worker compiles (about a minute) and its note
     reaches the parent, which the Map tab shows."""
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba"))  # the spawned worker's cache: empty
     notes = []
     ex = ProcessExecutor(report=notes.append)
-    x = maps.axis(short, "observer.Gamma", 1e3, 1e5, 2, True)
-    y = maps.axis(short, "observer.psi", 5.0, 500.0, 2, True)
-    maps.compute_map(short, x, y, "rms_norm_err", executor=ex)
+    x = maps.axis(one_second, "observer.Gamma", 1e3, 1e5, 2, True)
+    y = maps.axis(one_second, "observer.psi", 5.0, 500.0, 2, True)
+    maps.compute_map(one_second, x, y, "rms_norm_err", executor=ex)
     assert notes and notes[0] == "compiling (first run only)…"
 
 
 @pytest.mark.unit
-def test_a_map_over_noise_seeds_is_the_mean_of_the_sweep_over_them(short, tmp_path, capsys):
+def test_a_map_over_noise_seeds_is_the_mean_of_the_sweep_over_them(one_second, tmp_path, capsys):
     """The noise-seed figure of merit: K = 3 runs per cell (run.seed from the scenario's
     on, fastest in the rows); each cell is the mean of its runs' RMS ‖θ̂ − θ‖ over the
     last second; the export is `rollobs sweep … --vary run.seed=…`'s table to 1e-12;
     different seeds do give different noise."""
-    noisy = short.edits({"sensors.noise_Y1": [0.02, 0.02], "sensors.noise_Y2": [10.0, 10.0], "run.seed": 5})
+    noisy = one_second.edits({"sensors.noise_Y1": [0.02, 0.02], "sensors.noise_Y2": [10.0, 10.0], "run.seed": 5})
     x = maps.axis(noisy, "observer.Gamma", 1e3, 1e4, 2, True)
     y = maps.axis(noisy, "observer.psi", 5.0, 50.0, 2, True)
     m = maps.compute_map(noisy, x, y, "rms_theta_hat_err_last_1s", seeds=3)

@@ -423,7 +423,7 @@ def live_recording(tmp_path, scenario, drive, record=True):
     from rollobs_app.dashboard.live import LiveRun
 
     def settle(run):
-        return run.request(lambda r: r._recording_path)
+        return run.snapshot().recording
 
     paths = []
     with LiveRun(scenario, running=False, writer_factory=R.RrdWriter, record_dir=tmp_path / "rec") as run:

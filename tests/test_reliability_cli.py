@@ -1,6 +1,7 @@
 """Issue 6, recordings and the command line: interruption (SIGINT, SIGTERM, kill -9)
 of `rollobs run --rrd`, damaged recordings given to `rollobs replay`, a full disk and
-unwritable output paths, divergence. Each runs the real command in a subprocess; the
+unwritable output paths, divergence. What a real process shows (a signal, a full disk)
+runs the command in a subprocess, the rest in this process (tests/helpers.py); the
 figures they give are in docs/reliability.md ("Recordings and the command line")."""
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
-from helpers import short
+from helpers import rollobs, rollobs_process, short
 from test_recording import RERUN, damaged, record
 
 from rollobs_app.io import rrd as R
@@ -31,11 +32,6 @@ from rollobs_app.core.problem import Event
 pytestmark = pytest.mark.integration
 
 PROMPT = 10.0  # [s] from the signal to the exit, on this loaded 2-core machine
-
-
-def rollobs(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "rollobs_app", *map(str, args)], capture_output=True, text=True,
-                          cwd=ROOT, timeout=timeout)
 
 
 def verify(path: Path) -> subprocess.CompletedProcess:
@@ -96,7 +92,7 @@ def test_signal_during_run_finalises_the_recording(sig, long_scenario, tmp_path)
     m = re.fullmatch(r"rollobs: recording finalised up to t = ([0-9.]+) s: (.*)", lines[0])
     assert m and Path(m.group(2)) == rrd, err
     assert verify(rrd).returncode == 0
-    replay = rollobs("replay", rrd, "--summary")
+    replay = rollobs_process("replay", rrd, "--summary")
     assert replay.returncode == 0 and replay.stderr == "", replay.stderr
     assert "status: interrupted" in replay.stdout
     with warnings.catch_warnings():
@@ -116,7 +112,7 @@ def test_kill_9_replays_as_far_as_it_goes(long_scenario, tmp_path):
     proc.communicate(timeout=30)
     assert proc.returncode == -signal.SIGKILL
     assert verify(rrd).returncode != 0  # no footer
-    replay = rollobs("replay", rrd, "--summary")
+    replay = rollobs_process("replay", rrd, "--summary")
     assert replay.returncode == 0, replay.stderr
     warning = one_line(replay.stderr)
     m = re.fullmatch(r"rollobs: warning: .*killed\.rrd: recording cut short \(no footer\): read up to t = ([0-9.]+) s",
@@ -277,7 +273,7 @@ def small_fs(tmp_path):
 def plain_export(tmp_path_factory):
     """The paper run's CSV export without recording: what an unharmed run writes."""
     csv = tmp_path_factory.mktemp("plain") / "plain.csv"
-    out = rollobs("run", "paper_mu_split", "--export", csv, "--quiet")
+    out = rollobs_process("run", "paper_mu_split", "--export", csv, "--quiet")
     assert out.returncode == 0, out.stderr
     return csv, out.stdout
 
@@ -285,7 +281,7 @@ def plain_export(tmp_path_factory):
 @pytest.mark.slow
 def test_disk_full_stops_the_recording_not_the_run(small_fs, plain_export, tmp_path):
     rrd, csv = small_fs / "out.rrd", tmp_path / "out.csv"
-    out = rollobs("run", "paper_mu_split", "--rrd", rrd, "--export", csv, "--quiet")
+    out = rollobs_process("run", "paper_mu_split", "--rrd", rrd, "--export", csv, "--quiet")
     line = one_line(out.stderr)
     assert out.returncode == 2, out.stderr
     m = re.fullmatch(rf"rollobs: error: {re.escape(str(rrd))}: disk nearly full \(\d+ kB free on .*\): recording "
@@ -298,7 +294,7 @@ def test_disk_full_stops_the_recording_not_the_run(small_fs, plain_export, tmp_p
     assert verify(rrd).returncode == 0
     traj = R.read(rrd)
     assert traj.status == "stopped" and f"{traj.t[-1]:.4g}" == m.group(1) and 1.0 < traj.t[-1] < 10.0
-    replay = rollobs("replay", rrd, "--summary")
+    replay = rollobs_process("replay", rrd, "--summary")
     assert replay.returncode == 0 and "status: stopped (disk nearly full" in replay.stdout
 
 
@@ -321,7 +317,7 @@ def test_disk_full_found_by_rerun_is_one_line(small_fs, plain_export):
     assert out.returncode == 2 and line.startswith(f"rollobs: error: {rrd}: cannot write: "), line
     assert "the file ends early without footer (replay reads it as far as it goes); the run went on" in line
     assert out.stdout == plain_export[1]
-    replay = rollobs("replay", rrd, "--summary")
+    replay = rollobs_process("replay", rrd, "--summary")
     assert replay.returncode == 0 and "cut short (no footer)" in replay.stderr
 
 

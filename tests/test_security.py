@@ -13,15 +13,16 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import msgspec.msgpack
 import numpy as np
 import pytest
 
+from helpers import wait_for as wait_until
+
 from rollobs_app import scenario as sc
-from rollobs_app.bench.load import CAMERA, WireClient, viser_protocol, wait_until
+from rollobs_app.bench.load import CAMERA, WireClient, viser_protocol
 from rollobs_app.dashboard import app as app_module
 from rollobs_app.bench import browser as chromium
 from rollobs_app.bench.browser import free_port
@@ -43,7 +44,7 @@ def dash(tmp_path):
 @pytest.fixture
 def wire(dash):
     with WireClient(dash.url) as c:
-        assert c.wait(lambda: dash.server.get_clients() and dash.frames >= 1, timeout=10.0)  # controls synced once
+        assert c.wait(lambda: dash.server.get_clients() and dash.frames >= 1, timeout=60.0)  # controls synced once
         yield c
 
 
@@ -102,11 +103,13 @@ def test_nan_inf_and_wrong_types_are_refused(dash, wire):
 
 
 @pytest.mark.integration
-def test_typed_gains_take_only_short_text_and_numbers_in_range(dash, wire):
+def test_typed_gains_take_only_short_text_and_numbers_in_range(dash, wire, monkeypatch):
     """A gain's text box takes strings of at most 100 characters (the guard); a string
-    that is no number in the slider's range changes nothing; a good one applies."""
+    that is no number in the slider's range changes nothing (the page is told so); a
+    good one applies."""
     from rollobs_app.dashboard.app import LogSlider
 
+    monkeypatch.setattr(LogSlider, "TYPED_SETTLE", 0.05)  # the typing pause, shortened: each text is final
     before = dash.live.latest.scenario.observer
     box = uuid_of(dash.gamma.box)
     for v in (5.0, None, [1], "9" * 101):
@@ -114,7 +117,8 @@ def test_typed_gains_take_only_short_text_and_numbers_in_range(dash, wire):
     assert wait_until(lambda: dash.guard.refused == 4)
     for text in ("nan", "1e99", "-5", "abc", "0"):
         wire.update(box, value=text)
-        time.sleep(LogSlider.TYPED_SETTLE + 0.2)
+        assert wire.wait(lambda: any(t == "Not applied" and f"{text!r} is not a number" in b
+                                     for t, b in wire.notifications), timeout=60.0), wire.notifications
     assert dash.live.latest.scenario.observer == before
     wire.update(box, value=" 2.5e3 ")
     assert wait_until(lambda: dash.live.latest.scenario.observer.Gamma == (2500.0, 2500.0))
@@ -134,7 +138,7 @@ def test_messages_cannot_rewire_a_control(dash, wire):
     wire.update(u, value=1.7)
     assert wait_until(lambda: theta1_now(dash) == 1.7)  # still hooked up
     assert dash.guard.refused == 9
-    impl = dash.theta[0]._impl
+    impl = dash.theta[0]._impl  # viser's own state of the control: what a message could have rewired
     assert len(impl.update_cb) == 1 and not impl.removed and impl.sync_cb is not None
     assert dash.theta[0].min == 0.1 and dash.theta[0].label.startswith("θ1")
     assert dash.live.latest.scenario.friction.theta_1[-1][1] != 1.5
@@ -153,8 +157,8 @@ def test_scenario_dropdown_takes_only_bundled_names(dash, wire, tmp_path, monkey
     for name in ("../../etc/passwd", "/etc/passwd", str(outside), "../scenarios/paper_mu_split.toml",
                  "paper_mu_split.toml", "no_excitation\x00", ""):
         wire.update(u, value=name)
-    time.sleep(0.3)
-    assert dash.guard.refused == 7 and opened == []
+    assert wait_until(lambda: dash.guard.refused == 7)
+    assert opened == []
     assert dash.scenario_dd.value == "paper_mu_split" and dash.live.latest.scenario_name == "paper_mu_split"
     wire.update(u, value="no_excitation")
     assert wait_until(lambda: dash.live.latest.scenario_name == "no_excitation")
@@ -169,11 +173,11 @@ def test_uploads_over_the_limit_are_refused(dash, wire):
     states = dash.server.gui._current_file_upload_states
     u = uuid_of(dash.upload)
     wire.upload(u, "big.rrd", b"\x00" * (2 * MB))
-    assert wire.wait(lambda: any("big.rrd" in body for _, body in wire.notifications), timeout=5.0)
+    assert wire.wait(lambda: any("big.rrd" in body for _, body in wire.notifications), timeout=60.0)
     tid = wire.upload(u, "liar.rrd", b"\x00" * (3 * MB), declared_size=100, part_size=256 * 1024)
-    assert wire.wait(lambda: dash.guard.uploads_cut == 1, timeout=5.0)
-    time.sleep(0.2)
-    assert tid not in states and not states
+    assert wire.wait(lambda: dash.guard.uploads_cut == 1, timeout=60.0)
+    assert wait_until(lambda: not states)  # viser's own record of the upload, dropped
+    assert tid not in states
     assert dash.playback is None and dash.upload.value.content == b""  # never delivered
     assert any("liar.rrd" in body and "limit" in body for _, body in wire.notifications)
 
@@ -183,13 +187,13 @@ def test_upload_is_read_in_a_temp_dir_and_cleaned_up(dash, wire, tmp_path):
     """A real recording named like a server path opens for playback; neither it nor a
     junk file leaves anything behind, and nothing is written where the name points."""
     u = uuid_of(dash.upload)
-    tmp = dash._tmp
+    tmp = dash.tmp_dir
     target = tmp_path / "escaped.rrd"
     wire.upload(u, "junk.rrd", b"\x00garbage" * 100)
-    assert wire.wait(lambda: any(b.startswith("junk.rrd: ") for _, b in wire.notifications), timeout=10.0)
+    assert wire.wait(lambda: any(b.startswith("junk.rrd: ") for _, b in wire.notifications), timeout=60.0)
     assert not any(str(tmp) in b for _, b in wire.notifications)  # no server path shown
     wire.upload(u, str(Path("..") / ".." / target), GOLDEN.read_bytes())
-    assert wait_until(lambda: dash.playback is not None, timeout=20.0)
+    assert wait_until(lambda: dash.playback is not None, timeout=60.0)
     assert not target.exists()
     assert [p.name for p in tmp.iterdir() if p.name.startswith("upload-")] == []
     assert dash.live.latest.status == "running"
@@ -199,11 +203,11 @@ def test_upload_is_read_in_a_temp_dir_and_cleaned_up(dash, wire, tmp_path):
 def test_a_recording_cut_short_plays_as_far_as_it_goes_with_a_warning(dash, wire):
     data = GOLDEN.read_bytes()
     wire.upload(uuid_of(dash.upload), "cut.rrd", data[: int(0.6 * len(data))])
-    assert wait_until(lambda: dash.playback is not None, timeout=20.0)
+    assert wait_until(lambda: dash.playback is not None, timeout=60.0)
     assert wire.wait(lambda: any(t == "Recording cut short" and b.startswith("cut.rrd: recording cut short")
-                                 for t, b in wire.notifications), timeout=10.0)
+                                 for t, b in wire.notifications), timeout=60.0)
     assert dash.playback.t1 < 1.0
-    assert wire.wait(lambda: "⚠ recording cut short" in (wire.content(uuid_of(dash.pb_md)) or ""), timeout=5.0)
+    assert wire.wait(lambda: "⚠ recording cut short" in (wire.content(uuid_of(dash.pb_md)) or ""), timeout=60.0)
 
 
 def _listening(port: int) -> set[str]:
@@ -286,7 +290,7 @@ def test_a_page_cannot_push_bad_values_over_its_websocket(dash, tmp_path):
                 [dash.url.replace("http", "ws"), viser_protocol(), frames])
             assert sent == 4
             assert wait_until(lambda: theta1_now(dash) == 4.0)
-            time.sleep(0.3)
+            assert wait_until(lambda: dash.guard.clamped == 1 and dash.guard.refused == 2)  # all four arrived
             assert theta1_now(dash) == 4.0 and dash.live.latest.scenario_name == "paper_mu_split"
             assert dash.guard.clamped == 1 and dash.guard.refused == 2
             ctx.close()

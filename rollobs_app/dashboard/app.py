@@ -104,6 +104,10 @@ class LogSlider:
     def _label(self, v: float) -> str:
         return f"{self.name} = {readouts.fmt(v)}{self.suffix}"
 
+    def label(self, v: float) -> str:
+        """The slider's label at the value ``v`` (the value, not its log₁₀)."""
+        return self._label(v)
+
     @property
     def value(self) -> float:
         return self.exact
@@ -241,6 +245,22 @@ class Dashboard:
     @property
     def port(self) -> int:
         return self.server.get_port()
+
+    @property
+    def pin(self) -> Pin | None:
+        """The pinned run ("Restart and compare"), None without one."""
+        return self._pin
+
+    @property
+    def tmp_dir(self) -> Path:
+        """The server's own temporary folder (uploads while they are read; recordings
+        without ``record_dir``)."""
+        return self._tmp
+
+    @property
+    def alive(self) -> bool:
+        """Whether its UI thread or the simulation thread still runs."""
+        return (self._ui_thread is not None and self._ui_thread.is_alive()) or self.live.alive
 
     @property
     def url(self) -> str:

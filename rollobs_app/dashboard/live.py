@@ -227,13 +227,17 @@ class LiveRun:
     """The simulation thread. ``start()``, then command methods, then ``stop()``.
 
     ``writer_factory(path, scenario, batch_frames=, batch_seconds=)`` makes the
-    recording sink (``RrdWriter`` unless a test gives another).
+    recording sink (``RrdWriter`` unless a test gives another). ``clock`` is the wall
+    clock that the pacing, the publication rate and the measured speed follow
+    (``time.perf_counter`` unless a test gives its own).
     """
 
     def __init__(self, scenario: Scenario, *, name: str | None = None, speed: float = 1.0,
                  window: float = 10.0, running: bool = True,
                  writer_factory: Callable[..., Any] = RrdWriter, record_dir: str | Path | None = None,
-                 publish_hz: float = PUBLISH_HZ, log: Log | None = None) -> None:
+                 publish_hz: float = PUBLISH_HZ, log: Log | None = None,
+                 clock: Callable[[], float] = time.perf_counter) -> None:
+        self._clock = clock
         self._q: queue.Queue = queue.Queue()
         self.notices: queue.Queue = queue.Queue()  # (title, body, color) for the UI to show
         self.latest: Snapshot | None = None
@@ -328,6 +332,22 @@ class LiveRun:
             raise value
         return value
 
+    def snapshot(self, timeout: float = 5.0) -> Snapshot:
+        """A snapshot published now, once the thread has carried out every command sent
+        so far (blocking)."""
+        return self.request(lambda run: (run._publish(), run.latest)[1], timeout)
+
+    @property
+    def seeking(self) -> bool:
+        """On a log: a seek (or a re-run from its start) is under way. Read it on the
+        simulation thread (``request``) to see it in step with the commands sent."""
+        return self._target is not None
+
+    @property
+    def alive(self) -> bool:
+        """Whether the simulation thread runs."""
+        return self._thread is not None and self._thread.is_alive()
+
     # --- lifecycle ------------------------------------------------------------------
     def start(self) -> "LiveRun":
         self._thread = threading.Thread(target=self._main, name="rollobs-sim", daemon=True)
@@ -359,20 +379,20 @@ class LiveRun:
 
     def _loop(self) -> None:
         self._anchor()
-        next_publish = time.perf_counter()
+        next_publish = self._clock()
         while not self._stop.is_set():
             timeout = 0.0
             if self._target is not None:  # seeking: flat out
                 pass
             elif not (self.running and self.sim.status == "running"):
-                timeout = max(0.0, next_publish - time.perf_counter()) if self._dirty else 0.05
+                timeout = max(0.0, next_publish - self._clock()) if self._dirty else 0.05
                 if self._writer is not None:  # paused: the frames so far go to the file
                     self._writer.send()
             else:
                 due = self._due()
                 if due <= 0:
                     wait_steps = 1 - due
-                    timeout = min(wait_steps * self.sim.h / self.speed, max(0.0, next_publish - time.perf_counter()))
+                    timeout = min(wait_steps * self.sim.h / self.speed, max(0.0, next_publish - self._clock()))
             self._drain(timeout)
             if self._stop.is_set():
                 break
@@ -392,7 +412,7 @@ class LiveRun:
                     self._advance(due, deadline=time.perf_counter() + 0.02)
                 if self._at_end():
                     self.running = False
-            now = time.perf_counter()
+            now = self._clock()
             shown = self._edited_at is not None and self.ring.n > self._edited_at  # an edit's first plotted row
             # only what changed is published: a paused run sends the browsers nothing
             if self._dirty and (now >= next_publish or shown or not self.running):
@@ -434,12 +454,12 @@ class LiveRun:
         self._warming[batch].start()
 
     def _anchor(self) -> None:
-        self._anchor_wall = time.perf_counter()
+        self._anchor_wall = self._clock()
         self._anchor_n = self.sim.n
 
     def _due(self) -> int:
         """Steps the simulation is behind the wall clock at the requested speed."""
-        now = time.perf_counter()
+        now = self._clock()
         target = self._anchor_n + (now - self._anchor_wall) * self.speed / self.sim.h
         due = int(target) - self.sim.n
         max_lag = MAX_LAG * self.speed / self.sim.h
@@ -453,7 +473,7 @@ class LiveRun:
         """Up to ``steps`` steps through the driver, until the wall-clock deadline (so
         that commands are never kept waiting long)."""
         ok = self.driver.advance(steps, deadline=deadline)
-        self._rtf.append((time.perf_counter(), self.sim.t))
+        self._rtf.append((self._clock(), self.sim.t))
         self._dirty = True  # time moved, if no plotted row did
         if not ok:
             self._diverged()
@@ -765,7 +785,7 @@ class LiveRun:
     def _measured_rtf(self) -> float:
         if not self.running or len(self._rtf) < 2:
             return 0.0
-        now = time.perf_counter()
+        now = self._clock()
         while len(self._rtf) > 2 and now - self._rtf[0][0] > 1.0:
             self._rtf.popleft()
         (w0, t0), (w1, t1) = self._rtf[0], self._rtf[-1]
