@@ -128,8 +128,9 @@ def _module(parts: list[str]) -> Path | None:
 
 def _defines(source: Path, name: str) -> bool:
     text = source.read_text()
-    return bool(re.search(rf"^\s*(def|class)\s+{name}\b|^\s*{name}\s*[:=]|^(from|import)\s.*\b{name}\b", text, re.M)
-                or re.search(rf"^(from\s+\S+\s+)?import\s*\((?:[^)]*\b{name}\b)", text, re.M | re.S))
+    defined = rf"^\s*(def|class)\s+{name}\b|^\s*{name}\s*[:=]|^(from|import)\s.*\b{name}\b"
+    imported = rf"^(from\s+\S+\s+)?import\s*\((?:[^)]*\b{name}\b)"  # in a parenthesised import
+    return bool(re.search(defined, text, re.MULTILINE) or re.search(imported, text, re.MULTILINE | re.DOTALL))
 
 
 def dotted_problem(name: str, must_be_module: bool) -> str | None:
@@ -162,7 +163,7 @@ def path_problem(token: str, base: Path = ROOT) -> str | None:
         return f"no {path}"
     if test:
         name = test.split("[")[0]
-        if not re.search(rf"^\s*def {name}\b", matches[0].read_text(), re.M):
+        if not re.search(rf"^\s*def {name}\b", matches[0].read_text(), re.MULTILINE):
             return f"{path} has no {name}"
     return None
 
