@@ -15,12 +15,17 @@ LOG = ROOT / "tests" / "data" / "synthetic_log.csv"  # 3 s at 1 kHz: its first s
 NOTE = "a recording without truth (a run on a measured log): no θ, X or z"
 
 
+def one_second_log(path):
+    """The sample log's first second (1001 rows) at ``path``."""
+    path.write_text("".join(LOG.read_text(encoding="utf-8").splitlines(keepends=True)[:1002]), encoding="utf-8")
+    return path
+
+
 @pytest.fixture(scope="module")
 def truthless(tmp_path_factory):
     """A 1 s log's estimate recorded as ``estimate --rrd`` writes it (no θ, X, z)."""
     here = tmp_path_factory.mktemp("truthless")
-    log = here / "log.csv"
-    log.write_text("".join(LOG.read_text(encoding="utf-8").splitlines(keepends=True)[:1002]), encoding="utf-8")
+    log = one_second_log(here / "log.csv")
     out = here / "est.rrd"
     _, _, err = rollobs("estimate", log, "--scenario", "paper_mu_split", "--rrd", out, "--quiet")
     assert out.is_file() and "Traceback" not in err, err
@@ -88,3 +93,26 @@ def test_the_file_is_still_a_log(truthless):
     """What ``run --from`` points to works: the recording is a log for ``estimate``."""
     code, out, err = rollobs("estimate", truthless, "--scenario", "paper_mu_split", "--quiet")
     assert "Traceback" not in err and "final θ̂ = [" in out and code in (0, 1)
+
+
+def test_the_patch_strips_are_magnified_and_read_back_to_the_same_z(truthless, tmp_path):
+    """The recording draws the deflection ×k per axle (k a power of two, in the profiles
+    property) and the reader divides it out: z exactly as the float32 strips at 1:1 had it."""
+    from rollobs_app.io.logs import read_log
+    from rollobs_app.io.rrd import layout, read
+    from rollobs_app.io.rrd.reader import _Chunks, _stack_profiles
+    from rollobs_app.scenario import estimate_log, load, resolve
+
+    rec = read(truthless)
+    live = estimate_log(load(resolve("paper_mu_split")), read_log(one_second_log(tmp_path / "log.csv")).measured)
+    idx = np.searchsorted(live.t, rec.t - 1e-9)
+    np.testing.assert_allclose(live.t[idx], rec.t, atol=1e-12)
+    chunks = _Chunks(truthless, None)
+    assert list(chunks.prop("profiles")["z_scale"]) == [layout.Z_SCALE["front"], layout.Z_SCALE["rear"]]
+    for i, axle in enumerate(("front", "rear")):
+        k = layout.Z_SCALE[axle]
+        assert k > 1 and np.log2(k) == int(np.log2(k))
+        _, strips = _stack_profiles(chunks, f"profiles/{axle}/z_hat", len(rec.xi))
+        z = live.z_hat[idx, i]
+        np.testing.assert_array_equal(strips, (-1000.0 * k * z).astype(np.float32))
+        np.testing.assert_array_equal(rec.z_hat[:, i], -(-1000.0 * z).astype(np.float32).astype(float) / 1000.0)

@@ -17,9 +17,14 @@ exactly; the profiles are float32 line strips.
     estimator/phi_f                [phi_f_1, phi_f_2]
     vehicle/pose                   [heading ψ, x, y]
     profiles/{front,rear}/{z,z_hat}  LineStrips2D, one strip of points
-                                   (ξ L_i [mm], −z_i(ξ) [mm]): the contact patch at
-                                   scale 1:1, deflection drawn upward (Rerun's 2D
-                                   views point y down, hence the sign)
+                                   (ξ L_i [mm], −k_i z_i(ξ) [mm]): the contact patch
+                                   at 1:1, the deflection (a few mm on a 110 mm patch)
+                                   magnified k_i = Z_SCALE (×2 front, ×4 rear, so
+                                   that the ±Y_TICK ticks fill each view's height)
+                                   and drawn upward (Rerun's 2D views point y down,
+                                   hence the sign); the ``profiles`` property's
+                                   ``z_scale`` [k_1, k_2] says the factors (a file
+                                   without it was written at 1)
     events                         TextLog "key = value" at the time of each change
 
 Observer variants (``[[observer.variant]]``, batch members 1…) add ``theta/front/<suffix>``,
@@ -28,8 +33,10 @@ Observer variants (``[[observer.variant]]``, batch members 1…) add ``theta/fro
 
 Series names, colours, widths and strip colours are static, and so are each patch's
 axes (``profiles/{front,rear}/axes``: ξ·L and deflection lines, ticks and labels in
-mm). ``norms_log10`` and ``pe/lyapunov_V_log10`` hold log₁₀ of ``norms`` and
-``pe/lyapunov_V``, which span decades: the views draw those, as the dashboard does.
+true mm, the deflection's at ×k_i). ``norms_log10`` and ``pe/lyapunov_V_log10`` hold
+log₁₀ of ``norms`` and ``pe/lyapunov_V``, which span decades: the views draw those, as
+the dashboard does (Rerun 0.41's time series views have no log axis: ``ScalarAxis``
+has a range and a zoom lock only, so the series is log₁₀ and the view says so).
 The events' text log rounds values to 4 digits, as the controls show them, and one
 line stands for the changes of a key less than ``SETTLE`` s of simulated time apart
 (a slider drag); the ``events`` property keeps every change exactly. Properties (static, under
@@ -47,7 +54,10 @@ predicts the sensors read, ``measurements/Y1/predicted``, ``/Y2/predicted`` [Ŷ_
 front, Ŷ_k rear] (drawn with Y1, Y2);
 its ``rollobs`` property says ``truth = false``.
 
-``blueprint`` is the default Rerun layout stored in every file.
+``blueprint`` is the default Rerun layout stored in every file. Its time series views
+hide Rerun's legend, which sits inside the plot over the data in whichever corner
+(``PlotLegend``): each view's name says its colours instead, and hovering a line names
+its series.
 """
 
 from __future__ import annotations
@@ -77,6 +87,11 @@ PROFILE_STYLE = {
 # a patch view's axes: a tick on ξ·L every AXIS_STEP mm, and on the deflection at ± Y_TICK mm
 AXIS_STEP = 25.0
 Y_TICK = {"front": 10.0, "rear": 5.0}
+# the deflection drawn ×Z_SCALE against the patch's 1:1 (as the dashboard magnifies the
+# bristles, there ×40 in metres), per axle so that ± Y_TICK spans each view's height at
+# the patch's width; powers of two, so the float32 strips read back to the very same z
+# as at 1
+Z_SCALE = {"front": 2.0, "rear": 4.0}
 
 
 def _kept(key: str, truth: bool) -> bool:
@@ -132,39 +147,56 @@ def profiles(truth: bool = True) -> dict[str, tuple[str, int]]:
     return {e: spec for e, spec in PROFILES.items() if _kept(spec[0], truth)}
 
 
-def blueprint():
-    """The default layout stored in every file, so ``rerun out.rrd`` opens readable."""
+def _key(*parts: str) -> str:
+    return "; ".join(parts)
+
+
+def blueprint(truth: bool = True, variants: bool = False):
+    """The default layout stored in every file, so ``rerun out.rrd`` opens readable: a
+    run with a plant (``truth``) or on a measured log, with or without observer variants
+    (their series in their own colours). Legends hidden, the colours in each view's name."""
     _rr()
     import rerun.blueprint as rrb
 
-    ts = rrb.TimeSeriesView
+    hidden = rrb.PlotLegend(visible=False)
+
+    def ts(origin: str, name: str):
+        return rrb.TimeSeriesView(origin=origin, name=name, plot_legend=hidden)
+
+    axles = "front blue, rear red"
+    est = "estimate thick, true thin" if truth else "estimate (no truth on a log)"
+    more = ", variants in their own colours" if variants else ""
+    norms = "true grey, estimate orange, error purple" if truth else "estimate orange"
+    y = axles + ("" if truth else "; predicted orange, brown")
+    patch = "z true thin, estimate thick" if truth else "ẑ estimate"
+    y1 = ts("/measurements/Y1", _key("Y1 [m/s]", y))
+    # V where there is a plant; on a log (no V) the measurements against their prediction
+    middle = [ts("/" + log10_entity("pe/lyapunov_V"), "log₁₀ of Lyapunov V (Rerun has no log axis; −6 = 1e-6)")
+              if truth else y1]
+    tabs = [y1] if truth else []
+    tabs += [ts("/measurements/Y2", _key("Y2 [m/s²]", y)), ts("/steering", _key("steering δ [rad]", axles)),
+             ts("/forces", _key("tyre forces [N]", est, axles)),
+             rrb.TextLogView(origin="/events", name="parameter changes")]
+    def patch_view(axle: str, sub: str, L: float):  # L: the paper's patch length [mm]
+        y = 1.3 * Z_SCALE[axle] * Y_TICK[axle]  # the ± Y_TICK ticks and their labels near the top and bottom
+        return rrb.Spatial2DView(origin=f"/profiles/{axle}",
+                                 name=f"{axle} patch: {patch}; deflection ×{Z_SCALE[axle]:g} [mm] over ξ·L{sub} [mm]",
+                                 visual_bounds=rrb.VisualBounds2D(x_range=[-5.0, L + 5.0], y_range=[-y, y]))
+
     return rrb.Blueprint(
         rrb.Vertical(
             rrb.Horizontal(
-                ts(origin="/theta", name="θ estimate (thick) against θ true (thin), per axle"),
-                ts(origin="/states", name="v_y, r: estimate (thick) against true (thin)"),
-                ts(origin="/" + log10_entity("norms"), name="norms, log₁₀ (−3 = 0.001)"),
+                ts("/theta", _key("θ", est, axles + more)),
+                ts("/states", _key("v_y [m/s] blue, r [rad/s] red", est)),
+                ts("/" + log10_entity("norms"), _key("log₁₀ norms", norms + more)),
             ),
             rrb.Horizontal(
-                rrb.Vertical(ts(origin="/pe/pe_level", name="PE level"),
-                             ts(origin="/" + log10_entity("pe/lyapunov_V"), name="Lyapunov V, log₁₀")),
-                rrb.Tabs(
-                    ts(origin="/measurements/Y1", name="Y1 [m/s]"),
-                    ts(origin="/measurements/Y2", name="Y2 [m/s²]"),
-                    ts(origin="/steering", name="steering"),
-                    ts(origin="/forces", name="tyre forces"),
-                    rrb.TextLogView(origin="/events", name="parameter changes"),
-                ),
+                ts("/pe/pe_level", "PE level, green"),
+                *middle,
+                rrb.Tabs(*tabs),
             ),
-            rrb.Horizontal(
-                rrb.Spatial2DView(origin="/profiles/front", name="front patch: z₁ true (thin), estimate (thick) "
-                                                                 "[mm] over ξ·L₁ [mm]",
-                                  visual_bounds=rrb.VisualBounds2D(x_range=[-5.0, 115.0], y_range=[-20.0, 20.0])),
-                rrb.Spatial2DView(origin="/profiles/rear", name="rear patch: z₂ true (thin), estimate (thick) "
-                                                                "[mm] over ξ·L₂ [mm]",
-                                  visual_bounds=rrb.VisualBounds2D(x_range=[-5.0, 95.0], y_range=[-12.0, 12.0])),
-            ),
+            rrb.Horizontal(patch_view("front", "₁", 110.0), patch_view("rear", "₂", 90.0)),
+            row_shares=[1.15, 1.2, 0.85],  # at 1600 × 1000: a label at each 0.1 of θ and each decade of V
         ),
         collapse_panels=True,
     )
-

@@ -381,6 +381,12 @@ def _read_v1(chunks: _Chunks, rec: RecordingInfo) -> Trajectory:
             raise RecordingError(f"{path}: the profiles property is unreadable: the ξ grid has shape {xi.shape}")
     else:  # no grid property: the scenario's output grid, as Scenario.problem() makes it
         xi = np.linspace(0.0, 1.0, rec.scenario.run.profile_points)
+    try:  # the strips' deflection is drawn ×z_scale per axle (layout.Z_SCALE); a file without it: at 1
+        z_scale = np.broadcast_to(np.asarray((prof or {}).get("z_scale", 1.0), dtype=float), (2,))
+    except (TypeError, ValueError) as e:
+        raise RecordingError(f"{path}: the profiles property is unreadable: z_scale: {_first_line(e)}") from None
+    if not np.all(np.isfinite(z_scale) & (z_scale > 0)):
+        raise RecordingError(f"{path}: the profiles property is unreadable: z_scale = {z_scale.tolist()}")
     strips = {}
     if any(chunks.temporal.get(e) for e in strip_entities):
         for entity in strip_entities:
@@ -408,7 +414,7 @@ def _read_v1(chunks: _Chunks, rec: RecordingInfo) -> Trajectory:
     for key in ("z", "z_hat") if strips else ():
         axles = [pick(*strips[e]) for e, (k, _) in strip_entities.items() if k == key]
         if axles:
-            data[key] = -np.stack(axles, axis=1).astype(float) / 1000.0
+            data[key] = -np.stack(axles, axis=1).astype(float) / (1000.0 * z_scale[:, None])
     end = rec.end or {}
     t = common.astype(float) * 1e-9
     dt = float(rec.properties.get("dt", 0.0) or 0.0)

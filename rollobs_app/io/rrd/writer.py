@@ -17,7 +17,7 @@ from ... import __version__
 from ...core.problem import Event
 from ...errors import RecordingError
 from ...vehicle.columns import LOG10, THICK
-from .layout import (APPLICATION_ID, AXIS_STEP, PROFILE_STYLE, SCHEMA_VERSION, TIMELINE, Y_TICK, blueprint,
+from .layout import (APPLICATION_ID, AXIS_STEP, PROFILE_STYLE, SCHEMA_VERSION, TIMELINE, Y_TICK, Z_SCALE, blueprint,
                      log10_entity, profiles, scalars, styles, variant_entities)
 from .sdk import _first_line, _rr, _rrd_reader
 
@@ -151,7 +151,7 @@ class RrdWriter:
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id)
         self.recording_id = self.rec.get_recording_id()
         try:
-            self.rec.save(self.path, default_blueprint=blueprint())
+            self.rec.save(self.path, default_blueprint=blueprint(truth, bool(self._variants)))
         except RuntimeError as e:
             self.closed = True
             raise RecordingError(f"{self.path}: cannot write: {_first_line(e)}") from None
@@ -165,7 +165,8 @@ class RrdWriter:
         self._xi = np.linspace(0.0, 1.0, scenario.run.profile_points)
         L = np.asarray(scenario.vehicle.L, dtype=float)
         self._x_mm = (1000.0 * L[:, None] * self._xi).astype(np.float32)
-        self.rec.send_property("profiles", rr.AnyValues(xi=self._xi, L=L))
+        self._z_scale = np.array([Z_SCALE["front"], Z_SCALE["rear"]])
+        self.rec.send_property("profiles", rr.AnyValues(xi=self._xi, L=L, z_scale=self._z_scale))
         self._send_events()
         for entity, style in styles(truth).items():
             self.rec.log(entity, rr.SeriesLines(**style), static=True)
@@ -225,15 +226,16 @@ class RrdWriter:
 
     def _axes(self, entity: str, L: float, y: float) -> None:
         """A patch view's axes (static): ξ·L from 0 to L and the deflection from −y to y
-        [mm], ticks every ``AXIS_STEP`` mm and at L, labelled (Rerun's 2D y points down, and the
-        deflection is drawn upward: −z)."""
+        [mm], ticks every ``AXIS_STEP`` mm and at L, labelled in true mm (Rerun's 2D y points
+        down, and the deflection is drawn upward: −z, at ×``Z_SCALE`` as the strips)."""
         rr = _rr()
-        ticks = np.unique(np.r_[np.arange(0.0, L - 1e-9, AXIS_STEP), L])  # and L itself
+        label_y, y = y, Z_SCALE[entity.split("/")[1]] * y
+        ticks = np.r_[np.arange(0.0, L - AXIS_STEP / 2, AXIS_STEP), L]  # and L itself, no label too near it
         strips = [[[0.0, 0.0], [L, 0.0]], [[0.0, -y], [0.0, y]]]
         strips += [[[x, -0.04 * y], [x, 0.04 * y]] for x in ticks]
         self.rec.log(entity, rr.LineStrips2D(strips, colors=[(150, 150, 150)], radii=[0.08]), static=True)
         at = [[x, 0.12 * y] for x in ticks] + [[-0.02 * L, -y], [-0.02 * L, y]]
-        labels = [f"{x:g} mm" for x in ticks] + [f"+{y:g} mm", f"−{y:g} mm"]
+        labels = [f"{x:g} mm" for x in ticks] + [f"+{label_y:g} mm", f"−{label_y:g} mm"]
         self.rec.log(f"{entity}/ticks", rr.Points2D(at, labels=labels, radii=[0.01], colors=[(150, 150, 150)],
                                                     show_labels=True), static=True)
 
@@ -408,7 +410,7 @@ class RrdWriter:
             self.rec.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=v).partition([1] * n))
         for entity, (key, axle) in self._profiles.items():
             with np.errstate(over="ignore", invalid="ignore"):  # a diverging run: inf is the honest value
-                y = (-1000.0 * series(key)[:, axle]).astype(np.float32)
+                y = (-1000.0 * self._z_scale[axle] * series(key)[:, axle]).astype(np.float32)
             pts = np.stack([np.broadcast_to(self._x_mm[axle], y.shape), y], axis=-1)  # (n, n_xi, 2)
             self.rec.send_columns(entity, indexes=index, columns=rr.LineStrips2D.columns(strips=np.ascontiguousarray(pts)))
         self._frames = []
