@@ -6,7 +6,6 @@ import csv
 
 import numpy as np
 import pytest
-
 from helpers import ROOT, rollobs
 
 pytestmark = pytest.mark.integration

@@ -149,7 +149,7 @@ def profiles_figure(traj, times):
             if i == 0 and j == len(times) - 1:
                 ax.legend(frameon=False, fontsize="small")
     fig.suptitle(f"{_title(traj)}: bristle profiles, truth and estimate" if truth else
-                 f"{_title(traj)}: bristle profiles, the estimate (no true z on a measured log)")
+                 f"{_title(traj)}: bristle profiles ẑ (no true z on a log)")
     return fig
 
 
