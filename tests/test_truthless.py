@@ -115,3 +115,16 @@ def test_the_patch_strips_are_magnified_and_read_back_to_the_same_z(truthless, t
         z = live.z_hat[idx, i]
         np.testing.assert_array_equal(strips, (-1000.0 * k * z).astype(np.float32))
         np.testing.assert_array_equal(rec.z_hat[:, i], -(-1000.0 * z).astype(np.float32).astype(float) / 1000.0)
+
+
+def test_a_cut_short_truthless_recording_says_both(truthless, tmp_path):
+    """A file without footer: the warning, the note, the summary from its frames."""
+    cut = tmp_path / "cut.rrd"
+    data = truthless.read_bytes()
+    cut.write_bytes(data[: int(0.7 * len(data))])
+    code, out, err = rollobs("replay", cut, "--summary")
+    assert code == 0 and "Traceback" not in err, err
+    warning, note = err.strip().splitlines()
+    assert warning.startswith(f"rollobs: warning: {cut}: recording cut short (no footer)")
+    assert note.startswith(f"rollobs: note: {cut}: {NOTE}")
+    assert "(summary from the recorded frames)\nstatus: truncated (recording cut short" in out

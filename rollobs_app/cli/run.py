@@ -113,9 +113,12 @@ def cmd_replay(args) -> int:
         if "settled_at" in kept:
             print(format_estimate_summary(kept))
         else:
+            s = estimate_summary(traj, window=float(kept.get("window", 1.0)), tol=args.tol,
+                                 threshold=stored.scenario.run.pe_threshold)
+            if traj.status == "truncated":  # not diverged, as estimate_summary calls every unfinished run
+                s["status"] = "truncated"
             print("(summary from the recorded frames)")
-            print(format_estimate_summary(estimate_summary(traj, window=float(kept.get("window", 1.0)), tol=args.tol,
-                                                           threshold=stored.scenario.run.pe_threshold)))
+            print(format_estimate_summary(s))
         return 0
     if isinstance(stored.summary, dict) and not stored.truncated:
         print(format_summary(stored.summary))
