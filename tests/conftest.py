@@ -31,6 +31,12 @@ def pytest_collection_modifyitems(config, items):
     if wrong:
         raise pytest.UsageError("each test needs exactly one of the markers " + ", ".join(TIERS)
                                 + " (tests/conftest.py):\n  " + "\n  ".join(wrong))
+    # ``-m unit`` replaces the default ``-m "not slow"``: slow tests still need asking for
+    if "slow" not in (config.getoption("markexpr") or ""):
+        slow = [item for item in items if item.get_closest_marker("slow") is not None]
+        if slow:
+            config.hook.pytest_deselected(items=slow)
+            items[:] = [item for item in items if item.get_closest_marker("slow") is None]
 
 
 @pytest.fixture(scope="session")

@@ -84,14 +84,14 @@ def test_readme_python_example_runs():
 def test_write_csv_streams_in_chunks(tmp_path):
     """write_csv holds one chunk of rows as Python floats, not the whole table (it did,
     before a code review found it)."""
-    n = 100_000
+    n = 50_000  # 12 chunks
     series = {f"c{i}": np.random.default_rng(i).standard_normal(n) for i in range(24)}
     path = tmp_path / "big.csv"
     tracemalloc.start()
     export.write_csv(path, series)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    # one chunk of rows as Python floats and text, not 2.4 M floats (≈ 130 MB before)
+    # one chunk of rows as Python floats and text, not 1.2 M floats (≈ 65 MB before)
     assert peak < 20e6, peak
     back = np.loadtxt(path, delimiter=",", skiprows=1)
     np.testing.assert_allclose(back, np.column_stack(list(series.values())), rtol=1e-9)

@@ -48,7 +48,7 @@ def worst(a, b) -> tuple[float, str]:
     return out
 
 
-@pytest.mark.unit
+@pytest.mark.integration  # the whole run on both engines: minutes of NumPy, not the fast loop
 @pytest.mark.parametrize("scheme", ["characteristics", "upwind"])
 @pytest.mark.parametrize("name", sorted(sc.bundled()))
 def test_every_bundled_scenario_matches_numpy(name, scheme):
@@ -76,7 +76,7 @@ STEERING = st.sampled_from([
 ])
 
 
-@pytest.mark.unit
+@pytest.mark.integration  # the whole run on both engines: minutes of NumPy, not the fast loop
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture],
           phases=[Phase.explicit, Phase.reuse, Phase.generate], derandomize=not os.environ.get("HYPOTHESIS_RANDOM"))
 @given(gamma=st.floats(1.0, 1e4), rho=st.floats(1.0, 200.0), psi=st.floats(1.0, 200.0), q=st.floats(1.0, 100.0),
@@ -114,7 +114,7 @@ def test_events_and_retunes_match_numpy():
     assert d <= PARITY, f"{series} differs by {d:.3g} of its size"
 
 
-@pytest.mark.unit
+@pytest.mark.integration  # the whole run on both engines: minutes of NumPy, not the fast loop
 @pytest.mark.parametrize("scheme", ["characteristics", "upwind"])
 def test_a_measured_log_runs_on_the_compiled_engine_as_on_numpy(scheme):
     """The observer on a log (no plant: the log's δ, Y1, Y2 read between samples), with an
