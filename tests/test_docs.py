@@ -105,8 +105,20 @@ def documented_keys() -> dict[str, set[str]]:
 def test_the_walk_of_the_schema_finds_every_table():
     keys = schema_keys()
     tables = {t for t, _ in keys}
-    assert {"meta", "vehicle", "vehicle.mu", "friction", "observer", "observer.variant", "steering",
-            "steering.front", "steering.rear", "numerics", "run", "lyapunov"} <= tables
+    assert {
+        "meta",
+        "vehicle",
+        "vehicle.mu",
+        "friction",
+        "observer",
+        "observer.variant",
+        "steering",
+        "steering.front",
+        "steering.rear",
+        "numerics",
+        "run",
+        "lyapunov",
+    } <= tables
     assert ("steering.front", "sweep_time") in keys and ("observer.variant", "name") in keys
     assert len(keys) > 60
 
@@ -247,7 +259,7 @@ def named_commands(text: str) -> list[tuple[str | None, list[str]]]:
             end = starts[k + 1].start() if k + 1 < len(starts) else len(span)
             word = m.group(1)
             command = None if word.startswith("--") else word
-            tail = span[m.start(1):end] if command is None else span[m.end(1):end]
+            tail = span[m.start(1) : end] if command is None else span[m.end(1) : end]
             out.append((command, re.findall(r"(?<![\w-])--[a-z][\w-]*", tail)))
     return out
 
