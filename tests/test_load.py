@@ -31,7 +31,7 @@ import numpy as np
 import pytest
 
 from rollobs_app import scenario as sc
-from helpers import wait_for as wait_until
+from helpers import rollobs, wait_for as wait_until
 from rollobs_app.bench.load import WireClient, descendants, proc_cpu, proc_rss, proc_threads
 from rollobs_app.bench import browser as chromium
 from rollobs_app.bench.browser import free_port, port_is_free
@@ -187,8 +187,7 @@ def test_serve_interrupted_while_recording(tmp_path, sig):
     assert len(files) == 1
     v = subprocess.run([str(RERUN), "rrd", "verify", str(files[0])], capture_output=True, text=True)
     assert v.returncode == 0, v.stdout + v.stderr
-    r = subprocess.run([sys.executable, "-m", "rollobs_app", "replay", str(files[0]), "--summary"], cwd=ROOT,
-                       capture_output=True, text=True)
+    r = rollobs("replay", files[0], "--summary")
     assert r.returncode == 0 and "warning" not in r.stderr, r.stderr
     m = re.search(r"t = ([0-9.]+) to ([0-9.]+) s", r.stdout)
     assert m and float(m.group(1)) == 0.0
@@ -413,7 +412,7 @@ def test_slider_storm_loses_and_reorders_nothing(tmp_path):
         events = d.live.request(lambda r: list(r.events))
         with WireClient(d.url) as late:
             assert late.wait(lambda: "real time" in str(late.content(uuid_of(d.status_md))), timeout=60.0)
-        assert d.live._thread.is_alive() and d.live.latest.status == "running"
+        assert d.live.alive and d.live.latest.status == "running"
     finally:
         for c in clients:
             c.close()

@@ -247,13 +247,13 @@ def test_damaged_recordings_through_the_dashboard_upload(what, make, outcome, me
             dashboard.open_recording(content, "upload.rrd")
         line = str(e.value)
         assert "\n" not in line and line.startswith("upload.rrd") and message in line, line
-        assert str(tmp_path) not in line and str(dashboard._tmp) not in line
+        assert str(tmp_path) not in line and str(dashboard.tmp_dir) not in line
         assert dashboard.playback is None
     else:
         dashboard.open_recording(content, "upload.rrd")
         traj = dashboard.playback.traj
         assert traj.status == "truncated" and message in traj.message
-    assert list(dashboard._tmp.glob("upload-*")) == []
+    assert list(dashboard.tmp_dir.glob("upload-*")) == []
     assert dashboard.live.latest.status == "running"
 
 
