@@ -198,7 +198,7 @@ def test_memory_stays_bounded_and_frames_are_decimated(paper, monkeypatch):
         assert s.window[0, COL["t"]] >= 3.5 - 2.0 - 1e-9
 
 
-@pytest.mark.unit
+@pytest.mark.integration  # seconds of wall time: the slowdown adapts once a second
 def test_a_run_behind_its_speed_publishes_less_often(paper):
     """Asked 10× of a run that cannot go that fast, the snapshots slow to PUBLISH_HZ / MAX_SLOWDOWN
     (the browsers then take less of the CPU); asked a speed it keeps, they stay at

@@ -12,8 +12,6 @@ from rollobs_app.scenario import simulate_scenario
 from rollobs_app.core.driver import run
 from rollobs_app.core.simulation import Simulation
 
-pytestmark = pytest.mark.unit
-
 
 def solve(scenario, dt, duration, every_s, extra=None, **problem_kw):
     """X and θ̂ sampled every ``every_s`` seconds, with substeps off unless asked."""
@@ -30,6 +28,7 @@ def measured_order(scenario, dts, ref_dt, duration, every_s, **kw):
     return slope, errs
 
 
+@pytest.mark.unit
 def test_order_characteristics_smooth(paper):
     """Second order on a smooth case: the vehicle starts straight, z0 = 0 (compatible)."""
     smooth = paper.edits({"initial.z": [0.0, 0.0], "initial.X": [0.0, 0.0]})
@@ -37,6 +36,7 @@ def test_order_characteristics_smooth(paper):
     assert 1.85 < slope < 2.2, (slope, errs)
 
 
+@pytest.mark.unit
 def test_order_characteristics_paper_case(paper):
     """Second order on the paper's case, jump in the initial profile included."""
     case = paper.edit("numerics.segments_per_step", 8)
@@ -44,6 +44,7 @@ def test_order_characteristics_paper_case(paper):
     assert 1.8 < slope < 2.4, (slope, errs)
 
 
+@pytest.mark.unit
 def test_order_upwind_paper_case(paper):
     """The paper's upwind scheme is first order (Δt ∝ Δξ at fixed CFL)."""
     dxis = [0.04, 0.02, 0.01]
@@ -58,6 +59,7 @@ def test_order_upwind_paper_case(paper):
     assert 0.8 < slope < 1.3, (slope, errs)
 
 
+@pytest.mark.unit
 def test_paper_behaviour(paper_traj):
     """Section 4.2: θ̂ close to [1.2, 0.8] before 2 s, to [0.6, 0.4] before ~8–9 s;
     ‖(X̃, z̃)‖ near zero within ~0.25 s."""
@@ -70,6 +72,7 @@ def test_paper_behaviour(paper_traj):
     assert paper_traj.status == "finished"
 
 
+@pytest.mark.unit
 def test_measurements_are_consistent(paper_traj):
     """Y1 = h2(v) = 2v and Y2 − dY1/dt = Θ Λ Σ Λ⁻¹ Y1 (eq:Y1, eq:Y2), the derivative exact."""
     tr = paper_traj
@@ -85,6 +88,7 @@ def test_measurements_are_consistent(paper_traj):
     np.testing.assert_allclose((tr.Y2 + source)[1:-1][keep], dY1[keep], atol=2e-3 * np.abs(dY1[keep]).max())
 
 
+@pytest.mark.unit
 def test_speed_mismatch(paper, paper_traj):
     """θ̂ depends only on Y1, Y2, so v̂x = 0.8 vx leaves it unchanged; the state error stays small."""
     tr = simulate_scenario(paper.edit("observer.vx_hat_ratio", 0.8))
@@ -94,6 +98,7 @@ def test_speed_mismatch(paper, paper_traj):
     assert tr.norm_err[i:].max() > paper_traj.norm_err[i:].max()  # the mismatch does cost something
 
 
+@pytest.mark.unit
 def test_no_excitation(paper):
     """Constant steering: pe_level decays, θ̂ does not converge, but θ̂ᵀphi_f ≈ θᵀphi_f."""
     from rollobs_app.scenario import load, resolve
@@ -106,6 +111,7 @@ def test_no_excitation(paper):
     assert abs(tr.theta_hat[-1] @ pf - tr.theta[-1] @ pf) < 0.01 * abs(tr.theta[-1] @ pf)
 
 
+@pytest.mark.unit
 def test_divergence_is_reported_with_last_finite_state(paper):
     """Absurd gains: the run stops with "diverged at t = …", keeping finite values."""
     bad = paper.edits({"observer.Gamma": [1e12, 1e12], "observer.psi": 0.01, "run.duration": 2.0,
@@ -117,6 +123,7 @@ def test_divergence_is_reported_with_last_finite_state(paper):
         assert np.all(np.isfinite(tr.data[key]))
 
 
+@pytest.mark.unit
 def test_pose_integrates_heading(paper_traj):
     """The display-only pose: dψ/dt = r (trapezoidal rule against the recorded r)."""
     tr = paper_traj
@@ -125,6 +132,7 @@ def test_pose_integrates_heading(paper_traj):
     assert tr.pose[-1, 1] > 150  # x ≈ vx t
 
 
+@pytest.mark.unit
 def test_sensor_noise_is_seeded_and_sampling_holds(paper):
     """Noise on Y1, Y2 comes from a seeded generator; sample-and-hold keeps each sample."""
     base = paper.edits({"run.duration": 0.5, "sensors.noise_Y1": [0.05, 0.05], "sensors.noise_Y2": [1.0, 1.0]})
@@ -143,6 +151,7 @@ def test_sensor_noise_is_seeded_and_sampling_holds(paper):
     assert len(np.unique(held.Y1[:, 0])) == len(np.unique(k))
 
 
+@pytest.mark.unit
 def test_stribeck_friction_is_selectable(paper):
     """μ(v) = μ_c + (μ_s − μ_c) exp(−|v/v_s|) enters Σ(v): the forces change, θ̂ still converges."""
     from rollobs_app.vehicle.model import Mu, Vehicle, vehicle_system
@@ -158,6 +167,7 @@ def test_stribeck_friction_is_selectable(paper):
     assert metrics.convergence_times(tr, 0.05)[0]["t_converged"] is not None
 
 
+@pytest.mark.integration  # a whole convergence run on the NumPy engine
 def test_coupled_sigma_needs_the_general_fallback():
     """A Σ coupling components: the characteristics scheme refuses it, upwind runs it."""
     from rollobs_app.core.signals import Schedule

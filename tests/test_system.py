@@ -13,8 +13,6 @@ from rollobs_app.core.problem import Problem
 from rollobs_app.core.system import System, check_hurwitz, observer_gain_from_q
 from rollobs_app.errors import SystemDataError
 
-pytestmark = pytest.mark.unit
-
 
 def scalar_system(**over):
     """nX = nz = nU = 1: a rigid body on one bristle patch with every term of the class."""
@@ -37,6 +35,7 @@ def inputs(t):
     return np.array([[u]]), np.array([[du]])
 
 
+@pytest.mark.integration  # a whole convergence run on the NumPy engine
 def test_general_system_with_h1_K2_K3_converges():
     sys_ = scalar_system()
     L1 = observer_gain_from_q(sys_, 30.0)
@@ -55,6 +54,7 @@ def test_general_system_with_h1_K2_K3_converges():
     assert np.abs(tr0.X[:, 0] - tr.X[:1001, 0]).max() > 1e-4  # ≫ the discretisation error (~1e-7)
 
 
+@pytest.mark.unit
 def test_upwind_handles_the_general_system():
     sys_ = scalar_system()
     p = Problem(system=sys_, inputs=inputs, theta=Schedule([(((0.0, 1.5),),)]),
@@ -73,11 +73,13 @@ def test_upwind_handles_the_general_system():
     ("h2_inv", lambda y: y, "not the inverse"),
     ("Sigma", lambda v: np.zeros((3,)), "Sigma"),
 ])
+@pytest.mark.unit
 def test_bad_systems_are_rejected(field, value, match):
     with pytest.raises(SystemDataError, match=match):
         scalar_system(**{field: value})
 
 
+@pytest.mark.unit
 def test_non_hurwitz_gain_is_rejected():
     sys_ = scalar_system()
     with pytest.raises(SystemDataError, match="not Hurwitz"):
