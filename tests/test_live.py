@@ -6,7 +6,6 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -116,7 +115,7 @@ def test_real_time_pacing(paper):
         assert run.snapshot().t == 0.0
         for k in range(1, 21):  # two seconds, a tenth at a time
             clock.now = 0.1 * k
-            assert wait_for(lambda: run.latest.t >= 0.05 * k - h - 1e-9), (k, run.latest.t)
+            assert wait_for(lambda k=k: run.latest.t >= 0.05 * k - h - 1e-9), (k, run.latest.t)
             t = run.snapshot().t
             assert 0.05 * k - h - 1e-9 <= t <= 0.05 * k + 1e-9, (k, t)
         assert 0.45 < run.snapshot().rtf < 0.55
@@ -220,7 +219,7 @@ def test_a_run_behind_its_speed_publishes_less_often(paper):
         for _ in range(3 * int(lv.PUBLISH_HZ)):  # three seconds of it: the rate is checked (and kept) each second
             v = run.latest.version
             clock.now += 1.025 / lv.PUBLISH_HZ
-            assert wait_for(lambda: run.latest.version > v)
+            assert wait_for(lambda v=v: run.latest.version > v)
         assert run.slowdown == 1 and (run.latest.version - v0) / clock.now >= 0.8 * lv.PUBLISH_HZ
 
 

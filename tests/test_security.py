@@ -117,8 +117,9 @@ def test_typed_gains_take_only_short_text_and_numbers_in_range(dash, wire, monke
     assert wait_until(lambda: dash.guard.refused == 4)
     for text in ("nan", "1e99", "-5", "abc", "0"):
         wire.update(box, value=text)
-        assert wire.wait(lambda: any(t == "Not applied" and f"{text!r} is not a number" in b
-                                     for t, b in wire.notifications), timeout=60.0), wire.notifications
+        said = f"{text!r} is not a number"
+        assert wire.wait(lambda said=said: any(t == "Not applied" and said in b for t, b in wire.notifications),
+                         timeout=60.0), wire.notifications
     assert dash.live.latest.scenario.observer == before
     wire.update(box, value=" 2.5e3 ")
     assert wait_until(lambda: dash.live.latest.scenario.observer.Gamma == (2500.0, 2500.0))
