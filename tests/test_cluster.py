@@ -17,6 +17,7 @@ pytest.importorskip("distributed")
 from rollobs_app import sweep as sw  # noqa: E402
 from rollobs_app.errors import UserError  # noqa: E402
 from rollobs_app.scenario import loads  # noqa: E402
+from rollobs_app.sweep import cluster  # noqa: E402
 from rollobs_app.sweep.cluster import DaskExecutor, check_workers  # noqa: E402
 
 pytestmark = pytest.mark.integration
@@ -91,7 +92,8 @@ def test_without_the_extra_dask_is_one_line(tmp_path, monkeypatch):
     assert code == 2 and err.count("\n") == 1 and "pip install 'rollobs[dask]'" in err
 
 
-def test_an_unreachable_scheduler_is_one_line(tmp_path):
+def test_an_unreachable_scheduler_is_one_line(tmp_path, monkeypatch):
+    monkeypatch.setattr(cluster, "CONNECT_TIMEOUT", 1.0)  # nothing listens there: no need to wait 10 s
     code, _, err = rollobs("sweep", scenario_file(tmp_path, SHORT), "--vary", VARY[0], "--export", tmp_path / "x.csv",
                            "--quiet", "--dask", "tcp://127.0.0.1:9")
     assert code == 2 and err.count("\n") == 1 and "tcp://127.0.0.1:9" in err

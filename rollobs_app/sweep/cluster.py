@@ -25,6 +25,7 @@ from .run import run_batch
 INSTALL_HINT = "pip install 'rollobs[dask]'"
 RETRIES = 3  # per task, beyond Dask's own rescheduling of a lost worker's tasks
 WAIT_FOR_WORKERS = 30.0  # [s] a remote scheduler gets to show a first worker
+CONNECT_TIMEOUT = 10.0  # [s] to reach the scheduler at all
 # Dask's nanny starts its workers with MALLOC_TRIM_THRESHOLD_=65536, which hands freed
 # memory back at once: a batch's large temporaries are then faulted in again every step,
 # 16 % slower here (7.5 → 8.7 s for 128 runs of 2 s). A LocalCluster's workers go without.
@@ -103,7 +104,7 @@ class DaskExecutor:
                 self.client = d.Client(self.cluster)
                 self.client.run(_quiet_worker)
             else:
-                self.client = d.Client(self.address, timeout="10s")
+                self.client = d.Client(self.address, timeout=f"{CONNECT_TIMEOUT:g}s")
         except OSError as e:  # no scheduler there (a timeout is an OSError too)
             self.close()
             raise UserError(f"--dask {self.address}: cannot reach the scheduler: {e}") from None
