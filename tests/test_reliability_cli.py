@@ -126,8 +126,14 @@ def test_kill_9_replays_as_far_as_it_goes(long_scenario, tmp_path):
 
 
 # --- damaged recordings ------------------------------------------------------------------
+_SCHEMA_FILES: dict[str, bytes] = {}  # repr(schema) → the file: made once (a process each)
+
+
 def schema_file(path: Path, schema) -> Path:
     """A rollobs-like recording whose schema property is ``schema``."""
+    if repr(schema) in _SCHEMA_FILES:
+        path.write_bytes(_SCHEMA_FILES[repr(schema)])
+        return path
     code = (f"import sys; sys.path.insert(0, {str(ROOT)!r})\n"
             "import rerun as rr\n"
             "from rollobs_app.scenario import loads\n"
@@ -139,6 +145,7 @@ def schema_file(path: Path, schema) -> Path:
             "rec.log('norms', rr.Scalars([1.0, 2.0, 3.0]))\n"
             "rec.flush(); rec.disconnect()\n")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)  # one schema type per process
+    _SCHEMA_FILES[repr(schema)] = path.read_bytes()
     return path
 
 
