@@ -39,6 +39,29 @@ def pytest_collection_modifyitems(config, items):
             items[:] = [item for item in items if item.get_closest_marker("slow") is None]
 
 
+def pytest_collection_finish(session):
+    """A selected test whose function has ``start_early`` (a class: its constructor
+    starts a long background process, e.g. a numba compile) starts it now, so that it
+    runs beside the tests before it; the test finds it as ``request.node.started`` and
+    cleans it up (``cleanup()``), or the session's end does."""
+    if session.config.option.collectonly:
+        return
+    for item in session.items:
+        start = getattr(getattr(item, "function", None), "start_early", None)
+        if start is not None:
+            try:
+                item.started = start()
+            except Exception:  # the test starts it again itself, and reports what fails
+                item.started = None
+
+
+def pytest_sessionfinish(session):
+    for item in getattr(session, "items", ()):
+        started = getattr(item, "started", None)
+        if started is not None:
+            started.cleanup()
+
+
 @pytest.fixture(scope="session")
 def compiled_engine():
     """The compiled engine's kernels in numba's cache, loaded in this process (a clean

@@ -7,6 +7,7 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -211,45 +212,75 @@ def test_a_compiled_form_that_disagrees_with_the_callables_is_refused():
         System(**fields, compiled=wrong)
 
 
-@pytest.mark.integration
-def test_the_cache_works_where_the_package_folder_is_read_only(tmp_path):
+class ReadOnlyCopy:
     """A copy of the package in a folder nobody can write to (a wheel in a system
-    site-packages): the first ``rollobs run`` says it compiles, into the user's cache;
-    the second loads it from there. As root, whom permissions do not stop, the folders
-    are made immutable (chattr +i)."""
-    site = tmp_path / "site"
-    shutil.copytree(ROOT / "rollobs_app", site / "rollobs_app", ignore=shutil.ignore_patterns("__pycache__"))
-    shutil.copytree(ROOT / "scenarios", site / "rollobs_app" / "scenarios")
-    home = tmp_path / "home"
-    home.mkdir()
-    package = site / "rollobs_app"
-    if os.geteuid() == 0:
-        if subprocess.run(["chattr", "-R", "+i", str(package)], capture_output=True).returncode != 0:
-            pytest.skip("root, and chattr +i is not allowed here: no folder is read-only to root")
-    else:
-        for path in [package, *package.rglob("*")]:
-            os.chmod(path, 0o555 if path.is_dir() else 0o444)
+    site-packages), and its first ``rollobs run`` under way in the background: a
+    numba compile of a minute or two, which conftest starts as the session starts so
+    that it runs beside the other tests. As root, whom permissions do not stop, the
+    folders are made immutable (chattr +i)."""
+
+    def __init__(self) -> None:
+        self.root = Path(tempfile.mkdtemp(prefix="rollobs-read-only-"))
+        self.package, self.home = self.root / "site" / "rollobs_app", self.root / "home"
+        self.skip, self.first = None, None
+        shutil.copytree(ROOT / "rollobs_app", self.package, ignore=shutil.ignore_patterns("__pycache__"))
+        shutil.copytree(ROOT / "scenarios", self.package / "scenarios")
+        self.home.mkdir()
+        if os.geteuid() == 0:
+            if subprocess.run(["chattr", "-R", "+i", str(self.package)], capture_output=True).returncode != 0:
+                self.skip = "root, and chattr +i is not allowed here: no folder is read-only to root"
+                return
+        else:
+            for path in [self.package, *self.package.rglob("*")]:
+                os.chmod(path, 0o555 if path.is_dir() else 0o444)
+        self.env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
+        self.env.update(PYTHONPATH=str(self.package.parent), HOME=str(self.home),
+                        XDG_CACHE_HOME=str(self.home / ".cache"))
+        self.cmd = [sys.executable, "-m", "rollobs_app", "run", "paper_mu_split", "--quiet"]
+        self.first = subprocess.Popen(self.cmd, env=self.env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                      text=True, cwd=self.home)
+
+    def run(self) -> subprocess.CompletedProcess:
+        return subprocess.run(self.cmd, env=self.env, capture_output=True, text=True, cwd=self.home, timeout=600)
+
+    def cleanup(self) -> None:
+        if not self.root.exists():  # cleaned up already
+            return
+        if self.first is not None and self.first.poll() is None:
+            self.first.kill()
+            self.first.communicate()
+        if os.geteuid() == 0:
+            subprocess.run(["chattr", "-R", "-i", str(self.package)], capture_output=True)
+        else:
+            for path in [self.package, *self.package.rglob("*")]:
+                os.chmod(path, 0o755 if path.is_dir() else 0o644)
+        shutil.rmtree(self.root, ignore_errors=True)
+
+
+@pytest.mark.integration
+def test_the_cache_works_where_the_package_folder_is_read_only(request):
+    """In a read-only copy of the package (``ReadOnlyCopy``) the first ``rollobs run``
+    says it compiles, into the user's cache; the second loads it from there."""
+    copy = getattr(request.node, "started", None) or ReadOnlyCopy()
     try:
+        if copy.skip:
+            pytest.skip(copy.skip)
         with pytest.raises(OSError):
-            (package / "probe").write_text("x")
-        env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
-        env.update(PYTHONPATH=str(site), HOME=str(home), XDG_CACHE_HOME=str(home / ".cache"))
-        cmd = [sys.executable, "-m", "rollobs_app", "run", "paper_mu_split", "--quiet"]
-        first = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=home)
-        assert first.returncode == 0, first.stderr
-        assert "rollobs: compiling (first run only)…" in first.stderr
-        second = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=home)
+            (copy.package / "probe").write_text("x")
+        out, err = copy.first.communicate(timeout=600)
+        assert copy.first.returncode == 0, err
+        assert "rollobs: compiling (first run only)…" in err
+        second = copy.run()
         assert second.returncode == 0, second.stderr
         assert "compiling" not in second.stderr
-        assert first.stdout == second.stdout  # the same summary
-        assert not list(package.rglob("*.nbi")), "nothing may be written into the package folder"
-        assert list((home / ".cache").rglob("*.nbi")), "numba's user cache holds the kernels"
+        assert out == second.stdout  # the same summary
+        assert not list(copy.package.rglob("*.nbi")), "nothing may be written into the package folder"
+        assert list((copy.home / ".cache").rglob("*.nbi")), "numba's user cache holds the kernels"
     finally:
-        if os.geteuid() == 0:
-            subprocess.run(["chattr", "-R", "-i", str(package)], capture_output=True)
-        else:
-            for path in [package, *package.rglob("*")]:
-                os.chmod(path, 0o755 if path.is_dir() else 0o644)
+        copy.cleanup()
+
+
+test_the_cache_works_where_the_package_folder_is_read_only.start_early = ReadOnlyCopy
 
 
 @pytest.mark.unit
