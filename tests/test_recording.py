@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from helpers import ROOT, assert_one_line_error, rollobs, scenario_file, short
+from helpers import ROOT, assert_one_line_error, rollobs, scenario_file, short, wait_for
 
 from rollobs_app.io import rrd as R
 from rollobs_app.io.rrd import writer as W
@@ -514,9 +514,8 @@ def test_interrupt_finalises_the_file(sig, tmp_path):
     rrd = tmp_path / "int.rrd"
     proc = subprocess.Popen([sys.executable, "-m", "rollobs_app", "run", "paper_mu_split", "--rrd", str(rrd),
                              "--quiet"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 90
-    while time.time() < deadline and (not rrd.exists() or rrd.stat().st_size < 150_000):
-        time.sleep(0.05)  # frames are on disk: the run is under way
+    # frames are on disk: the run is under way
+    assert wait_for(lambda: rrd.exists() and rrd.stat().st_size >= 150_000, timeout=90.0, step=0.05)
     proc.send_signal(sig)
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
-from helpers import rollobs, rollobs_process, short
+from helpers import rollobs, rollobs_process, short, wait_for
 from test_recording import RERUN, damaged, record
 
 from rollobs_app.io import rrd as R
@@ -57,10 +57,9 @@ def start_run(scenario: Path, rrd: Path, min_bytes: int = 400_000) -> subprocess
     """`rollobs run SCENARIO --rrd RRD` in the background, once frames are on disk."""
     proc = subprocess.Popen([sys.executable, "-m", "rollobs_app", "run", str(scenario), "--rrd", str(rrd), "--quiet"],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 120
-    while time.time() < deadline and (not rrd.exists() or rrd.stat().st_size < min_bytes):
-        assert proc.poll() is None, proc.communicate()
-        time.sleep(0.05)
+    assert wait_for(lambda: proc.poll() is not None or (rrd.exists() and rrd.stat().st_size >= min_bytes),
+                    timeout=120.0, step=0.05)
+    assert proc.poll() is None, proc.communicate()
     assert rrd.stat().st_size >= min_bytes
     return proc
 
