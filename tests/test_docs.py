@@ -1,6 +1,7 @@
 """The docs are true (docs/contributing.md, "Test tiers"): every scenario key of the
 schema is in docs/scenarios.md's key table, every repository path and module a doc
-names exists, and every `rollobs` command and option a doc names is real.
+names exists, every `rollobs` command and option a doc names is real, and the README
+starts with the two commands of a fresh machine, the second of which .ci/run runs.
 
 The docs are README.md and docs/*.md. What counts as named: the text of a code span
 (`...`), each line of a code block, and a link's target. Placeholders such as FILE.rrd,
@@ -281,3 +282,12 @@ def test_every_command_and_option_a_doc_names_exists():
             if unknown:
                 problems.append(f"{doc.relative_to(ROOT)}: `rollobs {command or ''}`: no option {unknown}")
     assert not problems, "\n".join(problems)
+
+
+# --- the front door ------------------------------------------------------------------------
+def test_the_readme_starts_with_the_two_commands_and_ci_runs_the_second():
+    blocks = [line.strip() for line in (ROOT / "README.md").read_text().splitlines() if line.startswith("    ")]
+    serve, tests = blocks[:2]
+    assert serve == "python3 -m venv .venv && .venv/bin/pip install -q -e . && .venv/bin/rollobs serve"
+    assert tests.startswith("python3 -m venv .venv && ") and tests.endswith(".venv/bin/python -m pytest -q")
+    assert tests in (ROOT / ".ci" / "run").read_text().splitlines()
