@@ -32,8 +32,10 @@ def log():
 
 
 def state(sim: Simulation) -> dict:
+    """What a step leaves: the states, θ̂, the PE window's Gram matrix (its integral's
+    only output), the step count."""
     return dict(X=sim.X.copy(), X_hat=sim.X_hat.copy(), z=sim.z.copy(), z_hat=sim.z_hat.copy(),
-                theta_hat=sim.est.theta_hat.copy(), S=sim._S.copy(), n=sim.n)
+                theta_hat=sim.est.theta_hat.copy(), pe_gram=sim.raw()["pe_gram"].copy(), n=sim.n)
 
 
 def same(a: dict, b: dict) -> bool:
