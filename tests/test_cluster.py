@@ -3,6 +3,7 @@ over seeds (`--aggregate`), and the one-line errors. A LocalCluster of 2 worker
 processes on loopback; under a minute in all."""
 
 import importlib.metadata
+import importlib.util
 import os
 import signal
 import sys
@@ -12,7 +13,8 @@ import pytest
 
 from helpers import ROOT, rollobs, scenario_file, wait_for
 
-pytest.importorskip("distributed")
+if importlib.util.find_spec("distributed") is None:  # found without importing it: collection stays quick
+    pytest.skip("the dask extra is not installed (pip install 'rollobs[dask]')", allow_module_level=True)
 
 from rollobs_app import sweep as sw  # noqa: E402
 from rollobs_app.errors import UserError  # noqa: E402
