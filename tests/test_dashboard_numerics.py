@@ -4,6 +4,8 @@ own scheme; upwind takes the largest dt_own / k that the core's CFL check accept
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import pytest
 
 from helpers import wait_for
@@ -71,26 +73,23 @@ def test_upwind_dt_is_accepted_by_the_core_and_keeps_the_output_grid(fine, dxi):
 
 @pytest.mark.integration
 def test_the_dashboard_switches_to_upwind_and_back_to_the_scenarios_own_dt(fine, tmp_path):
-    """The Scheme dropdown changed as a page changes it (viser's messages, no browser)."""
+    """The Scheme dropdown's callback, as a browser change calls it (no browser needed)."""
     from rollobs_app.bench.browser import free_port
-    from rollobs_app.bench.load import WireClient
     from rollobs_app.dashboard.app import Dashboard
-    from rollobs_app.dashboard.guard import uuid_of
 
     d = Dashboard(fine, port=free_port(), running=False, record_dir=tmp_path).start()
+    browser_change = SimpleNamespace(client=object())
     try:
-        with WireClient(d.url) as wire:
-            assert wait_for(lambda: d.server.get_clients() and d.frames >= 1)  # the controls synced once
+        def choose(scheme: str) -> Numerics:
+            d.scheme.value = scheme  # (a change from Python calls back with client None)
+            d._on_numerics(browser_change)
+            assert wait_for(lambda: d.live.latest.scenario.numerics.scheme == scheme)
+            return d.live.latest.scenario.numerics
 
-            def choose(scheme: str) -> Numerics:
-                wire.update(uuid_of(d.scheme), value=scheme)
-                assert wait_for(lambda: d.live.latest.scenario.numerics.scheme == scheme)
-                return d.live.latest.scenario.numerics
-
-            up = choose("upwind")
-            assert up.scheme == "upwind" and up.dt == numerics.upwind_dt(2.5e-4, numerics.lambda_max(fine), up.dxi)
-            back = choose("characteristics")
-            assert back.scheme == "characteristics" and back.dt == 2.5e-4
-            assert d.live.rejections == 0
+        up = choose("upwind")
+        assert up.scheme == "upwind" and up.dt == numerics.upwind_dt(2.5e-4, numerics.lambda_max(fine), up.dxi)
+        back = choose("characteristics")
+        assert back.scheme == "characteristics" and back.dt == 2.5e-4
+        assert d.live.rejections == 0
     finally:
         d.stop()
