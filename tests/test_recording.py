@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import shutil
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -260,10 +261,17 @@ def damaged(kind: str, tmp_path: Path, good: Path) -> Path:
         path.write_text("t,vy\n0,1\n")
     elif kind == "empty":
         path.write_bytes(b"")
-    elif kind == "corrupt":
+    elif kind == "corrupt":  # one spot: the payload's start of the message in the middle of the file (its
+        # chunk's own header, which never decodes; flipped bytes in a chunk's float data decode, as other numbers)
         data = bytearray(good.read_bytes())
-        mid = len(data) // 2
-        data[mid:mid + 256] = bytes(b ^ 0x5A for b in data[mid:mid + 256])
+        at, mid = 12, len(data) // 2  # rerun 0.41 framing: a 12-byte header, then u64 kind, u64 length, payload
+        while at + 16 <= len(data):
+            kind_, length = struct.unpack_from("<QQ", data, at)
+            if kind_ == 0 or at + 16 + length > mid:
+                break
+            at += 16 + length
+        at += 16
+        data[at:at + 256] = bytes(b ^ 0x5A for b in data[at:at + 256])
         path.write_bytes(bytes(data))
     elif kind == "other_app":
         make_other(path)
