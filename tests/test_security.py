@@ -180,7 +180,8 @@ def test_uploads_over_the_limit_are_refused(dash, wire):
     assert wait_until(lambda: not states)  # viser's own record of the upload, dropped
     assert tid not in states
     assert dash.playback is None and dash.upload.value.content == b""  # never delivered
-    assert any("liar.rrd" in body and "limit" in body for _, body in wire.notifications)
+    assert wire.wait(lambda: any("liar.rrd" in body and "limit" in body for _, body in wire.notifications),
+                     timeout=60.0)  # the notice comes after the cut: waited for, not assumed
 
 
 @pytest.mark.integration
