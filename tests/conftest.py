@@ -7,8 +7,9 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from rollobs_app import scenario as sc  # noqa: E402
 from helpers import wait_for  # noqa: E402, F401  (tests import it from here too)
+
+from rollobs_app import scenario as sc  # noqa: E402
 
 # A shell without job control starts background commands with SIGINT ignored, and the
 # processes the tests start would inherit that: their Ctrl-C tests would see no Ctrl-C.
@@ -29,8 +30,12 @@ def pytest_collection_modifyitems(config, items):
         if len(tiers) != 1:
             wrong.append(f"{item.nodeid}: {', '.join(sorted(tiers)) or 'no tier'}")
     if wrong:
-        raise pytest.UsageError("each test needs exactly one of the markers " + ", ".join(TIERS)
-                                + " (tests/conftest.py):\n  " + "\n  ".join(wrong))
+        raise pytest.UsageError(
+            "each test needs exactly one of the markers "
+            + ", ".join(TIERS)
+            + " (tests/conftest.py):\n  "
+            + "\n  ".join(wrong)
+        )
     # ``-m unit`` replaces the default ``-m "not slow"``: slow tests still need asking for
     if "slow" not in (config.getoption("markexpr") or ""):
         slow = [item for item in items if item.get_closest_marker("slow") is not None]

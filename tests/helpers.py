@@ -32,8 +32,14 @@ class Result(NamedTuple):
 def rollobs_process(*args, cwd=None, timeout: float = 120, env=None) -> subprocess.CompletedProcess:
     """``rollobs *args`` in a new process (``python -m rollobs_app``): for what only a real
     process shows (its exit status on a signal, Ctrl-C, a server, another environment)."""
-    return subprocess.run([sys.executable, "-m", "rollobs_app", *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd or ROOT, timeout=timeout, env=env)
+    return subprocess.run(
+        [sys.executable, "-m", "rollobs_app", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=cwd or ROOT,
+        timeout=timeout,
+        env=env,
+    )
 
 
 def rollobs(*args, cwd=None) -> Result:
@@ -54,13 +60,13 @@ def rollobs(*args, cwd=None) -> Result:
         py_err = io.TextIOWrapper(io.FileIO(os.dup(2), "w"), encoding="utf-8", write_through=True)
         try:
             os.chdir(cwd or ROOT)
-            with contextlib.redirect_stdout(py_out), contextlib.redirect_stderr(py_err), \
-                    warnings.catch_warnings():
+            with contextlib.redirect_stdout(py_out), contextlib.redirect_stderr(py_err), warnings.catch_warnings():
                 warnings.resetwarnings()  # a new process's filters: warnings shown once, on stderr
                 for quiet in (DeprecationWarning, PendingDeprecationWarning, ImportWarning, ResourceWarning):
                     warnings.simplefilter("ignore", quiet)
-                warnings.showwarning = lambda message, category, filename, lineno, file=None, line=None: \
+                warnings.showwarning = lambda message, category, filename, lineno, file=None, line=None: (
                     sys.stderr.write(warnings.formatwarning(message, category, filename, lineno, line))
+                )
                 try:
                     code = main([str(a) for a in args])
                 except SystemExit as e:  # argparse: --help, --version, a usage error
@@ -78,8 +84,9 @@ def rollobs(*args, cwd=None) -> Result:
         return Result(int(code or 0), fout.read().decode("utf-8", "replace"), ferr.read().decode("utf-8", "replace"))
 
 
-def short(duration: float = 0.5, toml: str = "", *, base: str | None = None, fine: bool = False,
-          edits: dict | None = None):
+def short(
+    duration: float = 0.5, toml: str = "", *, base: str | None = None, fine: bool = False, edits: dict | None = None
+):
     """A short run: the schema's defaults (the paper's run) with the TOML text ``toml``,
     or the bundled scenario ``base``, for ``duration`` s; ``fine``: on a 1 ms grid with 32
     segments a step (the grid the golden files and the live tests count steps on);
@@ -88,7 +95,7 @@ def short(duration: float = 0.5, toml: str = "", *, base: str | None = None, fin
 
     if base is None:
         numerics = "" if "[numerics]" in toml or not fine else "[numerics]\ndt = 1e-3\nsegments_per_step = 32\n"
-        s = sc.loads(f"[meta]\nname = \"short\"\n[run]\nduration = {duration}\n{toml}\n{numerics}")
+        s = sc.loads(f'[meta]\nname = "short"\n[run]\nduration = {duration}\n{toml}\n{numerics}')
     else:
         s = sc.load(sc.resolve(base)).edits({"run.duration": duration})
         if fine:
@@ -103,8 +110,9 @@ def scenario_file(tmp_path: Path, scenario, name: str = "short.toml") -> Path:
     return path
 
 
-def wait_for(pred: Callable[[], object], timeout: float = 60.0, step: float = 0.01,
-             sleep: Callable[[float], None] = time.sleep) -> bool:
+def wait_for(
+    pred: Callable[[], object], timeout: float = 60.0, step: float = 0.01, sleep: Callable[[float], None] = time.sleep
+) -> bool:
     """Poll ``pred`` until it holds (True, as soon as it does) or ``timeout`` s pass
     (False). The deadline is for a loaded machine; ``sleep`` waits between polls (a
     page's own wait in the browser tests)."""

@@ -4,23 +4,33 @@ import math
 
 import numpy as np
 import pytest
-
 from conftest import ROOT
 from helpers import short
 
 from rollobs_app import scenario as sc
 from rollobs_app import sweep as batch
-from rollobs_app.core.simulation import Simulation
-from rollobs_app.scenario import apply_variation, simulate_batch
 from rollobs_app.cli import main
-from rollobs_app.scenario import simulate_scenario
 from rollobs_app.core.metrics import convergence_times
-from rollobs_app.scenario import ScenarioError, load
+from rollobs_app.core.simulation import Simulation
+from rollobs_app.scenario import ScenarioError, apply_variation, load, simulate_batch, simulate_scenario
 
 pytestmark = pytest.mark.unit
 
-COMPARED = ("X", "X_hat", "theta", "theta_hat", "U", "Y1", "Y2", "norm_true", "norm_hat", "norm_err", "lyapunov_V",
-            "z", "z_hat")
+COMPARED = (
+    "X",
+    "X_hat",
+    "theta",
+    "theta_hat",
+    "U",
+    "Y1",
+    "Y2",
+    "norm_true",
+    "norm_hat",
+    "norm_err",
+    "lyapunov_V",
+    "z",
+    "z_hat",
+)
 
 # what the batch may vary: gains, θ (values and jump time), steering, initial state, vehicle, seed
 VARIATIONS = [
@@ -75,8 +85,10 @@ def test_batch_equals_single_runs(scheme):
 
 def test_batch_equals_single_runs_with_noise_and_seeds():
     """Each member draws its sensor noise from its own seed, as a single run does."""
-    base = on_scheme("characteristics", **{"numerics.segments_per_step": 33, "sensors.noise_Y1": [0.02, 0.02],
-                                        "sensors.noise_Y2": [0.5, 0.5]})
+    base = on_scheme(
+        "characteristics",
+        **{"numerics.segments_per_step": 33, "sensors.noise_Y1": [0.02, 0.02], "sensors.noise_Y2": [0.5, 0.5]},
+    )
     variations = [{"run.seed": 0}, {"run.seed": 7}, {"run.seed": 7, "observer.Gamma[0]": 1000.0}, {"run.seed": 123}]
     trajs = assert_batch_equals_singles(base, variations)
     y1 = [t.Y1 for t in trajs]
@@ -90,8 +102,10 @@ def test_batch_equals_single_runs_default_adaptive_substeps():
     trajs = assert_batch_equals_singles(on_scheme(), VARIATIONS)
     assert len({tuple(t.theta_hat[-1]) for t in trajs}) == len(VARIATIONS)
     noisy = on_scheme(duration=0.1, **{"sensors.noise_Y1": [0.02, 0.02], "sensors.noise_Y2": [0.5, 0.5]})
-    assert_batch_equals_singles(noisy, [{"run.seed": 1}, {"run.seed": 2, "observer.Gamma[0]": 20000.0},
-                                        {"run.seed": 3, "friction.theta_1": 2.0}])
+    assert_batch_equals_singles(
+        noisy,
+        [{"run.seed": 1}, {"run.seed": 2, "observer.Gamma[0]": 20000.0}, {"run.seed": 3, "friction.theta_1": 2.0}],
+    )
     held = noisy.edits({"sensors.sample_rate": 250.0})
     assert_batch_equals_singles(held, [{"run.seed": 1}, {"run.seed": 2, "friction.theta_1": 2.0}])
 
@@ -149,16 +163,19 @@ def test_parse_vary_spacings():
     assert batch.parse_vary("run.seed=4:9:lin:1").values == (4.0,)
 
 
-@pytest.mark.parametrize("text, match", [
-    ("observer.Gamma=1:2:log", "expected KEY=START:STOP"),
-    ("observer.Gamma", "expected KEY=START:STOP"),
-    ("observer.Gamma=a:2:lin:3", "numbers"),
-    ("observer.Gamma=1:2:cubic:3", "log or lin"),
-    ("observer.Gamma=0:2:log:3", "> 0"),
-    ("observer.Gamma=1:2:lin:0", "≥ 1"),
-    ("observer.Gamma=1:2:lin:x", "integer"),
-    ("observer.Gamma=1:inf:lin:2", "finite"),
-])
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("observer.Gamma=1:2:log", "expected KEY=START:STOP"),
+        ("observer.Gamma", "expected KEY=START:STOP"),
+        ("observer.Gamma=a:2:lin:3", "numbers"),
+        ("observer.Gamma=1:2:cubic:3", "log or lin"),
+        ("observer.Gamma=0:2:log:3", "> 0"),
+        ("observer.Gamma=1:2:lin:0", "≥ 1"),
+        ("observer.Gamma=1:2:lin:x", "integer"),
+        ("observer.Gamma=1:inf:lin:2", "finite"),
+    ],
+)
 def test_parse_vary_errors(text, match):
     with pytest.raises(ScenarioError, match=match):
         batch.parse_vary(text)
@@ -180,26 +197,55 @@ def test_grid_is_the_full_product_last_fastest():
 def test_sweep_command_writes_one_row_per_variation(tmp_path):
     scen = tmp_path / "short.toml"
     base = load(ROOT / "scenarios" / "paper_mu_split.toml").edits(
-        {"run.duration": 0.4, "friction.theta_1": [[0.0, 1.2], [0.2, 0.6]],
-         "friction.theta_2": [[0.0, 0.8], [0.2, 0.4]], "numerics.segments_per_step": 33})
+        {
+            "run.duration": 0.4,
+            "friction.theta_1": [[0.0, 1.2], [0.2, 0.6]],
+            "friction.theta_2": [[0.0, 0.8], [0.2, 0.4]],
+            "numerics.segments_per_step": 33,
+        }
+    )
     scen.write_text(base.dumps())
     out = tmp_path / "sweep.csv"
-    code = main(["sweep", str(scen), "--vary", "observer.Gamma=1000:100000:log:3",
-                 "--vary", "observer.rho=10:30:lin:2", "--export", str(out), "--quiet", "--tol", "0.05"])
+    code = main(
+        [
+            "sweep",
+            str(scen),
+            "--vary",
+            "observer.Gamma=1000:100000:log:3",
+            "--vary",
+            "observer.rho=10:30:lin:2",
+            "--export",
+            str(out),
+            "--quiet",
+            "--tol",
+            "0.05",
+        ]
+    )
     assert code == 0
     lines = out.read_text().splitlines()
     header = lines[0].split(",")
-    assert header == ["observer.Gamma", "observer.rho", "status", "t_conv_phase_1", "t_conv_phase_2",
-                      "rms_state_err", "rms_norm_err", "theta_hat_err_final_1", "theta_hat_err_final_2",
-                      "theta_hat_relerr_final", "rms_theta_hat_err_last_1s"]
+    assert header == [
+        "observer.Gamma",
+        "observer.rho",
+        "status",
+        "t_conv_phase_1",
+        "t_conv_phase_2",
+        "rms_state_err",
+        "rms_norm_err",
+        "theta_hat_err_final_1",
+        "theta_hat_err_final_2",
+        "theta_hat_relerr_final",
+        "rms_theta_hat_err_last_1s",
+    ]
     rows = [dict(zip(header, line.split(","))) for line in lines[1:]]
     assert len(rows) == 6
     assert [float(r["observer.Gamma"]) for r in rows[::2]] == pytest.approx([1000.0, 10000.0, 100000.0])
     assert [float(r["observer.rho"]) for r in rows[:2]] == [10.0, 30.0]
     # every row is what a single run of its settings gives
     for r in rows:
-        single = simulate_scenario(base.edits({"observer.Gamma": [float(r["observer.Gamma"])] * 2,
-                                               "observer.rho": float(r["observer.rho"])}))
+        single = simulate_scenario(
+            base.edits({"observer.Gamma": [float(r["observer.Gamma"])] * 2, "observer.rho": float(r["observer.rho"])})
+        )
         assert r["status"] == "finished"
         for k, ph in enumerate(convergence_times(single, 0.05), start=1):
             got = float(r[f"t_conv_phase_{k}"])
@@ -217,8 +263,9 @@ def test_sweep_command_writes_one_row_per_variation(tmp_path):
 
 
 def test_sweep_command_errors_are_one_line(tmp_path, capsys):
-    code = main(["sweep", "paper_mu_split", "--vary", "observer.Gamma=1:2:cubic:2", "--export",
-                 str(tmp_path / "s.csv")])
+    code = main(
+        ["sweep", "paper_mu_split", "--vary", "observer.Gamma=1:2:cubic:2", "--export", str(tmp_path / "s.csv")]
+    )
     assert code == 2
     err = capsys.readouterr().err
     assert err.startswith("rollobs: error: --vary") and err.count("\n") == 1
@@ -228,8 +275,7 @@ def test_sweep_command_errors_are_one_line(tmp_path, capsys):
 
 
 # problem_batch took the first member's shared values (a code review found it)
-@pytest.mark.parametrize("key,value", [("sensors.sample_rate", 50.0), ("lyapunov.gamma", 2.0),
-                                       ("lyapunov.alpha", 0.5)])
+@pytest.mark.parametrize("key,value", [("sensors.sample_rate", 50.0), ("lyapunov.gamma", 2.0), ("lyapunov.alpha", 0.5)])
 def test_problem_batch_refuses_members_that_differ_in_a_shared_key(key, value):
     a = short(0.05)
     with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):

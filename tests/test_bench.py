@@ -6,7 +6,8 @@ import json
 import numpy as np
 import pytest
 
-from rollobs_app.bench import registry, run as bench
+from rollobs_app.bench import registry
+from rollobs_app.bench import run as bench
 from rollobs_app.cli import main
 
 
@@ -22,8 +23,17 @@ def quick(tmp_path_factory):
 
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
-        code = main(["bench", "--quick", "--json", str(out), "--cache-dir", str(d / "cache"),
-                     *[a for s in ("accuracy", "batch", "cluster", "targets") for a in ("--only", s)]])
+        code = main(
+            [
+                "bench",
+                "--quick",
+                "--json",
+                str(out),
+                "--cache-dir",
+                str(d / "cache"),
+                *[a for s in ("accuracy", "batch", "cluster", "targets") for a in ("--only", s)],
+            ]
+        )
     assert code == 0
     return dict(text=buf.getvalue(), json=json.loads(out.read_text()), cache=d / "cache")
 
@@ -69,10 +79,12 @@ def test_default_scheme_is_more_accurate_than_upwind(quick):
 def test_closing_ratios(quick):
     t = tables(quick)
     ratios = t["accuracy_ratios"]["rows"]
-    assert [r["ratio"] for r in ratios] == ["max error, paper's setting / default",
-                                            "RMS error, paper's setting / default",
-                                            "wall time, paper's setting / default",
-                                            "CPU time, paper's setting / default"]
+    assert [r["ratio"] for r in ratios] == [
+        "max error, paper's setting / default",
+        "RMS error, paper's setting / default",
+        "wall time, paper's setting / default",
+        "CPU time, paper's setting / default",
+    ]
     acc = t["accuracy"]["rows"]
     default = next(r for r in acc if "← default" in r["resolution"])
     paper = next(r for r in acc if "paper's setting" in r["resolution"])
@@ -127,8 +139,9 @@ def test_registered_sections_run_in_order(tmp_path, monkeypatch):
     def fake(ctx):
         seen.append(ctx.quick)
         _, tm = ctx.timed(lambda: None, repeats=3)
-        return bench.Table(key="recording", title="3. Recording", columns=["what", "n"],
-                           rows=[{"what": "x", "n": tm.n}])
+        return bench.Table(
+            key="recording", title="3. Recording", columns=["what", "n"], rows=[{"what": "x", "n": tm.n}]
+        )
 
     result = bench.run_bench(quick=True, cache_dir=tmp_path, only=["recording"], log=lambda s: None)
     assert seen == [True]

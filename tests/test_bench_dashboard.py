@@ -6,8 +6,8 @@ import statistics
 
 import pytest
 
-from rollobs_app.bench import run as bench
 from rollobs_app.bench import browser
+from rollobs_app.bench import run as bench
 
 pytestmark = pytest.mark.browser
 
@@ -17,8 +17,9 @@ def result(tmp_path_factory):
     reason = browser.unavailable()
     if reason:
         pytest.skip(reason)
-    return bench.run_bench(quick=True, cache_dir=tmp_path_factory.mktemp("cache"), only=["dashboard"],
-                           log=lambda s: None)
+    return bench.run_bench(
+        quick=True, cache_dir=tmp_path_factory.mktemp("cache"), only=["dashboard"], log=lambda s: None
+    )
 
 
 def test_quick_dashboard_section(result):

@@ -5,11 +5,23 @@ import json
 
 import pytest
 
-from rollobs_app.bench import recording as bench_recording, registry
+from rollobs_app.bench import recording as bench_recording
+from rollobs_app.bench import registry
 from rollobs_app.cli import main
 
-COLUMNS = ["run", "recording", "wall [s]", "CPU [s]", "n", "spread [s]", "overhead [s]", "overhead [%]",
-           "CPU overhead [%]", "limit [s]", "met"]
+COLUMNS = [
+    "run",
+    "recording",
+    "wall [s]",
+    "CPU [s]",
+    "n",
+    "spread [s]",
+    "overhead [s]",
+    "overhead [%]",
+    "CPU overhead [%]",
+    "limit [s]",
+    "met",
+]
 
 
 @pytest.fixture(scope="module")
@@ -45,8 +57,11 @@ def test_recording_table_pairs_plain_and_recorded_runs(quick):
     assert rec["columns"] == COLUMNS
     rows = rec["rows"]
     assert [(r["run"].split("`")[1], r["recording"]) for r in rows] == [
-        ("rollobs run", "without recording"), ("rollobs run", "with --rrd"),
-        ("simulate_scenario", "without recording"), ("simulate_scenario", "with RrdWriter")]
+        ("rollobs run", "without recording"),
+        ("rollobs run", "with --rrd"),
+        ("simulate_scenario", "without recording"),
+        ("simulate_scenario", "with RrdWriter"),
+    ]
     n_cli, n_proc = bench_recording.repeats(True)
     for plain, recorded, n in ((rows[0], rows[1], n_cli), (rows[2], rows[3], n_proc)):
         for r in (plain, recorded):
@@ -64,7 +79,11 @@ def test_recording_table_pairs_plain_and_recorded_runs(quick):
 @pytest.mark.integration
 def test_targets_state_the_file(quick):
     rows = tables(quick)["recording_targets"]["rows"]
-    assert [r["figure"].split(",")[0] for r in rows] == ["recording overhead", ".rrd size", "`rerun rrd verify` on the file"]
+    assert [r["figure"].split(",")[0] for r in rows] == [
+        "recording overhead",
+        ".rrd size",
+        "`rerun rrd verify` on the file",
+    ]
     size = rows[1]["measured"]
     mb = float(size.split(" MB")[0])
     assert 0.05 < mb < 5.0 and rows[1]["met"] == "yes"  # 0.2 s at 100 Hz: the head plus 21 frames

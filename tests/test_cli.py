@@ -4,7 +4,6 @@ import tracemalloc
 
 import numpy as np
 import pytest
-
 from helpers import ROOT, assert_csv_rows, rollobs, scenario_file, short
 
 from rollobs_app import __version__
@@ -12,8 +11,10 @@ from rollobs_app.io import export
 
 pytestmark = pytest.mark.unit
 
-SERIES = ("t vy r vy_hat r_hat delta_1 delta_2 ddelta_1 ddelta_2 theta_1 theta_2 theta_hat_1 theta_hat_2 F_y1 F_y2 "
-          "F_y1_hat F_y2_hat Y1_1 Y1_2 Y2_1 Y2_2 norm_true norm_hat norm_err pe_level lyapunov_V").split()
+SERIES = (
+    "t vy r vy_hat r_hat delta_1 delta_2 ddelta_1 ddelta_2 theta_1 theta_2 theta_hat_1 theta_hat_2 F_y1 F_y2 "
+    "F_y1_hat F_y2_hat Y1_1 Y1_2 Y2_1 Y2_2 norm_true norm_hat norm_err pe_level lyapunov_V"
+).split()
 
 
 def test_version():
@@ -37,8 +38,8 @@ def test_run_exports_csv_and_npz(tmp_path):
 
 
 def test_summary_and_export_of_the_paper_run(paper_traj, tmp_path):
-    from rollobs_app.io.export import export
     from rollobs_app.core.metrics import format_summary, summary
+    from rollobs_app.io.export import export
 
     text = format_summary(summary(paper_traj))
     assert "converged at t = 1." in text and "phase from t = 5.000 s" in text

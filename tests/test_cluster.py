@@ -10,7 +10,6 @@ import sys
 
 import numpy as np
 import pytest
-
 from helpers import ROOT, rollobs, scenario_file, wait_for
 
 if importlib.util.find_spec("distributed") is None:  # found without importing it: collection stays quick
@@ -31,11 +30,22 @@ VARY = ["observer.Gamma=1000:8000:log:4", "observer.rho=10:30:lin:2"]  # 8 varia
 def test_a_dask_sweep_writes_the_bytes_of_the_local_one(tmp_path):
     scen = scenario_file(tmp_path, SHORT)
     vary = [a for v in VARY for a in ("--vary", v)]
-    code, _, err = rollobs("sweep", str(scen), *vary, "--export", str(tmp_path / "local.csv"), "--batch-size", "2",
-                        "--quiet")
+    code, _, err = rollobs(
+        "sweep", str(scen), *vary, "--export", str(tmp_path / "local.csv"), "--batch-size", "2", "--quiet"
+    )
     assert code == 0, err
-    code, _, err = rollobs("sweep", str(scen), *vary, "--export", str(tmp_path / "dask.csv"), "--batch-size", "2",
-                        "--quiet", "--dask", "local")
+    code, _, err = rollobs(
+        "sweep",
+        str(scen),
+        *vary,
+        "--export",
+        str(tmp_path / "dask.csv"),
+        "--batch-size",
+        "2",
+        "--quiet",
+        "--dask",
+        "local",
+    )
     assert code == 0, err
     local = (tmp_path / "local.csv").read_bytes()
     assert local == (tmp_path / "dask.csv").read_bytes()
@@ -66,8 +76,9 @@ def test_aggregate_over_seeds_against_a_hand_computation(tmp_path):
     scen = scenario_file(tmp_path, SHORT + "[sensors]\nnoise_Y1 = [0.05, 0.05]\nnoise_Y2 = [1.0, 1.0]\n")
     vary = ["--vary", "observer.rho=10:30:lin:2", "--vary", "run.seed=0:3:lin:4"]
     assert rollobs("sweep", str(scen), *vary, "--export", str(tmp_path / "all.csv"), "--quiet")[0] == 0
-    code, _, err = rollobs("sweep", str(scen), *vary, "--export", str(tmp_path / "agg.csv"), "--quiet",
-                        "--aggregate", "run.seed")
+    code, _, err = rollobs(
+        "sweep", str(scen), *vary, "--export", str(tmp_path / "agg.csv"), "--quiet", "--aggregate", "run.seed"
+    )
     assert code == 0, err
     all_rows = np.genfromtxt(tmp_path / "all.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
     agg = np.genfromtxt(tmp_path / "agg.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
@@ -80,8 +91,9 @@ def test_aggregate_over_seeds_against_a_hand_computation(tmp_path):
             x = runs[metric]
             assert g[f"{metric}_mean"] == pytest.approx(x.sum() / 4, rel=1e-9)
             # the CSV's 10 digits, cancelling in x − mean: a tolerance on the scale of x
-            assert g[f"{metric}_std"] == pytest.approx(np.sqrt(((x - x.mean()) ** 2).sum() / 3),
-                                                       abs=1e-9 * np.abs(x).max())
+            assert g[f"{metric}_std"] == pytest.approx(
+                np.sqrt(((x - x.mean()) ** 2).sum() / 3), abs=1e-9 * np.abs(x).max()
+            )
             s = np.sort(x)  # quantiles by linear interpolation: position q·(n − 1)
             assert g[f"{metric}_q05"] == pytest.approx(s[0] + 0.15 * (s[1] - s[0]), rel=1e-9)
             assert g[f"{metric}_q95"] == pytest.approx(s[2] + 0.85 * (s[3] - s[2]), rel=1e-9)
@@ -89,15 +101,33 @@ def test_aggregate_over_seeds_against_a_hand_computation(tmp_path):
 
 def test_without_the_extra_dask_is_one_line(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed → ImportError
-    code, _, err = rollobs("sweep", scenario_file(tmp_path, SHORT), "--vary", VARY[0], "--export", tmp_path / "x.csv",
-                           "--quiet", "--dask", "local")
+    code, _, err = rollobs(
+        "sweep",
+        scenario_file(tmp_path, SHORT),
+        "--vary",
+        VARY[0],
+        "--export",
+        tmp_path / "x.csv",
+        "--quiet",
+        "--dask",
+        "local",
+    )
     assert code == 2 and err.count("\n") == 1 and "pip install 'rollobs[dask]'" in err
 
 
 def test_an_unreachable_scheduler_is_one_line(tmp_path, monkeypatch):
     monkeypatch.setattr(cluster, "CONNECT_TIMEOUT", 1.0)  # nothing listens there: no need to wait 10 s
-    code, _, err = rollobs("sweep", scenario_file(tmp_path, SHORT), "--vary", VARY[0], "--export", tmp_path / "x.csv",
-                           "--quiet", "--dask", "tcp://127.0.0.1:9")
+    code, _, err = rollobs(
+        "sweep",
+        scenario_file(tmp_path, SHORT),
+        "--vary",
+        VARY[0],
+        "--export",
+        tmp_path / "x.csv",
+        "--quiet",
+        "--dask",
+        "tcp://127.0.0.1:9",
+    )
     assert code == 2 and err.count("\n") == 1 and "tcp://127.0.0.1:9" in err
 
 
@@ -128,8 +158,16 @@ def test_ctrl_c_keeps_the_finished_rows_in_grid_order():
 
 
 def test_aggregate_needs_a_varied_key(tmp_path):
-    code, _, err = rollobs("sweep", scenario_file(tmp_path, SHORT), "--vary", VARY[0], "--export", tmp_path / "x.csv",
-                           "--aggregate", "run.seed")
+    code, _, err = rollobs(
+        "sweep",
+        scenario_file(tmp_path, SHORT),
+        "--vary",
+        VARY[0],
+        "--export",
+        tmp_path / "x.csv",
+        "--aggregate",
+        "run.seed",
+    )
     assert code == 2 and "--aggregate run.seed" in err and err.count("\n") == 1
 
 
@@ -148,13 +186,34 @@ def test_ctrl_c_in_a_terminal_writes_the_finished_rows_and_says_how_many_are_mis
 
     # the NumPy engine: slow enough that the sweep is still running once its workers have
     # computed for 10 CPU seconds (16 runs of 4 s take several times that)
-    scen = scenario_file(tmp_path, "[run]\nduration = 4.0\n[numerics]\nengine = \"numpy\"\n")
+    scen = scenario_file(tmp_path, '[run]\nduration = 4.0\n[numerics]\nengine = "numpy"\n')
     out = tmp_path / "int.csv"
-    p = subprocess.Popen([sys.executable, "-m", "rollobs_app", "sweep", str(scen), "--vary", "observer.rho=10:40:lin:16",
-                          "--export", str(out), "--dask", "local", "--batch-size", "1", "--quiet"],
-                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    assert wait_for(lambda: proc_cpu(p.pid, children=True) - proc_cpu(p.pid) >= 10.0 or p.poll() is not None,
-                    timeout=300.0)
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "rollobs_app",
+            "sweep",
+            str(scen),
+            "--vary",
+            "observer.rho=10:40:lin:16",
+            "--export",
+            str(out),
+            "--dask",
+            "local",
+            "--batch-size",
+            "1",
+            "--quiet",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    assert wait_for(
+        lambda: proc_cpu(p.pid, children=True) - proc_cpu(p.pid) >= 10.0 or p.poll() is not None, timeout=300.0
+    )
     assert p.poll() is None, p.communicate()
     os.killpg(p.pid, signal.SIGINT)
     _, err = p.communicate(timeout=60)

@@ -12,10 +12,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import rollobs, scenario_file, short, wait_for
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
-
-from helpers import rollobs, scenario_file, short, wait_for
 
 from rollobs_app import scenario as sc
 from rollobs_app.core import compiled
@@ -31,8 +30,10 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def both(scenario, events=()):
     """The Trajectory of ``scenario`` on each engine."""
-    return {engine: sc.simulate_scenario(scenario.edits({"numerics.engine": engine}), events=events)
-            for engine in ("numpy", "numba")}
+    return {
+        engine: sc.simulate_scenario(scenario.edits({"numerics.engine": engine}), events=events)
+        for engine in ("numpy", "numba")
+    }
 
 
 def worst(a, b) -> tuple[float, str]:
@@ -65,33 +66,79 @@ def test_every_bundled_scenario_matches_numpy(name, scheme):
     assert d <= PARITY, f"{name}, {scheme}: {series} differs by {d:.3g} of its size"
 
 
-STEERING = st.sampled_from([
-    {},
-    {"steering.front.kind": "lane_change", "steering.front.amplitude": [0.03], "steering.front.omega": [],
-     "steering.front.phase": [], "steering.front.start": 0.05, "steering.front.durations": [0.2, 0.05, 0.2]},
-    {"steering.front.kind": "chirp", "steering.front.amplitude": [0.02], "steering.front.omega": [],
-     "steering.front.phase": [], "steering.front.f0": 0.5, "steering.front.f1": 4.0,
-     "steering.front.sweep_time": 0.3, "steering.front.sweep": "log"},
-    {"steering.rear.kind": "table", "steering.rear.points": [[0.0, 0.0], [0.1, 0.02], [0.3, -0.01]],
-     "steering.rear.amplitude": [], "steering.rear.omega": [], "steering.rear.phase": []},
-])
+STEERING = st.sampled_from(
+    [
+        {},
+        {
+            "steering.front.kind": "lane_change",
+            "steering.front.amplitude": [0.03],
+            "steering.front.omega": [],
+            "steering.front.phase": [],
+            "steering.front.start": 0.05,
+            "steering.front.durations": [0.2, 0.05, 0.2],
+        },
+        {
+            "steering.front.kind": "chirp",
+            "steering.front.amplitude": [0.02],
+            "steering.front.omega": [],
+            "steering.front.phase": [],
+            "steering.front.f0": 0.5,
+            "steering.front.f1": 4.0,
+            "steering.front.sweep_time": 0.3,
+            "steering.front.sweep": "log",
+        },
+        {
+            "steering.rear.kind": "table",
+            "steering.rear.points": [[0.0, 0.0], [0.1, 0.02], [0.3, -0.01]],
+            "steering.rear.amplitude": [],
+            "steering.rear.omega": [],
+            "steering.rear.phase": [],
+        },
+    ]
+)
 
 
 @pytest.mark.integration  # the whole run on both engines: minutes of NumPy, not the fast loop
-@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture],
-          phases=[Phase.explicit, Phase.reuse, Phase.generate], derandomize=not os.environ.get("HYPOTHESIS_RANDOM"))
-@given(gamma=st.floats(1.0, 1e4), rho=st.floats(1.0, 200.0), psi=st.floats(1.0, 200.0), q=st.floats(1.0, 100.0),
-       theta=st.tuples(st.floats(0.3, 3.0), st.floats(0.3, 3.0)), jump=st.floats(0.05, 0.35),
-       ratio=st.floats(0.8, 1.2), noise=st.floats(0.0, 0.05), rate=st.sampled_from([0.0, 0.0, 250.0]),
-       stribeck=st.booleans(), scheme=st.sampled_from(["characteristics", "upwind"]), steering=STEERING,
-       seed=st.integers(0, 2**31))
-def test_random_scenarios_match_numpy(gamma, rho, psi, q, theta, jump, ratio, noise, rate, stribeck, scheme,
-                                      steering, seed):
-    edits = {"observer.Gamma": [gamma, gamma], "observer.rho": rho, "observer.psi": psi, "observer.q": q,
-             "friction.theta_1": [[0.0, theta[0]], [jump, theta[1]]], "observer.vx_hat_ratio": ratio,
-             "sensors.noise_Y1": [noise, noise], "sensors.noise_Y2": [10 * noise, 10 * noise],
-             "sensors.sample_rate": rate, "numerics.scheme": scheme, "run.duration": 0.4, "run.seed": seed,
-             **steering}
+@settings(
+    max_examples=10,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
+    phases=[Phase.explicit, Phase.reuse, Phase.generate],
+    derandomize=not os.environ.get("HYPOTHESIS_RANDOM"),
+)
+@given(
+    gamma=st.floats(1.0, 1e4),
+    rho=st.floats(1.0, 200.0),
+    psi=st.floats(1.0, 200.0),
+    q=st.floats(1.0, 100.0),
+    theta=st.tuples(st.floats(0.3, 3.0), st.floats(0.3, 3.0)),
+    jump=st.floats(0.05, 0.35),
+    ratio=st.floats(0.8, 1.2),
+    noise=st.floats(0.0, 0.05),
+    rate=st.sampled_from([0.0, 0.0, 250.0]),
+    stribeck=st.booleans(),
+    scheme=st.sampled_from(["characteristics", "upwind"]),
+    steering=STEERING,
+    seed=st.integers(0, 2**31),
+)
+def test_random_scenarios_match_numpy(
+    gamma, rho, psi, q, theta, jump, ratio, noise, rate, stribeck, scheme, steering, seed
+):
+    edits = {
+        "observer.Gamma": [gamma, gamma],
+        "observer.rho": rho,
+        "observer.psi": psi,
+        "observer.q": q,
+        "friction.theta_1": [[0.0, theta[0]], [jump, theta[1]]],
+        "observer.vx_hat_ratio": ratio,
+        "sensors.noise_Y1": [noise, noise],
+        "sensors.noise_Y2": [10 * noise, 10 * noise],
+        "sensors.sample_rate": rate,
+        "numerics.scheme": scheme,
+        "run.duration": 0.4,
+        "run.seed": seed,
+        **steering,
+    }
     if scheme == "upwind":  # its CFL limit: λ̂·dt/dxi = 222 · 1.2 · 5e-5 / 0.02 ≤ 0.67
         edits.update({"numerics.dt": 5e-5, "numerics.dxi": 0.02})
     if stribeck:
@@ -106,10 +153,15 @@ def test_events_and_retunes_match_numpy():
     """Timed edits (gains, friction, steering, noise, speed ratio) retune the run mid-way;
     the steering edits ramp (a second one, and a gain edit, inside the first's ramp)."""
     s = sc.load(sc.resolve("paper_mu_split")).edits({"run.duration": 1.5, "sensors.noise_Y1": [0.005, 0.005]})
-    events = [Event(0.3, 300, "observer.Gamma", [50.0, 50.0]), Event(0.5, 500, "friction.theta_2", [[0.0, 0.9]]),
-              Event(0.8, 800, "steering.front.offset", 0.01), Event(0.85, 850, "observer.psi", 2.0),
-              Event(0.9, 900, "steering.front.amplitude", [0.03, 0.01]), Event(1.0, 1000, "observer.vx_hat_ratio", 1.1),
-              Event(1.2, 1200, "sensors.noise_Y2", [0.5, 0.5])]
+    events = [
+        Event(0.3, 300, "observer.Gamma", [50.0, 50.0]),
+        Event(0.5, 500, "friction.theta_2", [[0.0, 0.9]]),
+        Event(0.8, 800, "steering.front.offset", 0.01),
+        Event(0.85, 850, "observer.psi", 2.0),
+        Event(0.9, 900, "steering.front.amplitude", [0.03, 0.01]),
+        Event(1.0, 1000, "observer.vx_hat_ratio", 1.1),
+        Event(1.2, 1200, "sensors.noise_Y2", [0.5, 0.5]),
+    ]
     runs = both(s, events)
     d, series = worst(runs["numpy"], runs["numba"])
     assert d <= PARITY, f"{series} differs by {d:.3g} of its size"
@@ -124,9 +176,13 @@ def test_a_measured_log_runs_on_the_compiled_engine_as_on_numpy(scheme):
     from rollobs_app.io.logs import read_log
 
     log = read_log(Path(__file__).parent / "data" / "synthetic_log.csv").measured
-    s = sc.load(sc.resolve("paper_mu_split")).edits({
-        "numerics.scheme": scheme, "numerics.dt": 5e-4 if scheme == "characteristics" else 5e-5,
-        "observer.variant": [{"name": "Γ ×10", "Gamma": [5e4, 5e4]}]})
+    s = sc.load(sc.resolve("paper_mu_split")).edits(
+        {
+            "numerics.scheme": scheme,
+            "numerics.dt": 5e-4 if scheme == "characteristics" else 5e-5,
+            "observer.variant": [{"name": "Γ ×10", "Gamma": [5e4, 5e4]}],
+        }
+    )
     runs = {e: sc.estimate_log(s.edits({"numerics.engine": e}), log) for e in ("numpy", "numba")}
     a, b = runs["numpy"].series(), runs["numba"].series()
     assert a.keys() == b.keys() and "Y1_hat_1" in a and "theta_hat_1__Γ_10" in a and "theta_1" not in a
@@ -160,8 +216,10 @@ def test_switching_engine_mid_run_carries_the_state_exactly():
 @pytest.mark.unit
 def test_batch_members_equal_their_single_runs():
     base = sc.load(sc.resolve("paper_mu_split")).edits({"run.duration": 1.0, "sensors.noise_Y1": [0.01, 0.01]})
-    variations = [{"observer.Gamma": [g, g], "run.seed": i, "observer.vx_hat_ratio": r}
-                  for i, (g, r) in enumerate([(1.0, 1.0), (30.0, 0.9), (300.0, 1.1), (1e4, 1.0)])]
+    variations = [
+        {"observer.Gamma": [g, g], "run.seed": i, "observer.vx_hat_ratio": r}
+        for i, (g, r) in enumerate([(1.0, 1.0), (30.0, 0.9), (300.0, 1.1), (1e4, 1.0)])
+    ]
     batch = sc.simulate_batch(base, variations)
     for v, member in zip(variations, batch):
         single = sc.simulate_scenario(sc.apply_variation(base, v))
@@ -179,15 +237,34 @@ def test_auto_picks_numba_for_the_vehicle_and_numpy_without_a_compiled_form():
     assert p.engine == "auto" and p.not_compiled() is None
     assert Simulation(p).engine == "numba"
     plain = vehicle_system(Vehicle())
-    bare = System(**{f: getattr(plain, f) for f in ("A1", "A2", "G1", "G2", "Lambda", "Sigma", "K1", "h2", "h2_inv",
-                                                   "dh2", "pose")})
+    bare = System(
+        **{
+            f: getattr(plain, f)
+            for f in ("A1", "A2", "G1", "G2", "Lambda", "Sigma", "K1", "h2", "h2_inv", "dh2", "pose")
+        }
+    )
     q = sc.Scenario().problem()
     import dataclasses
+
     fields = {f.name: getattr(q, f.name) for f in dataclasses.fields(q)}
-    fields.update(system=bare, X0=np.zeros(2), z0=np.zeros(2), X_hat0=np.zeros(2), z_hat0=np.zeros(2),
-                  theta_hat0=np.ones(2), L1=q.L1[0], rho=1.0, psi=1.0, Gamma=np.eye(2), Lambda_hat=None,
-                  noise_Y1=0.0, noise_Y2=0.0, P=None)
+    fields.update(
+        system=bare,
+        X0=np.zeros(2),
+        z0=np.zeros(2),
+        X_hat0=np.zeros(2),
+        z_hat0=np.zeros(2),
+        theta_hat0=np.ones(2),
+        L1=q.L1[0],
+        rho=1.0,
+        psi=1.0,
+        Gamma=np.eye(2),
+        Lambda_hat=None,
+        noise_Y1=0.0,
+        noise_Y2=0.0,
+        P=None,
+    )
     from rollobs_app.core.problem import Problem
+
     assert Simulation(Problem(**fields)).engine == "numpy"
     with pytest.raises(InvalidField, match="engine: 'numba' cannot run this problem: its System has no compiled"):
         Problem(**dict(fields, engine="numba"))
@@ -205,8 +282,7 @@ def test_engine_key_is_checked_in_one_line(tmp_path):
 @pytest.mark.unit
 def test_a_compiled_form_that_disagrees_with_the_callables_is_refused():
     v = vehicle_system(Vehicle())
-    wrong = CompiledForm(s=np.array([165.0, 400.0]), mu_c=np.ones(2), mu_s=np.ones(2), v_s=np.ones(2), c=2.0,
-                         c_inv=0.5)
+    wrong = CompiledForm(s=np.array([165.0, 400.0]), mu_c=np.ones(2), mu_s=np.ones(2), v_s=np.ones(2), c=2.0, c_inv=0.5)
     fields = {f: getattr(v, f) for f in ("A1", "A2", "G1", "G2", "Lambda", "Sigma", "K1", "h2", "h2_inv", "dh2")}
     with pytest.raises(SystemDataError, match="compiled form disagrees"):
         System(**fields, compiled=wrong)
@@ -234,11 +310,13 @@ class ReadOnlyCopy:
             for path in [self.package, *self.package.rglob("*")]:
                 os.chmod(path, 0o555 if path.is_dir() else 0o444)
         self.env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
-        self.env.update(PYTHONPATH=str(self.package.parent), HOME=str(self.home),
-                        XDG_CACHE_HOME=str(self.home / ".cache"))
+        self.env.update(
+            PYTHONPATH=str(self.package.parent), HOME=str(self.home), XDG_CACHE_HOME=str(self.home / ".cache")
+        )
         self.cmd = [sys.executable, "-m", "rollobs_app", "run", "paper_mu_split", "--quiet"]
-        self.first = subprocess.Popen(self.cmd, env=self.env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                      text=True, cwd=self.home)
+        self.first = subprocess.Popen(
+            self.cmd, env=self.env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=self.home
+        )
 
     def run(self) -> subprocess.CompletedProcess:
         return subprocess.run(self.cmd, env=self.env, capture_output=True, text=True, cwd=self.home, timeout=600)
@@ -287,8 +365,9 @@ test_the_cache_works_where_the_package_folder_is_read_only.start_early = ReadOnl
 def test_run_output_is_the_same_on_both_engines_through_the_cli(tmp_path):
     outs = {}
     for engine in ("numpy", "numba"):
-        f = scenario_file(tmp_path, short(0.5, base="paper_mu_split", edits={"numerics.engine": engine}),
-                          f"{engine}.toml")
+        f = scenario_file(
+            tmp_path, short(0.5, base="paper_mu_split", edits={"numerics.engine": engine}), f"{engine}.toml"
+        )
         out = tmp_path / f"{engine}.csv"
         r = rollobs("run", f, "--export", out, "--quiet")
         assert r.returncode == 0, r.stderr

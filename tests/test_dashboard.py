@@ -15,17 +15,17 @@ import pytest
 pytest.importorskip("playwright.sync_api")
 pytestmark = pytest.mark.browser
 
+from helpers import wait_for  # noqa: E402
 from playwright.sync_api import sync_playwright  # noqa: E402
 
 from rollobs_app import scenario as sc  # noqa: E402
 from rollobs_app.bench import browser as chromium  # noqa: E402
-from rollobs_app.dashboard.app import CAMERA, Dashboard  # noqa: E402
 from rollobs_app.bench.browser import free_port, port_is_free  # noqa: E402
-from rollobs_app.dashboard.guard import uuid_of  # noqa: E402
 from rollobs_app.dashboard import readouts  # noqa: E402
+from rollobs_app.dashboard.app import CAMERA, Dashboard  # noqa: E402
+from rollobs_app.dashboard.guard import uuid_of  # noqa: E402
 from rollobs_app.dashboard.readouts import fmt  # noqa: E402
 from rollobs_app.io.logs import read_log  # noqa: E402
-from helpers import wait_for  # noqa: E402
 
 # [s] the most a wait here takes: a machine that other work shares (CI) can be slow; each
 # wait returns as soon as its condition holds
@@ -77,8 +77,12 @@ class Page:
 
     def text_box(self, handle):
         """A text input (viser gives its uuid to the label's ``for``, not to the input)."""
-        return self.page.locator(f'label[for="{uuid_of(handle)}"]').locator(
-            "xpath=ancestor::div[.//input][1]").locator("input").first
+        return (
+            self.page.locator(f'label[for="{uuid_of(handle)}"]')
+            .locator("xpath=ancestor::div[.//input][1]")
+            .locator("input")
+            .first
+        )
 
     def fill_slider(self, handle, value: float) -> None:
         box = self.el(handle).locator("xpath=..").locator("input.mantine-NumberInput-input")
@@ -107,8 +111,9 @@ class Page:
     def plot(self, handle) -> list[list[float]]:
         """The data arrays the browser's uPlot chart currently holds."""
         return self.page.evaluate(
-            "(id) => { const u = window.__viserTestpoints.uplots[id].chart;"
-            " return u.data.map(a => Array.from(a)); }", uuid_of(handle))
+            "(id) => { const u = window.__viserTestpoints.uplots[id].chart; return u.data.map(a => Array.from(a)); }",
+            uuid_of(handle),
+        )
 
     def status(self) -> str:
         """The status line at the top of the control panel (markdown has no DOM id)."""
@@ -143,7 +148,7 @@ def test_live_view_streams_and_reacts_to_the_controls(serve, page):
     ends = []
     for _ in range(10):  # after each frame the server pushes (fewer a second while the run lags 4×)
         f = d.frames
-        assert p.wait(lambda: d.frames > f, timeout=3.0, step=5)
+        assert p.wait(lambda f=f: d.frames > f, timeout=3.0, step=5)
         p.page.wait_for_timeout(30)
         ends.append(p.plot(d.p_theta)[0][-1])
     assert len(set(ends)) >= 8 and ends == sorted(ends), ends  # new data in (nearly) every frame
@@ -188,7 +193,7 @@ def test_live_view_streams_and_reacts_to_the_controls(serve, page):
 
 
 def test_save_settings_and_switch_scenario(serve, page, tmp_path):
-    """"Save settings" gives a TOML that `rollobs run` accepts; the dropdown switches the run.
+    """ "Save settings" gives a TOML that `rollobs run` accepts; the dropdown switches the run.
     (Paused: edits, downloads and switches do not need time to run, and a page that
     is not streaming answers faster on a busy machine.)"""
     short = sc.load(sc.resolve("paper_mu_split")).edit("run.duration", 0.5)
@@ -197,7 +202,7 @@ def test_save_settings_and_switch_scenario(serve, page, tmp_path):
     p.tab("Tune")
     shown = p.press_slider(d.q.handle, 2.0)  # log₁₀ q ≈ 2 (arrow steps of 0.02 from log₁₀ 50)
     assert abs(shown - 2.0) <= 0.02
-    q = 10.0 ** shown
+    q = 10.0**shown
     assert p.wait(lambda: d.live.latest.scenario.observer.q == pytest.approx(q))
     assert p.wait(lambda: p.page.get_by_text(d.q.label(q), exact=True).is_visible())  # q, not log₁₀ q
     assert p.el(d.q.handle).locator("xpath=..").locator("input.mantine-NumberInput-input").is_hidden()
@@ -208,10 +213,12 @@ def test_save_settings_and_switch_scenario(serve, page, tmp_path):
     assert p.wait(lambda: abs(float(thumb.get_attribute("aria-valuenow")) - math.log10(5e4)) < 0.02)
     p.text_box(d.psi.box).fill("fifty")  # not a number: said, and not applied
     p.page.locator(".mantine-Notification-root").filter(has_text="'fifty' is not a number").first.wait_for(
-        timeout=60_000)
+        timeout=60_000
+    )
     assert d.live.latest.scenario.observer.psi == short.observer.psi
     p.page.get_by_text("ψ ×/÷", exact=True).locator("xpath=ancestor::div[.//button][1]").get_by_role(
-        "button", name="×10").click()  # exactly ten times
+        "button", name="×10"
+    ).click()  # exactly ten times
     assert p.wait(lambda: d.live.latest.scenario.observer.psi == 10 * short.observer.psi)
     assert p.wait(lambda: p.text_box(d.psi.box).input_value() == readouts.exact(10 * short.observer.psi))
     p.tab("Run")
@@ -219,8 +226,13 @@ def test_save_settings_and_switch_scenario(serve, page, tmp_path):
         p.click("Save settings (.toml)")
     path = tmp_path / "saved.toml"
     dl.value.save_as(path)
-    r = subprocess.Popen([sys.executable, "-m", "rollobs_app", "run", str(path), "--quiet"], cwd=ROOT,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    r = subprocess.Popen(
+        [sys.executable, "-m", "rollobs_app", "run", str(path), "--quiet"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     assert sc.load(path).observer.q == pytest.approx(q)
     assert sc.load(path).observer.Gamma == (50000.0, 50000.0) and "50000.0" in path.read_text()
     assert sc.load(path).observer.psi == 10 * short.observer.psi
@@ -249,8 +261,11 @@ def test_bad_uploads_are_refused_in_one_line_and_the_server_lives_on(serve, page
     other.tab("Record")
     p.tab("Record")
     sel = f'[id="file_upload_{uuid_of(d.upload)}"]'
-    cases = [("notes.txt", b"hello", "Cannot open this file"), ("junk.rrd", b"\x00garbage" * 50, "Cannot open this file"),
-             ("big.rrd", b"\x00" * (3 * 2**20 + 1), "Upload refused")]
+    cases = [
+        ("notes.txt", b"hello", "Cannot open this file"),
+        ("junk.rrd", b"\x00garbage" * 50, "Cannot open this file"),
+        ("big.rrd", b"\x00" * (3 * 2**20 + 1), "Upload refused"),
+    ]
     notices = p.page.locator(".mantine-Notification-root")
     for name, content, title in cases:
         p.page.set_input_files(sel, files=[{"name": name, "mimeType": "application/octet-stream", "buffer": content}])
@@ -293,17 +308,22 @@ def test_record_download_and_replay(serve, page, tmp_path):
 
     traj = recording.read(rrd)
     assert traj.t[-1] > t_on + 1.0 and [e.key for e in traj.events] == ["friction.theta_2"]
-    p.page.set_input_files(sel, files=[{"name": "run.rrd", "mimeType": "application/octet-stream",
-                                        "buffer": rrd.read_bytes()}])
-    assert p.wait(lambda: "Playback" in p.status()), \
-        p.page.locator(".mantine-Notification-root").all_inner_texts()
+    p.page.set_input_files(
+        sel, files=[{"name": "run.rrd", "mimeType": "application/octet-stream", "buffer": rrd.read_bytes()}]
+    )
+    assert p.wait(lambda: "Playback" in p.status()), p.page.locator(".mantine-Notification-root").all_inner_texts()
     assert p.page.get_by_role("button", name="Back to live mode").is_visible()
     p.click("Pause")
     assert p.wait(lambda: not d.playback.playing)
     target = round(float(traj.t[0]) + 0.5, 2)  # the recording starts where the toggle was set
     p.fill_slider(d.pb_time, target)
-    assert p.wait(lambda: abs(p.plot(d.p_theta)[0][-1] - target) < 0.02), \
-        (target, p.plot(d.p_theta)[0][-1], d.playback.snapshot().t, d.pb_time.value, d.playback.playing)
+    assert p.wait(lambda: abs(p.plot(d.p_theta)[0][-1] - target) < 0.02), (
+        target,
+        p.plot(d.p_theta)[0][-1],
+        d.playback.snapshot().t,
+        d.pb_time.value,
+        d.playback.playing,
+    )
     assert p.plot(d.p_theta)[0][0] >= traj.t[0] - 1e-9
     p.click("Back to live mode")
     assert p.wait(lambda: "Playback" not in p.status())
@@ -329,8 +349,9 @@ def test_restart_and_compare_lines_a_pin_from_t_over_100_up_with_the_new_run(ser
     pin = d.pin
     assert pin.t[0] == 0.0 and pin.t[-1] > 100.0 and pin.t_change == pytest.approx(5.0)
     assert "started with q = 50, ψ = 50, Γ = 5e3, 5e3 (1 change since)" in pin.label
-    assert p.wait(lambda: "Aligned on the run start" in p.page.get_by_text("Pinned (faint traces)").inner_text(),
-                  timeout=5.0)
+    assert p.wait(
+        lambda: "Aligned on the run start" in p.page.get_by_text("Pinned (faint traces)").inner_text(), timeout=5.0
+    )
     t, _, live1, _, _, pin1, _ = p.plot(d.p_theta)
     t, live1, pin1 = map(np.array, (t, live1, pin1))
     assert t[0] < 1.0 and t[-1] == pytest.approx(6.0)
@@ -338,8 +359,10 @@ def test_restart_and_compare_lines_a_pin_from_t_over_100_up_with_the_new_run(ser
     assert np.max(np.abs(pin1 - live1)) > 0.05  # Γ ×10 converges differently: the two traces part
     p.page.get_by_label("Align pin on").click()
     p.page.get_by_role("option", name="friction change").click()
-    assert p.wait(lambda: "drawn at this run's, t = 5.00 s" in p.page.get_by_text("Pinned (faint traces)").inner_text(),
-                  timeout=5.0)
+    assert p.wait(
+        lambda: "drawn at this run's, t = 5.00 s" in p.page.get_by_text("Pinned (faint traces)").inner_text(),
+        timeout=5.0,
+    )
     p.page.screenshot(path=str(tmp_path / "pin.png"))
     p.click("Clear pin")
     assert p.wait(lambda: not p.page.get_by_text("Pinned (faint traces)").is_visible())
@@ -353,12 +376,15 @@ def test_a_small_tuning_map_computes_and_a_cell_goes_to_the_live_run(serve, page
     p = page(d)
     p.tab("Map")
     mt = d.map_tab
-    for label, handle, value in (("Horizontal: points", mt.axes["Horizontal"][4], 4),
-                                 ("Vertical: points", mt.axes["Vertical"][4], 4), ("Horizon [s]", mt.horizon, 2)):
+    for label, handle, value in (
+        ("Horizontal: points", mt.axes["Horizontal"][4], 4),
+        ("Vertical: points", mt.axes["Vertical"][4], 4),
+        ("Horizon [s]", mt.horizon, 2),
+    ):
         box = p.page.get_by_label(label)
         box.fill(str(value))
         box.press("Tab")
-        assert p.wait(lambda: handle.value == value), (label, handle.value)
+        assert p.wait(lambda handle=handle, value=value: handle.value == value), (label, handle.value)
     p.page.get_by_label("Figure of merit").click()
     p.page.get_by_role("option", name="final ‖θ̂ − θ‖ / ‖θ‖").click()
     assert p.wait(lambda: mt.metric_dd.value == "final ‖θ̂ − θ‖ / ‖θ‖")
@@ -375,7 +401,7 @@ def test_a_small_tuning_map_computes_and_a_cell_goes_to_the_live_run(serve, page
     p.page.screenshot(path=str(tmp_path / "map.png"), full_page=True)
     with p.page.expect_download() as dl:
         p.click("Export map (.csv)")
-    exported = (tmp_path / "map.csv")
+    exported = tmp_path / "map.csv"
     dl.value.save_as(exported)
     rows = exported.read_text().splitlines()
     assert rows[0].startswith("observer.psi,observer.Gamma,status,") and len(rows) == 17
@@ -385,8 +411,9 @@ def test_a_small_tuning_map_computes_and_a_cell_goes_to_the_live_run(serve, page
         p.page.get_by_role("option", name=fmt(value), exact=True).click()
     assert p.wait(lambda: d.map_tab.selected() == (3, 0))
     p.click("Apply this cell to the live run")
-    assert p.wait(lambda: d.live.latest.scenario.observer.Gamma == (gx, gx)
-                  and d.live.latest.scenario.observer.psi == gy)
+    assert p.wait(
+        lambda: d.live.latest.scenario.observer.Gamma == (gx, gx) and d.live.latest.scenario.observer.psi == gy
+    )
     p.tab("Tune")
     assert p.wait(lambda: d.gamma.value == pytest.approx(gx) and d.psi.value == pytest.approx(gy))
     assert p.page.get_by_text(f"Γ = {fmt(gx)}", exact=True).is_visible()
@@ -397,8 +424,14 @@ def test_flat_plots_keep_a_sensible_scale_and_legends_show_the_dash(serve, page)
     their axes show [-0.05, 0.05] and [0, 0.01], not uPlot's 0 to 100. The legends mark
     dashed series (θ, the estimates of v_y and r, ẑ) dashed and solid ones solid."""
     rest = sc.load(sc.resolve("paper_mu_split")).edits(
-        {"initial.X": [0.0, 0.0], "initial.z": [0.0, 0.0], "steering.front.amplitude": [],
-         "steering.front.omega": [], "steering.front.phase": []})
+        {
+            "initial.X": [0.0, 0.0],
+            "initial.z": [0.0, 0.0],
+            "steering.front.amplitude": [],
+            "steering.front.omega": [],
+            "steering.front.phase": [],
+        }
+    )
     d = serve(scenario=rest, running=False)
     p = page(d)
     d.live.step_once(400)
@@ -409,8 +442,10 @@ def test_flat_plots_keep_a_sensible_scale_and_legends_show_the_dash(serve, page)
     assert lo == pytest.approx(-0.05) and hi == pytest.approx(0.05)
     lo, hi = p.page.evaluate(scale, [uuid_of(d.p_pe), "pe"])
     assert lo == pytest.approx(0.0, abs=1e-6) and hi == pytest.approx(0.01)
-    legend = ("(id) => [...window.__viserTestpoints.uplots[id].chart.root.querySelectorAll('.u-series')].map(r => "
-              "[r.querySelector('.u-label').textContent, getComputedStyle(r.querySelector('.u-marker')).borderTopStyle])")
+    legend = (
+        "(id) => [...window.__viserTestpoints.uplots[id].chart.root.querySelectorAll('.u-series')].map(r => "
+        "[r.querySelector('.u-label').textContent, getComputedStyle(r.querySelector('.u-marker')).borderTopStyle])"
+    )
     theta, state, prof = (dict(p.page.evaluate(legend, uuid_of(h))) for h in (d.p_theta, d.p_state, d.p_prof))
     assert theta["θ1"] == theta["θ2"] == "dashed" and theta["θ̂1"] == theta["θ̂2"] == "solid", theta
     assert state["v̂_y"] == "dashed" and state["v_y"] == "solid", state
@@ -466,8 +501,12 @@ def test_lecture_mode_starts_paused_and_its_steps_run_the_experiments(serve, pag
     p.click("4. Γ ×10 side by side")
     assert p.wait(lambda: d.live.latest.scenario.observer.Gamma == (5e4, 5e4) and d.pin is not None)
     p.page.screenshot(path=str(tmp_path / "lecture.png"))
-    bottoms = [p.page.evaluate("(id) => window.__viserTestpoints.uplots[id].chart.root.getBoundingClientRect()"
-                               ".bottom", uuid_of(h)) for h in d.plots]
+    bottoms = [
+        p.page.evaluate(
+            "(id) => window.__viserTestpoints.uplots[id].chart.root.getBoundingClientRect().bottom", uuid_of(h)
+        )
+        for h in d.plots
+    ]
     assert len(bottoms) == 6 and max(bottoms) <= 1000, bottoms  # all six on one screen
     p.tab("Lecture")
     p.page.get_by_label("Show the 3D view").check()  # the first column narrows: the 3D view shows beside it
@@ -514,16 +553,18 @@ def test_two_tabs_share_the_run_help_speed_step_and_divergence(serve, page):
     assert a.wait(lambda: d.live.latest.scenario.observer.Gamma == (1e12, 1e12))
     b.click("Run")
     for p in (a, b):
-        assert p.wait(lambda: "Diverged" in p.status())
+        assert p.wait(lambda p=p: "Diverged" in p.status())
         p.page.locator(".mantine-Notification-root").filter(has_text="Simulation diverged").first.wait_for(
-            timeout=60_000)
+            timeout=60_000
+        )
     assert "press Reset" in b.status() and d.live.latest.status == "diverged"
     b.click("Reset")
     assert b.wait(lambda: d.live.latest.status == "running" and d.live.latest.t > 0.2)
     assert a.wait(lambda: "real time" in a.status() and "Diverged" not in a.status())
     assert d.live.latest.scenario.observer.Gamma == d.live.loaded.observer.Gamma
-    assert a.wait(lambda: a.page.get_by_text(d.gamma.label(d.live.loaded.observer.Gamma[0]), exact=True).is_visible(),
-                  timeout=5.0)
+    assert a.wait(
+        lambda: a.page.get_by_text(d.gamma.label(d.live.loaded.observer.Gamma[0]), exact=True).is_visible(), timeout=5.0
+    )
 
 
 def test_a_measurement_log_opens_scrubs_and_is_re_estimated_on_a_gain_edit(serve, page):
@@ -535,18 +576,20 @@ def test_a_measurement_log_opens_scrubs_and_is_re_estimated_on_a_gain_edit(serve
     p = page(d)
     p.tab("Record")
     sample = ROOT / "tests" / "data" / "synthetic_log.csv"
-    p.page.set_input_files(f'[id="file_upload_{uuid_of(d.log_upload)}"]', files=[
-        {"name": "synthetic_log.csv", "mimeType": "text/csv", "buffer": sample.read_bytes()}])
-    assert p.wait(lambda: "Log" in p.status()), \
-        p.page.locator(".mantine-Notification-root").all_inner_texts()
+    p.page.set_input_files(
+        f'[id="file_upload_{uuid_of(d.log_upload)}"]',
+        files=[{"name": "synthetic_log.csv", "mimeType": "text/csv", "buffer": sample.read_bytes()}],
+    )
+    assert p.wait(lambda: "Log" in p.status()), p.page.locator(".mantine-Notification-root").all_inner_texts()
     assert p.page.get_by_role("button", name="Back to the simulated plant").is_visible()
     d.live.set_speed(4.0)
     p.tab("Run")
     p.click("Run")
     end = lambda: d.live.latest.status == "finished" and abs(p.plot(d.p_theta)[0][-1] - 3.0) < 1e-9  # noqa: E731
     assert p.wait(end)
-    shows = p.page.evaluate("(id) => window.__viserTestpoints.uplots[id].chart.series.map(s => s.show)",
-                            uuid_of(d.p_theta))
+    shows = p.page.evaluate(
+        "(id) => window.__viserTestpoints.uplots[id].chart.series.map(s => s.show)", uuid_of(d.p_theta)
+    )
     assert shows[1:5] == [False, True, False, True]  # θ (no truth on a log) hidden, θ̂ shown
     before = p.plot(d.p_theta)
     p.fill_slider(d.log_time, 1.5)
@@ -580,8 +623,9 @@ def test_a_measurement_log_opens_scrubs_and_is_re_estimated_on_a_gain_edit(serve
     main = sc.estimate_log(d.live.latest.scenario.main, read_log(sample).measured)
     assert data[2][-1] == pytest.approx(main.theta_hat[-1, 0], rel=1e-9)
     assert abs(data[2][-1] - data[7][-1]) > 0.01  # two θ̂ traces
-    labels = p.page.evaluate("(id) => window.__viserTestpoints.uplots[id].chart.series.map(s => s.label)",
-                             uuid_of(d.p_err))
+    labels = p.page.evaluate(
+        "(id) => window.__viserTestpoints.uplots[id].chart.series.map(s => s.label)", uuid_of(d.p_err)
+    )
     assert "Γ 5e4: ‖Y1 − Ŷ1‖" in labels
     p.click("Back to the simulated plant")
     assert p.wait(lambda: "Log" not in p.status())

@@ -7,7 +7,6 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 import pytest
-
 from helpers import wait_for
 
 from rollobs_app import scenario as sc
@@ -26,8 +25,9 @@ def fine():
 
 def switch(scenario, own, scheme, segments=16, dxi=0.02):
     """What the dashboard's callback does: the scenario after switching to ``scheme``."""
-    new = numerics.switched(scheme, scenario.numerics, own.numerics, segments=segments, dxi=dxi,
-                            Lambda_max=numerics.lambda_max(scenario))
+    new = numerics.switched(
+        scheme, scenario.numerics, own.numerics, segments=segments, dxi=dxi, Lambda_max=numerics.lambda_max(scenario)
+    )
     return scenario.edit("numerics", new)  # the core's checks (CFL, output grid) run here
 
 
@@ -80,6 +80,7 @@ def test_the_dashboard_switches_to_upwind_and_back_to_the_scenarios_own_dt(fine,
     d = Dashboard(fine, port=free_port(), running=False, record_dir=tmp_path).start()
     browser_change = SimpleNamespace(client=object())
     try:
+
         def choose(scheme: str) -> Numerics:
             d.scheme.value = scheme  # (a change from Python calls back with client None)
             d._on_numerics(browser_change)

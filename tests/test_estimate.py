@@ -5,12 +5,12 @@ import csv
 
 import numpy as np
 import pytest
+from helpers import ROOT, rollobs, scenario_file, short
 
 from rollobs_app import scenario as sc
 from rollobs_app.core.measured import Measured
 from rollobs_app.core.problem import Event
 from rollobs_app.io.logs import LogError, read_log
-from helpers import ROOT, rollobs, scenario_file, short
 
 HEADER = "t,delta_1,delta_2,Y1_1,Y1_2,Y2_1,Y2_2"
 SAMPLE = ROOT / "tests" / "data" / "synthetic_log.csv"  # 3 s, noisy, at 1 kHz
@@ -49,8 +49,9 @@ def test_round_trip_through_run_export_reproduces_theta_hat_and_x_hat(tmp_path):
     s, path = scenario(tmp_path)
     log = tmp_path / "log.csv"
     assert rollobs("run", str(path), "--export", str(log), "--quiet")[0] == 0
-    code, out, err = rollobs("estimate", str(log), "--scenario", str(path), "--export", str(tmp_path / "e.csv"),
-                             "--quiet")
+    code, out, err = rollobs(
+        "estimate", str(log), "--scenario", str(path), "--export", str(tmp_path / "e.csv"), "--quiet"
+    )
     assert code in (0, 1) and err == "" and "final θ̂" in out and "PE level" in out
     run, est = table(log), table(tmp_path / "e.csv")
     assert not {"vy", "theta_1", "norm_err", "lyapunov_V"} & set(est)  # no truth without a plant
@@ -108,18 +109,33 @@ BAD = [
     ("unit.csv", HEADER.replace("Y1_1", "Y1_1 [km/h]") + "\n" + ROWS, "column 'Y1_1 [km/h]': the unit must be m/s"),
     ("word.csv", HEADER + "\n" + ROWS.replace("5.2", "abc", 1), "row 2, column Y1_1: 'abc' is not a number"),
     ("fields.csv", HEADER + "\n0,0,0\n" + ROWS, "row 2: 3 fields, the header has 7"),
-    ("back.csv", HEADER + "\n" + ROWS.replace("0.003,", "0.0005,"),
-     "row 5, column t: t = 0.0005 s does not come after"),
+    (
+        "back.csv",
+        HEADER + "\n" + ROWS.replace("0.003,", "0.0005,"),
+        "row 5, column t: t = 0.0005 s does not come after",
+    ),
     ("no_t.csv", HEADER + "\n" + ROWS.replace("0.002,", "nan,"), "row 4, column t: no time"),
-    ("gap.csv", HEADER + "\n" + "\n".join(f"{i * 0.01:g},0,0,{'nan' if 2 <= i <= 8 else 1},1,1,1" for i in range(12)),
-     "rows 4–10, column Y1_1: a gap of 0.08 s (the longest bridged is 0.05 s)"),
-    ("start.csv", HEADER + "\n" + ",".join(["0"] * 6) + ",\n" + ROWS[ROWS.index("\n") + 1:],
-     "row 2, column Y2_2: the log starts without a value"),
+    (
+        "gap.csv",
+        HEADER + "\n" + "\n".join(f"{i * 0.01:g},0,0,{'nan' if 2 <= i <= 8 else 1},1,1,1" for i in range(12)),
+        "rows 4–10, column Y1_1: a gap of 0.08 s (the longest bridged is 0.05 s)",
+    ),
+    (
+        "start.csv",
+        HEADER + "\n" + ",".join(["0"] * 6) + ",\n" + ROWS[ROWS.index("\n") + 1 :],
+        "row 2, column Y2_2: the log starts without a value",
+    ),
     ("one.csv", HEADER + "\n0,0,0,1,1,1,1\n", "1 samples; a log needs at least two"),
-    ("one_rate.csv", HEADER + ",ddelta_1\n" + "\n".join(r + ",0" for r in ROWS.splitlines()),
-     "column ddelta_1 without ddelta_2: give both steering rates or neither"),
-    ("rate_unit.csv", HEADER + ",ddelta_1 [rad],ddelta_2\n" + "\n".join(r + ",0,0" for r in ROWS.splitlines()),
-     "column 'ddelta_1 [rad]': the unit must be rad/s"),
+    (
+        "one_rate.csv",
+        HEADER + ",ddelta_1\n" + "\n".join(r + ",0" for r in ROWS.splitlines()),
+        "column ddelta_1 without ddelta_2: give both steering rates or neither",
+    ),
+    (
+        "rate_unit.csv",
+        HEADER + ",ddelta_1 [rad],ddelta_2\n" + "\n".join(r + ",0,0" for r in ROWS.splitlines()),
+        "column 'ddelta_1 [rad]': the unit must be rad/s",
+    ),
 ]
 
 
@@ -137,8 +153,13 @@ def test_a_bad_log_is_one_line(tmp_path, name, content, message):
 @pytest.mark.unit
 def test_short_gaps_are_held_and_a_cut_row_dropped_with_warnings(tmp_path):
     rows = [f"{i * 0.01:g},0,0,{'' if i in (3, 4) else 1 + i},1,1,1" for i in range(8)]
-    path = write(tmp_path, "held.csv", "t [s],delta_1,delta_2,Y1_1 [m/s],Y1_2,Y2_1 [m/s^2],Y2_2,extra\n"
-                 + "\n".join(r + ",x" for r in rows) + "\n0.08,0,0")
+    path = write(
+        tmp_path,
+        "held.csv",
+        "t [s],delta_1,delta_2,Y1_1 [m/s],Y1_2,Y2_1 [m/s^2],Y2_2,extra\n"
+        + "\n".join(r + ",x" for r in rows)
+        + "\n0.08,0,0",
+    )
     log = read_log(path)
     assert log.measured.Y1[:, 0].tolist() == [1, 2, 3, 3, 3, 6, 7, 8]
     assert len(log.notes) == 2 and "row 10 is incomplete" in log.notes[0] and "Y1_1: 2 missing" in log.notes[1]
@@ -152,8 +173,9 @@ def test_many_logs_give_one_row_each_and_a_bad_one_is_a_row(tmp_path):
     flat = write(tmp_path, "flat.csv", HEADER + "\n" + ROWS)
     bad = write(tmp_path, "bad.csv", b"\x00")
     out_table = tmp_path / "table.csv"
-    code, out, err = rollobs("estimate", str(good), str(bad), str(flat), "--scenario", str(path),
-                             "--summary", str(out_table))
+    code, out, err = rollobs(
+        "estimate", str(good), str(bad), str(flat), "--scenario", str(path), "--summary", str(out_table)
+    )
     assert code == 1 and err.count("rollobs: error:") == 1 and "bad.csv" in err
     with open(out_table, newline="") as f:
         rows = list(csv.DictReader(f))
@@ -236,8 +258,14 @@ def test_run_export_has_the_exact_steering_rates_and_derived_ones_are_second_ord
     # derivative of the run's own angle through the ramp (central differences at 1 kHz,
     # away from the ramp's two ends, where dδ/dt has a kink), and 0 after it
     sc_ = sc.load(path).edits({"run.output_rate": 1000.0})
-    ev = [Event(1.0, round(1.0 / sc_.numerics.dt), "steering.front",
-                {"kind": "sines", "amplitude": [], "omega": [], "offset": 0.0})]
+    ev = [
+        Event(
+            1.0,
+            round(1.0 / sc_.numerics.dt),
+            "steering.front",
+            {"kind": "sines", "amplitude": [], "omega": [], "offset": 0.0},
+        )
+    ]
     traj = sc.simulate_scenario(sc_, events=ev)
     end = 1.0 + sc_.steering.ramp
     after = traj.t > end + 1e-9
@@ -259,8 +287,9 @@ def test_estimate_records_without_truth_and_a_recording_is_a_log(tmp_path):
 
     sample = ROOT / "tests" / "data" / "synthetic_log.csv"
     out, exp = tmp_path / "e.rrd", tmp_path / "e.csv"
-    code, text, err = rollobs("estimate", str(sample), "--scenario", "paper_mu_split", "--rrd", str(out),
-                              "--export", str(exp), "--quiet")
+    code, text, err = rollobs(
+        "estimate", str(sample), "--scenario", "paper_mu_split", "--rrd", str(out), "--export", str(exp), "--quiet"
+    )
     assert code == 0 and err == ""
     traj = rrd.read(out)
     assert rrd.info(out).properties["truth"] is False
@@ -297,8 +326,9 @@ def test_estimate_runs_the_observer_variants_on_the_log(tmp_path):
 
     s, path = scenario(tmp_path, **{"observer.variant": [{"name": "Γ ×10", "Gamma": [5e4, 5e4]}]})
     out, rec = tmp_path / "est.csv", tmp_path / "est.rrd"
-    code, said, _ = rollobs("estimate", str(SAMPLE), "--scenario", str(path), "--export", str(out), "--rrd", str(rec),
-                            "--quiet")
+    code, said, _ = rollobs(
+        "estimate", str(SAMPLE), "--scenario", str(path), "--export", str(out), "--rrd", str(rec), "--quiet"
+    )
     assert code in (0, 1) and "observer variant 'Γ ×10':" in said and said.count("final θ̂") == 2
     c = table(out)
     own = sc.estimate_log(s.variants()[0][1], read_log(SAMPLE).measured)

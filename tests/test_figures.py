@@ -6,11 +6,10 @@ import sys
 
 import numpy as np
 import pytest
-
 from conftest import ROOT
 
-from rollobs_app.io import figures
 from rollobs_app.cli import main
+from rollobs_app.io import figures
 from rollobs_app.io.rrd import read
 
 pytestmark = pytest.mark.unit
@@ -45,16 +44,18 @@ def test_draw_from_a_recording(tmp_path):
     np.testing.assert_array_equal(lines[1].get_ydata(), traj.theta_hat[:, 0])
     # the norms figure stops at t = 2 s (here the run is 1 s: all of it)
     ax = figures.norms_figure(traj).axes[0]
-    assert [ln.get_label() for ln in ax.get_lines()] == [r"$\|(X, z)\|$", r"$\|(\hat X, \hat z)\|$",
-                                                         r"$\|(\tilde X, \tilde z)\|$"]
+    assert [ln.get_label() for ln in ax.get_lines()] == [
+        r"$\|(X, z)\|$",
+        r"$\|(\hat X, \hat z)\|$",
+        r"$\|(\tilde X, \tilde z)\|$",
+    ]
 
 
 def test_norms_stop_at_two_seconds():
     from types import SimpleNamespace
 
     t = np.linspace(0, 5, 501)
-    traj = SimpleNamespace(t=t, norm_true=np.ones_like(t), norm_hat=np.ones_like(t), norm_err=np.exp(-t),
-                           scenario=None)
+    traj = SimpleNamespace(t=t, norm_true=np.ones_like(t), norm_hat=np.ones_like(t), norm_err=np.exp(-t), scenario=None)
     ax = figures.norms_figure(traj).axes[0]
     assert max(ln.get_xdata().max() for ln in ax.get_lines()) == pytest.approx(2.0)
 

@@ -65,8 +65,13 @@ def test_every_module_imports_only_its_own_layer_and_those_below():
 
 
 def test_no_module_imports_the_command_line():
-    bad = [f"{m} imports {t}" for m, p in modules().items() if layer_of(m) not in ("cli", "__main__")
-           for t in imports(p, m) if layer_of(t) == "cli"]
+    bad = [
+        f"{m} imports {t}"
+        for m, p in modules().items()
+        if layer_of(m) not in ("cli", "__main__")
+        for t in imports(p, m)
+        if layer_of(t) == "cli"
+    ]
     assert not bad, bad
 
 
@@ -78,7 +83,7 @@ def test_no_import_cycles():
 
     def visit(m):
         if m in stack:
-            cycles.append(stack[stack.index(m):] + [m])
+            cycles.append(stack[stack.index(m) :] + [m])
             return
         if m in seen:
             return
@@ -98,8 +103,9 @@ def test_only_io_rrd_imports_rerun_and_only_the_dashboard_imports_viser():
         text = path.read_text(encoding="utf-8")
         tree = ast.parse(text)
         names = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
-        names |= {n.module.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module
-                  and not n.level}
+        names |= {
+            n.module.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module and not n.level
+        }
         if "rerun" in names:
             assert module.startswith("rollobs_app.io.rrd"), module
         if "viser" in names:

@@ -9,12 +9,12 @@ import time
 
 import numpy as np
 import pytest
+from helpers import ROOT, rollobs, wait_for
 
 from rollobs_app import scenario as sc
-from rollobs_app.dashboard import live as lv
 from rollobs_app.bench.browser import free_port, port_is_free
+from rollobs_app.dashboard import live as lv
 from rollobs_app.dashboard.live import COL, LiveRun, Ring
-from helpers import ROOT, rollobs, wait_for
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +79,9 @@ def test_a_pin_lines_up_on_the_run_start_or_the_friction_change(paper):
     shift, how = pin.shift(now, ALIGNS[1])
     assert shift == -243.0 and "245.00" in how and "2.00" in how
     assert pin.shift(dataclasses.replace(now, t_change=None), ALIGNS[1]) == (
-        0.0, "on the run start: this run has no friction change yet")
+        0.0,
+        "on the run start: this run has no friction change yet",
+    )
     np.testing.assert_allclose(pin.traces["rel"], [1.0, 0.0])
 
 
@@ -202,6 +204,7 @@ def test_a_run_behind_its_speed_publishes_less_often(paper):
     """Asked 10× of a run that cannot go that fast, the snapshots slow to PUBLISH_HZ / MAX_SLOWDOWN
     (the browsers then take less of the CPU); asked a speed it keeps, they stay at
     PUBLISH_HZ."""
+
     def rate(run, n=5):
         """Snapshots a second over the time the next ``n`` take."""
         v0, t0 = run.latest.version, time.perf_counter()
@@ -279,8 +282,13 @@ def test_serve_prints_the_url_warns_off_loopback_and_stops_cleanly(sig, host):
     """`rollobs serve` prints its URL (only that), warns when bound beyond 127.0.0.1,
     and Ctrl-C (SIGINT) or `kill` (SIGTERM) stop it with status 0 and the port free."""
     port = free_port()
-    p = subprocess.Popen([sys.executable, "-m", "rollobs_app", "serve", "--host", host, "--port", str(port)],
-                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "rollobs_app", "serve", "--host", host, "--port", str(port)],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         line = p.stdout.readline()
         assert line.startswith(f"rollobs dashboard: http://{host}:{port}"), line
@@ -304,18 +312,22 @@ def test_replay_of_a_bad_file_is_one_line_and_starts_no_server(tmp_path):
     assert r.stderr.startswith("rollobs: error: ") and r.stderr.count("\n") == 1, r.stderr
 
 
-@pytest.mark.parametrize("args,message", [
-    (["--log", "{bad}"], "not a text CSV"),
-    (["--log", "{missing}"], "cannot read"),
-    (["--log", "{good}", "--record", "{dir}"], "--record records the simulated plant"),
-    (["other.toml", "--scenario", "paper_mu_split"], "two scenarios"),
-])
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["--log", "{bad}"], "not a text CSV"),
+        (["--log", "{missing}"], "cannot read"),
+        (["--log", "{good}", "--record", "{dir}"], "--record records the simulated plant"),
+        (["other.toml", "--scenario", "paper_mu_split"], "two scenarios"),
+    ],
+)
 @pytest.mark.unit
 def test_serve_on_a_bad_log_is_one_line_and_starts_no_server(tmp_path, args, message):
     bad = tmp_path / "bad.csv"
     bad.write_bytes(b"\x00\x01 binary")
-    names = dict(bad=bad, missing=tmp_path / "none.csv", good=ROOT / "tests" / "data" / "synthetic_log.csv",
-                 dir=tmp_path / "rec")
+    names = dict(
+        bad=bad, missing=tmp_path / "none.csv", good=ROOT / "tests" / "data" / "synthetic_log.csv", dir=tmp_path / "rec"
+    )
     argv = [a.format(**names) for a in args]
     r = rollobs("serve", *argv, "--port", free_port())
     assert r.returncode == 2 and r.stdout == "", r.stderr
@@ -324,8 +336,13 @@ def test_serve_on_a_bad_log_is_one_line_and_starts_no_server(tmp_path, args, mes
 
 def served(*argv) -> tuple[int, str]:
     """``rollobs *argv`` (a dashboard) until it prints its URL, then SIGTERM: (exit status, stderr)."""
-    p = subprocess.Popen([sys.executable, "-m", "rollobs_app", *argv, "--port", str(free_port())],
-                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "rollobs_app", *argv, "--port", str(free_port())],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert p.stdout.readline().startswith("rollobs dashboard: http://127.0.0.1:")
         p.send_signal(signal.SIGTERM)
@@ -337,8 +354,9 @@ def served(*argv) -> tuple[int, str]:
 
 @pytest.mark.integration
 def test_serve_on_a_log_prints_the_url_and_stops_cleanly():
-    code, err = served("serve", "--scenario", "paper_mu_split", "--log",
-                       str(ROOT / "tests" / "data" / "synthetic_log.csv"))
+    code, err = served(
+        "serve", "--scenario", "paper_mu_split", "--log", str(ROOT / "tests" / "data" / "synthetic_log.csv")
+    )
     assert code == 0 and err == "", err
 
 
@@ -387,8 +405,9 @@ def test_the_readout_says_when_the_steering_no_longer_excites(paper):
             text = readouts.readouts(snap)
         assert ("θ̂ frozen: the steering no longer excites the tyres" in text) == frozen, text
     pe = snap.value("pe_level")  # the paper's steering; the threshold is the scenario's run.pe_threshold
-    below, above = (dataclasses.replace(snap, scenario=scenario.edits({"run.pe_threshold": x}))
-                    for x in (pe / 2, min(2 * pe, 1.0)))
+    below, above = (
+        dataclasses.replace(snap, scenario=scenario.edits({"run.pe_threshold": x})) for x in (pe / 2, min(2 * pe, 1.0))
+    )
     assert pe > 0 and "θ̂ frozen" not in readouts.readouts(below) and "θ̂ frozen" in readouts.readouts(above)
     with LiveRun(paper, running=False) as run:
         snap = run.snapshot()

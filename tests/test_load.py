@@ -29,12 +29,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import rollobs
+from helpers import wait_for as wait_until
 
 from rollobs_app import scenario as sc
-from helpers import rollobs, wait_for as wait_until
-from rollobs_app.bench.load import WireClient, descendants, proc_cpu, proc_rss, proc_threads
 from rollobs_app.bench import browser as chromium
 from rollobs_app.bench.browser import free_port, port_is_free
+from rollobs_app.bench.load import WireClient, descendants, proc_cpu, proc_rss, proc_threads
 from rollobs_app.dashboard.app import Dashboard
 from rollobs_app.dashboard.guard import uuid_of
 
@@ -52,8 +53,13 @@ class Served:
     def __init__(self, *args: str, own_session: bool = False) -> None:
         self.port = free_port()
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "rollobs_app", "serve", "--port", str(self.port), *args], cwd=ROOT,
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=own_session)
+            [sys.executable, "-m", "rollobs_app", "serve", "--port", str(self.port), *args],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=own_session,
+        )
         self.head = []
         for line in self.proc.stdout:
             self.head.append(line)
@@ -84,6 +90,7 @@ def shown_t(wire: WireClient, status_uuid: str) -> float | None:
 
 def status_uuid(wire: WireClient) -> str:
     """The status markdown: the one whose text starts with a heading holding t = …"""
+
     def find():
         for u in list(wire.props):
             c = str(wire.content(u) or "")
@@ -115,8 +122,7 @@ def test_divergence_is_shown_keeps_the_recording_and_reset_recovers(tmp_path):
     from rollobs_app.io import rrd as recording
 
     paper = sc.load(sc.resolve("paper_mu_split")).edit("run.record_rate", 1000.0)
-    d = Dashboard(paper, name="paper_mu_split", port=free_port(), running=False,
-                  record_dir=tmp_path / "rec").start()
+    d = Dashboard(paper, name="paper_mu_split", port=free_port(), running=False, record_dir=tmp_path / "rec").start()
     try:
         with WireClient(d.url) as w:
             # after the first frame: it puts every control to the run's settings (a value
@@ -124,8 +130,13 @@ def test_divergence_is_shown_keeps_the_recording_and_reset_recovers(tmp_path):
             assert w.wait(lambda: d.frames >= 1, timeout=60.0)
             w.update(uuid_of(d.record_cb), value=True)
             w.update(uuid_of(d.gamma.handle), value=10.5)
-            assert wait_until(lambda: d.live.latest.recording is not None
-                              and d.live.latest.scenario.observer.Gamma[0] == pytest.approx(10**10.5), timeout=10.0)
+            assert wait_until(
+                lambda: (
+                    d.live.latest.recording is not None
+                    and d.live.latest.scenario.observer.Gamma[0] == pytest.approx(10**10.5)
+                ),
+                timeout=10.0,
+            )
             rec = d.live.latest.recording
             w.update(uuid_of(d.run_buttons), value="Run")
             assert wait_until(lambda: d.live.latest.status == "diverged", timeout=60.0)
@@ -158,8 +169,10 @@ def test_divergence_is_shown_keeps_the_recording_and_reset_recovers(tmp_path):
         assert np.all(np.isfinite(traj.data[key]))
     assert [e.key for e in traj.events] == ["observer.Gamma"]
     assert subprocess.run([str(RERUN), "rrd", "verify", rec], capture_output=True).returncode == 0
-    print(f"\ndivergence: {snap.message}; last finite state t = {snap.t:.3f} s; file: {len(traj.t)} frames "
-          f"t = {traj.t[0]:.3f}–{traj.t[-1]:.3f} s, status {traj.status}, verifies")
+    print(
+        f"\ndivergence: {snap.message}; last finite state t = {snap.t:.3f} s; file: {len(traj.t)} frames "
+        f"t = {traj.t[0]:.3f}–{traj.t[-1]:.3f} s, status {traj.status}, verifies"
+    )
 
 
 # --- interruption of rollobs serve --record ------------------------------------------------
@@ -195,8 +208,10 @@ def test_serve_interrupted_while_recording(tmp_path, sig):
     assert t_seen - 0.05 <= t_end <= t_seen + took * 1.0 + 0.5, (t_seen, t_end)
     # every frame from 0 to the end at the recording rate
     frames = re.search(r": (\d+) frames at 100 Hz", r.stdout).group(1)
-    print(f"\n{sig.name}: shown t = {t_seen:.2f} s, exit {rc} after {took:.2f} s, file {files[0].stat().st_size / MB:.2f} MB "
-          f"verifies, replays t = 0 to {t_end:.2f} s ({frames} frames)")
+    print(
+        f"\n{sig.name}: shown t = {t_seen:.2f} s, exit {rc} after {took:.2f} s, "
+        f"file {files[0].stat().st_size / MB:.2f} MB verifies, replays t = 0 to {t_end:.2f} s ({frames} frames)"
+    )
     assert frames == str(round(t_end * 100) + 1)
 
 
@@ -217,9 +232,9 @@ def test_soak_memory_stays_flat_and_the_recording_grows_linearly(tmp_path):
     rate of a 30 s recording of the same scenario written as the server writes it
     (RECORD_BATCH frames or RECORD_SECONDS per call; larger calls compress better) (±15 %), as fast in
     the second half as in the first (±10 %). The figures are printed (-s)."""
-    from rollobs_app.scenario import simulate_scenario
     from rollobs_app.dashboard.live import RECORD_BATCH, RECORD_SECONDS
     from rollobs_app.io.rrd import RrdWriter
+    from rollobs_app.scenario import simulate_scenario
 
     ref_scenario = sc.load(sc.resolve("paper_mu_split")).edit("run.duration", 30.0)
     ref = tmp_path / "ref.rrd"
@@ -242,10 +257,16 @@ def test_soak_memory_stays_flat_and_the_recording_grows_linearly(tmp_path):
                 t = shown_t(w, su) or 0.0
                 files = list(out_dir.glob("*.rrd"))
                 size = files[0].stat().st_size / MB if files else 0.0
-                samples.append((time.perf_counter() - w0, proc_cpu(s.proc.pid) - c0, proc_rss(s.proc.pid) / MB, t, size))
+                samples.append(
+                    (time.perf_counter() - w0, proc_cpu(s.proc.pid) - c0, proc_rss(s.proc.pid) / MB, t, size)
+                )
                 if len(samples) % 12 == 0:  # a progress line a minute (kept if the run is cut short)
-                    print("soak sample: wall %.0f s, CPU %.0f s, RSS %.1f MB, t %.0f s, rrd %.1f MB" % samples[-1],
-                          flush=True)
+                    print(
+                        "soak sample: wall {:.0f} s, CPU {:.0f} s, RSS {:.1f} MB, t {:.0f} s, rrd {:.1f} MB".format(
+                            *samples[-1]
+                        ),
+                        flush=True,
+                    )
                 if t >= SOAK_SIM_SECONDS:
                     break
                 assert time.perf_counter() - w0 < budget, f"only t = {t:.0f} s simulated in {budget:.0f} s"
@@ -264,13 +285,19 @@ def test_soak_memory_stays_flat_and_the_recording_grows_linearly(tmp_path):
     files = sorted(out_dir.glob("*.rrd"))
     final_mb = files[0].stat().st_size / MB
     v = subprocess.run([str(RERUN), "rrd", "verify", str(files[0])], capture_output=True, text=True)
-    print(f"\nsoak: {t[-1]:.0f} s simulated in {wall[-1]:.0f} s wall ({t[-1] / wall[-1]:.2f}× real time, asked 10×); "
-          f"server CPU {cpu[-1]:.0f} s ({cpu[-1] / wall[-1]:.2f} of a core); load average {os.getloadavg()}")
-    print(f"soak: RSS {rss[0]:.1f} MB at t = {t[0]:.0f} s, {rss[warm][0]:.1f} MB at t = {t[warm][0]:.0f} s, "
-          f"{rss[-1]:.1f} MB at t = {t[-1]:.0f} s (max {rss.max():.1f}): growth {growth:+.1f} MB after warm-up")
-    print(f"soak: .rrd {final_mb:.1f} MB; {slope:.2f} MB per simulated minute (first half {first:.2f}, "
-          f"second half {second:.2f}); expected {expected:.2f} (a 30 s recording written as the server writes); "
-          f"stop took {took:.2f} s; verify rc {v.returncode}")
+    print(
+        f"\nsoak: {t[-1]:.0f} s simulated in {wall[-1]:.0f} s wall ({t[-1] / wall[-1]:.2f}× real time, asked 10×); "
+        f"server CPU {cpu[-1]:.0f} s ({cpu[-1] / wall[-1]:.2f} of a core); load average {os.getloadavg()}"
+    )
+    print(
+        f"soak: RSS {rss[0]:.1f} MB at t = {t[0]:.0f} s, {rss[warm][0]:.1f} MB at t = {t[warm][0]:.0f} s, "
+        f"{rss[-1]:.1f} MB at t = {t[-1]:.0f} s (max {rss.max():.1f}): growth {growth:+.1f} MB after warm-up"
+    )
+    print(
+        f"soak: .rrd {final_mb:.1f} MB; {slope:.2f} MB per simulated minute (first half {first:.2f}, "
+        f"second half {second:.2f}); expected {expected:.2f} (a 30 s recording written as the server writes); "
+        f"stop took {took:.2f} s; verify rc {v.returncode}"
+    )
     assert rc == 0 and "Traceback" not in err, err
     assert v.returncode == 0, v.stdout + v.stderr
     assert growth < 32.0
@@ -325,10 +352,16 @@ def test_quick_updates_from_two_clients_keep_their_order(tmp_path):
                 cb.update(uuid_of(d.vx_ratio), value=float(b[i]))
                 ca.update(uuid_of(d.q.handle), value=float(qa[i]))
                 cb.update(uuid_of(d.q.handle), value=float(qb[i]))
-            assert wait_until(lambda: d.live.latest.scenario.friction.theta_1[-1][1] == a[-1]
-                              and d.live.latest.scenario.observer.vx_hat_ratio == b[-1], timeout=10.0)
-            assert wait_until(lambda: d.live.latest.scenario.observer.q in (pytest.approx(10 ** qa[-1]),
-                                                                            pytest.approx(10 ** qb[-1])))
+            assert wait_until(
+                lambda: (
+                    d.live.latest.scenario.friction.theta_1[-1][1] == a[-1]
+                    and d.live.latest.scenario.observer.vx_hat_ratio == b[-1]
+                ),
+                timeout=10.0,
+            )
+            assert wait_until(
+                lambda: d.live.latest.scenario.observer.q in (pytest.approx(10 ** qa[-1]), pytest.approx(10 ** qb[-1]))
+            )
             events = d.live.request(lambda r: list(r.events))
     finally:
         d.stop()
@@ -357,8 +390,12 @@ def test_slider_storm_loses_and_reorders_nothing(tmp_path):
     at its client's last value; the edits the run applied are, per client, in the order
     sent; the shared slider ends at the value sent last; a new client is served."""
     d = Dashboard("paper_mu_split", port=free_port(), record_dir=tmp_path / "rec").start()
-    own = [(d.theta[0], "friction.theta_1", 0.2, 3.9), (d.theta[1], "friction.theta_2", 0.2, 3.9),
-           (d.vx_ratio, "observer.vx_hat_ratio", 0.6, 1.4), (d.noise1, "sensors.noise_Y1", 0.0, 0.4)]
+    own = [
+        (d.theta[0], "friction.theta_1", 0.2, 3.9),
+        (d.theta[1], "friction.theta_2", 0.2, 3.9),
+        (d.vx_ratio, "observer.vx_hat_ratio", 0.6, 1.4),
+        (d.noise1, "sensors.noise_Y1", 0.0, 0.4),
+    ]
     n = int(STORM_SECONDS * STORM_RATE / 2)  # messages per client and slider
     sent = {k: np.linspace(lo, hi, n) for k, (_, _, lo, hi) in enumerate(own)}
     shared = {k: 1.0 + 0.6 * k + np.arange(n) * (0.5 / n) for k in range(len(own))}  # log₁₀ q, distinct per client
@@ -421,17 +458,25 @@ def test_slider_storm_loses_and_reorders_nothing(tmp_path):
         stop_took = time.perf_counter() - t0
     assert stop_took < 6.0
     assert d.guard.refused == 0 and d.live.rejections == 0
-    applied = {key: [e.value[0] if isinstance(e.value, (list, tuple)) else e.value for e in events if e.key == key]
-               for _, key, _, _ in own}
-    print(f"\nstorm: {len(own)} clients × {2 * n} updates in {wall:.1f} s ({2 * n * len(own) / wall:.0f}/s in all); "
-          f"simulated {d.live.latest.t - t_sim0:.1f} s ({(sum(p[0] for p in progress)) / len(progress):.2f}× real "
-          f"time), UI {sum(p[1] for p in progress) / len(progress):.1f} frames/s; {len(events)} edits applied "
-          f"({', '.join(f'{k.split(chr(46))[-1]}: {len(v)}' for k, v in applied.items())}, "
-          f"q: {sum(e.key == 'observer.q' for e in events)}); process CPU {cpu:.0f} s; stop {stop_took:.2f} s; "
-          f"load average {os.getloadavg()}")
+    applied = {
+        key: [e.value[0] if isinstance(e.value, (list, tuple)) else e.value for e in events if e.key == key]
+        for _, key, _, _ in own
+    }
+    print(
+        f"\nstorm: {len(own)} clients × {2 * n} updates in {wall:.1f} s ({2 * n * len(own) / wall:.0f}/s in all); "
+        f"simulated {d.live.latest.t - t_sim0:.1f} s ({(sum(p[0] for p in progress)) / len(progress):.2f}× real "
+        f"time), UI {sum(p[1] for p in progress) / len(progress):.1f} frames/s; {len(events)} edits applied "
+        f"({', '.join(f'{k.split(chr(46))[-1]}: {len(v)}' for k, v in applied.items())}, "
+        f"q: {sum(e.key == 'observer.q' for e in events)}); process CPU {cpu:.0f} s; stop {stop_took:.2f} s; "
+        f"load average {os.getloadavg()}"
+    )
     assert stall <= 1.0, progress  # never a second without simulated time and UI frames
-    finals = (sc_final.friction.theta_1[-1][1], sc_final.friction.theta_2[-1][1], sc_final.observer.vx_hat_ratio,
-              sc_final.sensors.noise_Y1[0])
+    finals = (
+        sc_final.friction.theta_1[-1][1],
+        sc_final.friction.theta_2[-1][1],
+        sc_final.observer.vx_hat_ratio,
+        sc_final.sensors.noise_Y1[0],
+    )
     for k, (_, key, _, _) in enumerate(own):
         assert finals[k] == sent[k][-1], key  # the final value wins
         idx = np.searchsorted(sent[k], applied[key])
@@ -499,9 +544,17 @@ def test_ten_browsers_and_lightweight_clients_hold_real_time():
         t1, w1 = shown_t(w, su), time.perf_counter()
         chr1, drv1 = _browser_cpu(me)
         dw = w1 - w0
-        return dict(wall=dw, sim=t1 - t0, rtf=(t1 - t0) / dw, lag=dw - (t1 - t0),
-                    server=(proc_cpu(s.proc.pid) - c_srv) / dw, chrome=(chr1 - c_chr) / dw,
-                    driver=(drv1 - c_drv) / dw, tests=(time.process_time() - c_me) / dw, load=os.getloadavg()[0])
+        return dict(
+            wall=dw,
+            sim=t1 - t0,
+            rtf=(t1 - t0) / dw,
+            lag=dw - (t1 - t0),
+            server=(proc_cpu(s.proc.pid) - c_srv) / dw,
+            chrome=(chr1 - c_chr) / dw,
+            driver=(drv1 - c_drv) / dw,
+            tests=(time.process_time() - c_me) / dw,
+            load=os.getloadavg()[0],
+        )
 
     try:
         with sync_playwright() as pw:
@@ -541,9 +594,11 @@ def test_ten_browsers_and_lightweight_clients_hold_real_time():
         s.kill()
     print()
     for name, r in rows:
-        print(f"clients: {name}: {r['sim']:.2f} s simulated in {r['wall']:.2f} s ({r['rtf']:.3f}× real time, "
-              f"{r['lag']:+.2f} s behind); CPU per wall second: server {r['server']:.2f}, Chromium {r['chrome']:.2f}, "
-              f"playwright driver {r['driver']:.2f}, test process {r['tests']:.2f}; load average {r['load']:.1f}")
+        print(
+            f"clients: {name}: {r['sim']:.2f} s simulated in {r['wall']:.2f} s ({r['rtf']:.3f}× real time, "
+            f"{r['lag']:+.2f} s behind); CPU per wall second: server {r['server']:.2f}, Chromium {r['chrome']:.2f}, "
+            f"playwright driver {r['driver']:.2f}, test process {r['tests']:.2f}; load average {r['load']:.1f}"
+        )
     assert all(alive)
     assert rc == 0 and "Traceback" not in err, err
     assert rows[0][1]["lag"] <= 0.5, rows[0]  # ten browsers: real time held

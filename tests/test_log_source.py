@@ -6,15 +6,15 @@ import dataclasses
 
 import numpy as np
 import pytest
+from helpers import ROOT, wait_for
 
 from rollobs_app import scenario as sc
+from rollobs_app.bench.browser import free_port
 from rollobs_app.core import observer as ob
 from rollobs_app.core.simulation import Simulation
-from rollobs_app.bench.browser import free_port
 from rollobs_app.dashboard.live import COL, LiveRun
 from rollobs_app.io.logs import LogError, read_log
 from rollobs_app.io.rrd import RrdWriter
-from helpers import ROOT, wait_for
 
 SAMPLE = ROOT / "tests" / "data" / "synthetic_log.csv"  # 3 s, noisy, at 1 kHz
 
@@ -34,8 +34,15 @@ def log():
 def state(sim: Simulation) -> dict:
     """What a step leaves: the states, θ̂, the PE window's Gram matrix (its integral's
     only output), the step count."""
-    return dict(X=sim.X.copy(), X_hat=sim.X_hat.copy(), z=sim.z.copy(), z_hat=sim.z_hat.copy(),
-                theta_hat=sim.est.theta_hat.copy(), pe_gram=sim.raw()["pe_gram"].copy(), n=sim.n)
+    return dict(
+        X=sim.X.copy(),
+        X_hat=sim.X_hat.copy(),
+        z=sim.z.copy(),
+        z_hat=sim.z_hat.copy(),
+        theta_hat=sim.est.theta_hat.copy(),
+        pe_gram=sim.raw()["pe_gram"].copy(),
+        n=sim.n,
+    )
 
 
 def same(a: dict, b: dict) -> bool:
@@ -97,8 +104,9 @@ def test_the_predicted_measurements_of_an_observer_on_the_truth_are_the_measurem
     sim = Simulation(p)
     sim.step(2000)  # 1 s in: the profiles are far from their initial zero
     sim.X_hat, sim.z_hat = sim.X.copy(), sim.z.copy()
-    sim.est = type(sim.est)(**{**{f: getattr(sim.est, f) for f in sim.est.__dataclass_fields__},
-                               "theta_hat": p.theta.at(sim.t).copy()})
+    sim.est = type(sim.est)(
+        **{**{f: getattr(sim.est, f) for f in sim.est.__dataclass_fields__}, "theta_hat": p.theta.at(sim.t).copy()}
+    )
     U, U_rate = p.inputs(sim.t)
     pl = ob.plant(p.system, sim.T, sim.X, sim.z, U, p.theta.at(sim.t))
     Y1, Y2, _ = ob.exact_measurements(p.system, pl, U_rate, p.theta.at(sim.t))
@@ -162,7 +170,7 @@ def test_a_seek_back_and_on_gives_the_same_run(paper, log):
         assert wait_for(lambda: run.request(lambda r: not r.seeking))
         run.seek(2.7)
         assert wait_for(lambda: run.request(lambda r: not r.seeking and r.sim.t > 2.69))
-        np.testing.assert_array_equal(rows(run), before[:np.searchsorted(before[:, 0], 2.7 + 1e-9)])
+        np.testing.assert_array_equal(rows(run), before[: np.searchsorted(before[:, 0], 2.7 + 1e-9)])
         assert run.alive
 
 
@@ -230,7 +238,7 @@ def test_the_dashboard_opens_a_log_upload_csv_or_rrd_and_refuses_garbage_in_one_
     traj = sc.simulate_scenario(sc.load(sc.resolve("paper_mu_split")).edits({"run.duration": 0.5}))
     with RrdWriter(rec, traj.scenario) as w:
         for i in range(len(traj.t)):
-            w.handle({k: v[i][None] for k, v in traj.data.items()} | {"t": traj.t[i:i + 1]})
+            w.handle({k: v[i][None] for k, v in traj.data.items()} | {"t": traj.t[i : i + 1]})
     d = Dashboard("paper_mu_split", port=free_port(), running=False, record_dir=tmp_path)
     try:
         assert d.open_log(SAMPLE.read_bytes(), "mine.csv").measured.duration == pytest.approx(3.0)

@@ -9,10 +9,10 @@ import multiprocessing
 import threading
 import time
 
+import helpers
 import numpy as np
 import pytest
 
-import helpers
 from rollobs_app import scenario as sc
 from rollobs_app.cli import main
 from rollobs_app.dashboard.tuning import colour, heatmap_svg
@@ -39,8 +39,12 @@ def test_grid_values_are_rounded_as_typed():
 
 @pytest.mark.unit
 def test_axis_refuses_a_bad_range_naming_the_key(one_second):
-    for lo, hi, n, log, said in ((2.0, 1.0, 4, True, "from < to"), (0.0, 1.0, 4, True, "log range needs from > 0"),
-                                 (1.0, 2.0, 1, False, "2 to 64 points"), (1.0, math.inf, 4, False, "from < to")):
+    for lo, hi, n, log, said in (
+        (2.0, 1.0, 4, True, "from < to"),
+        (0.0, 1.0, 4, True, "log range needs from > 0"),
+        (1.0, 2.0, 1, False, "2 to 64 points"),
+        (1.0, math.inf, 4, False, "from < to"),
+    ):
         with pytest.raises(ScenarioError, match=said) as e:
             maps.axis(one_second, "observer.Gamma", lo, hi, n, log)
         assert str(e.value).startswith("Γ (both axles)")
@@ -63,8 +67,22 @@ def test_the_map_in_a_worker_process_is_the_sweep_of_its_grid(one_second, tmp_pa
     src = tmp_path / "one_second.toml"
     src.write_text(one_second.dumps())
     out = tmp_path / "sweep.csv"
-    assert main(["sweep", str(src), "--vary", "observer.psi=5:500:log:2", "--vary", "observer.Gamma=1e3:1e5:log:3",
-                 "--export", str(out), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "sweep",
+                str(src),
+                "--vary",
+                "observer.psi=5:500:log:2",
+                "--vary",
+                "observer.Gamma=1e3:1e5:log:3",
+                "--export",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     ours = list(csv.reader(sweep_csv_bytes(m.rows, m.keys).decode().splitlines()))
     theirs = list(csv.reader(out.read_text().splitlines()))
@@ -79,9 +97,11 @@ def test_the_map_in_a_worker_process_is_the_sweep_of_its_grid(one_second, tmp_pa
 
 @pytest.mark.unit
 def test_convergence_time_counts_from_the_last_friction_change():
-    rows = [{"status": "finished", "t_conv_phase_1": 1.0, "t_conv_phase_2": 5.7},
-            {"status": "finished", "t_conv_phase_1": 1.0, "t_conv_phase_2": math.nan},
-            {"status": "diverged", "t_conv_phase_1": 1.0, "t_conv_phase_2": 5.2}]
+    rows = [
+        {"status": "finished", "t_conv_phase_1": 1.0, "t_conv_phase_2": 5.7},
+        {"status": "finished", "t_conv_phase_1": 1.0, "t_conv_phase_2": math.nan},
+        {"status": "diverged", "t_conv_phase_1": 1.0, "t_conv_phase_2": 5.2},
+    ]
     v = maps.metric_values(rows, "t_conv", 5.0)
     assert v[0] == pytest.approx(0.7) and math.isnan(v[1]) and math.isnan(v[2])
     paper = sc.load(sc.resolve("paper_mu_split"))
@@ -106,8 +126,13 @@ def test_cancel_ends_the_workers_and_a_broken_task_is_said(one_second):
 def _map(values, metric="rms_norm_err") -> TuningMap:
     values = np.asarray(values, float)
     ny, nx = values.shape
-    return TuningMap(Vary("observer.Gamma", tuple(np.geomspace(1e3, 1e5, nx))),
-                     Vary("observer.psi", tuple(np.geomspace(5, 500, ny))), metric, [], values)
+    return TuningMap(
+        Vary("observer.Gamma", tuple(np.geomspace(1e3, 1e5, nx))),
+        Vary("observer.psi", tuple(np.geomspace(5, 500, ny))),
+        metric,
+        [],
+        values,
+    )
 
 
 @pytest.mark.unit
@@ -120,7 +145,7 @@ def test_the_heatmap_shows_every_cell_the_gaps_the_choice_and_the_setting():
     assert f'fill="{colour(1.0)}" data-cell="2,1"' in svg  # the largest, 1.0, brightest
     assert "0.0001" in svg and ">1<" in svg  # the colour bar in the metric's values (log scale)
     assert "Γ (both axles) = 1e5, ψ [1/s] = 5: no value" in svg
-    assert 'data-mark' not in heatmap_svg(m, mark=(1e6, 50.0))  # outside the map: no ring
+    assert "data-mark" not in heatmap_svg(m, mark=(1e6, 50.0))  # outside the map: no ring
     assert colour(0.0) == "#440154" and colour(1.0) == "#fde725" and colour(2.0) == colour(1.0)
 
 
@@ -155,8 +180,24 @@ def test_a_map_over_noise_seeds_is_the_mean_of_the_sweep_over_them(one_second, t
     src = tmp_path / "noisy.toml"
     src.write_text(noisy.dumps())
     out = tmp_path / "sweep.csv"
-    assert main(["sweep", str(src), "--vary", "observer.psi=5:50:log:2", "--vary", "observer.Gamma=1e3:1e4:log:2",
-                 "--vary", "run.seed=5:7:lin:3", "--export", str(out), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "sweep",
+                str(src),
+                "--vary",
+                "observer.psi=5:50:log:2",
+                "--vary",
+                "observer.Gamma=1e3:1e4:log:2",
+                "--vary",
+                "run.seed=5:7:lin:3",
+                "--export",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     ours = list(csv.reader(sweep_csv_bytes(m.rows, m.keys).decode().splitlines()))
     theirs = list(csv.reader(out.read_text().splitlines()))

@@ -19,24 +19,40 @@ pytestmark = pytest.mark.unit
 # derandomised, so CI tries the same cases every run (HYPOTHESIS_RANDOM=1 explores anew)
 RANDOM = bool(os.environ.get("HYPOTHESIS_RANDOM"))
 PHASES = [Phase.explicit, Phase.reuse, Phase.generate]
-FAST = settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture],
-                phases=PHASES, derandomize=not RANDOM)
+FAST = settings(
+    max_examples=12,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
+    phases=PHASES,
+    derandomize=not RANDOM,
+)
 
 
 @FAST
-@given(vy=st.floats(-3, 3), r=st.floats(-0.5, 0.5), z=st.floats(0.0, 0.3), vy_hat=st.floats(-3, 3),
-       theta1=st.floats(0.3, 3.0), theta2=st.floats(0.3, 3.0))
+@given(
+    vy=st.floats(-3, 3),
+    r=st.floats(-0.5, 0.5),
+    z=st.floats(0.0, 0.3),
+    vy_hat=st.floats(-3, 3),
+    theta1=st.floats(0.3, 3.0),
+    theta2=st.floats(0.3, 3.0),
+)
 def test_lyapunov_decays_with_theta_hat_at_theta(vy, r, z, vy_hat, theta1, theta2):
-    s = sc.Scenario().edits({
-        "initial.X": [vy, r], "initial.z": [z, z], "initial.X_hat": [vy_hat, 0.0],
-        "initial.theta_hat": [theta1, theta2],
-        "friction.theta_1": [[0.0, theta1]], "friction.theta_2": [[0.0, theta2]],
-        "observer.Gamma": [1e-12, 1e-12],  # θ̂ stays at θ
-        "run.duration": 0.3,
-        # V is a Lyapunov functional for γ large against the coupling |G1 K1|²/q (the proof's
-        # condition); with the default γ = 1 it can rise while z̃ drives X̃
-        "lyapunov.gamma": 1000.0,
-    })
+    s = sc.Scenario().edits(
+        {
+            "initial.X": [vy, r],
+            "initial.z": [z, z],
+            "initial.X_hat": [vy_hat, 0.0],
+            "initial.theta_hat": [theta1, theta2],
+            "friction.theta_1": [[0.0, theta1]],
+            "friction.theta_2": [[0.0, theta2]],
+            "observer.Gamma": [1e-12, 1e-12],  # θ̂ stays at θ
+            "run.duration": 0.3,
+            # V is a Lyapunov functional for γ large against the coupling |G1 K1|²/q (the proof's
+            # condition); with the default γ = 1 it can rise while z̃ drives X̃
+            "lyapunov.gamma": 1000.0,
+        }
+    )
     tr = simulate_scenario(s)
     V = tr.lyapunov_V
     assert np.all(np.abs(tr.theta_hat - tr.theta) < 1e-9)
@@ -48,11 +64,17 @@ def test_lyapunov_decays_with_theta_hat_at_theta(vy, r, z, vy_hat, theta1, theta
 
 
 @FAST
-@given(rho=st.floats(0.5, 500.0), psi=st.floats(0.5, 500.0), gamma=st.floats(1.0, 1e6),
-       amp=st.floats(0.0, 0.1))
+@given(rho=st.floats(0.5, 500.0), psi=st.floats(0.5, 500.0), gamma=st.floats(1.0, 1e6), amp=st.floats(0.0, 0.1))
 def test_estimator_stays_finite_for_any_positive_gains(rho, psi, gamma, amp):
-    s = sc.Scenario().edits({"observer.rho": rho, "observer.psi": psi, "observer.Gamma": [gamma, gamma],
-                             "steering.front.amplitude": [amp, 0.01], "run.duration": 0.5})
+    s = sc.Scenario().edits(
+        {
+            "observer.rho": rho,
+            "observer.psi": psi,
+            "observer.Gamma": [gamma, gamma],
+            "steering.front.amplitude": [amp, 0.01],
+            "run.duration": 0.5,
+        }
+    )
     tr = simulate_scenario(s)
     assert tr.status == "finished"
     assert np.all(np.isfinite(tr.theta_hat)) and np.all(np.isfinite(tr.pe_level))
@@ -61,22 +83,38 @@ def test_estimator_stays_finite_for_any_positive_gains(rho, psi, gamma, amp):
 
 # --- malformed scenarios ------------------------------------------------------------------
 KEYS = {  # key path → a valid value, so that mutations are about one key at a time
-    "vehicle.vx": 20.0, "vehicle.m": 1300.0, "vehicle.L": [0.11, 0.09], "vehicle.mu.kind": "constant",
-    "friction.theta_1": [[0.0, 1.2]], "initial.X": [3.0, -0.4], "observer.q": 50.0,
-    "observer.rho": 20.0, "observer.Gamma": [5000.0, 5000.0], "observer.L1": [[10.0, -20.0], [5.0, 5.0]],
-    "steering.front.amplitude": [0.05], "sensors.sample_rate": 0.0, "numerics.dt": 1e-3,
-    "numerics.scheme": "characteristics", "run.duration": 0.05, "run.output_rate": 1000.0,
+    "vehicle.vx": 20.0,
+    "vehicle.m": 1300.0,
+    "vehicle.L": [0.11, 0.09],
+    "vehicle.mu.kind": "constant",
+    "friction.theta_1": [[0.0, 1.2]],
+    "initial.X": [3.0, -0.4],
+    "observer.q": 50.0,
+    "observer.rho": 20.0,
+    "observer.Gamma": [5000.0, 5000.0],
+    "observer.L1": [[10.0, -20.0], [5.0, 5.0]],
+    "steering.front.amplitude": [0.05],
+    "sensors.sample_rate": 0.0,
+    "numerics.dt": 1e-3,
+    "numerics.scheme": "characteristics",
+    "run.duration": 0.05,
+    "run.output_rate": 1000.0,
 }
 BAD_VALUES = st.one_of(
     st.sampled_from([-1.0, 0.0, math.nan, math.inf, -math.inf, 1e300, -1e-300, "text", True, [], [1.0], {}]),
-    st.integers(-10, 10), st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=5),
+    st.integers(-10, 10),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=5),
     st.lists(st.floats(allow_nan=True), max_size=3),
 )
 
 
 @settings(max_examples=300, deadline=None, phases=PHASES, derandomize=not RANDOM)
-@given(key=st.sampled_from(sorted(KEYS) + ["vehicle.mass", "observer", "nonsense.key", "run.duration.x"]),
-       value=BAD_VALUES, drop_table=st.booleans())
+@given(
+    key=st.sampled_from(sorted(KEYS) + ["vehicle.mass", "observer", "nonsense.key", "run.duration.x"]),
+    value=BAD_VALUES,
+    drop_table=st.booleans(),
+)
 def test_malformed_scenarios_fail_in_one_line_or_run(key, value, drop_table, tmp_path_factory):
     data = sc.to_dict(sc.Scenario().edit("run.duration", 0.05))
     *parents, leaf = key.split(".")

@@ -14,22 +14,22 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from helpers import ROOT, assert_one_line_error, rollobs, scenario_file, short, wait_for
 
+from rollobs_app.cli import main
+from rollobs_app.core.metrics import summary
+from rollobs_app.core.problem import Event
 from rollobs_app.io import rrd as R
 from rollobs_app.io.rrd import writer as W
-from rollobs_app.cli import main
-from rollobs_app.scenario import simulate_scenario
-from rollobs_app.core.metrics import summary
-from rollobs_app.scenario import load, loads
-from rollobs_app.core.problem import Event
+from rollobs_app.scenario import load, loads, simulate_scenario
 
 DATA = ROOT / "tests" / "data"
 RERUN = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
-EVENTS = [Event(t=0.2, step=200, key="friction.theta_1", value=0.9),
-          Event(t=0.3, step=300, key="steering.front.offset", value=0.02),  # ramps over 0.2 s
-          Event(t=0.35, step=350, key="observer.Gamma", value=[3000.0, 3000.0])]
+EVENTS = [
+    Event(t=0.2, step=200, key="friction.theta_1", value=0.9),
+    Event(t=0.3, step=300, key="steering.front.offset", value=0.02),  # ramps over 0.2 s
+    Event(t=0.35, step=350, key="observer.Gamma", value=[3000.0, 3000.0]),
+]
 
 
 def record(path, scenario, events=(), **kw):
@@ -271,7 +271,7 @@ def damaged(kind: str, tmp_path: Path, good: Path) -> Path:
                 break
             at += 16 + length
         at += 16
-        data[at:at + 256] = bytes(b ^ 0x5A for b in data[at:at + 256])
+        data[at : at + 256] = bytes(b ^ 0x5A for b in data[at : at + 256])
         path.write_bytes(bytes(data))
     elif kind == "other_app":
         make_other(path)
@@ -282,14 +282,17 @@ def damaged(kind: str, tmp_path: Path, good: Path) -> Path:
     return path
 
 
-@pytest.mark.parametrize("kind, message", [
-    ("text", "not a Rerun recording"),
-    ("empty", "not a Rerun recording"),
-    ("corrupt", "corrupt recording"),
-    ("other_app", "a recording of the application 'other_app', not of rollobs"),
-    ("no_sim_time", "has no sim_time timeline"),
-    ("no_properties", "not a rollobs recording"),
-])
+@pytest.mark.parametrize(
+    "kind, message",
+    [
+        ("text", "not a Rerun recording"),
+        ("empty", "not a Rerun recording"),
+        ("corrupt", "corrupt recording"),
+        ("other_app", "a recording of the application 'other_app', not of rollobs"),
+        ("no_sim_time", "has no sim_time timeline"),
+        ("no_properties", "not a rollobs recording"),
+    ],
+)
 @pytest.mark.unit
 def test_bad_files_are_refused_in_one_line(kind, message, recorded, tmp_path, capsys):
     path = damaged(kind, tmp_path, recorded[0])
@@ -327,6 +330,7 @@ def test_write_errors_are_found_up_front(tmp_path, capsys):
         with pytest.raises(R.RecordingError, match="cannot write"):
             R.RrdWriter(ro / "x.rrd", short(fine=True))
 
+
 NO_FRAMES = """
 import os, sys
 sys.path.insert(0, {root!r})
@@ -344,7 +348,6 @@ def test_killed_before_the_first_frame_is_refused_in_one_line(tmp_path, capsys):
     assert path.stat().st_size > 0  # the properties went in at start
     line = assert_one_line_error(rollobs("replay", path, "--summary"))
     assert "cut short (no footer) before its first frame" in line
-
 
 
 @pytest.mark.unit
@@ -365,8 +368,11 @@ def test_a_recording_that_is_not_one_is_one_line(tmp_path):
     for data in (NOT_UTF8["random bytes"], NOT_UTF8["UTF-16 with BOM"], b""):
         path = tmp_path / "bad.rrd"
         path.write_bytes(data)
-        for cmd in (["run", "--from", str(path), "--quiet"], ["replay", str(path), "--summary"],
-                    ["figures", str(path), "--out", str(tmp_path / "fig")]):
+        for cmd in (
+            ["run", "--from", str(path), "--quiet"],
+            ["replay", str(path), "--summary"],
+            ["figures", str(path), "--out", str(tmp_path / "fig")],
+        ):
             out = rollobs(*cmd)
             if cmd[0] == "figures" and "matplotlib" in out.stderr:
                 continue
@@ -447,6 +453,7 @@ def test_dashboard_slider_changes_resimulate_to_the_same_numbers(from_start, tmp
     """A live run with slider changes mid-run (a drag of θ₁, two gains, one of them
     between recorded frames): its file re-simulates, and `run --from` re-runs it, to the
     very numbers recorded; also when recording starts after the first changes."""
+
     def drive(run, mark):
         run.step_once(150)
         for v in (1.5, 1.7, 2.0):  # a drag: the last value wins
@@ -461,7 +468,10 @@ def test_dashboard_slider_changes_resimulate_to_the_same_numbers(from_start, tmp
     (path,) = live_recording(tmp_path, short(0.8, fine=True), drive, record=from_start)
     rec = R.read(path)
     assert [(e.t, e.key, e.value) for e in rec.events] == [
-        (0.15, "friction.theta_1", 2.0), (0.15, "observer.q", 80.0), (0.483, "observer.Gamma", [3000.0, 3000.0])]
+        (0.15, "friction.theta_1", 2.0),
+        (0.15, "observer.q", 80.0),
+        (0.483, "observer.Gamma", [3000.0, 3000.0]),
+    ]
     assert rec.t[0] == (0.0 if from_start else 0.25) and rec.t[-1] == pytest.approx(0.8)
     assert len(rec.t) == (81 if from_start else 56)
     idx = np.round(rec.t / 1e-3).astype(int)
@@ -475,7 +485,7 @@ def test_dashboard_slider_changes_resimulate_to_the_same_numbers(from_start, tmp
     rrd2 = tmp_path / "again.rrd"
     assert main(["run", "--from", str(path), "--rrd", str(rrd2), "--quiet"]) == 0
     capsys.readouterr()
-    np.testing.assert_array_equal(R.read(rrd2).theta_hat[round(rec.t[0] / 0.01):], rec.theta_hat)
+    np.testing.assert_array_equal(R.read(rrd2).theta_hat[round(rec.t[0] / 0.01) :], rec.theta_hat)
 
 
 @pytest.mark.integration
@@ -520,8 +530,13 @@ def test_replay_truncated_warns_on_stderr(tmp_path, capsys):
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
 def test_interrupt_finalises_the_file(sig, tmp_path):
     rrd = tmp_path / "int.rrd"
-    proc = subprocess.Popen([sys.executable, "-m", "rollobs_app", "run", "paper_mu_split", "--rrd", str(rrd),
-                             "--quiet"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rollobs_app", "run", "paper_mu_split", "--rrd", str(rrd), "--quiet"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     # frames are on disk: the run is under way
     assert wait_for(lambda: rrd.exists() and rrd.stat().st_size >= 150_000, timeout=90.0, step=0.05)
     proc.send_signal(sig)
@@ -544,6 +559,7 @@ def test_limits_of_the_paper_run(tmp_path, paper):
     25 % or 0.5 s (whichever is larger) to the run's CPU time (all threads). Medians of
     3 runs each, alternating, rerun imported before (the bench's in-process rows; the
     whole command with the import is in `rollobs bench --only recording`)."""
+
     def cpu(fn):
         t0 = time.process_time()
         fn()

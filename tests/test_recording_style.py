@@ -30,8 +30,10 @@ def recorded(tmp_path_factory):
     θ1 change at 1.5 s."""
     s = sc.load(sc.resolve("paper_mu_split")).edits({"run.duration": 2.0})
     dt = s.numerics.dt
-    drag = [Event(0.5 + 0.01 * i, round((0.5 + 0.01 * i) / dt), "observer.Gamma", [g, g])
-            for i, g in enumerate(np.linspace(2e4, 3e4, 11) + 0.123456789)]
+    drag = [
+        Event(0.5 + 0.01 * i, round((0.5 + 0.01 * i) / dt), "observer.Gamma", [g, g])
+        for i, g in enumerate(np.linspace(2e4, 3e4, 11) + 0.123456789)
+    ]
     events = [*drag, Event(1.5, round(1.5 / dt), "friction.theta_1", 0.9000000000000001)]
     path = tmp_path_factory.mktemp("style") / "run.rrd"
     with R.RrdWriter(path, s) as w:

@@ -18,16 +18,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import ROOT
 from helpers import rollobs, rollobs_process, short, wait_for
 from test_recording import RERUN, damaged, record
 
+from rollobs_app.core.problem import Event
 from rollobs_app.io import rrd as R
 from rollobs_app.io.rrd import writer as W
-from rollobs_app.scenario import simulate_scenario
-from rollobs_app.scenario import load
-from rollobs_app.core.problem import Event
+from rollobs_app.scenario import load, simulate_scenario
 
 pytestmark = pytest.mark.integration
 
@@ -55,10 +53,16 @@ def long_scenario(tmp_path_factory):
 
 def start_run(scenario: Path, rrd: Path, min_bytes: int = 400_000) -> subprocess.Popen:
     """`rollobs run SCENARIO --rrd RRD` in the background, once frames are on disk."""
-    proc = subprocess.Popen([sys.executable, "-m", "rollobs_app", "run", str(scenario), "--rrd", str(rrd), "--quiet"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    assert wait_for(lambda: proc.poll() is not None or (rrd.exists() and rrd.stat().st_size >= min_bytes),
-                    timeout=120.0, step=0.05)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rollobs_app", "run", str(scenario), "--rrd", str(rrd), "--quiet"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert wait_for(
+        lambda: proc.poll() is not None or (rrd.exists() and rrd.stat().st_size >= min_bytes), timeout=120.0, step=0.05
+    )
     assert proc.poll() is None, proc.communicate()
     assert rrd.stat().st_size >= min_bytes
     return proc
@@ -114,8 +118,9 @@ def test_kill_9_replays_as_far_as_it_goes(long_scenario, tmp_path):
     replay = rollobs_process("replay", rrd, "--summary")
     assert replay.returncode == 0, replay.stderr
     warning = one_line(replay.stderr)
-    m = re.fullmatch(r"rollobs: warning: .*killed\.rrd: recording cut short \(no footer\): read up to t = ([0-9.]+) s",
-                     warning)
+    m = re.fullmatch(
+        r"rollobs: warning: .*killed\.rrd: recording cut short \(no footer\): read up to t = ([0-9.]+) s", warning
+    )
     assert m, warning
     assert "summary from the recorded frames" in replay.stdout and "status: truncated" in replay.stdout
     with pytest.warns(R.RecordingTruncated):
@@ -133,16 +138,18 @@ def schema_file(path: Path, schema) -> Path:
     if repr(schema) in _SCHEMA_FILES:
         path.write_bytes(_SCHEMA_FILES[repr(schema)])
         return path
-    code = (f"import sys; sys.path.insert(0, {str(ROOT)!r})\n"
-            "import rerun as rr\n"
-            "from rollobs_app.scenario import loads\n"
-            f"rec = rr.RecordingStream('rollobs', recording_id='schema')\n"
-            f"rec.save({str(path)!r})\n"
-            f"rec.send_property('rollobs', rr.AnyValues(schema={schema!r}, version='0.0.1', seed=0))\n"
-            "rec.send_property('scenario', rr.AnyValues(toml=loads('[run]\\nduration = 0.1\\n').dumps()))\n"
-            "rec.set_time('sim_time', duration=0.0)\n"
-            "rec.log('norms', rr.Scalars([1.0, 2.0, 3.0]))\n"
-            "rec.flush(); rec.disconnect()\n")
+    code = (
+        f"import sys; sys.path.insert(0, {str(ROOT)!r})\n"
+        "import rerun as rr\n"
+        "from rollobs_app.scenario import loads\n"
+        f"rec = rr.RecordingStream('rollobs', recording_id='schema')\n"
+        f"rec.save({str(path)!r})\n"
+        f"rec.send_property('rollobs', rr.AnyValues(schema={schema!r}, version='0.0.1', seed=0))\n"
+        "rec.send_property('scenario', rr.AnyValues(toml=loads('[run]\\nduration = 0.1\\n').dumps()))\n"
+        "rec.set_time('sim_time', duration=0.0)\n"
+        "rec.log('norms', rr.Scalars([1.0, 2.0, 3.0]))\n"
+        "rec.flush(); rec.disconnect()\n"
+    )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)  # one schema type per process
     _SCHEMA_FILES[repr(schema)] = path.read_bytes()
     return path
@@ -178,7 +185,7 @@ def flipped(path: Path, good: Path, where: str) -> Path:
     chunks = [16 + max(o for o in starts if o <= len(data) * k // 6) for k in (2, 3, 4)]
     spots = {"head": [0], "chunks": chunks, "tail": [len(data) - 300]}
     for at in spots[where]:
-        data[at:at + 64] = bytes(b ^ 0xA5 for b in data[at:at + 64])
+        data[at : at + 64] = bytes(b ^ 0xA5 for b in data[at : at + 64])
     path.write_bytes(bytes(data))
     return path
 
@@ -197,21 +204,51 @@ DAMAGED = [
     ("chunk bytes flipped", lambda p, g: flipped(p, g, "chunks"), "refused", "corrupt recording"),
     ("chunk bytes flipped (one spot)", lambda p, g: damaged("corrupt", p.parent, g), "refused", "corrupt recording"),
     ("footer bytes flipped", lambda p, g: flipped(p, g, "tail"), "refused", "corrupt recording"),
-    ("truncated to 5 % (in the blueprint)", lambda p, g: cut(p, g, 0.05), "refused",
-     "recording cut short (no footer) before its first frame: nothing to replay"),
-    ("truncated to 60 %", lambda p, g: cut(p, g, 0.6), "warned", "recording cut short (no footer): read up to t = 0.34 s"),
-    ("truncated to 95 % (in the footer)", lambda p, g: cut(p, g, 0.95), "warned",
-     "recording cut short (no footer): read up to t = 0.5 s"),
-    ("last byte missing", lambda p, g: cut(p, g, 1.0, minus=1), "warned",
-     "recording cut short (no footer): read up to t = 0.5 s"),
-    ("foreign application", lambda p, g: damaged("other_app", p.parent, g), "refused",
-     "a recording of the application 'other_app', not of rollobs"),
+    (
+        "truncated to 5 % (in the blueprint)",
+        lambda p, g: cut(p, g, 0.05),
+        "refused",
+        "recording cut short (no footer) before its first frame: nothing to replay",
+    ),
+    (
+        "truncated to 60 %",
+        lambda p, g: cut(p, g, 0.6),
+        "warned",
+        "recording cut short (no footer): read up to t = 0.34 s",
+    ),
+    (
+        "truncated to 95 % (in the footer)",
+        lambda p, g: cut(p, g, 0.95),
+        "warned",
+        "recording cut short (no footer): read up to t = 0.5 s",
+    ),
+    (
+        "last byte missing",
+        lambda p, g: cut(p, g, 1.0, minus=1),
+        "warned",
+        "recording cut short (no footer): read up to t = 0.5 s",
+    ),
+    (
+        "foreign application",
+        lambda p, g: damaged("other_app", p.parent, g),
+        "refused",
+        "a recording of the application 'other_app', not of rollobs",
+    ),
     ("no sim_time", lambda p, g: damaged("no_sim_time", p.parent, g), "refused", "has no sim_time timeline"),
     ("no rollobs properties", lambda p, g: damaged("no_properties", p.parent, g), "refused", "not a rollobs recording"),
-    ("newer schema 99", lambda p, g: schema_file(p, 99), "refused",
-     "written by a newer rollobs (recording schema 99); this one reads schemas up to 1"),
+    (
+        "newer schema 99",
+        lambda p, g: schema_file(p, 99),
+        "refused",
+        "written by a newer rollobs (recording schema 99); this one reads schemas up to 1",
+    ),
     ("unknown schema 0", lambda p, g: schema_file(p, 0), "refused", "unknown recording schema 0"),
-    ("schema not a number", lambda p, g: schema_file(p, "x"), "refused", "recording schema 'x' is not a version number"),
+    (
+        "schema not a number",
+        lambda p, g: schema_file(p, "x"),
+        "refused",
+        "recording schema 'x' is not a version number",
+    ),
 ]
 
 
@@ -233,8 +270,8 @@ def test_damaged_recordings_through_rollobs_replay(what, make, outcome, message,
 
 @pytest.fixture(scope="module")
 def dashboard():
-    from rollobs_app.dashboard.app import Dashboard
     from rollobs_app.bench.browser import free_port
+    from rollobs_app.dashboard.app import Dashboard
 
     d = Dashboard("paper_mu_split", port=free_port(), running=False)
     yield d
@@ -290,8 +327,11 @@ def test_disk_full_stops_the_recording_not_the_run(small_fs, plain_export, tmp_p
     out = rollobs_process("run", "paper_mu_split", "--rrd", rrd, "--export", csv, "--quiet")
     line = one_line(out.stderr)
     assert out.returncode == 2, out.stderr
-    m = re.fullmatch(rf"rollobs: error: {re.escape(str(rrd))}: disk nearly full \(\d+ kB free on .*\): recording "
-                     r"stopped at t = ([0-9.]+) s, the file is complete up to there; the run went on unrecorded", line)
+    m = re.fullmatch(
+        rf"rollobs: error: {re.escape(str(rrd))}: disk nearly full \(\d+ kB free on .*\): recording "
+        r"stopped at t = ([0-9.]+) s, the file is complete up to there; the run went on unrecorded",
+        line,
+    )
     assert m, line
     # the simulation is unharmed: its summary and its export are those of a run without recording
     assert out.stdout == plain_export[1]
@@ -317,8 +357,13 @@ sys.exit(cli.main(["run", "paper_mu_split", "--rrd", {rrd!r}, "--quiet"]))
 @pytest.mark.slow
 def test_disk_full_found_by_rerun_is_one_line(small_fs, plain_export):
     rrd = small_fs / "race.rrd"
-    out = subprocess.run([sys.executable, "-c", RACE.format(root=str(ROOT), rrd=str(rrd))], capture_output=True,
-                         text=True, timeout=300, cwd=ROOT)
+    out = subprocess.run(
+        [sys.executable, "-c", RACE.format(root=str(ROOT), rrd=str(rrd))],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=ROOT,
+    )
     line = one_line(out.stderr)  # Rerun's own log lines about it are silenced
     assert out.returncode == 2 and line.startswith(f"rollobs: error: {rrd}: cannot write: "), line
     assert "the file ends early without footer (replay reads it as far as it goes); the run went on" in line
@@ -346,8 +391,11 @@ def test_disk_full_simulated(tmp_path, monkeypatch):
 
 def test_too_little_space_to_start_is_refused(tmp_path, monkeypatch):
     monkeypatch.setattr(W, "_free_bytes", lambda d: 100_000)
-    with pytest.raises(R.RecordingError, match=r"cannot write: only 100 kB free on .* \(a recording needs at least "
-                                               r"256 kB\)"):
+    with pytest.raises(
+        R.RecordingError,
+        match=r"cannot write: only 100 kB free on .* \(a recording needs at least "
+        r"256 kB\)",
+    ):
         R.RrdWriter(tmp_path / "x.rrd", short(fine=True))
 
 
@@ -361,12 +409,16 @@ def read_only_dir(tmp_path: Path) -> Path | None:
     return ro
 
 
-@pytest.mark.parametrize("where, message", [
-    ("missing/out.rrd", "cannot write: directory {p}/missing does not exist"),
-    ("", "is a directory"),
-    ("file.txt/out.rrd", "cannot write: directory {p}/file.txt does not exist"),
-    ("ro/out.rrd", "cannot write: "),
-], ids=["missing directory", "a directory", "under a file", "read-only"])
+@pytest.mark.parametrize(
+    "where, message",
+    [
+        ("missing/out.rrd", "cannot write: directory {p}/missing does not exist"),
+        ("", "is a directory"),
+        ("file.txt/out.rrd", "cannot write: directory {p}/file.txt does not exist"),
+        ("ro/out.rrd", "cannot write: "),
+    ],
+    ids=["missing directory", "a directory", "under a file", "read-only"],
+)
 def test_unwritable_output_path_is_one_line(where, message, tmp_path):
     (tmp_path / "file.txt").write_text("x")
     if where.startswith("ro/"):

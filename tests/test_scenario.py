@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-
 from helpers import assert_one_line_error, rollobs, short
 
 from rollobs_app import scenario as sc
@@ -22,8 +21,14 @@ def test_defaults_are_the_paper(paper):
 
 
 def test_dumps_round_trip(paper):
-    edited = paper.edits({"observer.Gamma": [100.0, 200.0], "vehicle.mu.kind": "stribeck",
-                          "steering.rear.amplitude": [0.01], "steering.rear.omega": [3.0]})
+    edited = paper.edits(
+        {
+            "observer.Gamma": [100.0, 200.0],
+            "vehicle.mu.kind": "stribeck",
+            "steering.rear.amplitude": [0.01],
+            "steering.rear.omega": [3.0],
+        }
+    )
     again = sc.loads(edited.dumps())
     assert again == edited
 
@@ -34,22 +39,25 @@ def test_theta_edit_from_a_time(paper):
     assert s.friction.theta_2 == paper.friction.theta_2
 
 
-@pytest.mark.parametrize("text, key, reason", [
-    ("[observer]\nrhoo = 3.0", "observer.rhoo", "unknown key"),
-    ("[vehicle]\nm = -1300.0", "vehicle.m", "must be > 0"),
-    ("[observer]\nL1 = [[10.0, 10.0], [10.0, 10.0]]", "observer.L1", "not Hurwitz"),
-    ("[initial]\nX = [nan, 0.0]", "initial.X[0]", "must be finite"),
-    ("[numerics]\nscheme = \"upwind\"\ndt = 1e-3", "numerics.dt", "CFL"),
-    ("[vehicle]\nvx = \"fast\"", "vehicle.vx", "expected a number"),
-    ("[run]\nduration = 1e9", "run.duration", "must be ≤"),
-    ("[numerics]\nscheme = \"spectral\"", "numerics.scheme", "must be one of"),
-    ("[friction]\ntheta_1 = [[1.0, 1.2]]", "friction.theta_1", "start at t = 0"),
-    ("[friction]\ntheta_2 = [[0.0, 0.8], [5.0, -0.4]]", "friction.theta_2", "θ must be > 0"),
-    ("vehicle = 3", "vehicle", "expected a table"),
-    ("[steering.front]\namplitude = [0.1]", "steering.front", "omega has 0 entries"),
-    ("[run]\noutput_rate = 300.0", "run.output_rate", "multiple of numerics.dt"),
-    ("[observer\n", "", "not valid TOML"),
-])
+@pytest.mark.parametrize(
+    "text, key, reason",
+    [
+        ("[observer]\nrhoo = 3.0", "observer.rhoo", "unknown key"),
+        ("[vehicle]\nm = -1300.0", "vehicle.m", "must be > 0"),
+        ("[observer]\nL1 = [[10.0, 10.0], [10.0, 10.0]]", "observer.L1", "not Hurwitz"),
+        ("[initial]\nX = [nan, 0.0]", "initial.X[0]", "must be finite"),
+        ('[numerics]\nscheme = "upwind"\ndt = 1e-3', "numerics.dt", "CFL"),
+        ('[vehicle]\nvx = "fast"', "vehicle.vx", "expected a number"),
+        ("[run]\nduration = 1e9", "run.duration", "must be ≤"),
+        ('[numerics]\nscheme = "spectral"', "numerics.scheme", "must be one of"),
+        ("[friction]\ntheta_1 = [[1.0, 1.2]]", "friction.theta_1", "start at t = 0"),
+        ("[friction]\ntheta_2 = [[0.0, 0.8], [5.0, -0.4]]", "friction.theta_2", "θ must be > 0"),
+        ("vehicle = 3", "vehicle", "expected a table"),
+        ("[steering.front]\namplitude = [0.1]", "steering.front", "omega has 0 entries"),
+        ("[run]\noutput_rate = 300.0", "run.output_rate", "multiple of numerics.dt"),
+        ("[observer\n", "", "not valid TOML"),
+    ],
+)
 def test_bad_scenarios_one_line(tmp_path, text, key, reason):
     path = tmp_path / "bad.toml"
     path.write_text(text)
@@ -98,8 +106,8 @@ def test_a_scenario_pickles_and_deep_copies(paper):
 NOT_UTF8 = {
     "random bytes": bytes(np.random.default_rng(3).integers(128, 256, 400, dtype=np.uint8)),
     "UTF-16 with BOM": "[run]\nduration = 0.1\n".encode("utf-16"),
-    "Latin-1": "[meta]\nname = \"caf\xe9\"\n".encode("latin-1"),
-    "cut inside a UTF-8 character": "[meta]\nname = \"θ\"\n".encode()[:-4],
+    "Latin-1": '[meta]\nname = "caf\xe9"\n'.encode("latin-1"),
+    "cut inside a UTF-8 character": '[meta]\nname = "θ"\n'.encode()[:-4],
 }
 
 
@@ -110,8 +118,10 @@ def test_a_scenario_that_is_not_utf8_is_one_line(tmp_path, kind):
     with pytest.raises(ScenarioError) as e:
         sc.load(path)
     assert "\n" not in str(e.value) and str(e.value).startswith(str(path))
-    for cmd in (["run", str(path), "--quiet"], ["sweep", str(path), "--vary", "observer.rho=1:2:lin:2",
-                                                 "--export", str(tmp_path / "s.csv"), "--quiet"]):
+    for cmd in (
+        ["run", str(path), "--quiet"],
+        ["sweep", str(path), "--vary", "observer.rho=1:2:lin:2", "--export", str(tmp_path / "s.csv"), "--quiet"],
+    ):
         assert_one_line_error(rollobs(*cmd), str(path))
 
 
@@ -122,8 +132,10 @@ def test_a_scenario_with_a_utf8_bom_loads(tmp_path):
 
 
 # Edits a run cannot carry out mid-run
-@pytest.mark.parametrize("key,value", [("numerics.dt", 1e-3), ("run.pe_window", 0.5), ("run.profile_points", 21),
-                                       ("numerics.scheme", "upwind")])
+@pytest.mark.parametrize(
+    "key,value",
+    [("numerics.dt", 1e-3), ("run.pe_window", 0.5), ("run.profile_points", 21), ("numerics.scheme", "upwind")],
+)
 def test_an_event_that_cannot_change_mid_run_is_refused(key, value):
     with pytest.raises(ScenarioError, match=key.replace(".", r"\.")) as e:
         simulate_scenario(short(0.2), events=[Event(t=0.1, step=100, key=key, value=value)])

@@ -7,14 +7,21 @@ import numpy as np
 import pytest
 
 from rollobs_app.cli import main
-from rollobs_app.scenario import simulate_scenario
 from rollobs_app.core.metrics import convergence_times
-from rollobs_app.scenario import bundled, load
+from rollobs_app.scenario import bundled, load, simulate_scenario
 
 pytestmark = pytest.mark.unit
 
-LIBRARY = ["paper_mu_split", "speed_mismatch", "no_excitation", "lane_change", "sine_sweep", "noisy_sensors",
-           "stribeck", "icy_road"]
+LIBRARY = [
+    "paper_mu_split",
+    "speed_mismatch",
+    "no_excitation",
+    "lane_change",
+    "sine_sweep",
+    "noisy_sensors",
+    "stribeck",
+    "icy_road",
+]
 
 
 def test_the_library_is_complete_and_documented():
@@ -87,7 +94,7 @@ def test_lane_change_learns_only_while_excited():
 
 def test_sine_sweep_excitation_fades_at_high_frequency():
     tr = full("sine_sweep")
-    assert tr.pe_level[at(tr, 9.0):].max() < 0.2 * tr.pe_level[at(tr, 2.5):at(tr, 4.5)].max()
+    assert tr.pe_level[at(tr, 9.0) :].max() < 0.2 * tr.pe_level[at(tr, 2.5) : at(tr, 4.5)].max()
     ph = convergence_times(tr, 0.02)
     assert ph[0]["t_converged"] is not None and ph[1]["t_converged"] is not None
     assert ph[1]["t_converged"] < 7.0  # the jump is tracked while the sweep is still slow
@@ -119,4 +126,4 @@ def test_noisy_sensors_keep_the_states_but_bias_theta():
 
 def test_no_excitation_fails_pe():
     tr = full("no_excitation")
-    assert tr.pe_level[at(tr, 3.0):].max() < 1e-3
+    assert tr.pe_level[at(tr, 3.0) :].max() < 1e-3

@@ -18,14 +18,13 @@ from pathlib import Path
 import msgspec.msgpack
 import numpy as np
 import pytest
-
 from helpers import wait_for as wait_until
 
 from rollobs_app import scenario as sc
-from rollobs_app.bench.load import CAMERA, WireClient, viser_protocol
-from rollobs_app.dashboard import app as app_module
 from rollobs_app.bench import browser as chromium
 from rollobs_app.bench.browser import free_port
+from rollobs_app.bench.load import CAMERA, WireClient, viser_protocol
+from rollobs_app.dashboard import app as app_module
 from rollobs_app.dashboard.app import Dashboard
 from rollobs_app.dashboard.guard import uuid_of
 
@@ -81,8 +80,18 @@ def test_nan_inf_and_wrong_types_are_refused(dash, wire):
     wire.update(uuid_of(dash.theta[0]), value=2.5)
     assert wait_until(lambda: theta1_now(dash) == 2.5)
     before = dash.live.latest.scenario
-    targets = [dash.theta[0], dash.q.handle, dash.noise1, dash.steer_amp, dash.record_cb, dash.scheme,
-               dash.segments, dash.run_buttons, dash.reset_btn, dash.upload]
+    targets = [
+        dash.theta[0],
+        dash.q.handle,
+        dash.noise1,
+        dash.steer_amp,
+        dash.record_cb,
+        dash.scheme,
+        dash.segments,
+        dash.run_buttons,
+        dash.reset_btn,
+        dash.upload,
+    ]
     sent = 0
     for h in targets:
         for v in BAD:
@@ -118,8 +127,9 @@ def test_typed_gains_take_only_short_text_and_numbers_in_range(dash, wire, monke
     for text in ("nan", "1e99", "-5", "abc", "0"):
         wire.update(box, value=text)
         said = f"{text!r} is not a number"
-        assert wire.wait(lambda said=said: any(t == "Not applied" and said in b for t, b in wire.notifications),
-                         timeout=60.0), wire.notifications
+        assert wire.wait(
+            lambda said=said: any(t == "Not applied" and said in b for t, b in wire.notifications), timeout=60.0
+        ), wire.notifications
     assert dash.live.latest.scenario.observer == before
     wire.update(box, value=" 2.5e3 ")
     assert wait_until(lambda: dash.live.latest.scenario.observer.Gamma == (2500.0, 2500.0))
@@ -131,8 +141,15 @@ def test_messages_cannot_rewire_a_control(dash, wire):
     """viser setattr's any key it is sent: ``update_cb`` would unhook the server's
     callbacks, ``removed`` would kill the control. Only ``value`` passes."""
     u = uuid_of(dash.theta[0])
-    for updates in ({"update_cb": []}, {"removed": True}, {"props": {}}, {"value": 1.5, "sync_cb": None},
-                    {"min": -100.0}, {}, {"value": 1.5, "label": "pwned"}):
+    for updates in (
+        {"update_cb": []},
+        {"removed": True},
+        {"props": {}},
+        {"value": 1.5, "sync_cb": None},
+        {"min": -100.0},
+        {},
+        {"value": 1.5, "label": "pwned"},
+    ):
         wire.send({"type": "GuiUpdateMessage", "uuid": u, "updates": updates})
     wire.send({"type": "GuiUpdateMessage", "uuid": "no-such-control", "updates": {"value": 1.0}})
     wire.send({"type": "GuiUpdateMessage", "uuid": ["not", "a", "string"], "updates": {"value": 1.0}})
@@ -155,8 +172,15 @@ def test_scenario_dropdown_takes_only_bundled_names(dash, wire, tmp_path, monkey
     outside = tmp_path / "evil.toml"
     outside.write_text((ROOT / "scenarios" / "paper_mu_split.toml").read_text())
     u = uuid_of(dash.scenario_dd)
-    for name in ("../../etc/passwd", "/etc/passwd", str(outside), "../scenarios/paper_mu_split.toml",
-                 "paper_mu_split.toml", "no_excitation\x00", ""):
+    for name in (
+        "../../etc/passwd",
+        "/etc/passwd",
+        str(outside),
+        "../scenarios/paper_mu_split.toml",
+        "paper_mu_split.toml",
+        "no_excitation\x00",
+        "",
+    ):
         wire.update(u, value=name)
     assert wait_until(lambda: dash.guard.refused == 7)
     assert opened == []
@@ -180,8 +204,9 @@ def test_uploads_over_the_limit_are_refused(dash, wire):
     assert wait_until(lambda: not states)  # viser's own record of the upload, dropped
     assert tid not in states
     assert dash.playback is None and dash.upload.value.content == b""  # never delivered
-    assert wire.wait(lambda: any("liar.rrd" in body and "limit" in body for _, body in wire.notifications),
-                     timeout=60.0)  # the notice comes after the cut: waited for, not assumed
+    assert wire.wait(
+        lambda: any("liar.rrd" in body and "limit" in body for _, body in wire.notifications), timeout=60.0
+    )  # the notice comes after the cut: waited for, not assumed
 
 
 @pytest.mark.integration
@@ -206,8 +231,12 @@ def test_a_recording_cut_short_plays_as_far_as_it_goes_with_a_warning(dash, wire
     data = GOLDEN.read_bytes()
     wire.upload(uuid_of(dash.upload), "cut.rrd", data[: int(0.6 * len(data))])
     assert wait_until(lambda: dash.playback is not None, timeout=60.0)
-    assert wire.wait(lambda: any(t == "Recording cut short" and b.startswith("cut.rrd: recording cut short")
-                                 for t, b in wire.notifications), timeout=60.0)
+    assert wire.wait(
+        lambda: any(
+            t == "Recording cut short" and b.startswith("cut.rrd: recording cut short") for t, b in wire.notifications
+        ),
+        timeout=60.0,
+    )
     assert dash.playback.t1 < 1.0
     assert wire.wait(lambda: "⚠ recording cut short" in (wire.content(uuid_of(dash.pb_md)) or ""), timeout=60.0)
 
@@ -228,8 +257,13 @@ def _listening(port: int) -> set[str]:
 
 def _serve(*args: str) -> tuple[subprocess.Popen, int]:
     port = free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "rollobs_app", "serve", "--port", str(port), "--paused", *args],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rollobs_app", "serve", "--port", str(port), "--paused", *args],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     for line in proc.stdout:  # up and serving once it prints its URL
         if line.startswith("rollobs dashboard: http"):
             break
@@ -268,10 +302,12 @@ def test_a_page_cannot_push_bad_values_over_its_websocket(dash, tmp_path):
     if chromium.unavailable():
         pytest.skip(chromium.unavailable())
     u = uuid_of(dash.theta[0])
-    msgs = [CAMERA,
-            {"type": "GuiUpdateMessage", "uuid": u, "updates": {"value": 1e9}},
-            {"type": "GuiUpdateMessage", "uuid": u, "updates": {"value": float("nan")}},
-            {"type": "GuiUpdateMessage", "uuid": uuid_of(dash.scenario_dd), "updates": {"value": "/etc/passwd"}}]
+    msgs = [
+        CAMERA,
+        {"type": "GuiUpdateMessage", "uuid": u, "updates": {"value": 1e9}},
+        {"type": "GuiUpdateMessage", "uuid": u, "updates": {"value": float("nan")}},
+        {"type": "GuiUpdateMessage", "uuid": uuid_of(dash.scenario_dd), "updates": {"value": "/etc/passwd"}},
+    ]
     frames = [list(msgspec.msgpack.encode(m)) for m in msgs]
     with sync_playwright() as p:
         b = chromium.launch(p)
@@ -289,7 +325,8 @@ def test_a_page_cannot_push_bad_values_over_its_websocket(dash, tmp_path):
                      await new Promise(r => setTimeout(r, 300));
                      ws.close();
                      return frames.length; }""",
-                [dash.url.replace("http", "ws"), viser_protocol(), frames])
+                [dash.url.replace("http", "ws"), viser_protocol(), frames],
+            )
             assert sent == 4
             assert wait_until(lambda: theta1_now(dash) == 4.0)
             assert wait_until(lambda: dash.guard.clamped == 1 and dash.guard.refused == 2)  # all four arrived

@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rollobs_app.scenario import ScenarioError, loads
 from rollobs_app.core.signals import Steering, SteeringBank
+from rollobs_app.scenario import ScenarioError, loads
 
 pytestmark = pytest.mark.unit
 
@@ -51,8 +51,9 @@ def test_sines_bank_is_bit_identical_to_the_original_arithmetic():
     p = np.zeros_like(A)
     c = np.array([[0.0, 0.01]])
     for t in np.linspace(0.0, 10.0, 1001):
-        both = (np.stack([A, A * w], -2) * np.sin(np.stack([w, w], -2) * t + np.stack([p, p + np.pi / 2], -2))).sum(-1) \
-            + np.stack([c, np.zeros_like(c)], -1)
+        both = (np.stack([A, A * w], -2) * np.sin(np.stack([w, w], -2) * t + np.stack([p, p + np.pi / 2], -2))).sum(
+            -1
+        ) + np.stack([c, np.zeros_like(c)], -1)
         U, rate = bank(t)
         assert U.tobytes() == both[..., 0].tobytes() and rate.tobytes() == both[..., 1].tobytes()
         u_ref, du_ref = reference_sines(PAPER, t)
@@ -114,8 +115,11 @@ def test_chirp_frequency_sweeps_from_f0_to_f1(sig):
         if abs(u - sig.offset) > 0.95 * A:  # near a peak the formula is ill-conditioned
             t += 0.01
             tau += 0.01
-            expected = sig.f0 + (sig.f1 - sig.f0) * min(tau / T, 1) if sig.sweep == "linear" \
+            expected = (
+                sig.f0 + (sig.f1 - sig.f0) * min(tau / T, 1)
+                if sig.sweep == "linear"
                 else sig.f0 * (sig.f1 / sig.f0) ** min(tau / T, 1)
+            )
         assert freq(t) == pytest.approx(expected, rel=2e-3)
     assert freq(sig.start + T + 0.37) == pytest.approx(sig.f1, rel=1e-6)
     assert sig(sig.start - 0.1) == (sig.offset, 0.0)
@@ -149,16 +153,19 @@ def test_mixed_bank_equals_members_one_by_one():
                 assert U[b, i] == pytest.approx(u, abs=1e-15) and rate[b, i] == pytest.approx(du, abs=1e-13)
 
 
-@pytest.mark.parametrize("kwargs, message", [
-    (dict(kind="sines", amplitude=(0.1,), omega=(1.0,), f0=1.0), "f0 is not used by kind 'sines'"),
-    (dict(kind="lane_change", amplitude=(0.1, 0.1, 0.1)), "amplitude needs 1 or 2"),
-    (dict(kind="lane_change", amplitude=(0.1,), durations=(1.0, 1.0)), "durations must be"),
-    (dict(kind="chirp", amplitude=(0.1,), f0=0.0), "f0 and f1 must be > 0"),
-    (dict(kind="chirp", amplitude=(0.1,), omega=(1.0,)), "omega is not used by kind 'chirp'"),
-    (dict(kind="table", points=((0.0, 0.0), (0.0, 1.0))), "times of points must increase"),
-    (dict(kind="table"), "at least one"),
-    (dict(kind="table", points=((0.0, float("nan")),)), "points must be finite"),
-])
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(kind="sines", amplitude=(0.1,), omega=(1.0,), f0=1.0), "f0 is not used by kind 'sines'"),
+        (dict(kind="lane_change", amplitude=(0.1, 0.1, 0.1)), "amplitude needs 1 or 2"),
+        (dict(kind="lane_change", amplitude=(0.1,), durations=(1.0, 1.0)), "durations must be"),
+        (dict(kind="chirp", amplitude=(0.1,), f0=0.0), "f0 and f1 must be > 0"),
+        (dict(kind="chirp", amplitude=(0.1,), omega=(1.0,)), "omega is not used by kind 'chirp'"),
+        (dict(kind="table", points=((0.0, 0.0), (0.0, 1.0))), "times of points must increase"),
+        (dict(kind="table"), "at least one"),
+        (dict(kind="table", points=((0.0, float("nan")),)), "points must be finite"),
+    ],
+)
 def test_invalid_signals_are_refused(kwargs, message):
     with pytest.raises(ValueError, match=message):
         Steering(**kwargs)

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from rollobs_app.core import metrics
-from rollobs_app.scenario import simulate_scenario
 from rollobs_app.core.driver import run
 from rollobs_app.core.simulation import Simulation
+from rollobs_app.scenario import simulate_scenario
 
 
 def solve(scenario, dt, duration, every_s, extra=None, **problem_kw):
@@ -114,8 +114,15 @@ def test_no_excitation(paper):
 @pytest.mark.unit
 def test_divergence_is_reported_with_last_finite_state(paper):
     """Absurd gains: the run stops with "diverged at t = …", keeping finite values."""
-    bad = paper.edits({"observer.Gamma": [1e12, 1e12], "observer.psi": 0.01, "run.duration": 2.0,
-                       "numerics.scheme": "upwind", "numerics.dt": 5e-5})
+    bad = paper.edits(
+        {
+            "observer.Gamma": [1e12, 1e12],
+            "observer.psi": 0.01,
+            "run.duration": 2.0,
+            "numerics.scheme": "upwind",
+            "numerics.dt": 5e-5,
+        }
+    )
     tr = simulate_scenario(bad)
     assert tr.status == "diverged" and tr.message.startswith("diverged at t = ")
     assert tr.t[-1] < 2.0
@@ -161,8 +168,16 @@ def test_stribeck_friction_is_selectable(paper):
     sys_ = vehicle_system(Vehicle(mu=mu))
     v = np.array([2.0, -0.5])
     np.testing.assert_allclose(sys_.Sigma(v), -np.array([165.0, 415.0]) * np.abs(v) / mu(v))
-    s = paper.edits({"vehicle.mu.kind": "stribeck", "vehicle.mu.mu_c": [0.7, 0.7], "vehicle.mu.v_s": [1.5, 1.5],
-                     "run.duration": 4.0, "friction.theta_1": [[0.0, 1.2]], "friction.theta_2": [[0.0, 0.8]]})
+    s = paper.edits(
+        {
+            "vehicle.mu.kind": "stribeck",
+            "vehicle.mu.mu_c": [0.7, 0.7],
+            "vehicle.mu.v_s": [1.5, 1.5],
+            "run.duration": 4.0,
+            "friction.theta_1": [[0.0, 1.2]],
+            "friction.theta_2": [[0.0, 0.8]],
+        }
+    )
     tr = simulate_scenario(s)
     assert metrics.convergence_times(tr, 0.05)[0]["t_converged"] is not None
 
@@ -170,9 +185,9 @@ def test_stribeck_friction_is_selectable(paper):
 @pytest.mark.integration  # a whole convergence run on the NumPy engine
 def test_coupled_sigma_needs_the_general_fallback():
     """A Σ coupling components: the characteristics scheme refuses it, upwind runs it."""
-    from rollobs_app.core.signals import Schedule
     from rollobs_app.core.driver import simulate
     from rollobs_app.core.problem import Problem
+    from rollobs_app.core.signals import Schedule
     from rollobs_app.core.system import System, observer_gain_from_q
 
     def Sigma(v):
@@ -181,15 +196,37 @@ def test_coupled_sigma_needs_the_general_fallback():
         out[..., 0, 1] = out[..., 1, 0] = 0.2 * s[..., 0]
         return out
 
-    sys_ = System(A1=-np.eye(2), A2=np.eye(2), G1=-0.01 * np.eye(2), G2=-np.eye(2), Lambda=[100.0, 150.0],
-                  Sigma=Sigma, sigma_diagonal=False,
-                  K1=lambda xi: np.exp(-xi)[..., None, None] * np.eye(2) * 50.0)
+    sys_ = System(
+        A1=-np.eye(2),
+        A2=np.eye(2),
+        G1=-0.01 * np.eye(2),
+        G2=-np.eye(2),
+        Lambda=[100.0, 150.0],
+        Sigma=Sigma,
+        sigma_diagonal=False,
+        K1=lambda xi: np.exp(-xi)[..., None, None] * np.eye(2) * 50.0,
+    )
+
     def inputs(t):
-        return (np.array([[0.3 * np.sin(2 * t), 0.2 * np.cos(3 * t)]]),
-                np.array([[0.6 * np.cos(2 * t), -0.6 * np.sin(3 * t)]]))
-    kw = dict(system=sys_, inputs=inputs, theta=Schedule([(((0.0, 1.0),), ((0.0, 2.0),))]),
-              X0=[0.5, 0.0], z0=[0.0, 0.0], X_hat0=[0.0, 0.0], z_hat0=[0.0, 0.0], theta_hat0=[0.0, 0.0],
-              L1=observer_gain_from_q(sys_, 20.0), rho=10.0, psi=10.0, Gamma=1000.0 * np.eye(2))
+        return (
+            np.array([[0.3 * np.sin(2 * t), 0.2 * np.cos(3 * t)]]),
+            np.array([[0.6 * np.cos(2 * t), -0.6 * np.sin(3 * t)]]),
+        )
+
+    kw = dict(
+        system=sys_,
+        inputs=inputs,
+        theta=Schedule([(((0.0, 1.0),), ((0.0, 2.0),))]),
+        X0=[0.5, 0.0],
+        z0=[0.0, 0.0],
+        X_hat0=[0.0, 0.0],
+        z_hat0=[0.0, 0.0],
+        theta_hat0=[0.0, 0.0],
+        L1=observer_gain_from_q(sys_, 20.0),
+        rho=10.0,
+        psi=10.0,
+        Gamma=1000.0 * np.eye(2),
+    )
     with pytest.raises(ValueError, match="diagonal Sigma"):
         Problem(**kw)
     tr = simulate(Problem(**kw, scheme="upwind", dt=1e-4, dxi=0.02), 2.0, output_every=10)

@@ -78,7 +78,7 @@ def test_quadrature_second_order(scheme):
         else:
             T = Upwind(np.array([[1.0]]), 0.5 / n, 1.0 / n, K1=lambda xi: np.exp(-xi)[..., None, None], xi_out=XI)
             width = T.dxi
-        z = (1 - np.exp(-c * T.points))
+        z = 1 - np.exp(-c * T.points)
         errs.append(quad_error(T, z, exact))
         widths.append(width)
     order = np.polyfit(np.log(widths), np.log(errs), 1)[0]

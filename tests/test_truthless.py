@@ -84,8 +84,10 @@ def test_run_from_refuses_in_one_line(truthless, tmp_path):
     code, out, err = rollobs("run", "--from", truthless, "--quiet", "--export", x)
     assert code == 2 and out == "" and not x.exists()
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
-    assert err.startswith(f"rollobs: error: {truthless}: a recording without truth (a run on a measured log) "
-                          "has no plant to re-simulate; it is a log: `rollobs estimate")
+    assert err.startswith(
+        f"rollobs: error: {truthless}: a recording without truth (a run on a measured log) "
+        "has no plant to re-simulate; it is a log: `rollobs estimate"
+    )
 
 
 def test_the_file_is_still_a_log(truthless):

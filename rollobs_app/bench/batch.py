@@ -31,10 +31,22 @@ def batch(ctx: Context) -> Table:
         for B in batch_sizes(ctx.quick):
             gammas = np.geomspace(2000.0, 20000.0, B) if B > 1 else np.array([5000.0])
             variations = [{"observer.Gamma": [float(g), float(g)]} for g in gammas]
-            _, tm = ctx.timed(lambda: simulate_batch(on, variations, fields=SWEEP_FIELDS), label=f"B = {B} on {engine}")
-            rows.append({"engine": "NumPy" if engine == "numpy" else "numba", "B": B, "wall [s]": tm.median,
-                         "CPU [s]": tm.cpu_median, "n": tm.n, "spread [s]": tm.spread(), "per run [s]": tm.median / B,
-                         "timing": tm.to_json()})
+            _, tm = ctx.timed(
+                lambda on=on, variations=variations: simulate_batch(on, variations, fields=SWEEP_FIELDS),
+                label=f"B = {B} on {engine}",
+            )
+            rows.append(
+                {
+                    "engine": "NumPy" if engine == "numpy" else "numba",
+                    "B": B,
+                    "wall [s]": tm.median,
+                    "CPU [s]": tm.cpu_median,
+                    "n": tm.n,
+                    "spread [s]": tm.spread(),
+                    "per run [s]": tm.median / B,
+                    "timing": tm.to_json(),
+                }
+            )
         w1, c1 = rows[first]["wall [s]"], rows[first]["CPU [s]"]
         for r in rows[first:]:
             r["wall / wall(B=1)"] = r["wall [s]"] / w1
@@ -43,11 +55,28 @@ def batch(ctx: Context) -> Table:
     numpy_wall = {r["B"]: r["wall [s]"] for r in rows if r["engine"] == "NumPy"}
     for r in rows:
         r["NumPy over numba"] = numpy_wall[r["B"]] / r["wall [s]"] if r["engine"] == "numba" else None
-    return Table(key="batch", title="2. Batched runs (simulate_batch, one Simulation for the whole batch)",
-                 columns=["engine", "B", "wall [s]", "CPU [s]", "n", "spread [s]", "per run [s]", "wall / wall(B=1)",
-                          "CPU / CPU(B=1)", "speed-up per run", "NumPy over numba"],
-                 rows=rows, notes=[f"The paper run ({base.run.duration:g} s, default numerics) with Γ = γ·I, γ "
-                                   "log-spaced 2e3 … 2e4 over the batch (B = 1: the paper's Γ); outputs X, X̂, θ, θ̂, "
-                                   "norm_err at 1 kHz, as `rollobs sweep` keeps them. The same code runs B = 1. The "
-                                   "compiled engine shares the members among the machine's cores; CPU counts "
-                                   "every core."])
+    return Table(
+        key="batch",
+        title="2. Batched runs (simulate_batch, one Simulation for the whole batch)",
+        columns=[
+            "engine",
+            "B",
+            "wall [s]",
+            "CPU [s]",
+            "n",
+            "spread [s]",
+            "per run [s]",
+            "wall / wall(B=1)",
+            "CPU / CPU(B=1)",
+            "speed-up per run",
+            "NumPy over numba",
+        ],
+        rows=rows,
+        notes=[
+            f"The paper run ({base.run.duration:g} s, default numerics) with Γ = γ·I, γ "
+            "log-spaced 2e3 … 2e4 over the batch (B = 1: the paper's Γ); outputs X, X̂, θ, θ̂, "
+            "norm_err at 1 kHz, as `rollobs sweep` keeps them. The same code runs B = 1. The "
+            "compiled engine shares the members among the machine's cores; CPU counts "
+            "every core."
+        ],
+    )

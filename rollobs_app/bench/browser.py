@@ -21,8 +21,15 @@ from pathlib import Path
 from typing import Any
 
 DEFAULT_CHROMIUM = "/usr/bin/chromium"  # Debian's; ROLLOBS_CHROMIUM names another
-ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-        "--disable-component-update", "--disable-sync"]
+ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
 VIEWPORT = (1500, 950)
 
 
@@ -95,8 +102,14 @@ VARIANT = {"name": "paper gains", "Gamma": [5000.0, 5000.0]}
 SAMPLE_LOG = Path(__file__).resolve().parents[2] / "tests" / "data" / "synthetic_log.csv"  # --view log
 
 
-def screenshot(path: str | Path, *, scenario: str = "paper_mu_split", seconds: float = 9.0,
-               viewport: tuple[int, int] = (1600, 1000), view: str = "run") -> Path:
+def screenshot(
+    path: str | Path,
+    *,
+    scenario: str = "paper_mu_split",
+    seconds: float = 9.0,
+    viewport: tuple[int, int] = (1600, 1000),
+    view: str = "run",
+) -> Path:
     """A PNG of the live page, paused once the run has reached ``seconds`` of simulated
     time (the paper's friction jump is at 5 s, so θ̂ shows the re-convergence).
     ``view``: the Run tab; the Map tab with its default map computed; or lecture mode
@@ -108,8 +121,9 @@ def screenshot(path: str | Path, *, scenario: str = "paper_mu_split", seconds: f
     from ..dashboard.lecture import STEPS
 
     path = Path(path)
-    dash = Dashboard(scenario, port=free_port(), speed=2.0, lecture=view == "lecture",
-                     log=SAMPLE_LOG if view == "log" else None).start()
+    dash = Dashboard(
+        scenario, port=free_port(), speed=2.0, lecture=view == "lecture", log=SAMPLE_LOG if view == "log" else None
+    ).start()
     try:
         with sync_playwright() as p:
             browser = launch(p)
@@ -125,8 +139,11 @@ def screenshot(path: str | Path, *, scenario: str = "paper_mu_split", seconds: f
                     while not dash.live.latest.variants:  # applied: the run restarts from t = 0
                         page.wait_for_timeout(100)
                 deadline = time.perf_counter() + 120.0
-                while dash.live.latest.t < seconds and dash.live.latest.status != "finished" \
-                        and time.perf_counter() < deadline:
+                while (
+                    dash.live.latest.t < seconds
+                    and dash.live.latest.status != "finished"
+                    and time.perf_counter() < deadline
+                ):
                     page.wait_for_timeout(200)
                 dash.live.pause()  # a still frame: plots, text and scene from one snapshot
                 if view == "map":
@@ -146,8 +163,9 @@ def screenshot(path: str | Path, *, scenario: str = "paper_mu_split", seconds: f
     return path
 
 
-def rerun_screenshot(rrd: str | Path, path: str | Path, *, seconds: float = 60.0,
-                     viewport: tuple[int, int] = (1600, 1000)) -> Path:
+def rerun_screenshot(
+    rrd: str | Path, path: str | Path, *, seconds: float = 60.0, viewport: tuple[int, int] = (1600, 1000)
+) -> Path:
     """A PNG of Rerun's web viewer on the recording ``rrd`` with its stored layout
     (``rerun --serve-web``; software rendering needs about ``seconds`` to draw it)."""
     import os
@@ -159,9 +177,22 @@ def rerun_screenshot(rrd: str | Path, path: str | Path, *, seconds: float = 60.0
     path, web, grpc = Path(path), free_port(), free_port()
     rerun = Path(sys.executable).with_name("rerun")
     # its own process group: `rerun` is a launcher that starts the viewer's server as a child
-    server = subprocess.Popen([str(rerun), "--serve-web", "--web-viewer-port", str(web), "--port", str(grpc),
-                               "--bind", "127.0.0.1", str(rrd)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                              start_new_session=True)
+    server = subprocess.Popen(
+        [
+            str(rerun),
+            "--serve-web",
+            "--web-viewer-port",
+            str(web),
+            "--port",
+            str(grpc),
+            "--bind",
+            "127.0.0.1",
+            str(rrd),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     try:
         with sync_playwright() as p:
             browser = launch(p)
@@ -188,8 +219,10 @@ def main(argv: list[str] | None = None) -> int:
     elif len(argv) == 3 and argv[1] == "--rerun":
         rrd, argv = argv[2], argv[:1]
     if len(argv) != 1:
-        print(f"usage: python -m rollobs_app.bench.browser OUT.png [--view {'|'.join(VIEWS)} | --rerun FILE.rrd]",
-              file=sys.stderr)
+        print(
+            f"usage: python -m rollobs_app.bench.browser OUT.png [--view {'|'.join(VIEWS)} | --rerun FILE.rrd]",
+            file=sys.stderr,
+        )
         return 2
     reason = unavailable()
     if reason:

@@ -23,11 +23,17 @@ def cluster(ctx: Context) -> Table:
 
     title = f"5. Sweeps on a Dask cluster (--dask local, {WORKERS} workers, against one process)"
     try:
-        from ..sweep.cluster import DaskExecutor
         import distributed  # noqa: F401
+
+        from ..sweep.cluster import DaskExecutor
     except ImportError:
-        return Table(key="cluster", title=title, columns=["what"], rows=[],
-                     notes=["not measured: dask.distributed is not installed (pip install 'rollobs[dask]')"])
+        return Table(
+            key="cluster",
+            title=title,
+            columns=["what"],
+            rows=[],
+            notes=["not measured: dask.distributed is not installed (pip install 'rollobs[dask]')"],
+        )
     base = paper_base(ctx).edit("run.duration", 0.2 if ctx.quick else 2.0)
     varies = [parse_vary(v) for v in grid(ctx.quick)]
     n = len(varies[0].values) * len(varies[1].values)
@@ -40,25 +46,46 @@ def cluster(ctx: Context) -> Table:
     t0 = time.perf_counter()
     with DaskExecutor("local", n_workers=WORKERS) as ex:
         startup = time.perf_counter() - t0
-        dask_rows, dask = ctx.timed(lambda: sweep(base, varies, batch_size=batch_size, executor=ex),
-                                    label=f"{n} runs, Dask")
-        _, tiny_dask = ctx.timed(lambda: sweep(tiny, tiny_varies, batch_size=1, executor=ex),
-                                 label="32 one-step tasks, Dask")
+        dask_rows, dask = ctx.timed(
+            lambda: sweep(base, varies, batch_size=batch_size, executor=ex), label=f"{n} runs, Dask"
+        )
+        _, tiny_dask = ctx.timed(
+            lambda: sweep(tiny, tiny_varies, batch_size=1, executor=ex), label="32 one-step tasks, Dask"
+        )
     cols = sweep_columns(local_rows, [v.key for v in varies])
     same = [[repr(r[c]) for c in cols] for r in local_rows] == [[repr(r[c]) for c in cols] for r in dask_rows]
     # one-step tasks: their computation is the local wall time; what Dask adds, per task
     overhead = (tiny_dask.median - tiny_local.median / WORKERS) / 32
     rows = [
-        {"run": f"{n} variations, batches of {batch_size}, one process", "wall [s]": local.median, "n": local.n,
-         "spread [s]": local.spread(), "speed-up": 1.0, "same rows": "—", "timing": local.to_json()},
-        {"run": f"the same on --dask local ({WORKERS} workers)", "wall [s]": dask.median, "n": dask.n,
-         "spread [s]": dask.spread(), "speed-up": local.median / dask.median, "same rows": "yes" if same else "NO",
-         "timing": dask.to_json()},
+        {
+            "run": f"{n} variations, batches of {batch_size}, one process",
+            "wall [s]": local.median,
+            "n": local.n,
+            "spread [s]": local.spread(),
+            "speed-up": 1.0,
+            "same rows": "—",
+            "timing": local.to_json(),
+        },
+        {
+            "run": f"the same on --dask local ({WORKERS} workers)",
+            "wall [s]": dask.median,
+            "n": dask.n,
+            "spread [s]": dask.spread(),
+            "speed-up": local.median / dask.median,
+            "same rows": "yes" if same else "NO",
+            "timing": dask.to_json(),
+        },
     ]
-    return Table(key="cluster", title=title, columns=["run", "wall [s]", "n", "spread [s]", "speed-up", "same rows"],
-                 rows=rows,
-                 notes=[f"The paper run ({base.run.duration:g} s, default scheme), Γ × ϱ grid; one task per batch. "
-                        f"Starting the LocalCluster took {startup:.2f} s (not in the times above).",
-                        f"Per-task overhead: {1e3 * overhead:.0f} ms (32 one-step tasks: {tiny_dask.median:.2f} s on "
-                        f"Dask, {tiny_local.median:.2f} s of computation in one process). A cluster pays off once "
-                        "a task's computation is well above that, and there are more tasks than workers."])
+    return Table(
+        key="cluster",
+        title=title,
+        columns=["run", "wall [s]", "n", "spread [s]", "speed-up", "same rows"],
+        rows=rows,
+        notes=[
+            f"The paper run ({base.run.duration:g} s, default scheme), Γ × ϱ grid; one task per batch. "
+            f"Starting the LocalCluster took {startup:.2f} s (not in the times above).",
+            f"Per-task overhead: {1e3 * overhead:.0f} ms (32 one-step tasks: {tiny_dask.median:.2f} s on "
+            f"Dask, {tiny_local.median:.2f} s of computation in one process). A cluster pays off once "
+            "a task's computation is well above that, and there are more tasks than workers.",
+        ],
+    )

@@ -26,8 +26,8 @@ import time
 from pathlib import Path
 
 from ..dashboard.guard import uuid_of
-from .load import descendants, proc_cpu
 from ..scenario.schema import Numerics
+from .load import descendants, proc_cpu
 from .registry import Table, Timing, section
 
 # JS: count the frames a plot receives and time the first frame whose θ1 series ends
@@ -121,8 +121,12 @@ class _Session:
             rtf.append((s1 - s0) / (t1 - t0))
             fps.append(min(b - a for a, b in zip(f0, f1)) / (t1 - t0))
         wall = time.perf_counter() - w0
-        return dict(rtf=rtf, fps=fps, cpu_server=(time.process_time() - c_srv) / wall,
-                    cpu_browsers=(_cpu_seconds(kids) - c_br) / wall)
+        return dict(
+            rtf=rtf,
+            fps=fps,
+            cpu_server=(time.process_time() - c_srv) / wall,
+            cpu_browsers=(_cpu_seconds(kids) - c_br) / wall,
+        )
 
     def map_while_live(self, points: int, horizon: float, seconds: float) -> dict:
         """A ``points`` × ``points`` tuning map (Γ × ψ, the θ̂ convergence time) of the
@@ -163,7 +167,7 @@ class _Session:
             page.evaluate(_ARM, [target, uuid])
             seen = len(self._read(page, "seen"))
             thumb.press(key)
-            if not self._wait(lambda: len(self._read(page, "seen")) > seen, 10.0):
+            if not self._wait(lambda seen=seen: len(self._read(page, "seen")) > seen, 10.0):
                 raise RuntimeError(f"θ1 = {target} did not reach the browser's plot within 10 s")
             out.append(self._read(page, "seen")[-1])
             page.wait_for_timeout(250 + rng.uniform(0, 250))  # the next change at another frame phase
@@ -197,8 +201,13 @@ def dashboard_rows(ctx) -> Table | list[Table]:
 
     reason = unavailable()
     if reason:
-        return Table(key="dashboard", title="4. Dashboard (headless Chromium)", columns=["figure"], rows=[],
-                     notes=[f"not measured: {reason}"])
+        return Table(
+            key="dashboard",
+            title="4. Dashboard (headless Chromium)",
+            columns=["figure"],
+            rows=[],
+            notes=[f"not measured: {reason}"],
+        )
     from playwright.sync_api import sync_playwright
 
     quick = ctx.quick
@@ -211,9 +220,18 @@ def dashboard_rows(ctx) -> Table | list[Table]:
     for engine in ("auto",) if quick else ("auto", "numpy"):
         wall = _map_alone(engine, points, horizon)
         ctx.log(f"  {points} × {points} tuning map of {horizon:g} s runs, {engine} engine, alone: {wall:.1f} s")
-        map_rows.append({"map": f"{points} × {points}, runs of {horizon:g} s", "beside": "nothing",
-                         "engine": "numba" if engine == "auto" else engine, "wall [s]": wall,
-                         "live real-time factor (median)": None, "spread": "—", "windows": 0, "rtf": []})
+        map_rows.append(
+            {
+                "map": f"{points} × {points}, runs of {horizon:g} s",
+                "beside": "nothing",
+                "engine": "numba" if engine == "auto" else engine,
+                "wall [s]": wall,
+                "live real-time factor (median)": None,
+                "spread": "—",
+                "windows": 0,
+                "rtf": [],
+            }
+        )
     load = [os.getloadavg()[0]]
     ctx.log("dashboard in headless Chromium")
     with tempfile.TemporaryDirectory(prefix="rollobs-bench-dash-") as tmp, sync_playwright() as p:
@@ -224,29 +242,55 @@ def dashboard_rows(ctx) -> Table | list[Table]:
                 try:
                     for speed in speeds:
                         m = s.rtf_windows(speed, windows, seconds)
-                        ctx.log(f"  {n} browser(s), asked {speed:g}×: real-time factor {statistics.median(m['rtf']):.3g}")
-                        rows.append({"browsers": n, "asked": f"{speed:g}×",
-                                     "real-time factor": statistics.median(m["rtf"]),
-                                     "spread": _spread(m["rtf"]), "windows": len(m["rtf"]),
-                                     "plot frames/s (slowest browser)": statistics.median(m["fps"]),
-                                     "server CPU [cores]": m["cpu_server"], "browsers CPU [cores]": m["cpu_browsers"],
-                                     "rtf": m["rtf"], "fps": m["fps"]})
+                        ctx.log(
+                            f"  {n} browser(s), asked {speed:g}×: real-time factor {statistics.median(m['rtf']):.3g}"
+                        )
+                        rows.append(
+                            {
+                                "browsers": n,
+                                "asked": f"{speed:g}×",
+                                "real-time factor": statistics.median(m["rtf"]),
+                                "spread": _spread(m["rtf"]),
+                                "windows": len(m["rtf"]),
+                                "plot frames/s (slowest browser)": statistics.median(m["fps"]),
+                                "server CPU [cores]": m["cpu_server"],
+                                "browsers CPU [cores]": m["cpu_browsers"],
+                                "rtf": m["rtf"],
+                                "fps": m["fps"],
+                            }
+                        )
                     if n == 1:
                         mp = s.map_while_live(points, horizon, 2.0)
-                        ctx.log(f"  {points} × {points} tuning map of {horizon:g} s runs: {mp['wall']:.1f} s, "
-                                f"live real-time factor meanwhile {statistics.median(mp['rtf'] or [0]):.3g}")
-                        map_rows.append({"map": f"{points} × {points}, runs of {horizon:g} s",
-                                         "beside": "the live run at 1×, 1 browser", "engine": mp["engine"],
-                                         "wall [s]": mp["wall"], "live real-time factor (median)":
-                                         statistics.median(mp["rtf"]) if mp["rtf"] else None,
-                                         "spread": _spread(mp["rtf"]) if mp["rtf"] else "—",
-                                         "windows": len(mp["rtf"]), "rtf": mp["rtf"]})
+                        ctx.log(
+                            f"  {points} × {points} tuning map of {horizon:g} s runs: {mp['wall']:.1f} s, "
+                            f"live real-time factor meanwhile {statistics.median(mp['rtf'] or [0]):.3g}"
+                        )
+                        map_rows.append(
+                            {
+                                "map": f"{points} × {points}, runs of {horizon:g} s",
+                                "beside": "the live run at 1×, 1 browser",
+                                "engine": mp["engine"],
+                                "wall [s]": mp["wall"],
+                                "live real-time factor (median)": statistics.median(mp["rtf"]) if mp["rtf"] else None,
+                                "spread": _spread(mp["rtf"]) if mp["rtf"] else "—",
+                                "windows": len(mp["rtf"]),
+                                "rtf": mp["rtf"],
+                            }
+                        )
                     s.dash.live.set_speed(1.0)
                     lat = s.latency(changes)
                     ctx.log(f"  {n} browser(s): slider → plot latency median {statistics.median(lat):.0f} ms")
                     q = statistics.quantiles(lat, n=10)[-1] if len(lat) >= 2 else lat[0]
-                    lat_rows.append({"browsers": n, "changes": len(lat), "median [ms]": statistics.median(lat),
-                                     "spread [ms]": _spread(lat, "{:.0f}"), "p90 [ms]": q, "ms": lat})
+                    lat_rows.append(
+                        {
+                            "browsers": n,
+                            "changes": len(lat),
+                            "median [ms]": statistics.median(lat),
+                            "spread [ms]": _spread(lat, "{:.0f}"),
+                            "p90 [ms]": q,
+                            "ms": lat,
+                        }
+                    )
                     recorded = s.dash.live.latest.recording
                     if recorded is None or not Path(recorded).exists():
                         raise RuntimeError("the recording did not run during the measurement")
@@ -257,9 +301,10 @@ def dashboard_rows(ctx) -> Table | list[Table]:
             browser.close()
     cores = os.cpu_count()
     notes = [
-        f"The paper's scenario at default settings (characteristics, Δt = {Numerics().dt * 1e3:g} ms), recording to .rrd on, every plot "
-        f"streaming at 25 frames/s; real-time factor = simulated s / wall s over {windows} consecutive windows of "
-        f"{seconds:g} s (median, spread min–max). Asked 10×: as fast as the machine goes with the browsers open.",
+        f"The paper's scenario at default settings (characteristics, Δt = {Numerics().dt * 1e3:g} ms), "
+        f"recording to .rrd on, every plot streaming at 25 frames/s; real-time factor = simulated s / wall s "
+        f"over {windows} consecutive windows of {seconds:g} s (median, spread min–max). "
+        "Asked 10×: as fast as the machine goes with the browsers open.",
         f"The browsers are headless Chromium pages (software WebGL) on the same {cores} cores as the server: their "
         "rendering competes with the simulation, and the CPU columns (cores busy: 1.0 = one core) show how much. "
         f"Load average during the section: {', '.join(f'{x:.1f}' for x in load)} (other work on the machine counts).",
@@ -274,41 +319,93 @@ def dashboard_rows(ctx) -> Table | list[Table]:
     for r in rows:
         if r["asked"] == "1×":
             x = r["real-time factor"]
-            targets.append({"figure": f"real-time factor, recording on, {r['browsers']} browser(s)", "target": "≥ 1×",
-                            "measured": f"{x:.3g} (spread {r['spread']})", "met": "yes" if x >= 0.99 else "NO"})
+            targets.append(
+                {
+                    "figure": f"real-time factor, recording on, {r['browsers']} browser(s)",
+                    "target": "≥ 1×",
+                    "measured": f"{x:.3g} (spread {r['spread']})",
+                    "met": "yes" if x >= 0.99 else "NO",
+                }
+            )
     for r in lat_rows:
         x = r["median [ms]"]
-        targets.append({"figure": f"slider → plot latency, {r['browsers']} browser(s)", "target": "≤ 200 ms",
-                        "measured": f"median {x:.0f} ms (spread {r['spread [ms]']}, p90 {r['p90 [ms]']:.0f})",
-                        "met": "yes" if x <= 200 else "NO"})
+        targets.append(
+            {
+                "figure": f"slider → plot latency, {r['browsers']} browser(s)",
+                "target": "≤ 200 ms",
+                "measured": f"median {x:.0f} ms (spread {r['spread [ms]']}, p90 {r['p90 [ms]']:.0f})",
+                "met": "yes" if x <= 200 else "NO",
+            }
+        )
     for r in map_rows:
         if r["map"].startswith("12 × 12") and r["engine"] == "numba":
             x, live = r["wall [s]"], r["live real-time factor (median)"]
-            targets.append({"figure": f"tuning map {r['map']} ({r['engine']}), beside {r['beside']}",
-                            "target": "≤ 20 s", "measured": f"{x:.1f} s", "met": "yes" if x <= 20 else "NO"})
+            targets.append(
+                {
+                    "figure": f"tuning map {r['map']} ({r['engine']}), beside {r['beside']}",
+                    "target": "≤ 20 s",
+                    "measured": f"{x:.1f} s",
+                    "met": "yes" if x <= 20 else "NO",
+                }
+            )
             if r["windows"]:
-                targets.append({"figure": "live run while the map computes, 1 browser", "target": "≥ 0.99×",
-                                "measured": f"{live:.3g} (spread {r['spread']})",
-                                "met": "yes" if live >= 0.99 else "NO"})
-    map_notes = ["The Map tab's default keys (Γ × ψ, a decade either side of the paper's values, log spacing) and "
-                 "figure of merit (θ̂ convergence time after the last friction change), in its worker processes "
-                 "(spawned, nice +10, one per core less one); wall includes their start. Beside nothing: no live run, "
-                 "no browser. Beside the live run: started from the Map tab while the live run streams to one "
-                 "browser at 1× with recording on (the browser's software WebGL takes about 1.4 of the 2 cores, "
-                 "table 4), wall = start to the map on the page; the live real-time factor is read in whole 2 s "
-                 "windows while the map computes."]
-    target_notes = ["Real time counts as kept at ≥ 0.99: the pacing holds the run at the asked speed, and a window "
-                    "read from 30 Hz snapshots is exact to about 1 %."]
-    return [Table(key="dashboard", title="4. Dashboard in headless Chromium: real-time factor with recording on",
-                  columns=["browsers", "asked", "real-time factor", "spread", "windows",
-                           "plot frames/s (slowest browser)", "server CPU [cores]", "browsers CPU [cores]"],
-                  rows=rows, notes=notes),
-            Table(key="dashboard_latency", title="4b. Dashboard: slider change to the browser's plot data",
-                  columns=["browsers", "changes", "median [ms]", "spread [ms]", "p90 [ms]"], rows=lat_rows,
-                  notes=lat_notes),
-            Table(key="dashboard_map", title="4c. Dashboard: a tuning map while the live run goes on",
-                  columns=["map", "beside", "engine", "wall [s]", "live real-time factor (median)", "spread",
-                           "windows"],
-                  rows=map_rows, notes=map_notes),
-            Table(key="dashboard_targets", title="4d. Targets (issues 4 and 12)", columns=["figure", "target", "measured", "met"],
-                  rows=targets, notes=target_notes)]
+                targets.append(
+                    {
+                        "figure": "live run while the map computes, 1 browser",
+                        "target": "≥ 0.99×",
+                        "measured": f"{live:.3g} (spread {r['spread']})",
+                        "met": "yes" if live >= 0.99 else "NO",
+                    }
+                )
+    map_notes = [
+        "The Map tab's default keys (Γ × ψ, a decade either side of the paper's values, log spacing) and "
+        "figure of merit (θ̂ convergence time after the last friction change), in its worker processes "
+        "(spawned, nice +10, one per core less one); wall includes their start. Beside nothing: no live run, "
+        "no browser. Beside the live run: started from the Map tab while the live run streams to one "
+        "browser at 1× with recording on (the browser's software WebGL takes about 1.4 of the 2 cores, "
+        "table 4), wall = start to the map on the page; the live real-time factor is read in whole 2 s "
+        "windows while the map computes."
+    ]
+    target_notes = [
+        "Real time counts as kept at ≥ 0.99: the pacing holds the run at the asked speed, and a window "
+        "read from 30 Hz snapshots is exact to about 1 %."
+    ]
+    return [
+        Table(
+            key="dashboard",
+            title="4. Dashboard in headless Chromium: real-time factor with recording on",
+            columns=[
+                "browsers",
+                "asked",
+                "real-time factor",
+                "spread",
+                "windows",
+                "plot frames/s (slowest browser)",
+                "server CPU [cores]",
+                "browsers CPU [cores]",
+            ],
+            rows=rows,
+            notes=notes,
+        ),
+        Table(
+            key="dashboard_latency",
+            title="4b. Dashboard: slider change to the browser's plot data",
+            columns=["browsers", "changes", "median [ms]", "spread [ms]", "p90 [ms]"],
+            rows=lat_rows,
+            notes=lat_notes,
+        ),
+        Table(
+            key="dashboard_map",
+            title="4c. Dashboard: a tuning map while the live run goes on",
+            columns=["map", "beside", "engine", "wall [s]", "live real-time factor (median)", "spread", "windows"],
+            rows=map_rows,
+            notes=map_notes,
+        ),
+        Table(
+            key="dashboard_targets",
+            title="4d. Targets (issues 4 and 12)",
+            columns=["figure", "target", "measured", "met"],
+            rows=targets,
+            notes=target_notes,
+        ),
+    ]

@@ -35,9 +35,18 @@ import zstandard
 _CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
-CAMERA = {"type": "ViewerCameraMessage", "wxyz": (1.0, 0.0, 0.0, 0.0), "position": (0.0, 0.0, 5.0), "fov": 1.0,
-          "near": 0.01, "far": 1000.0, "image_height": 600, "image_width": 800, "look_at": (0.0, 0.0, 0.0),
-          "up_direction": (0.0, 0.0, 1.0)}
+CAMERA = {
+    "type": "ViewerCameraMessage",
+    "wxyz": (1.0, 0.0, 0.0, 0.0),
+    "position": (0.0, 0.0, 5.0),
+    "fov": 1.0,
+    "near": 0.01,
+    "far": 1000.0,
+    "image_height": 600,
+    "image_width": 800,
+    "look_at": (0.0, 0.0, 0.0),
+    "up_direction": (0.0, 0.0, 1.0),
+}
 
 
 def viser_protocol() -> str:
@@ -49,7 +58,7 @@ def decode_frame(raw: bytes) -> list[dict]:
     placeholders)."""
     n_inner = int.from_bytes(raw[0:8], "little")
     n_comp = int.from_bytes(raw[8:16], "little")
-    inner = zstandard.ZstdDecompressor().decompress(raw[16:16 + n_comp], max_output_size=n_inner)
+    inner = zstandard.ZstdDecompressor().decompress(raw[16 : 16 + n_comp], max_output_size=n_inner)
     return list(msgspec.msgpack.decode(inner)["messages"])
 
 
@@ -77,7 +86,7 @@ class WireClient:
         self._thread = threading.Thread(target=self._run, name="wire-client", daemon=True)
 
     # --- lifecycle --------------------------------------------------------------------
-    def start(self, timeout: float = 10.0) -> "WireClient":
+    def start(self, timeout: float = 10.0) -> WireClient:
         self._thread.start()
         if not self._ready.wait(timeout):
             raise TimeoutError(f"{self.url}: no websocket connection within {timeout:g} s")
@@ -94,7 +103,7 @@ class WireClient:
                 pass
         self._thread.join(10.0)
 
-    def __enter__(self) -> "WireClient":
+    def __enter__(self) -> WireClient:
         return self.start()
 
     def __exit__(self, *exc) -> None:
@@ -114,7 +123,8 @@ class WireClient:
     async def _main(self) -> None:
         try:
             ws = await websockets.asyncio.client.connect(
-                self.url, subprotocols=[viser_protocol()], max_size=None, compression=None)
+                self.url, subprotocols=[viser_protocol()], max_size=None, compression=None
+            )
         except Exception as e:
             self.closed = f"{type(e).__name__}: {e}"
             self._ready.set()
@@ -199,18 +209,34 @@ class WireClient:
     def click(self, uuid: str, value: Any = True) -> None:
         self.update(uuid, value=value)
 
-    def upload(self, uuid: str, name: str, content: bytes, *, declared_size: int | None = None,
-               part_size: int = 512 * 1024) -> str:
+    def upload(
+        self, uuid: str, name: str, content: bytes, *, declared_size: int | None = None, part_size: int = 512 * 1024
+    ) -> str:
         """An upload as the browser sends it (start, then parts); ``declared_size``
         may lie. The transfer's uuid."""
         tid = str(_uuid.uuid4())
-        parts = [content[i:i + part_size] for i in range(0, len(content), part_size)]
-        self.send({"type": "FileTransferStartUpload", "source_component_uuid": uuid, "transfer_uuid": tid,
-                   "filename": name, "mime_type": "application/octet-stream", "part_count": len(parts),
-                   "size_bytes": len(content) if declared_size is None else declared_size})
+        parts = [content[i : i + part_size] for i in range(0, len(content), part_size)]
+        self.send(
+            {
+                "type": "FileTransferStartUpload",
+                "source_component_uuid": uuid,
+                "transfer_uuid": tid,
+                "filename": name,
+                "mime_type": "application/octet-stream",
+                "part_count": len(parts),
+                "size_bytes": len(content) if declared_size is None else declared_size,
+            }
+        )
         for i, p in enumerate(parts):
-            self.send({"type": "FileTransferPart", "source_component_uuid": uuid, "transfer_uuid": tid,
-                       "part_index": i, "content": p})
+            self.send(
+                {
+                    "type": "FileTransferPart",
+                    "source_component_uuid": uuid,
+                    "transfer_uuid": tid,
+                    "part_index": i,
+                    "content": p,
+                }
+            )
         return tid
 
 
@@ -227,7 +253,7 @@ def wait_until(pred, timeout: float = 10.0, step: float = 0.02) -> bool:
 # --- /proc probes ------------------------------------------------------------------------------
 def _stat_fields(pid: int) -> list[str]:
     text = Path(f"/proc/{pid}/stat").read_text()
-    return text[text.rindex(")") + 2:].split()  # fields from 3 (state) on
+    return text[text.rindex(")") + 2 :].split()  # fields from 3 (state) on
 
 
 def proc_cpu(pid: int, children: bool = False) -> float:

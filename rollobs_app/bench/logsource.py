@@ -33,8 +33,17 @@ def _log_file(path: Path, seconds: float) -> None:
 
     problem = load(resolve("paper_mu_split")).problem()
     traj = run(Simulation(problem), seconds, output_every=round(1e-3 / problem.dt), fields=("U", "Y1", "Y2"))[0]
-    write_csv(path, {"t": traj.t, **{f"{k}_{i + 1}": traj.data[key][:, i] for k, key in
-                                      (("delta", "U"), ("Y1", "Y1"), ("Y2", "Y2")) for i in range(2)}})
+    write_csv(
+        path,
+        {
+            "t": traj.t,
+            **{
+                f"{k}_{i + 1}": traj.data[key][:, i]
+                for k, key in (("delta", "U"), ("Y1", "Y1"), ("Y2", "Y2"))
+                for i in range(2)
+            },
+        },
+    )
 
 
 class _Frames:
@@ -86,8 +95,10 @@ def log_rows(ctx) -> list[Table]:
         t0 = time.perf_counter()
         read_log(path)
         read = time.perf_counter() - t0
-        ctx.log(f"log source: a {seconds / 60:g} min log at 1 kHz, {path.stat().st_size / 1e6:.0f} MB, "
-                f"made in {made:.1f} s, read in {read:.1f} s")
+        ctx.log(
+            f"log source: a {seconds / 60:g} min log at 1 kHz, {path.stat().st_size / 1e6:.0f} MB, "
+            f"made in {made:.1f} s, read in {read:.1f} s"
+        )
         dash = Dashboard("paper_mu_split", port=free_port(), running=False, log=path).start()
         frames = _Frames(dash)
         try:
@@ -124,23 +135,44 @@ def log_rows(ctx) -> list[Table]:
                     browser.close()
         finally:
             dash.stop()
-    ctx.log(f"  slider edit → frame on the page: median {statistics.median(edit_ms):.0f} ms, "
-            f"max {max(edit_ms):.0f} ms; longest time between frames {max(gaps_ms):.0f} ms")
+    ctx.log(
+        f"  slider edit → frame on the page: median {statistics.median(edit_ms):.0f} ms, "
+        f"max {max(edit_ms):.0f} ms; longest time between frames {max(gaps_ms):.0f} ms"
+    )
     rows = [
         {"figure": "the log", "value": f"{seconds / 60:g} min at 1 kHz ({int(seconds * 1000) + 1} rows)"},
         {"figure": "reading it (rollobs_app.io.logs)", "value": f"{read:.1f} s"},
-        {"figure": f"seek to t = {start:g} s from the start (flat out)", "value": f"{reach:.1f} s "
-                   f"({start / reach:.2g}× real time)"},
-        {"figure": f"slider edit → its frame on the page ({len(edit_ms)} edits)",
-         "value": f"median {statistics.median(edit_ms):.0f} ms, spread {Timing(edit_ms).spread('{:.0f}')} ms"},
+        {
+            "figure": f"seek to t = {start:g} s from the start (flat out)",
+            "value": f"{reach:.1f} s ({start / reach:.2g}× real time)",
+        },
+        {
+            "figure": f"slider edit → its frame on the page ({len(edit_ms)} edits)",
+            "value": f"median {statistics.median(edit_ms):.0f} ms, spread {Timing(edit_ms).spread('{:.0f}')} ms",
+        },
         {"figure": "longest time between two frames while playing and editing", "value": f"{max(gaps_ms):.0f} ms"},
-        {"figure": "seek back 50 s (a checkpoint, then ≤ 1 s of log)" if not ctx.quick else "seek back",
-         "value": f"{seek_back * 1e3:.0f} ms"},
+        {
+            "figure": "seek back 50 s (a checkpoint, then ≤ 1 s of log)" if not ctx.quick else "seek back",
+            "value": f"{seek_back * 1e3:.0f} ms",
+        },
     ]
     stall = max(max(edit_ms), max(gaps_ms))
-    targets = [{"figure": "no page stall over 200 ms on a slider edit (server side)", "target": "≤ 200 ms",
-                "measured": f"{stall:.0f} ms", "met": "yes" if stall <= 200 else "NO"}]
+    targets = [
+        {
+            "figure": "no page stall over 200 ms on a slider edit (server side)",
+            "target": "≤ 200 ms",
+            "measured": f"{stall:.0f} ms",
+            "met": "yes" if stall <= 200 else "NO",
+        }
+    ]
     notes = [__doc__.split("\n\n", 1)[1].replace("\n", " ").strip()]
-    return [Table(key="log_source", title=title, columns=["figure", "value"], rows=rows, notes=notes),
-            Table(key="log_targets", title="4f. Target (issue 14)", columns=["figure", "target", "measured", "met"],
-                  rows=targets, notes=[])]
+    return [
+        Table(key="log_source", title=title, columns=["figure", "value"], rows=rows, notes=notes),
+        Table(
+            key="log_targets",
+            title="4f. Target (issue 14)",
+            columns=["figure", "target", "measured", "met"],
+            rows=targets,
+            notes=[],
+        ),
+    ]

@@ -86,9 +86,13 @@ def recording_rows(ctx) -> list[Table]:
         rrd = d / "out.rrd"
         plain_cmd, env = _command(scenario, None)
         rec_cmd, _ = _command(scenario, rrd)
-        cli_plain, cli_rec = _pairs(ctx, lambda: subprocess.run(plain_cmd, check=True, capture_output=True, env=env),
-                                    lambda: subprocess.run(rec_cmd, check=True, capture_output=True, env=env),
-                                    n_cli, "rollobs run, without and with --rrd")
+        cli_plain, cli_rec = _pairs(
+            ctx,
+            lambda: subprocess.run(plain_cmd, check=True, capture_output=True, env=env),
+            lambda: subprocess.run(rec_cmd, check=True, capture_output=True, env=env),
+            n_cli,
+            "rollobs run, without and with --rrd",
+        )
         size = rrd.stat().st_size
         verified = _verify(rrd)
 
@@ -99,34 +103,59 @@ def recording_rows(ctx) -> list[Table]:
 
         RrdWriter(d / "warm.rrd", base).close()  # rerun imported once, untimed (the command rows include it)
 
-        proc_plain, proc_rec = _pairs(ctx, lambda: simulate_scenario(base), recorded, n_proc,
-                                      "simulate_scenario, without and with RrdWriter")
+        proc_plain, proc_rec = _pairs(
+            ctx, lambda: simulate_scenario(base), recorded, n_proc, "simulate_scenario, without and with RrdWriter"
+        )
     rows = []
-    for what, plain, rec in (("`rollobs run` (whole command)", cli_plain, cli_rec),
-                             ("`simulate_scenario` (in process)", proc_plain, proc_rec)):
+    for what, plain, rec in (
+        ("`rollobs run` (whole command)", cli_plain, cli_rec),
+        ("`simulate_scenario` (in process)", proc_plain, proc_rec),
+    ):
         over = rec.median - plain.median
         cpu_over = rec.cpu_median - plain.cpu_median
         for kind, tm in (("without recording", plain), ("with --rrd" if "rollobs" in what else "with RrdWriter", rec)):
-            row = {"run": what, "recording": kind, "wall [s]": tm.median, "CPU [s]": tm.cpu_median, "n": tm.n,
-                   "spread [s]": tm.spread(), "timing": tm.to_json()}
+            row = {
+                "run": what,
+                "recording": kind,
+                "wall [s]": tm.median,
+                "CPU [s]": tm.cpu_median,
+                "n": tm.n,
+                "spread [s]": tm.spread(),
+                "timing": tm.to_json(),
+            }
             if tm is rec:
-                row.update({"overhead [s]": over, "overhead [%]": 100.0 * over / plain.median,
-                            "CPU overhead [%]": 100.0 * cpu_over / plain.cpu_median,
-                            "limit [s]": _limit(plain.median), "met": "yes" if over <= _limit(plain.median) else "NO"})
+                row.update(
+                    {
+                        "overhead [s]": over,
+                        "overhead [%]": 100.0 * over / plain.median,
+                        "CPU overhead [%]": 100.0 * cpu_over / plain.cpu_median,
+                        "limit [s]": _limit(plain.median),
+                        "met": "yes" if over <= _limit(plain.median) else "NO",
+                    }
+                )
             rows.append(row)
     mb = size / 1e6
     per_minute = mb / duration * 60.0
     cli_over = cli_rec.median - cli_plain.median
     targets = [
-        {"figure": f"recording overhead, `rollobs run` paper run ({duration:g} s)",
-         "target": f"≤ 25 % or ≤ 0.5 s, the larger (here ≤ {_limit(cli_plain.median):.3g} s)",
-         "measured": f"{cli_over:+.3g} s ({100 * cli_over / cli_plain.median:+.1f} %), medians of {cli_rec.n}",
-         "met": "yes" if cli_over <= _limit(cli_plain.median) else "NO"},
-        {"figure": f".rrd size, {duration:g} s at {rate:g} Hz", "target": f"≤ {LIMIT_MB:g} MB",
-         "measured": f"{mb:.3g} MB ({per_minute:.3g} MB per simulated minute)",
-         "met": "yes" if mb <= LIMIT_MB else "NO"},
-        {"figure": "`rerun rrd verify` on the file", "target": "passes", "measured": verified,
-         "met": "yes" if verified == "passes" else "NO"},
+        {
+            "figure": f"recording overhead, `rollobs run` paper run ({duration:g} s)",
+            "target": f"≤ 25 % or ≤ 0.5 s, the larger (here ≤ {_limit(cli_plain.median):.3g} s)",
+            "measured": f"{cli_over:+.3g} s ({100 * cli_over / cli_plain.median:+.1f} %), medians of {cli_rec.n}",
+            "met": "yes" if cli_over <= _limit(cli_plain.median) else "NO",
+        },
+        {
+            "figure": f".rrd size, {duration:g} s at {rate:g} Hz",
+            "target": f"≤ {LIMIT_MB:g} MB",
+            "measured": f"{mb:.3g} MB ({per_minute:.3g} MB per simulated minute)",
+            "met": "yes" if mb <= LIMIT_MB else "NO",
+        },
+        {
+            "figure": "`rerun rrd verify` on the file",
+            "target": "passes",
+            "measured": verified,
+            "met": "yes" if verified == "passes" else "NO",
+        },
     ]
     notes = [
         f"The paper scenario ({duration:g} s simulated, recording at {rate:g} Hz: {round(duration * rate) + 1} frames "
@@ -137,9 +166,31 @@ def recording_rows(ctx) -> list[Table]:
         "CPU time, less disturbed by other work on the shared cores.",
         f"File: {size:,} bytes; growth {per_minute:.3g} MB per simulated minute at {rate:g} Hz.",
     ]
-    return [Table(key="recording", title="3. Recording (.rrd) on the paper run",
-                  columns=["run", "recording", "wall [s]", "CPU [s]", "n", "spread [s]", "overhead [s]",
-                           "overhead [%]", "CPU overhead [%]", "limit [s]", "met"], rows=rows, notes=notes),
-            Table(key="recording_targets", title="3b. Recording targets (issue 3)",
-                  columns=["figure", "target", "measured", "met"], rows=targets,
-                  notes=[f"size {mb:.4g} MB, {per_minute:.4g} MB/min"])]
+    return [
+        Table(
+            key="recording",
+            title="3. Recording (.rrd) on the paper run",
+            columns=[
+                "run",
+                "recording",
+                "wall [s]",
+                "CPU [s]",
+                "n",
+                "spread [s]",
+                "overhead [s]",
+                "overhead [%]",
+                "CPU overhead [%]",
+                "limit [s]",
+                "met",
+            ],
+            rows=rows,
+            notes=notes,
+        ),
+        Table(
+            key="recording_targets",
+            title="3b. Recording targets (issue 3)",
+            columns=["figure", "target", "measured", "met"],
+            rows=targets,
+            notes=[f"size {mb:.4g} MB, {per_minute:.4g} MB/min"],
+        ),
+    ]

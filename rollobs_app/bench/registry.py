@@ -32,7 +32,7 @@ class Table:
 class Section:
     name: str
     order: int
-    func: Callable[["Context"], "Table | list[Table]"]
+    func: Callable[[Context], Table | list[Table]]
 
 
 SECTIONS: dict[str, Section] = {}  # name -> Section, filled by ``section`` as the section modules are imported
@@ -70,8 +70,15 @@ class Timing:
         return f"{fmt.format(min(self.runs))}–{fmt.format(max(self.runs))}" if self.n > 1 else "—"
 
     def to_json(self) -> dict:
-        return dict(median=self.median, min=min(self.runs), max=max(self.runs), n=self.n, runs=self.runs,
-                    cpu_median=self.cpu_median, cpu=self.cpu)
+        return dict(
+            median=self.median,
+            min=min(self.runs),
+            max=max(self.runs),
+            n=self.n,
+            runs=self.runs,
+            cpu_median=self.cpu_median,
+            cpu=self.cpu,
+        )
 
 
 def repeats_for(first: float, quick: bool) -> int:
@@ -120,4 +127,3 @@ def _cpu() -> float:
 
     ch = resource.getrusage(resource.RUSAGE_CHILDREN)
     return time.process_time() + ch.ru_utime + ch.ru_stime
-

@@ -48,8 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from . import accuracy, batch, cluster, dashboard, logsource, recording, targets  # noqa: F401 — importing registers the sections
-from . import registry
+from . import accuracy, batch, cluster, dashboard, logsource, recording, registry, targets  # noqa: F401 — importing registers the sections
 from .accuracy import VARIABLES, default_cache_dir, errors, paper_base, reference  # noqa: F401 — re-exported
 from .registry import QUICK_DURATION, Context, Table, repeats_for, section  # noqa: F401 — re-exported
 
@@ -68,9 +67,16 @@ def machine() -> dict:
         load = os.getloadavg()
     except OSError:
         load = None
-    return dict(date=_dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), cpu=cpu,
-                cores=os.cpu_count(), python=platform.python_version(), numpy=np.__version__,
-                platform=platform.platform(), loadavg_at_start=load, rollobs=__version__)
+    return dict(
+        date=_dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        cpu=cpu,
+        cores=os.cpu_count(),
+        python=platform.python_version(),
+        numpy=np.__version__,
+        platform=platform.platform(),
+        loadavg_at_start=load,
+        rollobs=__version__,
+    )
 
 
 def render(tables: list[Table]) -> str:
@@ -80,8 +86,14 @@ def render(tables: list[Table]) -> str:
         out.append("| " + " | ".join(t.columns) + " |")
         out.append("|" + "|".join("---" for _ in t.columns) + "|")
         for r in t.rows:
-            out.append("| " + " | ".join(_fmt(r.get(c)) if not isinstance(r.get(c), int) or isinstance(r.get(c), bool)
-                                         else str(r.get(c)) for c in t.columns) + " |")
+            out.append(
+                "| "
+                + " | ".join(
+                    _fmt(r.get(c)) if not isinstance(r.get(c), int) or isinstance(r.get(c), bool) else str(r.get(c))
+                    for c in t.columns
+                )
+                + " |"
+            )
         for n in t.notes:
             out.append(f"\n- {n}")
         out.append("")
@@ -98,16 +110,27 @@ def _fmt(x: float | None) -> str:
     return f"{x:.2e}" if abs(x) < 1e-2 or abs(x) >= 1e4 else f"{x:.3g}"
 
 
-def run_bench(*, quick: bool = False, cache_dir: Path | None = None, refresh_reference: bool = False,
-              only: list[str] | None = None, log: Callable[[str], None] | None = None) -> dict:
+def run_bench(
+    *,
+    quick: bool = False,
+    cache_dir: Path | None = None,
+    refresh_reference: bool = False,
+    only: list[str] | None = None,
+    log: Callable[[str], None] | None = None,
+) -> dict:
     """Run every registered section (or ``only`` those); a dict with the machine,
     the tables and the total wall time, as ``--json`` writes it."""
     from ..scenario import SCENARIO_DIR
 
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     notes: list[str] = []
-    ctx = Context(quick=quick, cache_dir=Path(cache_dir) if cache_dir else default_cache_dir(),
-                  paper_scenario=SCENARIO_DIR / "paper_mu_split.toml", log=log, refresh_reference=refresh_reference)
+    ctx = Context(
+        quick=quick,
+        cache_dir=Path(cache_dir) if cache_dir else default_cache_dir(),
+        paper_scenario=SCENARIO_DIR / "paper_mu_split.toml",
+        log=log,
+        refresh_reference=refresh_reference,
+    )
     t0 = time.perf_counter()
     info = machine()
     tables: list[Table] = []
@@ -123,14 +146,27 @@ def run_bench(*, quick: bool = False, cache_dir: Path | None = None, refresh_ref
 
 def report(result: dict) -> str:
     m = result["machine"]
-    head = (f"## rollobs bench — {m['date']}, {m['cpu']} ({m['cores']} cores, shared), Python {m['python']}, "
-            f"NumPy {m['numpy']}, rollobs {m['rollobs']}" + (" — --quick (smoke run, not the figures)"
-                                                            if result["quick"] else "") + "\n")
+    head = (
+        f"## rollobs bench — {m['date']}, {m['cpu']} ({m['cores']} cores, shared), Python {m['python']}, "
+        f"NumPy {m['numpy']}, rollobs {m['rollobs']}"
+        + (" — --quick (smoke run, not the figures)" if result["quick"] else "")
+        + "\n"
+    )
     body = render(result["tables"])
     tail = "".join(f"- {n}\n" for n in result["notes"])
     load = m.get("loadavg_at_start")
-    return head + "\n" + body + "\n" + tail + (f"\nTotal bench wall time {result['total_wall']:.0f} s"
-                                               + (f"; load average at start {load[0]:.2f}" if load else "") + ".\n")
+    return (
+        head
+        + "\n"
+        + body
+        + "\n"
+        + tail
+        + (
+            f"\nTotal bench wall time {result['total_wall']:.0f} s"
+            + (f"; load average at start {load[0]:.2f}" if load else "")
+            + ".\n"
+        )
+    )
 
 
 # --- the JSON -----------------------------------------------------------------------------------

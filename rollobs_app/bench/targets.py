@@ -25,8 +25,16 @@ def _env(extra: dict | None = None) -> dict:
 def cli_run_wall(ctx: Context, rrd: bool = False) -> Timing:
     """The whole ``rollobs run paper_mu_split.toml --export out.csv [--rrd out.rrd]``."""
     with tempfile.TemporaryDirectory() as d:
-        cmd = [sys.executable, "-m", "rollobs_app", "run", str(ctx.paper_scenario), "--export",
-               str(Path(d) / "out.csv"), "--quiet"] + (["--rrd", str(Path(d) / "out.rrd")] if rrd else [])
+        cmd = [
+            sys.executable,
+            "-m",
+            "rollobs_app",
+            "run",
+            str(ctx.paper_scenario),
+            "--export",
+            str(Path(d) / "out.csv"),
+            "--quiet",
+        ] + (["--rrd", str(Path(d) / "out.rrd")] if rrd else [])
         env = _env()
 
         def go():
@@ -68,22 +76,49 @@ def targets(ctx: Context) -> Table:
     if "engines" in acc:
         e = acc["engines"].rows[0]
         x, parity = e["numba over NumPy (wall)"], e["max |numba − NumPy| / max |NumPy|"]
-        rows.append(_row("paper run in process, default numerics, numba over NumPy", "≥ 15× faster, equal to 1e-10",
-                         f"{x:.3g}× (CPU {e['numba over NumPy (CPU)']:.3g}×), equal to {parity:.2g}",
-                         x >= 15 and parity <= 1e-10))
+        rows.append(
+            _row(
+                "paper run in process, default numerics, numba over NumPy",
+                "≥ 15× faster, equal to 1e-10",
+                f"{x:.3g}× (CPU {e['numba over NumPy (CPU)']:.3g}×), equal to {parity:.2g}",
+                x >= 15 and parity <= 1e-10,
+            )
+        )
         w = e["wall per 10 s simulated, numba [s]"]
-        rows.append(_row("paper run in process, wall per 10 s simulated", "≤ 0.2 s", f"{w:.3g} s", w <= 0.2,
-                         f" ({w / 0.2:.2g}× the target)"))
+        rows.append(
+            _row(
+                "paper run in process, wall per 10 s simulated",
+                "≤ 0.2 s",
+                f"{w:.3g} s",
+                w <= 0.2,
+                f" ({w / 0.2:.2g}× the target)",
+            )
+        )
     if not ctx.quick:
         for rrd, limit in ((False, 1.0), (True, 1.5)):
             tm = cli_run_wall(ctx, rrd)
-            rows.append(_row("`rollobs run scenarios/paper_mu_split.toml --export out.csv" + (" --rrd out.rrd" if rrd else "")
-                             + "`, whole command, warm cache", f"≤ {limit:g} s",
-                             f"{tm.median:.3g} s wall (n={tm.n}, {tm.spread()} s), {tm.cpu_median:.3g} s CPU",
-                             tm.median <= limit, f" ({tm.median / limit:.2g}× the target)") | {"timing": tm.to_json()})
+            rows.append(
+                _row(
+                    "`rollobs run scenarios/paper_mu_split.toml --export out.csv"
+                    + (" --rrd out.rrd" if rrd else "")
+                    + "`, whole command, warm cache",
+                    f"≤ {limit:g} s",
+                    f"{tm.median:.3g} s wall (n={tm.n}, {tm.spread()} s), {tm.cpu_median:.3g} s CPU",
+                    tm.median <= limit,
+                    f" ({tm.median / limit:.2g}× the target)",
+                )
+                | {"timing": tm.to_json()}
+            )
     tm = sweep_256(ctx)
-    rows.append(_row(f"sweep of B = 256 variations of the {0.2 if ctx.quick else 2:g} s paper run", "≤ 3 s",
-                     f"{tm.median:.3g} s (n={tm.n}, {tm.spread()} s)", tm.median <= 3.0) | {"timing": tm.to_json()})
+    rows.append(
+        _row(
+            f"sweep of B = 256 variations of the {0.2 if ctx.quick else 2:g} s paper run",
+            "≤ 3 s",
+            f"{tm.median:.3g} s (n={tm.n}, {tm.spread()} s)",
+            tm.median <= 3.0,
+        )
+        | {"timing": tm.to_json()}
+    )
     dash = {t.key: t for t in ctx.results.get("dashboard", [])}
     if "dashboard" in dash:
         for r in dash["dashboard"].rows:
@@ -93,14 +128,33 @@ def targets(ctx: Context) -> Table:
     if "accuracy_ratios" in acc:
         r = acc["accuracy_ratios"].rows[0]
         worst = min(r[c] for c in VARIABLES_COLS)
-        rows.append(_row("accuracy of the defaults over the paper's setting, worst of v_y, r, θ̂1, θ̂2", "≥ 100×",
-                         f"{worst:.3g}×", worst >= 100))
+        rows.append(
+            _row(
+                "accuracy of the defaults over the paper's setting, worst of v_y, r, θ̂1, θ̂2",
+                "≥ 100×",
+                f"{worst:.3g}×",
+                worst >= 100,
+            )
+        )
     if not ctx.quick:
         wall, said = cold_compile(ctx)
-        rows.append(_row("first compilation, cold cache (`rollobs run paper_mu_split`, whole command)",
-                         "≤ 30 s, announced", f"{wall:.3g} s, " + ("announced" if said else "NOT announced"),
-                         wall <= 30 and said))
-    return Table(key="targets", title="Targets (issue 11)", columns=["figure", "target", "measured", "met"], rows=rows,
-                 notes=["--quick skips the command-line timings" if ctx.quick else
-                        "Commands run in a fresh interpreter (imports, numba's cache, scenario, run, CSV, summary), "
-                        "median of 3. The cold compilation runs with NUMBA_CACHE_DIR set to an empty folder."])
+        rows.append(
+            _row(
+                "first compilation, cold cache (`rollobs run paper_mu_split`, whole command)",
+                "≤ 30 s, announced",
+                f"{wall:.3g} s, " + ("announced" if said else "NOT announced"),
+                wall <= 30 and said,
+            )
+        )
+    return Table(
+        key="targets",
+        title="Targets (issue 11)",
+        columns=["figure", "target", "measured", "met"],
+        rows=rows,
+        notes=[
+            "--quick skips the command-line timings"
+            if ctx.quick
+            else "Commands run in a fresh interpreter (imports, numba's cache, scenario, run, CSV, summary), "
+            "median of 3. The cold compilation runs with NUMBA_CACHE_DIR set to an empty folder."
+        ],
+    )

@@ -15,8 +15,11 @@ from . import run
 
 def parser(full: bool = True) -> argparse.ArgumentParser:
     """The command's parser; ``full=False`` leaves out the subcommands of other modules."""
-    p = argparse.ArgumentParser(prog="rollobs", description="Adaptive boundary observers of rolling-contact systems.",
-                                epilog="`rollobs COMMAND --help` tells what a command does and lists its options.")
+    p = argparse.ArgumentParser(
+        prog="rollobs",
+        description="Adaptive boundary observers of rolling-contact systems.",
+        epilog="`rollobs COMMAND --help` tells what a command does and lists its options.",
+    )
     p.add_argument("--version", action="version", version=f"rollobs {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     run.add_parsers(sub)

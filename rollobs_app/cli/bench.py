@@ -40,21 +40,32 @@ class _Help(argparse.Action):
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("bench", help="benchmark: accuracy against cost, batches, recording, the dashboard, Dask "
-                                     "(prints Markdown tables)",
-                       description="Measure accuracy against cost on the paper run, batched runs, recording, the "
-                                   "dashboard in headless Chromium (needs the [bench] extra and Chromium) and Dask, "
-                                   "and print the figures as Markdown tables on stdout (progress on stderr).",
-                       add_help=False)
+    p = sub.add_parser(
+        "bench",
+        help="benchmark: accuracy against cost, batches, recording, the dashboard, Dask (prints Markdown tables)",
+        description="Measure accuracy against cost on the paper run, batched runs, recording, the "
+        "dashboard in headless Chromium (needs the [bench] extra and Chromium) and Dask, "
+        "and print the figures as Markdown tables on stdout (progress on stderr).",
+        add_help=False,
+    )
     help_ = p.add_argument("-h", "--help", action=_Help, help="show this help message and exit")
     p.add_argument("--json", metavar="FILE", help="also write the figures to FILE as JSON")
-    p.add_argument("--quick", action="store_true",
-                   help=f"a short smoke run ({QUICK_DURATION:g} s of the paper run, fewer rows; not the figures)")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"a short smoke run ({QUICK_DURATION:g} s of the paper run, fewer rows; not the figures)",
+    )
     help_.only = p.add_argument("--only", action="append", metavar="SECTION", help=_only_help())
-    p.add_argument("--cache-dir", metavar="DIR",
-                   help=f"where the accuracy section's reference is cached (default {default_cache_dir()})")
-    p.add_argument("--refresh-reference", action="store_true",
-                   help="recompute the accuracy section's converged reference instead of reading the cached one")
+    p.add_argument(
+        "--cache-dir",
+        metavar="DIR",
+        help=f"where the accuracy section's reference is cached (default {default_cache_dir()})",
+    )
+    p.add_argument(
+        "--refresh-reference",
+        action="store_true",
+        help="recompute the accuracy section's converged reference instead of reading the cached one",
+    )
     p.set_defaults(func=cmd_bench)
 
 
@@ -67,13 +78,15 @@ def cmd_bench(args) -> int:
         unknown = [s for s in args.only if s not in known]
         if unknown:
             raise UserError(f"--only: unknown section {', '.join(unknown)} (known: {', '.join(known)})")
-    result = run_bench(quick=args.quick, cache_dir=args.cache_dir, refresh_reference=args.refresh_reference,
-                       only=args.only)
+    result = run_bench(
+        quick=args.quick, cache_dir=args.cache_dir, refresh_reference=args.refresh_reference, only=args.only
+    )
     print(report(result))
     if args.json:
         try:
-            Path(args.json).write_text(json.dumps(to_json(result), indent=1, default=_json_default) + "\n",
-                                       encoding="utf-8")
+            Path(args.json).write_text(
+                json.dumps(to_json(result), indent=1, default=_json_default) + "\n", encoding="utf-8"
+            )
         except OSError as e:
             raise UserError(f"{args.json}: cannot write: {e.strerror}") from None
     return 0

@@ -22,6 +22,7 @@ def progress_bar(enabled: bool) -> Iterator[Callable[[float], None]]:
     from tqdm import tqdm
 
     with tqdm(total=100, unit="%", bar_format="{l_bar}{bar}| {elapsed}<{remaining}", leave=False) as bar:
+
         def update(frac: float) -> None:
             done = int(100 * frac)
             if done > bar.n:
@@ -57,5 +58,9 @@ SCENARIO_HELP = "a bundled scenario's name (`rollobs scenarios` lists them) or a
 
 
 def add_tol(parser) -> None:
-    parser.add_argument("--tol", type=float, default=CONVERGENCE_TOL,
-                        help=f"relative tolerance of θ̂ convergence (default {CONVERGENCE_TOL:g})")
+    parser.add_argument(
+        "--tol",
+        type=float,
+        default=CONVERGENCE_TOL,
+        help=f"relative tolerance of θ̂ convergence (default {CONVERGENCE_TOL:g})",
+    )

@@ -13,35 +13,57 @@ from .common import SCENARIO_HELP, sigterm_as_interrupt
 
 
 def add_parser(sub) -> None:
-    s = sub.add_parser("serve", help="serve the live dashboard (viser) and print its URL to open in a browser",
-                       description="Serve the live dashboard and print its URL; open it in a browser. The run "
-                                   "starts when the first browser opens the page (unless --paused or --lecture); "
-                                   "every tab shares it. Ctrl-C stops the server.")
-    s.add_argument("scenario", nargs="?", default="paper_mu_split",
-                   help=f"{SCENARIO_HELP} (default: paper_mu_split)")
+    s = sub.add_parser(
+        "serve",
+        help="serve the live dashboard (viser) and print its URL to open in a browser",
+        description="Serve the live dashboard and print its URL; open it in a browser. The run "
+        "starts when the first browser opens the page (unless --paused or --lecture); "
+        "every tab shares it. Ctrl-C stops the server.",
+    )
+    s.add_argument("scenario", nargs="?", default="paper_mu_split", help=f"{SCENARIO_HELP} (default: paper_mu_split)")
     add_net(s)
-    s.add_argument("--paused", action="store_true",
-                   help="start paused, until Run is pressed on the page (else the run starts when the first "
-                        "browser opens the page)")
-    s.add_argument("--lecture", action="store_true",
-                   help="lecture mode: paused at t = 0, the Help's experiments as one-click steps (a Lecture tab), "
-                        "larger text and shorter plots for a projector")
+    s.add_argument(
+        "--paused",
+        action="store_true",
+        help="start paused, until Run is pressed on the page (else the run starts when the first "
+        "browser opens the page)",
+    )
+    s.add_argument(
+        "--lecture",
+        action="store_true",
+        help="lecture mode: paused at t = 0, the Help's experiments as one-click steps (a Lecture tab), "
+        "larger text and shorter plots for a projector",
+    )
     s.add_argument("--record", metavar="DIR", help="record the live run from the start into DIR (created if missing)")
-    s.add_argument("--log", metavar="LOG.csv",
-                   help="run the observer on a measurement log instead of the simulated plant (docs/logs.md); "
-                        "the scenario gives the vehicle and the gains")
-    s.add_argument("--scenario", dest="scenario_opt", metavar="SCENARIO",
-                   help="the scenario to serve, given as an option instead of the positional SCENARIO (a bundled "
-                        "name or a TOML file)")
+    s.add_argument(
+        "--log",
+        metavar="LOG.csv",
+        help="run the observer on a measurement log instead of the simulated plant (docs/logs.md); "
+        "the scenario gives the vehicle and the gains",
+    )
+    s.add_argument(
+        "--scenario",
+        dest="scenario_opt",
+        metavar="SCENARIO",
+        help="the scenario to serve, given as an option instead of the positional SCENARIO (a bundled "
+        "name or a TOML file)",
+    )
     s.set_defaults(func=cmd_serve)
 
 
 def add_net(p) -> None:
     """--host, --port (``serve``, and ``replay`` in the dashboard)."""
-    p.add_argument("--host", default="127.0.0.1",
-                   help="interface to bind (default 127.0.0.1; anything else is reachable from the network)")
-    p.add_argument("--port", type=int, default=8080,
-                   help="TCP port to serve on (default 8080; if it is busy, the next free one, as the URL shows)")
+    p.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="interface to bind (default 127.0.0.1; anything else is reachable from the network)",
+    )
+    p.add_argument(
+        "--port",
+        type=int,
+        default=8080,
+        help="TCP port to serve on (default 8080; if it is busy, the next free one, as the URL shows)",
+    )
 
 
 def cmd_serve(args) -> int:
@@ -57,8 +79,15 @@ def cmd_serve(args) -> int:
             Path(args.record).mkdir(parents=True, exist_ok=True)
         except OSError as e:
             raise UserError(f"--record {args.record}: cannot create the directory: {e.strerror}") from None
-    return serve(args.scenario, host=args.host, port=args.port, running=not args.paused, record=args.record,
-                 lecture=args.lecture, log=args.log)
+    return serve(
+        args.scenario,
+        host=args.host,
+        port=args.port,
+        running=not args.paused,
+        record=args.record,
+        lecture=args.lecture,
+        log=args.log,
+    )
 
 
 def play(args) -> int:
@@ -69,23 +98,43 @@ def play(args) -> int:
     return serve("paper_mu_split", host=args.host, port=args.port, replay=str(path))
 
 
-def serve(scenario: str = "paper_mu_split", host: str = "127.0.0.1", port: int = 8080,
-          replay: str | None = None, running: bool = True, record: str | None = None, lecture: bool = False,
-          log: str | None = None, out=sys.stdout) -> int:
+def serve(
+    scenario: str = "paper_mu_split",
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    replay: str | None = None,
+    running: bool = True,
+    record: str | None = None,
+    lecture: bool = False,
+    log: str | None = None,
+    out=sys.stdout,
+) -> int:
     """Run the dashboard until Ctrl-C (the ``rollobs serve``/``replay`` command);
     ``running``: from the first browser's connection on; ``record``: a directory,
     recording on from the start (files written there); ``lecture``: lecture mode."""
     from ..dashboard.app import Dashboard
 
     if host not in ("127.0.0.1", "localhost", "::1"):
-        print(f"rollobs: warning: serving on {host}: anyone who can reach this address can "
-              "control the simulation and read its files", file=sys.stderr)
+        print(
+            f"rollobs: warning: serving on {host}: anyone who can reach this address can "
+            "control the simulation and read its files",
+            file=sys.stderr,
+        )
 
     # `kill` stops as cleanly as Ctrl-C, from before the port is taken (a SIGTERM just
     # after the server starts listening must not kill the process unfinalised)
     with sigterm_as_interrupt():
-        dash = Dashboard(scenario, host=host, port=port, replay=replay, running=running, record_dir=record,
-                         start_on_browser=True, lecture=lecture, log=log)
+        dash = Dashboard(
+            scenario,
+            host=host,
+            port=port,
+            replay=replay,
+            running=running,
+            record_dir=record,
+            start_on_browser=True,
+            lecture=lecture,
+            log=log,
+        )
         try:
             if record is not None:
                 dash.live.record(True)  # queued before the first step: the file starts at t = 0

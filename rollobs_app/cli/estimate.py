@@ -19,8 +19,9 @@ def cmd_estimate(args) -> int:
     if args.export:
         check_export_path(args.export)
     if len(args.logs) > 1 and (args.export or args.rrd):
-        raise UserError(f"estimate: --{'export' if args.export else 'rrd'} takes one log; for several, "
-                        "--summary TABLE.csv")
+        raise UserError(
+            f"estimate: --{'export' if args.export else 'rrd'} takes one log; for several, --summary TABLE.csv"
+        )
     if args.rrd and Path(args.rrd).suffix != ".rrd":
         raise UserError(f"{args.rrd}: --rrd must be an .rrd file")
     if args.summary and Path(args.summary).suffix != ".csv":
@@ -29,8 +30,10 @@ def cmd_estimate(args) -> int:
         raise UserError("estimate: --dask runs several logs, one task each")
     unused = unused_on_a_log(scenario)
     if unused:
-        print(f"rollobs: note: {args.scenario}: not used on a log (there is no plant to simulate): "
-              f"{', '.join(unused)}", file=sys.stderr)
+        print(
+            f"rollobs: note: {args.scenario}: not used on a log (there is no plant to simulate): {', '.join(unused)}",
+            file=sys.stderr,
+        )
     if len(args.logs) == 1 and not args.summary:
         return _one(args, scenario)
     return _many(args, scenario)
@@ -78,8 +81,9 @@ def _many(args, scenario) -> int:
             from ..sweep.cluster import DaskExecutor
 
             executor = stack.enter_context(DaskExecutor(args.dask))
-        rows = estimate_rows(scenario, args.logs, max_gap=args.max_gap, window=args.window, executor=executor,
-                             done=done)
+        rows = estimate_rows(
+            scenario, args.logs, max_gap=args.max_gap, window=args.window, executor=executor, done=done
+        )
     if args.summary:
         try:
             write_rows(args.summary, LOG_COLUMNS, [[r.get(c, "") for c in LOG_COLUMNS] for r in rows])
@@ -89,25 +93,46 @@ def _many(args, scenario) -> int:
 
 
 def add_parser(sub) -> None:
-    e = sub.add_parser("estimate", help="run the estimator and the observer on measurement logs (docs/logs.md)",
-                       description="Run the estimator and the adaptive observer on measurement logs (CSV, "
-                                   "docs/logs.md), with the vehicle, the gains and the numerics of --scenario. One "
-                                   "log: its summary (final θ̂, its spread, the PE level, a status); several: a line "
-                                   "each, and a table with --summary. Exit status 1 if a log's status is not ok.")
+    e = sub.add_parser(
+        "estimate",
+        help="run the estimator and the observer on measurement logs (docs/logs.md)",
+        description="Run the estimator and the adaptive observer on measurement logs (CSV, "
+        "docs/logs.md), with the vehicle, the gains and the numerics of --scenario. One "
+        "log: its summary (final θ̂, its spread, the PE level, a status); several: a line "
+        "each, and a table with --summary. Exit status 1 if a log's status is not ok.",
+    )
     e.add_argument("logs", nargs="+", metavar="LOG", help="a measurement log (.csv); several give one row each")
-    e.add_argument("--scenario", required=True,
-                   help="the vehicle, the observer's gains and the numerics: a bundled scenario's name "
-                        "(`rollobs scenarios` lists them) or a scenario TOML file")
+    e.add_argument(
+        "--scenario",
+        required=True,
+        help="the vehicle, the observer's gains and the numerics: a bundled scenario's name "
+        "(`rollobs scenarios` lists them) or a scenario TOML file",
+    )
     e.add_argument("--export", metavar="FILE", help="write θ̂, X̂, the measurements and the PE level (.csv or .npz)")
-    e.add_argument("--rrd", metavar="FILE.rrd",
-                   help="record θ̂, X̂, ẑ, the measurements and the PE level to a Rerun file (no truth series)")
+    e.add_argument(
+        "--rrd",
+        metavar="FILE.rrd",
+        help="record θ̂, X̂, ẑ, the measurements and the PE level to a Rerun file (no truth series)",
+    )
     e.add_argument("--summary", metavar="TABLE.csv", help="one row per log: final θ̂, its spread, PE level, status")
-    e.add_argument("--window", type=float, default=1.0, metavar="S",
-                   help="the last window for θ̂'s spread and settling [s] (default 1)")
-    e.add_argument("--max-gap", type=float, default=MAX_GAP, metavar="S",
-                   help=f"the longest gap of missing samples held over [s] (default {MAX_GAP:g})")
-    e.add_argument("--dask", metavar="ADDRESS",
-                   help="run the logs on a Dask cluster, one task each: 'local' or a scheduler's address "
-                        "(needs the [dask] extra)")
+    e.add_argument(
+        "--window",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="the last window for θ̂'s spread and settling [s] (default 1)",
+    )
+    e.add_argument(
+        "--max-gap",
+        type=float,
+        default=MAX_GAP,
+        metavar="S",
+        help=f"the longest gap of missing samples held over [s] (default {MAX_GAP:g})",
+    )
+    e.add_argument(
+        "--dask",
+        metavar="ADDRESS",
+        help="run the logs on a Dask cluster, one task each: 'local' or a scheduler's address (needs the [dask] extra)",
+    )
     e.add_argument("--quiet", action="store_true", help="no progress bar, no line per log")
     e.set_defaults(func=cmd_estimate)

@@ -69,11 +69,18 @@ class Collect:
         data = {k: np.concatenate([d[k] for d in self.done]) for k in self.done[0]}
         sim = self.sim
         status = "finished" if sim.status == "running" else sim.status
-        return [Trajectory(t=data["t"][:, b], data={k: v[:, b] for k, v in data.items() if k != "t"},
-                           xi=np.asarray(sim.problem.xi_out), names=sim.problem.system.names,
-                           status=status, message=sim.message,
-                           **(kw if scenarios is None else dict(kw, scenario=scenarios[b])))
-                for b in range(sim.B)]
+        return [
+            Trajectory(
+                t=data["t"][:, b],
+                data={k: v[:, b] for k, v in data.items() if k != "t"},
+                xi=np.asarray(sim.problem.xi_out),
+                names=sim.problem.system.names,
+                status=status,
+                message=sim.message,
+                **(kw if scenarios is None else dict(kw, scenario=scenarios[b])),
+            )
+            for b in range(sim.B)
+        ]
 
 
 class Driver:
@@ -96,8 +103,7 @@ class Driver:
             for sink in due:
                 sink.handle(sample)
 
-    def advance(self, steps: int, *, deadline: float = math.inf,
-                progress: Callable[[int], None] | None = None) -> bool:
+    def advance(self, steps: int, *, deadline: float = math.inf, progress: Callable[[int], None] | None = None) -> bool:
         """Up to ``steps`` steps in chunks that end where a sink's output is due (``collect``
         takes its samples within a chunk, at most a block of them), and no further once
         the wall clock (``time.perf_counter``) passes ``deadline``. False once the run
@@ -122,10 +128,20 @@ class Driver:
         return True
 
 
-def run(sim: Simulation, duration: float, *, output_every: int | None = None, fields: Iterable[str] | None = None,
-        block: int = 256, sinks: Sequence[Sink] = (), events: Sequence[Event] = (),
-        apply_event: Callable[[Event], None] | None = None, progress: Callable[[float], None] | None = None,
-        scenarios: Sequence | None = None, **traj_kw) -> list[Trajectory] | None:
+def run(
+    sim: Simulation,
+    duration: float,
+    *,
+    output_every: int | None = None,
+    fields: Iterable[str] | None = None,
+    block: int = 256,
+    sinks: Sequence[Sink] = (),
+    events: Sequence[Event] = (),
+    apply_event: Callable[[Event], None] | None = None,
+    progress: Callable[[float], None] | None = None,
+    scenarios: Sequence | None = None,
+    **traj_kw,
+) -> list[Trajectory] | None:
     """Step ``sim`` to ``duration``. Every ``output_every`` steps a sample joins the
     returned Trajectories (one per batch member; None without ``output_every``); each
     sink gets a sample every ``sink.every`` steps. Events are applied (``apply_event``)

@@ -48,7 +48,7 @@ class EstimatorState:
 
     @property
     def Q(self) -> Array:
-        return self.RQ[:, self.theta_hat.shape[1] ** 2:]
+        return self.RQ[:, self.theta_hat.shape[1] ** 2 :]
 
 
 def normalised(phi_f: Array) -> tuple[Array, Array]:
@@ -68,9 +68,13 @@ class Estimator:
 
     def initial(self, theta_hat0: Array) -> EstimatorState:
         B, nz = self.Gamma.shape[0], self.nz
-        return EstimatorState(np.zeros((B, 2 + nz)), np.zeros((B, nz * nz + nz)),
-                              np.broadcast_to(np.asarray(theta_hat0, float), (B, nz)).copy(), np.zeros((B, nz, nz)),
-                              np.zeros((B, nz)))
+        return EstimatorState(
+            np.zeros((B, 2 + nz)),
+            np.zeros((B, nz * nz + nz)),
+            np.broadcast_to(np.asarray(theta_hat0, float), (B, nz)).copy(),
+            np.zeros((B, nz, nz)),
+            np.zeros((B, nz)),
+        )
 
     def filter_input(self, Z1: Array, Z2: Array, phi: Array) -> Array:
         """The inputs of (ζ1, ζ2, phi_f): (ϱ Z1, Z2, phi), (B, 2 + nz)."""
@@ -99,7 +103,7 @@ class Estimator:
         g0 = np.concatenate([s.P.reshape(B, nz * nz), -(Z1[0] - s.zeta) * s.p], axis=-1)
         g1 = np.concatenate([P1.reshape(B, nz * nz), -(Z1[1] - zeta1) * p1], axis=-1)
         RQ = ga * s.RQ + gb0 * g0 + gb1 * g1
-        R, Q = RQ[:, : nz * nz].reshape(B, nz, nz), RQ[:, nz * nz:]
+        R, Q = RQ[:, : nz * nz].reshape(B, nz, nz), RQ[:, nz * nz :]
         # (I + ϑhΓR1) θ̂1 = θ̂0 − (1 − ϑ)hΓ(R0 θ̂0 + Q0) − ϑhΓ Q1
         if self.vartheta == 0.5:  # G0 == G1
             rhs = s.theta_hat - mv(G1, mv(s.R, s.theta_hat) + s.Q + Q)

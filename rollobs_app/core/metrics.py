@@ -49,9 +49,14 @@ def settle_time(traj: Trajectory, fraction: float = 0.01) -> float | None:
 
 def summary(traj: Trajectory, tol: float = CONVERGENCE_TOL) -> dict:
     return dict(
-        status=traj.status, message=traj.message, t_end=float(traj.t[-1]),
-        theta_hat_final=traj.theta_hat[-1].tolist(), theta_final=traj.theta[-1].tolist(),
-        tolerance=tol, phases=convergence_times(traj, tol), norm_err_settle_1pct=settle_time(traj, 0.01),
+        status=traj.status,
+        message=traj.message,
+        t_end=float(traj.t[-1]),
+        theta_hat_final=traj.theta_hat[-1].tolist(),
+        theta_final=traj.theta[-1].tolist(),
+        tolerance=tol,
+        phases=convergence_times(traj, tol),
+        norm_err_settle_1pct=settle_time(traj, 0.01),
     )
 
 
@@ -59,16 +64,21 @@ def format_summary(s: dict) -> str:
     def vec(v):
         return "[" + ", ".join(f"{x:.4f}" for x in v) + "]"
 
-    lines = [f"status: {s['status']}" + (f" ({s['message']})" if s["message"] else "") + f", t = {s['t_end']:.4g} s",
-             f"final θ̂ = {vec(s['theta_hat_final'])}   (θ = {vec(s['theta_final'])})"]
+    lines = [
+        f"status: {s['status']}" + (f" ({s['message']})" if s["message"] else "") + f", t = {s['t_end']:.4g} s",
+        f"final θ̂ = {vec(s['theta_hat_final'])}   (θ = {vec(s['theta_final'])})",
+    ]
     for ph in s["phases"]:
         tc = ph["t_converged"]
         when = f"converged at t = {tc:.3f} s" if tc is not None else "not converged"
-        lines.append(f"phase from t = {ph['t_start']:.3f} s, θ = {vec(ph['theta'])}: {when} "
-                     f"(within {100 * s['tolerance']:g} %)")
+        lines.append(
+            f"phase from t = {ph['t_start']:.3f} s, θ = {vec(ph['theta'])}: {when} (within {100 * s['tolerance']:g} %)"
+        )
     st = s["norm_err_settle_1pct"]
-    lines.append("‖(X̃, z̃)‖ below 1 % of its initial value " +
-                 (f"from t = {st:.3f} s on" if st is not None else "not for good by the end"))
+    lines.append(
+        "‖(X̃, z̃)‖ below 1 % of its initial value "
+        + (f"from t = {st:.3f} s on" if st is not None else "not for good by the end")
+    )
     return "\n".join(lines)
 
 
@@ -78,8 +88,9 @@ def format_summary(s: dict) -> str:
 PE_IDENTIFIABLE = 1e-3
 
 
-def estimate_summary(traj: Trajectory, window: float = 1.0, tol: float = CONVERGENCE_TOL,
-                     threshold: float = PE_IDENTIFIABLE) -> dict:
+def estimate_summary(
+    traj: Trajectory, window: float = 1.0, tol: float = CONVERGENCE_TOL, threshold: float = PE_IDENTIFIABLE
+) -> dict:
     """What a run without truth (a measured log) tells of θ: the final θ̂; the time from
     which θ̂ stays within ``tol`` (relative) of it, if that leaves ``window`` seconds
     before the end (else None: not settled); θ̂'s spread (max − min) over the last
@@ -101,20 +112,38 @@ def estimate_summary(traj: Trajectory, window: float = 1.0, tol: float = CONVERG
         status = "not identifiable"
     else:
         status = "ok" if settled is not None else "not settled"
-    return dict(status=status, message=traj.message, t_end=float(t[-1]), theta_hat_final=final.tolist(),
-                settled_at=settled, spread=spread, window=window, tolerance=tol, pe_level=pe, pe_threshold=threshold)
+    return dict(
+        status=status,
+        message=traj.message,
+        t_end=float(t[-1]),
+        theta_hat_final=final.tolist(),
+        settled_at=settled,
+        spread=spread,
+        window=window,
+        tolerance=tol,
+        pe_level=pe,
+        pe_threshold=threshold,
+    )
 
 
 def format_estimate_summary(s: dict) -> str:
     vec = "[" + ", ".join(f"{x:.4f}" for x in s["theta_hat_final"]) + "]"
-    lines = [f"status: {s['status']}" + (f" ({s['message']})" if s["message"] else "") + f", t = {s['t_end']:.4g} s",
-             f"final θ̂ = {vec}, spread over the last {s['window']:g} s: "
-             + ", ".join(f"{x:.2g}" for x in s["spread"])]
+    lines = [
+        f"status: {s['status']}" + (f" ({s['message']})" if s["message"] else "") + f", t = {s['t_end']:.4g} s",
+        f"final θ̂ = {vec}, spread over the last {s['window']:g} s: " + ", ".join(f"{x:.2g}" for x in s["spread"]),
+    ]
     st = s["settled_at"]
-    lines.append(f"θ̂ within {100 * s['tolerance']:g} % of its final value " +
-                 (f"from t = {st:.3f} s on" if st is not None else f"not for the last {s['window']:g} s"))
-    lines.append(f"PE level (median after the first {s['window']:g} s): {s['pe_level']:.3g}" +
-                 ("" if s["pe_level"] >= s["pe_threshold"] else
-                  f", below {s['pe_threshold']:g}: the steering does not excite the tyres enough for θ to be "
-                  "identifiable from this log"))
+    lines.append(
+        f"θ̂ within {100 * s['tolerance']:g} % of its final value "
+        + (f"from t = {st:.3f} s on" if st is not None else f"not for the last {s['window']:g} s")
+    )
+    lines.append(
+        f"PE level (median after the first {s['window']:g} s): {s['pe_level']:.3g}"
+        + (
+            ""
+            if s["pe_level"] >= s["pe_threshold"]
+            else f", below {s['pe_threshold']:g}: the steering does not excite the tyres enough for θ to be "
+            "identifiable from this log"
+        )
+    )
     return "\n".join(lines)

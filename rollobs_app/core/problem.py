@@ -74,21 +74,24 @@ class Problem:
         if self.scheme == "characteristics" and not self.system.sigma_diagonal:
             raise InvalidField("scheme", "the characteristics scheme needs a diagonal Sigma; use 'upwind'")
         if self.measured is not None and self.measured.batch != self.batch:
-            raise InvalidField("measured", f"the log is read by {self.measured.batch} members, the batch has "
-                                           f"{self.batch}")
+            raise InvalidField(
+                "measured", f"the log is read by {self.measured.batch} members, the batch has {self.batch}"
+            )
         if len(self.seeds) != self.batch:
             raise InvalidField("seeds", f"one seed per batch member: {self.batch}, got {len(self.seeds)}")
         if self.engine not in ("auto", "numpy", "numba"):
             raise InvalidField("engine", f"must be 'auto', 'numpy' or 'numba', got {self.engine!r}")
         if self.engine == "numba" and self.not_compiled():
-            raise InvalidField("engine", f"'numba' cannot run this problem: {self.not_compiled()}; "
-                               "use 'auto' or 'numpy'")
+            raise InvalidField(
+                "engine", f"'numba' cannot run this problem: {self.not_compiled()}; use 'auto' or 'numpy'"
+            )
         if self.scheme == "upwind":
             lam = max(float(np.max(self.system.Lambda)), float(np.max(self.lambda_hat)))
             cfl = upwind_cfl(lam, self.dt, self.dxi)
             if cfl > 1.0:
-                raise InvalidField("dt", f"upwind CFL number λ·dt/dxi = {cfl:.3g} exceeds 1; "
-                                   f"use dt ≤ {self.dxi / lam:.3g} s")
+                raise InvalidField(
+                    "dt", f"upwind CFL number λ·dt/dxi = {cfl:.3g} exceeds 1; use dt ≤ {self.dxi / lam:.3g} s"
+                )
 
     def not_compiled(self) -> str | None:
         """Why the compiled engine cannot run this problem (None: it can)."""
@@ -103,14 +106,15 @@ class Problem:
             return f"it has {sys_.nz} transport components (the compiled engine takes 1 or 2)"
         return None
 
-    def on_log(self, measured: Measured) -> "Problem":
+    def on_log(self, measured: Measured) -> Problem:
         """This problem with the log ``measured`` in place of its plant (docs/logs.md):
         the log's steering, no sensor model (the log holds what the sensors gave). Every
         member of a batch (the observer variants) reads the same log."""
         if measured.batch != self.batch:
             measured = dataclasses.replace(measured, batch=self.batch)
-        return dataclasses.replace(self, measured=measured, inputs=measured.inputs, noise_Y1=0.0, noise_Y2=0.0,
-                                   sample_rate=0.0)
+        return dataclasses.replace(
+            self, measured=measured, inputs=measured.inputs, noise_Y1=0.0, noise_Y2=0.0, sample_rate=0.0
+        )
 
     @property
     def batch(self) -> int:
@@ -128,8 +132,14 @@ class Problem:
 
     def transport(self, Lambda: Array):
         sys_ = self.system
-        common = dict(K1=sys_.K1, K2=sys_.K2, K3=sys_.K3, batched=sys_.batch is not None,
-                      xi_out=np.asarray(self.xi_out, float), alpha=self.alpha_V)
+        common = dict(
+            K1=sys_.K1,
+            K2=sys_.K2,
+            K3=sys_.K3,
+            batched=sys_.batch is not None,
+            xi_out=np.asarray(self.xi_out, float),
+            alpha=self.alpha_V,
+        )
         if self.scheme == "characteristics":
             return Characteristics(Lambda, self.dt, self.segments_per_step, **common)
         return Upwind(Lambda, self.dt, self.dxi, sigma_diagonal=sys_.sigma_diagonal, **common)

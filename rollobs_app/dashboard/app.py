@@ -27,8 +27,9 @@ import threading
 import time
 import traceback
 import warnings
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import viser
@@ -38,16 +39,20 @@ from ..io.export import csv_bytes
 from ..io.logs import LogError, parse_log, read_log
 from ..io.rrd import read as read_recording
 from ..scenario import Scenario, ScenarioError, bundled, load, resolve, to_dict
-from ..scenario.schema import MAX_VARIANTS, VARIANT_GAINS as GAINS
+from ..scenario.schema import MAX_VARIANTS
+from ..scenario.schema import VARIANT_GAINS as GAINS
 from ..vehicle.columns import VARIANTS
 from . import readouts
 from .assets import help_markdown
-from .guard import KEYS_STAY_IN_CONTROLS, install as install_guard, on_upload_start, uuid_of
+from .guard import KEYS_STAY_IN_CONTROLS, on_upload_start, uuid_of
+from .guard import install as install_guard
+from .lecture import CSS as LECTURE_CSS
+from .lecture import PLOT_HEIGHT, Lecture
 from .live import COLUMNS, MAX_WINDOW, PLOT_RATE, SPEEDS, LiveRun, Snapshot
-from .numerics import lambda_max, switched as switched_numerics
+from .numerics import lambda_max
+from .numerics import switched as switched_numerics
 from .playback import Playback
 from .plots import ALIGNS, HEIGHT, LEGEND_CSS, Pin, Plots, pin_of
-from .lecture import CSS as LECTURE_CSS, PLOT_HEIGHT, Lecture
 from .scene import VehicleScene
 from .tuning import MapTab
 
@@ -76,27 +81,48 @@ class LogSlider:
 
     TYPED_SETTLE = 0.6  # [s]
 
-    def __init__(self, gui, name: str, lo: float, hi: float, value: float, hint: str, step: float = 0.02,
-                 suffix: str = "", unit: str | None = None) -> None:
+    def __init__(
+        self,
+        gui,
+        name: str,
+        lo: float,
+        hi: float,
+        value: float,
+        hint: str,
+        step: float = 0.02,
+        suffix: str = "",
+        unit: str | None = None,
+    ) -> None:
         self.name, self.suffix = name, suffix
         e0, e1 = math.log10(lo), math.log10(hi)
         decades = range(math.ceil(e0), math.floor(e1) + 1)
         stride = max(1, math.ceil(len(decades) / 6))
-        marks = tuple((float(e), readouts.fmt(10.0 ** e)) for e in decades[::stride])
+        marks = tuple((float(e), readouts.fmt(10.0**e)) for e in decades[::stride])
         self.lo, self.hi = lo, hi
         self.exact = float(np.clip(value, lo, hi))
-        self.handle = gui.add_slider(self._label(value), min=e0, max=e1, step=step,
-                                     initial_value=float(np.clip(math.log10(value), e0, e1)), marks=marks, hint=hint)
+        self.handle = gui.add_slider(
+            self._label(value),
+            min=e0,
+            max=e1,
+            step=step,
+            initial_value=float(np.clip(math.log10(value), e0, e1)),
+            marks=marks,
+            hint=hint,
+        )
         self.handle.on_update(self._from_slider)
         self._listeners: list[Callable] = []
         self._refused: list[Callable] = []
         self.box = None
         if unit is not None:
-            self.box = gui.add_text(f"{name} [{unit}]" if unit else name, initial_value=readouts.exact(self.exact),
-                                    hint=f"Type a value from {readouts.fmt(lo)} to {readouts.fmt(hi)} (e.g. 5e4)")
+            self.box = gui.add_text(
+                f"{name} [{unit}]" if unit else name,
+                initial_value=readouts.exact(self.exact),
+                hint=f"Type a value from {readouts.fmt(lo)} to {readouts.fmt(hi)} (e.g. 5e4)",
+            )
             self.box.on_update(self._from_box)
-            self.scale_buttons = gui.add_button_group(f"{name} ×/÷", ("÷10", "×10"),
-                                                      hint=f"{name} ten times smaller or larger")
+            self.scale_buttons = gui.add_button_group(
+                f"{name} ×/÷", ("÷10", "×10"), hint=f"{name} ten times smaller or larger"
+            )
             self.scale_buttons.on_click(self._scaled)
         self._timer: threading.Timer | None = None
         self._lock = threading.Lock()
@@ -157,8 +183,11 @@ class LogSlider:
         v = _parse(text)
         if v is None or not self.lo <= v <= self.hi:
             for fn in self._refused:
-                fn(event, f"{self.name}: {text[:30]!r} is not a number from {readouts.fmt(self.lo)} "
-                          f"to {readouts.fmt(self.hi)}")
+                fn(
+                    event,
+                    f"{self.name}: {text[:30]!r} is not a number from {readouts.fmt(self.lo)} "
+                    f"to {readouts.fmt(self.hi)}",
+                )
             return
         self._set(v, event)
 
@@ -184,11 +213,22 @@ def _parse(text) -> float | None:
 class Dashboard:
     """``Dashboard(scenario).start()`` serves; ``stop()`` stops everything and frees the port."""
 
-    def __init__(self, scenario: Scenario | str | Path = "paper_mu_split", *, host: str = "127.0.0.1",
-                 port: int = 8080, name: str | None = None, running: bool = True, speed: float = 1.0,
-                 max_upload: int = MAX_UPLOAD, record_dir: str | Path | None = None,
-                 replay: str | Path | None = None, start_on_browser: bool = False, lecture: bool = False,
-                 log: str | Path | None = None) -> None:
+    def __init__(
+        self,
+        scenario: Scenario | str | Path = "paper_mu_split",
+        *,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        name: str | None = None,
+        running: bool = True,
+        speed: float = 1.0,
+        max_upload: int = MAX_UPLOAD,
+        record_dir: str | Path | None = None,
+        replay: str | Path | None = None,
+        start_on_browser: bool = False,
+        lecture: bool = False,
+        log: str | Path | None = None,
+    ) -> None:
         """``running``: the run goes from the start (``start_on_browser``: from the
         first browser's connection on); ``lecture``: paused at t = 0, the Lecture tab
         and a projector's page (``dashboard/lecture.py``); ``log``: the observer on a
@@ -203,8 +243,14 @@ class Dashboard:
         self.lecture = lecture
         running = running and replay is None and not lecture
         measured = read_log(log) if log is not None else None  # a bad log is one line, before any port is taken
-        self.live = LiveRun(scenario, name=self.name, running=running and not start_on_browser, speed=speed,
-                            record_dir=record_dir or self._tmp, log=measured)
+        self.live = LiveRun(
+            scenario,
+            name=self.name,
+            running=running and not start_on_browser,
+            speed=speed,
+            record_dir=record_dir or self._tmp,
+            log=measured,
+        )
         self.playback: Playback | None = None
         # a file to replay is read before any server starts (a bad one is one line, no port taken)
         traj = self._read(Path(replay), Path(replay).name) if replay is not None else None
@@ -267,7 +313,7 @@ class Dashboard:
         host = "127.0.0.1" if self.host in ("127.0.0.1", "localhost") else self.host
         return f"http://{host}:{self.port}"
 
-    def start(self) -> "Dashboard":
+    def start(self) -> Dashboard:
         self.live.start()
         self._ui_thread = threading.Thread(target=self._ui_loop, name="rollobs-ui", daemon=True)
         self._ui_thread.start()
@@ -287,7 +333,7 @@ class Dashboard:
                 with contextlib.redirect_stdout(io.StringIO()):  # viser's "Server stopped" (its thread is joined)
                     self.server.stop()
 
-    def __enter__(self) -> "Dashboard":
+    def __enter__(self) -> Dashboard:
         return self.start()
 
     def __exit__(self, *exc) -> None:
@@ -341,99 +387,164 @@ class Dashboard:
         of its slider; the number box is the slider's next sibling."""
         logs = (self.speed, self.q, self.rho, self.psi, self.gamma, self.pb_speed)
         hide = ", ".join(f'[id="{uuid_of(sl.handle)}"] + .mantine-NumberInput-root' for sl in logs)
-        gui.add_html(f"<style>{hide} {{ display: none; }} {LEGEND_CSS}</style>" + (LECTURE_CSS if self.lecture else "")
-                     + KEYS_STAY_IN_CONTROLS)
+        gui.add_html(
+            f"<style>{hide} {{ display: none; }} {LEGEND_CSS}</style>"
+            + (LECTURE_CSS if self.lecture else "")
+            + KEYS_STAY_IN_CONTROLS
+        )
 
     def _build_run(self, gui, sc: Scenario) -> None:
         names = list(bundled())
         if self.name not in names:
             names.insert(0, self.name)
-        self.scenario_dd = gui.add_dropdown("Scenario", tuple(names), initial_value=self.name,
-                                            hint="The bundled scenarios; switching starts a new run")
+        self.scenario_dd = gui.add_dropdown(
+            "Scenario", tuple(names), initial_value=self.name, hint="The bundled scenarios; switching starts a new run"
+        )
         self.scenario_dd.on_update(self._on_scenario)
         self.scenario_md = gui.add_markdown(_description(sc))
-        self.run_buttons = gui.add_button_group("Run control", ("Run", "Pause", "Step"),
-                                                hint=f"Step: one plot frame, {1.0 / PLOT_RATE:g} s of simulated "
-                                                     "time, then pause")
+        self.run_buttons = gui.add_button_group(
+            "Run control",
+            ("Run", "Pause", "Step"),
+            hint=f"Step: one plot frame, {1.0 / PLOT_RATE:g} s of simulated time, then pause",
+        )
         self.run_buttons.on_click(self._on_run_buttons)
-        self.reset_btn = gui.add_button("Reset", icon=viser.Icon.REFRESH, color="gray",
-                                        hint="Back to t = 0 with the scenario's own settings")
+        self.reset_btn = gui.add_button(
+            "Reset", icon=viser.Icon.REFRESH, color="gray", hint="Back to t = 0 with the scenario's own settings"
+        )
         self.reset_btn.on_click(lambda e: self.live.reset())
-        self.restart_btn = gui.add_button("Restart with these settings", icon=viser.Icon.PLAYER_SKIP_BACK,
-                                          color="gray", hint="Back to t = 0 keeping the sliders as they are")
+        self.restart_btn = gui.add_button(
+            "Restart with these settings",
+            icon=viser.Icon.PLAYER_SKIP_BACK,
+            color="gray",
+            hint="Back to t = 0 keeping the sliders as they are",
+        )
         self.restart_btn.on_click(lambda e: self.live.restart())
-        self.speed = LogSlider(gui, "Speed", *SPEEDS, 1.0, "Simulated seconds per wall-clock second "
-                               "(as far as the machine allows: the status line shows what is achieved)",
-                               step=0.01, suffix="×")
+        self.speed = LogSlider(
+            gui,
+            "Speed",
+            *SPEEDS,
+            1.0,
+            "Simulated seconds per wall-clock second "
+            "(as far as the machine allows: the status line shows what is achieved)",
+            step=0.01,
+            suffix="×",
+        )
         self.speed.on_change(self._on_speed)
         self.window = gui.add_slider("Plot window [s]", min=2.0, max=MAX_WINDOW, step=1.0, initial_value=10.0)
         self.window.on_update(self._on_window)
         gui.add_markdown("**Readouts**")
         self.readout_md = gui.add_markdown("")
-        self.pin_btn = gui.add_button("Pin this run", icon=viser.Icon.PIN,
-                                      hint="Keep this run's θ̂ and error traces since t = 0 as a faint reference")
+        self.pin_btn = gui.add_button(
+            "Pin this run",
+            icon=viser.Icon.PIN,
+            hint="Keep this run's θ̂ and error traces since t = 0 as a faint reference",
+        )
         self.pin_btn.on_click(lambda e: self.pin_now())
-        self.compare_btn = gui.add_button("Restart and compare", icon=viser.Icon.PIN, color="gray",
-                                          hint="Pin this run, then restart from t = 0 with the sliders as they are")
+        self.compare_btn = gui.add_button(
+            "Restart and compare",
+            icon=viser.Icon.PIN,
+            color="gray",
+            hint="Pin this run, then restart from t = 0 with the sliders as they are",
+        )
         self.compare_btn.on_click(self._on_compare)
-        self.align_dd = gui.add_dropdown("Align pin on", ALIGNS, initial_value=ALIGNS[0], visible=False,
-                                         hint="run start: both runs count from t = 0; friction change: the "
-                                              "pinned run's last friction change is drawn at this run's")
+        self.align_dd = gui.add_dropdown(
+            "Align pin on",
+            ALIGNS,
+            initial_value=ALIGNS[0],
+            visible=False,
+            hint="run start: both runs count from t = 0; friction change: the "
+            "pinned run's last friction change is drawn at this run's",
+        )
         self.align_dd.on_update(lambda e: self._redraw())
         self.pin_md = gui.add_markdown("", visible=False)
         self.unpin_btn = gui.add_button("Clear pin", color="gray", visible=False)
         self.unpin_btn.on_click(self._on_unpin)
-        self.view_btn = gui.add_button("Reset the 3D view", icon=viser.Icon.CAMERA, color="gray",
-                                       hint="The car from above, as at the start (for this page)")
+        self.view_btn = gui.add_button(
+            "Reset the 3D view",
+            icon=viser.Icon.CAMERA,
+            color="gray",
+            hint="The car from above, as at the start (for this page)",
+        )
         self.view_btn.on_click(self._on_reset_view)
-        self.save_btn = gui.add_button("Save settings (.toml)", icon=viser.Icon.DEVICE_FLOPPY,
-                                       hint="Download the current settings as a scenario that `rollobs run` accepts")
+        self.save_btn = gui.add_button(
+            "Save settings (.toml)",
+            icon=viser.Icon.DEVICE_FLOPPY,
+            hint="Download the current settings as a scenario that `rollobs run` accepts",
+        )
         self.save_btn.on_click(self._on_save)
-        self.csv_btn = gui.add_button("Download CSV (window)", icon=viser.Icon.FILE_SPREADSHEET,
-                                      hint="The series of the plot window at full rate")
+        self.csv_btn = gui.add_button(
+            "Download CSV (window)", icon=viser.Icon.FILE_SPREADSHEET, hint="The series of the plot window at full rate"
+        )
         self.csv_btn.on_click(self._on_csv)
 
     def _build_tune(self, gui, sc: Scenario) -> None:
         self.controls: list[tuple[Any, Callable[[Scenario], None]]] = []  # (handle, sync from scenario)
         with gui.add_folder("Friction (plant)"):
-            gui.add_markdown("Grip goes as μ/θ: **a larger θ is a more slippery road** "
-                             "(θ ≈ 3 is ice-like). The observer does not see these.")
+            gui.add_markdown(
+                "Grip goes as μ/θ: **a larger θ is a more slippery road** "
+                "(θ ≈ 3 is ice-like). The observer does not see these."
+            )
             self.theta = []
             for i, axle in enumerate(("front", "rear")):
                 v = sc.friction.theta_1[0][1] if i == 0 else sc.friction.theta_2[0][1]
-                h = gui.add_slider(f"θ{i + 1} {axle}", min=0.1, max=4.0, step=0.01,
-                                   initial_value=float(np.clip(v, 0.1, 4.0)),
-                                   marks=((0.1, "grippy"), (1.0, "1"), (2.0, "2"), (3.0, "3"), (4.0, "slippery")),
-                                   hint=f"True friction parameter of the {axle} axle, from now on "
-                                        "(larger θ = more slippery road)")
+                h = gui.add_slider(
+                    f"θ{i + 1} {axle}",
+                    min=0.1,
+                    max=4.0,
+                    step=0.01,
+                    initial_value=float(np.clip(v, 0.1, 4.0)),
+                    marks=((0.1, "grippy"), (1.0, "1"), (2.0, "2"), (3.0, "3"), (4.0, "slippery")),
+                    hint=f"True friction parameter of the {axle} axle, from now on (larger θ = more slippery road)",
+                )
                 h.on_update(self._on_theta(i))
                 self.theta.append(h)
             self.jump_btn = gui.add_button("Friction jump now", icon=viser.Icon.BOLT)
             self.jump_btn.on_click(lambda e: self.jump_now())
         with gui.add_folder("Observer gains (log scale)"):
             ob = sc.observer
-            self.q = LogSlider(gui, "q", 1.0, 1e4, ob.q, "Observer error decay rate [1/s]: L1 = −(A1 + qI)A2⁻¹",
-                               unit="1/s")
+            self.q = LogSlider(
+                gui, "q", 1.0, 1e4, ob.q, "Observer error decay rate [1/s]: L1 = −(A1 + qI)A2⁻¹", unit="1/s"
+            )
             self.rho = LogSlider(gui, "ϱ", 0.1, 1e4, ob.rho, "Filter gain ϱ [1/s]", unit="1/s")
             self.psi = LogSlider(gui, "ψ", 0.1, 1e4, ob.psi, "Forgetting rate ψ [1/s]", unit="1/s")
-            self.gamma = LogSlider(gui, "Γ", 1.0, 1e12, ob.Gamma[0], "Adaptation gain Γ (both axles); Γ ≥ 1e11 "
-                                   "through the initial transient makes the run diverge", unit="")
-            for sl, key in ((self.q, "observer.q"), (self.rho, "observer.rho"), (self.psi, "observer.psi"),
-                            (self.gamma, "observer.Gamma")):
+            self.gamma = LogSlider(
+                gui,
+                "Γ",
+                1.0,
+                1e12,
+                ob.Gamma[0],
+                "Adaptation gain Γ (both axles); Γ ≥ 1e11 through the initial transient makes the run diverge",
+                unit="",
+            )
+            for sl, key in (
+                (self.q, "observer.q"),
+                (self.rho, "observer.rho"),
+                (self.psi, "observer.psi"),
+                (self.gamma, "observer.Gamma"),
+            ):
                 sl.on_change(self._on_log(sl, key, pair=key == "observer.Gamma"))
                 sl.on_refused(lambda event, message: self._notify(event.client, "Not applied", message, "yellow"))
-            self.vx_ratio = gui.add_slider("Speed mismatch v̂x/vx", min=0.5, max=1.5, step=0.01,
-                                           initial_value=float(ob.vx_hat_ratio),
-                                           hint="The observer PDE's transport speed relative to the truth")
+            self.vx_ratio = gui.add_slider(
+                "Speed mismatch v̂x/vx",
+                min=0.5,
+                max=1.5,
+                step=0.01,
+                initial_value=float(ob.vx_hat_ratio),
+                hint="The observer PDE's transport speed relative to the truth",
+            )
             self.vx_ratio.on_update(self._on_simple("observer.vx_hat_ratio"))
         with gui.add_folder("Observer variants", expand_by_default=False):
-            gui.add_markdown("Up to three more observers on the same car and measurements, drawn beside the "
-                             "main one in the θ̂ and error plots.")
+            gui.add_markdown(
+                "Up to three more observers on the same car and measurements, drawn beside the "
+                "main one in the θ̂ and error plots."
+            )
             self.variants_md = gui.add_markdown("")
             self.variant_name = gui.add_text("Name", initial_value="", hint="Letters, digits, spaces, - _ × = . ,")
-            self.add_variant_btn = gui.add_button("Add a variant with these gains", icon=viser.Icon.PLUS,
-                                                  hint="The main observer's gains as they are now; then change the "
-                                                       "main one's to compare")
+            self.add_variant_btn = gui.add_button(
+                "Add a variant with these gains",
+                icon=viser.Icon.PLUS,
+                hint="The main observer's gains as they are now; then change the main one's to compare",
+            )
             self.add_variant_btn.on_click(lambda e: self.variant_action("add"))
             self.variant_dd = gui.add_dropdown("Variant", ("–",))
             self.variant_btns = gui.add_button_group("Variant action", VARIANT_ACTIONS)
@@ -441,46 +552,85 @@ class Dashboard:
         with gui.add_folder("Steering (front)"):
             st = sc.steering.front
             self.steer_type = gui.add_dropdown("Signal", STEERING_TYPES, initial_value=_steer_type(st))
-            self.steer_amp = gui.add_slider("Amplitude [rad]", min=0.0, max=0.15, step=0.005,
-                                            initial_value=float(np.clip(st.amplitude[0] if st.amplitude else 0.05, 0, 0.15)))
-            self.steer_omega = gui.add_slider("ω [rad/s]", min=0.2, max=12.0, step=0.1,
-                                              initial_value=float(np.clip(st.omega[0] if st.omega else 2.0, 0.2, 12)))
-            self.steer_offset = gui.add_slider("Manual δ [rad]", min=-0.1, max=0.1, step=0.002,
-                                               initial_value=float(np.clip(st.offset, -0.1, 0.1)),
-                                               hint="A constant front steering angle added to the signal")
+            self.steer_amp = gui.add_slider(
+                "Amplitude [rad]",
+                min=0.0,
+                max=0.15,
+                step=0.005,
+                initial_value=float(np.clip(st.amplitude[0] if st.amplitude else 0.05, 0, 0.15)),
+            )
+            self.steer_omega = gui.add_slider(
+                "ω [rad/s]",
+                min=0.2,
+                max=12.0,
+                step=0.1,
+                initial_value=float(np.clip(st.omega[0] if st.omega else 2.0, 0.2, 12)),
+            )
+            self.steer_offset = gui.add_slider(
+                "Manual δ [rad]",
+                min=-0.1,
+                max=0.1,
+                step=0.002,
+                initial_value=float(np.clip(st.offset, -0.1, 0.1)),
+                hint="A constant front steering angle added to the signal",
+            )
             for h in (self.steer_type, self.steer_amp, self.steer_omega, self.steer_offset):
                 h.on_update(self._on_steering)
         with gui.add_folder("Sensors"):
-            self.noise1 = gui.add_slider("Y1 noise σ [m/s]", min=0.0, max=0.5, step=0.005,
-                                         initial_value=float(np.clip(sc.sensors.noise_Y1[0], 0, 0.5)))
+            self.noise1 = gui.add_slider(
+                "Y1 noise σ [m/s]",
+                min=0.0,
+                max=0.5,
+                step=0.005,
+                initial_value=float(np.clip(sc.sensors.noise_Y1[0], 0, 0.5)),
+            )
             self.noise1.on_update(self._on_simple("sensors.noise_Y1", pair=True))
-            self.noise2 = gui.add_slider("Y2 noise σ [m/s²]", min=0.0, max=200.0, step=1.0,
-                                         initial_value=float(np.clip(sc.sensors.noise_Y2[0], 0, 200)))
+            self.noise2 = gui.add_slider(
+                "Y2 noise σ [m/s²]",
+                min=0.0,
+                max=200.0,
+                step=1.0,
+                initial_value=float(np.clip(sc.sensors.noise_Y2[0], 0, 200)),
+            )
             self.noise2.on_update(self._on_simple("sensors.noise_Y2", pair=True))
         with gui.add_folder("Discretisation (restarts)"):
             nu = sc.numerics
-            self.scheme = gui.add_dropdown("Scheme", ("characteristics", "upwind"), initial_value=nu.scheme,
-                                           hint="characteristics: 2nd order (default); upwind: the paper's, 1st order")
-            self.segments = gui.add_dropdown("Segments", SEGMENTS, initial_value=_closest(SEGMENTS, nu.segments_per_step),
-                                             visible=nu.scheme == "characteristics")
-            self.dxi = gui.add_dropdown("Upwind Δξ", DXI, initial_value=_closest(DXI, nu.dxi),
-                                        visible=nu.scheme == "upwind")
+            self.scheme = gui.add_dropdown(
+                "Scheme",
+                ("characteristics", "upwind"),
+                initial_value=nu.scheme,
+                hint="characteristics: 2nd order (default); upwind: the paper's, 1st order",
+            )
+            self.segments = gui.add_dropdown(
+                "Segments",
+                SEGMENTS,
+                initial_value=_closest(SEGMENTS, nu.segments_per_step),
+                visible=nu.scheme == "characteristics",
+            )
+            self.dxi = gui.add_dropdown(
+                "Upwind Δξ", DXI, initial_value=_closest(DXI, nu.dxi), visible=nu.scheme == "upwind"
+            )
             for h in (self.scheme, self.segments, self.dxi):
                 h.on_update(self._on_numerics)
 
     def _build_record(self, gui) -> None:
-        self.record_cb = gui.add_checkbox("Record to .rrd", initial_value=False,
-                                          hint="Logs the live run with every slider change as an event")
+        self.record_cb = gui.add_checkbox(
+            "Record to .rrd", initial_value=False, hint="Logs the live run with every slider change as an event"
+        )
         self.record_cb.on_update(self._on_record)
         self.record_md = gui.add_markdown("Not recording.")
-        self.rrd_btn = gui.add_button("Download .rrd", icon=viser.Icon.DOWNLOAD,
-                                      hint="Ends the recording in progress and downloads it")
+        self.rrd_btn = gui.add_button(
+            "Download .rrd", icon=viser.Icon.DOWNLOAD, hint="Ends the recording in progress and downloads it"
+        )
         self.rrd_btn.on_click(self._on_download_rrd)
         self.upload = gui.add_upload_button("Open .rrd for playback", icon=viser.Icon.UPLOAD, mime_type="*/*")
         self.upload.on_upload(self._on_upload)
-        self.log_upload = gui.add_upload_button("Open a measurement log (.csv, .rrd)", icon=viser.Icon.UPLOAD,
-                                                mime_type="*/*", hint="Run the observer on logged δ, Y1 and Y2 "
-                                                "instead of the simulated plant (docs/logs.md)")
+        self.log_upload = gui.add_upload_button(
+            "Open a measurement log (.csv, .rrd)",
+            icon=viser.Icon.UPLOAD,
+            mime_type="*/*",
+            hint="Run the observer on logged δ, Y1 and Y2 instead of the simulated plant (docs/logs.md)",
+        )
         self.log_upload.on_upload(self._on_log_upload)
 
     def _build_playback(self, gui) -> None:
@@ -499,13 +649,22 @@ class Dashboard:
     def _build_log(self, gui) -> None:
         self.log_folder = gui.add_folder("Measurement log", visible=False)
         with self.log_folder:
-            self.log_time = gui.add_slider("Log time [s]", min=0.0, max=1.0, step=0.01, initial_value=0.0,
-                                           hint="Go to this time of the log: the observer steps on from its "
-                                                "last checkpoint before it, flat out")
+            self.log_time = gui.add_slider(
+                "Log time [s]",
+                min=0.0,
+                max=1.0,
+                step=0.01,
+                initial_value=0.0,
+                hint="Go to this time of the log: the observer steps on from its last checkpoint before it, flat out",
+            )
             self.log_time.on_update(self._on_log_seek)
-            self.log_from = gui.add_dropdown("Gain edits apply", EDITS_FROM, initial_value=EDITS_FROM[0],
-                                             hint="from now: the observer goes on with the new gains; from the "
-                                                  "log's start: it runs the log again with them")
+            self.log_from = gui.add_dropdown(
+                "Gain edits apply",
+                EDITS_FROM,
+                initial_value=EDITS_FROM[0],
+                hint="from now: the observer goes on with the new gains; from the "
+                "log's start: it runs the log again with them",
+            )
             self.log_from.on_update(self._on_log_from)
             self.log_back = gui.add_button("Back to the simulated plant", color="red", icon=viser.Icon.ARROW_BACK_UP)
             self.log_back.on_click(lambda e: self.live.open_log(None))
@@ -552,6 +711,7 @@ class Dashboard:
                 return
             self._theta_touched[i] = time.perf_counter()
             self.live.edit(f"friction.theta_{i + 1}", float(self.theta[i].value))
+
         return cb
 
     def jump_now(self) -> None:
@@ -581,6 +741,7 @@ class Dashboard:
                 return
             v = sl.value
             self.live.edit(key, [v, v] if pair else v)
+
         return cb
 
     def _on_simple(self, key: str, pair: bool = False):
@@ -589,6 +750,7 @@ class Dashboard:
                 return
             v = float(event.target.value)
             self.live.edit(key, [v, v] if pair else v)
+
         return cb
 
     def _on_steering(self, event) -> None:
@@ -617,8 +779,14 @@ class Dashboard:
         sc = self.live.latest.scenario
         # dt: the loaded scenario's own for its own scheme, else what keeps its time
         # grid (and, for upwind, the core's CFL limit): dashboard/numerics.py
-        new = switched_numerics(scheme, sc.numerics, self.live.loaded.numerics, segments=int(self.segments.value),
-                                dxi=float(self.dxi.value), Lambda_max=lambda_max(sc))
+        new = switched_numerics(
+            scheme,
+            sc.numerics,
+            self.live.loaded.numerics,
+            segments=int(self.segments.value),
+            dxi=float(self.dxi.value),
+            Lambda_max=lambda_max(sc),
+        )
         self.live.edit("numerics", new)
 
     def variant_action(self, action: str) -> None:
@@ -633,8 +801,9 @@ class Dashboard:
         chosen = names.index(self.variant_dd.value) if self.variant_dd.value in names else None
         if action == "add":
             if len(variants) == MAX_VARIANTS:
-                self.live.notices.put(("Not added", f"at most {MAX_VARIANTS} variants beside the main observer",
-                                       "yellow"))
+                self.live.notices.put(
+                    ("Not added", f"at most {MAX_VARIANTS} variants beside the main observer", "yellow")
+                )
                 return
             variants.append({"name": typed or f"variant {len(variants) + 1}", **gains})
         elif chosen is None:
@@ -692,8 +861,10 @@ class Dashboard:
         snap = self._snapshot()
         if snap is None or snap.scenario is None:
             return
-        text = (f"# settings saved from the rollobs dashboard at t = {snap.t:.3f} s of a {snap.scenario_name} run\n"
-                + snap.scenario.dumps())
+        text = (
+            f"# settings saved from the rollobs dashboard at t = {snap.t:.3f} s of a {snap.scenario_name} run\n"
+            + snap.scenario.dumps()
+        )
         event.client.send_file_download(f"{snap.scenario_name}-settings.toml", text.encode(), save_immediately=True)
 
     def _on_csv(self, event) -> None:
@@ -732,7 +903,9 @@ class Dashboard:
         """Switch to playback of an .rrd file's content; ``RecordingError`` (one line) if
         it is not a readable recording."""
         if len(content) > self.max_upload:
-            raise RecordingError(f"{name}: {len(content) / 2**20:.0f} MB is over the {self.max_upload / 2**20:.0f} MB limit")
+            raise RecordingError(
+                f"{name}: {len(content) / 2**20:.0f} MB is over the {self.max_upload / 2**20:.0f} MB limit"
+            )
         if not name.lower().endswith(".rrd"):
             raise RecordingError(f"{name}: not an .rrd file")
         self._play(self._read_upload(content, name, lambda path: self._read(path, name), RecordingError), name)
@@ -782,13 +955,14 @@ class Dashboard:
         """Run the observer on a measurement log's content (playback, if on, ends); the
         ``io.logs.Log``, or ``LogError`` (one line) if it is not a readable log."""
         if len(content) > self.max_upload:
-            raise LogError(f"{name}: {len(content) / 2**20:.0f} MB is over the "
-                           f"{self.max_upload / 2**20:.0f} MB limit")
+            raise LogError(f"{name}: {len(content) / 2**20:.0f} MB is over the {self.max_upload / 2**20:.0f} MB limit")
         if name.lower().endswith(".rrd"):  # a recording's δ, Y1, Y2 (Rerun reads files)
+
             def read(path: Path):  # named as the user's file
                 log = read_log(path)
-                return dataclasses.replace(log, path=Path(name),
-                                           notes=tuple(n.replace(str(path), name) for n in log.notes))
+                return dataclasses.replace(
+                    log, path=Path(name), notes=tuple(n.replace(str(path), name) for n in log.notes)
+                )
 
             log = self._read_upload(content, name, read, LogError)
         else:
@@ -831,9 +1005,12 @@ class Dashboard:
             if size_bytes <= self.max_upload:
                 return True
             if client is not None:
-                self._notify(client, "Upload refused",
-                             f"{filename}: {size_bytes / 2**20:.0f} MB is over the "
-                             f"{self.max_upload / 2**20:.0f} MB limit", "red")
+                self._notify(
+                    client,
+                    "Upload refused",
+                    f"{filename}: {size_bytes / 2**20:.0f} MB is over the {self.max_upload / 2**20:.0f} MB limit",
+                    "red",
+                )
             return False
 
         on_upload_start(self.server, check)
@@ -861,8 +1038,10 @@ class Dashboard:
                     # viser's AsyncMessageBuffer.push sets an asyncio.Event from this
                     # thread; with many clients its event loop may be changing the
                     # Event's waiters at that moment (viser 1.1)
-                    print(f"rollobs dashboard: a UI frame raced with viser's event loop ({text}); "
-                          f"sent again", file=sys.stderr)
+                    print(
+                        f"rollobs dashboard: a UI frame raced with viser's event loop ({text}); sent again",
+                        file=sys.stderr,
+                    )
                     continue
                 traceback.print_exc()
                 print(f"rollobs dashboard: UI frame failed: {text}", file=sys.stderr)
@@ -931,8 +1110,16 @@ class Dashboard:
             h.disabled = not live
         self.record_cb.disabled = mode != "live"
         # a log holds what the plant did: its friction, steering and sensors are not ours to set
-        for h in (*self.theta, self.jump_btn, self.steer_type, self.steer_amp, self.steer_omega, self.steer_offset,
-                  self.noise1, self.noise2):
+        for h in (
+            *self.theta,
+            self.jump_btn,
+            self.steer_type,
+            self.steer_amp,
+            self.steer_omega,
+            self.steer_offset,
+            self.noise1,
+            self.noise2,
+        ):
             h.disabled = on_log
         self._shown_mode = mode
         self._synced = None
@@ -995,11 +1182,15 @@ class Dashboard:
         self.variant_dd.options = names or ("–",)
         rows = []
         for v, colour in zip(ob.variant, VARIANTS):
-            set_ = ", ".join("L1 explicit" if g == "L1" else
-                             f"{g} = {readouts.fmt(x[0] if isinstance(x, tuple) else x)}"
-                             for g in GAINS if (x := getattr(v, g)) is not None)
-            rows.append(f"- <span style='color:{readouts.hex_colour(colour)}'>**{html.escape(v.name)}**</span>: "
-                        f"{html.escape(set_) or 'the main gains'}")
+            set_ = ", ".join(
+                "L1 explicit" if g == "L1" else f"{g} = {readouts.fmt(x[0] if isinstance(x, tuple) else x)}"
+                for g in GAINS
+                if (x := getattr(v, g)) is not None
+            )
+            rows.append(
+                f"- <span style='color:{readouts.hex_colour(colour)}'>**{html.escape(v.name)}**</span>: "
+                f"{html.escape(set_) or 'the main gains'}"
+            )
         self.variants_md.content = "\n".join(rows) or "No variants: the main observer alone."
 
     @staticmethod
@@ -1020,8 +1211,15 @@ def _steer_type(st) -> str:
     if st.kind != "sines":
         return STEERING_TYPES[3]
     n = len(st.amplitude)
-    return STEERING_TYPES[0] if n == 2 else STEERING_TYPES[1] if n == 1 else STEERING_TYPES[2] if n == 0 \
+    return (
+        STEERING_TYPES[0]
+        if n == 2
+        else STEERING_TYPES[1]
+        if n == 1
+        else STEERING_TYPES[2]
+        if n == 0
         else STEERING_TYPES[3]
+    )
 
 
 def _plain(obj) -> dict:

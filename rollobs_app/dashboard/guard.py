@@ -40,7 +40,8 @@ import inspect
 import math
 import sys
 import threading
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import viser
 from viser import _messages
@@ -81,8 +82,10 @@ class Guard:
         with self._lock:
             self.refused += 1
         label = getattr(handle, "label", None)
-        self._report(f"{label}: {kind}", f"refused a browser update of {label!r}: {reason}" if label else
-                     f"refused a browser update: {reason}")
+        self._report(
+            f"{label}: {kind}",
+            f"refused a browser update of {label!r}: {reason}" if label else f"refused a browser update: {reason}",
+        )
         message.uuid = ""  # viser's handler finds no such control and does nothing
         message.updates = {}
 
@@ -95,8 +98,10 @@ class Guard:
             if clamped != value:
                 with self._lock:
                     self.clamped += 1
-                self._report(f"{handle.label}: clamp", f"clamped a browser value of {handle.label!r} into "
-                             f"[{lo:g}, {hi:g}]: {value!r:.30}")
+                self._report(
+                    f"{handle.label}: clamp",
+                    f"clamped a browser value of {handle.label!r} into [{lo:g}, {hi:g}]: {value!r:.30}",
+                )
             return True, type(handle.value)(clamped)
         if isinstance(handle, (viser.GuiDropdownHandle, viser.GuiButtonGroupHandle)):
             return (True, value) if isinstance(value, str) and value in handle.options else (False, None)
@@ -122,12 +127,14 @@ class Guard:
         with self._lock:
             self.uploads_cut += 1
         name = state.get("filename", "?")
-        self._report("upload over the limit", f"dropped the upload {name!r}: over the "
-                     f"{self.max_upload / 2**20:.0f} MB limit (it announced {state['total_bytes']} bytes)")
+        self._report(
+            "upload over the limit",
+            f"dropped the upload {name!r}: over the "
+            f"{self.max_upload / 2**20:.0f} MB limit (it announced {state['total_bytes']} bytes)",
+        )
         client = self.server.get_clients().get(client_id)
         if client is not None and self.notify is not None:
-            self.notify(client, "Upload refused",
-                        f"{name}: over the {self.max_upload / 2**20:.0f} MB limit", "red")
+            self.notify(client, "Upload refused", f"{name}: over the {self.max_upload / 2**20:.0f} MB limit", "red")
 
     def _report(self, kind: str, line: str) -> None:
         with self._lock:
@@ -201,7 +208,8 @@ KEYS_STAY_IN_CONTROLS = (
     f"const keys = new Set({list(_CAMERA_KEYS)!r}); "
     "document.body.addEventListener('keydown', (e) => { const t = e.target; "
     "if (keys.has(e.code) && t !== document.body && !(t instanceof HTMLCanvasElement)) e.stopPropagation(); }); }"
-    '">')
+    '">'
+)
 
 
 def uuid_of(handle) -> str:
@@ -212,8 +220,7 @@ def uuid_of(handle) -> str:
     return handle._impl.uuid
 
 
-def on_upload_start(server: viser.ViserServer,
-                    callback: Callable[[Any, str, int], bool]) -> bool:
+def on_upload_start(server: viser.ViserServer, callback: Callable[[Any, str, int], bool]) -> bool:
     """Call ``callback(client, filename, size_bytes)`` as soon as a browser announces
     an upload (before any of its parts); when it returns False, viser forgets the
     transfer and drops every part that follows, unbuffered. ``client`` is the
@@ -260,8 +267,10 @@ def acks_to_uploader(server: viser.ViserServer) -> int:
     except AttributeError:
         return 0
     routed = 0
-    for cls, name in ((_messages.FileTransferStartUpload, "_handle_file_transfer_start"),
-                      (_messages.FileTransferPart, "_handle_file_transfer_part")):
+    for cls, name in (
+        (_messages.FileTransferStartUpload, "_handle_file_transfer_start"),
+        (_messages.FileTransferPart, "_handle_file_transfer_part"),
+    ):
         method = getattr(gui, name, None)
         listed = handlers.get(cls, [])
         if method is None or method not in listed:

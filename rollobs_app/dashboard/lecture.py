@@ -7,7 +7,8 @@ commands (``Lecture(gui, dash)``: ``dash.live``, ``dash.jump_now``, ``dash.pin_n
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from ..scenario import load, resolve
 
@@ -22,13 +23,13 @@ class Step:
 def _scenario(name: str) -> Callable[[Any], None]:
     def act(dash) -> None:
         dash.live.load(load(resolve(name)), name)
+
     return act
 
 
 def _no_steering(dash) -> None:
     st = dash.live.latest.scenario.steering.front
-    dash.live.edit("steering.front", {"kind": "sines", "amplitude": [], "omega": [], "offset": st.offset},
-                   follow=True)
+    dash.live.edit("steering.front", {"kind": "sines", "amplitude": [], "omega": [], "offset": st.offset}, follow=True)
 
 
 def _gamma_x10(dash) -> None:
@@ -43,21 +44,42 @@ def _mismatch(dash) -> None:
 
 
 STEPS = (
-    Step("1. The paper's jump", "The road's θ falls from [1.2, 0.8] to [0.6, 0.4] at t = 5 s: the tyres grip "
-         "better. From two sensors per axle, θ̂ finds the new values within about a second.",
-         _scenario("paper_mu_split")),
-    Step("2. Friction jump now", "The road changes under the car at this instant. Watch θ̂ leave the old values "
-         "and settle on the new ones; the readout gives the time it took.", lambda dash: dash.jump_now()),
-    Step("3. Kill the excitation", "The steering goes straight: the tyres no longer work, so the measurements say "
-         "nothing new about θ. The PE level falls to zero and θ̂ freezes where it is.", _no_steering),
-    Step("4. Γ ×10 side by side", "The run so far stays as faint traces, and a new run starts from t = 0 with ten "
-         "times the adaptation gain Γ. θ̂ converges faster, at the price of larger swings.", _gamma_x10),
-    Step("5. Speed mismatch", "The observer now believes the car is 20 % slower than it is (v̂x = 0.8 vx). Its "
-         "bristle profiles are wrong, yet θ̂ is not affected: the estimator uses the boundary values only.",
-         _mismatch),
-    Step("6. Noisy sensors", "A smart tyre measures once per revolution, with noise. The vehicle states stay "
-         "accurate, while θ̂ comes out biased: noise and sampling cost the estimate most.",
-         _scenario("noisy_sensors")),
+    Step(
+        "1. The paper's jump",
+        "The road's θ falls from [1.2, 0.8] to [0.6, 0.4] at t = 5 s: the tyres grip "
+        "better. From two sensors per axle, θ̂ finds the new values within about a second.",
+        _scenario("paper_mu_split"),
+    ),
+    Step(
+        "2. Friction jump now",
+        "The road changes under the car at this instant. Watch θ̂ leave the old values "
+        "and settle on the new ones; the readout gives the time it took.",
+        lambda dash: dash.jump_now(),
+    ),
+    Step(
+        "3. Kill the excitation",
+        "The steering goes straight: the tyres no longer work, so the measurements say "
+        "nothing new about θ. The PE level falls to zero and θ̂ freezes where it is.",
+        _no_steering,
+    ),
+    Step(
+        "4. Γ ×10 side by side",
+        "The run so far stays as faint traces, and a new run starts from t = 0 with ten "
+        "times the adaptation gain Γ. θ̂ converges faster, at the price of larger swings.",
+        _gamma_x10,
+    ),
+    Step(
+        "5. Speed mismatch",
+        "The observer now believes the car is 20 % slower than it is (v̂x = 0.8 vx). Its "
+        "bristle profiles are wrong, yet θ̂ is not affected: the estimator uses the boundary values only.",
+        _mismatch,
+    ),
+    Step(
+        "6. Noisy sensors",
+        "A smart tyre measures once per revolution, with noise. The vehicle states stay "
+        "accurate, while θ̂ comes out biased: noise and sampling cost the estimate most.",
+        _scenario("noisy_sensors"),
+    ),
 )
 
 # the page for a projector: larger text (Mantine sizes in rem); the plots in two
@@ -83,8 +105,9 @@ class Lecture:
             b.on_click(lambda e, step=step: self.take(step))
             gui.add_markdown(f"<small>{step.says}</small>")
             self.buttons.append(b)
-        self.show_3d = gui.add_checkbox("Show the 3D view", False,
-                                        hint="Off: the plots take the width of the screen, in two columns")
+        self.show_3d = gui.add_checkbox(
+            "Show the 3D view", False, hint="Off: the plots take the width of the screen, in two columns"
+        )
         self.show_3d.on_update(lambda e: self.layout())
 
     def take(self, step: Step) -> None:

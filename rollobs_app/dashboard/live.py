@@ -34,8 +34,9 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -45,8 +46,8 @@ from ..core.metrics import CONVERGENCE_TOL
 from ..core.problem import Event
 from ..core.simulation import Simulation
 from ..errors import ScenarioError
-from ..io.rrd import RrdWriter
 from ..io.logs import Log
+from ..io.rrd import RrdWriter
 from ..scenario import NOT_ON_A_LOG, RESTART_SECTIONS, Scenario, observers
 from ..vehicle import columns
 
@@ -232,11 +233,20 @@ class LiveRun:
     (``time.perf_counter`` unless a test gives its own).
     """
 
-    def __init__(self, scenario: Scenario, *, name: str | None = None, speed: float = 1.0,
-                 window: float = 10.0, running: bool = True,
-                 writer_factory: Callable[..., Any] = RrdWriter, record_dir: str | Path | None = None,
-                 publish_hz: float = PUBLISH_HZ, log: Log | None = None,
-                 clock: Callable[[], float] = time.perf_counter) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        *,
+        name: str | None = None,
+        speed: float = 1.0,
+        window: float = 10.0,
+        running: bool = True,
+        writer_factory: Callable[..., Any] = RrdWriter,
+        record_dir: str | Path | None = None,
+        publish_hz: float = PUBLISH_HZ,
+        log: Log | None = None,
+        clock: Callable[[], float] = time.perf_counter,
+    ) -> None:
         self._clock = clock
         self._q: queue.Queue = queue.Queue()
         self.notices: queue.Queue = queue.Queue()  # (title, body, color) for the UI to show
@@ -323,7 +333,7 @@ class LiveRun:
         """End a recording in progress; the path of the newest finished ``.rrd`` (blocking)."""
         return self.request(lambda run: (run._set_recording(False), run.last_recording)[1], timeout)
 
-    def request(self, fn: Callable[["LiveRun"], Any], timeout: float = 5.0) -> Any:
+    def request(self, fn: Callable[[LiveRun], Any], timeout: float = 5.0) -> Any:
         """``fn(self)`` evaluated on the simulation thread; its result (blocking)."""
         box: queue.Queue = queue.Queue(maxsize=1)
         self._q.put(("call", lambda run: box.put(_try(fn, run))))
@@ -349,7 +359,7 @@ class LiveRun:
         return self._thread is not None and self._thread.is_alive()
 
     # --- lifecycle ------------------------------------------------------------------
-    def start(self) -> "LiveRun":
+    def start(self) -> LiveRun:
         self._thread = threading.Thread(target=self._main, name="rollobs-sim", daemon=True)
         self._thread.start()
         return self
@@ -362,7 +372,7 @@ class LiveRun:
             self._thread.join(timeout)
         self._close_writer()
 
-    def __enter__(self) -> "LiveRun":
+    def __enter__(self) -> LiveRun:
         return self.start()
 
     def __exit__(self, *exc) -> None:
@@ -441,11 +451,19 @@ class LiveRun:
         problem = self.sim.problem
 
         def work() -> None:
-            child = subprocess.run([sys.executable, "-c", "from rollobs_app.scenario import warm_engine; "
-                                    f"warm_engine(batch={batch})"], capture_output=True, text=True)
+            child = subprocess.run(
+                [sys.executable, "-c", f"from rollobs_app.scenario import warm_engine; warm_engine(batch={batch})"],
+                capture_output=True,
+                text=True,
+            )
             if child.returncode != 0:
-                self.notices.put(("Compiled engine unavailable", "the run stays on NumPy: "
-                                  + (child.stderr.strip().splitlines() or ["no output"])[-1], "yellow"))
+                self.notices.put(
+                    (
+                        "Compiled engine unavailable",
+                        "the run stays on NumPy: " + (child.stderr.strip().splitlines() or ["no output"])[-1],
+                        "yellow",
+                    )
+                )
                 return
             Simulation(problem, engine="numba")  # loads the kernels from the cache: a fraction of a second
             self._engine_ready[batch].set()
@@ -495,11 +513,13 @@ class LiveRun:
         if self.ring.n % self._path_every == 0:
             self.path.append(row[[COL["heading"], COL["x"], COL["y"]]])
         if self.log is None:
-            self.conv.update(row[0], row[[COL["theta_1"], COL["theta_2"]]],
-                             row[[COL["theta_hat_1"], COL["theta_hat_2"]]])
+            self.conv.update(
+                row[0], row[[COL["theta_1"], COL["theta_2"]]], row[[COL["theta_hat_1"], COL["theta_hat_2"]]]
+            )
         elif (self.ring.n - 1) % self._checkpoint_every == 0 and self.ring.n not in self._checkpoints:
-            self._checkpoints[self.ring.n] = _Checkpoint(self.sim.checkpoint(), self.history.n, self._profiles,
-                                                         self.scenario, len(self.events))
+            self._checkpoints[self.ring.n] = _Checkpoint(
+                self.sim.checkpoint(), self.history.n, self._profiles, self.scenario, len(self.events)
+            )
 
     # --- a measurement log (the simulation thread) ---------------------------------------
     def _problem(self, scenario: Scenario):
@@ -537,7 +557,7 @@ class LiveRun:
         self._profiles = cp.profiles
         if cp.scenario is not self.scenario:
             self.follows += 1  # the controls show the settings of that time
-        self.scenario, self.events = cp.scenario, self.events[:cp.n_events]
+        self.scenario, self.events = cp.scenario, self.events[: cp.n_events]
         self._anchor()
 
     def _forget_after(self, rows: int) -> None:
@@ -548,8 +568,9 @@ class LiveRun:
         self.running = False
         self._paused_by_divergence = True  # a reset resumes: the user did not ask for the pause
         msg = self.sim.message or f"diverged at t = {self.sim.t:.3f} s"
-        self.notices.put(("Simulation diverged — paused",
-                          f"{msg}. Lower the gain you just changed, or press Reset.", "red"))
+        self.notices.put(
+            ("Simulation diverged — paused", f"{msg}. Lower the gain you just changed, or press Reset.", "red")
+        )
         if self._writer is not None:
             self._writer.set_status("diverged")
 
@@ -612,8 +633,13 @@ class LiveRun:
             self.window_seconds = float(np.clip(cmd[1], 1.0, MAX_WINDOW))
         elif kind == "record":
             if cmd[1] and self.log is not None:
-                self.notices.put(("Not recorded", "A run on a measurement log is not recorded: "
-                                  "`rollobs estimate LOG --rrd FILE` records it.", "yellow"))
+                self.notices.put(
+                    (
+                        "Not recorded",
+                        "A run on a measurement log is not recorded: `rollobs estimate LOG --rrd FILE` records it.",
+                        "yellow",
+                    )
+                )
             else:
                 self._set_recording(cmd[1])
         elif kind == "call":
@@ -634,8 +660,14 @@ class LiveRun:
             last[key] = value
         for key, value in last.items():
             if self.log is not None and key.startswith(NOT_ON_A_LOG):
-                self.notices.put(("Not on a log", f"{key}: the log holds what the plant did; only the "
-                                  "vehicle, the observer and the numerics apply", "yellow"))
+                self.notices.put(
+                    (
+                        "Not on a log",
+                        f"{key}: the log holds what the plant did; only the "
+                        "vehicle, the observer and the numerics apply",
+                        "yellow",
+                    )
+                )
                 self.rejections += 1
                 continue
             try:
@@ -730,8 +762,9 @@ class LiveRun:
         # the file starts from this run's t = 0 scenario plus every change so far,
         # so it re-simulates even when recording starts mid-run
         try:
-            writer = self._writer_factory(path, self.start_scenario, batch_frames=RECORD_BATCH,
-                                          batch_seconds=RECORD_SECONDS)
+            writer = self._writer_factory(
+                path, self.start_scenario, batch_frames=RECORD_BATCH, batch_seconds=RECORD_SECONDS
+            )
             for ev in self.events:
                 writer.event(ev)
         except Exception as e:
@@ -765,19 +798,38 @@ class LiveRun:
         log = self.log
         status = "finished" if self._at_end() and self.sim.status == "running" else self.sim.status
         self.latest = Snapshot(
-            version=self._version, mode="live" if log is None else "log", t=self.sim.t, status=status,
-            message=self.sim.message, running=self.running and self.sim.status == "running",
-            speed=self.speed, rtf=self._measured_rtf(), window=frozen(window),
-            window_seconds=self.window_seconds, xi=frozen(np.asarray(self.sim.problem.xi_out)),
-            z=frozen(np.array(z)), z_hat=frozen(np.array(z_hat)), row=frozen(row),
+            version=self._version,
+            mode="live" if log is None else "log",
+            t=self.sim.t,
+            status=status,
+            message=self.sim.message,
+            running=self.running and self.sim.status == "running",
+            speed=self.speed,
+            rtf=self._measured_rtf(),
+            window=frozen(window),
+            window_seconds=self.window_seconds,
+            xi=frozen(np.asarray(self.sim.problem.xi_out)),
+            z=frozen(np.array(z)),
+            z_hat=frozen(np.array(z_hat)),
+            row=frozen(row),
             path=frozen(np.array(self.path) if self.path else np.zeros((0, 3))),
-            scenario=self.scenario, scenario_name=self.name, t_change=self.conv.t_change,
-            t_converged=self.conv.t_converged, recording=self._recording_path,
-            last_recording=self.last_recording, run_id=self._run_id, engine=self.sim.engine,
-            follows=self.follows, log=None if log is None else log.path.name,
-            t_end=None if log is None else self._end_n * self.sim.h, from_start=self.from_start,
-            truth=log is None, known=self._known, variants=variants,
-            variant_window=frozen(self.variant_ring.last(rows, decimation(rows))) if variants else None)
+            scenario=self.scenario,
+            scenario_name=self.name,
+            t_change=self.conv.t_change,
+            t_converged=self.conv.t_converged,
+            recording=self._recording_path,
+            last_recording=self.last_recording,
+            run_id=self._run_id,
+            engine=self.sim.engine,
+            follows=self.follows,
+            log=None if log is None else log.path.name,
+            t_end=None if log is None else self._end_n * self.sim.h,
+            from_start=self.from_start,
+            truth=log is None,
+            known=self._known,
+            variants=variants,
+            variant_window=frozen(self.variant_ring.last(rows, decimation(rows))) if variants else None,
+        )
         self._dirty = False
         self._edited_at = None
         self.published.set()

@@ -47,17 +47,27 @@ def lambda_max(scenario) -> float:
     return max(float(np.max(p.system.Lambda)), float(np.max(p.lambda_hat)))
 
 
-def switched(scheme: str, current: Numerics, own: Numerics, *, segments: int, dxi: float,
-             Lambda_max: float) -> dict[str, Any]:
+def switched(
+    scheme: str, current: Numerics, own: Numerics, *, segments: int, dxi: float, Lambda_max: float
+) -> dict[str, Any]:
     """The ``numerics`` table (for ``Scenario.edit("numerics", ...)``) after the controls
     chose ``scheme`` with ``segments`` (characteristics) or ``dxi`` (upwind).
     ``current``: the run's numerics (the other scheme's setting is kept from it);
     ``own``: the loaded scenario's; ``Lambda_max``: ``lambda_max`` of the scenario."""
     if scheme == "characteristics":
-        return {"scheme": scheme, "dt": characteristics_dt(own), "segments_per_step": int(segments),
-                "dxi": current.dxi, "substep_tol": current.substep_tol}
+        return {
+            "scheme": scheme,
+            "dt": characteristics_dt(own),
+            "segments_per_step": int(segments),
+            "dxi": current.dxi,
+            "substep_tol": current.substep_tol,
+        }
     if scheme == "upwind":
-        return {"scheme": scheme, "dt": upwind_dt(float(own.dt), Lambda_max, float(dxi)),
-                "segments_per_step": current.segments_per_step, "dxi": float(dxi),
-                "substep_tol": current.substep_tol}
+        return {
+            "scheme": scheme,
+            "dt": upwind_dt(float(own.dt), Lambda_max, float(dxi)),
+            "segments_per_step": current.segments_per_step,
+            "dxi": float(dxi),
+            "substep_tol": current.substep_tol,
+        }
     raise ValueError(f"unknown scheme {scheme!r}")

@@ -54,8 +54,9 @@ class Playback:
         self._conv = self._convergence()
         # the observer variants (their θ̂1, θ̂2, ‖(X̃, z̃)‖ row by row of the table)
         self.variants = tuple(traj.variants)
-        self.variant_table = np.column_stack([np.c_[v.theta_hat, v.norm_err] for v in traj.variants.values()]) \
-            if self.variants else None
+        self.variant_table = (
+            np.column_stack([np.c_[v.theta_hat, v.norm_err] for v in traj.variants.values()]) if self.variants else None
+        )
 
     def _convergence(self) -> list[tuple[float, float | None, float | None]]:
         """(t, t_change, t_converged) per sample, once, for the readouts."""
@@ -144,14 +145,33 @@ class Playback:
         except Exception:
             pass
         snap = Snapshot(
-            version=self._version, mode="playback", t=float(self.t_all[k]),
-            status="finished" if t >= self.t1 else "running", message="", running=playing,
-            speed=speed, rtf=speed if playing else 0.0, window=frozen(self.table[idx]),
-            window_seconds=window, xi=frozen(self.xi), z=frozen(np.array(z)), z_hat=frozen(np.array(z_hat)),
-            row=frozen(self.table[k].copy()), path=frozen(self.table[pidx][:, -3:]),
-            scenario=scenario, scenario_name=self.name, t_change=t_change, t_converged=t_conv,
-            recording=None, last_recording=None, run_id=-1, truth=self.truth, known=self.known,
-            variants=self.variants, variant_window=frozen(self.variant_table[idx]) if self.variants else None)
+            version=self._version,
+            mode="playback",
+            t=float(self.t_all[k]),
+            status="finished" if t >= self.t1 else "running",
+            message="",
+            running=playing,
+            speed=speed,
+            rtf=speed if playing else 0.0,
+            window=frozen(self.table[idx]),
+            window_seconds=window,
+            xi=frozen(self.xi),
+            z=frozen(np.array(z)),
+            z_hat=frozen(np.array(z_hat)),
+            row=frozen(self.table[k].copy()),
+            path=frozen(self.table[pidx][:, -3:]),
+            scenario=scenario,
+            scenario_name=self.name,
+            t_change=t_change,
+            t_converged=t_conv,
+            recording=None,
+            last_recording=None,
+            run_id=-1,
+            truth=self.truth,
+            known=self.known,
+            variants=self.variants,
+            variant_window=frozen(self.variant_table[idx]) if self.variants else None,
+        )
         with self._lock:
             self._key, self._snap = key, snap
         return snap

@@ -7,7 +7,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
-from typing import Iterator
+from collections.abc import Iterator
 
 import numpy as np
 import viser.uplot as up
@@ -16,10 +16,18 @@ from ..vehicle import columns
 from .live import COL, PIN_COLUMNS, Snapshot
 from .readouts import fmt, hex_colour, rel_err, rel_theta_err
 
-BLUE, RED, GREEN, PURPLE, HAT, HAT_REAR = (hex_colour(c) for c in (
-    columns.FRONT, columns.REAR, columns.GREEN, columns.PURPLE, columns.HAT, columns.HAT_REAR))  # one palette
-FAINT_BLUE, FAINT_RED, FAINT_PURPLE, FAINT_GREEN = ("rgba(%d,%d,%d,0.28)" % c for c in (  # a pin's traces
-    columns.FRONT, columns.REAR, columns.PURPLE, columns.GREEN))
+BLUE, RED, GREEN, PURPLE, HAT, HAT_REAR = (
+    hex_colour(c) for c in (columns.FRONT, columns.REAR, columns.GREEN, columns.PURPLE, columns.HAT, columns.HAT_REAR)
+)  # one palette
+FAINT_BLUE, FAINT_RED, FAINT_PURPLE, FAINT_GREEN = (
+    "rgba({},{},{},0.28)".format(*c)
+    for c in (  # a pin's traces
+        columns.FRONT,
+        columns.REAR,
+        columns.PURPLE,
+        columns.GREEN,
+    )
+)
 HEIGHT = 190  # px per chart: six share the panel
 PADDING = (12, 10, 0, 0)  # px (top, right, bottom, left; 0: uPlot sizes it)
 
@@ -55,9 +63,11 @@ class Pin:
         friction change of each (the run start while either has none)."""
         if align == ALIGNS[1]:
             if self.t_change is not None and snap.t_change is not None:
-                return snap.t_change - self.t_change, (f"on the friction change: the pinned run's, at t = "
-                                                       f"{self.t_change:.2f} s, drawn at this run's, "
-                                                       f"t = {snap.t_change:.2f} s")
+                return snap.t_change - self.t_change, (
+                    f"on the friction change: the pinned run's, at t = "
+                    f"{self.t_change:.2f} s, drawn at this run's, "
+                    f"t = {snap.t_change:.2f} s"
+                )
             which = "the pinned run" if self.t_change is None else "this run"
             return 0.0, f"on the run start: {which} has no friction change yet"
         return 0.0, "on the run start (both count from t = 0)"
@@ -94,45 +104,96 @@ class Plots:
         h = height
         leg = up.Legend(show=True, live=False)
         add_uplot(
-            (e,) * 7, (up.Series(label="t"), _s("θ1", BLUE, 1.2, (6, 4)), _s("θ̂1", BLUE, 2),
-                       _s("θ2", RED, 1.2, (6, 4)), _s("θ̂2", RED, 2), _s("pinned θ̂1", FAINT_BLUE, 2),
-                       _s("pinned θ̂2", FAINT_RED, 2)),
-            title="θ̂ against θ  (larger θ = more slippery)", scales={"x": x, "y": up.Scale(auto=True)},
-            axes=(axis_t, up.Axis(label="θ")), legend=leg, height=h)
+            (e,) * 7,
+            (
+                up.Series(label="t"),
+                _s("θ1", BLUE, 1.2, (6, 4)),
+                _s("θ̂1", BLUE, 2),
+                _s("θ2", RED, 1.2, (6, 4)),
+                _s("θ̂2", RED, 2),
+                _s("pinned θ̂1", FAINT_BLUE, 2),
+                _s("pinned θ̂2", FAINT_RED, 2),
+            ),
+            title="θ̂ against θ  (larger θ = more slippery)",
+            scales={"x": x, "y": up.Scale(auto=True)},
+            axes=(axis_t, up.Axis(label="θ")),
+            legend=leg,
+            height=h,
+        )
         add_uplot(
-            (e,) * 5, (up.Series(label="t"), _s("v_y", BLUE), _s("v̂_y", BLUE, 1.5, (5, 3)),
-                       _s("r", RED), _s("r̂", RED, 1.5, (5, 3))),
+            (e,) * 5,
+            (
+                up.Series(label="t"),
+                _s("v_y", BLUE),
+                _s("v̂_y", BLUE, 1.5, (5, 3)),
+                _s("r", RED),
+                _s("r̂", RED, 1.5, (5, 3)),
+            ),
             title="v_y [m/s] and r [rad/s] against their estimates",
-            scales={"x": x, "y": up.Scale(auto=True, range=at_least(-0.05, 0.05))}, axes=(axis_t, up.Axis()),
-            legend=leg, height=h)
+            scales={"x": x, "y": up.Scale(auto=True, range=at_least(-0.05, 0.05))},
+            axes=(axis_t, up.Axis()),
+            legend=leg,
+            height=h,
+        )
         add_uplot(
-            (e,) * 5, (up.Series(label="t"), _s("‖(X̃, z̃)‖", PURPLE, 2), _s("|θ̂−θ|/|θ|", GREEN, 2),
-                           _s("pinned ‖(X̃, z̃)‖", FAINT_PURPLE, 2),
-                           _s("pinned |θ̃|/|θ|", FAINT_GREEN, 2)),
-            title="Errors, log₁₀ (−3 = 0.001)", scales={"x": x, "y": up.Scale(auto=True)},
-            axes=(axis_t, up.Axis(label="log₁₀")), legend=leg, height=h)
+            (e,) * 5,
+            (
+                up.Series(label="t"),
+                _s("‖(X̃, z̃)‖", PURPLE, 2),
+                _s("|θ̂−θ|/|θ|", GREEN, 2),
+                _s("pinned ‖(X̃, z̃)‖", FAINT_PURPLE, 2),
+                _s("pinned |θ̃|/|θ|", FAINT_GREEN, 2),
+            ),
+            title="Errors, log₁₀ (−3 = 0.001)",
+            scales={"x": x, "y": up.Scale(auto=True)},
+            axes=(axis_t, up.Axis(label="log₁₀")),
+            legend=leg,
+            height=h,
+        )
         add_uplot(
-            (e,) * 3, (up.Series(label="t"), _s("PE level", GREEN, 2, scale="pe"),
-                           _s("V(t)", PURPLE, 2, scale="V")),
+            (e,) * 3,
+            (up.Series(label="t"), _s("PE level", GREEN, 2, scale="pe"), _s("V(t)", PURPLE, 2, scale="V")),
             title="PE level (left) and Lyapunov V(t) (right, log₁₀)",
             scales={"x": x, "pe": up.Scale(auto=True, range=at_least(0.0, 0.01)), "V": up.Scale(auto=True)},
-            axes=(axis_t, up.Axis(scale="pe", label="PE"),
-                  up.Axis(scale="V", side=1, label="log₁₀ V", grid={"show": False})),
-            legend=leg, height=h)
+            axes=(
+                axis_t,
+                up.Axis(scale="pe", label="PE"),
+                up.Axis(scale="V", side=1, label="log₁₀ V", grid={"show": False}),
+            ),
+            legend=leg,
+            height=h,
+        )
         add_uplot(
-            (e,) * 5, (up.Series(label="t"), _s("Y1 front", BLUE, scale="y1"), _s("Y1 rear", RED, scale="y1"),
-                       _s("Y2 front", BLUE, 1.2, (5, 3), scale="y2"), _s("Y2 rear", RED, 1.2, (5, 3), scale="y2")),
+            (e,) * 5,
+            (
+                up.Series(label="t"),
+                _s("Y1 front", BLUE, scale="y1"),
+                _s("Y1 rear", RED, scale="y1"),
+                _s("Y2 front", BLUE, 1.2, (5, 3), scale="y2"),
+                _s("Y2 rear", RED, 1.2, (5, 3), scale="y2"),
+            ),
             title="Measurements Y1 [m/s] (left, solid), Y2 [m/s²] (right, dashed)",
             scales={"x": x, "y1": up.Scale(auto=True), "y2": up.Scale(auto=True)},
             axes=(axis_t, up.Axis(scale="y1"), up.Axis(scale="y2", side=1, grid={"show": False})),
-            legend=leg, height=h)
+            legend=leg,
+            height=h,
+        )
         xi = np.asarray(snap.xi, float)
         add_uplot(
-            (xi,) * 5, (up.Series(label="ξ"), _s("z front", BLUE, 2), _s("ẑ front", HAT, 2, (5, 3)),
-                        _s("z rear", RED, 2), _s("ẑ rear", HAT_REAR, 2, (5, 3))),
-            title="Bristle profiles z(ξ), ẑ(ξ) now [mm]", scales={"x": up.Scale(time=False, auto=True)},
+            (xi,) * 5,
+            (
+                up.Series(label="ξ"),
+                _s("z front", BLUE, 2),
+                _s("ẑ front", HAT, 2, (5, 3)),
+                _s("z rear", RED, 2),
+                _s("ẑ rear", HAT_REAR, 2, (5, 3)),
+            ),
+            title="Bristle profiles z(ξ), ẑ(ξ) now [mm]",
+            scales={"x": up.Scale(time=False, auto=True)},
             axes=(up.Axis(label="ξ (0 = leading edge, 1 = trailing)", labelSize=16, labelGap=0, size=34), up.Axis()),
-            legend=leg, height=h)
+            legend=leg,
+            height=h,
+        )
         # on a measurement log there is no truth: its series hide, the errors give way to
         # the innovation, and the titles say so. These are six other charts, shown in place
         # of the first (viser 1.1 keeps a chart's x range relative to its data across a
@@ -142,17 +203,30 @@ class Plots:
         on_log = [
             ("θ̂ on the log (a log holds no true θ)", _hide(theta, 1, 3)),
             ("v̂_y [m/s] and r̂ [rad/s] on the log (no truth)", _hide(state, 1, 3)),
-            ("Innovation, log₁₀: measured − predicted by the observer",
-             (t_, _s("‖Y1 − Ŷ1‖ [m/s]", PURPLE, 2), _s("‖Y2 − Ŷ2‖ [m/s²]", GREEN, 2),
-              *_hide(err, 3, 4)[3:])),
+            (
+                "Innovation, log₁₀: measured − predicted by the observer",
+                (t_, _s("‖Y1 − Ŷ1‖ [m/s]", PURPLE, 2), _s("‖Y2 − Ŷ2‖ [m/s²]", GREEN, 2), *_hide(err, 3, 4)[3:]),
+            ),
             ("PE level (V needs the truth: not on a log)", _hide(pe, 2)),
-            ("Measured Y1 (left) and Y2 (right, dashed) against the observer's Ŷ (orange)",
-             (*y, _s("Ŷ1 front", HAT, scale="y1"), _s("Ŷ1 rear", HAT_REAR, scale="y1"),
-              _s("Ŷ2 front", HAT, 1.2, (5, 3), scale="y2"), _s("Ŷ2 rear", HAT_REAR, 1.2, (5, 3), scale="y2"))),
+            (
+                "Measured Y1 (left) and Y2 (right, dashed) against the observer's Ŷ (orange)",
+                (
+                    *y,
+                    _s("Ŷ1 front", HAT, scale="y1"),
+                    _s("Ŷ1 rear", HAT_REAR, scale="y1"),
+                    _s("Ŷ2 front", HAT, 1.2, (5, 3), scale="y2"),
+                    _s("Ŷ2 rear", HAT_REAR, 1.2, (5, 3), scale="y2"),
+                ),
+            ),
             ("Bristle profile ẑ(ξ) now [mm] (no truth on a log)", _hide(prof, 1, 3)),
         ]
-        self._specs = {False: specs, True: [(((args[0][0],) * len(series), series), dict(kw, title=title))
-                                           for (args, kw), (title, series) in zip(specs, on_log)]}
+        self._specs = {
+            False: specs,
+            True: [
+                (((args[0][0],) * len(series), series), dict(kw, title=title))
+                for (args, kw), (title, series) in zip(specs, on_log)
+            ],
+        }
         self._sets: dict[tuple, tuple] = {}  # (on a log, the variants' names) → its six charts
         self._key: tuple = ()
         self._use((False, ()))
@@ -164,10 +238,16 @@ class Plots:
         if key not in self._sets:
             on_log, names = key
             specs = [list(spec) for spec in self._specs[on_log]]
-            for k, extra in ((0, [(f"{n}: θ̂{i}", c, 2.0 if i == 1 else 1.2) for n, c in zip(names, VARIANT_COLOURS)
-                                  for i in (1, 2)]),
-                             (2, [(f"{n}: {'‖Y1 − Ŷ1‖' if on_log else '‖(X̃, z̃)‖'}", c, 2.0)
-                                  for n, c in zip(names, VARIANT_COLOURS)])):
+            for k, extra in (
+                (
+                    0,
+                    [(f"{n}: θ̂{i}", c, 2.0 if i == 1 else 1.2) for n, c in zip(names, VARIANT_COLOURS) for i in (1, 2)],
+                ),
+                (
+                    2,
+                    [(f"{n}: {'‖Y1 − Ŷ1‖' if on_log else '‖(X̃, z̃)‖'}", c, 2.0) for n, c in zip(names, VARIANT_COLOURS)],
+                ),
+            ):
                 (data, series), kw = specs[k]
                 series = (*series, *(_s(label, c, w) for label, c, w in extra))
                 specs[k] = (((data[0],) * len(series), series), kw)
@@ -209,8 +289,7 @@ class Plots:
         cols = {**COL, "innovation_Y1": len(COL), "innovation_Y2": len(COL) + 1}
         c = lambda n: w[:, cols[stand_in.get(n, n)]]  # noqa: E731
         rel = c("rel") if on_log else rel_theta_err(snap)
-        now = {"theta_hat_1": c("theta_hat_1"), "theta_hat_2": c("theta_hat_2"), "norm_err": c("norm_err"),
-               "rel": rel}
+        now = {"theta_hat_1": c("theta_hat_1"), "theta_hat_2": c("theta_hat_2"), "norm_err": c("norm_err"), "rel": rel}
 
         def pinned(k):
             # outside the pinned run's time range the faint trace hides under the live one
@@ -220,15 +299,28 @@ class Plots:
             tp = pin.t + shift
             inside = (t >= tp[0]) & (t <= tp[-1])
             return np.where(inside, np.interp(t, tp, pin.traces[k]), now[k])
+
         vw = snap.variant_window  # each variant's θ̂1, θ̂2, ‖(X̃, z̃)‖ (on a log ‖Y1 − Ŷ1‖)
-        variant = (lambda j: [vw[:, 3 * i + j] for i in range(len(snap.variants))]) if snap.variants else \
-            (lambda j: [])
-        self.theta.data = (t, c("theta_1"), c("theta_hat_1"), c("theta_2"), c("theta_hat_2"),
-                           pinned("theta_hat_1"), pinned("theta_hat_2"),
-                           *(a for pair in zip(variant(0), variant(1)) for a in pair))
+        variant = (lambda j: [vw[:, 3 * i + j] for i in range(len(snap.variants))]) if snap.variants else (lambda j: [])
+        self.theta.data = (
+            t,
+            c("theta_1"),
+            c("theta_hat_1"),
+            c("theta_2"),
+            c("theta_hat_2"),
+            pinned("theta_hat_1"),
+            pinned("theta_hat_2"),
+            *(a for pair in zip(variant(0), variant(1)) for a in pair),
+        )
         self.state.data = (t, c("vy"), c("vy_hat"), c("r"), c("r_hat"))
-        self.err.data = (t, _log(c("norm_err")), _log(rel), _log(pinned("norm_err")), _log(pinned("rel")),
-                         *(_log(a) for a in variant(2)))
+        self.err.data = (
+            t,
+            _log(c("norm_err")),
+            _log(rel),
+            _log(pinned("norm_err")),
+            _log(pinned("rel")),
+            *(_log(a) for a in variant(2)),
+        )
         self.pe.data = (t, c("pe_level"), _log(c("pe_level") if on_log else c("lyapunov_V")))
         predicted = (c("Y1_hat_1"), c("Y1_hat_2"), c("Y2_hat_1"), c("Y2_hat_2")) if on_log else ()
         self.y.data = (t, c("Y1_1"), c("Y1_2"), c("Y2_1"), c("Y2_2"), *predicted)
@@ -248,12 +340,12 @@ def _dashed(stroke: str) -> str:
     """The colour a dashed series is drawn in: ``stroke`` with its blue channel one
     unit off (the same to the eye), which ``LEGEND_CSS`` finds in the legend marker's
     inline style to draw the marker dashed (uPlot has one marker style per legend)."""
-    r, g, b = (int(stroke[k:k + 2], 16) for k in (1, 3, 5))
+    r, g, b = (int(stroke[k : k + 2], 16) for k in (1, 3, 5))
     return f"#{r:02x}{g:02x}{b ^ 1:02x}"
 
 
 def _rgb(hex_colour: str) -> str:
-    return "rgb(" + ", ".join(str(int(hex_colour[k:k + 2], 16)) for k in (1, 3, 5)) + ")"
+    return "rgb(" + ", ".join(str(int(hex_colour[k : k + 2], 16)) for k in (1, 3, 5)) + ")"
 
 
 def _s(label: str, stroke: str, width: float = 1.5, dash: tuple | None = None, scale: str | None = None) -> up.Series:
@@ -269,16 +361,19 @@ def _s(label: str, stroke: str, width: float = 1.5, dash: tuple | None = None, s
 
 # the legends' markers are short lines, dashed for dashed series (the page's CSS,
 # Dashboard._style), as the lines they name
-LEGEND_CSS = (".u-legend .u-marker { width: 20px !important; height: 0 !important; border-width: 2.5px 0 0 0 "
-              "!important; background: none !important; vertical-align: middle; } "
-              + ", ".join(f'.u-legend .u-marker[style*="{_rgb(_dashed(c))}"]' for c in (BLUE, RED, HAT, HAT_REAR))
-              + " { border-top-style: dashed !important; }")
+LEGEND_CSS = (
+    ".u-legend .u-marker { width: 20px !important; height: 0 !important; border-width: 2.5px 0 0 0 "
+    "!important; background: none !important; vertical-align: middle; } "
+    + ", ".join(f'.u-legend .u-marker[style*="{_rgb(_dashed(c))}"]' for c in (BLUE, RED, HAT, HAT_REAR))
+    + " { border-top-style: dashed !important; }"
+)
 
 
 def _innovation(w: np.ndarray, k: int) -> np.ndarray:
     """‖Y_k − Ŷ_k‖ over both axles, row by row of ring rows ``w``."""
-    return np.linalg.norm(w[:, [COL[f"Y{k}_1"], COL[f"Y{k}_2"]]] - w[:, [COL[f"Y{k}_hat_1"], COL[f"Y{k}_hat_2"]]],
-                          axis=1)
+    return np.linalg.norm(
+        w[:, [COL[f"Y{k}_1"], COL[f"Y{k}_2"]]] - w[:, [COL[f"Y{k}_hat_1"], COL[f"Y{k}_hat_2"]]], axis=1
+    )
 
 
 def _hide(series: tuple, *which: int) -> tuple:

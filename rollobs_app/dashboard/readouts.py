@@ -32,8 +32,10 @@ def exact(v: float) -> str:
 
 def rel_theta_err(snap: Snapshot) -> np.ndarray:
     """|θ̂ − θ| / |θ| over the snapshot's window."""
-    return rel_err(np.stack([snap.col("theta_1"), snap.col("theta_2")], axis=1),
-                   np.stack([snap.col("theta_hat_1"), snap.col("theta_hat_2")], axis=1))
+    return rel_err(
+        np.stack([snap.col("theta_1"), snap.col("theta_2")], axis=1),
+        np.stack([snap.col("theta_hat_1"), snap.col("theta_hat_2")], axis=1),
+    )
 
 
 def rel_err(theta: np.ndarray, theta_hat: np.ndarray) -> np.ndarray:
@@ -45,19 +47,22 @@ def status(snap: Snapshot) -> str:
     """The line at the top of the control panel: time, running state, scenario."""
     if snap.mode == "playback":
         state = "playing" if snap.running else "paused"
-        return (f"### Playback · t = {snap.t:.2f} s\n{state} at {snap.speed:.2g}× · "
-                f"`{snap.scenario_name}`")
+        return f"### Playback · t = {snap.t:.2f} s\n{state} at {snap.speed:.2g}× · `{snap.scenario_name}`"
     if snap.status == "diverged":
-        return (f"### ⚠ Diverged · t = {snap.t:.3f} s\n<span style='color:#d23c3c'>**{snap.message}** — "
-                f"paused. Lower the gain you changed, or press **Reset**.</span>")
-    state = (f"**{snap.rtf:.2f}× real time** (asked {snap.speed:.3g}×)" if snap.running else "**paused**")
+        return (
+            f"### ⚠ Diverged · t = {snap.t:.3f} s\n<span style='color:#d23c3c'>**{snap.message}** — "
+            f"paused. Lower the gain you changed, or press **Reset**.</span>"
+        )
+    state = f"**{snap.rtf:.2f}× real time** (asked {snap.speed:.3g}×)" if snap.running else "**paused**"
     rec = " · ● rec" if snap.recording else ""
     engine = "compiled engine" if snap.engine == "numba" else "NumPy engine"
     if snap.mode == "log":
         if snap.status == "finished":
             state = "**at the log's end**"
-        return (f"### Log · t = {snap.t:.2f} of {snap.t_end:.2f} s\n{state} · `{snap.log}` with "
-                f"`{snap.scenario_name}`'s vehicle and gains")
+        return (
+            f"### Log · t = {snap.t:.2f} of {snap.t_end:.2f} s\n{state} · `{snap.log}` with "
+            f"`{snap.scenario_name}`'s vehicle and gains"
+        )
     return f"### t = {snap.t:.2f} s\n{state} · `{snap.scenario_name}` · {engine}{rec}"
 
 
@@ -65,8 +70,10 @@ def _frozen(snap: Snapshot) -> str | None:
     """The warning once the PE level has stayed below the scenario's limit for a window."""
     pe, window, limit = snap.value("pe_level"), snap.scenario.run.pe_window, snap.scenario.run.pe_threshold
     if snap.t >= window and pe < limit:  # a whole window without excitation
-        return (f"⚠ **θ̂ frozen: the steering no longer excites the tyres** (PE level {pe:.1e} < "
-                f"{limit:g} over the last {window:g} s); θ is not identifiable until it does")
+        return (
+            f"⚠ **θ̂ frozen: the steering no longer excites the tyres** (PE level {pe:.1e} < "
+            f"{limit:g} over the last {window:g} s); θ is not identifiable until it does"
+        )
     return None
 
 
@@ -78,18 +85,26 @@ def on_a_log(snap: Snapshot) -> str:
     for i, axle in enumerate(("front", "rear")):
         d1, d2 = (snap.value(f"Y{k}_{i + 1}") - snap.value(f"Y{k}_hat_{i + 1}") for k in (1, 2))
         rows.append(f"| {axle} | {thh[i]:.3f} | {d1:+.2e} | {d2:+.2e} |")
-    said = _frozen(snap) or (f"A log holds no true θ: θ̂ is judged by its settling, the PE level "
-                             f"(θ is identifiable above {snap.scenario.run.pe_threshold:g}) and the innovation")
-    return ("\n".join(rows) + f"\n\n{said}  \nPE level = {snap.value('pe_level'):.3g}" + variants(snap)
-            + f"\n\n{_scene_key(snap)}")
+    said = _frozen(snap) or (
+        f"A log holds no true θ: θ̂ is judged by its settling, the PE level "
+        f"(θ is identifiable above {snap.scenario.run.pe_threshold:g}) and the innovation"
+    )
+    return (
+        "\n".join(rows)
+        + f"\n\n{said}  \nPE level = {snap.value('pe_level'):.3g}"
+        + variants(snap)
+        + f"\n\n{_scene_key(snap)}"
+    )
 
 
 def _scene_key(snap: Snapshot) -> str:
     """The 3D view's key (no true profile on a log)."""
     truth = f"<span style='color:{hex_colour(TRUE_RGB)}'>**blue = z (truth)**</span>, " if snap.truth else ""
-    return (f"3D view, from above: steering δ1 = {snap.value('delta_1'):+.3f} rad (red); "
-            f"bristles ×{DEFLECTION_SCALE:g}, {truth}"
-            f"<span style='color:{hex_colour(HAT_RGB)}'>**orange = ẑ (observer)**</span>")
+    return (
+        f"3D view, from above: steering δ1 = {snap.value('delta_1'):+.3f} rad (red); "
+        f"bristles ×{DEFLECTION_SCALE:g}, {truth}"
+        f"<span style='color:{hex_colour(HAT_RGB)}'>**orange = ẑ (observer)**</span>"
+    )
 
 
 def readouts(snap: Snapshot) -> str:
@@ -109,8 +124,10 @@ def readouts(snap: Snapshot) -> str:
         conv = frozen
     elif snap.t_converged is not None:
         if snap.t_change is not None:
-            conv = (f"θ̂ converged **{snap.t_converged - snap.t_change:.2f} s** after the friction change "
-                    f"at t = {snap.t_change:.2f} s (within {tol})")
+            conv = (
+                f"θ̂ converged **{snap.t_converged - snap.t_change:.2f} s** after the friction change "
+                f"at t = {snap.t_change:.2f} s (within {tol})"
+            )
         else:
             conv = f"θ̂ within {tol} of θ since t = {snap.t_converged:.2f} s"
     elif snap.t_change is not None:
@@ -119,8 +136,12 @@ def readouts(snap: Snapshot) -> str:
         conv = f"θ̂ not yet within {tol} of θ"
     ne = snap.value("norm_err")
     ne_text = "≈ 0" if ne < 1e-12 * max(snap.value("norm_true"), 1e-300) else f"{ne:.2e}"
-    return ("\n".join(rows) + f"\n\n{conv}  \n‖(X̃, z̃)‖ = {ne_text}, PE level = {pe:.3g}"
-            + variants(snap) + f"\n\n{_scene_key(snap)}")
+    return (
+        "\n".join(rows)
+        + f"\n\n{conv}  \n‖(X̃, z̃)‖ = {ne_text}, PE level = {pe:.3g}"
+        + variants(snap)
+        + f"\n\n{_scene_key(snap)}"
+    )
 
 
 def variants(snap: Snapshot) -> str:
@@ -133,13 +154,21 @@ def variants(snap: Snapshot) -> str:
     rows = [f"\n\n| observer | θ̂ front | θ̂ rear | {head} |", "|---|---|---|---|" + "---|" * snap.truth]
     last = snap.variant_window[-1]
     main = np.array([snap.value("theta_hat_1"), snap.value("theta_hat_2")])
-    off = snap.value("norm_err") if snap.truth else float(np.linalg.norm(
-        [snap.value(f"Y1_{i}") - snap.value(f"Y1_hat_{i}") for i in (1, 2)]))
-    for name, colour, (t1, t2, ne) in (("main", "inherit", (*main, off)),
-                                       *zip(snap.variants, map(hex_colour, columns.VARIANTS), last.reshape(-1, 3))):
+    off = (
+        snap.value("norm_err")
+        if snap.truth
+        else float(np.linalg.norm([snap.value(f"Y1_{i}") - snap.value(f"Y1_hat_{i}") for i in (1, 2)]))
+    )
+    for name, colour, (t1, t2, ne) in (
+        ("main", "inherit", (*main, off)),
+        *zip(snap.variants, map(hex_colour, columns.VARIANTS), last.reshape(-1, 3)),
+    ):
         err = np.linalg.norm(np.array([t1, t2]) - th) / np.linalg.norm(th)
-        rows.append(f"| <span style='color:{colour}'>**{name}**</span> | {t1:.3f} | {t2:.3f} | "
-                    + (f"{100 * err:.1f} % | " if snap.truth else "") + f"{ne:.2e} |")
+        rows.append(
+            f"| <span style='color:{colour}'>**{name}**</span> | {t1:.3f} | {t2:.3f} | "
+            + (f"{100 * err:.1f} % | " if snap.truth else "")
+            + f"{ne:.2e} |"
+        )
     return "\n".join(rows)
 
 
@@ -154,10 +183,11 @@ def recording(snap: Snapshot) -> str:
 def playback(snap: Snapshot, name: str, t0: float, t1: float, cut_short: str | None = None) -> str:
     """The Playback folder's line for the recording ``name`` (times t0–t1); ``cut_short``:
     why the file ends early, if it does."""
-    return (f"**Playback** of `{name}`  \n"
-            f"t = {snap.t:.2f} s of {t0:.2f}–{t1:.2f} s · "
-            f"{'playing' if snap.running else 'paused'}"
-            + (f"  \n⚠ {cut_short}" if cut_short is not None else ""))
+    return (
+        f"**Playback** of `{name}`  \n"
+        f"t = {snap.t:.2f} s of {t0:.2f}–{t1:.2f} s · "
+        f"{'playing' if snap.running else 'paused'}" + (f"  \n⚠ {cut_short}" if cut_short is not None else "")
+    )
 
 
 def hex_colour(rgb: tuple[int, int, int]) -> str:

@@ -56,20 +56,35 @@ class VehicleScene:
         # WebGL, building viser's default environment map blocks a new page for 15–20 s
         scene.configure_environment_map(hdri=None)
         scene.configure_default_lights(cast_shadow=False)
-        self.grid = scene.add_grid("/ground", width=200.0, height=200.0, cell_size=1.0, section_size=5.0,
-                                   cell_color=(225, 225, 225), section_color=(190, 190, 190),
-                                   plane_color=(250, 250, 248), plane_opacity=1.0, position=(0.0, 0.0, -0.01),
-                                   fade_distance=60.0, shadow_opacity=0.0)
-        body = np.concatenate([_rect(-0.3, 4.2, 1.7, 0.0),
-                               np.array([[[-l2, 0.0], [l1, 0.0]]]),  # the single track
-                               np.array([[[1.8, 0.0], [1.4, 0.25]], [[1.8, 0.0], [1.4, -0.25]]])])  # heading mark
-        scene.add_box("/vehicle/body_fill", color=(240, 244, 252), dimensions=(4.2, 1.7, 0.01),
-                      position=(-0.3, 0.0, 0.0))
+        self.grid = scene.add_grid(
+            "/ground",
+            width=200.0,
+            height=200.0,
+            cell_size=1.0,
+            section_size=5.0,
+            cell_color=(225, 225, 225),
+            section_color=(190, 190, 190),
+            plane_color=(250, 250, 248),
+            plane_opacity=1.0,
+            position=(0.0, 0.0, -0.01),
+            fade_distance=60.0,
+            shadow_opacity=0.0,
+        )
+        body = np.concatenate(
+            [
+                _rect(-0.3, 4.2, 1.7, 0.0),
+                np.array([[[-l2, 0.0], [l1, 0.0]]]),  # the single track
+                np.array([[[1.8, 0.0], [1.4, 0.25]], [[1.8, 0.0], [1.4, -0.25]]]),
+            ]
+        )  # heading mark
+        scene.add_box(
+            "/vehicle/body_fill", color=(240, 244, 252), dimensions=(4.2, 1.7, 0.01), position=(-0.3, 0.0, 0.0)
+        )
         scene.add_line_segments("/vehicle/body", _lift(body), BODY_RGB, thickness=0.04)
-        self.wheels = scene.add_line_segments("/vehicle/wheels", _lift(self._wheels(0.0, 0.0)),
-                                              (20, 20, 20), thickness=0.05)
-        self.steer = scene.add_line_segments("/vehicle/steer", _lift(self._steer(0.0)), (200, 40, 40),
-                                             thickness=0.03)
+        self.wheels = scene.add_line_segments(
+            "/vehicle/wheels", _lift(self._wheels(0.0, 0.0)), (20, 20, 20), thickness=0.05
+        )
+        self.steer = scene.add_line_segments("/vehicle/steer", _lift(self._steer(0.0)), (200, 40, 40), thickness=0.03)
         xi = np.linspace(0.0, 1.0, BRISTLES)
         self._xi = xi
         empty = np.zeros((2 * (2 * BRISTLES - 1), 2, 3))
@@ -122,6 +137,6 @@ class VehicleScene:
         pts = np.zeros((PATH_POINTS, 2))
         if len(p):
             rel = (p[-PATH_POINTS:, 1:] - [x, y]) @ to_car.T
-            pts[-len(rel):] = rel
+            pts[-len(rel) :] = rel
             pts[: PATH_POINTS - len(rel)] = rel[0]
         self.path.points = _lift(np.stack([pts[:-1], pts[1:]], axis=1), 0.0)

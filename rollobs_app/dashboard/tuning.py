@@ -11,15 +11,25 @@ import math
 import os
 import threading
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
 from ..errors import ScenarioError
 from ..scenario import apply_variation
 from ..scenario.runs import split_key
-from ..sweep.maps import (DEFAULT_SEEDS, MAP_KEYS, MAP_METRICS, TuningMap, axis, check_keys, compute_map, current,
-                          default_range, seed_axis)
+from ..sweep.maps import (
+    DEFAULT_SEEDS,
+    MAP_KEYS,
+    MAP_METRICS,
+    TuningMap,
+    axis,
+    check_keys,
+    compute_map,
+    current,
+    default_range,
+    seed_axis,
+)
 from ..sweep.process import Cancelled, ProcessExecutor
 from ..sweep.rows import sweep_csv_bytes
 from .live import LiveRun
@@ -62,8 +72,9 @@ def _position(v: float, values, log: bool) -> float | None:
     return float(np.interp(f(v), grid, np.arange(len(grid)))) + 0.5
 
 
-def heatmap_svg(m: TuningMap, *, selected: tuple[int, int] | None = None,
-                mark: tuple[float, float] | None = None) -> str:
+def heatmap_svg(
+    m: TuningMap, *, selected: tuple[int, int] | None = None, mark: tuple[float, float] | None = None
+) -> str:
     """The map as an SVG: cells coloured by value (log scale for a log metric), hatched
     where there is none, a colour bar, ticks in the keys' values, the ``selected`` cell
     (i, j) outlined and the current setting ``mark`` (x, y values) as a ring."""
@@ -76,14 +87,16 @@ def heatmap_svg(m: TuningMap, *, selected: tuple[int, int] | None = None,
     span = hi - lo if hi > lo else 1.0
     w, h = nx * cell, ny * cell
     width, height = LEFT + w + 12 + BAR + 48, TOP + h + 46
-    out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" '
-           f'font-family="sans-serif" font-size="10" role="img" aria-label="tuning map">',
-           '<defs><pattern id="rollobs-hatch" width="6" height="6" patternUnits="userSpaceOnUse" '
-           f'patternTransform="rotate(45)"><rect width="6" height="6" fill="{NO_VALUE}"/>'
-           '<line x1="0" y1="0" x2="0" y2="6" stroke="#808080" stroke-width="2"/></pattern>'
-           '<linearGradient id="rollobs-bar" x1="0" y1="1" x2="0" y2="0">'
-           + "".join(f'<stop offset="{k / 4:g}" stop-color="{colour(k / 4)}"/>' for k in range(5))
-           + "</linearGradient></defs>"]
+    out = [
+        f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" '
+        f'font-family="sans-serif" font-size="10" role="img" aria-label="tuning map">',
+        '<defs><pattern id="rollobs-hatch" width="6" height="6" patternUnits="userSpaceOnUse" '
+        f'patternTransform="rotate(45)"><rect width="6" height="6" fill="{NO_VALUE}"/>'
+        '<line x1="0" y1="0" x2="0" y2="6" stroke="#808080" stroke-width="2"/></pattern>'
+        '<linearGradient id="rollobs-bar" x1="0" y1="1" x2="0" y2="0">'
+        + "".join(f'<stop offset="{k / 4:g}" stop-color="{colour(k / 4)}"/>' for k in range(5))
+        + "</linearGradient></defs>",
+    ]
     for j in range(ny):  # row j = y.values[j], drawn bottom-up
         y0 = TOP + (ny - 1 - j) * cell
         for i in range(nx):
@@ -92,29 +105,39 @@ def heatmap_svg(m: TuningMap, *, selected: tuple[int, int] | None = None,
             fill = colour((v[j, i] - lo) / span) if ok else "url(#rollobs-hatch)"
             said = fmt(val) if ok else NO_VALUE_SAID
             tip = f"{kx.label} = {fmt(m.x.values[i])}, {ky.label} = {fmt(m.y.values[j])}: {said}"
-            out.append(f'<rect x="{LEFT + i * cell}" y="{y0}" width="{cell}" height="{cell}" fill="{fill}" '
-                       f'data-cell="{i},{j}"><title>{html.escape(tip)}</title></rect>')
+            out.append(
+                f'<rect x="{LEFT + i * cell}" y="{y0}" width="{cell}" height="{cell}" fill="{fill}" '
+                f'data-cell="{i},{j}"><title>{html.escape(tip)}</title></rect>'
+            )
     if selected is not None:
         i, j = selected
-        out.append(f'<rect x="{LEFT + i * cell + 1}" y="{TOP + (ny - 1 - j) * cell + 1}" width="{cell - 2}" '
-                   f'height="{cell - 2}" fill="none" stroke="#000" stroke-width="2" data-selected="{i},{j}"/>')
+        out.append(
+            f'<rect x="{LEFT + i * cell + 1}" y="{TOP + (ny - 1 - j) * cell + 1}" width="{cell - 2}" '
+            f'height="{cell - 2}" fill="none" stroke="#000" stroke-width="2" data-selected="{i},{j}"/>'
+        )
     if mark is not None:
         px, py = _position(mark[0], m.x.values, kx.log), _position(mark[1], m.y.values, ky.log)
         if px is not None and py is not None:
             cx, cy = LEFT + px * cell, TOP + h - py * cell
-            out.append(f'<circle cx="{cx:.1f}" cy="{cy:.1f}" r="5" fill="none" stroke="#fff" stroke-width="2.5"/>'
-                       f'<circle cx="{cx:.1f}" cy="{cy:.1f}" r="5" fill="none" stroke="#d23c3c" stroke-width="1.2" '
-                       f'data-mark="1"><title>the live run\'s setting</title></circle>')
+            out.append(
+                f'<circle cx="{cx:.1f}" cy="{cy:.1f}" r="5" fill="none" stroke="#fff" stroke-width="2.5"/>'
+                f'<circle cx="{cx:.1f}" cy="{cy:.1f}" r="5" fill="none" stroke="#d23c3c" stroke-width="1.2" '
+                f'data-mark="1"><title>the live run\'s setting</title></circle>'
+            )
     for i in _ticks(nx, cell):
         x = LEFT + (i + 0.5) * cell
         out.append(f'<text x="{x}" y="{TOP + h + 12}" text-anchor="middle">{fmt(m.x.values[i], 2)}</text>')
     for j in _ticks(ny, cell):
         y = TOP + h - (j + 0.5) * cell + 3
         out.append(f'<text x="{LEFT - 4}" y="{y}" text-anchor="end">{fmt(m.y.values[j], 2)}</text>')
-    out.append(f'<text x="{LEFT + w / 2}" y="{TOP + h + 28}" text-anchor="middle" font-size="11">'
-               f'{html.escape(kx.label)}</text>')
-    out.append(f'<text transform="translate(11,{TOP + h / 2}) rotate(-90)" text-anchor="middle" font-size="11">'
-               f'{html.escape(ky.label)}</text>')
+    out.append(
+        f'<text x="{LEFT + w / 2}" y="{TOP + h + 28}" text-anchor="middle" font-size="11">'
+        f"{html.escape(kx.label)}</text>"
+    )
+    out.append(
+        f'<text transform="translate(11,{TOP + h / 2}) rotate(-90)" text-anchor="middle" font-size="11">'
+        f"{html.escape(ky.label)}</text>"
+    )
     bx = LEFT + w + 12
     out.append(f'<rect x="{bx}" y="{TOP}" width="{BAR}" height="{h}" fill="url(#rollobs-bar)"/>')
     for k in range(3):
@@ -122,8 +145,10 @@ def heatmap_svg(m: TuningMap, *, selected: tuple[int, int] | None = None,
         t = lo + u * span
         label = fmt(10.0**t if metric.log else t, 2)
         out.append(f'<text x="{bx + BAR + 3}" y="{TOP + h - u * h + 3}">{label}</text>')
-    out.append(f'<rect x="{LEFT}" y="{TOP + h + 34}" width="10" height="10" fill="url(#rollobs-hatch)"/>'
-               f'<text x="{LEFT + 14}" y="{TOP + h + 43}">no value (not converged, or not finished)</text></svg>')
+    out.append(
+        f'<rect x="{LEFT}" y="{TOP + h + 34}" width="10" height="10" fill="url(#rollobs-hatch)"/>'
+        f'<text x="{LEFT + 14}" y="{TOP + h + 43}">no value (not converged, or not finished)</text></svg>'
+    )
     return "".join(out)
 
 
@@ -145,8 +170,10 @@ class MapTab:
         labels = [k.label for k in MAP_KEYS.values()]
         self._key_of = {k.label: k.key for k in MAP_KEYS.values()}
         self._metric_of = {m.label: m.name for m in MAP_METRICS.values()}
-        gui.add_markdown("A grid of runs of the current settings from t = 0, two keys varied; "
-                         "each cell coloured by the figure of merit chosen.")
+        gui.add_markdown(
+            "A grid of runs of the current settings from t = 0, two keys varied; "
+            "each cell coloured by the figure of merit chosen."
+        )
         self.axes = {}
         for name, key in (("Horizontal", DEFAULT_X), ("Vertical", DEFAULT_Y)):
             dd = gui.add_dropdown(name, labels, initial_value=MAP_KEYS[key].label)
@@ -157,17 +184,32 @@ class MapTab:
             self.axes[name] = (dd, lo, hi, log, n)
             dd.on_update(lambda e, name=name: self._defaults(name))
             self._defaults(name)
-        self.metric_dd = gui.add_dropdown("Figure of merit", list(self._metric_of),
-                                          initial_value=next(iter(self._metric_of)))
-        self.seeds = gui.add_number("Noise seeds K", DEFAULT_SEEDS, min=2, max=32, step=1, visible=False,
-                                    hint="Runs per cell, each with its own sensor noise (seeds from the "
-                                         "scenario's run.seed on); the cell is their mean")
-        self.metric_dd.on_update(lambda e: setattr(self.seeds, "visible",
-                                                   MAP_METRICS[self._metric_of[self.metric_dd.value]].seeds))
-        self.horizon = gui.add_number("Horizon [s]", float(live.latest.scenario.run.duration), min=0.1, max=3600.0,
-                                      hint="Each run goes from t = 0 to here (default: the scenario's end)")
-        self.compute_btn = gui.add_button("Compute map", hint="In a worker process at a lower CPU priority: "
-                                                              "the live run keeps its speed")
+        self.metric_dd = gui.add_dropdown(
+            "Figure of merit", list(self._metric_of), initial_value=next(iter(self._metric_of))
+        )
+        self.seeds = gui.add_number(
+            "Noise seeds K",
+            DEFAULT_SEEDS,
+            min=2,
+            max=32,
+            step=1,
+            visible=False,
+            hint="Runs per cell, each with its own sensor noise (seeds from the "
+            "scenario's run.seed on); the cell is their mean",
+        )
+        self.metric_dd.on_update(
+            lambda e: setattr(self.seeds, "visible", MAP_METRICS[self._metric_of[self.metric_dd.value]].seeds)
+        )
+        self.horizon = gui.add_number(
+            "Horizon [s]",
+            float(live.latest.scenario.run.duration),
+            min=0.1,
+            max=3600.0,
+            hint="Each run goes from t = 0 to here (default: the scenario's end)",
+        )
+        self.compute_btn = gui.add_button(
+            "Compute map", hint="In a worker process at a lower CPU priority: the live run keeps its speed"
+        )
         self.compute_btn.on_click(lambda e: self.start())
         self.cancel_btn = gui.add_button("Cancel", color="red", visible=False)
         self.cancel_btn.on_click(lambda e: self.cancel())
@@ -181,8 +223,9 @@ class MapTab:
         self.cell_md = gui.add_markdown("", visible=False)
         self.apply_btn = gui.add_button("Apply this cell to the live run", visible=False)
         self.apply_btn.on_click(lambda e: self.apply())
-        self.export_btn = gui.add_button("Export map (.csv)", color="gray", visible=False,
-                                         hint="The rows `rollobs sweep` writes for this grid")
+        self.export_btn = gui.add_button(
+            "Export map (.csv)", color="gray", visible=False, hint="The rows `rollobs sweep` writes for this grid"
+        )
         self.export_btn.on_click(self._on_export)
 
     # --- controls -------------------------------------------------------------------------
@@ -220,8 +263,9 @@ class MapTab:
             self.status_md.content = f"⚠ Not computed: {html.escape(str(e))}"
             return
         self._executor = executor(report=self._said)
-        self._thread = threading.Thread(target=self._work, args=(base, x, y, metric, k), name="rollobs-map",
-                                        daemon=True)
+        self._thread = threading.Thread(
+            target=self._work, args=(base, x, y, metric, k), name="rollobs-map", daemon=True
+        )
         self.compute_btn.visible, self.cancel_btn.visible = False, True
         self.progress.value, self.progress.visible = 0.0, True
         n = len(x.values) * len(y.values) * k
@@ -249,8 +293,9 @@ class MapTab:
             self.map = m
             wall = time.perf_counter() - t0
             missing = int(np.sum(~np.isfinite(m.values)))
-            self.status_md.content = (f"{n} runs in {wall:.1f} s" + (f"; {missing} cells without a value"
-                                                                      if missing else ""))
+            self.status_md.content = f"{n} runs in {wall:.1f} s" + (
+                f"; {missing} cells without a value" if missing else ""
+            )
             self._show_map()
         finally:
             self.progress.visible = False
@@ -294,9 +339,11 @@ class MapTab:
         metric = MAP_METRICS[m.metric]
         said = fmt(v) if np.isfinite(v) else NO_VALUE_SAID
         best = m.best()
-        self.cell_md.content = (f"{html.escape(MAP_KEYS[m.x.key].label)} = {fmt(m.x.values[i])}, "
-                                f"{html.escape(MAP_KEYS[m.y.key].label)} = {fmt(m.y.values[j])}: "
-                                f"{html.escape(metric.label)} = {said}" + (" (the best cell)" if sel == best else ""))
+        self.cell_md.content = (
+            f"{html.escape(MAP_KEYS[m.x.key].label)} = {fmt(m.x.values[i])}, "
+            f"{html.escape(MAP_KEYS[m.y.key].label)} = {fmt(m.y.values[j])}: "
+            f"{html.escape(metric.label)} = {said}" + (" (the best cell)" if sel == best else "")
+        )
 
     def apply(self) -> None:
         """The selected cell's values into the live run (the Tune controls follow)."""

@@ -52,7 +52,7 @@ def write_table(out, names: Sequence[str], columns: Sequence[np.ndarray]) -> Non
     line = ",".join([NUMBER] * len(names)) + "\n"
     n = len(columns[0]) if len(columns) else 0
     for i in range(0, n, CHUNK):
-        chunk = np.column_stack([np.asarray(c[i:i + CHUNK], dtype=float) for c in columns])
+        chunk = np.column_stack([np.asarray(c[i : i + CHUNK], dtype=float) for c in columns])
         out.write((line * len(chunk)) % tuple(chunk.ravel().tolist()))
 
 

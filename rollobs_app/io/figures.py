@@ -91,8 +91,15 @@ def theta_figure(traj):
     jumps = traj.t[1:][np.any(theta[1:] != theta[:-1], axis=1)] if truth else []
     for i, (ax, name) in enumerate(zip(axes, AXLES)):
         if truth:
-            ax.plot(traj.t, theta[:, i], color="0.2", lw=1.2, ls="--", drawstyle="steps-post",
-                    label=rf"$\theta_{i + 1}$ (true)")
+            ax.plot(
+                traj.t,
+                theta[:, i],
+                color="0.2",
+                lw=1.2,
+                ls="--",
+                drawstyle="steps-post",
+                label=rf"$\theta_{i + 1}$ (true)",
+            )
         ax.plot(traj.t, theta_hat[:, i], color="C1", lw=1.5, label=rf"$\hat\theta_{i + 1}$")
         for tj in jumps:
             ax.axvline(tj, color="0.6", lw=0.8, ls=":")
@@ -102,8 +109,11 @@ def theta_figure(traj):
         ax.legend(loc="upper right", frameon=False, ncols=2)
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("t [s]")
-    fig.suptitle(rf"{_title(traj)}: $\hat\theta$ converging to $\theta$" if truth else
-                 rf"{_title(traj)}: $\hat\theta$ on a measured log (no true $\theta$)")
+    fig.suptitle(
+        rf"{_title(traj)}: $\hat\theta$ converging to $\theta$"
+        if truth
+        else rf"{_title(traj)}: $\hat\theta$ on a measured log (no true $\theta$)"
+    )
     return fig
 
 
@@ -148,8 +158,11 @@ def profiles_figure(traj, times):
                 ax.set_xlabel(r"$\xi$ [-]")
             if i == 0 and j == len(times) - 1:
                 ax.legend(frameon=False, fontsize="small")
-    fig.suptitle(f"{_title(traj)}: bristle profiles, truth and estimate" if truth else
-                 f"{_title(traj)}: bristle profiles ẑ (no true z on a log)")
+    fig.suptitle(
+        f"{_title(traj)}: bristle profiles, truth and estimate"
+        if truth
+        else f"{_title(traj)}: bristle profiles ẑ (no true z on a log)"
+    )
     return fig
 
 
@@ -208,8 +221,7 @@ def measurements_figure(traj):
     axes[0, 1].set_title("innovation Y − Ŷ")
     for a in axes[-1]:
         a.set_xlabel("t [s]")
-    fig.suptitle(f"{_title(traj)}: measurements against the observer's prediction "
-                 f"(y ranges from t = {after:g} s)")
+    fig.suptitle(f"{_title(traj)}: measurements against the observer's prediction (y ranges from t = {after:g} s)")
     return fig
 
 
@@ -221,8 +233,9 @@ def pe_figure(traj):
     ax.plot(traj.t, np.where(pe > 0, pe, np.nan), color="C2", lw=1.5, label="PE level")
     sc = getattr(traj, "scenario", None)
     if sc is not None:
-        ax.axhline(sc.run.pe_threshold, color="0.5", lw=1.0, ls=":",
-                   label=f"identifiable above {sc.run.pe_threshold:g}")
+        ax.axhline(
+            sc.run.pe_threshold, color="0.5", lw=1.0, ls=":", label=f"identifiable above {sc.run.pe_threshold:g}"
+        )
     if np.any(pe > 0):
         ax.set_yscale("log")
     ax.set_xlabel("t [s]")
@@ -233,8 +246,14 @@ def pe_figure(traj):
     return fig
 
 
-def draw(traj, out: Path, *, profile_times: list[float] | tuple[float, ...] = (0.01, 1.0, 5.5),
-         formats: tuple[str, ...] = ("png", "svg"), dpi: int = 150) -> list[Path]:
+def draw(
+    traj,
+    out: Path,
+    *,
+    profile_times: list[float] | tuple[float, ...] = (0.01, 1.0, 5.5),
+    formats: tuple[str, ...] = ("png", "svg"),
+    dpi: int = 150,
+) -> list[Path]:
     """Write the figures of ``plan`` (theta_hat, norms and profiles; without truth
     theta_hat, profiles, states, measurements and pe) as each of ``formats`` into
     ``out``; profile times outside the run are left out (see ``split_profile_times``).
@@ -248,9 +267,14 @@ def draw(traj, out: Path, *, profile_times: list[float] | tuple[float, ...] = (0
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise FiguresError(f"{out}: cannot create the directory: {e.strerror}") from None
-    makers = {"theta_hat": theta_figure, "norms": norms_figure, "states": states_figure,
-              "measurements": measurements_figure, "pe": pe_figure,
-              "profiles": lambda tr: profiles_figure(tr, inside) if inside else None}
+    makers = {
+        "theta_hat": theta_figure,
+        "norms": norms_figure,
+        "states": states_figure,
+        "measurements": measurements_figure,
+        "pe": pe_figure,
+        "profiles": lambda tr: profiles_figure(tr, inside) if inside else None,
+    }
     figs = {name: makers[name](traj) for name in plan(traj)[0]}
     figs = {name: fig for name, fig in figs.items() if fig is not None}
     paths = []

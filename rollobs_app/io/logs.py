@@ -62,8 +62,11 @@ def _columns(path: Path, header: list[str]) -> dict[str, int]:
         found.setdefault(m["name"], i)
     missing = [n for n in NEED if n not in found]
     if missing:
-        why = " (Y2 cannot be derived from Y1: θ enters the measurements only through Y2 − dY1/dt)" \
-            if any(n.startswith("Y2") for n in missing) else ""
+        why = (
+            " (Y2 cannot be derived from Y1: θ enters the measurements only through Y2 − dY1/dt)"
+            if any(n.startswith("Y2") for n in missing)
+            else ""
+        )
         raise LogError(f"{path}: no column {', '.join(missing)}{why}; a log needs {', '.join(NEED)} (docs/logs.md)")
     rates = [n for n in OPTIONAL if n in found]
     if len(rates) == 1:
@@ -126,10 +129,14 @@ def parse_log(data: bytes, path: str | Path, max_gap: float = MAX_GAP) -> Log:
         raise LogError(f"{path}, row {r + 2}, column t: t = {t[r]:g} s does not come after {t[r - 1]:g} s")
     for j, name in enumerate(names[1:], start=1):
         _bridge(path, name, t, values[:, j], max_gap, notes)
-    series = {s: values[:, [names.index(f"{s}_1"), names.index(f"{s}_2")]] for s in (*SERIES, "ddelta")
-              if f"{s}_1" in names}
-    return Log(path, Measured(t=t - t[0], U=series["delta"], Y1=series["Y1"], Y2=series["Y2"],
-                              U_rate=series.get("ddelta")), tuple(notes))
+    series = {
+        s: values[:, [names.index(f"{s}_1"), names.index(f"{s}_2")]] for s in (*SERIES, "ddelta") if f"{s}_1" in names
+    }
+    return Log(
+        path,
+        Measured(t=t - t[0], U=series["delta"], Y1=series["Y1"], Y2=series["Y2"], U_rate=series.get("ddelta")),
+        tuple(notes),
+    )
 
 
 def _recorded(path: Path) -> Log:
@@ -151,9 +158,17 @@ def _recorded(path: Path) -> Log:
         raise LogError(f"{path}: {len(traj.t)} frames; a log needs at least two")
     t = np.asarray(traj.t, float)
     rate = traj.data.get("U_rate")
-    return Log(path, Measured(t=t - t[0], U=np.asarray(traj.U, float), Y1=np.asarray(traj.Y1, float),
-                              Y2=np.asarray(traj.Y2, float), U_rate=None if rate is None else np.asarray(rate, float)),
-               tuple(notes))
+    return Log(
+        path,
+        Measured(
+            t=t - t[0],
+            U=np.asarray(traj.U, float),
+            Y1=np.asarray(traj.Y1, float),
+            Y2=np.asarray(traj.Y2, float),
+            U_rate=None if rate is None else np.asarray(rate, float),
+        ),
+        tuple(notes),
+    )
 
 
 def _bridge(path: Path, name: str, t: np.ndarray, x: np.ndarray, max_gap: float, notes: list[str]) -> None:
@@ -168,8 +183,10 @@ def _bridge(path: Path, name: str, t: np.ndarray, x: np.ndarray, max_gap: float,
             raise LogError(f"{path}, row 2, column {name}: the log starts without a value")
         length = (t[b] if b < len(t) else t[-1]) - t[a - 1]
         if length > max_gap:
-            raise LogError(f"{path}, rows {a + 2}–{b + 1}, column {name}: a gap of {length:g} s "
-                           f"(the longest bridged is {max_gap:g} s)")
+            raise LogError(
+                f"{path}, rows {a + 2}–{b + 1}, column {name}: a gap of {length:g} s "
+                f"(the longest bridged is {max_gap:g} s)"
+            )
         x[a:b] = x[a - 1]
         held += b - a
     notes.append(f"{path}: column {name}: {held} missing samples held from the one before")

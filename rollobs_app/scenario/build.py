@@ -11,8 +11,16 @@ from ..errors import ScenarioError
 from ..vehicle.model import vehicle_system
 
 # keys one batched Problem holds once, for every member: they must agree
-SHARED_KEYS = ("numerics", "run.duration", "run.output_rate", "run.profile_points", "run.pe_window",
-               "sensors.sample_rate", "lyapunov.gamma", "lyapunov.alpha")
+SHARED_KEYS = (
+    "numerics",
+    "run.duration",
+    "run.output_rate",
+    "run.profile_points",
+    "run.pe_window",
+    "sensors.sample_rate",
+    "lyapunov.gamma",
+    "lyapunov.alpha",
+)
 
 
 def problem_batch(scenarios: list) -> Problem:
@@ -38,19 +46,33 @@ def problem_batch(scenarios: list) -> Problem:
     ini = lambda name: np.array([getattr(s.initial, name) for s in scenarios], dtype=float)  # noqa: E731
     return Problem(
         system=system,
-        inputs=SteeringBank([(s.steering.front, s.steering.rear) for s in scenarios],
-                            ramp=[s.steering.ramp for s in scenarios]),
+        inputs=SteeringBank(
+            [(s.steering.front, s.steering.rear) for s in scenarios], ramp=[s.steering.ramp for s in scenarios]
+        ),
         theta=Schedule([(s.friction.theta_1, s.friction.theta_2) for s in scenarios]),
-        X0=ini("X"), z0=ini("z"), X_hat0=ini("X_hat"), z_hat0=ini("z_hat"), theta_hat0=ini("theta_hat"),
-        L1=np.array(L1), rho=ob("rho")[:, None], psi=ob("psi")[:, None],
+        X0=ini("X"),
+        z0=ini("z"),
+        X_hat0=ini("X_hat"),
+        z_hat0=ini("z_hat"),
+        theta_hat0=ini("theta_hat"),
+        L1=np.array(L1),
+        rho=ob("rho")[:, None],
+        psi=ob("psi")[:, None],
         Gamma=ob("Gamma")[:, :, None] * np.eye(2),
         Lambda_hat=system.Lambda * ob("vx_hat_ratio")[:, None],
-        scheme=num.scheme, dt=num.dt, segments_per_step=num.segments_per_step, dxi=num.dxi,
-        substep_tol=num.substep_tol, engine=num.engine,
+        scheme=num.scheme,
+        dt=num.dt,
+        segments_per_step=num.segments_per_step,
+        dxi=num.dxi,
+        substep_tol=num.substep_tol,
+        engine=num.engine,
         noise_Y1=np.array([s.sensors.noise_Y1 for s in scenarios]),
         noise_Y2=np.array([s.sensors.noise_Y2 for s in scenarios]),
-        sample_rate=first.sensors.sample_rate, seeds=tuple(s.run.seed for s in scenarios),
-        xi_out=np.linspace(0.0, 1.0, run.profile_points), pe_window=run.pe_window,
+        sample_rate=first.sensors.sample_rate,
+        seeds=tuple(s.run.seed for s in scenarios),
+        xi_out=np.linspace(0.0, 1.0, run.profile_points),
+        pe_window=run.pe_window,
         P=np.array([np.diag(s.lyapunov.P) for s in scenarios]),
-        gamma_V=first.lyapunov.gamma, alpha_V=first.lyapunov.alpha,
+        gamma_V=first.lyapunov.gamma,
+        alpha_V=first.lyapunov.alpha,
     )

@@ -30,8 +30,9 @@ def resolve(name_or_path: str) -> Path:
         return path
     close = difflib.get_close_matches(name_or_path, named, n=1)
     hint = f"; did you mean {close[0]}?" if close else ""
-    raise ScenarioError(f"{name_or_path}: no bundled scenario and no file of that name{hint} "
-                        "(`rollobs scenarios` lists them)")
+    raise ScenarioError(
+        f"{name_or_path}: no bundled scenario and no file of that name{hint} (`rollobs scenarios` lists them)"
+    )
 
 
 def describe(path: Path) -> str:

@@ -38,12 +38,19 @@ def check_events(events: Sequence[Event], source: str = "events") -> None:
     time grid or the outputs): one line naming the first such edit."""
     for ev in events:
         if ev.key.split(".")[0] in RESTART_SECTIONS:
-            raise ScenarioError(f"{source}: {ev.key} at t = {ev.t:.4g} s cannot change mid-run "
-                                f"(the {ev.key.split('.')[0]} keys are fixed for a run)")
+            raise ScenarioError(
+                f"{source}: {ev.key} at t = {ev.t:.4g} s cannot change mid-run "
+                f"(the {ev.key.split('.')[0]} keys are fixed for a run)"
+            )
 
 
-def simulate_scenario(scenario: Scenario, events: Sequence[Event] = (), progress=None, sinks=(),
-                      report: Callable[[str], None] | None = None) -> Trajectory:
+def simulate_scenario(
+    scenario: Scenario,
+    events: Sequence[Event] = (),
+    progress=None,
+    sinks=(),
+    report: Callable[[str], None] | None = None,
+) -> Trajectory:
     """Run a scenario (with timed scenario edits) to its duration; the Trajectory, with
     its observer variants' runs in ``.variants`` (sinks see the main observer's).
     ``report`` hears "compiling (first run only)…" if the compiled engine compiles."""
@@ -55,8 +62,16 @@ def simulate_scenario(scenario: Scenario, events: Sequence[Event] = (), progress
         state["scenario"] = state["scenario"].edit(event.key, event.value, t=event.t)
         sim.retune(observers(state["scenario"]))
 
-    traj, *others = run(sim, scenario.run.duration, output_every=scenario.output_every, sinks=sinks,
-                        events=events, apply_event=apply, progress=progress, scenario=scenario)
+    traj, *others = run(
+        sim,
+        scenario.run.duration,
+        output_every=scenario.output_every,
+        sinks=sinks,
+        events=events,
+        apply_event=apply,
+        progress=progress,
+        scenario=scenario,
+    )
     traj.data["U_rate"] = steering_rates(scenario, events, traj.t)
     return _with_variants(scenario, traj, others)
 
@@ -179,16 +194,23 @@ def members(base: Scenario, variations: Sequence[Variation | Scenario]) -> list[
 NOT_ON_A_LOG = ("friction", "initial.X", "initial.z", "steering", "sensors")
 
 
-def estimate_log(scenario: Scenario, measured: Measured, progress=None, sinks=(),
-                 report: Callable[[str], None] | None = None) -> Trajectory:
+def estimate_log(
+    scenario: Scenario, measured: Measured, progress=None, sinks=(), report: Callable[[str], None] | None = None
+) -> Trajectory:
     """The estimator and the adaptive observer of ``scenario`` (its vehicle, gains and
     numerics) run on ``measured`` instead of a simulated plant, over the whole log,
     sampled at the scenario's output rate, on its engine, with its observer
     variants beside it on the same log (in ``.variants``). The Trajectory has no truth
     series; ``sinks`` (a recording) get samples as in ``simulate_scenario``, and ``report``
     hears "compiling (first run only)…"."""
-    traj, *others = run(Simulation(observers(scenario).on_log(measured), report=report), measured.duration,
-                        output_every=scenario.output_every, progress=progress, sinks=sinks, scenario=scenario)
+    traj, *others = run(
+        Simulation(observers(scenario).on_log(measured), report=report),
+        measured.duration,
+        output_every=scenario.output_every,
+        progress=progress,
+        sinks=sinks,
+        scenario=scenario,
+    )
     return _with_variants(scenario, traj, others)
 
 
@@ -198,10 +220,15 @@ def unused_on_a_log(scenario: Scenario) -> list[str]:
     return [key for key in NOT_ON_A_LOG if scenario.value(key) != default.value(key)]
 
 
-def simulate_batch(base: Scenario, variations: Sequence[Variation | Scenario], *,
-                   fields: Iterable[str] | None = None, block: int = 16,
-                   progress: Callable[[float], None] | None = None,
-                   report: Callable[[str], None] | None = None) -> list[Trajectory]:
+def simulate_batch(
+    base: Scenario,
+    variations: Sequence[Variation | Scenario],
+    *,
+    fields: Iterable[str] | None = None,
+    block: int = 16,
+    progress: Callable[[float], None] | None = None,
+    report: Callable[[str], None] | None = None,
+) -> list[Trajectory]:
     """Run every variation of ``base`` (dicts of key path → value, see
     ``apply_variation``, or whole Scenarios) together to the duration, sampled at the
     output rate. One Trajectory per variation, in order.
@@ -218,5 +245,12 @@ def simulate_batch(base: Scenario, variations: Sequence[Variation | Scenario], *
     scenarios = members(base, variations)
     sim = Simulation(problem_batch(scenarios), report=report)
     first = scenarios[0]
-    return run(sim, first.run.duration, output_every=first.output_every, fields=fields, block=block,
-               progress=progress, scenarios=scenarios)
+    return run(
+        sim,
+        first.run.duration,
+        output_every=first.output_every,
+        fields=fields,
+        block=block,
+        progress=progress,
+        scenarios=scenarios,
+    )

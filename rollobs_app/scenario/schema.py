@@ -37,8 +37,15 @@ RESTART_SECTIONS = ("numerics", "run")
 
 MAX_SAMPLES = 5e5  # a Trajectory keeps every sample (profiles included: ~2 kB each)
 MAX_STEPS = 1e9
-PROBLEM_KEYS = {"L1": "observer.L1", "rho": "observer.rho", "psi": "observer.psi", "Gamma": "observer.Gamma",
-                "dt": "numerics.dt", "scheme": "numerics.scheme", "engine": "numerics.engine"}  # Problem field → scenario key
+PROBLEM_KEYS = {
+    "L1": "observer.L1",
+    "rho": "observer.rho",
+    "psi": "observer.psi",
+    "Gamma": "observer.Gamma",
+    "dt": "numerics.dt",
+    "scheme": "numerics.scheme",
+    "engine": "numerics.engine",
+}  # Problem field → scenario key
 MAX_SEGMENTS = 2e5
 
 
@@ -143,7 +150,7 @@ class Observer:
         if self.L1 is not None:
             finite(self, "L1")
 
-    def of(self, variant: ObserverVariant) -> "Observer":
+    def of(self, variant: ObserverVariant) -> Observer:
         """The observer ``variant`` is: this one with the gains it sets, and no variants."""
         gains = {f: getattr(variant, f) for f in VARIANT_GAINS if getattr(variant, f) is not None}
         if "q" in gains and "L1" not in gains:  # a variant's q is its gain, not the main's explicit L1
@@ -251,22 +258,31 @@ class Scenario:
         num, run = self.numerics, self.run
         steps = 1.0 / (run.output_rate * num.dt)
         if run.output_rate * num.dt > 1 + 1e-9 or abs(steps - round(steps)) > 1e-6 * steps:
-            raise InvalidField("run.output_rate", f"the output period must be a multiple of numerics.dt "
-                               f"= {num.dt:g} s, got {run.output_rate:g} Hz")
+            raise InvalidField(
+                "run.output_rate",
+                f"the output period must be a multiple of numerics.dt = {num.dt:g} s, got {run.output_rate:g} Hz",
+            )
         if self.steps > MAX_STEPS:
-            raise InvalidField("run.duration", f"{self.steps:.3g} time steps of numerics.dt is too many "
-                               f"(at most {MAX_STEPS:g})")
+            raise InvalidField(
+                "run.duration", f"{self.steps:.3g} time steps of numerics.dt is too many (at most {MAX_STEPS:g})"
+            )
         lam_min = self.vehicle.vx / max(self.vehicle.L) * min(1.0, self.observer.vx_hat_ratio)
         segments = num.segments_per_step / (lam_min * num.dt)
         if num.scheme == "characteristics" and segments > MAX_SEGMENTS:
-            raise InvalidField("numerics.segments_per_step", f"gives {segments:.3g} grid segments per patch "
-                               f"(at most {MAX_SEGMENTS:g}); use fewer or a larger numerics.dt")
+            raise InvalidField(
+                "numerics.segments_per_step",
+                f"gives {segments:.3g} grid segments per patch "
+                f"(at most {MAX_SEGMENTS:g}); use fewer or a larger numerics.dt",
+            )
         if run.record_rate * num.dt > 1 + 1e-9:
             raise InvalidField("run.record_rate", f"must be at most 1/numerics.dt = {1 / num.dt:g} Hz")
         samples = run.duration * run.output_rate
         if samples > MAX_SAMPLES:
-            raise InvalidField("run.output_rate", f"{samples:.3g} samples over run.duration is too many "
-                               f"(at most {MAX_SAMPLES:g}); lower the rate or the duration")
+            raise InvalidField(
+                "run.output_rate",
+                f"{samples:.3g} samples over run.duration is too many "
+                f"(at most {MAX_SAMPLES:g}); lower the rate or the duration",
+            )
         if self.observer.L1 is not None and np.max(np.abs(self.observer.L1)) > 1e8:
             raise InvalidField("observer.L1", "entries must be within ±1e8")
         try:  # what only the assembled problem can tell: Hurwitz L1, the upwind CFL limit, ...
@@ -287,28 +303,31 @@ class Scenario:
     def problem(self) -> Problem:
         return self._problem
 
-    def variants(self) -> list[tuple[ObserverVariant, "Scenario"]]:
+    def variants(self) -> list[tuple[ObserverVariant, Scenario]]:
         """Each observer variant with its scenario: this one with that observer, and none
         beside it (the same plant, steering, sensors and seed: the same measurements)."""
         return [(v, dataclasses.replace(self, observer=self.observer.of(v))) for v in self.observer.variant]
 
     @property
-    def main(self) -> "Scenario":
+    def main(self) -> Scenario:
         """This scenario without its observer variants."""
-        return dataclasses.replace(self, observer=dataclasses.replace(self.observer, variant=())) \
-            if self.observer.variant else self
+        return (
+            dataclasses.replace(self, observer=dataclasses.replace(self.observer, variant=()))
+            if self.observer.variant
+            else self
+        )
 
     def __reduce__(self):
         """Pickled as its plain data (the cached Problem holds closures): rebuilt and
         checked again on unpickling."""
         return from_dict, (to_dict(self),)
 
-    def edit(self, key: str, value: Any, t: float | None = None) -> "Scenario":
+    def edit(self, key: str, value: Any, t: float | None = None) -> Scenario:
         """A copy with ``key`` (a dotted path) set to ``value``. For ``friction.theta_i``
         a number with a time t means "θ_i = value from t on"."""
         return self.edits({key: value}, t)
 
-    def edits(self, changes: dict[str, Any], t: float | None = None) -> "Scenario":
+    def edits(self, changes: dict[str, Any], t: float | None = None) -> Scenario:
         """A copy with every change applied, validated once as a whole."""
         data = to_dict(self)
         for key, value in changes.items():
@@ -438,5 +457,3 @@ def to_dict(obj) -> dict:
         return x
 
     return plain(obj)
-
-

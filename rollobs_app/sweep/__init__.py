@@ -4,9 +4,29 @@ variation, or statistics over one key (``rows``). The layer's face; its modules 
 each other directly."""
 
 from .plan import Vary, grid, parse_vary
-from .rows import SWEEP_COLUMNS_DOC, SWEEP_FIELDS, aggregate, sweep_columns, sweep_rows, write_aggregate_csv, \
-    write_sweep_csv
+from .rows import (
+    SWEEP_COLUMNS_DOC,
+    SWEEP_FIELDS,
+    aggregate,
+    sweep_columns,
+    sweep_rows,
+    write_aggregate_csv,
+    write_sweep_csv,
+)
 from .run import Interrupted, run_batch, sweep
 
-__all__ = ["SWEEP_COLUMNS_DOC", "SWEEP_FIELDS", "Interrupted", "Vary", "aggregate", "grid", "parse_vary",
-           "run_batch", "sweep", "sweep_columns", "sweep_rows", "write_aggregate_csv", "write_sweep_csv"]
+__all__ = [
+    "SWEEP_COLUMNS_DOC",
+    "SWEEP_FIELDS",
+    "Interrupted",
+    "Vary",
+    "aggregate",
+    "grid",
+    "parse_vary",
+    "run_batch",
+    "sweep",
+    "sweep_columns",
+    "sweep_rows",
+    "write_aggregate_csv",
+    "write_sweep_csv",
+]

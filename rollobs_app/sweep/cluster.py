@@ -52,13 +52,17 @@ def check_workers(versions: dict[str, object], mine: str) -> None:
     raised. One line naming the first worker that lacks rollobs or runs another one."""
     for worker, v in sorted(versions.items()):
         if isinstance(v, importlib.metadata.PackageNotFoundError):
-            raise UserError(f"--dask: worker {worker} has no rollobs installed (this machine has rollobs {mine}); "
-                            "install the same version on every worker")
+            raise UserError(
+                f"--dask: worker {worker} has no rollobs installed (this machine has rollobs {mine}); "
+                "install the same version on every worker"
+            )
         if isinstance(v, BaseException):
             raise UserError(f"--dask: worker {worker} cannot tell its rollobs version: {type(v).__name__}: {v}")
         if v != mine:
-            raise UserError(f"--dask: worker {worker} has rollobs {v}, this machine rollobs {mine}; "
-                            "install the same version on every worker")
+            raise UserError(
+                f"--dask: worker {worker} has rollobs {v}, this machine rollobs {mine}; "
+                "install the same version on every worker"
+            )
 
 
 def _quiet_worker() -> None:
@@ -91,16 +95,20 @@ class DaskExecutor:
         self.address, self.n_workers = address, n_workers
         self.cluster = self.client = None
 
-    def __enter__(self) -> "DaskExecutor":
+    def __enter__(self) -> DaskExecutor:
         d = _distributed()
         try:
             if self.address == "local":
                 import dask
 
                 with dask.config.set({MALLOC_TRIM: None, NUMBA_THREADS: 1}), _workers_ignore_ctrl_c():
-                    self.cluster = d.LocalCluster(n_workers=self.n_workers or os.cpu_count() or 1,
-                                                  threads_per_worker=1, processes=True, host="127.0.0.1",
-                                                  dashboard_address=None)
+                    self.cluster = d.LocalCluster(
+                        n_workers=self.n_workers or os.cpu_count() or 1,
+                        threads_per_worker=1,
+                        processes=True,
+                        host="127.0.0.1",
+                        dashboard_address=None,
+                    )
                 self.client = d.Client(self.cluster)
                 self.client.run(_quiet_worker)
             else:
@@ -112,8 +120,9 @@ class DaskExecutor:
             self.client.wait_for_workers(1, timeout=WAIT_FOR_WORKERS)
         except TimeoutError:
             self.close()
-            raise UserError(f"--dask {self.address}: the scheduler has no workers "
-                            f"(waited {WAIT_FOR_WORKERS:g} s)") from None
+            raise UserError(
+                f"--dask {self.address}: the scheduler has no workers (waited {WAIT_FOR_WORKERS:g} s)"
+            ) from None
         check_workers(self.client.run(importlib.metadata.version, "rollobs", on_error="return"), local_version())
         return self
 
@@ -138,8 +147,7 @@ class DaskExecutor:
         """``fn(*task)`` of every task on the cluster (a sweep's ``run_batch`` unless told);
         ``done(i, result)`` as each finishes."""
         d = _distributed()
-        futures = {self.client.submit(fn, *task, retries=RETRIES, pure=False): i
-                   for i, task in enumerate(tasks)}
+        futures = {self.client.submit(fn, *task, retries=RETRIES, pure=False): i for i, task in enumerate(tasks)}
         try:
             for future in d.as_completed(futures):
                 done(futures[future], future.result())

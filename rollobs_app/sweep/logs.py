@@ -11,8 +11,18 @@ from ..core.metrics import estimate_summary
 from ..io.logs import LogError, parse_log
 from ..scenario import Scenario, estimate_log, loads
 
-LOG_COLUMNS = ("log", "status", "theta_hat_1", "theta_hat_2", "spread_1", "spread_2", "settled_at", "pe_level",
-               "t_end", "message")
+LOG_COLUMNS = (
+    "log",
+    "status",
+    "theta_hat_1",
+    "theta_hat_2",
+    "spread_1",
+    "spread_2",
+    "settled_at",
+    "pe_level",
+    "t_end",
+    "message",
+)
 
 
 def estimate_row(toml: str, name: str, data: bytes, max_gap: float, window: float) -> dict:
@@ -24,14 +34,29 @@ def estimate_row(toml: str, name: str, data: bytes, max_gap: float, window: floa
         return dict(log=name, status="unreadable", message=str(e))
     scenario = loads(toml, source="the scenario")
     s = estimate_summary(estimate_log(scenario, log.measured), window=window, threshold=scenario.run.pe_threshold)
-    return dict(log=name, status=s["status"], theta_hat_1=s["theta_hat_final"][0], theta_hat_2=s["theta_hat_final"][1],
-                spread_1=s["spread"][0], spread_2=s["spread"][1],
-                settled_at="" if s["settled_at"] is None else s["settled_at"], pe_level=s["pe_level"],
-                t_end=s["t_end"], message="; ".join([*log.notes, *([s["message"]] if s["message"] else [])]))
+    return dict(
+        log=name,
+        status=s["status"],
+        theta_hat_1=s["theta_hat_final"][0],
+        theta_hat_2=s["theta_hat_final"][1],
+        spread_1=s["spread"][0],
+        spread_2=s["spread"][1],
+        settled_at="" if s["settled_at"] is None else s["settled_at"],
+        pe_level=s["pe_level"],
+        t_end=s["t_end"],
+        message="; ".join([*log.notes, *([s["message"]] if s["message"] else [])]),
+    )
 
 
-def estimate_rows(scenario: Scenario, paths: Sequence[str], *, max_gap: float, window: float, executor=None,
-                  done: Callable[[dict], None] | None = None) -> list[dict]:
+def estimate_rows(
+    scenario: Scenario,
+    paths: Sequence[str],
+    *,
+    max_gap: float,
+    window: float,
+    executor=None,
+    done: Callable[[dict], None] | None = None,
+) -> list[dict]:
     """The rows of ``paths``, in order (``done`` hears each as it finishes): here, or one
     task per log on ``executor``. A file that cannot be read is an "unreadable" row."""
     toml = scenario.dumps()

@@ -26,15 +26,18 @@ class MapKey:
     log: bool  # spaced geometrically by default
 
 
-MAP_KEYS = {k.key: k for k in (
-    MapKey("observer.q", "q [1/s]", True),
-    MapKey("observer.rho", "ϱ [1/s]", True),
-    MapKey("observer.psi", "ψ [1/s]", True),
-    MapKey("observer.Gamma", "Γ (both axles)", True),
-    MapKey("steering.front.amplitude[0]", "steering amplitude, first sine [rad]", False),
-    MapKey("sensors.noise_Y1", "noise on Y1 [m/s] (both axles)", False),
-    MapKey("sensors.noise_Y2", "noise on Y2 [m/s²] (both axles)", False),
-)}
+MAP_KEYS = {
+    k.key: k
+    for k in (
+        MapKey("observer.q", "q [1/s]", True),
+        MapKey("observer.rho", "ϱ [1/s]", True),
+        MapKey("observer.psi", "ψ [1/s]", True),
+        MapKey("observer.Gamma", "Γ (both axles)", True),
+        MapKey("steering.front.amplitude[0]", "steering amplitude, first sine [rad]", False),
+        MapKey("sensors.noise_Y1", "noise on Y1 [m/s] (both axles)", False),
+        MapKey("sensors.noise_Y2", "noise on Y2 [m/s²] (both axles)", False),
+    )
+}
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -45,14 +48,19 @@ class MapMetric:
     seeds: bool = False  # a mean over runs with K noise seeds (the sensors' noise matters)
 
 
-MAP_METRICS = {m.name: m for m in (
-    MapMetric("t_conv", f"θ̂ convergence time after the last friction change, within "
-                        f"{CONVERGENCE_TOL:.0%} [s]", False),
-    MapMetric("rms_norm_err", "RMS ‖(X̃, z̃)‖ over the run", True),
-    MapMetric("theta_hat_relerr_final", "final ‖θ̂ − θ‖ / ‖θ‖", True),
-    MapMetric("rms_theta_hat_err_last_1s", "RMS ‖θ̂ − θ‖ over the last second, mean over K noise seeds", True,
-              seeds=True),
-)}
+MAP_METRICS = {
+    m.name: m
+    for m in (
+        MapMetric(
+            "t_conv", f"θ̂ convergence time after the last friction change, within {CONVERGENCE_TOL:.0%} [s]", False
+        ),
+        MapMetric("rms_norm_err", "RMS ‖(X̃, z̃)‖ over the run", True),
+        MapMetric("theta_hat_relerr_final", "final ‖θ̂ − θ‖ / ‖θ‖", True),
+        MapMetric(
+            "rms_theta_hat_err_last_1s", "RMS ‖θ̂ − θ‖ over the last second, mean over K noise seeds", True, seeds=True
+        ),
+    )
+}
 DEFAULT_SEEDS = 4  # K, for a metric over noise seeds
 
 
@@ -148,8 +156,16 @@ def seed_axis(base: Scenario, k: int) -> Vary:
     return Vary("run.seed", spaced(s, s + k - 1, k, False))
 
 
-def compute_map(base: Scenario, x: Vary, y: Vary, metric: str, *, seeds: int = DEFAULT_SEEDS,
-                executor: Executor | None = None, progress: Callable[[float], None] | None = None) -> TuningMap:
+def compute_map(
+    base: Scenario,
+    x: Vary,
+    y: Vary,
+    metric: str,
+    *,
+    seeds: int = DEFAULT_SEEDS,
+    executor: Executor | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> TuningMap:
     """The map of ``metric`` over the grid ``x`` × ``y`` of ``base`` (its duration the
     horizon), one batch per grid row; a metric over noise seeds is the mean over
     ``seeds`` runs per cell (no value if one of them has none)."""

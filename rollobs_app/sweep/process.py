@@ -50,8 +50,10 @@ class ProcessExecutor:
         todo, results = ctx.Queue(), ctx.Queue()
         for item in enumerate(tasks):
             todo.put(item)
-        procs = [ctx.Process(target=_serve, args=(todo, results, self.nice), daemon=True)
-                 for _ in range(min(self.workers, len(tasks)))]
+        procs = [
+            ctx.Process(target=_serve, args=(todo, results, self.nice), daemon=True)
+            for _ in range(min(self.workers, len(tasks)))
+        ]
         for p in procs:
             todo.put(None)
             p.start()

@@ -15,7 +15,6 @@ from ..core.outputs import Trajectory
 from ..io.export import rows_bytes, write_rows
 from ..scenario import Variation
 
-
 SWEEP_COLUMNS_DOC = """\
 one row per variation:
   <KEY> ...                 the varied values, one column per --vary
@@ -43,7 +42,9 @@ SWEEP_FIELDS = ("X", "X_hat", "theta", "theta_hat", "norm_err")
 LAST_SECONDS = 1.0  # [s] the window of rms_theta_hat_err_last_1s
 
 
-def sweep_rows(variations: Sequence[Variation], trajs: Sequence[Trajectory], tol: float = CONVERGENCE_TOL) -> list[dict]:
+def sweep_rows(
+    variations: Sequence[Variation], trajs: Sequence[Trajectory], tol: float = CONVERGENCE_TOL
+) -> list[dict]:
     rows = []
     for var, tr in zip(variations, trajs):
         row: dict[str, Any] = dict(var)
@@ -76,9 +77,16 @@ def pad_phases(rows: list[dict]) -> list[dict]:
 def sweep_columns(rows: Sequence[dict], keys: Sequence[str]) -> list[str]:
     n_phases = max(sum(1 for c in r if c.startswith("t_conv_phase_")) for r in rows)
     n_theta = sum(1 for c in rows[0] if c.startswith("theta_hat_err_final_"))
-    return [*keys, "status", *[f"t_conv_phase_{k}" for k in range(1, n_phases + 1)], "rms_state_err",
-            "rms_norm_err", *[f"theta_hat_err_final_{i}" for i in range(1, n_theta + 1)], "theta_hat_relerr_final",
-            "rms_theta_hat_err_last_1s"]
+    return [
+        *keys,
+        "status",
+        *[f"t_conv_phase_{k}" for k in range(1, n_phases + 1)],
+        "rms_state_err",
+        "rms_norm_err",
+        *[f"theta_hat_err_final_{i}" for i in range(1, n_theta + 1)],
+        "theta_hat_relerr_final",
+        "rms_theta_hat_err_last_1s",
+    ]
 
 
 def write_sweep_csv(path: Path, rows: Sequence[dict], keys: Sequence[str]) -> None:
@@ -98,8 +106,12 @@ def _stats(values: np.ndarray) -> dict[str, float]:
     v = values[np.isfinite(values)]
     if len(v) == 0:
         return dict.fromkeys(STATISTICS, math.nan)
-    return dict(mean=float(np.mean(v)), std=float(np.std(v, ddof=1)) if len(v) > 1 else math.nan,
-                q05=float(np.quantile(v, 0.05)), q95=float(np.quantile(v, 0.95)))
+    return dict(
+        mean=float(np.mean(v)),
+        std=float(np.std(v, ddof=1)) if len(v) > 1 else math.nan,
+        q05=float(np.quantile(v, 0.05)),
+        q95=float(np.quantile(v, 0.95)),
+    )
 
 
 def aggregate(rows: Sequence[dict], keys: Sequence[str], over: str) -> tuple[list[dict], list[str]]:
@@ -107,7 +119,7 @@ def aggregate(rows: Sequence[dict], keys: Sequence[str], over: str) -> tuple[lis
     statistics of every metric over the rows that differ only in ``over``; and the
     columns. The metrics are the sweep columns after ``status``."""
     others = [k for k in keys if k != over]
-    metrics = sweep_columns(rows, keys)[len(keys) + 1:]
+    metrics = sweep_columns(rows, keys)[len(keys) + 1 :]
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
         groups.setdefault(tuple(r[k] for k in others), []).append(r)
@@ -115,9 +127,11 @@ def aggregate(rows: Sequence[dict], keys: Sequence[str], over: str) -> tuple[lis
     for combo, group in groups.items():
         finished = [r for r in group if r["status"] == "finished"]
         row: dict[str, Any] = dict(zip(others, combo))
-        row.update(n_runs=len(group), n_diverged=len(group) - len(finished),
-                   n_not_converged=sum(any(math.isnan(r[c]) for c in r if c.startswith("t_conv_phase_"))
-                                       for r in finished))
+        row.update(
+            n_runs=len(group),
+            n_diverged=len(group) - len(finished),
+            n_not_converged=sum(any(math.isnan(r[c]) for c in r if c.startswith("t_conv_phase_")) for r in finished),
+        )
         for m in metrics:
             for stat, value in _stats(np.array([r[m] for r in group], dtype=float)).items():
                 row[f"{m}_{stat}"] = value

@@ -18,15 +18,21 @@ from .rows import SWEEP_FIELDS, pad_phases, sweep_rows
 Task = tuple[str, list[str], list[tuple], float]  # (scenario TOML, keys, values of each variation, tol)
 
 
-def run_batch(toml: str, keys: Sequence[str], values: Sequence[tuple], tol: float,
-              progress: Callable[[float], None] | None = None,
-              report: Callable[[str], None] | None = None) -> list[dict]:
+def run_batch(
+    toml: str,
+    keys: Sequence[str],
+    values: Sequence[tuple],
+    tol: float,
+    progress: Callable[[float], None] | None = None,
+    report: Callable[[str], None] | None = None,
+) -> list[dict]:
     """One task: the variations ``dict(zip(keys, v))`` of the scenario ``toml``, run as one
     batch; their rows, in order."""
     base = loads(toml, source="the sweep's scenario")
     variations = [dict(zip(keys, v)) for v in values]
-    trajs = simulate_batch(base, [apply_variation(base, v) for v in variations], fields=SWEEP_FIELDS,
-                           progress=progress, report=report)
+    trajs = simulate_batch(
+        base, [apply_variation(base, v) for v in variations], fields=SWEEP_FIELDS, progress=progress, report=report
+    )
     return sweep_rows(variations, trajs, tol)
 
 
@@ -44,19 +50,28 @@ class Interrupted(Exception):
         self.rows, self.missing = rows, missing
 
 
-def sweep(base: Scenario, varies: Sequence[Vary], *, tol: float = CONVERGENCE_TOL, batch_size: int = 256,
-          progress: Callable[[float], None] | None = None, executor: Executor | None = None,
-          report: Callable[[str], None] | None = None) -> list[dict]:
+def sweep(
+    base: Scenario,
+    varies: Sequence[Vary],
+    *,
+    tol: float = CONVERGENCE_TOL,
+    batch_size: int = 256,
+    progress: Callable[[float], None] | None = None,
+    executor: Executor | None = None,
+    report: Callable[[str], None] | None = None,
+) -> list[dict]:
     """The rows of the full grid of ``varies`` (grid order), run in batches of at most
-    ``batch_size``: here (``report`` hears of a compilation), or by ``executor``. Every member is checked before anything
-    runs. Ctrl-C raises ``Interrupted`` with the rows finished so far."""
+    ``batch_size``: here (``report`` hears of a compilation), or by ``executor``. Every member is checked before
+    anything runs. Ctrl-C raises ``Interrupted`` with the rows finished so far."""
     variations = grid(varies)
     for v in variations:
         apply_variation(base, v)
     keys = [v.key for v in varies]
     toml = base.dumps()
-    tasks: list[Task] = [(toml, keys, [tuple(v[k] for k in keys) for v in variations[i:i + batch_size]], tol)
-                         for i in range(0, len(variations), batch_size)]
+    tasks: list[Task] = [
+        (toml, keys, [tuple(v[k] for k in keys) for v in variations[i : i + batch_size]], tol)
+        for i in range(0, len(variations), batch_size)
+    ]
     results: dict[int, list[dict]] = {}
     n = len(variations)
 
@@ -70,7 +85,7 @@ def sweep(base: Scenario, varies: Sequence[Vary], *, tol: float = CONVERGENCE_TO
             for i, task in enumerate(tasks):
                 first = i * batch_size
 
-                def within(frac: float, first=first, size=len(task[2])) -> None:
+                def within(frac: float, first=first, size=len(task[2])) -> None:  # noqa: B008 - binds this task's size
                     if progress is not None:
                         progress((first + frac * size) / n)
 

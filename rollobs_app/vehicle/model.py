@@ -24,6 +24,7 @@ from .columns import SERIES
 Array = np.ndarray
 Pair = tuple[float, float]
 
+
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
 class Mu:
     """Nominal friction coefficient μ_i(v) per axle: constant, or Stribeck
@@ -111,6 +112,7 @@ def vehicle_system(vehicles: Vehicle | list[Vehicle]) -> System:
         def Sigma(v: Array) -> Array:
             return sig_mu * np.abs(v)
     else:
+
         def Sigma(v: Array) -> Array:
             return -sig * np.abs(v) / mu(v)
 
@@ -132,12 +134,27 @@ def vehicle_system(vehicles: Vehicle | list[Vehicle]) -> System:
     mu_c = np.array([f.mu_c if st else f.value for f, st in zip(frictions, stribeck)], dtype=float)
     mu_s = np.array([f.mu_s if st else f.value for f, st in zip(frictions, stribeck)], dtype=float)
     v_s = np.array([f.v_s if st else (1.0, 1.0) for f, st in zip(frictions, stribeck)], dtype=float)
-    compiled = CompiledForm(s=squeeze(sigma), mu_c=squeeze(mu_c), mu_s=squeeze(mu_s), v_s=squeeze(v_s),
-                            c=2.0, c_inv=0.5, pose_speed=squeeze(vx[:, 0]))
-    return System(
-        A1=squeeze(A1), A2=squeeze(A2), G1=squeeze(G1), G2=squeeze(G2), Lambda=squeeze(lam),
-        Sigma=Sigma, K1=K1,
-        h2=lambda v: 2.0 * v, h2_inv=lambda y: 0.5 * y, dh2=lambda v: np.full_like(v, 2.0),
-        pose=pose, names=SERIES, compiled=compiled,
+    compiled = CompiledForm(
+        s=squeeze(sigma),
+        mu_c=squeeze(mu_c),
+        mu_s=squeeze(mu_s),
+        v_s=squeeze(v_s),
+        c=2.0,
+        c_inv=0.5,
+        pose_speed=squeeze(vx[:, 0]),
     )
-
+    return System(
+        A1=squeeze(A1),
+        A2=squeeze(A2),
+        G1=squeeze(G1),
+        G2=squeeze(G2),
+        Lambda=squeeze(lam),
+        Sigma=Sigma,
+        K1=K1,
+        h2=lambda v: 2.0 * v,
+        h2_inv=lambda y: 0.5 * y,
+        dh2=lambda v: np.full_like(v, 2.0),
+        pose=pose,
+        names=SERIES,
+        compiled=compiled,
+    )

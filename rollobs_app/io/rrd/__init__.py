@@ -22,7 +22,20 @@ from .reader import RecordingInfo, RecordingTruncated, info, load_recording, rea
 from .writer import MIN_FREE, RrdWriter
 
 __all__ = [
-    "APPLICATION_ID", "MIN_FREE", "SCHEMA_VERSION", "TIMELINE", "RecordingError", "RecordingInfo",
-    "RecordingTruncated", "RrdWriter", "blueprint", "info", "load_recording", "profiles", "read", "recordings",
-    "resimulate", "scalars",
+    "APPLICATION_ID",
+    "MIN_FREE",
+    "SCHEMA_VERSION",
+    "TIMELINE",
+    "RecordingError",
+    "RecordingInfo",
+    "RecordingTruncated",
+    "RrdWriter",
+    "blueprint",
+    "info",
+    "load_recording",
+    "profiles",
+    "read",
+    "recordings",
+    "resimulate",
+    "scalars",
 ]

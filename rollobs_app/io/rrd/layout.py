@@ -73,16 +73,21 @@ TIMELINE = "sim_time"
 # there are: ``scalars`` picks a run's, with a plant or on a log), from the one column
 # schema (``vehicle.columns``), as are the series' colours and widths
 SCALARS: dict[str, list[tuple[str, int | None, str]]] = {
-    entity: [(c.key, c.index, c.title) for c in cols] for entity, cols in entities().items()}
+    entity: [(c.key, c.index, c.title) for c in cols] for entity, cols in entities().items()
+}
 _STYLES = {entity: [(c.color, c.width) for c in cols] for entity, cols in entities().items()}
 # profile entity → (data key, axle), and its (label, colour, radius in mm)
 PROFILES = {
-    "profiles/front/z": ("z", 0), "profiles/front/z_hat": ("z_hat", 0),
-    "profiles/rear/z": ("z", 1), "profiles/rear/z_hat": ("z_hat", 1),
+    "profiles/front/z": ("z", 0),
+    "profiles/front/z_hat": ("z_hat", 0),
+    "profiles/rear/z": ("z", 1),
+    "profiles/rear/z_hat": ("z_hat", 1),
 }
 PROFILE_STYLE = {
-    "profiles/front/z": ("z₁ true", FRONT, 0.1 * THIN), "profiles/front/z_hat": ("z₁ estimate", HAT, 0.1 * THICK),
-    "profiles/rear/z": ("z₂ true", REAR, 0.1 * THIN), "profiles/rear/z_hat": ("z₂ estimate", HAT_REAR, 0.1 * THICK),
+    "profiles/front/z": ("z₁ true", FRONT, 0.1 * THIN),
+    "profiles/front/z_hat": ("z₁ estimate", HAT, 0.1 * THICK),
+    "profiles/rear/z": ("z₂ true", REAR, 0.1 * THIN),
+    "profiles/rear/z_hat": ("z₂ estimate", HAT_REAR, 0.1 * THICK),
 }
 # a patch view's axes: a tick on ξ·L every AXIS_STEP mm, and on the deflection at ± Y_TICK mm
 AXIS_STEP = 25.0
@@ -140,8 +145,6 @@ def scalars(truth: bool = True) -> dict[str, list[tuple[str, int | None, str]]]:
     return {e: cols for e, cols in out.items() if cols}
 
 
-
-
 def profiles(truth: bool = True) -> dict[str, tuple[str, int]]:
     """``PROFILES``, or without z."""
     return {e: spec for e, spec in PROFILES.items() if _kept(spec[0], truth)}
@@ -171,17 +174,26 @@ def blueprint(truth: bool = True, variants: bool = False):
     patch = "z true thin, estimate thick" if truth else "ẑ estimate"
     y1 = ts("/measurements/Y1", _key("Y1 [m/s]", y))
     # V where there is a plant; on a log (no V) the measurements against their prediction
-    middle = [ts("/" + log10_entity("pe/lyapunov_V"), "log₁₀ of Lyapunov V (Rerun has no log axis; −6 = 1e-6)")
-              if truth else y1]
+    middle = [
+        ts("/" + log10_entity("pe/lyapunov_V"), "log₁₀ of Lyapunov V (Rerun has no log axis; −6 = 1e-6)")
+        if truth
+        else y1
+    ]
     tabs = [y1] if truth else []
-    tabs += [ts("/measurements/Y2", _key("Y2 [m/s²]", y)), ts("/steering", _key("steering δ [rad]", axles)),
-             ts("/forces", _key("tyre forces [N]", est, axles)),
-             rrb.TextLogView(origin="/events", name="parameter changes")]
+    tabs += [
+        ts("/measurements/Y2", _key("Y2 [m/s²]", y)),
+        ts("/steering", _key("steering δ [rad]", axles)),
+        ts("/forces", _key("tyre forces [N]", est, axles)),
+        rrb.TextLogView(origin="/events", name="parameter changes"),
+    ]
+
     def patch_view(axle: str, sub: str, L: float):  # L: the paper's patch length [mm]
         y = 1.3 * Z_SCALE[axle] * Y_TICK[axle]  # the ± Y_TICK ticks and their labels near the top and bottom
-        return rrb.Spatial2DView(origin=f"/profiles/{axle}",
-                                 name=f"{axle} patch: {patch}; deflection ×{Z_SCALE[axle]:g} [mm] over ξ·L{sub} [mm]",
-                                 visual_bounds=rrb.VisualBounds2D(x_range=[-5.0, L + 5.0], y_range=[-y, y]))
+        return rrb.Spatial2DView(
+            origin=f"/profiles/{axle}",
+            name=f"{axle} patch: {patch}; deflection ×{Z_SCALE[axle]:g} [mm] over ξ·L{sub} [mm]",
+            visual_bounds=rrb.VisualBounds2D(x_range=[-5.0, L + 5.0], y_range=[-y, y]),
+        )
 
     return rrb.Blueprint(
         rrb.Vertical(

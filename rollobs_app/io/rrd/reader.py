@@ -66,9 +66,11 @@ class RecordingInfo:
         """A recording re-simulates only with a plant: ``RecordingError`` (one line) for one
         without truth, which holds measurements instead (and is itself a log)."""
         if not self.truth:
-            raise RecordingError(f"{self.path}: a recording without truth (a run on a measured log) has no "
-                                 f"plant to re-simulate; it is a log: `rollobs estimate {self.path} "
-                                 f"--scenario SCENARIO` runs the observer on it again")
+            raise RecordingError(
+                f"{self.path}: a recording without truth (a run on a measured log) has no "
+                f"plant to re-simulate; it is a log: `rollobs estimate {self.path} "
+                f"--scenario SCENARIO` runs the observer on it again"
+            )
 
 
 _MESSAGE_KINDS = {0, 1, 2, 3}  # end of stream, store info, Arrow chunk, blueprint activation
@@ -132,8 +134,9 @@ class _Chunks:
             reader = RrdReader(path)
             stores = reader.recordings()
             if not stores and cut:  # the file ends within the blueprint at its head
-                raise RecordingError(f"{self.path}: recording cut short (no footer) before its first frame: "
-                                     "nothing to replay")
+                raise RecordingError(
+                    f"{self.path}: recording cut short (no footer) before its first frame: nothing to replay"
+                )
             if not stores:
                 raise RecordingError(f"{self.path}: holds no recording")
             if recording_id is not None:
@@ -147,8 +150,9 @@ class _Chunks:
             self.recording_id = store.recording_id
             self.n_recordings = len(stores)
             if not (self.application_id == APPLICATION_ID or self.application_id.startswith(APPLICATION_ID + "-")):
-                raise RecordingError(f"{self.path}: a recording of the application '{self.application_id}', "
-                                     f"not of rollobs")
+                raise RecordingError(
+                    f"{self.path}: a recording of the application '{self.application_id}', not of rollobs"
+                )
             self.static: dict[str, list] = {}
             self.temporal: dict[str, list] = {}
             self.timelines: set[str] = set()
@@ -218,11 +222,15 @@ def _info(chunks: _Chunks) -> RecordingInfo:
     if not integral:
         raise RecordingError(f"{path}: recording schema {raw!r} is not a version number")
     if schema > SCHEMA_VERSION:
-        raise RecordingError(f"{path}: written by a newer rollobs (recording schema {schema}); "
-                             f"this one reads schemas up to {SCHEMA_VERSION}")
+        raise RecordingError(
+            f"{path}: written by a newer rollobs (recording schema {schema}); "
+            f"this one reads schemas up to {SCHEMA_VERSION}"
+        )
     if schema not in _READERS:
-        raise RecordingError(f"{path}: unknown recording schema {schema} (this rollobs reads schemas "
-                             f"{', '.join(map(str, sorted(_READERS)))})")
+        raise RecordingError(
+            f"{path}: unknown recording schema {schema} (this rollobs reads schemas "
+            f"{', '.join(map(str, sorted(_READERS)))})"
+        )
     sc = chunks.prop("scenario")
     if sc is None or "toml" not in sc:
         raise RecordingError(f"{path}: the recording has no scenario property")
@@ -259,11 +267,22 @@ def _info(chunks: _Chunks) -> RecordingInfo:
     except (KeyError, TypeError, ValueError, OverflowError) as e:  # JSONDecodeError is a ValueError
         why = f"no key {e}" if isinstance(e, KeyError) else _first_line(e)
         raise RecordingError(f"{path}: the {name} property is unreadable: {why}") from None
-    return RecordingInfo(path=path, application_id=chunks.application_id, recording_id=chunks.recording_id,
-                         schema=schema, version=str(meta.get("version", "?")), seed=seed,
-                         scenario=scenario, toml=toml, events=events, summary=summary, end=end,
-                         truncated=chunks.truncated or end is None, properties=meta,
-                         truth=bool(meta.get("truth", True)))
+    return RecordingInfo(
+        path=path,
+        application_id=chunks.application_id,
+        recording_id=chunks.recording_id,
+        schema=schema,
+        version=str(meta.get("version", "?")),
+        seed=seed,
+        scenario=scenario,
+        toml=toml,
+        events=events,
+        summary=summary,
+        end=end,
+        truncated=chunks.truncated or end is None,
+        properties=meta,
+        truth=bool(meta.get("truth", True)),
+    )
 
 
 def _open(path: str | Path, recording_id: str | None) -> _Chunks:
@@ -313,8 +332,10 @@ def _stack_profiles(chunks: _Chunks, entity: str, n_xi: int) -> tuple[np.ndarray
             continue
         flat = rb.column("LineStrips2D:strips").flatten().flatten().flatten().to_numpy(zero_copy_only=False)
         if flat.size != rb.num_rows * n_xi * 2:
-            raise RecordingError(f"{chunks.path}: {entity} has strips of {flat.size // max(2 * rb.num_rows, 1)} "
-                                 f"points, the ξ grid {n_xi}")
+            raise RecordingError(
+                f"{chunks.path}: {entity} has strips of {flat.size // max(2 * rb.num_rows, 1)} "
+                f"points, the ξ grid {n_xi}"
+            )
         v_parts.append(flat.reshape(-1, n_xi, 2)[..., 1])
         t_parts.append(rb.column(TIMELINE).cast("int64").to_numpy(zero_copy_only=False))
     if not t_parts:
@@ -335,8 +356,9 @@ def read(path: str | Path, *, recording_id: str | None = None) -> Trajectory:
     return load_recording(path, recording_id=recording_id, _stacklevel=3)[0]
 
 
-def load_recording(path: str | Path, *, recording_id: str | None = None,
-                   _stacklevel: int = 2) -> tuple[Trajectory, RecordingInfo]:
+def load_recording(
+    path: str | Path, *, recording_id: str | None = None, _stacklevel: int = 2
+) -> tuple[Trajectory, RecordingInfo]:
     """``read`` and ``info`` in one pass over the file: (Trajectory, RecordingInfo)."""
     chunks = _open(path, recording_id)
     rec = _info(chunks)
@@ -424,17 +446,24 @@ def _read_v1(chunks: _Chunks, rec: RecordingInfo) -> Trajectory:
             t = n * dt
     if truth:  # the exact steering rates, as the run's export has them
         data["U_rate"] = steering_rates(rec.scenario, rec.events, t)
-    traj = Trajectory(t=t, data=data, xi=xi, names=dict(SERIES),
-                      events=list(rec.events), scenario=rec.scenario, status=end.get("status", "finished"),
-                      message=(rec.summary.get("message", "") if isinstance(rec.summary, dict)
-                               else str(end.get("message", ""))))
+    traj = Trajectory(
+        t=t,
+        data=data,
+        xi=xi,
+        names=dict(SERIES),
+        events=list(rec.events),
+        scenario=rec.scenario,
+        status=end.get("status", "finished"),
+        message=(rec.summary.get("message", "") if isinstance(rec.summary, dict) else str(end.get("message", ""))),
+    )
     for v, vs in rec.scenario.variants() if variants else ():
-        got = {key: pick(*per_entity[f"{where}/{v.slug}"])[:, 0] for key, where in
-               (("theta_1", "theta/front"), ("theta_2", "theta/rear"), ("norm_err", "norms"))
-               if f"{where}/{v.slug}" in variants}  # ‖(X̃, z̃)‖ with a plant only
+        got = {
+            key: pick(*per_entity[f"{where}/{v.slug}"])[:, 0]
+            for key, where in (("theta_1", "theta/front"), ("theta_2", "theta/rear"), ("norm_err", "norms"))
+            if f"{where}/{v.slug}" in variants
+        }  # ‖(X̃, z̃)‖ with a plant only
         data = dict(theta_hat=np.c_[got.pop("theta_1"), got.pop("theta_2")], **got)
-        traj.variants[v.name] = Trajectory(t=t, data=data, xi=xi, names=dict(SERIES), scenario=vs,
-                                           status=traj.status)
+        traj.variants[v.name] = Trajectory(t=t, data=data, xi=xi, names=dict(SERIES), scenario=vs, status=traj.status)
     return traj
 
 

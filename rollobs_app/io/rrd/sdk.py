@@ -38,4 +38,3 @@ def _rrd_reader():
 def _first_line(e: BaseException) -> str:
     """An error's message, first line only (Rerun's run over several), at most 200 characters."""
     return (str(e).splitlines() or [type(e).__name__])[0][:200]
-

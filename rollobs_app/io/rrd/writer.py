@@ -17,8 +17,21 @@ from ... import __version__
 from ...core.problem import Event
 from ...errors import RecordingError
 from ...vehicle.columns import LOG10, THICK
-from .layout import (APPLICATION_ID, AXIS_STEP, PROFILE_STYLE, SCHEMA_VERSION, TIMELINE, Y_TICK, Z_SCALE, blueprint,
-                     log10_entity, profiles, scalars, styles, variant_entities)
+from .layout import (
+    APPLICATION_ID,
+    AXIS_STEP,
+    PROFILE_STYLE,
+    SCHEMA_VERSION,
+    TIMELINE,
+    Y_TICK,
+    Z_SCALE,
+    blueprint,
+    log10_entity,
+    profiles,
+    scalars,
+    styles,
+    variant_entities,
+)
 from .sdk import _first_line, _rr, _rrd_reader
 
 
@@ -64,8 +77,10 @@ def _check_writable(path: Path) -> None:
         raise RecordingError(f"{path}: cannot write: {e.strerror}") from None
     free = _free_bytes(parent)
     if free is not None and free < MIN_FREE:
-        raise RecordingError(f"{path}: cannot write: only {free / 1e3:.0f} kB free on {parent} "
-                             f"(a recording needs at least {MIN_FREE / 1e3:.0f} kB)")
+        raise RecordingError(
+            f"{path}: cannot write: only {free / 1e3:.0f} kB free on {parent} "
+            f"(a recording needs at least {MIN_FREE / 1e3:.0f} kB)"
+        )
 
 
 MIN_FREE = 256_000  # [bytes] free space needed to start a recording
@@ -116,9 +131,17 @@ class RrdWriter:
 
     clock = staticmethod(time.monotonic)  # the wall clock of ``batch_seconds`` (a test gives its own)
 
-    def __init__(self, path: str | Path, scenario, *, recording_id: str | None = None,
-                 application_id: str = APPLICATION_ID, batch_frames: int = 50,
-                 batch_seconds: float | None = None, truth: bool = True) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        scenario,
+        *,
+        recording_id: str | None = None,
+        application_id: str = APPLICATION_ID,
+        batch_frames: int = 50,
+        batch_seconds: float | None = None,
+        truth: bool = True,
+    ) -> None:
         rr = _rr()
         self._scalars, self._profiles = scalars(truth), profiles(truth)  # no truth: a run on a measured log
         self._variants = variant_entities(scenario, truth)  # members 1… of the batch
@@ -156,10 +179,20 @@ class RrdWriter:
             self.closed = True
             raise RecordingError(f"{self.path}: cannot write: {_first_line(e)}") from None
         self.rec.send_recording_name(f"{scenario.meta.name}")
-        self.rec.send_property("rollobs", rr.AnyValues(
-            schema=SCHEMA_VERSION, version=__version__, application=application_id, seed=scenario.run.seed,
-            dt=dt, steps_per_frame=self.every, record_rate=1.0 / (self.every * dt), timeline=TIMELINE,
-            truth=truth))
+        self.rec.send_property(
+            "rollobs",
+            rr.AnyValues(
+                schema=SCHEMA_VERSION,
+                version=__version__,
+                application=application_id,
+                seed=scenario.run.seed,
+                dt=dt,
+                steps_per_frame=self.every,
+                record_rate=1.0 / (self.every * dt),
+                timeline=TIMELINE,
+                truth=truth,
+            ),
+        )
         self.rec.send_property("scenario", rr.AnyValues(toml=scenario.dumps()))
         # the output grid of the profiles, as Scenario.problem() makes it
         self._xi = np.linspace(0.0, 1.0, scenario.run.profile_points)
@@ -174,8 +207,11 @@ class RrdWriter:
             self.rec.log(entity, rr.SeriesLines(names=[name], colors=[colour], widths=[THICK]), static=True)
         for entity in self._profiles:
             label, color, radius = PROFILE_STYLE[entity]
-            self.rec.log(entity, rr.LineStrips2D.from_fields(colors=[color], labels=[label], radii=[radius],
-                                                             show_labels=False), static=True)
+            self.rec.log(
+                entity,
+                rr.LineStrips2D.from_fields(colors=[color], labels=[label], radii=[radius], show_labels=False),
+                static=True,
+            )
         for axle, L in zip(("front", "rear"), self._x_mm[:, -1]):
             self._axes(f"profiles/{axle}/axes", float(L), Y_TICK[axle])
         # static logs go through Rerun's batcher, columns do not: flush so the properties
@@ -194,8 +230,14 @@ class RrdWriter:
         columns a batch at a time, in ``_send_frames``."""
         if sample["z_hat"].shape[-1] != len(self._xi):  # run.profile_points changed mid-run: keep the recorded grid
             old = np.linspace(0.0, 1.0, sample["z_hat"].shape[-1])
-            sample = dict(sample, **{k: np.apply_along_axis(lambda f: np.interp(self._xi, old, f), -1, sample[k])
-                                     for k in ("z", "z_hat") if k in sample})
+            sample = dict(
+                sample,
+                **{
+                    k: np.apply_along_axis(lambda f: np.interp(self._xi, old, f), -1, sample[k])
+                    for k in ("z", "z_hat")
+                    if k in sample
+                },
+            )
         t = float(sample["t"][0])
         with self._lock:
             if self.failure is not None:  # stopped by a write failure: the run goes on
@@ -210,7 +252,8 @@ class RrdWriter:
             self.frames += 1
             self.t_last = t
             if len(self._frames) >= self.batch_frames or (
-                    self.batch_seconds is not None and now - self._first_at >= self.batch_seconds):
+                self.batch_seconds is not None and now - self._first_at >= self.batch_seconds
+            ):
                 self._send_frames()
 
     @property
@@ -236,8 +279,11 @@ class RrdWriter:
         self.rec.log(entity, rr.LineStrips2D(strips, colors=[(150, 150, 150)], radii=[0.08]), static=True)
         at = [[x, 0.12 * y] for x in ticks] + [[-0.02 * L, -y], [-0.02 * L, y]]
         labels = [f"{x:g} mm" for x in ticks] + [f"+{label_y:g} mm", f"−{label_y:g} mm"]
-        self.rec.log(f"{entity}/ticks", rr.Points2D(at, labels=labels, radii=[0.01], colors=[(150, 150, 150)],
-                                                    show_labels=True), static=True)
+        self.rec.log(
+            f"{entity}/ticks",
+            rr.Points2D(at, labels=labels, radii=[0.01], colors=[(150, 150, 150)], show_labels=True),
+            static=True,
+        )
 
     def event(self, ev: Event) -> None:
         """Record a parameter change at its time and keep it in the ``events`` property;
@@ -307,11 +353,15 @@ class RrdWriter:
         free = _free_bytes(self._dir)
         where = f"{free / 1e3:.0f} kB free on {self._dir}" if free is not None else f"free space on {self._dir} unknown"
         if clean:
-            self.failure = (f"{self.path}: {reason}: recording stopped at t = {t:.4g} s, the file is complete up to "
-                            f"there; the run went on unrecorded")
+            self.failure = (
+                f"{self.path}: {reason}: recording stopped at t = {t:.4g} s, the file is complete up to "
+                f"there; the run went on unrecorded"
+            )
         else:
-            self.failure = (f"{self.path}: {reason} ({where}): the file ends early without footer (replay reads "
-                            f"it as far as it goes); the run went on unrecorded")
+            self.failure = (
+                f"{self.path}: {reason} ({where}): the file ends early without footer (replay reads "
+                f"it as far as it goes); the run went on unrecorded"
+            )
 
     def _verify(self) -> None:
         """Rerun's file sink reports write errors on its own thread, so look at the
@@ -325,7 +375,7 @@ class RrdWriter:
         except Exception as e:  # noqa: BLE001 (any failure to read back is a write failure)
             raise RecordingError(f"{self.path}: the recording was not written completely: {_first_line(e)}") from None
 
-    def __enter__(self) -> "RrdWriter":
+    def __enter__(self) -> RrdWriter:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
@@ -347,8 +397,11 @@ class RrdWriter:
         """Write the text log's line of the change of ``key`` (None: of every key whose
         last change is more than ``SETTLE`` s before ``before``; or all, without it)."""
         rr = _rr()
-        keys = [key] if key is not None else [k for k, (_, last, _) in self._said.items()
-                                             if before is None or last < before - SETTLE]
+        keys = (
+            [key]
+            if key is not None
+            else [k for k, (_, last, _) in self._said.items() if before is None or last < before - SETTLE]
+        )
         for k in keys:
             if k not in self._said:
                 continue
@@ -356,8 +409,11 @@ class RrdWriter:
             text = f"{k} = {json.dumps(_rounded(_jsonable(value)), ensure_ascii=False)}"
             if last > first:
                 text += f" (changed over t = {first:.2f}–{last:.2f} s)"
-            self.rec.send_columns("events", indexes=[rr.TimeColumn(TIMELINE, duration=[first])],
-                                  columns=rr.TextLog.columns(text=[text], level=["INFO"]))
+            self.rec.send_columns(
+                "events",
+                indexes=[rr.TimeColumn(TIMELINE, duration=[first])],
+                columns=rr.TextLog.columns(text=[text], level=["INFO"]),
+            )
             self._chunks += 1
 
     def _send_events(self) -> None:
@@ -388,18 +444,21 @@ class RrdWriter:
                 stacked[key] = np.stack([f[1][key][0] for f in self._frames]).astype(float, copy=False)
             return stacked[key]
 
-        A = np.column_stack([series(k) if c is None else series(k)[:, c]
-                             for cols in self._scalars.values() for k, c, _ in cols])
+        A = np.column_stack(
+            [series(k) if c is None else series(k)[:, c] for cols in self._scalars.values() for k, c, _ in cols]
+        )
         j = 0
         for entity, cols in self._scalars.items():
             k = len(cols)
-            self.rec.send_columns(entity, indexes=index,
-                                  columns=rr.Scalars.columns(scalars=A[:, j:j + k]).partition([k] * n))
+            self.rec.send_columns(
+                entity, indexes=index, columns=rr.Scalars.columns(scalars=A[:, j : j + k]).partition([k] * n)
+            )
             if entity in LOG10:  # as the dashboard draws them (dashboard.plots._log)
                 with np.errstate(divide="ignore", invalid="ignore"):
-                    logs = np.log10(np.maximum(A[:, j:j + k], 1e-14))
-                self.rec.send_columns(log10_entity(entity), indexes=index,
-                                      columns=rr.Scalars.columns(scalars=logs).partition([k] * n))
+                    logs = np.log10(np.maximum(A[:, j : j + k], 1e-14))
+                self.rec.send_columns(
+                    log10_entity(entity), indexes=index, columns=rr.Scalars.columns(scalars=logs).partition([k] * n)
+                )
             j += k
         for entity, (m, key, c, _, _, log) in self._variants.items():
             v = np.stack([f[1][key][m] for f in self._frames]).astype(float)
@@ -412,7 +471,9 @@ class RrdWriter:
             with np.errstate(over="ignore", invalid="ignore"):  # a diverging run: inf is the honest value
                 y = (-1000.0 * self._z_scale[axle] * series(key)[:, axle]).astype(np.float32)
             pts = np.stack([np.broadcast_to(self._x_mm[axle], y.shape), y], axis=-1)  # (n, n_xi, 2)
-            self.rec.send_columns(entity, indexes=index, columns=rr.LineStrips2D.columns(strips=np.ascontiguousarray(pts)))
+            self.rec.send_columns(
+                entity, indexes=index, columns=rr.LineStrips2D.columns(strips=np.ascontiguousarray(pts))
+            )
         self._frames = []
         self._sent += n
         self._t_sent = times[-1]
