@@ -1,7 +1,7 @@
 """``rollobs bench``: accuracy against cost on the paper run, batched runs, recording
 and the dashboard.
 
-Prints Markdown tables (ready for the README) and, with ``--json FILE``, the same
+Prints Markdown tables (ready for docs/benchmarks.md) and, with ``--json FILE``, the same
 figures machine-readable. Timings are medians of several runs; each row states the
 count and the spread (min–max). Performance is shown here, never in timed unit tests.
 

@@ -1,7 +1,7 @@
 """A tuning map: a sweep over two keys of a scenario (``MAP_KEYS``) on a grid, each
 cell one figure of merit (``MAP_METRICS``) taken from the sweep's own rows, so that
 the map's export is the ``rollobs sweep`` table of the same grid (the dashboard's Map
-tab: README, "The dashboard")."""
+tab: docs/dashboard.md)."""
 
 from __future__ import annotations
 
