@@ -55,6 +55,7 @@ def kernels():
     """The compiled kernels module (imports numba, compiles or loads from the cache)."""
     with _lock:  # numba caches next to the module, or in the user's cache where that is read-only
         from . import kernels as k
+
         return k
 
 
@@ -62,6 +63,7 @@ def is_compiled(batch: bool = False) -> bool:
     """True once the kernels are compiled, or loaded from the cache, in this process
     (``batch``: the parallel kernel of a batch of more than one)."""
     import sys
+
     k = sys.modules.get(f"{__package__}.kernels")
     return k is not None and bool((k.members_chunk if batch else k.advance).signatures)
 
@@ -86,11 +88,18 @@ def _steering(problem, B: int, nU: int, nz: int) -> tuple:
     m = problem.measured
     bank = problem.inputs if m is None else SteeringBank([(Steering(),) * nU] * B)
     if m is None:
-        log = (np.zeros(2), np.zeros((2, nU)), np.zeros((2, nU)), np.zeros((2, nz)), np.zeros((2, nz)),
-               np.zeros(1, dtype=np.bool_))
+        log = (
+            np.zeros(2),
+            np.zeros((2, nU)),
+            np.zeros((2, nU)),
+            np.zeros((2, nz)),
+            np.zeros((2, nz)),
+            np.zeros(1, dtype=np.bool_),
+        )
     else:
-        log = tuple(np.ascontiguousarray(a, dtype=float) for a in (m.t, m.U, m.U_rate, m.Y1, m.Y2)) \
-            + (np.ones(1, dtype=np.bool_),)
+        log = tuple(np.ascontiguousarray(a, dtype=float) for a in (m.t, m.U, m.U_rate, m.Y1, m.Y2)) + (
+            np.ones(1, dtype=np.bool_),
+        )
     lane = np.zeros((B, nU, 8))
     chirp = np.zeros((B, nU, 9))
     tT, tV, tS = np.zeros((B, nU, 2)), np.zeros((B, nU, 2)), np.zeros((B, nU, 1))
@@ -100,14 +109,27 @@ def _steering(problem, B: int, nU: int, nz: int) -> tuple:
         if name == "_LaneChanges":
             lane = np.stack([part.A1, part.A2, part.t0, part.T1, part.Th, part.T2, part.w1, part.w2], -1)
         elif name == "_Chirps":
-            chirp = np.stack([part.A, part.t0, part.f0, part.f1, part.T, part.log.astype(float), part.k, part.c,
-                              part.phi_end], -1)
+            chirp = np.stack(
+                [part.A, part.t0, part.f0, part.f1, part.T, part.log.astype(float), part.k, part.c, part.phi_end], -1
+            )
         else:
             tT, tV, tS = part.T, part.V, part.slope
     blend = np.zeros((B, nU, 4)) if bank.blend is None else bank.blend
     c = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
-    return (c(bank._A2), c(bank._w2), c(bank._p2), c(bank._c2), c(lane), c(chirp), c(tT), c(tV), c(tS), kinds,
-            c(blend), log)
+    return (
+        c(bank._A2),
+        c(bank._w2),
+        c(bank._p2),
+        c(bank._c2),
+        c(lane),
+        c(chirp),
+        c(tT),
+        c(tV),
+        c(tS),
+        kinds,
+        c(blend),
+        log,
+    )
 
 
 class Compiled:
@@ -123,39 +145,96 @@ class Compiled:
         f = lambda a: np.array(a, dtype=float, copy=True, order="C")  # noqa: E731
         pl, ob = s0["plant"], s0["obs"]
         if pl is None:  # a measured log: no plant; its arrays are placeholders the kernels keep as they are
-            pl = dict(a=np.zeros((B, nz)), b=np.zeros((B, nz)), C=np.zeros((B, nz, nz)), f=np.zeros((B, nX)),
-                      K1z=np.zeros((B, nz)))
+            pl = dict(
+                a=np.zeros((B, nz)),
+                b=np.zeros((B, nz)),
+                C=np.zeros((B, nz, nz)),
+                f=np.zeros((B, nX)),
+                K1z=np.zeros((B, nz)),
+            )
         self.logged = p.measured is not None
-        self.st = (f(sim.X), f(sim.X_hat), f(sim.z), f(sim.z_hat), f(est.filters), f(est.RQ), f(est.theta_hat),
-                   f(est.P), f(est.p), f(sim.pose), f(sim._S),
-                   f(np.zeros(B) if sim._err is None else sim._err), np.array(sim._k_last, dtype=np.int64))
+        self.st = (
+            f(sim.X),
+            f(sim.X_hat),
+            f(sim.z),
+            f(sim.z_hat),
+            f(est.filters),
+            f(est.RQ),
+            f(est.theta_hat),
+            f(est.P),
+            f(est.p),
+            f(sim.pose),
+            f(sim._S),
+            f(np.zeros(B) if sim._err is None else sim._err),
+            np.array(sim._k_last, dtype=np.int64),
+        )
         prate = sim._pose_rate
-        self.start = (f(s0["theta"]), f(s0["U"]), f(pl["a"]), f(pl["b"]), f(pl["C"]), f(pl["f"]), f(pl["K1z"]),
-                      f(ob["u"]), f(ob["Z1"][:, 0]), f(ob["Y1"]), f(ob["Y2"]), f(ob["a_hat"]), f(ob["C"]),
-                      f(ob["K1z_hat"]), f(ob["g_rest"]), f(np.zeros((B, 3)) if prate is None else prate),
-                      np.full(B, prate is not None))
+        self.start = (
+            f(s0["theta"]),
+            f(s0["U"]),
+            f(pl["a"]),
+            f(pl["b"]),
+            f(pl["C"]),
+            f(pl["f"]),
+            f(pl["K1z"]),
+            f(ob["u"]),
+            f(ob["Z1"][:, 0]),
+            f(ob["Y1"]),
+            f(ob["Y2"]),
+            f(ob["a_hat"]),
+            f(ob["C"]),
+            f(ob["K1z_hat"]),
+            f(ob["g_rest"]),
+            f(np.zeros((B, 3)) if prate is None else prate),
+            np.full(B, prate is not None),
+        )
         se = sim.sensor
         held = se.held if se.held is not None else (np.zeros((B, nz)), np.zeros((B, nz)))
-        self.sens = [f(np.stack(se.std, 1)), f(np.stack(se.noise, 1)), f(np.stack(held, 1)),
-                     np.full(B, se.sample_k, dtype=np.int64), np.full(B, se.held is not None),
-                     se.pool, se.pos, np.array([float(se.sample_rate), float(se.noisy)])]
+        self.sens = [
+            f(np.stack(se.std, 1)),
+            f(np.stack(se.noise, 1)),
+            f(np.stack(held, 1)),
+            np.full(B, se.sample_k, dtype=np.int64),
+            np.full(B, se.held is not None),
+            se.pool,
+            se.pos,
+            np.array([float(se.sample_rate), float(se.noisy)]),
+        ]
         M = lambda d, i: np.stack([_b(d[kk][i], B, (nX, nX)) for kk in sorted(d)], 1)  # noqa: E731
         W = lambda G: f(G.W1.reshape(B, nz, nz, -1))  # noqa: E731
         W1, Wh = W(T), W(Th)
         lam = lambda G: f(G.cfl / G.dt) if T.order == 1 else np.zeros((B, nz))  # noqa: E731
         order2 = T.order == 2
-        self.par = (_b(sys_.A1, B, (nX, nX)), _b(sys_.A2, B, (nz, nX)), _b(sys_.G1, B, (nX, nz)),
-                    _b(sys_.G2, B, (nz, nU)),
-                    np.stack([_b(getattr(sys_.compiled, n), B, (nz,)) for n in ("s", "mu_c", "mu_s", "v_s")]),
-                    float(sys_.compiled.c), float(sys_.compiled.c_inv), f(sim.L1),
-                    f(sim.estimator.rho[:, 0]), f(sim.estimator.psi[:, 0]), f(sim.estimator.Gamma),
-                    float(p.vartheta), W1, np.abs(W1).sum(-1) > 0, Wh, np.abs(Wh).sum(-1) > 0,
-                    int(T.order), int(T.m) if order2 else 1, f(T.tau) if order2 else np.zeros(2),
-                    f(T._frac) if order2 else np.zeros(2), lam(T), lam(Th),
-                    M(sim.theta_matrices.observer, 0), M(sim.theta_matrices.observer, 1),
-                    M(sim.theta_matrices.plant, 0), M(sim.theta_matrices.plant, 1),
-                    _b(0.0 if sys_.compiled.pose_speed is None else sys_.compiled.pose_speed, B, ()),
-                    sys_.pose is not None)
+        self.par = (
+            _b(sys_.A1, B, (nX, nX)),
+            _b(sys_.A2, B, (nz, nX)),
+            _b(sys_.G1, B, (nX, nz)),
+            _b(sys_.G2, B, (nz, nU)),
+            np.stack([_b(getattr(sys_.compiled, n), B, (nz,)) for n in ("s", "mu_c", "mu_s", "v_s")]),
+            float(sys_.compiled.c),
+            float(sys_.compiled.c_inv),
+            f(sim.L1),
+            f(sim.estimator.rho[:, 0]),
+            f(sim.estimator.psi[:, 0]),
+            f(sim.estimator.Gamma),
+            float(p.vartheta),
+            W1,
+            np.abs(W1).sum(-1) > 0,
+            Wh,
+            np.abs(Wh).sum(-1) > 0,
+            int(T.order),
+            int(T.m) if order2 else 1,
+            f(T.tau) if order2 else np.zeros(2),
+            f(T._frac) if order2 else np.zeros(2),
+            lam(T),
+            lam(Th),
+            M(sim.theta_matrices.observer, 0),
+            M(sim.theta_matrices.observer, 1),
+            M(sim.theta_matrices.plant, 0),
+            M(sim.theta_matrices.plant, 1),
+            _b(0.0 if sys_.compiled.pose_speed is None else sys_.compiled.pose_speed, B, ()),
+            sys_.pose is not None,
+        )
         self.og = self._output_grids(sim)
         self.sched = (f(p.theta.times), f(p.theta.values))
         self.sp = _steering(p, B, nU, nz)
@@ -182,9 +261,21 @@ class Compiled:
         onto = out.onto  # None: the same grid
         if onto is None:
             onto = T.to_out  # a stand-in of the right types; not read
-        return (*map(f, T.flat_gram(T.G_plain)), *map(f, Th.flat_gram(Th.G_plain)), *map(f, T.flat_gram(T.G_lyap)),
-                i(onto.idx), f(onto.w), i(T.to_out.idx), f(T.to_out.w), i(Th.to_out.idx), f(Th.to_out.w),
-                f(out.P), float(out.gamma_V), out.onto is None, np.ones(2, dtype=np.bool_))
+        return (
+            *map(f, T.flat_gram(T.G_plain)),
+            *map(f, Th.flat_gram(Th.G_plain)),
+            *map(f, T.flat_gram(T.G_lyap)),
+            i(onto.idx),
+            f(onto.w),
+            i(T.to_out.idx),
+            f(T.to_out.w),
+            i(Th.to_out.idx),
+            f(Th.to_out.w),
+            f(out.P),
+            float(out.gamma_V),
+            out.onto is None,
+            np.ones(2, dtype=np.bool_),
+        )
 
     NAMES = ("X", "X_hat", "U", "theta", "theta_hat", "phi_f", "K1z", "K1z_hat", "Y1", "Y2", "pose", "z", "z_hat")
     # on a measured log: no truth (``vehicle.columns.PLANT_ONLY``'s outputs), Ŷ1 and Ŷ2 instead
@@ -228,8 +319,22 @@ class Compiled:
         rows = (n0 + count) // every - n0 // every if every else 0
         outs = self._outs(rows, sim.B)
         with np.errstate(all="ignore"):
-            done, fail = self._advance(count, n0, sim.h, self.st, self.start, tuple(self.sens), self.par,
-                                       self.sched, self.sp, sim._S_ring, self.meta, every, outs, self.og)
+            done, fail = self._advance(
+                count,
+                n0,
+                sim.h,
+                self.st,
+                self.start,
+                tuple(self.sens),
+                self.par,
+                self.sched,
+                self.sp,
+                sim._S_ring,
+                self.meta,
+                every,
+                outs,
+                self.og,
+            )
         sim.n += int(done)
         samples = None
         filled = (n0 + done) // every - n0 // every if every else 0
@@ -250,8 +355,22 @@ class Compiled:
         of ``step`` are (so a sink and the Trajectory see the same numbers, to the bit)."""
         self.og[-1][:] = True
         outs = self._outs(1, sim.B)
-        self.k.advance(0, sim.n, sim.h, self.st, self.start, tuple(self.sens), self.par, self.sched, self.sp,
-                       sim._S_ring, self.meta, -1, outs, self.og)
+        self.k.advance(
+            0,
+            sim.n,
+            sim.h,
+            self.st,
+            self.start,
+            tuple(self.sens),
+            self.par,
+            self.sched,
+            self.sp,
+            sim._S_ring,
+            self.meta,
+            -1,
+            outs,
+            self.og,
+        )
         out = self._named(outs, 0, True)
         out["t"] = np.full(sim.B, sim.t)
         return out
@@ -263,10 +382,23 @@ class Compiled:
         s = self.start
         W = len(sim._S_ring) - 1
         S_old = sim._S_ring[(sim.n - W) % (W + 1)] if sim.n >= W else 0.0
-        raw = dict(t=np.full(sim.B, sim.t), X=X.copy(), X_hat=Xh.copy(), U=U0.copy(), theta=theta0.copy(),
-                   theta_hat=th.copy(), phi_f=filt[:, 2:].copy(), K1z=s[6].copy(), K1z_hat=s[13].copy(),
-                   Y1=s[9].copy(), Y2=s[10].copy(), z_state=z.copy(), z_hat_state=zh.copy(), pose=pose.copy(),
-                   pe_gram=(Sg - S_old) / (W * sim.h))
+        raw = dict(
+            t=np.full(sim.B, sim.t),
+            X=X.copy(),
+            X_hat=Xh.copy(),
+            U=U0.copy(),
+            theta=theta0.copy(),
+            theta_hat=th.copy(),
+            phi_f=filt[:, 2:].copy(),
+            K1z=s[6].copy(),
+            K1z_hat=s[13].copy(),
+            Y1=s[9].copy(),
+            Y2=s[10].copy(),
+            z_state=z.copy(),
+            z_hat_state=zh.copy(),
+            pose=pose.copy(),
+            pe_gram=(Sg - S_old) / (W * sim.h),
+        )
         if self.logged:  # as Simulation.raw on a log: no truth, the predicted measurements
             for name in ("X", "theta", "K1z", "z_state", "pose"):
                 del raw[name]
@@ -277,9 +409,11 @@ class Compiled:
     def unpack(self, sim) -> None:
         """Hand the state back to ``sim`` for the NumPy engine (exactly)."""
         from .estimator import EstimatorState
+
         X, Xh, z, zh, filt, RQ, th, Pm, pv, pose, Sg, err, klast = (a.copy() for a in self.st)
-        (theta0, U0, a0, b0, C0, f0, K1z0, u0, Z1_0, Y1_0, Y2_0, ah0, Ch0, K1zh0, gr0, prate,
-         has_prate) = (a.copy() for a in self.start)
+        (theta0, U0, a0, b0, C0, f0, K1z0, u0, Z1_0, Y1_0, Y2_0, ah0, Ch0, K1zh0, gr0, prate, has_prate) = (
+            a.copy() for a in self.start
+        )
         sim.X, sim.X_hat, sim.z, sim.z_hat, sim.pose, sim._S = X, Xh, z, zh, pose, Sg
         sim.est = EstimatorState(filt, RQ, th, Pm, pv)
         sim._err = err if self.meta[0] > 0 else None
@@ -288,8 +422,18 @@ class Compiled:
         sys_ = sim.problem.system
         vm = sys_.h2_inv(Y1_0)
         plant = None if self.logged else dict(v=None, S=None, a=a0, b=b0, C=C0, K1z=K1z0, rest=None, f=f0)
-        obs = dict(vm=vm, S=sys_.Sigma(vm), Z1=Z1_0[:, None], u=u0, Y1=Y1_0, Y2=Y2_0, a_hat=ah0, C=Ch0,
-                   K1z_hat=K1zh0, g_rest=gr0)
+        obs = dict(
+            vm=vm,
+            S=sys_.Sigma(vm),
+            Z1=Z1_0[:, None],
+            u=u0,
+            Y1=Y1_0,
+            Y2=Y2_0,
+            a_hat=ah0,
+            C=Ch0,
+            K1z_hat=K1zh0,
+            g_rest=gr0,
+        )
         sim._start = dict(theta=sim.problem.theta.at(sim.t), U=U0, plant=plant, obs=obs)
         std, noise, held, sample_k, has_held, pool, pos, _ = self.sens
         se = sim.sensor

@@ -72,7 +72,7 @@ def steer(sp, b, t, U, rate):
                 ph = 2 * np.pi * (f0 * cc * math.expm1(inside / cc))
             else:
                 f = f0 + kk * inside
-                ph = 2 * np.pi * (f0 * inside + 0.5 * kk * inside ** 2)
+                ph = 2 * np.pi * (f0 * inside + 0.5 * kk * inside**2)
             if tau > T:
                 ph = phi_end + 2 * np.pi * f1 * (tau - T)
             if tau >= 0:
@@ -374,7 +374,7 @@ def estimator_step(h, vt, rho, psi, Gamma, filt, RQ, th, Pm, pv, u0, u1, Z1_0, Z
     for i in range(nz):
         norm += filt[2 + i] * filt[2 + i]
     R0 = w[: nz * nz]
-    Q0 = w[nz * nz: nz * nz + nz]
+    Q0 = w[nz * nz : nz * nz + nz]
     for q in range(nz * nz):
         R0[q] = RQ[q]
     for i in range(nz):
@@ -388,13 +388,13 @@ def estimator_step(h, vt, rho, psi, Gamma, filt, RQ, th, Pm, pv, u0, u1, Z1_0, Z
         RQ[nz * nz + i] = ga * RQ[nz * nz + i] + gb0 * (-(Z1_0 - zeta0) * pv[i]) + gb1 * (-(Z1_1 - zeta1) * p1)
         pv[i] = p1
     # rhs = θ̂ − (1 − ϑ)hΓ(R0 θ̂ + Q0) − ϑhΓ Q1, then (I + ϑhΓR1) θ̂1 = rhs
-    r = w[nz * nz + nz: nz * nz + 2 * nz]
+    r = w[nz * nz + nz : nz * nz + 2 * nz]
     for i in range(nz):
         acc = Q0[i]
         for j in range(nz):
             acc += R0[i * nz + j] * th[j]
         r[i] = acc
-    rhs = w[nz * nz + 2 * nz: nz * nz + 3 * nz]
+    rhs = w[nz * nz + 2 * nz : nz * nz + 3 * nz]
     for i in range(nz):
         a0 = 0.0
         a1 = 0.0
@@ -406,7 +406,7 @@ def estimator_step(h, vt, rho, psi, Gamma, filt, RQ, th, Pm, pv, u0, u1, Z1_0, Z
         for i in range(nz):
             th[i] = rhs[i]
         return
-    A = w[nz * nz + 3 * nz: 2 * nz * nz + 3 * nz].reshape((nz, nz))
+    A = w[nz * nz + 3 * nz : 2 * nz * nz + 3 * nz].reshape((nz, nz))
     for i in range(nz):
         for j in range(nz):
             acc = 0.0
@@ -453,8 +453,17 @@ def begin_member(b, t, st, start, sens, par, sched, sp, use_held):
     """``Simulation._point``: the plant, measurements and observer at time t for member b."""
     X, Xh, z, zh, filt, RQ, th, Pm, pv, pose, Sg, err, klast = st
     theta0, U0, a0, b0, C0, f0, K1z0, u0, Z1_0, Y1_0, Y2_0, ah0, Ch0, K1zh0, gr0, prate, has_prate = start
-    A1, A2, G1, G2, cf, c_gain, c_inv, L1, rho = par[0][b], par[1][b], par[2][b], par[3][b], par[4], par[5], \
-        par[6], par[7], par[8]
+    A1, A2, G1, G2, cf, c_gain, c_inv, L1, rho = (
+        par[0][b],
+        par[1][b],
+        par[2][b],
+        par[3][b],
+        par[4],
+        par[5],
+        par[6],
+        par[7],
+        par[8],
+    )
     W1, mask1, Wh, maskh = par[12], par[13], par[14], par[15]
     times, values = sched
     nz = theta0.shape[1]
@@ -473,8 +482,7 @@ def begin_member(b, t, st, start, sens, par, sched, sp, use_held):
     if log[5][0]:  # a measured log: no plant, the measurements are read
         log_read(log[0], log[3], log[4], t, Y1_0[b], Y2_0[b])
         Z1_0[b] = inputs_point(b, cf, c_inv, rho[b], Y1_0[b], Y2_0[b], vm, Sm, phim, u0[b])
-        observer_point(G2, L1[b], Wh[b], maskh[b], vm, Sm, U0[b], th[b], zh[b], ah0[b], Ch0[b], K1zh0[b],
-                       gr0[b], tmp)
+        observer_point(G2, L1[b], Wh[b], maskh[b], vm, Sm, U0[b], th[b], zh[b], ah0[b], Ch0[b], K1zh0[b], gr0[b], tmp)
         has_prate[b] = False
         return
     contributions(W1[b], mask1[b], z[b], C0[b])
@@ -493,8 +501,7 @@ def begin_member(b, t, st, start, sens, par, sched, sp, use_held):
             Z1_0[b] = exact_inputs(rho[b], Y1, Y2, phim, u0[b])
             vm[:] = v
             Sm[:] = S
-    observer_point(G2, L1[b], Wh[b], maskh[b], vm, Sm, U0[b], th[b], zh[b], ah0[b], Ch0[b], K1zh0[b],
-                   gr0[b], tmp)
+    observer_point(G2, L1[b], Wh[b], maskh[b], vm, Sm, U0[b], th[b], zh[b], ah0[b], Ch0[b], K1zh0[b], gr0[b], tmp)
     has_prate[b] = False
 
 
@@ -547,8 +554,36 @@ def member_advance(b, k, n, h, st, start, sens, par, sp, ws):
     first non-finite substep, or −1."""
     X, Xh, z, zh, filt, RQ, th, Pm, pv, pose, Sg, err, klast = st
     theta0, U0, a0, b0, C0, f0, K1z0, u0, Z1_0, Y1_0, Y2_0, ah0, Ch0, K1zh0, gr0, prate, has_prate = start
-    (A1, A2, G1, G2, cf, c_gain, c_inv, L1, rho, psi, Gamma, vt, W1, mask1, Wh, maskh,
-     order, m, tau, frac2, lam, lamh, obsMx, obsM, plantInv, plantFwd, pose_speed, has_pose) = par
+    (
+        A1,
+        A2,
+        G1,
+        G2,
+        cf,
+        c_gain,
+        c_inv,
+        L1,
+        rho,
+        psi,
+        Gamma,
+        vt,
+        W1,
+        mask1,
+        Wh,
+        maskh,
+        order,
+        m,
+        tau,
+        frac2,
+        lam,
+        lamh,
+        obsMx,
+        obsM,
+        plantInv,
+        plantFwd,
+        pose_speed,
+        has_pose,
+    ) = par
     A1, A2, G1, G2 = A1[b], A2[b], G1[b], G2[b]
     nX, nz, nU = X.shape[1], z.shape[1], U0.shape[1]
     level = int(round(math.log2(k)))
@@ -558,42 +593,42 @@ def member_advance(b, k, n, h, st, start, sens, par, sp, ws):
     theta = theta0[b]
     # scratch: views of this member's row of the workspace (``scratch_size``)
     o = 0
-    U1, o = ws[o:o + nU], o + nU
-    U1r, o = ws[o:o + nU], o + nU
-    Xe, o = ws[o:o + nX], o + nX
-    X1, o = ws[o:o + nX], o + nX
-    f1, o = ws[o:o + nX], o + nX
-    gr1, o = ws[o:o + nX], o + nX
-    gint, o = ws[o:o + nX], o + nX
-    Xh1, o = ws[o:o + nX], o + nX
-    tmp, o = ws[o:o + nX + nz], o + nX + nz
-    tmp2, o = ws[o:o + nX + nz], o + nX + nz
-    v, o = ws[o:o + nz], o + nz
-    S, o = ws[o:o + nz], o + nz
-    a, o = ws[o:o + nz], o + nz
-    bb, o = ws[o:o + nz], o + nz
-    K1z, o = ws[o:o + nz], o + nz
-    forces, o = ws[o:o + nz], o + nz
-    Y1, o = ws[o:o + nz], o + nz
-    Y2, o = ws[o:o + nz], o + nz
-    Y1m, o = ws[o:o + nz], o + nz
-    Y2m, o = ws[o:o + nz], o + nz
-    phi, o = ws[o:o + nz], o + nz
-    vm, o = ws[o:o + nz], o + nz
-    Sm, o = ws[o:o + nz], o + nz
-    ah1, o = ws[o:o + nz], o + nz
-    K1zh1, o = ws[o:o + nz], o + nz
-    u1, o = ws[o:o + 2 + nz], o + 2 + nz
-    C1, o = ws[o:o + nz * nz].reshape((nz, nz)), o + nz * nz
-    Ch1, o = ws[o:o + nz * nz].reshape((nz, nz)), o + nz * nz
-    P0, o = ws[o:o + nz * nz].reshape((nz, nz)), o + nz * nz
-    w, o = ws[o:o + 2 * nz * nz + 4 * nz], o + 2 * nz * nz + 4 * nz
-    d0, o = ws[o:o + 3], o + 3
-    d1, o = ws[o:o + 3], o + 3
-    Pmid, o = ws[o:o + 3], o + 3
+    U1, o = ws[o : o + nU], o + nU
+    U1r, o = ws[o : o + nU], o + nU
+    Xe, o = ws[o : o + nX], o + nX
+    X1, o = ws[o : o + nX], o + nX
+    f1, o = ws[o : o + nX], o + nX
+    gr1, o = ws[o : o + nX], o + nX
+    gint, o = ws[o : o + nX], o + nX
+    Xh1, o = ws[o : o + nX], o + nX
+    tmp, o = ws[o : o + nX + nz], o + nX + nz
+    tmp2, o = ws[o : o + nX + nz], o + nX + nz
+    v, o = ws[o : o + nz], o + nz
+    S, o = ws[o : o + nz], o + nz
+    a, o = ws[o : o + nz], o + nz
+    bb, o = ws[o : o + nz], o + nz
+    K1z, o = ws[o : o + nz], o + nz
+    forces, o = ws[o : o + nz], o + nz
+    Y1, o = ws[o : o + nz], o + nz
+    Y2, o = ws[o : o + nz], o + nz
+    Y1m, o = ws[o : o + nz], o + nz
+    Y2m, o = ws[o : o + nz], o + nz
+    phi, o = ws[o : o + nz], o + nz
+    vm, o = ws[o : o + nz], o + nz
+    Sm, o = ws[o : o + nz], o + nz
+    ah1, o = ws[o : o + nz], o + nz
+    K1zh1, o = ws[o : o + nz], o + nz
+    u1, o = ws[o : o + 2 + nz], o + 2 + nz
+    C1, o = ws[o : o + nz * nz].reshape((nz, nz)), o + nz * nz
+    Ch1, o = ws[o : o + nz * nz].reshape((nz, nz)), o + nz * nz
+    P0, o = ws[o : o + nz * nz].reshape((nz, nz)), o + nz * nz
+    w, o = ws[o : o + 2 * nz * nz + 4 * nz], o + 2 * nz * nz + 4 * nz
+    d0, o = ws[o : o + 3], o + 3
+    d1, o = ws[o : o + 3], o + 3
+    Pmid, o = ws[o : o + 3], o + 3
     n1, nh = z.shape[2], zh.shape[2]
-    z1, o = ws[o:o + nz * n1].reshape((nz, n1)), o + nz * n1
-    zh1, o = ws[o:o + nz * nh].reshape((nz, nh)), o + nz * nh
+    z1, o = ws[o : o + nz * n1].reshape((nz, n1)), o + nz * n1
+    zh1, o = ws[o : o + nz * nh].reshape((nz, nh)), o + nz * nh
     log = sp[11]
     logged = log[5][0]
     for j in range(k):
@@ -646,8 +681,9 @@ def member_advance(b, k, n, h, st, start, sens, par, sp, ws):
             Z1_1 = inputs_point(b, cf, c_inv, rho[b], Y1m, Y2m, vm, Sm, phi, u1)
             X1[:] = X[b]
         P0[:, :] = Pm[b]
-        estimator_step(hk, vt, rho[b], psi[b], Gamma[b], filt[b], RQ[b], th[b], Pm[b], pv[b], u0[b], u1,
-                       Z1_0[b], Z1_1, w)
+        estimator_step(
+            hk, vt, rho[b], psi[b], Gamma[b], filt[b], RQ[b], th[b], Pm[b], pv[b], u0[b], u1, Z1_0[b], Z1_1, w
+        )
         for i in range(nz):
             ah1[i] = th[b, i] * Sm[i]
         if order == 2:
@@ -719,7 +755,7 @@ def substep_count(err, has_err, klast, tol, kmax):
         return 1
     if not has_err:
         return kmax
-    need = err * (klast ** 2 / tol)
+    need = err * (klast**2 / tol)
     return min(int(2.0 ** math.ceil(0.5 * math.log2(max(need, 1.0)))), kmax)
 
 
@@ -888,8 +924,29 @@ def sample_member(b, row, n, h, W, st, start, ring, og, outs, par, sp):
 
 
 @njit(cache=True)
-def member_chunk(b, nsteps, n0, h, st, start, sens, par, sched, sp, ring, every, outs, og, ws, row0,
-                 has_err, kmax, tol, fail_step, fail_t):
+def member_chunk(
+    b,
+    nsteps,
+    n0,
+    h,
+    st,
+    start,
+    sens,
+    par,
+    sched,
+    sp,
+    ring,
+    every,
+    outs,
+    og,
+    ws,
+    row0,
+    has_err,
+    kmax,
+    tol,
+    fail_step,
+    fail_t,
+):
     """Member b through the whole chunk (``advance_batch``)."""
     err, klast, Sg = st[11], st[12], st[10]
     times, values = sched
@@ -928,13 +985,56 @@ def member_chunk(b, nsteps, n0, h, st, start, sens, par, sched, sp, ring, every,
 
 
 @njit(cache=True, nogil=True)
-def members_chunk(lo, hi, nsteps, n0, h, st, start, sens, par, sched, sp, ring, every, outs, og, ws, row0,
-                  has_err, kmax, tol, fail_step, fail_t):
+def members_chunk(
+    lo,
+    hi,
+    nsteps,
+    n0,
+    h,
+    st,
+    start,
+    sens,
+    par,
+    sched,
+    sp,
+    ring,
+    every,
+    outs,
+    og,
+    ws,
+    row0,
+    has_err,
+    kmax,
+    tol,
+    fail_step,
+    fail_t,
+):
     """``member_chunk`` of members lo … hi−1, without the GIL (one thread of
     ``advance_batch`` each)."""
     for b in range(lo, hi):
-        member_chunk(b, nsteps, n0, h, st, start, sens, par, sched, sp, ring, every, outs, og, ws[b], row0,
-                     has_err, kmax, tol, fail_step, fail_t)
+        member_chunk(
+            b,
+            nsteps,
+            n0,
+            h,
+            st,
+            start,
+            sens,
+            par,
+            sched,
+            sp,
+            ring,
+            every,
+            outs,
+            og,
+            ws[b],
+            row0,
+            has_err,
+            kmax,
+            tol,
+            fail_step,
+            fail_t,
+        )
 
 
 @functools.cache
@@ -961,10 +1061,29 @@ def advance_batch(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, ev
     row0 = schedule_row(sched[0], n0 * h)
     fail_step = np.full(B, nsteps, dtype=np.int64)
     fail_t = np.full(B, -1.0)
-    ws = np.empty((B, scratch_size(st[0].shape[1], st[2].shape[1], start[1].shape[1], st[2].shape[2],
-                                   st[3].shape[2])))
-    args = (nsteps, n0, h, st, start, sens, par, sched, sp, ring, every, outs, og, ws, row0,
-            meta[0] > 0, int(meta[1]), meta[2], fail_step, fail_t)
+    ws = np.empty((B, scratch_size(st[0].shape[1], st[2].shape[1], start[1].shape[1], st[2].shape[2], st[3].shape[2])))
+    args = (
+        nsteps,
+        n0,
+        h,
+        st,
+        start,
+        sens,
+        par,
+        sched,
+        sp,
+        ring,
+        every,
+        outs,
+        og,
+        ws,
+        row0,
+        meta[0] > 0,
+        int(meta[1]),
+        meta[2],
+        fail_step,
+        fail_t,
+    )
     cuts = [B * j // threads for j in range(threads + 1)]
     for job in [_pool(threads).submit(members_chunk, lo, hi, *args) for lo, hi in zip(cuts, cuts[1:]) if hi > lo]:
         job.result()

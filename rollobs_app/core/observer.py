@@ -52,8 +52,15 @@ def exact_measurements(system: System, pl: dict, U_rate: Array, theta: Array) ->
     return Y1, Y2, phi
 
 
-def estimator_inputs(system: System, estimator: Estimator, Y1m: Array, Y2m: Array, vm: Array | None = None,
-                     S: Array | None = None, phi: Array | None = None) -> dict:
+def estimator_inputs(
+    system: System,
+    estimator: Estimator,
+    Y1m: Array,
+    Y2m: Array,
+    vm: Array | None = None,
+    S: Array | None = None,
+    phi: Array | None = None,
+) -> dict:
     """What the measurements give the estimator and observer: v = h2⁻¹(Y1), Σ(v), and
     the filter inputs from Z1 = 1ᵀY1, Z2 = 1ᵀY2 and the regressor phi. Exact
     measurements pass the plant's v, Σ(v) and phi, which they equal."""
@@ -66,8 +73,9 @@ def estimator_inputs(system: System, estimator: Estimator, Y1m: Array, Y2m: Arra
     return dict(vm=vm, S=S, Z1=Z1, u=u, Y1=Y1m, Y2=Y2m)
 
 
-def observer(system: System, T_hat, L1: Array, m: dict, z_hat: Array, U: Array, theta_hat: Array,
-             a_hat: Array | None = None) -> dict:
+def observer(
+    system: System, T_hat, L1: Array, m: dict, z_hat: Array, U: Array, theta_hat: Array, a_hat: Array | None = None
+) -> dict:
     """The observer's drive (eq:SystemsODEObs): dX̂/dt = (A1 + L1 A2) X̂ + G1 𝒦1[ẑ] + g_rest,
     g_rest = −L1 (h2⁻¹(Y1) − G2 U) + G1 (Θ̂ Σ 𝒦2[ẑ] + h1), with 𝒦1[ẑ] split by component
     as in ``plant``; â = Θ̂ Σ(h2⁻¹(Y1)) and Y1 drive ẑ (eq:SystemsPDEObs)."""
@@ -104,11 +112,17 @@ class Sensor:
     pos: Array | None = None  # (B,) the next unused row of each member
 
     @classmethod
-    def new(cls, std: tuple[Array, Array], sample_rate: float, seeds) -> "Sensor":
+    def new(cls, std: tuple[Array, Array], sample_rate: float, seeds) -> Sensor:
         zero = np.zeros(std[0].shape)
         B, nz = zero.shape
-        sensor = cls(std, sample_rate, [np.random.default_rng(s) for s in seeds], (zero, zero),
-                     pool=np.zeros((B, 0, nz)), pos=np.zeros(B, dtype=np.int64))
+        sensor = cls(
+            std,
+            sample_rate,
+            [np.random.default_rng(s) for s in seeds],
+            (zero, zero),
+            pool=np.zeros((B, 0, nz)),
+            pos=np.zeros(B, dtype=np.int64),
+        )
         sensor.retune(std, sample_rate)
         return sensor
 
@@ -124,8 +138,12 @@ class Sensor:
             return
         keep = R - self.pos  # each member's unused rows stay first, in order
         size = int(keep.max()) + max(rows, 256)
-        self.pool = np.stack([np.concatenate([self.pool[b, self.pos[b]:], g.standard_normal((size - keep[b], nz))])
-                              for b, g in enumerate(self.generators)])
+        self.pool = np.stack(
+            [
+                np.concatenate([self.pool[b, self.pos[b] :], g.standard_normal((size - keep[b], nz))])
+                for b, g in enumerate(self.generators)
+            ]
+        )
         self.pos = np.zeros(B, dtype=np.int64)
 
     def tick(self) -> None:

@@ -23,8 +23,19 @@ Array = np.ndarray
 SCALAR_SERIES = ("norm_true", "norm_hat", "norm_err", "pe_level", "lyapunov_V")
 # what depends on the observer (an observer variant's run has its own of these; the
 # plant's series and the measurements are the main run's)
-ESTIMATES = ("X_hat", "theta_hat", "K1z_hat", "norm_hat", "norm_err", "pe_level", "lyapunov_V", "phi_f", "z_hat",
-             "Y1_hat", "Y2_hat")
+ESTIMATES = (
+    "X_hat",
+    "theta_hat",
+    "K1z_hat",
+    "norm_hat",
+    "norm_err",
+    "pe_level",
+    "lyapunov_V",
+    "phi_f",
+    "z_hat",
+    "Y1_hat",
+    "Y2_hat",
+)
 RAW_ONLY = ("z_state", "z_hat_state", "pe_gram")  # raw keys that are no output themselves
 DERIVED_FROM = ("t", "X", "X_hat", *RAW_ONLY)  # the raw keys ``Outputs.derive`` reads
 
@@ -90,7 +101,7 @@ class Trajectory:
     scenario: Any = None  # the Scenario (or None for a bare Problem)
     status: str = "finished"
     message: str = ""
-    variants: dict[str, "Trajectory"] = dataclasses.field(default_factory=dict)  # name → an observer variant's run
+    variants: dict[str, Trajectory] = dataclasses.field(default_factory=dict)  # name → an observer variant's run
 
     def __getattr__(self, name: str) -> Array:
         try:

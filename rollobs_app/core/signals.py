@@ -175,7 +175,7 @@ class SteeringBank:
             U, rate = U + dU, rate + drate
         return U, rate
 
-    def edited_from(self, before: "SteeringBank", t: float) -> "SteeringBank":
+    def edited_from(self, before: SteeringBank, t: float) -> SteeringBank:
         """The inputs when this bank's signals replace ``before``'s at time ``t`` (a
         steering edit): ``before`` itself when the signals and ramps are the same (a ramp
         in progress goes on), else this bank with a ramp from ``before``'s value and rate

@@ -101,13 +101,14 @@ class Simulation:
         self.T_hat = p.transport(p.lambda_hat)
         self.L1 = _batched(p.L1, B, (nX, nz))
         # substeps follow the plant's local error; a log has no plant and its own sampling
-        self.kmax = largest_power_of_two_dividing(p.segments_per_step) if self.T.order == 2 and p.measured is None \
-            else 1
+        self.kmax = (
+            largest_power_of_two_dividing(p.segments_per_step) if self.T.order == 2 and p.measured is None else 1
+        )
         self.theta_matrices = ThetaMatrices(sys_.A1, sys_.A1 + self.L1 @ sys_.A2, self.h, self.kmax, p.vartheta)
-        self.estimator = Estimator(_batched(p.rho, B, (1,)), _batched(p.psi, B, (1,)),
-                                   _batched(p.Gamma, B, (nz, nz)), p.vartheta)
-        self.outputs = Outputs(self.T, self.T_hat, _batched(np.eye(nX) if p.P is None else p.P, B, (nX, nX)),
-                               p.gamma_V)
+        self.estimator = Estimator(
+            _batched(p.rho, B, (1,)), _batched(p.psi, B, (1,)), _batched(p.Gamma, B, (nz, nz)), p.vartheta
+        )
+        self.outputs = Outputs(self.T, self.T_hat, _batched(np.eye(nX) if p.P is None else p.P, B, (nX, nX)), p.gamma_V)
 
     def retune(self, problem: Problem) -> None:
         """Swap in new parameters at the current time, keeping the state. Profiles are
@@ -152,8 +153,15 @@ class Simulation:
         if self._compiled is not None:
             self._compiled.unpack(self)
         state = {name: getattr(self, name) for name in self._STEP_STATE}
-        return state | dict(sensor=copy.deepcopy(self.sensor), n=self.n, _S_ring=self._S_ring.copy(),
-                            _k_last=self._k_last, status=self.status, message=self.message, problem=self.problem)
+        return state | dict(
+            sensor=copy.deepcopy(self.sensor),
+            n=self.n,
+            _S_ring=self._S_ring.copy(),
+            _k_last=self._k_last,
+            status=self.status,
+            message=self.message,
+            problem=self.problem,
+        )
 
     def restore(self, cp: dict) -> None:
         """Back to a ``checkpoint`` of this run: stepping on from it gives what stepping
@@ -178,8 +186,11 @@ class Simulation:
             pl, m = None, ob.estimator_inputs(sys_, self.estimator, *log.read(t))
         else:
             pl = ob.plant(sys_, self.T, self.X, self.z, U, theta)
-            m = self._measure(t, pl, U_rate, theta) if measured is None else \
-                ob.estimator_inputs(sys_, self.estimator, *measured)
+            m = (
+                self._measure(t, pl, U_rate, theta)
+                if measured is None
+                else ob.estimator_inputs(sys_, self.estimator, *measured)
+            )
         obs = ob.observer(sys_, self.T_hat, self.L1, m, self.z_hat, U, self.est.theta_hat)
         return dict(theta=theta, U=U, plant=pl, obs=obs)
 
@@ -294,8 +305,7 @@ class Simulation:
             a_p = sys_.source(theta, v_p)
             z1 = T.step(self.z, a0, b0, a_p, sys_.h2(v_p), k)
             C1 = T.contributions(T.W1, z1)
-            forces = fitted_integral(h, 0.5 * (a0 + a_p), p0["C"], C1, p0["rest"],
-                                     ob.drive_rest(sys_, T, z1, a_p, v_p))
+            forces = fitted_integral(h, 0.5 * (a0 + a_p), p0["C"], C1, p0["rest"], ob.drive_rest(sys_, T, z1, a_p, v_p))
             inv, fwd = self.theta_matrices.plant[k]
             X1 = mv(inv, mv(fwd, self.X) + mv(sys_.G1, forces))
             self._err = np.abs(X1 - X_euler).max(axis=-1) / (1.0 + np.abs(X1).max(axis=-1))
@@ -304,8 +314,9 @@ class Simulation:
         p1 = ob.plant(sys_, T, X1, z1, U1, theta, C1)
         return X1, z1, p1, self._measure(t1, p1, U1_rate, theta)
 
-    def _observer_substep(self, k: int, h: float, t1: float, U1: Array, X1: Array, z1: Array, p1: dict | None,
-                          m1: dict) -> None:
+    def _observer_substep(
+        self, k: int, h: float, t1: float, U1: Array, X1: Array, z1: Array, p1: dict | None, m1: dict
+    ) -> None:
         """The estimator and the observer over one substep, on the measurements m1 (from
         the plant or a log), and the step's state committed; status "diverged" if a
         value is not finite."""
@@ -321,8 +332,9 @@ class Simulation:
         if p.vartheta == 0.0:
             g_int = h * (mv(sys_.G1, o0["K1z_hat"]) + o0["g_rest"])
         else:
-            g_int = mv(sys_.G1, fitted_integral(h, 0.5 * (o0["a_hat"] + a_hat1), o0["C"], o1["C"], None, None)) \
-                + 0.5 * h * (o0["g_rest"] + o1["g_rest"])
+            g_int = mv(
+                sys_.G1, fitted_integral(h, 0.5 * (o0["a_hat"] + a_hat1), o0["C"], o1["C"], None, None)
+            ) + 0.5 * h * (o0["g_rest"] + o1["g_rest"])
         X_hat1 = mv(Mx, self.X_hat) + mv(M, g_int)
         if not np.isfinite(X1.sum() + X_hat1.sum() + e1.theta_hat.sum()):
             self.status = "diverged"
@@ -346,9 +358,18 @@ class Simulation:
         s = self._begin()
         W = len(self._S_ring) - 1
         S_old = self._S_ring[(self.n - W) % (W + 1)] if self.n >= W else 0.0
-        raw = dict(t=np.full(self.B, self.t), X_hat=self.X_hat, U=s["U"], theta_hat=self.est.theta_hat,
-                   phi_f=self.est.phi_f, K1z_hat=s["obs"]["K1z_hat"], Y1=s["obs"]["Y1"], Y2=s["obs"]["Y2"],
-                   z_hat_state=self.z_hat, pe_gram=(self._S - S_old) / (W * self.h))
+        raw = dict(
+            t=np.full(self.B, self.t),
+            X_hat=self.X_hat,
+            U=s["U"],
+            theta_hat=self.est.theta_hat,
+            phi_f=self.est.phi_f,
+            K1z_hat=s["obs"]["K1z_hat"],
+            Y1=s["obs"]["Y1"],
+            Y2=s["obs"]["Y2"],
+            z_hat_state=self.z_hat,
+            pe_gram=(self._S - S_old) / (W * self.h),
+        )
         if s["plant"] is not None:  # the truth, where there is a plant (not on a log)
             raw.update(X=self.X, theta=s["theta"], K1z=s["plant"]["K1z"], z_state=self.z, pose=self.pose)
         else:  # on a log: the measurements the observer predicts, against the measured (the innovation)

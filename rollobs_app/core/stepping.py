@@ -72,7 +72,7 @@ def substep_counts(err: Array | None, k_last: Array, tol: float, kmax: int, B: i
         return np.ones(B, dtype=int)
     if err is None:  # the first step: start small, as adaptive integrators do
         return np.full(B, kmax)
-    need = err * (k_last ** 2 / tol)  # k² ≥ need, k a power of two
+    need = err * (k_last**2 / tol)  # k² ≥ need, k a power of two
     return np.minimum(2.0 ** np.ceil(0.5 * np.log2(np.maximum(need, 1.0))), kmax).astype(int)
 
 
@@ -87,8 +87,7 @@ def pick(mask: Array, a, b):
     if isinstance(a, list):
         return [x if m else y for m, x, y in zip(mask, a, b)]
     if dataclasses.is_dataclass(a):
-        return type(a)(**{f.name: pick(mask, getattr(a, f.name), getattr(b, f.name))
-                          for f in dataclasses.fields(a)})
+        return type(a)(**{f.name: pick(mask, getattr(a, f.name), getattr(b, f.name)) for f in dataclasses.fields(a)})
     if isinstance(a, np.ndarray) and a.ndim and a.shape[0] == len(mask):
         return np.where(mask.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
     return a

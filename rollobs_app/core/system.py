@@ -124,9 +124,11 @@ class System:
         if not self.sigma_diagonal or self.K3 is not None or self.h1 is not None:
             raise SystemDataError("a compiled form needs a diagonal Sigma, no K3 and no h1")
         for probe in (v, -3.0 * v - 0.7):
-            same = (np.allclose(c.sigma(probe), self.Sigma(probe), rtol=1e-12, atol=0)
-                    and np.allclose(c.c * probe, self.h2(probe), rtol=1e-12, atol=0)
-                    and np.allclose(c.c_inv * probe, self.h2_inv(probe), rtol=1e-12, atol=0))
+            same = (
+                np.allclose(c.sigma(probe), self.Sigma(probe), rtol=1e-12, atol=0)
+                and np.allclose(c.c * probe, self.h2(probe), rtol=1e-12, atol=0)
+                and np.allclose(c.c_inv * probe, self.h2_inv(probe), rtol=1e-12, atol=0)
+            )
             if not same:
                 raise SystemDataError("the compiled form disagrees with Sigma, h2 or h2_inv")
 

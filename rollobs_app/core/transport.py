@@ -23,7 +23,7 @@ of stored values per component (flattened), coefficients are ``(B, nz)``.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -116,7 +116,7 @@ class _Grid:
         """z on the output grid: (..., B, nz, n_out)."""
         return self.to_out(z)
 
-    def onto(self, other: "_Grid") -> Interp | None:
+    def onto(self, other: _Grid) -> Interp | None:
         """Interpolation from other's stored values to self's points (None: same grid)."""
         if type(self) is type(other) and np.array_equal(self.points, other.points):
             return None
@@ -128,8 +128,19 @@ class Characteristics(_Grid):
 
     order = 2
 
-    def __init__(self, Lambda: Array, dt: float, m: int, *, K1, K2=None, K3=None, batched=False,
-                 xi_out: Array, alpha: float = 1.0) -> None:
+    def __init__(
+        self,
+        Lambda: Array,
+        dt: float,
+        m: int,
+        *,
+        K1,
+        K2=None,
+        K3=None,
+        batched=False,
+        xi_out: Array,
+        alpha: float = 1.0,
+    ) -> None:
         Lambda = np.atleast_2d(np.asarray(Lambda, dtype=float))  # (B, nz)
         self.dt, self.m = float(dt), int(m)
         self.delta = Lambda * self.dt / self.m  # (B, nz) segment width in ξ
@@ -228,8 +239,20 @@ class Upwind(_Grid):
 
     order = 1
 
-    def __init__(self, Lambda: Array, dt: float, dxi: float, *, K1, K2=None, K3=None, batched=False,
-                 xi_out: Array, alpha: float = 1.0, sigma_diagonal: bool = True) -> None:
+    def __init__(
+        self,
+        Lambda: Array,
+        dt: float,
+        dxi: float,
+        *,
+        K1,
+        K2=None,
+        K3=None,
+        batched=False,
+        xi_out: Array,
+        alpha: float = 1.0,
+        sigma_diagonal: bool = True,
+    ) -> None:
         Lambda = np.atleast_2d(np.asarray(Lambda, dtype=float))
         n = 1.0 / dxi
         if abs(n - round(n)) > 1e-9 * n:
@@ -282,4 +305,3 @@ class Upwind(_Grid):
         out = z + (self.dt / k) * rate
         out[..., 0] = 0.0
         return out
-
