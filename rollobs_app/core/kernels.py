@@ -2,10 +2,15 @@
 out member by member and compiled with numba (docs/model.md, "Engines").
 
 Every function here repeats, loop by loop, an operation of ``simulation``,
-``observer``, ``estimator``, ``transport``, ``stepping`` or ``signals``, and says which.
-The arithmetic is the same; only the order of some sums differs, so the two engines
-agree to rounding (``tests/test_compiled.py`` holds them to 1e-10 of each series'
-size). Arrays keep the NumPy engine's layout: member b first, then components.
+``observer``, ``estimator``, ``transport``, ``stepping`` or ``signals``, and says which;
+the step's own functions have the NumPy engine's names (``_point``, ``_begin``,
+``_measure``, ``_advance``, ``_substep``, ``_plant_substep``, ``_observer_substep``,
+``_predicted``). The arithmetic is the same; only the order of some sums differs, so
+the two engines agree to rounding (``tests/test_compiled.py`` holds them to 1e-10 of
+each series' size, ``tests/test_kernels.py`` each kernel against its NumPy function).
+Arrays keep the NumPy engine's layout: member b first, then components. What the
+kernels take is declared once, by name, in ``core.records`` (named tuples, read by
+attribute).
 
 ``advance`` steps a batch of members in lockstep, one step of every member after
 another, so that a batch stops at the step where any member diverges, as the NumPy
@@ -25,31 +30,30 @@ import numba  # noqa: F401 - compiled.Compiled asks it for the thread count (NUM
 import numpy as np
 from numba import njit
 
+from .records import Scratch
+
 HALF_PI = np.pi / 2
 
 
-# --- signals.SteeringBank ------------------------------------------------------------------
+# --- signals.SteeringBank, measured.Measured ------------------------------------------------
 @njit(cache=True)
 def steer(sp, b, t, U, rate):
-    """U(t), dU/dt of member b into U, rate (nU,): the sines, then each other kind present,
-    then the ramp of a steering edit in progress (signals._ramp); on a measured log, the
-    log's (``log_read``)."""
-    A2, w2, p2, c2, lane, chirp, tT, tV, tS, kinds, blend, log = sp
-    if log[5][0]:
-        log_read(log[0], log[1], log[2], t, U, rate)
-        return
-    nU, K = A2.shape[1], A2.shape[3]
+    """``SteeringBank.__call__`` of member b: U(t), dU/dt into U, rate (nU,): the sines,
+    then each other kind present, then the ramp of a steering edit in progress
+    (signals._ramp). sp: ``records.Steering``."""
+    S, L, C, T, E = sp.sines, sp.lane, sp.chirp, sp.table, sp.ramp
+    nU, K = S.A.shape[1], S.A.shape[2]
     for i in range(nU):
         u = 0.0
         r = 0.0
         for k in range(K):
-            u += A2[b, i, 0, k] * math.sin(w2[b, i, 0, k] * t + p2[b, i, 0, k])
-            r += A2[b, i, 1, k] * math.sin(w2[b, i, 1, k] * t + p2[b, i, 1, k])
-        u += c2[b, i, 0]
-        r += c2[b, i, 1]
-        if kinds[0]:  # lane change: A1, A2, t0, T1, Th, T2, w1, w2
-            L = lane[b, i]
-            A1, Ab, t0, T1, Th, T2, om1, om2 = L[0], L[1], L[2], L[3], L[4], L[5], L[6], L[7]
+            u += S.A[b, i, k] * math.sin(S.w[b, i, k] * t + S.p[b, i, k])
+            r += S.Aw[b, i, k] * math.sin(S.w[b, i, k] * t + S.p_rate[b, i, k])
+        u += S.c[b, i]
+        r += 0.0  # the rate's offset (SteeringBank's), kept for the same rounding
+        if L.on:  # signals._LaneChanges
+            A1, Ab, t0, T1, Th, T2 = L.A1[b, i], L.A2[b, i], L.t0[b, i], L.T1[b, i], L.Th[b, i], L.T2[b, i]
+            om1, om2 = L.w1[b, i], L.w2[b, i]
             tau = t - t0
             tau2 = tau - T1 - Th
             du = 0.0
@@ -62,23 +66,24 @@ def steer(sp, b, t, U, rate):
                 dr -= Ab * om2 * math.cos(om2 * tau2)
             u += du
             r += dr
-        if kinds[1]:  # chirp: A, t0, f0, f1, T, log, k, c, phi_end
-            c = chirp[b, i]
-            A, t0, f0, f1, T, lg, kk, cc, phi_end = c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8]
+        if C.on:  # signals._Chirps
+            A, t0, f0, f1, Tc = C.A[b, i], C.t0[b, i], C.f0[b, i], C.f1[b, i], C.T[b, i]
+            kk, cc, phi_end = C.k[b, i], C.c[b, i], C.phi_end[b, i]
             tau = t - t0
-            inside = min(max(tau, 0.0), T)
-            if lg > 0:
+            inside = min(max(tau, 0.0), Tc)
+            if C.log[b, i]:
                 f = f0 * math.exp(inside / cc)
                 ph = 2 * np.pi * (f0 * cc * math.expm1(inside / cc))
             else:
                 f = f0 + kk * inside
                 ph = 2 * np.pi * (f0 * inside + 0.5 * kk * inside ** 2)
-            if tau > T:
-                ph = phi_end + 2 * np.pi * f1 * (tau - T)
+            if tau > Tc:
+                ph = phi_end + 2 * np.pi * f1 * (tau - Tc)
             if tau >= 0:
                 u += A * math.sin(ph)
                 r += 2 * np.pi * f * A * math.cos(ph)
-        if kinds[2]:  # table
+        if T.on:  # signals._Tables
+            tT, tV, tS = T.T, T.V, T.slope
             M = tT.shape[2]
             kseg = -1
             for m in range(M):
@@ -91,19 +96,28 @@ def steer(sp, b, t, U, rate):
             else:
                 u += tV[b, i, kseg] + tS[b, i, kseg] * (t - tT[b, i, kseg])
                 r += tS[b, i, kseg]
-        E = blend[b, i]  # t_e, T, ΔU, ΔU'
-        tau = t - E[0]
-        if E[1] > 0 and tau >= 0 and tau < E[1]:
-            Ts = E[1]
+        tau = t - E.t0[b, i]  # signals._ramp
+        Ts = E.T[b, i]
+        if Ts > 0 and tau >= 0 and tau < Ts:
             x = tau / Ts
             om = 1.0 - x
-            u += E[2] * om * om * (1.0 + 2.0 * x) + E[3] * Ts * x * om * om
-            r += -6.0 * E[2] * x * om / Ts + E[3] * om * (1.0 - 3.0 * x)
+            dU, dR = E.dU[b, i], E.drate[b, i]
+            u += dU * om * om * (1.0 + 2.0 * x) + dR * Ts * x * om * om
+            r += -6.0 * dU * x * om / Ts + dR * om * (1.0 - 3.0 * x)
         U[i] = u
         rate[i] = r
 
 
-# --- measured.Measured ---------------------------------------------------------------------
+@njit(cache=True)
+def inputs(sp, log, b, t, U, rate):
+    """``Problem.inputs``: U(t), dU/dt of member b, from the steering or, on a measured log
+    (``records.Log``), the log's (``Measured.inputs``)."""
+    if log.on:
+        log_read(log.t, log.U, log.U_rate, t, U, rate)
+        return
+    steer(sp, b, t, U, rate)
+
+
 @njit(cache=True)
 def log_read(lt, a, b, t, out_a, out_b):
     """``Measured._at`` of the series a and b (n, m) at time t into out_a, out_b (m,):
@@ -129,11 +143,18 @@ def schedule_row(times, t):
 
 # --- core.system.CompiledForm and the System's matrices -------------------------------------
 @njit(cache=True)
-def sigma(cf, b, v, out):
-    """Σ(v) of ``CompiledForm``; cf (4, B, nz): s, μc, μs, vs."""
+def sigma(form, b, v, out):
+    """Σ(v) of ``CompiledForm`` for member b (form: ``records.Form``)."""
     for i in range(v.size):
-        mu = cf[1, b, i] + (cf[2, b, i] - cf[1, b, i]) * math.exp(-abs(v[i] / cf[3, b, i]))
-        out[i] = -cf[0, b, i] * abs(v[i]) / mu
+        mu = form.mu_c[b, i] + (form.mu_s[b, i] - form.mu_c[b, i]) * math.exp(-abs(v[i] / form.v_s[b, i]))
+        out[i] = -form.s[b, i] * abs(v[i]) / mu
+
+
+@njit(cache=True)
+def source(theta, S, out):
+    """``System.source`` with Σ(v) known: the source term a = Θ Σ(v) (diagonal)."""
+    for i in range(S.size):
+        out[i] = theta[i] * S[i]
 
 
 @njit(cache=True)
@@ -252,17 +273,17 @@ def pose_rate(speed, X, P, out):
 
 # --- the point at a step's end or start (observer.plant, exact_measurements, observer) ---------
 @njit(cache=True)
-def plant_point(b, A1, A2, G1, G2, cf, c_gain, X, U, theta, v, S, a, bb, C, K1z, f, tmp):
+def plant_point(b, A1, A2, G1, G2, form, X, U, theta, v, S, a, bb, C, K1z, f, tmp):
     """``observer.plant``, given C: the contributions of z (``contributions``)."""
     nz = v.size
     matvec(A2, X, v)
     matvec(G2, U, tmp)
     for i in range(nz):
         v[i] += tmp[i]
-    sigma(cf, b, v, S)
+    sigma(form, b, v, S)
+    source(theta, S, a)
     for i in range(nz):
-        a[i] = theta[i] * S[i]
-        bb[i] = c_gain * v[i]
+        bb[i] = form.c * v[i]
     for i in range(nz):
         acc = 0.0
         for j in range(nz):
@@ -285,52 +306,51 @@ def measurements(A2, G2, c_gain, theta, v, S, bb, f, U_rate, Y1, Y2, phi, tmp, t
         Y2[i] = -theta[i] * phi[i] + c_gain * (tmp[i] + tmp2[i])
 
 
+
+# --- observer.Sensor (sens: records.Sensor) ---------------------------------------------------
 @njit(cache=True)
 def draw(sens, b):
     """``Sensor._draw`` for member b: two rows of its pool."""
-    std, noise, held, sample_k, has_held, pool, pos, flags = sens
-    r = pos[b]
-    for i in range(noise.shape[2]):
-        noise[b, 0, i] = std[b, 0, i] * pool[b, r, i]
-        noise[b, 1, i] = std[b, 1, i] * pool[b, r + 1, i]
-    pos[b] = r + 2
+    r = sens.pos[b]
+    for i in range(sens.noise1.shape[1]):
+        sens.noise1[b, i] = sens.std1[b, i] * sens.pool[b, r, i]
+        sens.noise2[b, i] = sens.std2[b, i] * sens.pool[b, r + 1, i]
+    sens.pos[b] = r + 2
 
 
 @njit(cache=True)
 def read_sensor(sens, b, t, Y1, Y2, Y1m, Y2m):
     """``Sensor.read``: the measured Y1, Y2 into Y1m, Y2m; False when they are the exact ones."""
-    std, noise, held, sample_k, has_held, pool, pos, flags = sens
-    rate, noisy = flags[0], flags[1] > 0
     nz = Y1.size
-    if rate > 0:
-        kk = math.floor(t * rate + 1e-9)
-        if kk > sample_k[b] or not has_held[b]:
-            sample_k[b] = kk
-            if noisy:
+    if sens.rate > 0:
+        kk = math.floor(t * sens.rate + 1e-9)
+        if kk > sens.sample_k[b] or not sens.has_held[b]:
+            sens.sample_k[b] = kk
+            if sens.noisy:
                 draw(sens, b)
             for i in range(nz):
-                held[b, 0, i] = Y1[i] + noise[b, 0, i]
-                held[b, 1, i] = Y2[i] + noise[b, 1, i]
-            has_held[b] = True
+                sens.held1[b, i] = Y1[i] + sens.noise1[b, i]
+                sens.held2[b, i] = Y2[i] + sens.noise2[b, i]
+            sens.has_held[b] = True
         for i in range(nz):
-            Y1m[i] = held[b, 0, i]
-            Y2m[i] = held[b, 1, i]
+            Y1m[i] = sens.held1[b, i]
+            Y2m[i] = sens.held2[b, i]
         return True
-    if noisy:
+    if sens.noisy:
         for i in range(nz):
-            Y1m[i] = Y1[i] + noise[b, 0, i]
-            Y2m[i] = Y2[i] + noise[b, 1, i]
+            Y1m[i] = Y1[i] + sens.noise1[b, i]
+            Y2m[i] = Y2[i] + sens.noise2[b, i]
         return True
     return False
 
 
 @njit(cache=True)
-def inputs_point(b, cf, c_inv, rho, Y1m, Y2m, vm, Sm, phim, u):
+def inputs_point(b, form, rho, Y1m, Y2m, vm, Sm, phim, u):
     """``estimator_inputs`` from measured Y1, Y2: vm = h2⁻¹(Y1), Σ(vm), phi, the filter inputs.
     Returns Z1 = 1ᵀY1."""
     for i in range(Y1m.size):
-        vm[i] = c_inv * Y1m[i]
-    sigma(cf, b, vm, Sm)
+        vm[i] = form.c_inv * Y1m[i]
+    sigma(form, b, vm, Sm)
     for i in range(Y1m.size):
         phim[i] = -Sm[i] * Y1m[i]
     return exact_inputs(rho, Y1m, Y2m, phim, u)
@@ -340,8 +360,7 @@ def inputs_point(b, cf, c_inv, rho, Y1m, Y2m, vm, Sm, phim, u):
 def observer_point(G2, L1, Wh, maskh, vm, Sm, U, theta_hat, zh, a_hat, Ch, K1zh, g_rest, tmp):
     """``observer``: â = Θ̂ Σ(vm), 𝒦1[ẑ] by component, g_rest = −L1 (vm − G2 U)."""
     nz = vm.size
-    for i in range(nz):
-        a_hat[i] = theta_hat[i] * Sm[i]
+    source(theta_hat, Sm, a_hat)
     contributions(Wh, maskh, zh, Ch)
     for i in range(nz):
         acc = 0.0
@@ -446,58 +465,6 @@ def solve_into(A, b, x):
             acc -= A[r, q] * x[q]
         x[r] = acc / A[r, r]
 
-
-# --- simulation.Simulation: the start point, a step, a batch of steps -----------------------
-@njit(cache=True)
-def begin_member(b, t, st, start, sens, par, sched, sp, use_held):
-    """``Simulation._point``: the plant, measurements and observer at time t for member b."""
-    X, Xh, z, zh, filt, RQ, th, Pm, pv, pose, Sg, err, klast = st
-    theta0, U0, a0, b0, C0, f0, K1z0, u0, Z1_0, Y1_0, Y2_0, ah0, Ch0, K1zh0, gr0, prate, has_prate = start
-    A1, A2, G1, G2, cf, c_gain, c_inv, L1, rho = par[0][b], par[1][b], par[2][b], par[3][b], par[4], par[5], \
-        par[6], par[7], par[8]
-    W1, mask1, Wh, maskh = par[12], par[13], par[14], par[15]
-    times, values = sched
-    nz = theta0.shape[1]
-    row = schedule_row(times, t)
-    for i in range(nz):
-        theta0[b, i] = values[b, row, i]
-    U_rate = np.empty(U0.shape[1])
-    steer(sp, b, t, U0[b], U_rate)
-    v = np.empty(nz)
-    S = np.empty(nz)
-    tmp = np.empty(max(nz, X.shape[1]))
-    vm = np.empty(nz)
-    Sm = np.empty(nz)
-    phim = np.empty(nz)
-    log = sp[11]
-    if log[5][0]:  # a measured log: no plant, the measurements are read
-        log_read(log[0], log[3], log[4], t, Y1_0[b], Y2_0[b])
-        Z1_0[b] = inputs_point(b, cf, c_inv, rho[b], Y1_0[b], Y2_0[b], vm, Sm, phim, u0[b])
-        observer_point(G2, L1[b], Wh[b], maskh[b], vm, Sm, U0[b], th[b], zh[b], ah0[b], Ch0[b], K1zh0[b],
-                       gr0[b], tmp)
-        has_prate[b] = False
-        return
-    contributions(W1[b], mask1[b], z[b], C0[b])
-    plant_point(b, A1, A2, G1, G2, cf, c_gain, X[b], U0[b], theta0[b], v, S, a0[b], b0[b], C0[b], K1z0[b], f0[b], tmp)
-    if use_held:  # sample and hold: the last start's measurements stay
-        Z1_0[b] = inputs_point(b, cf, c_inv, rho[b], Y1_0[b].copy(), Y2_0[b].copy(), vm, Sm, phim, u0[b])
-    else:
-        Y1 = np.empty(nz)
-        Y2 = np.empty(nz)
-        measurements(A2, G2, c_gain, theta0[b], v, S, b0[b], f0[b], U_rate, Y1, Y2, phim, tmp, np.empty(nz))
-        if read_sensor(sens, b, t, Y1, Y2, Y1_0[b], Y2_0[b]):
-            Z1_0[b] = inputs_point(b, cf, c_inv, rho[b], Y1_0[b], Y2_0[b], vm, Sm, phim, u0[b])
-        else:
-            Y1_0[b, :] = Y1
-            Y2_0[b, :] = Y2
-            Z1_0[b] = exact_inputs(rho[b], Y1, Y2, phim, u0[b])
-            vm[:] = v
-            Sm[:] = S
-    observer_point(G2, L1[b], Wh[b], maskh[b], vm, Sm, U0[b], th[b], zh[b], ah0[b], Ch0[b], K1zh0[b],
-                   gr0[b], tmp)
-    has_prate[b] = False
-
-
 @njit(cache=True)
 def exact_inputs(rho, Y1, Y2, phi, u):
     """The filter inputs (ϱ Z1, Z2, phi) from Y1, Y2 and the regressor phi; returns Z1.
@@ -515,200 +482,245 @@ def exact_inputs(rho, Y1, Y2, phi, u):
     return Z1
 
 
+
+# --- simulation.Simulation: the start point, a step, a batch of steps -----------------------
 @njit(cache=True)
-def begin(t, st, start, sens, par, sched, sp, fresh):
+def _measure(par, b, sens, t, theta, v, S, bb, f, U_rate, Y1, Y2, phi, Y1m, Y2m, vm, Sm, u, tmp, tmp2):
+    """``Simulation._measure``: the exact measurements Y1, Y2 of the plant point (v, Σ(v),
+    h2(v), f), what the sensor reads of them into Y1m, Y2m, and the estimator's inputs
+    (vm, Σ(vm), u) from those. Returns Z1."""
+    measurements(par.A2[b], par.G2[b], par.form.c, theta, v, S, bb, f, U_rate, Y1, Y2, phi, tmp, tmp2)
+    if read_sensor(sens, b, t, Y1, Y2, Y1m, Y2m):
+        return inputs_point(b, par.form, par.rho[b], Y1m, Y2m, vm, Sm, phi, u)
+    Y1m[:] = Y1
+    Y2m[:] = Y2
+    Z1 = exact_inputs(par.rho[b], Y1, Y2, phi, u)
+    vm[:] = v
+    Sm[:] = S
+    return Z1
+
+
+@njit(cache=True)
+def _point(b, t, st, start, sens, par, sched, sp, log, use_held):
+    """``Simulation._point``: the plant, measurements and observer at time t for member b,
+    into ``start`` (``records.Start``)."""
+    s = start
+    T, Th = par.T, par.T_hat
+    nz = s.theta.shape[1]
+    row = schedule_row(sched.times, t)
+    for i in range(nz):
+        s.theta[b, i] = sched.values[b, row, i]
+    U_rate = np.empty(s.U.shape[1])
+    inputs(sp, log, b, t, s.U[b], U_rate)
+    v = np.empty(nz)
+    S = np.empty(nz)
+    tmp = np.empty(max(nz, st.X.shape[1]))
+    vm = np.empty(nz)
+    Sm = np.empty(nz)
+    phim = np.empty(nz)
+    if log.on:  # a measured log: no plant, the measurements are read
+        log_read(log.t, log.Y1, log.Y2, t, s.Y1[b], s.Y2[b])
+        s.Z1[b] = inputs_point(b, par.form, par.rho[b], s.Y1[b], s.Y2[b], vm, Sm, phim, s.u[b])
+        observer_point(par.G2[b], par.L1[b], Th.W1[b], Th.mask[b], vm, Sm, s.U[b], st.theta_hat[b], st.z_hat[b],
+                       s.a_hat[b], s.C_hat[b], s.K1z_hat[b], s.g_rest[b], tmp)
+        s.has_pose_rate[b] = False
+        return
+    contributions(T.W1[b], T.mask[b], st.z[b], s.C[b])
+    plant_point(b, par.A1[b], par.A2[b], par.G1[b], par.G2[b], par.form, st.X[b], s.U[b], s.theta[b], v, S, s.a[b],
+                s.b[b], s.C[b], s.K1z[b], s.f[b], tmp)
+    if use_held:  # sample and hold: the last start's measurements stay
+        s.Z1[b] = inputs_point(b, par.form, par.rho[b], s.Y1[b].copy(), s.Y2[b].copy(), vm, Sm, phim, s.u[b])
+    else:
+        s.Z1[b] = _measure(par, b, sens, t, s.theta[b], v, S, s.b[b], s.f[b], U_rate, np.empty(nz), np.empty(nz),
+                           phim, s.Y1[b], s.Y2[b], vm, Sm, s.u[b], tmp, np.empty(nz))
+    observer_point(par.G2[b], par.L1[b], Th.W1[b], Th.mask[b], vm, Sm, s.U[b], st.theta_hat[b], st.z_hat[b],
+                   s.a_hat[b], s.C_hat[b], s.K1z_hat[b], s.g_rest[b], tmp)
+    s.has_pose_rate[b] = False
+
+
+@njit(cache=True)
+def _begin(t, st, start, sens, par, sched, sp, log):
     """``Simulation._begin``: recompute every member's start point when the true θ of any
-    member changed at t (or ``fresh``: none is known yet)."""
-    theta0 = start[0]
-    times, values = sched
-    B, nz = theta0.shape
-    row = schedule_row(times, t)
-    changed = fresh
+    member changed at t."""
+    B, nz = start.theta.shape
+    row = schedule_row(sched.times, t)
+    changed = False
     for b in range(B):
         for i in range(nz):
-            if values[b, row, i] != theta0[b, i]:
+            if sched.values[b, row, i] != start.theta[b, i]:
                 changed = True
     if changed:
-        use_held = sens[7][0] > 0 and not fresh
+        use_held = sens.rate > 0
         for b in range(B):
-            begin_member(b, t, st, start, sens, par, sched, sp, use_held)
+            _point(b, t, st, start, sens, par, sched, sp, log, use_held)
     return changed
 
 
 @njit(cache=True)
-def scratch_size(nX, nz, nU, n, nh):
-    """Floats of one member's workspace in ``member_advance``."""
-    return 2 * nU + 8 * nX + 23 * nz + 2 + 5 * nz * nz + 9 + nz * (n + nh)
+def scratch(nX, nz, nU, n, nh):
+    """One member's workspace in a substep (``records.Scratch``); n, nh: the profiles' lengths."""
+    e = np.empty
+    return Scratch(e(nU), e(nU), e(nX), e(nX), e(nX), e(nX), e(nX), e(nX), e(nX + nz), e(nX + nz), e(nz), e(nz),
+                   e(nz), e(nz), e(nz), e(nz), e(nz), e(nz), e(nz), e(nz), e(nz), e(nz), e(nz), e(nz), e(nz),
+                   e(2 + nz), e((nz, nz)), e((nz, nz)), e((nz, nz)), e(2 * nz * nz + 4 * nz), e(3), e(3), e(3),
+                   e((nz, n)), e((nz, nh)))
 
 
 @njit(cache=True)
-def member_advance(b, k, n, h, st, start, sens, par, sp, ws):
+def _plant_substep(b, k, level, h, hk, t1, st, start, sens, par, ws):
+    """``Simulation._plant_substep``: the plant and its measurements over one substep of
+    Δt/k = hk, from the step's start point, into ws (X1, z1, the plant point v, S, a, b,
+    C1, K1z, f1, the measured Y1m, Y2m and the estimator's inputs vm, Sm, u1). Returns Z1."""
+    s, T = start, par.T
+    X, z = st.X[b], st.z[b]
+    A2, G1, G2 = par.A2[b], par.G1[b], par.G2[b]
+    theta = s.theta[b]
+    nX, nz = X.size, z.shape[0]
+    Xe, X1, tmp, tmp2 = ws.X_euler, ws.X1, ws.tmp, ws.tmp2
+    v, S, a, bb = ws.v, ws.S, ws.a, ws.b
+    for i in range(nX):
+        Xe[i] = X[i] + hk * s.f[b, i]
+    if T.order == 2:
+        # predictor: v, a, b at the Euler point; the patch exactly; X by the trapezoidal
+        # rule with the fitted quadrature of the forces
+        matvec(A2, Xe, v)
+        matvec(G2, ws.U1, tmp)
+        for i in range(nz):
+            v[i] += tmp[i]
+        sigma(par.form, b, v, S)
+        source(theta, S, a)
+        for i in range(nz):
+            bb[i] = par.form.c * v[i]
+        characteristics_step(z, ws.z1, s.a[b], s.b[b], a, bb, k, T.m, T.tau, T.frac)
+        contributions(T.W1[b], T.mask[b], ws.z1, ws.C1)
+        fitted_integral(hk, s.a[b], a, s.C[b], ws.C1, ws.forces)
+        matvec(par.matrices.plant_fwd[b, level], X, tmp)
+        matvec(G1, ws.forces, tmp2)
+        for i in range(nX):
+            tmp[i] += tmp2[i]
+        matvec(par.matrices.plant_inv[b, level], tmp, X1)
+        dmax = 0.0
+        xmax = 0.0
+        for i in range(nX):
+            dmax = max(dmax, abs(X1[i] - Xe[i]))
+            xmax = max(xmax, abs(X1[i]))
+        st.err[b] = dmax / (1.0 + xmax)
+    else:
+        upwind_step(z, ws.z1, s.a[b], s.b[b], T.lam[b], h, k)
+        contributions(T.W1[b], T.mask[b], ws.z1, ws.C1)  # (the predictor-corrector has C1 already)
+        X1[:] = Xe
+    plant_point(b, par.A1[b], A2, G1, G2, par.form, X1, ws.U1, theta, v, S, a, bb, ws.C1, ws.K1z, ws.f1, tmp)
+    return _measure(par, b, sens, t1, theta, v, S, bb, ws.f1, ws.U1_rate, ws.Y1, ws.Y2, ws.phi, ws.Y1m, ws.Y2m,
+                    ws.vm, ws.Sm, ws.u1, tmp, tmp2)
+
+
+@njit(cache=True)
+def _observer_substep(b, k, level, h, hk, t1, Z1_1, st, start, par, logged, ws):
+    """``Simulation._observer_substep``: the estimator and the observer over one substep
+    on the measurements in ws (from the plant or a log), and the step's state committed
+    (the plant's only where there is one). Returns t1 if a value is not finite, else −1."""
+    s, Th = start, par.T_hat
+    nX, nz = st.X.shape[1], st.z.shape[1]
+    th = st.theta_hat[b]
+    G1 = par.G1[b]
+    tmp, ah1 = ws.tmp, ws.a_hat1
+    ws.P0[:, :] = st.P[b]
+    estimator_step(hk, par.vartheta, par.rho[b], par.psi[b], par.Gamma[b], st.filters[b], st.RQ[b], th, st.P[b],
+                   st.p[b], s.u[b], ws.u1, s.Z1[b], Z1_1, ws.w)
+    source(th, ws.Sm, ah1)
+    if Th.order == 2:
+        characteristics_step(st.z_hat[b], ws.z_hat1, s.a_hat[b], s.Y1[b], ah1, ws.Y1m, k, Th.m, Th.tau, Th.frac)
+    else:
+        upwind_step(st.z_hat[b], ws.z_hat1, s.a_hat[b], s.Y1[b], Th.lam[b], h, k)
+    observer_point(par.G2[b], par.L1[b], Th.W1[b], Th.mask[b], ws.vm, ws.Sm, ws.U1, th, ws.z_hat1, ah1, ws.C_hat1,
+                   ws.K1z_hat1, ws.g_rest1, tmp)
+    gint = ws.g_int
+    if par.vartheta == 0.0:
+        matvec(G1, s.K1z_hat[b], tmp)
+        for i in range(nX):
+            gint[i] = hk * (tmp[i] + s.g_rest[b, i])
+    else:
+        fitted_integral(hk, s.a_hat[b], ah1, s.C_hat[b], ws.C_hat1, ws.forces)
+        matvec(G1, ws.forces, tmp)
+        for i in range(nX):
+            gint[i] = tmp[i] + 0.5 * hk * (s.g_rest[b, i] + ws.g_rest1[i])
+    Xh1, X1 = ws.X_hat1, ws.X1
+    matvec(par.matrices.obs_Mx[b, level], st.X_hat[b], Xh1)
+    matvec(par.matrices.obs_M[b, level], gint, tmp)
+    total = 0.0
+    for i in range(nX):
+        Xh1[i] += tmp[i]
+        total += X1[i] + Xh1[i]
+    for i in range(nz):
+        total += th[i]
+    if not math.isfinite(total):
+        return t1
+    if par.has_pose:  # Heun, display only; the end rate is reused as the next start
+        pose, d0, d1, Pmid = st.pose[b], ws.d0, ws.d1, ws.pose_mid
+        if s.has_pose_rate[b]:
+            d0[:] = s.pose_rate[b]
+        else:
+            pose_rate(par.pose_speed[b], st.X[b], pose, d0)
+        for i in range(3):
+            Pmid[i] = pose[i] + hk * d0[i]
+        pose_rate(par.pose_speed[b], X1, Pmid, d1)
+        for i in range(3):
+            pose[i] = pose[i] + 0.5 * hk * (d0[i] + d1[i])
+            s.pose_rate[b, i] = d1[i]
+        s.has_pose_rate[b] = True
+    Sg, P0, Pm = st.gram[b], ws.P0, st.P[b]
+    for i in range(nz):
+        for q in range(nz):
+            Sg[i, q] = Sg[i, q] + 0.5 * hk * (P0[i, q] + Pm[i, q])
+    # commit: the end point becomes the next start
+    if not logged:
+        st.X[b, :] = X1
+        st.z[b, :, :] = ws.z1
+        s.a[b, :] = ws.a
+        s.b[b, :] = ws.b
+        s.C[b, :, :] = ws.C1
+        s.f[b, :] = ws.f1
+        s.K1z[b, :] = ws.K1z
+    st.z_hat[b, :, :] = ws.z_hat1
+    st.X_hat[b, :] = Xh1
+    s.U[b, :] = ws.U1
+    s.u[b, :] = ws.u1
+    s.Z1[b] = Z1_1
+    s.Y1[b, :] = ws.Y1m
+    s.Y2[b, :] = ws.Y2m
+    s.a_hat[b, :] = ah1
+    s.C_hat[b, :, :] = ws.C_hat1
+    s.K1z_hat[b, :] = ws.K1z_hat1
+    s.g_rest[b, :] = ws.g_rest1
+    return -1.0
+
+
+@njit(cache=True)
+def _substep(b, k, level, j, n, h, st, start, sens, par, sp, log, ws):
+    """``Simulation._substep``: substep j of k of member b, the plant's half first (or, on
+    a measured log, the log read), then the observer's. Returns the time of a non-finite
+    value, or −1."""
+    hk = h / k
+    t1 = n * h + (j + 1) * hk
+    inputs(sp, log, b, t1, ws.U1, ws.U1_rate)
+    if not log.on:  # the plant's half of the substep, and the sensors
+        Z1_1 = _plant_substep(b, k, level, h, hk, t1, st, start, sens, par, ws)
+    else:  # a measured log: no plant (it stays as it is: not committed), the measurements are read
+        log_read(log.t, log.Y1, log.Y2, t1, ws.Y1m, ws.Y2m)
+        Z1_1 = inputs_point(b, par.form, par.rho[b], ws.Y1m, ws.Y2m, ws.vm, ws.Sm, ws.phi, ws.u1)
+        ws.X1[:] = st.X[b]
+    return _observer_substep(b, k, level, h, hk, t1, Z1_1, st, start, par, log.on, ws)
+
+
+@njit(cache=True)
+def _advance(b, k, n, h, st, start, sens, par, sp, log, ws):
     """``Simulation._advance``: k substeps of Δt/k for member b. Returns the time of the
     first non-finite substep, or −1."""
-    X, Xh, z, zh, filt, RQ, th, Pm, pv, pose, Sg, err, klast = st
-    theta0, U0, a0, b0, C0, f0, K1z0, u0, Z1_0, Y1_0, Y2_0, ah0, Ch0, K1zh0, gr0, prate, has_prate = start
-    (A1, A2, G1, G2, cf, c_gain, c_inv, L1, rho, psi, Gamma, vt, W1, mask1, Wh, maskh,
-     order, m, tau, frac2, lam, lamh, obsMx, obsM, plantInv, plantFwd, pose_speed, has_pose) = par
-    A1, A2, G1, G2 = A1[b], A2[b], G1[b], G2[b]
-    nX, nz, nU = X.shape[1], z.shape[1], U0.shape[1]
     level = int(round(math.log2(k)))
-    Mx, M = obsMx[b, level], obsM[b, level]
-    inv, fwd = plantInv[b, level], plantFwd[b, level]
-    hk = h / k
-    theta = theta0[b]
-    # scratch: views of this member's row of the workspace (``scratch_size``)
-    o = 0
-    U1, o = ws[o:o + nU], o + nU
-    U1r, o = ws[o:o + nU], o + nU
-    Xe, o = ws[o:o + nX], o + nX
-    X1, o = ws[o:o + nX], o + nX
-    f1, o = ws[o:o + nX], o + nX
-    gr1, o = ws[o:o + nX], o + nX
-    gint, o = ws[o:o + nX], o + nX
-    Xh1, o = ws[o:o + nX], o + nX
-    tmp, o = ws[o:o + nX + nz], o + nX + nz
-    tmp2, o = ws[o:o + nX + nz], o + nX + nz
-    v, o = ws[o:o + nz], o + nz
-    S, o = ws[o:o + nz], o + nz
-    a, o = ws[o:o + nz], o + nz
-    bb, o = ws[o:o + nz], o + nz
-    K1z, o = ws[o:o + nz], o + nz
-    forces, o = ws[o:o + nz], o + nz
-    Y1, o = ws[o:o + nz], o + nz
-    Y2, o = ws[o:o + nz], o + nz
-    Y1m, o = ws[o:o + nz], o + nz
-    Y2m, o = ws[o:o + nz], o + nz
-    phi, o = ws[o:o + nz], o + nz
-    vm, o = ws[o:o + nz], o + nz
-    Sm, o = ws[o:o + nz], o + nz
-    ah1, o = ws[o:o + nz], o + nz
-    K1zh1, o = ws[o:o + nz], o + nz
-    u1, o = ws[o:o + 2 + nz], o + 2 + nz
-    C1, o = ws[o:o + nz * nz].reshape((nz, nz)), o + nz * nz
-    Ch1, o = ws[o:o + nz * nz].reshape((nz, nz)), o + nz * nz
-    P0, o = ws[o:o + nz * nz].reshape((nz, nz)), o + nz * nz
-    w, o = ws[o:o + 2 * nz * nz + 4 * nz], o + 2 * nz * nz + 4 * nz
-    d0, o = ws[o:o + 3], o + 3
-    d1, o = ws[o:o + 3], o + 3
-    Pmid, o = ws[o:o + 3], o + 3
-    n1, nh = z.shape[2], zh.shape[2]
-    z1, o = ws[o:o + nz * n1].reshape((nz, n1)), o + nz * n1
-    zh1, o = ws[o:o + nz * nh].reshape((nz, nh)), o + nz * nh
-    log = sp[11]
-    logged = log[5][0]
     for j in range(k):
-        t1 = n * h + (j + 1) * hk
-        steer(sp, b, t1, U1, U1r)
-        if not logged:  # the plant's half of the substep, and the sensors
-            for i in range(nX):
-                Xe[i] = X[b, i] + hk * f0[b, i]
-            if order == 2:
-                # predictor: v, a, b at the Euler point; the patch exactly; X by the trapezoidal
-                # rule with the fitted quadrature of the forces
-                matvec(A2, Xe, v)
-                matvec(G2, U1, tmp)
-                for i in range(nz):
-                    v[i] += tmp[i]
-                sigma(cf, b, v, S)
-                for i in range(nz):
-                    a[i] = theta[i] * S[i]
-                    bb[i] = c_gain * v[i]
-                characteristics_step(z[b], z1, a0[b], b0[b], a, bb, k, m, tau, frac2)
-                contributions(W1[b], mask1[b], z1, C1)
-                fitted_integral(hk, a0[b], a, C0[b], C1, forces)
-                matvec(fwd, X[b], tmp)
-                matvec(G1, forces, tmp2)
-                for i in range(nX):
-                    tmp[i] += tmp2[i]
-                matvec(inv, tmp, X1)
-                dmax = 0.0
-                xmax = 0.0
-                for i in range(nX):
-                    dmax = max(dmax, abs(X1[i] - Xe[i]))
-                    xmax = max(xmax, abs(X1[i]))
-                err[b] = dmax / (1.0 + xmax)
-            else:
-                upwind_step(z[b], z1, a0[b], b0[b], lam[b], h, k)
-                contributions(W1[b], mask1[b], z1, C1)  # (the predictor-corrector has C1 already)
-                X1[:] = Xe
-            plant_point(b, A1, A2, G1, G2, cf, c_gain, X1, U1, theta, v, S, a, bb, C1, K1z, f1, tmp)
-            measurements(A2, G2, c_gain, theta, v, S, bb, f1, U1r, Y1, Y2, phi, tmp, tmp2)
-            if read_sensor(sens, b, t1, Y1, Y2, Y1m, Y2m):
-                Z1_1 = inputs_point(b, cf, c_inv, rho[b], Y1m, Y2m, vm, Sm, phi, u1)
-            else:
-                Y1m[:] = Y1
-                Y2m[:] = Y2
-                Z1_1 = exact_inputs(rho[b], Y1, Y2, phi, u1)
-                vm[:] = v
-                Sm[:] = S
-        else:  # a measured log: no plant (it stays as it is: not committed below), the measurements are read
-            log_read(log[0], log[3], log[4], t1, Y1m, Y2m)
-            Z1_1 = inputs_point(b, cf, c_inv, rho[b], Y1m, Y2m, vm, Sm, phi, u1)
-            X1[:] = X[b]
-        P0[:, :] = Pm[b]
-        estimator_step(hk, vt, rho[b], psi[b], Gamma[b], filt[b], RQ[b], th[b], Pm[b], pv[b], u0[b], u1,
-                       Z1_0[b], Z1_1, w)
-        for i in range(nz):
-            ah1[i] = th[b, i] * Sm[i]
-        if order == 2:
-            characteristics_step(zh[b], zh1, ah0[b], Y1_0[b], ah1, Y1m, k, m, tau, frac2)
-        else:
-            upwind_step(zh[b], zh1, ah0[b], Y1_0[b], lamh[b], h, k)
-        observer_point(G2, L1[b], Wh[b], maskh[b], vm, Sm, U1, th[b], zh1, ah1, Ch1, K1zh1, gr1, tmp)
-        if vt == 0.0:
-            matvec(G1, K1zh0[b], tmp)
-            for i in range(nX):
-                gint[i] = hk * (tmp[i] + gr0[b, i])
-        else:
-            fitted_integral(hk, ah0[b], ah1, Ch0[b], Ch1, forces)
-            matvec(G1, forces, tmp)
-            for i in range(nX):
-                gint[i] = tmp[i] + 0.5 * hk * (gr0[b, i] + gr1[i])
-        matvec(Mx, Xh[b], Xh1)
-        matvec(M, gint, tmp)
-        total = 0.0
-        for i in range(nX):
-            Xh1[i] += tmp[i]
-            total += X1[i] + Xh1[i]
-        for i in range(nz):
-            total += th[b, i]
-        if not math.isfinite(total):
-            return t1
-        if has_pose:  # Heun, display only; the end rate is reused as the next start
-            if has_prate[b]:
-                d0[:] = prate[b]
-            else:
-                pose_rate(pose_speed[b], X[b], pose[b], d0)
-            for i in range(3):
-                Pmid[i] = pose[b, i] + hk * d0[i]
-            pose_rate(pose_speed[b], X1, Pmid, d1)
-            for i in range(3):
-                pose[b, i] = pose[b, i] + 0.5 * hk * (d0[i] + d1[i])
-                prate[b, i] = d1[i]
-            has_prate[b] = True
-        for i in range(nz):
-            for q in range(nz):
-                Sg[b, i, q] = Sg[b, i, q] + 0.5 * hk * (P0[i, q] + Pm[b, i, q])
-        # commit: the end point becomes the next start
-        if not logged:
-            X[b, :] = X1
-            z[b, :, :] = z1
-            a0[b, :] = a
-            b0[b, :] = bb
-            C0[b, :, :] = C1
-            f0[b, :] = f1
-            K1z0[b, :] = K1z
-        zh[b, :, :] = zh1
-        Xh[b, :] = Xh1
-        U0[b, :] = U1
-        u0[b, :] = u1
-        Z1_0[b] = Z1_1
-        Y1_0[b, :] = Y1m
-        Y2_0[b, :] = Y2m
-        ah0[b, :] = ah1
-        Ch0[b, :, :] = Ch1
-        K1zh0[b, :] = K1zh1
-        gr0[b, :] = gr1
+        t_fail = _substep(b, k, level, j, n, h, st, start, sens, par, sp, log, ws)
+        if t_fail >= 0:
+            return t_fail
     return -1.0
 
 
@@ -731,106 +743,106 @@ def substeps(err, has_err, klast, tol, kmax, ks):
 
 
 @njit(cache=True)
-def advance(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, every, outs, og):
+def advance(nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want, outs):
     """``nsteps`` steps from step n0 (``Simulation._step`` each), a sample into ``outs``
-    (``Simulation.sample``) after every step that ends on a multiple of ``every`` (0: none;
-    −1: one sample of the current state, before any step).
-    meta: [has_err, kmax, tol, fresh]. Returns (steps done, time of divergence or −1).
-    ``advance_batch`` calls it for a sample before any step."""
-    X, z, zh, Sg, err, klast = st[0], st[2], st[3], st[10], st[11], st[12]
-    B = klast.size
+    (``records.Outputs``, ``Simulation.sample``) after every step that ends on a multiple
+    of ``every`` (0: none; −1: one sample of the current state, before any step).
+    Returns (steps done, time of divergence or −1). ``advance_batch`` calls it for a
+    sample before any step."""
+    B = st.k_last.size
     ks = np.empty(B, dtype=np.int64)
     fail = np.empty(B)
-    ws = np.empty((B, scratch_size(X.shape[1], z.shape[1], start[1].shape[1], z.shape[2], zh.shape[2])))
+    ws = scratch(st.X.shape[1], st.z.shape[1], start.U.shape[1], st.z.shape[2], st.z_hat.shape[2])
     row = np.int64(0)  # not the literal 0: numba would compile its callees for it too
-    W = ring.shape[0] - 1
-    white = sens[7][1] > 0 and sens[7][0] == 0
+    W = st.ring.shape[0] - 1
+    white = sens.noisy and sens.rate == 0
     for s in range(nsteps + 1):
         n = n0 + s
-        begin(n * h, st, start, sens, par, sched, sp, meta[3] > 0)  # Simulation._begin
-        meta[3] = 0.0
+        _begin(n * h, st, start, sens, par, sched, sp, log)  # Simulation._begin
         if (s > 0 and every > 0 and n % every == 0) or (s == 0 and every < 0):  # Simulation.sample
             for b in range(B):
-                sample_member(b, row, n, h, W, st, start, ring, og, outs, par, sp)
+                sample_member(b, row, n, h, W, st, start, par, sp, log, og, want, outs)
             row += 1
         if s == nsteps:
             break
         if white:  # Sensor.tick
             for b in range(B):
                 draw(sens, b)
-        substeps(err, meta[0] > 0, klast, meta[2], int(meta[1]), ks)
+        substeps(st.err, st.has_err[0], st.k_last, par.tol, par.kmax, ks)
         for b in range(B):
-            fail[b] = member_advance(b, ks[b], n, h, st, start, sens, par, sp, ws[b])
+            fail[b] = _advance(b, ks[b], n, h, st, start, sens, par, sp, log, ws)
         first = -1.0
         for b in range(B):
             if fail[b] >= 0 and (first < 0 or fail[b] < first):
                 first = fail[b]
         if first >= 0:
             return s, first
-        if par[16] == 2:
-            meta[0] = 1.0
+        if par.T.order == 2:
+            st.has_err[0] = True
         for b in range(B):
-            klast[b] = ks[b]
-        ring[(n + 1) % (W + 1)] = Sg
+            st.k_last[b] = ks[b]
+        st.ring[(n + 1) % (W + 1)] = st.gram
     return nsteps, -1.0
 
 
 @njit(cache=True)
-def derive(b, step, h, W, st, ring, og, oz, ozh, onorm):
-    """``Outputs.derive`` of member b: the profiles at the output points, and
-    norm_true, norm_hat, norm_err, pe_level, lyapunov_V into onorm."""
-    X, Xh, z, zh = st[0][b], st[1][b], st[2][b], st[3][b]
-    Sg = st[10][b]
-    D, O, Dh, Oh, Dl, Ol, on_idx, on_w, out_idx, out_w, outh_idx, outh_w, P, gamma, same, want = og
+def derive(b, row, step, h, W, st, og, want, outs):
+    """``Outputs.derive`` of member b into row ``row`` of ``outs``: the profiles at the
+    output points, and norm_true, norm_hat, norm_err, pe_level, lyapunov_V."""
+    X, Xh, z, zh = st.X[b], st.X_hat[b], st.z[b], st.z_hat[b]
+    Sg, ring = st.gram[b], st.ring
+    oz, ozh = outs.z[row, b], outs.z_hat[row, b]
     nz, nx = oz.shape
-    if want[0]:  # the profiles
+    if want.profiles:
         for i in range(nz):
             for q in range(nx):
-                oz[i, q] = interp(out_idx[b, i], out_w[b, i], z[i], q)
-                ozh[i, q] = interp(outh_idx[b, i], outh_w[b, i], zh[i], q)
-    if not want[1]:  # none of the norms, V, pe_level
+                oz[i, q] = interp(og.out_idx[b, i], og.out_w[b, i], z[i], q)
+                ozh[i, q] = interp(og.outh_idx[b, i], og.outh_w[b, i], zh[i], q)
+    if not want.scalars:  # none of the norms, V, pe_level
         return
     # z̃ = z − ẑ on the plant's grid (ẑ carried over where the observer's grid differs),
     # its plain and e^{−αξ}-weighted quadratic forms in one pass
+    D, O, Dl, Ol, on_idx, on_w, same = og.D[b], og.O[b], og.Dl[b], og.Ol[b], og.onto_idx[b], og.onto_w[b], og.same
     n = z.shape[1]
     q_err = 0.0
     q_lyap = 0.0
     for i in range(nz):
-        e_next = z[i, 0] - (zh[i, 0] if same else interp(on_idx[b, i], on_w[b, i], zh[i], 0))
+        e_next = z[i, 0] - (zh[i, 0] if same else interp(on_idx[i], on_w[i], zh[i], 0))
         for q in range(n):
             e = e_next
             if q + 1 < n:
-                e_next = z[i, q + 1] - (zh[i, q + 1] if same else interp(on_idx[b, i], on_w[b, i], zh[i], q + 1))
-                q_err += D[b, i, q] * e * e + O[b, i, q] * e * e_next
-                q_lyap += Dl[b, i, q] * e * e + Ol[b, i, q] * e * e_next
+                e_next = z[i, q + 1] - (zh[i, q + 1] if same else interp(on_idx[i], on_w[i], zh[i], q + 1))
+                q_err += D[i, q] * e * e + O[i, q] * e * e_next
+                q_lyap += Dl[i, q] * e * e + Ol[i, q] * e * e_next
             else:
-                q_err += D[b, i, q] * e * e
-                q_lyap += Dl[b, i, q] * e * e
+                q_err += D[i, q] * e * e
+                q_lyap += Dl[i, q] * e * e
     x2 = 0.0
     xh2 = 0.0
     xe2 = 0.0
     pxx = 0.0
+    P = og.P[b]
     for i in range(X.size):
         x2 += X[i] * X[i]
         xh2 += Xh[i] * Xh[i]
         xe2 += (X[i] - Xh[i]) ** 2
         for j in range(X.size):
-            pxx += (X[i] - Xh[i]) * P[b, i, j] * (X[j] - Xh[j])
-    onorm[0] = math.sqrt(x2 + quadratic(D[b], O[b], z))
-    onorm[1] = math.sqrt(xh2 + quadratic(Dh[b], Oh[b], zh))
-    onorm[2] = math.sqrt(xe2 + q_err)
-    onorm[4] = 0.5 * pxx + 0.5 * gamma * q_lyap
+            pxx += (X[i] - Xh[i]) * P[i, j] * (X[j] - Xh[j])
+    outs.norm_true[row, b] = math.sqrt(x2 + quadratic(D, O, z))
+    outs.norm_hat[row, b] = math.sqrt(xh2 + quadratic(og.Dh[b], og.Oh[b], zh))
+    outs.norm_err[row, b] = math.sqrt(xe2 + q_err)
+    outs.lyapunov_V[row, b] = 0.5 * pxx + 0.5 * og.gamma * q_lyap
     # pe_level: λ_min of the mean of phi_f phi_fᵀ / (1 + |phi_f|²) over the window
     old = (step - W) % (W + 1)
     g00 = (Sg[0, 0] - (ring[old, b, 0, 0] if step >= W else 0.0)) / (W * h)
     if nz == 1:
-        onorm[3] = g00
+        outs.pe_level[row, b] = g00
     else:  # nz == 2 (Problem.not_compiled refuses more); the lower triangle, as eigvalsh
         g11 = (Sg[1, 1] - (ring[old, b, 1, 1] if step >= W else 0.0)) / (W * h)
         g10 = (Sg[1, 0] - (ring[old, b, 1, 0] if step >= W else 0.0)) / (W * h)
         m = 0.5 * (g00 + g11)
         d = 0.5 * (g00 - g11)
-        onorm[3] = m - math.sqrt(d * d + g10 * g10)
+        outs.pe_level[row, b] = m - math.sqrt(d * d + g10 * g10)
 
 
 @njit(cache=True)
@@ -846,95 +858,93 @@ def theta_changed(values, row, last):
     return False
 
 
+
 @njit(cache=True)
-def predicted(b, t, st, start, par, sp, Y1h, Y2h):
+def _predicted(b, t, st, start, par, sp, log, Y1h, Y2h):
     """``Simulation._predicted`` of member b: Ŷ1, Ŷ2, the measurements of a plant in the
     observer's state X̂, ẑ with θ = θ̂, into Y1h, Y2h."""
-    Xh, zh, th = st[1][b], st[3][b], st[6][b]
-    A1, A2, G1, G2, cf, c_gain = par[0][b], par[1][b], par[2][b], par[3][b], par[4], par[5]
-    nX, nz, nU = Xh.size, zh.shape[0], start[1].shape[1]
+    Xh, zh, th = st.X_hat[b], st.z_hat[b], st.theta_hat[b]
+    A2, G2 = par.A2[b], par.G2[b]
+    nX, nz, nU = Xh.size, zh.shape[0], start.U.shape[1]
     U, U_rate = np.empty(nU), np.empty(nU)
-    steer(sp, b, t, U, U_rate)
+    inputs(sp, log, b, t, U, U_rate)
     C = np.empty((nz, nz))
     v, S, a, bb = np.empty(nz), np.empty(nz), np.empty(nz), np.empty(nz)
     K1z, phi, tmp2 = np.empty(nz), np.empty(nz), np.empty(nz)
     f = np.empty(nX)
     tmp = np.empty(max(nz, nX))
-    contributions(par[14][b], par[15][b], zh, C)
-    plant_point(b, A1, A2, G1, G2, cf, c_gain, Xh, start[1][b], th, v, S, a, bb, C, K1z, f, tmp)
-    measurements(A2, G2, c_gain, th, v, S, bb, f, U_rate, Y1h, Y2h, phi, tmp, tmp2)
+    contributions(par.T_hat.W1[b], par.T_hat.mask[b], zh, C)
+    plant_point(b, par.A1[b], A2, par.G1[b], G2, par.form, Xh, start.U[b], th, v, S, a, bb, C, K1z, f, tmp)
+    measurements(A2, G2, par.form.c, th, v, S, bb, f, U_rate, Y1h, Y2h, phi, tmp, tmp2)
 
 
 @njit(cache=True)
-def sample_member(b, row, n, h, W, st, start, ring, og, outs, par, sp):
+def sample_member(b, row, n, h, W, st, start, par, sp, log, og, want, outs):
     """``Simulation.sample`` of member b into row ``row`` of ``outs`` (on a measured log
     with the predicted measurements)."""
-    X, Xh, z, zh, filt, RQ, th, Pm, pv, pose, Sg, err, klast = st
-    oX, oXh, oU, otheta, oth, ophi, oK1z, oK1zh, oY1, oY2, opose, oz, ozh, onorm, oY1h, oY2h = outs
-    if sp[11][5][0]:
-        predicted(b, n * h, st, start, par, sp, oY1h[row, b], oY2h[row, b])
-    oX[row, b, :] = X[b]
-    oXh[row, b, :] = Xh[b]
-    oU[row, b, :] = start[1][b]
-    otheta[row, b, :] = start[0][b]
-    oth[row, b, :] = th[b]
-    ophi[row, b, :] = filt[b, 2:]
-    oK1z[row, b, :] = start[6][b]
-    oK1zh[row, b, :] = start[13][b]
-    oY1[row, b, :] = start[9][b]
-    oY2[row, b, :] = start[10][b]
-    opose[row, b, :] = pose[b]
-    derive(b, n, h, W, st, ring, og, oz[row, b], ozh[row, b], onorm[row, b])
+    if log.on:
+        _predicted(b, n * h, st, start, par, sp, log, outs.Y1_hat[row, b], outs.Y2_hat[row, b])
+    outs.X[row, b, :] = st.X[b]
+    outs.X_hat[row, b, :] = st.X_hat[b]
+    outs.U[row, b, :] = start.U[b]
+    outs.theta[row, b, :] = start.theta[b]
+    outs.theta_hat[row, b, :] = st.theta_hat[b]
+    outs.phi_f[row, b, :] = st.filters[b, 2:]
+    outs.K1z[row, b, :] = start.K1z[b]
+    outs.K1z_hat[row, b, :] = start.K1z_hat[b]
+    outs.Y1[row, b, :] = start.Y1[b]
+    outs.Y2[row, b, :] = start.Y2[b]
+    outs.pose[row, b, :] = st.pose[b]
+    derive(b, row, n, h, W, st, og, want, outs)
 
 
 @njit(cache=True)
-def member_chunk(b, nsteps, n0, h, st, start, sens, par, sched, sp, ring, every, outs, og, ws, row0,
-                 has_err, kmax, tol, fail_step, fail_t):
+def member_chunk(b, nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want, outs, ws, row0, has_err,
+                 fail_step, fail_t):
     """Member b through the whole chunk (``advance_batch``)."""
-    err, klast, Sg = st[11], st[12], st[10]
-    times, values = sched
-    W = ring.shape[0] - 1
-    white = sens[7][1] > 0 and sens[7][0] == 0
-    use_held = sens[7][0] > 0
+    W = st.ring.shape[0] - 1
+    white = sens.noisy and sens.rate == 0
+    use_held = sens.rate > 0
     last = row0
     row = np.int64(0)  # not the literal 0: numba would compile its callees for it too
     for s in range(nsteps):
         n = n0 + s
-        r = schedule_row(times, n * h)
-        if theta_changed(values, r, last):  # Simulation._begin
-            begin_member(b, n * h, st, start, sens, par, sched, sp, use_held)
+        r = schedule_row(sched.times, n * h)
+        if theta_changed(sched.values, r, last):  # Simulation._begin
+            _point(b, n * h, st, start, sens, par, sched, sp, log, use_held)
         last = r
         if white:  # Sensor.tick
             draw(sens, b)
-        k = substep_count(err[b], has_err, klast[b], tol, kmax)
-        t_fail = member_advance(b, k, n, h, st, start, sens, par, sp, ws)
+        k = substep_count(st.err[b], has_err, st.k_last[b], par.tol, par.kmax)
+        t_fail = _advance(b, k, n, h, st, start, sens, par, sp, log, ws)
         if t_fail >= 0:
             fail_step[b] = s
             fail_t[b] = t_fail
             return
-        klast[b] = k
-        has_err = has_err or par[16] == 2
-        ring[(n + 1) % (W + 1), b] = Sg[b]
+        st.k_last[b] = k
+        has_err = has_err or par.T.order == 2
+        st.ring[(n + 1) % (W + 1), b] = st.gram[b]
         if every > 0 and (n + 1) % every == 0:
-            r = schedule_row(times, (n + 1) * h)
-            if theta_changed(values, r, last):
-                begin_member(b, (n + 1) * h, st, start, sens, par, sched, sp, use_held)
+            r = schedule_row(sched.times, (n + 1) * h)
+            if theta_changed(sched.values, r, last):
+                _point(b, (n + 1) * h, st, start, sens, par, sched, sp, log, use_held)
             last = r
-            sample_member(b, row, n + 1, h, W, st, start, ring, og, outs, par, sp)
+            sample_member(b, row, n + 1, h, W, st, start, par, sp, log, og, want, outs)
             row += 1
-    r = schedule_row(times, (n0 + nsteps) * h)  # the start point of the next step
-    if theta_changed(values, r, last):
-        begin_member(b, (n0 + nsteps) * h, st, start, sens, par, sched, sp, use_held)
+    r = schedule_row(sched.times, (n0 + nsteps) * h)  # the start point of the next step
+    if theta_changed(sched.values, r, last):
+        _point(b, (n0 + nsteps) * h, st, start, sens, par, sched, sp, log, use_held)
 
 
 @njit(cache=True, nogil=True)
-def members_chunk(lo, hi, nsteps, n0, h, st, start, sens, par, sched, sp, ring, every, outs, og, ws, row0,
-                  has_err, kmax, tol, fail_step, fail_t):
+def members_chunk(lo, hi, nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want, outs, row0, has_err,
+                  fail_step, fail_t):
     """``member_chunk`` of members lo … hi−1, without the GIL (one thread of
-    ``advance_batch`` each)."""
+    ``advance_batch`` each, with a workspace of its own)."""
+    ws = scratch(st.X.shape[1], st.z.shape[1], start.U.shape[1], st.z.shape[2], st.z_hat.shape[2])
     for b in range(lo, hi):
-        member_chunk(b, nsteps, n0, h, st, start, sens, par, sched, sp, ring, every, outs, og, ws[b], row0,
-                     has_err, kmax, tol, fail_step, fail_t)
+        member_chunk(b, nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want, outs, ws, row0,
+                     has_err, fail_step, fail_t)
 
 
 @functools.cache
@@ -943,7 +953,7 @@ def _pool(threads: int) -> ThreadPoolExecutor:
     return ThreadPoolExecutor(threads, thread_name_prefix="rollobs-batch")
 
 
-def advance_batch(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, every, outs, og, threads):
+def advance_batch(nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want, outs, threads):
     """``advance`` for a batch, each member through the whole chunk on one of ``threads``
     threads (a contiguous share of the members each, as ``members_chunk`` releases the
     GIL): a member's state stays in its core's cache from step to step, where stepping
@@ -954,22 +964,19 @@ def advance_batch(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, ev
     the end of the chunk (their samples past that step are dropped). Python threads,
     not numba's ``prange``: a parallel function took ~50 s more to compile."""
     if every < 0:
-        return advance(nsteps, n0, h, st, start, sens, par, sched, sp, ring, meta, every, outs, og)
-    B = st[12].size
-    begin(n0 * h, st, start, sens, par, sched, sp, meta[3] > 0)
-    meta[3] = 0.0
-    row0 = schedule_row(sched[0], n0 * h)
+        return advance(nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want, outs)
+    B = st.k_last.size
+    _begin(n0 * h, st, start, sens, par, sched, sp, log)
+    row0 = schedule_row(sched.times, n0 * h)
     fail_step = np.full(B, nsteps, dtype=np.int64)
     fail_t = np.full(B, -1.0)
-    ws = np.empty((B, scratch_size(st[0].shape[1], st[2].shape[1], start[1].shape[1], st[2].shape[2],
-                                   st[3].shape[2])))
-    args = (nsteps, n0, h, st, start, sens, par, sched, sp, ring, every, outs, og, ws, row0,
-            meta[0] > 0, int(meta[1]), meta[2], fail_step, fail_t)
+    args = (nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want, outs, row0, bool(st.has_err[0]),
+            fail_step, fail_t)
     cuts = [B * j // threads for j in range(threads + 1)]
     for job in [_pool(threads).submit(members_chunk, lo, hi, *args) for lo, hi in zip(cuts, cuts[1:]) if hi > lo]:
         job.result()
-    if par[16] == 2 and nsteps > 0:
-        meta[0] = 1.0
+    if par.T.order == 2 and nsteps > 0:
+        st.has_err[0] = True
     first = int(np.argmin(fail_step))
     if fail_step[first] < nsteps:
         return fail_step[first], fail_t[first]

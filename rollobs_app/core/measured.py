@@ -16,6 +16,8 @@ import dataclasses
 
 import numpy as np
 
+from . import records as rec
+
 Array = np.ndarray
 
 
@@ -44,6 +46,16 @@ class Measured:
                 raise ValueError(f"{name} has {getattr(self, name).shape[0]} samples, t has {n}")
         object.__setattr__(self, "_times", [float(x) for x in self.t])
         object.__setattr__(self, "_last", [None, 0, 0.0])
+
+    def record(self) -> rec.Log:
+        """The log as the compiled engine reads it (``records.Log``)."""
+        f = rec.floats
+        return rec.Log(True, f(self.t), f(self.U), f(self.U_rate), f(self.Y1), f(self.Y2))
+
+    @staticmethod
+    def no_record(nU: int, nz: int) -> rec.Log:
+        """The record of a run with a plant, no log (not read)."""
+        return rec.Log(False, np.zeros(2), np.zeros((2, nU)), np.zeros((2, nU)), np.zeros((2, nz)), np.zeros((2, nz)))
 
     @property
     def duration(self) -> float:

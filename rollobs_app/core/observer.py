@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from . import records as rec
 from .estimator import Estimator
 from .system import System, mv
 
@@ -127,6 +128,28 @@ class Sensor:
         self.pool = np.stack([np.concatenate([self.pool[b, self.pos[b]:], g.standard_normal((size - keep[b], nz))])
                               for b, g in enumerate(self.generators)])
         self.pos = np.zeros(B, dtype=np.int64)
+
+    def record(self) -> rec.Sensor:
+        """This sensor as the compiled engine takes it (``records.Sensor``): copies, but for
+        the pool and the position in it, which the kernels advance in place."""
+        B, nz = self.std[0].shape
+        f = rec.floats
+        held = self.held if self.held is not None else (np.zeros((B, nz)), np.zeros((B, nz)))
+        return rec.Sensor(std1=f(self.std[0]), std2=f(self.std[1]), noise1=f(self.noise[0]), noise2=f(self.noise[1]),
+                          held1=f(held[0]), held2=f(held[1]), sample_k=np.full(B, self.sample_k, dtype=np.int64),
+                          has_held=np.full(B, self.held is not None), pool=self.pool, pos=self.pos,
+                          rate=float(self.sample_rate), noisy=bool(self.noisy))
+
+    def pooled(self, r: rec.Sensor) -> rec.Sensor:
+        """The record r with this sensor's pool and position (after ``reserve``)."""
+        return r._replace(pool=self.pool, pos=self.pos)
+
+    def take_back(self, r: rec.Sensor) -> None:
+        """The state the compiled engine leaves in its record r (exactly)."""
+        self.noise = (r.noise1.copy(), r.noise2.copy())
+        self.held = (r.held1.copy(), r.held2.copy()) if r.has_held.all() else None
+        self.sample_k = int(r.sample_k[0])
+        self.pool, self.pos = r.pool, r.pos.copy()
 
     def tick(self) -> None:
         """The start of a step: white noise is redrawn."""

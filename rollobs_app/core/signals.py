@@ -41,6 +41,8 @@ from typing import Literal
 
 import numpy as np
 
+from . import records as rec
+
 Array = np.ndarray
 Kind = Literal["sines", "lane_change", "chirp", "table"]
 
@@ -152,13 +154,9 @@ class SteeringBank:
         self._p2 = np.stack([self.p, self.p + np.pi / 2], axis=-2)
         self._A2 = np.stack([self.A, self.A * self.w], axis=-2)
         self._c2 = np.stack([self.c, np.zeros_like(self.c)], axis=-1)
-        self._extra = []
-        if "lane_change" in self.kinds:
-            self._extra.append(_LaneChanges(members))
-        if "chirp" in self.kinds:
-            self._extra.append(_Chirps(members))
-        if "table" in self.kinds:
-            self._extra.append(_Tables(members))
+        # the other kinds present, each evaluated (and packed) by a part of its own
+        self._parts = {kind: part(members) for kind, part in _PARTS.items() if kind in self.kinds}
+        self._extra = list(self._parts.values())
 
     def __call__(self, t: float) -> tuple[Array, Array]:
         U, rate = self._signal(t)
@@ -174,6 +172,19 @@ class SteeringBank:
             dU, drate = part(t)
             U, rate = U + dU, rate + drate
         return U, rate
+
+    def record(self) -> rec.Steering:
+        """This bank as the compiled engine takes it (``records.Steering``): the sines, each
+        other kind's part (a blank one where the kind is absent), the ramp of an edit."""
+        f = rec.floats
+        B, nU = self.c.shape
+        sines = rec.Sines(A=f(self._A2[..., 0, :]), Aw=f(self._A2[..., 1, :]), w=f(self._w2[..., 0, :]),
+                          p=f(self._p2[..., 0, :]), p_rate=f(self._p2[..., 1, :]), c=f(self._c2[..., 0]))
+        parts = {kind: self._parts[kind].record() if kind in self._parts else part.blank(B, nU)
+                 for kind, part in _PARTS.items()}
+        blend = np.zeros((B, nU, 4)) if self.blend is None else self.blend
+        ramp = rec.Ramp(*(f(blend[..., q]) for q in range(4)))  # t_e, T, ΔU, ΔU' (edited_from)
+        return rec.Steering(sines, parts["lane_change"], parts["chirp"], parts["table"], ramp)
 
     def edited_from(self, before: "SteeringBank", t: float) -> "SteeringBank":
         """The inputs when this bank's signals replace ``before``'s at time ``t`` (a
@@ -226,6 +237,16 @@ class _LaneChanges:
         self.T1, self.Th, self.T2 = dur[..., 0], dur[..., 1], dur[..., 2]
         self.w1, self.w2 = 2 * np.pi / self.T1, 2 * np.pi / self.T2
 
+    def record(self) -> rec.LaneChanges:
+        f = rec.floats
+        return rec.LaneChanges(True, f(self.A1), f(self.A2), f(self.t0), f(self.T1), f(self.Th), f(self.T2),
+                               f(self.w1), f(self.w2))
+
+    @staticmethod
+    def blank(B: int, nU: int) -> rec.LaneChanges:
+        """The record of a bank without lane changes (not read)."""
+        return rec.LaneChanges(False, *(np.zeros((B, nU)) for _ in range(8)))
+
     def __call__(self, t: float) -> tuple[Array, Array]:
         tau = t - self.t0
         on1 = (tau >= 0) & (tau < self.T1)
@@ -247,6 +268,17 @@ class _Chirps:
         ln_r = np.where(self.log, np.log(self.f1 / self.f0), 1.0)
         self.c = self.T / ln_r  # log: f = f0 exp(τ/c)
         self.phi_end = self._phase(self.T)
+
+    def record(self) -> rec.Chirps:
+        f = rec.floats
+        return rec.Chirps(True, f(self.A), f(self.t0), f(self.f0), f(self.f1), f(self.T),
+                          np.array(self.log, dtype=np.bool_, order="C"), f(self.k), f(self.c), f(self.phi_end))
+
+    @staticmethod
+    def blank(B: int, nU: int) -> rec.Chirps:
+        """The record of a bank without chirps (not read)."""
+        z = [np.zeros((B, nU)) for _ in range(8)]
+        return rec.Chirps(False, *z[:5], np.zeros((B, nU), dtype=np.bool_), *z[5:])
 
     def _phase(self, tau: Array | float) -> Array:
         linear = self.f0 * tau + 0.5 * self.k * tau**2
@@ -280,6 +312,14 @@ class _Tables:
                     self.V[b, i] = np.concatenate([vs, np.full(M - n, vs[-1])])
         self.slope = np.diff(self.V, axis=-1) / np.diff(self.T, axis=-1)  # (B, nU, M−1)
 
+    def record(self) -> rec.Tables:
+        return rec.Tables(True, rec.floats(self.T), rec.floats(self.V), rec.floats(self.slope))
+
+    @staticmethod
+    def blank(B: int, nU: int) -> rec.Tables:
+        """The record of a bank without tables (not read)."""
+        return rec.Tables(False, np.zeros((B, nU, 2)), np.zeros((B, nU, 2)), np.zeros((B, nU, 1)))
+
     def __call__(self, t: float) -> tuple[Array, Array]:
         k = (self.T <= t).sum(axis=-1) - 1  # segment [T_k, T_k+1) holding t
         before, after = k < 0, k >= self.T.shape[-1] - 1
@@ -290,6 +330,10 @@ class _Tables:
         U = np.where(before, self.V[..., 0], np.where(after, self.V[..., -1], V0 + slope * (t - T0)))
         rate = np.where(before | after, 0.0, slope)
         return U, rate
+
+
+# the kinds that are not sines, each with the part that evaluates it, in this order
+_PARTS = {"lane_change": _LaneChanges, "chirp": _Chirps, "table": _Tables}
 
 
 class Schedule:
@@ -304,6 +348,10 @@ class Schedule:
         self.times = np.array(times)
         self.values = np.array([[[_value_at(comp, t) for comp in m] for t in times] for m in members])
         self._rows = [self.values[:, k] for k in range(len(times))]  # the same object while θ holds
+
+    def record(self) -> rec.Schedule:
+        """The schedule as the compiled engine takes it (``records.Schedule``)."""
+        return rec.Schedule(rec.floats(self.times), rec.floats(self.values))
 
     def at(self, t: float) -> Array:
         k = int(np.searchsorted(self.times, t, side="right")) - 1

@@ -27,7 +27,8 @@ import numpy as np
 
 from . import compiled
 from . import observer as ob
-from .estimator import Estimator
+from . import records as rec
+from .estimator import Estimator, EstimatorState
 from .outputs import Outputs
 from .problem import Problem
 from .signals import SteeringBank
@@ -164,6 +165,48 @@ class Simulation:
         self._S_ring = cp["_S_ring"].copy()
         if self._compiled is not None:
             self._compiled = compiled.Compiled(self)
+
+    # --- the compiled engine's records -------------------------------------------------
+    def record(self) -> tuple[rec.State, rec.Start]:
+        """The state and the step's start point as the compiled engine takes them
+        (``records.State``, ``records.Start``): copies, but for the PE window's ring, which
+        the kernels fill in place. On a log the plant's part of the start point is a
+        placeholder the kernels keep as it is."""
+        B, f = self.B, rec.floats
+        s0 = self._begin()
+        pl, ob_ = s0["plant"], s0["obs"]
+        if pl is None:
+            nX, nz = self.problem.system.nX, self.problem.system.nz
+            pl = dict(a=np.zeros((B, nz)), b=np.zeros((B, nz)), C=np.zeros((B, nz, nz)), f=np.zeros((B, nX)),
+                      K1z=np.zeros((B, nz)))
+        est, prate = self.est, self._pose_rate
+        state = rec.State(X=f(self.X), X_hat=f(self.X_hat), z=f(self.z), z_hat=f(self.z_hat), filters=f(est.filters),
+                          RQ=f(est.RQ), theta_hat=f(est.theta_hat), P=f(est.P), p=f(est.p), pose=f(self.pose),
+                          gram=f(self._S), ring=self._S_ring, err=f(np.zeros(B) if self._err is None else self._err),
+                          k_last=np.array(self._k_last, dtype=np.int64), has_err=np.array([self._err is not None]))
+        start = rec.Start(theta=f(s0["theta"]), U=f(s0["U"]), a=f(pl["a"]), b=f(pl["b"]), C=f(pl["C"]), f=f(pl["f"]),
+                          K1z=f(pl["K1z"]), u=f(ob_["u"]), Z1=f(ob_["Z1"][:, 0]), Y1=f(ob_["Y1"]), Y2=f(ob_["Y2"]),
+                          a_hat=f(ob_["a_hat"]), C_hat=f(ob_["C"]), K1z_hat=f(ob_["K1z_hat"]), g_rest=f(ob_["g_rest"]),
+                          pose_rate=f(np.zeros((B, 3)) if prate is None else prate),
+                          has_pose_rate=np.full(B, prate is not None))
+        return state, start
+
+    def take_back(self, state: rec.State, start: rec.Start) -> None:
+        """The state the compiled engine leaves in its records (``record``'s), exactly."""
+        s = rec.State(**{name: a if a is state.ring else a.copy() for name, a in zip(state._fields, state)})
+        p = rec.Start(*(a.copy() for a in start))
+        self.X, self.X_hat, self.z, self.z_hat, self.pose, self._S = s.X, s.X_hat, s.z, s.z_hat, s.pose, s.gram
+        self.est = EstimatorState(s.filters, s.RQ, s.theta_hat, s.P, s.p)
+        self._err = s.err if s.has_err[0] else None
+        self._k_last = s.k_last
+        self._pose_rate = p.pose_rate if p.has_pose_rate.all() else None
+        sys_ = self.problem.system
+        vm = sys_.h2_inv(p.Y1)
+        plant = None if self.problem.measured is not None else \
+            dict(v=None, S=None, a=p.a, b=p.b, C=p.C, K1z=p.K1z, rest=None, f=p.f)
+        obs = dict(vm=vm, S=sys_.Sigma(vm), Z1=p.Z1[:, None], u=p.u, Y1=p.Y1, Y2=p.Y2, a_hat=p.a_hat, C=p.C_hat,
+                   K1z_hat=p.K1z_hat, g_rest=p.g_rest)
+        self._start = dict(theta=self.problem.theta.at(self.t), U=p.U, plant=plant, obs=obs)
 
     # --- the point at a step's start ------------------------------------------------
     def _point(self, t: float, theta: Array, U: Array, U_rate: Array, measured: tuple | None) -> dict:

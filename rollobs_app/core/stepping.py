@@ -13,6 +13,8 @@ import math
 
 import numpy as np
 
+from . import records as rec
+
 Array = np.ndarray
 
 
@@ -40,6 +42,13 @@ class ThetaMatrices:
             self.observer[k] = (M @ (eye + (1.0 - vartheta) * hk * Ac), M)
             self.plant[k] = (np.linalg.inv(eye - 0.5 * hk * A1), eye + 0.5 * hk * A1)
             k *= 2
+
+    def record(self, B: int) -> rec.Theta:
+        """The matrices of B members by level log2(k), as the compiled engine takes them
+        (``records.Theta``: each (B, levels, nX, nX))."""
+        nX = self.observer[1][0].shape[-1]
+        M = lambda d, i: np.stack([rec.batched(d[k][i], B, (nX, nX)) for k in sorted(d)], 1)  # noqa: E731
+        return rec.Theta(M(self.observer, 0), M(self.observer, 1), M(self.plant, 0), M(self.plant, 1))
 
 
 def fitted_weights(x: Array, h: float) -> tuple[Array, Array]:

@@ -19,6 +19,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ..errors import SystemDataError
+from . import records as rec
 
 Array = np.ndarray
 VecFn = Callable[[Array], Array]
@@ -58,6 +59,11 @@ class CompiledForm:
     def sigma(self, v: Array) -> Array:
         mu = self.mu_c + (self.mu_s - self.mu_c) * np.exp(-np.abs(v / self.v_s))
         return -self.s * np.abs(v) / mu
+
+    def record(self, B: int, nz: int) -> rec.Form:
+        """The form of B members as the compiled engine takes it (``records.Form``)."""
+        s, mu_c, mu_s, v_s = (rec.batched(getattr(self, n), B, (nz,)) for n in ("s", "mu_c", "mu_s", "v_s"))
+        return rec.Form(s=s, mu_c=mu_c, mu_s=mu_s, v_s=v_s, c=float(self.c), c_inv=float(self.c_inv))
 
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)

@@ -27,6 +27,8 @@ from typing import Callable
 
 import numpy as np
 
+from . import records as rec
+
 Array = np.ndarray
 
 
@@ -112,6 +114,14 @@ class _Grid:
         B, nz, n = z.shape
         return np.einsum("bijn,bjn->bij", W.reshape(B, nz, nz, n), z)
 
+    def _record(self, B: int, m: int, tau: Array, frac: Array, lam: Array) -> rec.Grid:
+        """``records.Grid`` of B members with this grid's 𝒦1 weights by block (B, nz, nz, n),
+        and which blocks are not zero."""
+        nz = self.points.shape[1]
+        W = rec.floats(self.W1.reshape(B, nz, nz, -1))
+        return rec.Grid(order=int(self.order), m=int(m), tau=rec.floats(tau), frac=rec.floats(frac),
+                        lam=rec.floats(lam), W1=W, mask=np.abs(W).sum(-1) > 0)
+
     def profile(self, z: Array) -> Array:
         """z on the output grid: (..., B, nz, n_out)."""
         return self.to_out(z)
@@ -144,6 +154,10 @@ class Characteristics(_Grid):
         self.tau = np.arange(self.m + 1) * (self.dt / self.m)
         self._frac = self.tau / (2.0 * self.dt)
         self._setup(K1, K2, K3, batched, xi_out, alpha)
+
+    def record(self, B: int) -> rec.Grid:
+        """The grid as the compiled engine's steps take it (``records.Grid``; no upwind rates)."""
+        return self._record(B, self.m, self.tau, self._frac, np.zeros((B, self.points.shape[1])))
 
     def _fraction(self) -> Array:
         """Part s ∈ [0, 1] of each segment that lies in [0, 1]: (B, nz, K)."""
@@ -242,6 +256,11 @@ class Upwind(_Grid):
         self.points = np.broadcast_to(x, Lambda.shape + x.shape).copy()
         self.sides = np.zeros(self.N + 1)
         self._setup(K1, K2, K3, batched, xi_out, alpha)
+
+    def record(self, B: int) -> rec.Grid:
+        """The grid as the compiled engine's steps take it (``records.Grid``: the rates λ;
+        no residence times)."""
+        return self._record(B, 1, np.zeros(2), np.zeros(2), self.cfl / self.dt)
 
     def quad_weights(self) -> Array:
         w = np.full(self.points.shape, self.dxi)
