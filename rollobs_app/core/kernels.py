@@ -4,7 +4,7 @@ out member by member and compiled with numba (docs/model.md, "Engines").
 Every function here repeats, loop by loop, an operation of ``simulation``,
 ``observer``, ``estimator``, ``transport``, ``stepping`` or ``signals``, and says which;
 the step's own functions have the NumPy engine's names (``_point``, ``_begin``,
-``_measure``, ``_advance``, ``_substep``, ``_plant_substep``, ``_observer_substep``,
+``_measure``, ``_advance`` (with ``_substep``'s body), ``_plant_substep``, ``_observer_substep``,
 ``_predicted``). The arithmetic is the same; only the order of some sums differs, so
 the two engines agree to rounding (``tests/test_compiled.py`` holds them to 1e-10 of
 each series' size, ``tests/test_kernels.py`` each kernel against its NumPy function).
@@ -485,16 +485,19 @@ def exact_inputs(rho, Y1, Y2, phi, u):
 
 # --- simulation.Simulation: the start point, a step, a batch of steps -----------------------
 @njit(cache=True)
-def _measure(par, b, sens, t, theta, v, S, bb, f, U_rate, Y1, Y2, phi, Y1m, Y2m, vm, Sm, u, tmp, tmp2):
+def _measure(A2, G2, form, rho, b, sens, t, theta, v, S, bb, f, U_rate, Y1, Y2, phi, Y1m, Y2m, vm, Sm, u, tmp,
+             tmp2):
     """``Simulation._measure``: the exact measurements Y1, Y2 of the plant point (v, Σ(v),
     h2(v), f), what the sensor reads of them into Y1m, Y2m, and the estimator's inputs
-    (vm, Σ(vm), u) from those. Returns Z1."""
-    measurements(par.A2[b], par.G2[b], par.form.c, theta, v, S, bb, f, U_rate, Y1, Y2, phi, tmp, tmp2)
+    (vm, Σ(vm), u) from those, for member b (A2, G2: its matrices, rho its ϱ). Returns Z1.
+    (Arrays, not the parameters' record: a record passed to a kernel costs a reference
+    count of each of its arrays, in and out, which is dear once per substep.)"""
+    measurements(A2, G2, form.c, theta, v, S, bb, f, U_rate, Y1, Y2, phi, tmp, tmp2)
     if read_sensor(sens, b, t, Y1, Y2, Y1m, Y2m):
-        return inputs_point(b, par.form, par.rho[b], Y1m, Y2m, vm, Sm, phi, u)
+        return inputs_point(b, form, rho, Y1m, Y2m, vm, Sm, phi, u)
     Y1m[:] = Y1
     Y2m[:] = Y2
-    Z1 = exact_inputs(par.rho[b], Y1, Y2, phi, u)
+    Z1 = exact_inputs(rho, Y1, Y2, phi, u)
     vm[:] = v
     Sm[:] = S
     return Z1
@@ -531,8 +534,9 @@ def _point(b, t, st, start, sens, par, sched, sp, log, use_held):
     if use_held:  # sample and hold: the last start's measurements stay
         s.Z1[b] = inputs_point(b, par.form, par.rho[b], s.Y1[b].copy(), s.Y2[b].copy(), vm, Sm, phim, s.u[b])
     else:
-        s.Z1[b] = _measure(par, b, sens, t, s.theta[b], v, S, s.b[b], s.f[b], U_rate, np.empty(nz), np.empty(nz),
-                           phim, s.Y1[b], s.Y2[b], vm, Sm, s.u[b], tmp, np.empty(nz))
+        s.Z1[b] = _measure(par.A2[b], par.G2[b], par.form, par.rho[b], b, sens, t, s.theta[b], v, S, s.b[b], s.f[b],
+                           U_rate, np.empty(nz), np.empty(nz), phim, s.Y1[b], s.Y2[b], vm, Sm, s.u[b], tmp,
+                           np.empty(nz))
     observer_point(par.G2[b], par.L1[b], Th.W1[b], Th.mask[b], vm, Sm, s.U[b], st.theta_hat[b], st.z_hat[b],
                    s.a_hat[b], s.C_hat[b], s.K1z_hat[b], s.g_rest[b], tmp)
     s.has_pose_rate[b] = False
@@ -567,11 +571,11 @@ def scratch(nX, nz, nU, n, nh):
 
 
 @njit(cache=True)
-def _plant_substep(b, k, level, h, hk, t1, st, start, sens, par, ws):
+def _plant_substep(b, k, level, h, hk, t1, st, s, sens, par, ws):
     """``Simulation._plant_substep``: the plant and its measurements over one substep of
     Δt/k = hk, from the step's start point, into ws (X1, z1, the plant point v, S, a, b,
     C1, K1z, f1, the measured Y1m, Y2m and the estimator's inputs vm, Sm, u1). Returns Z1."""
-    s, T = start, par.T
+    T = par.T  # (s: the start point, ``records.Start``; not aliased, which would count every array's reference)
     X, z = st.X[b], st.z[b]
     A2, G1, G2 = par.A2[b], par.G1[b], par.G2[b]
     theta = s.theta[b]
@@ -610,16 +614,16 @@ def _plant_substep(b, k, level, h, hk, t1, st, start, sens, par, ws):
         contributions(T.W1[b], T.mask[b], ws.z1, ws.C1)  # (the predictor-corrector has C1 already)
         X1[:] = Xe
     plant_point(b, par.A1[b], A2, G1, G2, par.form, X1, ws.U1, theta, v, S, a, bb, ws.C1, ws.K1z, ws.f1, tmp)
-    return _measure(par, b, sens, t1, theta, v, S, bb, ws.f1, ws.U1_rate, ws.Y1, ws.Y2, ws.phi, ws.Y1m, ws.Y2m,
-                    ws.vm, ws.Sm, ws.u1, tmp, tmp2)
+    return _measure(A2, G2, par.form, par.rho[b], b, sens, t1, theta, v, S, bb, ws.f1, ws.U1_rate, ws.Y1, ws.Y2,
+                    ws.phi, ws.Y1m, ws.Y2m, ws.vm, ws.Sm, ws.u1, tmp, tmp2)
 
 
 @njit(cache=True)
-def _observer_substep(b, k, level, h, hk, t1, Z1_1, st, start, par, logged, ws):
+def _observer_substep(b, k, level, h, hk, t1, Z1_1, st, s, par, logged, ws):
     """``Simulation._observer_substep``: the estimator and the observer over one substep
     on the measurements in ws (from the plant or a log), and the step's state committed
     (the plant's only where there is one). Returns t1 if a value is not finite, else −1."""
-    s, Th = start, par.T_hat
+    Th = par.T_hat  # (s: the start point, ``records.Start``)
     nX, nz = st.X.shape[1], st.z.shape[1]
     th = st.theta_hat[b]
     G1 = par.G1[b]
@@ -696,29 +700,24 @@ def _observer_substep(b, k, level, h, hk, t1, Z1_1, st, start, par, logged, ws):
 
 
 @njit(cache=True)
-def _substep(b, k, level, j, n, h, st, start, sens, par, sp, log, ws):
-    """``Simulation._substep``: substep j of k of member b, the plant's half first (or, on
-    a measured log, the log read), then the observer's. Returns the time of a non-finite
-    value, or −1."""
-    hk = h / k
-    t1 = n * h + (j + 1) * hk
-    inputs(sp, log, b, t1, ws.U1, ws.U1_rate)
-    if not log.on:  # the plant's half of the substep, and the sensors
-        Z1_1 = _plant_substep(b, k, level, h, hk, t1, st, start, sens, par, ws)
-    else:  # a measured log: no plant (it stays as it is: not committed), the measurements are read
-        log_read(log.t, log.Y1, log.Y2, t1, ws.Y1m, ws.Y2m)
-        Z1_1 = inputs_point(b, par.form, par.rho[b], ws.Y1m, ws.Y2m, ws.vm, ws.Sm, ws.phi, ws.u1)
-        ws.X1[:] = st.X[b]
-    return _observer_substep(b, k, level, h, hk, t1, Z1_1, st, start, par, log.on, ws)
-
-
-@njit(cache=True)
 def _advance(b, k, n, h, st, start, sens, par, sp, log, ws):
-    """``Simulation._advance``: k substeps of Δt/k for member b. Returns the time of the
-    first non-finite substep, or −1."""
+    """``Simulation._advance``: k substeps of Δt/k for member b, each (``Simulation._substep``)
+    the plant's half first (or, on a measured log, the log read), then the observer's.
+    Returns the time of the first non-finite substep, or −1. (``_substep``'s body is
+    written here, not called: a call per substep with every record costs their
+    reference counts.)"""
     level = int(round(math.log2(k)))
+    hk = h / k
     for j in range(k):
-        t_fail = _substep(b, k, level, j, n, h, st, start, sens, par, sp, log, ws)
+        t1 = n * h + (j + 1) * hk
+        inputs(sp, log, b, t1, ws.U1, ws.U1_rate)
+        if not log.on:  # the plant's half of the substep, and the sensors
+            Z1_1 = _plant_substep(b, k, level, h, hk, t1, st, start, sens, par, ws)
+        else:  # a measured log: no plant (it stays as it is: not committed), the measurements are read
+            log_read(log.t, log.Y1, log.Y2, t1, ws.Y1m, ws.Y2m)
+            Z1_1 = inputs_point(b, par.form, par.rho[b], ws.Y1m, ws.Y2m, ws.vm, ws.Sm, ws.phi, ws.u1)
+            ws.X1[:] = st.X[b]
+        t_fail = _observer_substep(b, k, level, h, hk, t1, Z1_1, st, start, par, log.on, ws)
         if t_fail >= 0:
             return t_fail
     return -1.0
