@@ -217,7 +217,9 @@ def test_a_plant_substep_and_an_observer_substep_are_the_simulations(k, paper, X
     t1 = sim.n * h + hk
     ws = k.scratch(2, 2, 2, st_.z.shape[2], st_.z_hat.shape[2])
     k.inputs(sp, log, 0, t1, ws.U1, ws.U1_rate)
-    Z1 = k._plant_substep(0, kk, int(round(math.log2(kk))), h, hk, t1, st_, start, sens, par, ws)
+    level = int(round(math.log2(kk)))
+    Z1 = k._plant_substep(0, kk, level, h, hk, t1, st_, start, sens, par.A1, par.A2, par.G1, par.G2, par.form,
+                          par.rho, par.matrices, par.T, ws)
     U1, U1_rate = sim.problem.inputs(t1)
     close(ws.U1, U1[0])
     X1, z1, p1, m1 = sim._plant_substep(kk, hk, t1, U1, U1_rate)
@@ -229,7 +231,9 @@ def test_a_plant_substep_and_an_observer_substep_are_the_simulations(k, paper, X
     close(Z1, m1["Z1"][0, 0])
     if scheme == "characteristics":
         close(st_.err, sim._err)
-    fail = k._observer_substep(0, kk, int(round(math.log2(kk))), h, hk, t1, Z1, st_, start, par, False, ws)
+    fail = k._observer_substep(0, kk, level, h, hk, t1, Z1, False, st_, start, par.G1, par.G2, par.L1, par.rho,
+                               par.psi, par.Gamma, par.vartheta, par.matrices, par.T_hat, par.pose_speed,
+                               par.has_pose, ws)
     sim._observer_substep(kk, hk, t1, U1, X1, z1, p1, m1)
     assert fail == -1.0 and sim.status == "running"
     close(st_.theta_hat, sim.est.theta_hat, 1e-10)

@@ -543,16 +543,22 @@ def _point(b, t, st, start, sens, par, sched, sp, log, use_held):
 
 
 @njit(cache=True)
+def theta_moved(values, row, theta):
+    """Whether the schedule's row ``row`` differs from θ (B, nz) of any member (the test of
+    ``Simulation._begin``, asked before every record is passed to it)."""
+    for b in range(theta.shape[0]):
+        for i in range(theta.shape[1]):
+            if values[b, row, i] != theta[b, i]:
+                return True
+    return False
+
+
+@njit(cache=True)
 def _begin(t, st, start, sens, par, sched, sp, log):
     """``Simulation._begin``: recompute every member's start point when the true θ of any
     member changed at t."""
-    B, nz = start.theta.shape
-    row = schedule_row(sched.times, t)
-    changed = False
-    for b in range(B):
-        for i in range(nz):
-            if sched.values[b, row, i] != start.theta[b, i]:
-                changed = True
+    B = start.theta.shape[0]
+    changed = theta_moved(sched.values, schedule_row(sched.times, t), start.theta)
     if changed:
         use_held = sens.rate > 0
         for b in range(B):
@@ -571,13 +577,16 @@ def scratch(nX, nz, nU, n, nh):
 
 
 @njit(cache=True)
-def _plant_substep(b, k, level, h, hk, t1, st, s, sens, par, ws):
+def _plant_substep(b, k, level, h, hk, t1, st, s, sens, A1, A2, G1, G2, form, rho, matrices, T, ws):
     """``Simulation._plant_substep``: the plant and its measurements over one substep of
     Δt/k = hk, from the step's start point, into ws (X1, z1, the plant point v, S, a, b,
-    C1, K1z, f1, the measured Y1m, Y2m and the estimator's inputs vm, Sm, u1). Returns Z1."""
-    T = par.T  # (s: the start point, ``records.Start``; not aliased, which would count every array's reference)
+    C1, K1z, f1, the measured Y1m, Y2m and the estimator's inputs vm, Sm, u1). Returns Z1.
+    st, s: ``records.State``, ``records.Start``; of the parameters (``records.Params``) only
+    what it reads, by name (A1 … rho: its fields, matrices: ``records.Theta``, T: the
+    plant's ``records.Grid``): every array a kernel takes costs a reference count in and
+    out per call, and this one is called every substep."""
     X, z = st.X[b], st.z[b]
-    A2, G1, G2 = par.A2[b], par.G1[b], par.G2[b]
+    A2, G1, G2 = A2[b], G1[b], G2[b]
     theta = s.theta[b]
     nX, nz = X.size, z.shape[0]
     Xe, X1, tmp, tmp2 = ws.X_euler, ws.X1, ws.tmp, ws.tmp2
@@ -591,18 +600,18 @@ def _plant_substep(b, k, level, h, hk, t1, st, s, sens, par, ws):
         matvec(G2, ws.U1, tmp)
         for i in range(nz):
             v[i] += tmp[i]
-        sigma(par.form, b, v, S)
+        sigma(form, b, v, S)
         source(theta, S, a)
         for i in range(nz):
-            bb[i] = par.form.c * v[i]
+            bb[i] = form.c * v[i]
         characteristics_step(z, ws.z1, s.a[b], s.b[b], a, bb, k, T.m, T.tau, T.frac)
         contributions(T.W1[b], T.mask[b], ws.z1, ws.C1)
         fitted_integral(hk, s.a[b], a, s.C[b], ws.C1, ws.forces)
-        matvec(par.matrices.plant_fwd[b, level], X, tmp)
+        matvec(matrices.plant_fwd[b, level], X, tmp)
         matvec(G1, ws.forces, tmp2)
         for i in range(nX):
             tmp[i] += tmp2[i]
-        matvec(par.matrices.plant_inv[b, level], tmp, X1)
+        matvec(matrices.plant_inv[b, level], tmp, X1)
         dmax = 0.0
         xmax = 0.0
         for i in range(nX):
@@ -613,33 +622,35 @@ def _plant_substep(b, k, level, h, hk, t1, st, s, sens, par, ws):
         upwind_step(z, ws.z1, s.a[b], s.b[b], T.lam[b], h, k)
         contributions(T.W1[b], T.mask[b], ws.z1, ws.C1)  # (the predictor-corrector has C1 already)
         X1[:] = Xe
-    plant_point(b, par.A1[b], A2, G1, G2, par.form, X1, ws.U1, theta, v, S, a, bb, ws.C1, ws.K1z, ws.f1, tmp)
-    return _measure(A2, G2, par.form, par.rho[b], b, sens, t1, theta, v, S, bb, ws.f1, ws.U1_rate, ws.Y1, ws.Y2,
+    plant_point(b, A1[b], A2, G1, G2, form, X1, ws.U1, theta, v, S, a, bb, ws.C1, ws.K1z, ws.f1, tmp)
+    return _measure(A2, G2, form, rho[b], b, sens, t1, theta, v, S, bb, ws.f1, ws.U1_rate, ws.Y1, ws.Y2,
                     ws.phi, ws.Y1m, ws.Y2m, ws.vm, ws.Sm, ws.u1, tmp, tmp2)
 
 
 @njit(cache=True)
-def _observer_substep(b, k, level, h, hk, t1, Z1_1, st, s, par, logged, ws):
+def _observer_substep(b, k, level, h, hk, t1, Z1_1, logged, st, s, G1, G2, L1, rho, psi, Gamma, vartheta,
+                      matrices, Th, pose_speed, has_pose, ws):
     """``Simulation._observer_substep``: the estimator and the observer over one substep
     on the measurements in ws (from the plant or a log), and the step's state committed
-    (the plant's only where there is one). Returns t1 if a value is not finite, else −1."""
-    Th = par.T_hat  # (s: the start point, ``records.Start``)
+    (the plant's only where there is one). Returns t1 if a value is not finite, else −1.
+    Of the parameters only what it reads, by name, as ``_plant_substep`` (Th: the
+    observer's ``records.Grid``)."""
     nX, nz = st.X.shape[1], st.z.shape[1]
     th = st.theta_hat[b]
-    G1 = par.G1[b]
+    G1 = G1[b]
     tmp, ah1 = ws.tmp, ws.a_hat1
     ws.P0[:, :] = st.P[b]
-    estimator_step(hk, par.vartheta, par.rho[b], par.psi[b], par.Gamma[b], st.filters[b], st.RQ[b], th, st.P[b],
+    estimator_step(hk, vartheta, rho[b], psi[b], Gamma[b], st.filters[b], st.RQ[b], th, st.P[b],
                    st.p[b], s.u[b], ws.u1, s.Z1[b], Z1_1, ws.w)
     source(th, ws.Sm, ah1)
     if Th.order == 2:
         characteristics_step(st.z_hat[b], ws.z_hat1, s.a_hat[b], s.Y1[b], ah1, ws.Y1m, k, Th.m, Th.tau, Th.frac)
     else:
         upwind_step(st.z_hat[b], ws.z_hat1, s.a_hat[b], s.Y1[b], Th.lam[b], h, k)
-    observer_point(par.G2[b], par.L1[b], Th.W1[b], Th.mask[b], ws.vm, ws.Sm, ws.U1, th, ws.z_hat1, ah1, ws.C_hat1,
+    observer_point(G2[b], L1[b], Th.W1[b], Th.mask[b], ws.vm, ws.Sm, ws.U1, th, ws.z_hat1, ah1, ws.C_hat1,
                    ws.K1z_hat1, ws.g_rest1, tmp)
     gint = ws.g_int
-    if par.vartheta == 0.0:
+    if vartheta == 0.0:
         matvec(G1, s.K1z_hat[b], tmp)
         for i in range(nX):
             gint[i] = hk * (tmp[i] + s.g_rest[b, i])
@@ -649,8 +660,8 @@ def _observer_substep(b, k, level, h, hk, t1, Z1_1, st, s, par, logged, ws):
         for i in range(nX):
             gint[i] = tmp[i] + 0.5 * hk * (s.g_rest[b, i] + ws.g_rest1[i])
     Xh1, X1 = ws.X_hat1, ws.X1
-    matvec(par.matrices.obs_Mx[b, level], st.X_hat[b], Xh1)
-    matvec(par.matrices.obs_M[b, level], gint, tmp)
+    matvec(matrices.obs_Mx[b, level], st.X_hat[b], Xh1)
+    matvec(matrices.obs_M[b, level], gint, tmp)
     total = 0.0
     for i in range(nX):
         Xh1[i] += tmp[i]
@@ -659,15 +670,15 @@ def _observer_substep(b, k, level, h, hk, t1, Z1_1, st, s, par, logged, ws):
         total += th[i]
     if not math.isfinite(total):
         return t1
-    if par.has_pose:  # Heun, display only; the end rate is reused as the next start
+    if has_pose:  # Heun, display only; the end rate is reused as the next start
         pose, d0, d1, Pmid = st.pose[b], ws.d0, ws.d1, ws.pose_mid
         if s.has_pose_rate[b]:
             d0[:] = s.pose_rate[b]
         else:
-            pose_rate(par.pose_speed[b], st.X[b], pose, d0)
+            pose_rate(pose_speed[b], st.X[b], pose, d0)
         for i in range(3):
             Pmid[i] = pose[i] + hk * d0[i]
-        pose_rate(par.pose_speed[b], X1, Pmid, d1)
+        pose_rate(pose_speed[b], X1, Pmid, d1)
         for i in range(3):
             pose[i] = pose[i] + 0.5 * hk * (d0[i] + d1[i])
             s.pose_rate[b, i] = d1[i]
@@ -696,30 +707,6 @@ def _observer_substep(b, k, level, h, hk, t1, Z1_1, st, s, par, logged, ws):
     s.C_hat[b, :, :] = ws.C_hat1
     s.K1z_hat[b, :] = ws.K1z_hat1
     s.g_rest[b, :] = ws.g_rest1
-    return -1.0
-
-
-@njit(cache=True)
-def _advance(b, k, n, h, st, start, sens, par, sp, log, ws):
-    """``Simulation._advance``: k substeps of Δt/k for member b, each (``Simulation._substep``)
-    the plant's half first (or, on a measured log, the log read), then the observer's.
-    Returns the time of the first non-finite substep, or −1. (``_substep``'s body is
-    written here, not called: a call per substep with every record costs their
-    reference counts.)"""
-    level = int(round(math.log2(k)))
-    hk = h / k
-    for j in range(k):
-        t1 = n * h + (j + 1) * hk
-        inputs(sp, log, b, t1, ws.U1, ws.U1_rate)
-        if not log.on:  # the plant's half of the substep, and the sensors
-            Z1_1 = _plant_substep(b, k, level, h, hk, t1, st, start, sens, par, ws)
-        else:  # a measured log: no plant (it stays as it is: not committed), the measurements are read
-            log_read(log.t, log.Y1, log.Y2, t1, ws.Y1m, ws.Y2m)
-            Z1_1 = inputs_point(b, par.form, par.rho[b], ws.Y1m, ws.Y2m, ws.vm, ws.Sm, ws.phi, ws.u1)
-            ws.X1[:] = st.X[b]
-        t_fail = _observer_substep(b, k, level, h, hk, t1, Z1_1, st, start, par, log.on, ws)
-        if t_fail >= 0:
-            return t_fail
     return -1.0
 
 
@@ -755,12 +742,22 @@ def advance(nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want
     row = np.int64(0)  # not the literal 0: numba would compile its callees for it too
     W = st.ring.shape[0] - 1
     white = sens.noisy and sens.rate == 0
+    # the parameters the substeps read, bound once (each array a kernel takes costs a
+    # reference count in and out per call: the substeps take these, not the whole record)
+    A1, A2, G1, G2, L1, form, rho, psi, Gamma = par.A1, par.A2, par.G1, par.G2, par.L1, par.form, par.rho, \
+        par.psi, par.Gamma
+    vartheta, matrices, T, T_hat, pose_speed, has_pose = par.vartheta, par.matrices, par.T, par.T_hat, \
+        par.pose_speed, par.has_pose
+    logged = log.on
     for s in range(nsteps + 1):
         n = n0 + s
-        _begin(n * h, st, start, sens, par, sched, sp, log)  # Simulation._begin
+        if theta_moved(sched.values, schedule_row(sched.times, n * h), start.theta):  # Simulation._begin
+            _begin(n * h, st, start, sens, par, sched, sp, log)
         if (s > 0 and every > 0 and n % every == 0) or (s == 0 and every < 0):  # Simulation.sample
             for b in range(B):
-                sample_member(b, row, n, h, W, st, start, par, sp, log, og, want, outs)
+                if logged:
+                    _predicted(b, n * h, st, start, par, sp, log, outs.Y1_hat[row, b], outs.Y2_hat[row, b])
+                sample_member(b, row, n, h, W, st, start, og, want, outs)
             row += 1
         if s == nsteps:
             break
@@ -768,8 +765,27 @@ def advance(nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want
             for b in range(B):
                 draw(sens, b)
         substeps(st.err, st.has_err[0], st.k_last, par.tol, par.kmax, ks)
-        for b in range(B):
-            fail[b] = _advance(b, ks[b], n, h, st, start, sens, par, sp, log, ws)
+        for b in range(B):  # Simulation._advance of each member: k substeps of Δt/k
+            fail[b] = -1.0
+            k = ks[b]
+            level = int(round(math.log2(k)))
+            hk = h / k
+            for j in range(k):  # Simulation._substep
+                t1 = n * h + (j + 1) * hk
+                if not logged:  # the inputs, the plant's half of the substep and the sensors
+                    steer(sp, b, t1, ws.U1, ws.U1_rate)
+                    Z1_1 = _plant_substep(b, k, level, h, hk, t1, st, start, sens, A1, A2, G1, G2, form, rho,
+                                          matrices, T, ws)
+                else:  # a measured log: no plant (it stays as it is: not committed), inputs and measurements read
+                    log_read(log.t, log.U, log.U_rate, t1, ws.U1, ws.U1_rate)
+                    log_read(log.t, log.Y1, log.Y2, t1, ws.Y1m, ws.Y2m)
+                    Z1_1 = inputs_point(b, form, rho[b], ws.Y1m, ws.Y2m, ws.vm, ws.Sm, ws.phi, ws.u1)
+                    ws.X1[:] = st.X[b]
+                t_fail = _observer_substep(b, k, level, h, hk, t1, Z1_1, logged, st, start, G1, G2, L1, rho, psi,
+                                           Gamma, vartheta, matrices, T_hat, pose_speed, has_pose, ws)
+                if t_fail >= 0:
+                    fail[b] = t_fail
+                    break
         first = -1.0
         for b in range(B):
             if fail[b] >= 0 and (first < 0 or fail[b] < first):
@@ -878,11 +894,10 @@ def _predicted(b, t, st, start, par, sp, log, Y1h, Y2h):
 
 
 @njit(cache=True)
-def sample_member(b, row, n, h, W, st, start, par, sp, log, og, want, outs):
-    """``Simulation.sample`` of member b into row ``row`` of ``outs`` (on a measured log
-    with the predicted measurements)."""
-    if log.on:
-        _predicted(b, n * h, st, start, par, sp, log, outs.Y1_hat[row, b], outs.Y2_hat[row, b])
+def sample_member(b, row, n, h, W, st, start, og, want, outs):
+    """``Simulation.sample`` of member b into row ``row`` of ``outs`` (on a measured log the
+    caller puts the predicted measurements in first, ``_predicted``: this one takes no
+    parameters or inputs, a reference count of each array fewer per sample)."""
     outs.X[row, b, :] = st.X[b]
     outs.X_hat[row, b, :] = st.X_hat[b]
     outs.U[row, b, :] = start.U[b]
@@ -906,6 +921,13 @@ def member_chunk(b, nsteps, n0, h, every, st, start, sens, par, sched, sp, log, 
     use_held = sens.rate > 0
     last = row0
     row = np.int64(0)  # not the literal 0: numba would compile its callees for it too
+    # the parameters the substeps read, bound once (each array a kernel takes costs a
+    # reference count in and out per call: the substeps take these, not the whole record)
+    A1, A2, G1, G2, L1, form, rho, psi, Gamma = par.A1, par.A2, par.G1, par.G2, par.L1, par.form, par.rho, \
+        par.psi, par.Gamma
+    vartheta, matrices, T, T_hat, pose_speed, has_pose = par.vartheta, par.matrices, par.T, par.T_hat, \
+        par.pose_speed, par.has_pose
+    logged = log.on
     for s in range(nsteps):
         n = n0 + s
         r = schedule_row(sched.times, n * h)
@@ -915,11 +937,25 @@ def member_chunk(b, nsteps, n0, h, every, st, start, sens, par, sched, sp, log, 
         if white:  # Sensor.tick
             draw(sens, b)
         k = substep_count(st.err[b], has_err, st.k_last[b], par.tol, par.kmax)
-        t_fail = _advance(b, k, n, h, st, start, sens, par, sp, log, ws)
-        if t_fail >= 0:
-            fail_step[b] = s
-            fail_t[b] = t_fail
-            return
+        level = int(round(math.log2(k)))  # Simulation._advance: k substeps of Δt/k
+        hk = h / k
+        for j in range(k):  # Simulation._substep
+            t1 = n * h + (j + 1) * hk
+            if not logged:  # the inputs, the plant's half of the substep and the sensors
+                steer(sp, b, t1, ws.U1, ws.U1_rate)
+                Z1_1 = _plant_substep(b, k, level, h, hk, t1, st, start, sens, A1, A2, G1, G2, form, rho,
+                                      matrices, T, ws)
+            else:  # a measured log: no plant (it stays as it is: not committed), inputs and measurements read
+                log_read(log.t, log.U, log.U_rate, t1, ws.U1, ws.U1_rate)
+                log_read(log.t, log.Y1, log.Y2, t1, ws.Y1m, ws.Y2m)
+                Z1_1 = inputs_point(b, form, rho[b], ws.Y1m, ws.Y2m, ws.vm, ws.Sm, ws.phi, ws.u1)
+                ws.X1[:] = st.X[b]
+            t_fail = _observer_substep(b, k, level, h, hk, t1, Z1_1, logged, st, start, G1, G2, L1, rho, psi,
+                                       Gamma, vartheta, matrices, T_hat, pose_speed, has_pose, ws)
+            if t_fail >= 0:
+                fail_step[b] = s
+                fail_t[b] = t_fail
+                return
         st.k_last[b] = k
         has_err = has_err or par.T.order == 2
         st.ring[(n + 1) % (W + 1), b] = st.gram[b]
@@ -928,7 +964,9 @@ def member_chunk(b, nsteps, n0, h, every, st, start, sens, par, sched, sp, log, 
             if theta_changed(sched.values, r, last):
                 _point(b, (n + 1) * h, st, start, sens, par, sched, sp, log, use_held)
             last = r
-            sample_member(b, row, n + 1, h, W, st, start, par, sp, log, og, want, outs)
+            if logged:
+                _predicted(b, (n + 1) * h, st, start, par, sp, log, outs.Y1_hat[row, b], outs.Y2_hat[row, b])
+            sample_member(b, row, n + 1, h, W, st, start, og, want, outs)
             row += 1
     r = schedule_row(sched.times, (n0 + nsteps) * h)  # the start point of the next step
     if theta_changed(sched.values, r, last):
