@@ -4,8 +4,9 @@ out member by member and compiled with numba (docs/model.md, "Engines").
 Every function here repeats, loop by loop, an operation of ``simulation``,
 ``observer``, ``estimator``, ``transport``, ``stepping`` or ``signals``, and says which;
 the step's own functions have the NumPy engine's names (``_point``, ``_begin``,
-``_measure``, ``_advance`` (with ``_substep``'s body), ``_plant_substep``, ``_observer_substep``,
-``_predicted``). The arithmetic is the same; only the order of some sums differs, so
+``_measure``, ``_plant_substep``, ``_observer_substep``, ``_predicted``; ``_advance`` and
+``_substep``, its loop over substeps, are written in ``advance`` and ``member_chunk``, the
+two step loops). The arithmetic is the same; only the order of some sums differs, so
 the two engines agree to rounding (``tests/test_compiled.py`` holds them to 1e-10 of
 each series' size, ``tests/test_kernels.py`` each kernel against its NumPy function).
 Arrays keep the NumPy engine's layout: member b first, then components. What the
@@ -18,6 +19,15 @@ engine's does. ``advance_batch`` shares the members among threads and takes each
 through a whole chunk. Compiled once into numba's on-disk cache (``cache=True``); every
 callee is compiled for one signature only (no literal or unsigned arguments), which
 keeps the first compilation short.
+
+Every array a kernel takes, alone or in a record, costs numba an atomic reference count
+on entry and another on exit (its pruning pass removes them in small leaf functions
+only). So the records cross once a chunk, into ``advance`` and ``member_chunk``; what
+runs every step or substep takes only what it reads (``_plant_substep`` and
+``_observer_substep`` the fields of ``records.Params`` they need, bound once a chunk;
+``sample_member`` no parameters), and no function sits between a step loop and its
+substeps (``_advance``) or its start points (``_begin``). Passing whole records down
+every substep made a run ~40 % slower.
 """
 
 from __future__ import annotations
@@ -553,15 +563,16 @@ def theta_moved(values, row, theta):
     return False
 
 
-@njit(cache=True)
 def _begin(t, st, start, sens, par, sched, sp, log):
-    """``Simulation._begin``: recompute every member's start point when the true θ of any
-    member changed at t."""
-    B = start.theta.shape[0]
+    """``Simulation._begin``: recompute every member's start point (``_point``) when the true
+    θ of any member changed at t. Called from Python, by ``advance_batch``, once a chunk;
+    ``advance`` has the same three lines in its step: a compiled ``_begin`` between them
+    and ``_point`` cost ~10 s more of the first compilation (it is the one function whose
+    compiled form copies all of ``_point``'s)."""
     changed = theta_moved(sched.values, schedule_row(sched.times, t), start.theta)
     if changed:
-        use_held = sens.rate > 0
-        for b in range(B):
+        use_held = bool(sens.rate > 0)
+        for b in range(start.theta.shape[0]):
             _point(b, t, st, start, sens, par, sched, sp, log, use_held)
     return changed
 
@@ -742,6 +753,7 @@ def advance(nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want
     row = np.int64(0)  # not the literal 0: numba would compile its callees for it too
     W = st.ring.shape[0] - 1
     white = sens.noisy and sens.rate == 0
+    use_held = sens.rate > 0
     # the parameters the substeps read, bound once (each array a kernel takes costs a
     # reference count in and out per call: the substeps take these, not the whole record)
     A1, A2, G1, G2, L1, form, rho, psi, Gamma = par.A1, par.A2, par.G1, par.G2, par.L1, par.form, par.rho, \
@@ -751,8 +763,10 @@ def advance(nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want
     logged = log.on
     for s in range(nsteps + 1):
         n = n0 + s
-        if theta_moved(sched.values, schedule_row(sched.times, n * h), start.theta):  # Simulation._begin
-            _begin(n * h, st, start, sens, par, sched, sp, log)
+        # Simulation._begin: _begin's lines, not a call of it (see there)
+        if theta_moved(sched.values, schedule_row(sched.times, n * h), start.theta):
+            for b in range(B):
+                _point(b, n * h, st, start, sens, par, sched, sp, log, use_held)
         if (s > 0 and every > 0 and n % every == 0) or (s == 0 and every < 0):  # Simulation.sample
             for b in range(B):
                 if logged:
