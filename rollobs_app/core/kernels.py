@@ -770,7 +770,8 @@ def advance(nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want
         if (s > 0 and every > 0 and n % every == 0) or (s == 0 and every < 0):  # Simulation.sample
             for b in range(B):
                 if logged:
-                    _predicted(b, n * h, st, start, par, sp, log, outs.Y1_hat[row, b], outs.Y2_hat[row, b])
+                    _predicted(b, n * h, st, start, A1, A2, G1, G2, form, T_hat, sp, log, outs.Y1_hat[row, b],
+                               outs.Y2_hat[row, b])
                 sample_member(b, row, n, h, W, st, start, og, want, outs)
             row += 1
         if s == nsteps:
@@ -889,11 +890,13 @@ def theta_changed(values, row, last):
 
 
 @njit(cache=True)
-def _predicted(b, t, st, start, par, sp, log, Y1h, Y2h):
+def _predicted(b, t, st, start, A1, A2, G1, G2, form, T_hat, sp, log, Y1h, Y2h):
     """``Simulation._predicted`` of member b: Ŷ1, Ŷ2, the measurements of a plant in the
-    observer's state X̂, ẑ with θ = θ̂, into Y1h, Y2h."""
+    observer's state X̂, ẑ with θ = θ̂, into Y1h, Y2h. Of the parameters only what it
+    reads (A1 … form: fields of ``records.Params``, T_hat the observer's ``records.Grid``),
+    as the substeps."""
     Xh, zh, th = st.X_hat[b], st.z_hat[b], st.theta_hat[b]
-    A2, G2 = par.A2[b], par.G2[b]
+    A2, G2 = A2[b], G2[b]
     nX, nz, nU = Xh.size, zh.shape[0], start.U.shape[1]
     U, U_rate = np.empty(nU), np.empty(nU)
     inputs(sp, log, b, t, U, U_rate)
@@ -902,9 +905,9 @@ def _predicted(b, t, st, start, par, sp, log, Y1h, Y2h):
     K1z, phi, tmp2 = np.empty(nz), np.empty(nz), np.empty(nz)
     f = np.empty(nX)
     tmp = np.empty(max(nz, nX))
-    contributions(par.T_hat.W1[b], par.T_hat.mask[b], zh, C)
-    plant_point(b, par.A1[b], A2, par.G1[b], G2, par.form, Xh, start.U[b], th, v, S, a, bb, C, K1z, f, tmp)
-    measurements(A2, G2, par.form.c, th, v, S, bb, f, U_rate, Y1h, Y2h, phi, tmp, tmp2)
+    contributions(T_hat.W1[b], T_hat.mask[b], zh, C)
+    plant_point(b, A1[b], A2, G1[b], G2, form, Xh, start.U[b], th, v, S, a, bb, C, K1z, f, tmp)
+    measurements(A2, G2, form.c, th, v, S, bb, f, U_rate, Y1h, Y2h, phi, tmp, tmp2)
 
 
 @njit(cache=True)
@@ -979,7 +982,8 @@ def member_chunk(b, nsteps, n0, h, every, st, start, sens, par, sched, sp, log, 
                 _point(b, (n + 1) * h, st, start, sens, par, sched, sp, log, use_held)
             last = r
             if logged:
-                _predicted(b, (n + 1) * h, st, start, par, sp, log, outs.Y1_hat[row, b], outs.Y2_hat[row, b])
+                _predicted(b, (n + 1) * h, st, start, A1, A2, G1, G2, form, T_hat, sp, log, outs.Y1_hat[row, b],
+                           outs.Y2_hat[row, b])
             sample_member(b, row, n + 1, h, W, st, start, og, want, outs)
             row += 1
     r = schedule_row(sched.times, (n0 + nsteps) * h)  # the start point of the next step
