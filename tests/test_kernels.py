@@ -50,23 +50,39 @@ def steering(draw):
     offset = draw(real)
     if kind == "sines":
         n = draw(st.integers(0, 3))
-        return Steering(kind=kind, amplitude=tuple(draw(real) for _ in range(n)),
-                        omega=tuple(draw(pos) for _ in range(n)), phase=tuple(draw(real) for _ in range(n)),
-                        offset=offset)
+        return Steering(
+            kind=kind,
+            amplitude=tuple(draw(real) for _ in range(n)),
+            omega=tuple(draw(pos) for _ in range(n)),
+            phase=tuple(draw(real) for _ in range(n)),
+            offset=offset,
+        )
     if kind == "lane_change":
         amp = tuple(draw(real) for _ in range(draw(st.integers(1, 2))))
-        return Steering(kind=kind, amplitude=amp, start=draw(pos), durations=(draw(pos), draw(pos), draw(pos)),
-                        offset=offset)
+        return Steering(
+            kind=kind, amplitude=amp, start=draw(pos), durations=(draw(pos), draw(pos), draw(pos)), offset=offset
+        )
     if kind == "chirp":
-        return Steering(kind=kind, amplitude=(draw(real),), start=draw(pos), f0=draw(pos), f1=draw(pos),
-                        sweep_time=draw(pos), sweep=draw(st.sampled_from(["linear", "log"])), offset=offset)
+        return Steering(
+            kind=kind,
+            amplitude=(draw(real),),
+            start=draw(pos),
+            f0=draw(pos),
+            f1=draw(pos),
+            sweep_time=draw(pos),
+            sweep=draw(st.sampled_from(["linear", "log"])),
+            offset=offset,
+        )
     times = np.cumsum([draw(pos) for _ in range(draw(st.integers(1, 4)))])
     return Steering(kind=kind, points=tuple((float(t), draw(real)) for t in times), offset=offset)
 
 
 @SETTINGS
-@given(members=st.lists(st.tuples(steering(), steering()), min_size=1, max_size=3),
-       t=st.floats(0.0, 12.0), edit=st.none() | st.tuples(st.floats(0.0, 6.0), pos))
+@given(
+    members=st.lists(st.tuples(steering(), steering()), min_size=1, max_size=3),
+    t=st.floats(0.0, 12.0),
+    edit=st.none() | st.tuples(st.floats(0.0, 6.0), pos),
+)
 def test_steer_is_the_steering_bank(k, members, t, edit):
     """``steer`` against ``SteeringBank.__call__``, every kind, with the ramp of an edit."""
     bank = SteeringBank(members, ramp=0.0 if edit is None else edit[1])
@@ -88,8 +104,11 @@ def paper():
 
 
 @SETTINGS
-@given(v=st.lists(st.floats(-5.0, 5.0), min_size=2, max_size=2), theta=st.lists(pos, min_size=2, max_size=2),
-       stribeck=st.booleans())
+@given(
+    v=st.lists(st.floats(-5.0, 5.0), min_size=2, max_size=2),
+    theta=st.lists(pos, min_size=2, max_size=2),
+    stribeck=st.booleans(),
+)
 def test_sigma_and_the_source_are_the_systems(k, paper, v, theta, stribeck):
     """``sigma`` against ``CompiledForm.sigma`` and ``System.Sigma``; ``source`` against
     ``System.source``."""
@@ -105,8 +124,11 @@ def test_sigma_and_the_source_are_the_systems(k, paper, v, theta, stribeck):
 
 
 @SETTINGS
-@given(std=st.tuples(st.floats(0.0, 0.5), st.floats(0.0, 0.5)), rate=st.sampled_from([0.0, 100.0, 450.0]),
-       seed=st.integers(0, 2**16))
+@given(
+    std=st.tuples(st.floats(0.0, 0.5), st.floats(0.0, 0.5)),
+    rate=st.sampled_from([0.0, 100.0, 450.0]),
+    seed=st.integers(0, 2**16),
+)
 def test_the_sensor_read_is_the_sensors(k, std, rate, seed):
     """``draw`` and ``read_sensor`` against ``Sensor.tick`` and ``Sensor.read`` over a run of
     steps, noise and sample-and-hold included: the same numbers (the same pool)."""
@@ -132,8 +154,12 @@ def test_the_sensor_read_is_the_sensors(k, std, rate, seed):
 
 
 @SETTINGS
-@given(nz=st.sampled_from([1, 2]), vartheta=st.sampled_from([0.0, 0.5, 1.0]), seed=st.integers(0, 2**16),
-       h=st.floats(1e-5, 1e-2))
+@given(
+    nz=st.sampled_from([1, 2]),
+    vartheta=st.sampled_from([0.0, 0.5, 1.0]),
+    seed=st.integers(0, 2**16),
+    h=st.floats(1e-5, 1e-2),
+)
 def test_the_estimator_step_is_the_estimators(k, nz, vartheta, seed, h):
     """``estimator_step`` against ``Estimator.step`` from a random state."""
     rng = np.random.default_rng(seed)
@@ -141,14 +167,34 @@ def test_the_estimator_step_is_the_estimators(k, nz, vartheta, seed, h):
     Gamma = np.diag(rng.uniform(10, 5000, nz))[None]
     est = Estimator(rho, psi, Gamma, vartheta)
     phi_f = rng.normal(size=(1, nz))
-    s0 = EstimatorState(rng.normal(size=(1, 2 + nz)), rng.normal(size=(1, nz * nz + nz)), rng.normal(size=(1, nz)),
-                        rng.normal(size=(1, nz, nz)), phi_f / (1 + (phi_f**2).sum()))
+    s0 = EstimatorState(
+        rng.normal(size=(1, 2 + nz)),
+        rng.normal(size=(1, nz * nz + nz)),
+        rng.normal(size=(1, nz)),
+        rng.normal(size=(1, nz, nz)),
+        phi_f / (1 + (phi_f**2).sum()),
+    )
     u0, u1 = rng.normal(size=(1, 2 + nz)), rng.normal(size=(1, 2 + nz))
     Z1 = rng.normal(size=(1, 1)), rng.normal(size=(1, 1))
     s1 = est.step(s0, u0, u1, Z1, h)
     filt, RQ, th, Pm, pv = (a[0].copy() for a in (s0.filters, s0.RQ, s0.theta_hat, s0.P, s0.p))
-    k.estimator_step(h, vartheta, rho[0, 0], psi[0, 0], Gamma[0], filt, RQ, th, Pm, pv, u0[0], u1[0], Z1[0][0, 0],
-                     Z1[1][0, 0], np.empty(2 * nz * nz + 4 * nz))
+    k.estimator_step(
+        h,
+        vartheta,
+        rho[0, 0],
+        psi[0, 0],
+        Gamma[0],
+        filt,
+        RQ,
+        th,
+        Pm,
+        pv,
+        u0[0],
+        u1[0],
+        Z1[0][0, 0],
+        Z1[1][0, 0],
+        np.empty(2 * nz * nz + 4 * nz),
+    )
     for got, want in ((filt, s1.filters), (RQ, s1.RQ), (th, s1.theta_hat), (Pm, s1.P), (pv, s1.p)):
         close(got, want[0], 1e-10)
 
@@ -160,15 +206,19 @@ def _kernel(xi):
 
 
 @SETTINGS
-@given(lam=st.tuples(st.floats(5.0, 60.0), st.floats(5.0, 60.0)), kk=st.sampled_from([1, 2, 4]),
-       coef=st.lists(st.floats(-30.0, 5.0), min_size=8, max_size=8), seed=st.integers(0, 2**16))
+@given(
+    lam=st.tuples(st.floats(5.0, 60.0), st.floats(5.0, 60.0)),
+    kk=st.sampled_from([1, 2, 4]),
+    coef=st.lists(st.floats(-30.0, 5.0), min_size=8, max_size=8),
+    seed=st.integers(0, 2**16),
+)
 def test_the_characteristics_step_and_contributions_are_the_grids(k, lam, kk, coef, seed):
     """``characteristics_step`` against ``Characteristics.step``, ``contributions`` against
     ``_Grid.contributions``."""
     T = Characteristics(np.array([lam]), 5e-4, 16, K1=_kernel, xi_out=np.linspace(0, 1, 5))
     g = T.record(1)
     z = np.random.default_rng(seed).normal(size=T.points.shape)
-    a0, b0, a1, b1 = (np.array([coef[2 * q: 2 * q + 2]]) for q in range(4))
+    a0, b0, a1, b1 = (np.array([coef[2 * q : 2 * q + 2]]) for q in range(4))
     want = T.step(z, a0, b0, a1, b1, kk)
     out = np.empty(z.shape[1:])
     k.characteristics_step(z[0], out, a0[0], b0[0], a1[0], b1[0], kk, g.m, g.tau, g.frac)
@@ -179,8 +229,12 @@ def test_the_characteristics_step_and_contributions_are_the_grids(k, lam, kk, co
 
 
 @SETTINGS
-@given(lam=st.tuples(st.floats(1.0, 30.0), st.floats(1.0, 30.0)), kk=st.sampled_from([1, 2]),
-       coef=st.lists(st.floats(-30.0, 5.0), min_size=4, max_size=4), seed=st.integers(0, 2**16))
+@given(
+    lam=st.tuples(st.floats(1.0, 30.0), st.floats(1.0, 30.0)),
+    kk=st.sampled_from([1, 2]),
+    coef=st.lists(st.floats(-30.0, 5.0), min_size=4, max_size=4),
+    seed=st.integers(0, 2**16),
+)
 def test_the_upwind_step_is_the_grids(k, lam, kk, coef, seed):
     """``upwind_step`` against ``Upwind.step`` (diagonal source)."""
     dt = 1e-3
@@ -195,15 +249,20 @@ def test_the_upwind_step_is_the_grids(k, lam, kk, coef, seed):
 
 
 @SETTINGS
-@given(X=st.tuples(st.floats(-4, 4), st.floats(-1, 1)), X_hat=st.tuples(st.floats(-4, 4), st.floats(-1, 1)),
-       z=st.tuples(st.floats(-0.5, 0.5), st.floats(-0.5, 0.5)), theta_hat=st.tuples(pos, pos),
-       kk=st.sampled_from([1, 2, 4, 16]), t=st.floats(0.0, 9.0), scheme=st.sampled_from(["characteristics", "upwind"]))
+@given(
+    X=st.tuples(st.floats(-4, 4), st.floats(-1, 1)),
+    X_hat=st.tuples(st.floats(-4, 4), st.floats(-1, 1)),
+    z=st.tuples(st.floats(-0.5, 0.5), st.floats(-0.5, 0.5)),
+    theta_hat=st.tuples(pos, pos),
+    kk=st.sampled_from([1, 2, 4, 16]),
+    t=st.floats(0.0, 9.0),
+    scheme=st.sampled_from(["characteristics", "upwind"]),
+)
 def test_a_plant_substep_and_an_observer_substep_are_the_simulations(k, paper, X, X_hat, z, theta_hat, kk, t, scheme):
     """``_plant_substep`` then ``_observer_substep`` against ``Simulation._plant_substep``
     and ``Simulation._observer_substep`` from a random state of the paper's vehicle: the
     plant's end point, the measurements, the estimator's and the observer's."""
-    scenario = paper if scheme == "characteristics" else paper.edits({"numerics.scheme": "upwind",
-                                                                      "numerics.dt": 1e-5})
+    scenario = paper if scheme == "characteristics" else paper.edits({"numerics.scheme": "upwind", "numerics.dt": 1e-5})
     sim = Simulation(scenario.problem(), engine="numpy")
     kk = min(kk, sim.kmax)
     sim.n = int(round(t / sim.h))
@@ -218,8 +277,26 @@ def test_a_plant_substep_and_an_observer_substep_are_the_simulations(k, paper, X
     ws = k.scratch(2, 2, 2, st_.z.shape[2], st_.z_hat.shape[2])
     k.inputs(sp, log, 0, t1, ws.U1, ws.U1_rate)
     level = int(round(math.log2(kk)))
-    Z1 = k._plant_substep(0, kk, level, h, hk, t1, st_, start, sens, par.A1, par.A2, par.G1, par.G2, par.form,
-                          par.rho, par.matrices, par.T, ws)
+    Z1 = k._plant_substep(
+        0,
+        kk,
+        level,
+        h,
+        hk,
+        t1,
+        st_,
+        start,
+        sens,
+        par.A1,
+        par.A2,
+        par.G1,
+        par.G2,
+        par.form,
+        par.rho,
+        par.matrices,
+        par.T,
+        ws,
+    )
     U1, U1_rate = sim.problem.inputs(t1)
     close(ws.U1, U1[0])
     X1, z1, p1, m1 = sim._plant_substep(kk, hk, t1, U1, U1_rate)
@@ -231,9 +308,30 @@ def test_a_plant_substep_and_an_observer_substep_are_the_simulations(k, paper, X
     close(Z1, m1["Z1"][0, 0])
     if scheme == "characteristics":
         close(st_.err, sim._err)
-    fail = k._observer_substep(0, kk, level, h, hk, t1, Z1, False, st_, start, par.G1, par.G2, par.L1, par.rho,
-                               par.psi, par.Gamma, par.vartheta, par.matrices, par.T_hat, par.pose_speed,
-                               par.has_pose, ws)
+    fail = k._observer_substep(
+        0,
+        kk,
+        level,
+        h,
+        hk,
+        t1,
+        Z1,
+        False,
+        st_,
+        start,
+        par.G1,
+        par.G2,
+        par.L1,
+        par.rho,
+        par.psi,
+        par.Gamma,
+        par.vartheta,
+        par.matrices,
+        par.T_hat,
+        par.pose_speed,
+        par.has_pose,
+        ws,
+    )
     sim._observer_substep(kk, hk, t1, U1, X1, z1, p1, m1)
     assert fail == -1.0 and sim.status == "running"
     close(st_.theta_hat, sim.est.theta_hat, 1e-10)

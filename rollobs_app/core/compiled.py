@@ -57,6 +57,7 @@ def kernels():
     """The compiled kernels module (imports numba, compiles or loads from the cache)."""
     with _lock:  # numba caches next to the module, or in the user's cache where that is read-only
         from . import kernels as k
+
         return k
 
 
@@ -64,6 +65,7 @@ def is_compiled(batch: bool = False) -> bool:
     """True once the kernels are compiled, or loaded from the cache, in this process
     (``batch``: the parallel kernel of a batch of more than one)."""
     import sys
+
     k = sys.modules.get(f"{__package__}.kernels")
     return k is not None and bool((k.members_chunk if batch else k.advance).signatures)
 
@@ -94,14 +96,25 @@ def params(sim) -> rec.Params:
     p, sys_ = sim.problem, sim.problem.system
     B, nX, nz, nU = sim.B, sys_.nX, sys_.nz, sys_.nU
     cf, est = sys_.compiled, sim.estimator
-    return rec.Params(A1=rec.batched(sys_.A1, B, (nX, nX)), A2=rec.batched(sys_.A2, B, (nz, nX)),
-                      G1=rec.batched(sys_.G1, B, (nX, nz)), G2=rec.batched(sys_.G2, B, (nz, nU)),
-                      form=cf.record(B, nz), L1=rec.floats(sim.L1), rho=rec.floats(est.rho[:, 0]),
-                      psi=rec.floats(est.psi[:, 0]), Gamma=rec.floats(est.Gamma), vartheta=float(p.vartheta),
-                      matrices=sim.theta_matrices.record(B), T=sim.T.record(B), T_hat=sim.T_hat.record(B),
-                      kmax=int(sim.kmax), tol=float(p.substep_tol),
-                      pose_speed=rec.batched(0.0 if cf.pose_speed is None else cf.pose_speed, B, ()),
-                      has_pose=sys_.pose is not None)
+    return rec.Params(
+        A1=rec.batched(sys_.A1, B, (nX, nX)),
+        A2=rec.batched(sys_.A2, B, (nz, nX)),
+        G1=rec.batched(sys_.G1, B, (nX, nz)),
+        G2=rec.batched(sys_.G2, B, (nz, nU)),
+        form=cf.record(B, nz),
+        L1=rec.floats(sim.L1),
+        rho=rec.floats(est.rho[:, 0]),
+        psi=rec.floats(est.psi[:, 0]),
+        Gamma=rec.floats(est.Gamma),
+        vartheta=float(p.vartheta),
+        matrices=sim.theta_matrices.record(B),
+        T=sim.T.record(B),
+        T_hat=sim.T_hat.record(B),
+        kmax=int(sim.kmax),
+        tol=float(p.substep_tol),
+        pose_speed=rec.batched(0.0 if cf.pose_speed is None else cf.pose_speed, B, ()),
+        has_pose=sys_.pose is not None,
+    )
 
 
 class Compiled:
@@ -146,11 +159,28 @@ class Compiled:
         nx = self.og.out_idx.shape[2] if profiles else 0
         e = lambda a: np.empty((rows,) + a.shape)  # noqa: E731
         z = np.empty((rows, B, st.z.shape[1], nx))
-        return rec.Outputs(X=e(st.X), X_hat=e(st.X_hat), U=e(s.U), theta=e(s.theta), theta_hat=e(s.theta),
-                           phi_f=e(s.theta), K1z=e(s.theta), K1z_hat=e(s.theta), Y1=e(s.theta), Y2=e(s.theta),
-                           pose=e(st.pose), z=z, z_hat=np.empty(z.shape), norm_true=np.empty((rows, B)),
-                           norm_hat=np.empty((rows, B)), norm_err=np.empty((rows, B)), pe_level=np.empty((rows, B)),
-                           lyapunov_V=np.empty((rows, B)), Y1_hat=e(s.theta), Y2_hat=e(s.theta))
+        return rec.Outputs(
+            X=e(st.X),
+            X_hat=e(st.X_hat),
+            U=e(s.U),
+            theta=e(s.theta),
+            theta_hat=e(s.theta),
+            phi_f=e(s.theta),
+            K1z=e(s.theta),
+            K1z_hat=e(s.theta),
+            Y1=e(s.theta),
+            Y2=e(s.theta),
+            pose=e(st.pose),
+            z=z,
+            z_hat=np.empty(z.shape),
+            norm_true=np.empty((rows, B)),
+            norm_hat=np.empty((rows, B)),
+            norm_err=np.empty((rows, B)),
+            pe_level=np.empty((rows, B)),
+            lyapunov_V=np.empty((rows, B)),
+            Y1_hat=e(s.theta),
+            Y2_hat=e(s.theta),
+        )
 
     def _named(self, outs: rec.Outputs, rows: slice | int, scalars: bool) -> dict:
         """The samples ``rows`` of ``outs`` by output name (on a log without the truth's,
@@ -168,8 +198,10 @@ class Compiled:
         """``count`` steps of ``sim`` (its n, status and ring updated), with the outputs
         sampled after each step that ends on a multiple of ``every`` (0: never), stacked
         (rows, B, ...); ``fields``: only these are needed (None: all). False once diverged."""
-        want = rec.Want(profiles=fields is None or bool({"z", "z_hat"} & fields),
-                        scalars=fields is None or bool(set(SCALAR_SERIES) & fields))
+        want = rec.Want(
+            profiles=fields is None or bool({"z", "z_hat"} & fields),
+            scalars=fields is None or bool(set(SCALAR_SERIES) & fields),
+        )
         se = sim.sensor
         if se.noisy:
             draws = count if self.rate == 0 else math.ceil(count * sim.h * self.rate) + 2
@@ -210,10 +242,23 @@ class Compiled:
         st, s = self.st, self.start
         W = len(st.ring) - 1
         S_old = st.ring[(sim.n - W) % (W + 1)] if sim.n >= W else 0.0
-        raw = dict(t=np.full(sim.B, sim.t), X=st.X.copy(), X_hat=st.X_hat.copy(), U=s.U.copy(), theta=s.theta.copy(),
-                   theta_hat=st.theta_hat.copy(), phi_f=st.filters[:, 2:].copy(), K1z=s.K1z.copy(),
-                   K1z_hat=s.K1z_hat.copy(), Y1=s.Y1.copy(), Y2=s.Y2.copy(), z_state=st.z.copy(),
-                   z_hat_state=st.z_hat.copy(), pose=st.pose.copy(), pe_gram=(st.gram - S_old) / (W * sim.h))
+        raw = dict(
+            t=np.full(sim.B, sim.t),
+            X=st.X.copy(),
+            X_hat=st.X_hat.copy(),
+            U=s.U.copy(),
+            theta=s.theta.copy(),
+            theta_hat=st.theta_hat.copy(),
+            phi_f=st.filters[:, 2:].copy(),
+            K1z=s.K1z.copy(),
+            K1z_hat=s.K1z_hat.copy(),
+            Y1=s.Y1.copy(),
+            Y2=s.Y2.copy(),
+            z_state=st.z.copy(),
+            z_hat_state=st.z_hat.copy(),
+            pose=st.pose.copy(),
+            pe_gram=(st.gram - S_old) / (W * sim.h),
+        )
         if self.logged:  # as Simulation.raw on a log: no truth, the predicted measurements
             for name in ("X", "theta", "K1z", "z_state", "pose"):
                 del raw[name]

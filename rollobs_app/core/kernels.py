@@ -86,7 +86,7 @@ def steer(sp, b, t, U, rate):
                 ph = 2 * np.pi * (f0 * cc * math.expm1(inside / cc))
             else:
                 f = f0 + kk * inside
-                ph = 2 * np.pi * (f0 * inside + 0.5 * kk * inside ** 2)
+                ph = 2 * np.pi * (f0 * inside + 0.5 * kk * inside**2)
             if tau > Tc:
                 ph = phi_end + 2 * np.pi * f1 * (tau - Tc)
             if tau >= 0:
@@ -316,7 +316,6 @@ def measurements(A2, G2, c_gain, theta, v, S, bb, f, U_rate, Y1, Y2, phi, tmp, t
         Y2[i] = -theta[i] * phi[i] + c_gain * (tmp[i] + tmp2[i])
 
 
-
 # --- observer.Sensor (sens: records.Sensor) ---------------------------------------------------
 @njit(cache=True)
 def draw(sens, b):
@@ -403,7 +402,7 @@ def estimator_step(h, vt, rho, psi, Gamma, filt, RQ, th, Pm, pv, u0, u1, Z1_0, Z
     for i in range(nz):
         norm += filt[2 + i] * filt[2 + i]
     R0 = w[: nz * nz]
-    Q0 = w[nz * nz: nz * nz + nz]
+    Q0 = w[nz * nz : nz * nz + nz]
     for q in range(nz * nz):
         R0[q] = RQ[q]
     for i in range(nz):
@@ -417,13 +416,13 @@ def estimator_step(h, vt, rho, psi, Gamma, filt, RQ, th, Pm, pv, u0, u1, Z1_0, Z
         RQ[nz * nz + i] = ga * RQ[nz * nz + i] + gb0 * (-(Z1_0 - zeta0) * pv[i]) + gb1 * (-(Z1_1 - zeta1) * p1)
         pv[i] = p1
     # rhs = θ̂ − (1 − ϑ)hΓ(R0 θ̂ + Q0) − ϑhΓ Q1, then (I + ϑhΓR1) θ̂1 = rhs
-    r = w[nz * nz + nz: nz * nz + 2 * nz]
+    r = w[nz * nz + nz : nz * nz + 2 * nz]
     for i in range(nz):
         acc = Q0[i]
         for j in range(nz):
             acc += R0[i * nz + j] * th[j]
         r[i] = acc
-    rhs = w[nz * nz + 2 * nz: nz * nz + 3 * nz]
+    rhs = w[nz * nz + 2 * nz : nz * nz + 3 * nz]
     for i in range(nz):
         a0 = 0.0
         a1 = 0.0
@@ -435,7 +434,7 @@ def estimator_step(h, vt, rho, psi, Gamma, filt, RQ, th, Pm, pv, u0, u1, Z1_0, Z
         for i in range(nz):
             th[i] = rhs[i]
         return
-    A = w[nz * nz + 3 * nz: 2 * nz * nz + 3 * nz].reshape((nz, nz))
+    A = w[nz * nz + 3 * nz : 2 * nz * nz + 3 * nz].reshape((nz, nz))
     for i in range(nz):
         for j in range(nz):
             acc = 0.0
@@ -475,6 +474,7 @@ def solve_into(A, b, x):
             acc -= A[r, q] * x[q]
         x[r] = acc / A[r, r]
 
+
 @njit(cache=True)
 def exact_inputs(rho, Y1, Y2, phi, u):
     """The filter inputs (ϱ Z1, Z2, phi) from Y1, Y2 and the regressor phi; returns Z1.
@@ -492,11 +492,9 @@ def exact_inputs(rho, Y1, Y2, phi, u):
     return Z1
 
 
-
 # --- simulation.Simulation: the start point, a step, a batch of steps -----------------------
 @njit(cache=True)
-def _measure(A2, G2, form, rho, b, sens, t, theta, v, S, bb, f, U_rate, Y1, Y2, phi, Y1m, Y2m, vm, Sm, u, tmp,
-             tmp2):
+def _measure(A2, G2, form, rho, b, sens, t, theta, v, S, bb, f, U_rate, Y1, Y2, phi, Y1m, Y2m, vm, Sm, u, tmp, tmp2):
     """``Simulation._measure``: the exact measurements Y1, Y2 of the plant point (v, Σ(v),
     h2(v), f), what the sensor reads of them into Y1m, Y2m, and the estimator's inputs
     (vm, Σ(vm), u) from those, for member b (A2, G2: its matrices, rho its ϱ). Returns Z1.
@@ -534,21 +532,88 @@ def _point(b, t, st, start, sens, par, sched, sp, log, use_held):
     if log.on:  # a measured log: no plant, the measurements are read
         log_read(log.t, log.Y1, log.Y2, t, s.Y1[b], s.Y2[b])
         s.Z1[b] = inputs_point(b, par.form, par.rho[b], s.Y1[b], s.Y2[b], vm, Sm, phim, s.u[b])
-        observer_point(par.G2[b], par.L1[b], Th.W1[b], Th.mask[b], vm, Sm, s.U[b], st.theta_hat[b], st.z_hat[b],
-                       s.a_hat[b], s.C_hat[b], s.K1z_hat[b], s.g_rest[b], tmp)
+        observer_point(
+            par.G2[b],
+            par.L1[b],
+            Th.W1[b],
+            Th.mask[b],
+            vm,
+            Sm,
+            s.U[b],
+            st.theta_hat[b],
+            st.z_hat[b],
+            s.a_hat[b],
+            s.C_hat[b],
+            s.K1z_hat[b],
+            s.g_rest[b],
+            tmp,
+        )
         s.has_pose_rate[b] = False
         return
     contributions(T.W1[b], T.mask[b], st.z[b], s.C[b])
-    plant_point(b, par.A1[b], par.A2[b], par.G1[b], par.G2[b], par.form, st.X[b], s.U[b], s.theta[b], v, S, s.a[b],
-                s.b[b], s.C[b], s.K1z[b], s.f[b], tmp)
+    plant_point(
+        b,
+        par.A1[b],
+        par.A2[b],
+        par.G1[b],
+        par.G2[b],
+        par.form,
+        st.X[b],
+        s.U[b],
+        s.theta[b],
+        v,
+        S,
+        s.a[b],
+        s.b[b],
+        s.C[b],
+        s.K1z[b],
+        s.f[b],
+        tmp,
+    )
     if use_held:  # sample and hold: the last start's measurements stay
         s.Z1[b] = inputs_point(b, par.form, par.rho[b], s.Y1[b].copy(), s.Y2[b].copy(), vm, Sm, phim, s.u[b])
     else:
-        s.Z1[b] = _measure(par.A2[b], par.G2[b], par.form, par.rho[b], b, sens, t, s.theta[b], v, S, s.b[b], s.f[b],
-                           U_rate, np.empty(nz), np.empty(nz), phim, s.Y1[b], s.Y2[b], vm, Sm, s.u[b], tmp,
-                           np.empty(nz))
-    observer_point(par.G2[b], par.L1[b], Th.W1[b], Th.mask[b], vm, Sm, s.U[b], st.theta_hat[b], st.z_hat[b],
-                   s.a_hat[b], s.C_hat[b], s.K1z_hat[b], s.g_rest[b], tmp)
+        s.Z1[b] = _measure(
+            par.A2[b],
+            par.G2[b],
+            par.form,
+            par.rho[b],
+            b,
+            sens,
+            t,
+            s.theta[b],
+            v,
+            S,
+            s.b[b],
+            s.f[b],
+            U_rate,
+            np.empty(nz),
+            np.empty(nz),
+            phim,
+            s.Y1[b],
+            s.Y2[b],
+            vm,
+            Sm,
+            s.u[b],
+            tmp,
+            np.empty(nz),
+        )
+    observer_point(
+        par.G2[b],
+        par.L1[b],
+        Th.W1[b],
+        Th.mask[b],
+        vm,
+        Sm,
+        s.U[b],
+        st.theta_hat[b],
+        st.z_hat[b],
+        s.a_hat[b],
+        s.C_hat[b],
+        s.K1z_hat[b],
+        s.g_rest[b],
+        tmp,
+    )
     s.has_pose_rate[b] = False
 
 
@@ -581,10 +646,43 @@ def _begin(t, st, start, sens, par, sched, sp, log):
 def scratch(nX, nz, nU, n, nh):
     """One member's workspace in a substep (``records.Scratch``); n, nh: the profiles' lengths."""
     e = np.empty
-    return Scratch(e(nU), e(nU), e(nX), e(nX), e(nX), e(nX), e(nX), e(nX), e(nX + nz), e(nX + nz), e(nz), e(nz),
-                   e(nz), e(nz), e(nz), e(nz), e(nz), e(nz), e(nz), e(nz), e(nz), e(nz), e(nz), e(nz), e(nz),
-                   e(2 + nz), e((nz, nz)), e((nz, nz)), e((nz, nz)), e(2 * nz * nz + 4 * nz), e(3), e(3), e(3),
-                   e((nz, n)), e((nz, nh)))
+    return Scratch(
+        e(nU),
+        e(nU),
+        e(nX),
+        e(nX),
+        e(nX),
+        e(nX),
+        e(nX),
+        e(nX),
+        e(nX + nz),
+        e(nX + nz),
+        e(nz),
+        e(nz),
+        e(nz),
+        e(nz),
+        e(nz),
+        e(nz),
+        e(nz),
+        e(nz),
+        e(nz),
+        e(nz),
+        e(nz),
+        e(nz),
+        e(nz),
+        e(nz),
+        e(nz),
+        e(2 + nz),
+        e((nz, nz)),
+        e((nz, nz)),
+        e((nz, nz)),
+        e(2 * nz * nz + 4 * nz),
+        e(3),
+        e(3),
+        e(3),
+        e((nz, n)),
+        e((nz, nh)),
+    )
 
 
 @njit(cache=True)
@@ -634,13 +732,58 @@ def _plant_substep(b, k, level, h, hk, t1, st, s, sens, A1, A2, G1, G2, form, rh
         contributions(T.W1[b], T.mask[b], ws.z1, ws.C1)  # (the predictor-corrector has C1 already)
         X1[:] = Xe
     plant_point(b, A1[b], A2, G1, G2, form, X1, ws.U1, theta, v, S, a, bb, ws.C1, ws.K1z, ws.f1, tmp)
-    return _measure(A2, G2, form, rho[b], b, sens, t1, theta, v, S, bb, ws.f1, ws.U1_rate, ws.Y1, ws.Y2,
-                    ws.phi, ws.Y1m, ws.Y2m, ws.vm, ws.Sm, ws.u1, tmp, tmp2)
+    return _measure(
+        A2,
+        G2,
+        form,
+        rho[b],
+        b,
+        sens,
+        t1,
+        theta,
+        v,
+        S,
+        bb,
+        ws.f1,
+        ws.U1_rate,
+        ws.Y1,
+        ws.Y2,
+        ws.phi,
+        ws.Y1m,
+        ws.Y2m,
+        ws.vm,
+        ws.Sm,
+        ws.u1,
+        tmp,
+        tmp2,
+    )
 
 
 @njit(cache=True)
-def _observer_substep(b, k, level, h, hk, t1, Z1_1, logged, st, s, G1, G2, L1, rho, psi, Gamma, vartheta,
-                      matrices, Th, pose_speed, has_pose, ws):
+def _observer_substep(
+    b,
+    k,
+    level,
+    h,
+    hk,
+    t1,
+    Z1_1,
+    logged,
+    st,
+    s,
+    G1,
+    G2,
+    L1,
+    rho,
+    psi,
+    Gamma,
+    vartheta,
+    matrices,
+    Th,
+    pose_speed,
+    has_pose,
+    ws,
+):
     """``Simulation._observer_substep``: the estimator and the observer over one substep
     on the measurements in ws (from the plant or a log), and the step's state committed
     (the plant's only where there is one). Returns t1 if a value is not finite, else −1.
@@ -651,15 +794,44 @@ def _observer_substep(b, k, level, h, hk, t1, Z1_1, logged, st, s, G1, G2, L1, r
     G1 = G1[b]
     tmp, ah1 = ws.tmp, ws.a_hat1
     ws.P0[:, :] = st.P[b]
-    estimator_step(hk, vartheta, rho[b], psi[b], Gamma[b], st.filters[b], st.RQ[b], th, st.P[b],
-                   st.p[b], s.u[b], ws.u1, s.Z1[b], Z1_1, ws.w)
+    estimator_step(
+        hk,
+        vartheta,
+        rho[b],
+        psi[b],
+        Gamma[b],
+        st.filters[b],
+        st.RQ[b],
+        th,
+        st.P[b],
+        st.p[b],
+        s.u[b],
+        ws.u1,
+        s.Z1[b],
+        Z1_1,
+        ws.w,
+    )
     source(th, ws.Sm, ah1)
     if Th.order == 2:
         characteristics_step(st.z_hat[b], ws.z_hat1, s.a_hat[b], s.Y1[b], ah1, ws.Y1m, k, Th.m, Th.tau, Th.frac)
     else:
         upwind_step(st.z_hat[b], ws.z_hat1, s.a_hat[b], s.Y1[b], Th.lam[b], h, k)
-    observer_point(G2[b], L1[b], Th.W1[b], Th.mask[b], ws.vm, ws.Sm, ws.U1, th, ws.z_hat1, ah1, ws.C_hat1,
-                   ws.K1z_hat1, ws.g_rest1, tmp)
+    observer_point(
+        G2[b],
+        L1[b],
+        Th.W1[b],
+        Th.mask[b],
+        ws.vm,
+        ws.Sm,
+        ws.U1,
+        th,
+        ws.z_hat1,
+        ah1,
+        ws.C_hat1,
+        ws.K1z_hat1,
+        ws.g_rest1,
+        tmp,
+    )
     gint = ws.g_int
     if vartheta == 0.0:
         matvec(G1, s.K1z_hat[b], tmp)
@@ -728,7 +900,7 @@ def substep_count(err, has_err, klast, tol, kmax):
         return 1
     if not has_err:
         return kmax
-    need = err * (klast ** 2 / tol)
+    need = err * (klast**2 / tol)
     return min(int(2.0 ** math.ceil(0.5 * math.log2(max(need, 1.0)))), kmax)
 
 
@@ -756,10 +928,25 @@ def advance(nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want
     use_held = sens.rate > 0
     # the parameters the substeps read, bound once (each array a kernel takes costs a
     # reference count in and out per call: the substeps take these, not the whole record)
-    A1, A2, G1, G2, L1, form, rho, psi, Gamma = par.A1, par.A2, par.G1, par.G2, par.L1, par.form, par.rho, \
-        par.psi, par.Gamma
-    vartheta, matrices, T, T_hat, pose_speed, has_pose = par.vartheta, par.matrices, par.T, par.T_hat, \
-        par.pose_speed, par.has_pose
+    A1, A2, G1, G2, L1, form, rho, psi, Gamma = (
+        par.A1,
+        par.A2,
+        par.G1,
+        par.G2,
+        par.L1,
+        par.form,
+        par.rho,
+        par.psi,
+        par.Gamma,
+    )
+    vartheta, matrices, T, T_hat, pose_speed, has_pose = (
+        par.vartheta,
+        par.matrices,
+        par.T,
+        par.T_hat,
+        par.pose_speed,
+        par.has_pose,
+    )
     logged = log.on
     for s in range(nsteps + 1):
         n = n0 + s
@@ -770,8 +957,22 @@ def advance(nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want
         if (s > 0 and every > 0 and n % every == 0) or (s == 0 and every < 0):  # Simulation.sample
             for b in range(B):
                 if logged:
-                    _predicted(b, n * h, st, start, A1, A2, G1, G2, form, T_hat, sp, log, outs.Y1_hat[row, b],
-                               outs.Y2_hat[row, b])
+                    _predicted(
+                        b,
+                        n * h,
+                        st,
+                        start,
+                        A1,
+                        A2,
+                        G1,
+                        G2,
+                        form,
+                        T_hat,
+                        sp,
+                        log,
+                        outs.Y1_hat[row, b],
+                        outs.Y2_hat[row, b],
+                    )
                 sample_member(b, row, n, h, W, st, start, og, want, outs)
             row += 1
         if s == nsteps:
@@ -789,15 +990,38 @@ def advance(nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want
                 t1 = n * h + (j + 1) * hk
                 if not logged:  # the inputs, the plant's half of the substep and the sensors
                     steer(sp, b, t1, ws.U1, ws.U1_rate)
-                    Z1_1 = _plant_substep(b, k, level, h, hk, t1, st, start, sens, A1, A2, G1, G2, form, rho,
-                                          matrices, T, ws)
+                    Z1_1 = _plant_substep(
+                        b, k, level, h, hk, t1, st, start, sens, A1, A2, G1, G2, form, rho, matrices, T, ws
+                    )
                 else:  # a measured log: no plant (it stays as it is: not committed), inputs and measurements read
                     log_read(log.t, log.U, log.U_rate, t1, ws.U1, ws.U1_rate)
                     log_read(log.t, log.Y1, log.Y2, t1, ws.Y1m, ws.Y2m)
                     Z1_1 = inputs_point(b, form, rho[b], ws.Y1m, ws.Y2m, ws.vm, ws.Sm, ws.phi, ws.u1)
                     ws.X1[:] = st.X[b]
-                t_fail = _observer_substep(b, k, level, h, hk, t1, Z1_1, logged, st, start, G1, G2, L1, rho, psi,
-                                           Gamma, vartheta, matrices, T_hat, pose_speed, has_pose, ws)
+                t_fail = _observer_substep(
+                    b,
+                    k,
+                    level,
+                    h,
+                    hk,
+                    t1,
+                    Z1_1,
+                    logged,
+                    st,
+                    start,
+                    G1,
+                    G2,
+                    L1,
+                    rho,
+                    psi,
+                    Gamma,
+                    vartheta,
+                    matrices,
+                    T_hat,
+                    pose_speed,
+                    has_pose,
+                    ws,
+                )
                 if t_fail >= 0:
                     fail[b] = t_fail
                     break
@@ -888,7 +1112,6 @@ def theta_changed(values, row, last):
     return False
 
 
-
 @njit(cache=True)
 def _predicted(b, t, st, start, A1, A2, G1, G2, form, T_hat, sp, log, Y1h, Y2h):
     """``Simulation._predicted`` of member b: Ŷ1, Ŷ2, the measurements of a plant in the
@@ -930,8 +1153,9 @@ def sample_member(b, row, n, h, W, st, start, og, want, outs):
 
 
 @njit(cache=True)
-def member_chunk(b, nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want, outs, ws, row0, has_err,
-                 fail_step, fail_t):
+def member_chunk(
+    b, nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want, outs, ws, row0, has_err, fail_step, fail_t
+):
     """Member b through the whole chunk (``advance_batch``)."""
     W = st.ring.shape[0] - 1
     white = sens.noisy and sens.rate == 0
@@ -940,10 +1164,25 @@ def member_chunk(b, nsteps, n0, h, every, st, start, sens, par, sched, sp, log, 
     row = np.int64(0)  # not the literal 0: numba would compile its callees for it too
     # the parameters the substeps read, bound once (each array a kernel takes costs a
     # reference count in and out per call: the substeps take these, not the whole record)
-    A1, A2, G1, G2, L1, form, rho, psi, Gamma = par.A1, par.A2, par.G1, par.G2, par.L1, par.form, par.rho, \
-        par.psi, par.Gamma
-    vartheta, matrices, T, T_hat, pose_speed, has_pose = par.vartheta, par.matrices, par.T, par.T_hat, \
-        par.pose_speed, par.has_pose
+    A1, A2, G1, G2, L1, form, rho, psi, Gamma = (
+        par.A1,
+        par.A2,
+        par.G1,
+        par.G2,
+        par.L1,
+        par.form,
+        par.rho,
+        par.psi,
+        par.Gamma,
+    )
+    vartheta, matrices, T, T_hat, pose_speed, has_pose = (
+        par.vartheta,
+        par.matrices,
+        par.T,
+        par.T_hat,
+        par.pose_speed,
+        par.has_pose,
+    )
     logged = log.on
     for s in range(nsteps):
         n = n0 + s
@@ -960,15 +1199,38 @@ def member_chunk(b, nsteps, n0, h, every, st, start, sens, par, sched, sp, log, 
             t1 = n * h + (j + 1) * hk
             if not logged:  # the inputs, the plant's half of the substep and the sensors
                 steer(sp, b, t1, ws.U1, ws.U1_rate)
-                Z1_1 = _plant_substep(b, k, level, h, hk, t1, st, start, sens, A1, A2, G1, G2, form, rho,
-                                      matrices, T, ws)
+                Z1_1 = _plant_substep(
+                    b, k, level, h, hk, t1, st, start, sens, A1, A2, G1, G2, form, rho, matrices, T, ws
+                )
             else:  # a measured log: no plant (it stays as it is: not committed), inputs and measurements read
                 log_read(log.t, log.U, log.U_rate, t1, ws.U1, ws.U1_rate)
                 log_read(log.t, log.Y1, log.Y2, t1, ws.Y1m, ws.Y2m)
                 Z1_1 = inputs_point(b, form, rho[b], ws.Y1m, ws.Y2m, ws.vm, ws.Sm, ws.phi, ws.u1)
                 ws.X1[:] = st.X[b]
-            t_fail = _observer_substep(b, k, level, h, hk, t1, Z1_1, logged, st, start, G1, G2, L1, rho, psi,
-                                       Gamma, vartheta, matrices, T_hat, pose_speed, has_pose, ws)
+            t_fail = _observer_substep(
+                b,
+                k,
+                level,
+                h,
+                hk,
+                t1,
+                Z1_1,
+                logged,
+                st,
+                start,
+                G1,
+                G2,
+                L1,
+                rho,
+                psi,
+                Gamma,
+                vartheta,
+                matrices,
+                T_hat,
+                pose_speed,
+                has_pose,
+                ws,
+            )
             if t_fail >= 0:
                 fail_step[b] = s
                 fail_t[b] = t_fail
@@ -982,8 +1244,22 @@ def member_chunk(b, nsteps, n0, h, every, st, start, sens, par, sched, sp, log, 
                 _point(b, (n + 1) * h, st, start, sens, par, sched, sp, log, use_held)
             last = r
             if logged:
-                _predicted(b, (n + 1) * h, st, start, A1, A2, G1, G2, form, T_hat, sp, log, outs.Y1_hat[row, b],
-                           outs.Y2_hat[row, b])
+                _predicted(
+                    b,
+                    (n + 1) * h,
+                    st,
+                    start,
+                    A1,
+                    A2,
+                    G1,
+                    G2,
+                    form,
+                    T_hat,
+                    sp,
+                    log,
+                    outs.Y1_hat[row, b],
+                    outs.Y2_hat[row, b],
+                )
             sample_member(b, row, n + 1, h, W, st, start, og, want, outs)
             row += 1
     r = schedule_row(sched.times, (n0 + nsteps) * h)  # the start point of the next step
@@ -992,14 +1268,35 @@ def member_chunk(b, nsteps, n0, h, every, st, start, sens, par, sched, sp, log, 
 
 
 @njit(cache=True, nogil=True)
-def members_chunk(lo, hi, nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want, outs, row0, has_err,
-                  fail_step, fail_t):
+def members_chunk(
+    lo, hi, nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want, outs, row0, has_err, fail_step, fail_t
+):
     """``member_chunk`` of members lo … hi−1, without the GIL (one thread of
     ``advance_batch`` each, with a workspace of its own)."""
     ws = scratch(st.X.shape[1], st.z.shape[1], start.U.shape[1], st.z.shape[2], st.z_hat.shape[2])
     for b in range(lo, hi):
-        member_chunk(b, nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want, outs, ws, row0,
-                     has_err, fail_step, fail_t)
+        member_chunk(
+            b,
+            nsteps,
+            n0,
+            h,
+            every,
+            st,
+            start,
+            sens,
+            par,
+            sched,
+            sp,
+            log,
+            og,
+            want,
+            outs,
+            ws,
+            row0,
+            has_err,
+            fail_step,
+            fail_t,
+        )
 
 
 @functools.cache
@@ -1025,8 +1322,26 @@ def advance_batch(nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og
     row0 = schedule_row(sched.times, n0 * h)
     fail_step = np.full(B, nsteps, dtype=np.int64)
     fail_t = np.full(B, -1.0)
-    args = (nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want, outs, row0, bool(st.has_err[0]),
-            fail_step, fail_t)
+    args = (
+        nsteps,
+        n0,
+        h,
+        every,
+        st,
+        start,
+        sens,
+        par,
+        sched,
+        sp,
+        log,
+        og,
+        want,
+        outs,
+        row0,
+        bool(st.has_err[0]),
+        fail_step,
+        fail_t,
+    )
     cuts = [B * j // threads for j in range(threads + 1)]
     for job in [_pool(threads).submit(members_chunk, lo, hi, *args) for lo, hi in zip(cuts, cuts[1:]) if hi > lo]:
         job.result()

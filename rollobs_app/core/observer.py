@@ -153,10 +153,20 @@ class Sensor:
         B, nz = self.std[0].shape
         f = rec.floats
         held = self.held if self.held is not None else (np.zeros((B, nz)), np.zeros((B, nz)))
-        return rec.Sensor(std1=f(self.std[0]), std2=f(self.std[1]), noise1=f(self.noise[0]), noise2=f(self.noise[1]),
-                          held1=f(held[0]), held2=f(held[1]), sample_k=np.full(B, self.sample_k, dtype=np.int64),
-                          has_held=np.full(B, self.held is not None), pool=self.pool, pos=self.pos,
-                          rate=float(self.sample_rate), noisy=bool(self.noisy))
+        return rec.Sensor(
+            std1=f(self.std[0]),
+            std2=f(self.std[1]),
+            noise1=f(self.noise[0]),
+            noise2=f(self.noise[1]),
+            held1=f(held[0]),
+            held2=f(held[1]),
+            sample_k=np.full(B, self.sample_k, dtype=np.int64),
+            has_held=np.full(B, self.held is not None),
+            pool=self.pool,
+            pos=self.pos,
+            rate=float(self.sample_rate),
+            noisy=bool(self.noisy),
+        )
 
     def pooled(self, r: rec.Sensor) -> rec.Sensor:
         """The record r with this sensor's pool and position (after ``reserve``)."""

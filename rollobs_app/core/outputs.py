@@ -54,10 +54,23 @@ class Outputs:
         f, i = rec.floats, (lambda a: np.array(a, dtype=np.int64, order="C"))  # noqa: E731
         onto = T.to_out if self.onto is None else self.onto  # None: the same grid (a stand-in, not read)
         (D, O), (Dh, Oh), (Dl, Ol) = T.flat_gram(T.G_plain), Th.flat_gram(Th.G_plain), T.flat_gram(T.G_lyap)
-        return rec.OutputGrids(D=f(D), O=f(O), Dh=f(Dh), Oh=f(Oh), Dl=f(Dl), Ol=f(Ol), onto_idx=i(onto.idx),
-                               onto_w=f(onto.w), out_idx=i(T.to_out.idx), out_w=f(T.to_out.w),
-                               outh_idx=i(Th.to_out.idx), outh_w=f(Th.to_out.w), P=f(self.P),
-                               gamma=float(self.gamma_V), same=self.onto is None)
+        return rec.OutputGrids(
+            D=f(D),
+            O=f(O),
+            Dh=f(Dh),
+            Oh=f(Oh),
+            Dl=f(Dl),
+            Ol=f(Ol),
+            onto_idx=i(onto.idx),
+            onto_w=f(onto.w),
+            out_idx=i(T.to_out.idx),
+            out_w=f(T.to_out.w),
+            outh_idx=i(Th.to_out.idx),
+            outh_w=f(Th.to_out.w),
+            P=f(self.P),
+            gamma=float(self.gamma_V),
+            same=self.onto is None,
+        )
 
     def derive(self, raw: dict[str, Array], fields: set[str] | None = None) -> dict[str, Array]:
         """The outputs from ``raw`` states (``Simulation.raw``, or such samples stacked

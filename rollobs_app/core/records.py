@@ -62,8 +62,9 @@ Theta = namedtuple("Theta", "obs_Mx obs_M plant_inv plant_fwd")
 # the observer gain L1, the estimator's ϱ, ψ (B,), Γ (B, nz, nz), ϑ, the ϑ-method's
 # matrices, both grids, the substeps' kmax and tolerance, the display pose's speed (B,) and
 # whether there is a pose
-Params = namedtuple("Params", "A1 A2 G1 G2 form L1 rho psi Gamma vartheta matrices T T_hat kmax tol pose_speed "
-                              "has_pose")
+Params = namedtuple(
+    "Params", "A1 A2 G1 G2 form L1 rho psi Gamma vartheta matrices T T_hat kmax tol pose_speed has_pose"
+)
 
 # --- the state --------------------------------------------------------------------------
 # Sensor (observer): the noise std, the current noise and the held sample of Y1 and of Y2,
@@ -87,10 +88,16 @@ OutputGrids = namedtuple("OutputGrids", "D O Dh Oh Dl Ol onto_idx onto_w out_idx
 # which outputs a call wants derived: the profiles, the norms (and V, pe_level)
 Want = namedtuple("Want", "profiles scalars")
 # the samples, (rows, B, ...) each
-Outputs = namedtuple("Outputs", "X X_hat U theta theta_hat phi_f K1z K1z_hat Y1 Y2 pose z z_hat norm_true norm_hat "
-                                "norm_err pe_level lyapunov_V Y1_hat Y2_hat")
+Outputs = namedtuple(
+    "Outputs",
+    "X X_hat U theta theta_hat phi_f K1z K1z_hat Y1 Y2 pose z z_hat norm_true norm_hat "
+    "norm_err pe_level lyapunov_V Y1_hat Y2_hat",
+)
 
 # --- the kernels' own -------------------------------------------------------------------
 # one member's workspace in a substep (kernels.scratch)
-Scratch = namedtuple("Scratch", "U1 U1_rate X_euler X1 f1 g_rest1 g_int X_hat1 tmp tmp2 v S a b K1z forces Y1 Y2 "
-                                "Y1m Y2m phi vm Sm a_hat1 K1z_hat1 u1 C1 C_hat1 P0 w d0 d1 pose_mid z1 z_hat1")
+Scratch = namedtuple(
+    "Scratch",
+    "U1 U1_rate X_euler X1 f1 g_rest1 g_int X_hat1 tmp tmp2 v S a b K1z forces Y1 Y2 "
+    "Y1m Y2m phi vm Sm a_hat1 K1z_hat1 u1 C1 C_hat1 P0 w d0 d1 pose_mid z1 z_hat1",
+)

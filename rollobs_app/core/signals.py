@@ -178,15 +178,23 @@ class SteeringBank:
         other kind's part (a blank one where the kind is absent), the ramp of an edit."""
         f = rec.floats
         B, nU = self.c.shape
-        sines = rec.Sines(A=f(self._A2[..., 0, :]), Aw=f(self._A2[..., 1, :]), w=f(self._w2[..., 0, :]),
-                          p=f(self._p2[..., 0, :]), p_rate=f(self._p2[..., 1, :]), c=f(self._c2[..., 0]))
-        parts = {kind: self._parts[kind].record() if kind in self._parts else part.blank(B, nU)
-                 for kind, part in _PARTS.items()}
+        sines = rec.Sines(
+            A=f(self._A2[..., 0, :]),
+            Aw=f(self._A2[..., 1, :]),
+            w=f(self._w2[..., 0, :]),
+            p=f(self._p2[..., 0, :]),
+            p_rate=f(self._p2[..., 1, :]),
+            c=f(self._c2[..., 0]),
+        )
+        parts = {
+            kind: self._parts[kind].record() if kind in self._parts else part.blank(B, nU)
+            for kind, part in _PARTS.items()
+        }
         blend = np.zeros((B, nU, 4)) if self.blend is None else self.blend
         ramp = rec.Ramp(*(f(blend[..., q]) for q in range(4)))  # t_e, T, ΔU, ΔU' (edited_from)
         return rec.Steering(sines, parts["lane_change"], parts["chirp"], parts["table"], ramp)
 
-    def edited_from(self, before: "SteeringBank", t: float) -> "SteeringBank":
+    def edited_from(self, before: SteeringBank, t: float) -> SteeringBank:
         """The inputs when this bank's signals replace ``before``'s at time ``t`` (a
         steering edit): ``before`` itself when the signals and ramps are the same (a ramp
         in progress goes on), else this bank with a ramp from ``before``'s value and rate
@@ -239,8 +247,9 @@ class _LaneChanges:
 
     def record(self) -> rec.LaneChanges:
         f = rec.floats
-        return rec.LaneChanges(True, f(self.A1), f(self.A2), f(self.t0), f(self.T1), f(self.Th), f(self.T2),
-                               f(self.w1), f(self.w2))
+        return rec.LaneChanges(
+            True, f(self.A1), f(self.A2), f(self.t0), f(self.T1), f(self.Th), f(self.T2), f(self.w1), f(self.w2)
+        )
 
     @staticmethod
     def blank(B: int, nU: int) -> rec.LaneChanges:
@@ -271,8 +280,18 @@ class _Chirps:
 
     def record(self) -> rec.Chirps:
         f = rec.floats
-        return rec.Chirps(True, f(self.A), f(self.t0), f(self.f0), f(self.f1), f(self.T),
-                          np.array(self.log, dtype=np.bool_, order="C"), f(self.k), f(self.c), f(self.phi_end))
+        return rec.Chirps(
+            True,
+            f(self.A),
+            f(self.t0),
+            f(self.f0),
+            f(self.f1),
+            f(self.T),
+            np.array(self.log, dtype=np.bool_, order="C"),
+            f(self.k),
+            f(self.c),
+            f(self.phi_end),
+        )
 
     @staticmethod
     def blank(B: int, nU: int) -> rec.Chirps:

@@ -190,18 +190,50 @@ class Simulation:
         pl, ob_ = s0["plant"], s0["obs"]
         if pl is None:
             nX, nz = self.problem.system.nX, self.problem.system.nz
-            pl = dict(a=np.zeros((B, nz)), b=np.zeros((B, nz)), C=np.zeros((B, nz, nz)), f=np.zeros((B, nX)),
-                      K1z=np.zeros((B, nz)))
+            pl = dict(
+                a=np.zeros((B, nz)),
+                b=np.zeros((B, nz)),
+                C=np.zeros((B, nz, nz)),
+                f=np.zeros((B, nX)),
+                K1z=np.zeros((B, nz)),
+            )
         est, prate = self.est, self._pose_rate
-        state = rec.State(X=f(self.X), X_hat=f(self.X_hat), z=f(self.z), z_hat=f(self.z_hat), filters=f(est.filters),
-                          RQ=f(est.RQ), theta_hat=f(est.theta_hat), P=f(est.P), p=f(est.p), pose=f(self.pose),
-                          gram=f(self._S), ring=self._S_ring, err=f(np.zeros(B) if self._err is None else self._err),
-                          k_last=np.array(self._k_last, dtype=np.int64), has_err=np.array([self._err is not None]))
-        start = rec.Start(theta=f(s0["theta"]), U=f(s0["U"]), a=f(pl["a"]), b=f(pl["b"]), C=f(pl["C"]), f=f(pl["f"]),
-                          K1z=f(pl["K1z"]), u=f(ob_["u"]), Z1=f(ob_["Z1"][:, 0]), Y1=f(ob_["Y1"]), Y2=f(ob_["Y2"]),
-                          a_hat=f(ob_["a_hat"]), C_hat=f(ob_["C"]), K1z_hat=f(ob_["K1z_hat"]), g_rest=f(ob_["g_rest"]),
-                          pose_rate=f(np.zeros((B, 3)) if prate is None else prate),
-                          has_pose_rate=np.full(B, prate is not None))
+        state = rec.State(
+            X=f(self.X),
+            X_hat=f(self.X_hat),
+            z=f(self.z),
+            z_hat=f(self.z_hat),
+            filters=f(est.filters),
+            RQ=f(est.RQ),
+            theta_hat=f(est.theta_hat),
+            P=f(est.P),
+            p=f(est.p),
+            pose=f(self.pose),
+            gram=f(self._S),
+            ring=self._S_ring,
+            err=f(np.zeros(B) if self._err is None else self._err),
+            k_last=np.array(self._k_last, dtype=np.int64),
+            has_err=np.array([self._err is not None]),
+        )
+        start = rec.Start(
+            theta=f(s0["theta"]),
+            U=f(s0["U"]),
+            a=f(pl["a"]),
+            b=f(pl["b"]),
+            C=f(pl["C"]),
+            f=f(pl["f"]),
+            K1z=f(pl["K1z"]),
+            u=f(ob_["u"]),
+            Z1=f(ob_["Z1"][:, 0]),
+            Y1=f(ob_["Y1"]),
+            Y2=f(ob_["Y2"]),
+            a_hat=f(ob_["a_hat"]),
+            C_hat=f(ob_["C"]),
+            K1z_hat=f(ob_["K1z_hat"]),
+            g_rest=f(ob_["g_rest"]),
+            pose_rate=f(np.zeros((B, 3)) if prate is None else prate),
+            has_pose_rate=np.full(B, prate is not None),
+        )
         return state, start
 
     def take_back(self, state: rec.State, start: rec.Start) -> None:
@@ -215,10 +247,23 @@ class Simulation:
         self._pose_rate = p.pose_rate if p.has_pose_rate.all() else None
         sys_ = self.problem.system
         vm = sys_.h2_inv(p.Y1)
-        plant = None if self.problem.measured is not None else \
-            dict(v=None, S=None, a=p.a, b=p.b, C=p.C, K1z=p.K1z, rest=None, f=p.f)
-        obs = dict(vm=vm, S=sys_.Sigma(vm), Z1=p.Z1[:, None], u=p.u, Y1=p.Y1, Y2=p.Y2, a_hat=p.a_hat, C=p.C_hat,
-                   K1z_hat=p.K1z_hat, g_rest=p.g_rest)
+        plant = (
+            None
+            if self.problem.measured is not None
+            else dict(v=None, S=None, a=p.a, b=p.b, C=p.C, K1z=p.K1z, rest=None, f=p.f)
+        )
+        obs = dict(
+            vm=vm,
+            S=sys_.Sigma(vm),
+            Z1=p.Z1[:, None],
+            u=p.u,
+            Y1=p.Y1,
+            Y2=p.Y2,
+            a_hat=p.a_hat,
+            C=p.C_hat,
+            K1z_hat=p.K1z_hat,
+            g_rest=p.g_rest,
+        )
         self._start = dict(theta=self.problem.theta.at(self.t), U=p.U, plant=plant, obs=obs)
 
     # --- the point at a step's start ------------------------------------------------

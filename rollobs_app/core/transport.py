@@ -119,8 +119,15 @@ class _Grid:
         and which blocks are not zero."""
         nz = self.points.shape[1]
         W = rec.floats(self.W1.reshape(B, nz, nz, -1))
-        return rec.Grid(order=int(self.order), m=int(m), tau=rec.floats(tau), frac=rec.floats(frac),
-                        lam=rec.floats(lam), W1=W, mask=np.abs(W).sum(-1) > 0)
+        return rec.Grid(
+            order=int(self.order),
+            m=int(m),
+            tau=rec.floats(tau),
+            frac=rec.floats(frac),
+            lam=rec.floats(lam),
+            W1=W,
+            mask=np.abs(W).sum(-1) > 0,
+        )
 
     def profile(self, z: Array) -> Array:
         """z on the output grid: (..., B, nz, n_out)."""
