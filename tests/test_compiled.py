@@ -22,7 +22,7 @@ from rollobs_app.core.problem import Event
 from rollobs_app.core.simulation import Simulation
 from rollobs_app.core.system import CompiledForm, System
 from rollobs_app.errors import InvalidField, ScenarioError, SystemDataError
-from rollobs_app.vehicle.model import Vehicle, vehicle_system
+from rollobs_app.models.vehicle.model import Vehicle, vehicle_system
 
 PARITY = 1e-10  # max |numba − numpy| of a series, relative to the series' max |value|
 ROOT = Path(__file__).resolve().parents[1]

@@ -22,7 +22,8 @@ from pathlib import Path
 import pytest
 
 from rollobs_app.cli import parser
-from rollobs_app.scenario.schema import Scenario
+from rollobs_app.models import DEFAULT, MODELS, Model
+from rollobs_app.scenario.schema import Scenario, model_tables
 
 pytestmark = pytest.mark.unit
 
@@ -70,21 +71,22 @@ def _table_type(tp):
     return tp if dataclasses.is_dataclass(tp) else None
 
 
-def schema_keys(cls: type = Scenario, table: str = "") -> list[tuple[str, str]]:
-    """(TOML table, key) of every key a scenario file can set: a dataclass field is a
-    key of its table (a field of dataclass type is a table, ``tuple[X, ...]`` an array
-    of tables), as ``schema.from_dict`` reads them. Fields with ``init=False`` are not
-    in a file."""
-    hints = typing.get_type_hints(cls)
+def schema_keys(cls: type = Scenario, table: str = "", model: Model = MODELS[DEFAULT]) -> list[tuple[str, str]]:
+    """(TOML table, key) of every key a scenario file of ``model`` can set: a dataclass
+    field is a key of its table (a field of dataclass type is a table, ``tuple[X, ...]``
+    an array of tables), as ``schema.from_dict`` reads them, with the model's own tables
+    in their places. Fields with ``init=False`` are not in a file."""
+    hints = typing.get_type_hints(cls) | (model_tables(model) if cls is Scenario else {})
     keys = []
     for f in dataclasses.fields(cls):
         if not f.init:
             continue
         sub = _table_type(hints[f.name])
+        name = model.section if cls is Scenario and f.name == "plant" else f.name
         if sub is not None:
-            keys += schema_keys(sub, f"{table}.{f.name}" if table else f.name)
+            keys += schema_keys(sub, f"{table}.{name}" if table else name, model)
         else:
-            keys.append((table, f.name))
+            keys.append((table, name))
     return keys
 
 
@@ -126,7 +128,8 @@ def test_the_walk_of_the_schema_finds_every_table():
 
 def test_every_scenario_key_is_in_the_key_table():
     table = documented_keys()
-    missing = [f"[{t}] {k}" for t, k in schema_keys() if k not in table.get(t, set())]
+    every = [key for m in MODELS.values() for key in schema_keys(model=m)]
+    missing = [f"[{t}] {k}" for t, k in every if k not in table.get(t, set())]
     assert not missing, f"docs/scenarios.md's key table lacks {missing}"
 
 

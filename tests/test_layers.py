@@ -10,7 +10,7 @@ pytestmark = pytest.mark.unit
 
 PACKAGE = Path(__file__).resolve().parent.parent / "rollobs_app"
 # lowest first; a module may import its own layer and any layer before it
-LAYERS = ("errors", "core", "vehicle", "scenario", "io", "sweep", "dashboard", "bench", "cli")
+LAYERS = ("errors", "core", "models", "scenario", "io", "sweep", "dashboard", "bench", "cli")
 FREE = {"__init__", "__main__"}  # the package's own face and entry point
 
 

@@ -13,7 +13,8 @@ from rollobs_app.core.problem import Event
 from rollobs_app.io import rrd as R
 from rollobs_app.io.rrd.layout import log10_entity
 from rollobs_app.io.rrd.reader import _Chunks, _stack_scalars
-from rollobs_app.vehicle import columns
+from rollobs_app.models import base as columns
+from rollobs_app.models.vehicle import MODEL
 
 pytestmark = pytest.mark.unit
 
@@ -51,7 +52,7 @@ def series_lines(chunks, entity):
 
 def test_names_have_no_combining_marks_and_take_the_dashboards_colours(recorded):
     chunks = _Chunks(recorded[0], None)
-    names = [n for e in R.scalars() for n in series_lines(chunks, e)["names"]]
+    names = [n for e in R.scalars(MODEL) for n in series_lines(chunks, e)["names"]]
     assert not [n for n in names if any(unicodedata.combining(ch) for ch in n)]  # θ̂ drew as θ
     theta = series_lines(chunks, "theta/front")
     assert theta["names"] == ["θ₁ true", "θ₁ estimate"]
@@ -76,7 +77,7 @@ def test_norms_and_v_are_recorded_as_log10_too(recorded):
 def test_the_patch_views_have_axes_in_mm(recorded):
     path, traj, _ = recorded
     chunks = _Chunks(path, None)
-    L1, L2 = (1000 * x for x in traj.scenario.vehicle.L)
+    L1, L2 = (1000 * x for x in traj.scenario.plant.L)
     for axle, L, y in (("front", L1, 10.0), ("rear", L2, 5.0)):
         labels = chunks.static[f"profiles/{axle}/axes/ticks"][0].column("Points2D:labels").to_pylist()[0]
         assert labels[0] == "0 mm" and labels[-3] == f"{L:g} mm" and labels[-2:] == [f"+{y:g} mm", f"−{y:g} mm"]

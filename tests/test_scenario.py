@@ -6,15 +6,15 @@ from helpers import assert_one_line_error, rollobs, short
 
 from rollobs_app import scenario as sc
 from rollobs_app.core.problem import Event
+from rollobs_app.models.vehicle.model import Vehicle
 from rollobs_app.scenario import ScenarioError, simulate_scenario
-from rollobs_app.vehicle.model import Vehicle
 
 pytestmark = pytest.mark.unit
 
 
 def test_defaults_are_the_paper(paper):
     default = sc.loads("")
-    assert default.vehicle == Vehicle() and default.observer == paper.observer
+    assert default.plant == Vehicle() and default.observer == paper.observer
     assert default.friction == paper.friction and default.initial == paper.initial
     assert default.numerics == paper.numerics and default.run == paper.run
     assert paper.output_every == 2 and paper.steps == 20_000

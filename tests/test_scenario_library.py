@@ -65,11 +65,11 @@ def test_new_signals_drive_the_runs():
     sweep = load(bundled()["sine_sweep"]).steering.front
     assert (sweep.kind, sweep.f0, sweep.f1) == ("chirp", 0.2, 3.0)
     icy = load(bundled()["icy_road"])
-    mu = np.asarray(icy.vehicle.mu.value)
+    mu = np.asarray(icy.plant.mu.value)
     assert np.allclose(mu / np.array([icy.friction.theta_1[0][1], icy.friction.theta_2[0][1]]), 1 / 3)
     noisy = load(bundled()["noisy_sensors"]).sensors
     assert noisy.sample_rate > 0 and min(noisy.noise_Y1) > 0 and min(noisy.noise_Y2) > 0
-    assert load(bundled()["stribeck"]).vehicle.mu.kind == "stribeck"
+    assert load(bundled()["stribeck"]).plant.mu.kind == "stribeck"
 
 
 # --- full runs: what each teaches ----------------------------------------------------

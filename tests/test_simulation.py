@@ -161,7 +161,7 @@ def test_sensor_noise_is_seeded_and_sampling_holds(paper):
 @pytest.mark.unit
 def test_stribeck_friction_is_selectable(paper):
     """μ(v) = μ_c + (μ_s − μ_c) exp(−|v/v_s|) enters Σ(v): the forces change, θ̂ still converges."""
-    from rollobs_app.vehicle.model import Mu, Vehicle, vehicle_system
+    from rollobs_app.models.vehicle.model import Mu, Vehicle, vehicle_system
 
     mu = Mu(kind="stribeck", mu_c=(0.7, 0.7), mu_s=(1.0, 1.0), v_s=(1.5, 1.5))
     np.testing.assert_allclose(mu(np.array([0.0, 1.5])), [1.0, 0.7 + 0.3 * np.exp(-1.0)])

@@ -100,8 +100,9 @@ def test_the_patch_strips_are_magnified_and_read_back_to_the_same_z(truthless, t
     """The recording draws the deflection ×k per axle (k a power of two, in the profiles
     property) and the reader divides it out: z exactly as the float32 strips at 1:1 had it."""
     from rollobs_app.io.logs import read_log
-    from rollobs_app.io.rrd import layout, read
+    from rollobs_app.io.rrd import read
     from rollobs_app.io.rrd.reader import _Chunks, _stack_profiles
+    from rollobs_app.models.vehicle import MODEL
     from rollobs_app.scenario import estimate_log, load, resolve
 
     rec = read(truthless)
@@ -109,9 +110,10 @@ def test_the_patch_strips_are_magnified_and_read_back_to_the_same_z(truthless, t
     idx = np.searchsorted(live.t, rec.t - 1e-9)
     np.testing.assert_allclose(live.t[idx], rec.t, atol=1e-12)
     chunks = _Chunks(truthless, None)
-    assert list(chunks.prop("profiles")["z_scale"]) == [layout.Z_SCALE["front"], layout.Z_SCALE["rear"]]
-    for i, axle in enumerate(("front", "rear")):
-        k = layout.Z_SCALE[axle]
+    patches = MODEL.patches
+    assert list(chunks.prop("profiles")["z_scale"]) == [p.z_scale for p in patches] == [2.0, 4.0]
+    for i, axle in enumerate(p.name for p in patches):
+        k = patches[i].z_scale
         assert k > 1 and np.log2(k) == int(np.log2(k))
         _, strips = _stack_profiles(chunks, f"profiles/{axle}/z_hat", len(rec.xi))
         z = live.z_hat[idx, i]

@@ -157,9 +157,11 @@ def recording_rows(ctx) -> list[Table]:
             "met": "yes" if verified == "passes" else "NO",
         },
     ]
+    model = base.model.model
     notes = [
         f"The paper scenario ({duration:g} s simulated, recording at {rate:g} Hz: {round(duration * rate) + 1} frames "
-        f"of {sum(map(len, scalars().values()))} scalars and {len(profiles())} profiles of {base.run.profile_points} "
+        f"of {sum(map(len, scalars(model).values()))} scalars and {len(profiles(model))} profiles of "
+        f"{base.run.profile_points} "
         "points). Plain and recorded runs alternate, so both see the same load; medians of n, spread min–max of "
         "wall. CPU includes child processes (the command rows).",
         "Overhead = recorded − plain (medians); the limit is max(25 % of plain, 0.5 s). CPU overhead: the same on "

@@ -149,7 +149,7 @@ class Compiled:
 
     # the outputs a sample has, by ``records.Outputs`` name (and SCALAR_SERIES where asked)
     NAMES = ("X", "X_hat", "U", "theta", "theta_hat", "phi_f", "K1z", "K1z_hat", "Y1", "Y2", "pose", "z", "z_hat")
-    # on a measured log: no truth (``vehicle.columns.PLANT_ONLY``'s outputs), Ŷ1 and Ŷ2 instead
+    # on a measured log: no truth (``models.base.PLANT_ONLY``'s outputs), Ŷ1 and Ŷ2 instead
     TRUTH = ("X", "theta", "K1z", "pose", "z", "norm_true", "norm_err", "lyapunov_V")
 
     def _outs(self, rows: int, B: int, profiles: bool) -> rec.Outputs:

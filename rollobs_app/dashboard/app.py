@@ -38,10 +38,10 @@ from ..errors import RecordingError
 from ..io.export import csv_bytes
 from ..io.logs import LogError, parse_log, read_log
 from ..io.rrd import read as read_recording
+from ..models.base import VARIANTS
 from ..scenario import Scenario, ScenarioError, bundled, load, resolve, to_dict
 from ..scenario.schema import MAX_VARIANTS
 from ..scenario.schema import VARIANT_GAINS as GAINS
-from ..vehicle.columns import VARIANTS
 from . import readouts
 from .assets import help_markdown
 from .guard import KEYS_STAY_IN_CONTROLS, on_upload_start, uuid_of
@@ -346,7 +346,7 @@ class Dashboard:
         gui.configure_theme(show_share_button=False, brand_color=(31, 90, 200), control_width="large")
         cam = self.server.initial_camera
         cam.position, cam.look_at, cam.up = CAMERA
-        self.scene = VehicleScene(self.server.scene, *sc.vehicle.l)
+        self.scene = VehicleScene(self.server.scene, *sc.plant.l)
         main = gui.main_panel
         main.dock_left()
         main.set_width(420)

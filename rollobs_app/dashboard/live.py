@@ -48,8 +48,8 @@ from ..core.simulation import Simulation
 from ..errors import ScenarioError
 from ..io.logs import Log
 from ..io.rrd import RrdWriter
+from ..models.vehicle import columns
 from ..scenario import NOT_ON_A_LOG, RESTART_SECTIONS, Scenario, observers
-from ..vehicle import columns
 
 PLOT_RATE = 100.0  # samples per simulated second in the plot ring buffers [Hz]
 MAX_WINDOW = 60.0  # longest plot window [s]

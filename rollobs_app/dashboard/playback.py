@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 
-from ..vehicle import columns
+from ..models.vehicle import columns
 from .live import COLUMNS, MAX_WINDOW, PATH_SECONDS, PIN_IDX, SPEEDS, Convergence, Snapshot, decimation, frozen
 
 

@@ -12,7 +12,7 @@ from collections.abc import Iterator
 import numpy as np
 import viser.uplot as up
 
-from ..vehicle import columns
+from ..models import base as columns
 from .live import COL, PIN_COLUMNS, Snapshot
 from .readouts import fmt, hex_colour, rel_err, rel_theta_err
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..vehicle import columns
+from ..models import base as columns
 from .live import Snapshot
 from .scene import DEFLECTION_SCALE, HAT_RGB, TRUE_RGB
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..vehicle import columns
+from ..models import base as columns
 from .live import COL, Snapshot
 
 TRUE_RGB = columns.FRONT  # truth z: blue

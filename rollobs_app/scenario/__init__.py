@@ -20,7 +20,7 @@ from .runs import (
     unused_on_a_log,
     warm_engine,
 )
-from .schema import RESTART_SECTIONS, Scenario, from_dict, to_dict
+from .schema import RESTART_SECTIONS, Scenario, default, from_dict, to_dict
 from .toml import dumps_toml, load, loads
 
 __all__ = [
@@ -35,6 +35,7 @@ __all__ = [
     "bundled",
     "check_events",
     "describe",
+    "default",
     "dumps_toml",
     "estimate_log",
     "from_dict",

@@ -8,7 +8,6 @@ from ..core.problem import Problem
 from ..core.signals import Schedule, SteeringBank
 from ..core.system import observer_gain_from_q
 from ..errors import ScenarioError
-from ..vehicle.model import vehicle_system
 
 # keys one batched Problem holds once, for every member: they must agree
 SHARED_KEYS = (
@@ -34,22 +33,23 @@ def problem_batch(scenarios: list) -> Problem:
         for key in SHARED_KEYS:
             if s.value(key) != first.value(key):
                 raise ScenarioError(f"{key}: must be the same for every run of a batch")
-    system = vehicle_system([s.vehicle for s in scenarios])
+    model = first.model.model
+    if any(s.model != first.model for s in scenarios):
+        raise ScenarioError("model.name: must be the same for every run of a batch")
+    system = model.system([s.plant for s in scenarios])
     L1 = []
     for s in scenarios:
         if s.observer.L1 is not None:
             L1.append(np.array(s.observer.L1, dtype=float))
         else:
-            L1.append(observer_gain_from_q(vehicle_system(s.vehicle), s.observer.q))
+            L1.append(observer_gain_from_q(model.system([s.plant]), s.observer.q)[0])
     num, run = first.numerics, first.run
     ob = lambda name: np.array([getattr(s.observer, name) for s in scenarios])  # noqa: E731
     ini = lambda name: np.array([getattr(s.initial, name) for s in scenarios], dtype=float)  # noqa: E731
     return Problem(
         system=system,
-        inputs=SteeringBank(
-            [(s.steering.front, s.steering.rear) for s in scenarios], ramp=[s.steering.ramp for s in scenarios]
-        ),
-        theta=Schedule([(s.friction.theta_1, s.friction.theta_2) for s in scenarios]),
+        inputs=SteeringBank([s.steering.signals for s in scenarios], ramp=[s.steering.ramp for s in scenarios]),
+        theta=Schedule([s.friction.schedules for s in scenarios]),
         X0=ini("X"),
         z0=ini("z"),
         X_hat0=ini("X_hat"),
@@ -58,7 +58,7 @@ def problem_batch(scenarios: list) -> Problem:
         L1=np.array(L1),
         rho=ob("rho")[:, None],
         psi=ob("psi")[:, None],
-        Gamma=ob("Gamma")[:, :, None] * np.eye(2),
+        Gamma=ob("Gamma")[:, :, None] * np.eye(system.nz),
         Lambda_hat=system.Lambda * ob("vx_hat_ratio")[:, None],
         scheme=num.scheme,
         dt=num.dt,

@@ -1,19 +1,19 @@
 """The scenario: validated, frozen dataclasses, one per TOML table, and their
-conversion from and to plain data (``from_dict``, ``to_dict``).
+conversion from and to plain data (``from_dict``, ``to_dict``, through ``convert``).
 
-Every key has the paper's value as its default (docs/model.md, "The vehicle").
-Unknown keys, wrong types and values out of range raise ``ScenarioError`` with one
-line naming the key path and the reason (``toml.load`` adds the file). The format
-is documented in docs/scenarios.md.
+``[model] name`` chooses the model (``models``, the paper's single-track vehicle by
+default). The model gives the table of its parameters (``[vehicle]`` for the vehicle),
+``[friction]`` (one θ schedule per patch) and ``[steering]`` (one signal per input),
+and the defaults of the tables sized by it. Every key of the default model has the
+paper's value as its default (docs/model.md, "The vehicle"). Unknown keys, wrong types,
+sizes and values out of range raise ``ScenarioError`` with one line naming the key path
+and the reason (``toml.load`` adds the file). The format is in docs/scenarios.md.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 import re
-import types
-import typing
 from typing import Any, Literal
 
 import numpy as np
@@ -22,14 +22,16 @@ import tomli_w
 from ..core.metrics import PE_IDENTIFIABLE
 from ..core.outputs import column_suffix
 from ..core.problem import Problem
-from ..core.signals import Steering
 from ..core.validate import at_most, finite, nonnegative, positive
 from ..errors import InvalidField, ScenarioError, SystemDataError
-from ..vehicle.model import Vehicle
+from ..models import DEFAULT, Model, model
+from ..models.base import FrictionTable, InputsTable
+from ..models.vehicle.model import Friction, SteeringPair, Vehicle
+from . import convert
 from .build import problem_batch
 
-Pair = tuple[float, float]
-Steps = tuple[tuple[float, float], ...]
+Vec = tuple[float, ...]  # one value per state, per patch, ...: the model says how many
+Mat = tuple[Vec, ...]
 
 # sections whose keys set the time grid or the outputs: they cannot change mid-run
 # (a live edit restarts the run; a recorded or scripted event is refused)
@@ -56,32 +58,26 @@ class Meta:
 
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
-class Friction:
-    """True friction parameter θ_i(t) per axle as (t_start [s], θ [-]) steps.
-    A larger θ is a more slippery road: grip goes as μ/θ."""
+class ModelChoice:
+    """``[model]``: which model of the class the scenario runs (``models.MODELS``)."""
 
-    theta_1: Steps = ((0.0, 1.2), (5.0, 0.6))
-    theta_2: Steps = ((0.0, 0.8), (5.0, 0.4))
+    name: str = DEFAULT
 
     def __post_init__(self) -> None:
-        for name in ("theta_1", "theta_2"):
-            steps = getattr(self, name)
-            finite(self, name)
-            if not steps or steps[0][0] != 0.0:
-                raise InvalidField(name, "the first step must start at t = 0")
-            if any(b[0] <= a[0] for a, b in zip(steps, steps[1:])):
-                raise InvalidField(name, "step times must increase")
-            if any(v <= 0 for _, v in steps):
-                raise InvalidField(name, f"θ must be > 0, got {[v for _, v in steps]}")
+        model(self.name)
+
+    @property
+    def model(self) -> Model:
+        return model(self.name)
 
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
 class Initial:
-    X: Pair = (3.0, -0.4)  # plant [v_y m/s, r rad/s]
-    z: Pair = (0.3, 0.3)  # plant bristle deflection, constant over ξ [m]
-    X_hat: Pair = (0.0, 0.0)
-    z_hat: Pair = (0.0, 0.0)
-    theta_hat: Pair = (0.0, 0.0)
+    X: Vec = (3.0, -0.4)  # plant's lumped state (the vehicle's [v_y m/s, r rad/s])
+    z: Vec = (0.3, 0.3)  # plant's profiles, constant over ξ (the vehicle's bristle deflection [m])
+    X_hat: Vec = (0.0, 0.0)
+    z_hat: Vec = (0.0, 0.0)
+    theta_hat: Vec = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         finite(self, "X", "z", "X_hat", "z_hat", "theta_hat")
@@ -97,10 +93,10 @@ class ObserverVariant:
 
     name: str
     q: float | None = None
-    L1: tuple[Pair, Pair] | None = None  # an explicit gain instead of q
+    L1: Mat | None = None  # an explicit gain instead of q
     rho: float | None = None
     psi: float | None = None
-    Gamma: Pair | None = None
+    Gamma: Vec | None = None
     vx_hat_ratio: float | None = None
 
     def __post_init__(self) -> None:
@@ -121,11 +117,11 @@ MAX_VARIANTS = 3  # besides the main observer: four side by side
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
 class Observer:
     q: float = 50.0  # L1 = −(A1 + q I) A2⁻¹ [1/s], used unless L1 is given
-    L1: tuple[Pair, Pair] | None = None  # explicit observer gain (2×2)
+    L1: Mat | None = None  # explicit observer gain (nX × nz)
     rho: float = 20.0  # ϱ, filter gain [1/s]
     psi: float = 50.0  # ψ, forgetting rate of R, Q [1/s]
-    Gamma: Pair = (5000.0, 5000.0)  # diagonal of Γ, adaptation gain
-    vx_hat_ratio: float = 1.0  # v̂_x / v_x in the observer PDE (speed mismatch)
+    Gamma: Vec = (5000.0, 5000.0)  # diagonal of Γ, adaptation gain
+    vx_hat_ratio: float = 1.0  # the observer's transport speeds Λ̂ / Λ (the vehicle's v̂_x / v_x)
     variant: tuple[ObserverVariant, ...] = ()  # other observers beside this one (docs/scenarios.md)
 
     def __post_init__(self) -> None:
@@ -159,22 +155,11 @@ class Observer:
 
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
-class SteeringPair:
-    front: Steering = Steering(amplitude=(0.05, 0.01), omega=(2.0, 4.0))
-    rear: Steering = Steering()
-    ramp: float = 0.2  # [s] a steering edit mid-run reaches the plant over this time, C¹ (0: at once)
-
-    def __post_init__(self) -> None:
-        nonnegative(self, "ramp")
-        at_most(self, "ramp", 10.0)
-
-
-@dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
 class Sensors:
     """Sensor realism on Y1, Y2, off by default."""
 
-    noise_Y1: Pair = (0.0, 0.0)  # std of additive Gaussian noise on Y1 [m/s]
-    noise_Y2: Pair = (0.0, 0.0)  # std on Y2 [m/s²]
+    noise_Y1: Vec = (0.0, 0.0)  # std of additive Gaussian noise on Y1, per patch [m/s]
+    noise_Y2: Vec = (0.0, 0.0)  # std on Y2 [m/s²]
     sample_rate: float = 0.0  # [Hz]; 0: continuous, else sample and hold
 
     def __post_init__(self) -> None:
@@ -230,7 +215,7 @@ class Run:
 class Lyapunov:
     """V = ½ X̃ᵀ P X̃ + (γ/2) ∫ e^{−αξ} |z̃|² dξ (eq:LyapReg)."""
 
-    P: Pair = (1.0, 1.0)  # diagonal of P
+    P: Vec = (1.0, 1.0)  # diagonal of P
     gamma: float = 1.0
     alpha: float = 1.0
 
@@ -242,11 +227,12 @@ class Lyapunov:
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
 class Scenario:
     meta: Meta = Meta()
-    vehicle: Vehicle = Vehicle()
-    friction: Friction = Friction()
+    model: ModelChoice = ModelChoice()
+    plant: Any = Vehicle()  # the model's parameters (``Model.params``), at ``[<Model.section>]``
+    friction: FrictionTable = Friction()  # the model's ``Model.friction``
     initial: Initial = Initial()
     observer: Observer = Observer()
-    steering: SteeringPair = SteeringPair()
+    steering: InputsTable = SteeringPair()  # the model's ``Model.inputs``
     sensors: Sensors = Sensors()
     numerics: Numerics = Numerics()
     run: Run = Run()
@@ -255,6 +241,7 @@ class Scenario:
     _problem: Problem | None = dataclasses.field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        self._check_model()
         num, run = self.numerics, self.run
         steps = 1.0 / (run.output_rate * num.dt)
         if run.output_rate * num.dt > 1 + 1e-9 or abs(steps - round(steps)) > 1e-6 * steps:
@@ -266,7 +253,7 @@ class Scenario:
             raise InvalidField(
                 "run.duration", f"{self.steps:.3g} time steps of numerics.dt is too many (at most {MAX_STEPS:g})"
             )
-        lam_min = self.vehicle.vx / max(self.vehicle.L) * min(1.0, self.observer.vx_hat_ratio)
+        lam_min = float(np.min(self.model.model.system([self.plant]).Lambda)) * min(1.0, self.observer.vx_hat_ratio)
         segments = num.segments_per_step / (lam_min * num.dt)
         if num.scheme == "characteristics" and segments > MAX_SEGMENTS:
             raise InvalidField(
@@ -291,6 +278,40 @@ class Scenario:
             raise InvalidField(PROBLEM_KEYS.get(e.field, "scenario"), e.reason) from None
         except (SystemDataError, ValueError) as e:
             raise InvalidField("scenario", str(e)) from None
+
+    def _check_model(self) -> None:
+        """The model's tables are the model's, and every sized key has its size."""
+        m = self.model.model
+        for name, cls in (("plant", m.params), ("friction", m.friction), ("steering", m.inputs)):
+            if not isinstance(getattr(self, name), cls):
+                key = m.section if name == "plant" else name
+                raise InvalidField(f"{key}", f"must be the {m.name} model's table ({cls.__name__})")
+        nX, nz, _ = m.sizes()
+        sized = {
+            "initial.X": nX,
+            "initial.X_hat": nX,
+            "initial.z": nz,
+            "initial.z_hat": nz,
+            "initial.theta_hat": nz,
+            "observer.Gamma": nz,
+            "sensors.noise_Y1": nz,
+            "sensors.noise_Y2": nz,
+            "lyapunov.P": nX,
+        }
+        gains = [("observer", self.observer)] + [
+            (f"observer.variant[{i}]", v) for i, v in enumerate(self.observer.variant)
+        ]
+        for where, ob in gains[1:]:
+            if ob.Gamma is not None:
+                sized[f"{where}.Gamma"] = nz
+        for key, n in sized.items():
+            table, _, leaf = key.rpartition(".")
+            value = getattr(self.value(table) if "[" not in table else dict(gains)[table], leaf)
+            if len(value) != n:
+                raise InvalidField(key, f"the {m.name} model needs {n} value(s), got {len(value)}")
+        for where, ob in gains:
+            if ob.L1 is not None and (len(ob.L1) != nX or any(len(row) != nz for row in ob.L1)):
+                raise InvalidField(f"{where}.L1", f"the {m.name} model needs {nX} rows of {nz}")
 
     @property
     def output_every(self) -> int:
@@ -322,6 +343,11 @@ class Scenario:
         checked again on unpickling."""
         return from_dict, (to_dict(self),)
 
+    @property
+    def section(self) -> str:
+        """The TOML table of the model's parameters (``plant``'s key)."""
+        return self.model.model.section
+
     def edit(self, key: str, value: Any, t: float | None = None) -> Scenario:
         """A copy with ``key`` (a dotted path) set to ``value``. For ``friction.theta_i``
         a number with a time t means "θ_i = value from t on"."""
@@ -331,20 +357,22 @@ class Scenario:
         """A copy with every change applied, validated once as a whole."""
         data = to_dict(self)
         for key, value in changes.items():
-            if key in ("friction.theta_1", "friction.theta_2") and not isinstance(value, (list, tuple)):
+            if key.startswith("friction.theta_") and not isinstance(value, (list, tuple)):
                 if t is None:
                     raise ScenarioError(f"{key}: a single θ needs the time it starts")
-                steps = getattr(self.friction, key.split(".")[1])
+                steps = getattr(self.friction, key.split(".")[1], None)
+                if steps is None:
+                    raise ScenarioError(f"{key}: unknown key")
                 value = [list(s) for s in steps if s[0] < t] + [[float(t), value]]
             *parents, leaf = key.split(".")
             node = data
             for part in parents:
-                if part not in node and part in _field_names(_class_at(parents[: parents.index(part)])):
+                if part not in node and part in convert.field_names(self._class_at(parents[: parents.index(part)])):
                     node[part] = {}
                 if not isinstance(node.get(part), dict):
                     raise ScenarioError(f"{key}: unknown key")
                 node = node[part]
-            if leaf not in node and leaf not in _field_names(_class_at(parents)):
+            if leaf not in node and leaf not in convert.field_names(self._class_at(parents)):
                 raise ScenarioError(f"{key}: unknown key")
             node[leaf] = list(value) if isinstance(value, tuple) else value
         return from_dict(data)
@@ -352,108 +380,47 @@ class Scenario:
     def value(self, key: str) -> Any:
         node: Any = self
         for part in key.split("."):
-            node = getattr(node, part)
+            node = getattr(node, "plant" if node is self and part == self.section else part)
         return node
+
+    def _class_at(self, parts: list[str]) -> type:
+        """The dataclass at the key path ``parts`` of this scenario's model."""
+        cls: type = Scenario
+        for i, part in enumerate(parts):
+            if i == 0:
+                cls = convert.hints(Scenario, model_tables(self.model.model))["plant" if part == self.section else part]
+            else:
+                cls = convert.hints(cls)[part]
+        return cls
 
     def dumps(self) -> str:
         """TOML text that ``toml.load``/``toml.loads`` read back to an equal scenario."""
         return tomli_w.dumps(to_dict(self))
 
 
-def _class_at(parts: list[str]) -> type:
-    cls: type = Scenario
-    for part in parts:
-        cls = _hints(cls)[part]
-    return cls
+def model_tables(m: Model) -> dict[str, type]:
+    """The model's tables, in place of the scenario's declared ones."""
+    return {"plant": m.params, "friction": m.friction, "steering": m.inputs}
 
 
-def _fields(cls_or_obj) -> list[dataclasses.Field]:
-    """The fields a scenario file can set (not the cached Problem)."""
-    return [f for f in dataclasses.fields(cls_or_obj) if f.init]
-
-
-def _field_names(cls: type) -> set[str]:
-    return {f.name for f in _fields(cls)} if dataclasses.is_dataclass(cls) else set()
-
-
-# --- TOML ↔ dataclasses ---------------------------------------------------------------
 def from_dict(data: dict) -> Scenario:
-    return _build(Scenario, data, "")
-
-
-def _hints(cls: type) -> dict[str, Any]:
-    names = _field_names(cls)
-    return {k: v for k, v in typing.get_type_hints(cls).items() if k in names}
-
-
-def _build(cls: type, data: Any, path: str):
+    """The scenario that ``data`` (a TOML file's tables) describes: ``[model] name``
+    chooses the model, whose defaults lie under the file's own values."""
     if not isinstance(data, dict):
-        raise ScenarioError(f"{path.rstrip('.') or 'scenario'}: expected a table, got {_show(data)}")
-    hints = _hints(cls)
-    kwargs = {}
-    for key, value in data.items():
-        if key not in hints:
-            known = ", ".join(hints)
-            raise ScenarioError(f"{path}{key}: unknown key (known here: {known})")
-        kwargs[key] = _convert(hints[key], value, f"{path}{key}")
-    try:
-        return cls(**kwargs)
-    except InvalidField as e:
-        field = e.field if "." in e.field else f"{path}{e.field}"
-        raise ScenarioError(f"{field}: {e.reason}") from None
-    except ValueError as e:
-        raise ScenarioError(f"{path.rstrip('.') or 'scenario'}: {e}") from None
+        raise ScenarioError(f"scenario: expected a table, got {convert.show(data)}")
+    choice = convert.build(ModelChoice, data.get("model", {}), "model.")
+    m = choice.model
+    if "plant" in data and m.section != "plant":
+        raise ScenarioError(f"plant: unknown key (the {m.name} model's parameters are [{m.section}])")
+    base = {m.section: {}, "friction": {}, "steering": {}, **m.defaults}  # the model's tables, at its defaults
+    return convert.build(Scenario, convert.merged(base, data), "", model_tables(m), {"plant": m.section})
 
 
-def _show(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) < 60 else text[:57] + "..."
-
-
-def _convert(tp: Any, value: Any, path: str):
-    origin = typing.get_origin(tp)
-    if dataclasses.is_dataclass(tp):
-        return _build(tp, value, path + ".")
-    if origin in (typing.Union, types.UnionType):
-        args = [a for a in typing.get_args(tp) if a is not type(None)]
-        return _convert(args[0], value, path)
-    if origin is Literal:
-        options = typing.get_args(tp)
-        if value not in options:
-            raise ScenarioError(f"{path}: must be one of {', '.join(map(repr, options))}, got {_show(value)}")
-        return value
-    if origin is tuple:
-        args = typing.get_args(tp)
-        if not isinstance(value, list):
-            raise ScenarioError(f"{path}: expected a list, got {_show(value)}")
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_convert(args[0], v, f"{path}[{i}]") for i, v in enumerate(value))
-        if len(value) != len(args):
-            raise ScenarioError(f"{path}: expected {len(args)} values, got {len(value)}")
-        return tuple(_convert(a, v, f"{path}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ScenarioError(f"{path}: expected a number, got {_show(value)}")
-        if not math.isfinite(value):
-            raise ScenarioError(f"{path}: must be finite, got {value}")
-        return float(value)
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ScenarioError(f"{path}: expected an integer, got {_show(value)}")
-        return value
-    if tp is str:
-        if not isinstance(value, str):
-            raise ScenarioError(f"{path}: expected a string, got {_show(value)}")
-        return value
-    raise TypeError(f"no converter for {tp}")  # a programming error, not bad input
+def default(name: str) -> Scenario:
+    """The default scenario of the model called ``name``."""
+    return from_dict({"model": {"name": name}})
 
 
 def to_dict(obj) -> dict:
-    def plain(x):
-        if dataclasses.is_dataclass(x):
-            return {f.name: plain(getattr(x, f.name)) for f in _fields(x) if getattr(x, f.name) is not None}
-        if isinstance(x, (tuple, list)):
-            return [plain(v) for v in x]
-        return x
-
-    return plain(obj)
+    """Plain data (as a TOML file holds it) of a scenario or any of its tables."""
+    return convert.plain(obj, {"plant": obj.section} if isinstance(obj, Scenario) else None)

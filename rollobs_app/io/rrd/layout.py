@@ -19,8 +19,8 @@ exactly; the profiles are float32 line strips.
     profiles/{front,rear}/{z,z_hat}  LineStrips2D, one strip of points
                                    (ξ L_i [mm], −k_i z_i(ξ) [mm]): the contact patch
                                    at 1:1, the deflection (a few mm on a 110 mm patch)
-                                   magnified k_i = Z_SCALE (×2 front, ×4 rear, so
-                                   that the ±Y_TICK ticks fill each view's height)
+                                   magnified k_i = the model's Patch.z_scale (the vehicle: ×2 front, ×4 rear, so
+                                   that the ±y_tick ticks fill each view's height)
                                    and drawn upward (Rerun's 2D views point y down,
                                    hence the sign); the ``profiles`` property's
                                    ``z_scale`` [k_1, k_2] says the factors (a file
@@ -62,41 +62,18 @@ its series.
 
 from __future__ import annotations
 
-from ...vehicle.columns import FRONT, HAT, HAT_REAR, LOG10, LOG_ONLY, PLANT_ONLY, REAR, THICK, THIN, VARIANTS, entities
+from ...models.base import LOG10, LOG_ONLY, PLANT_ONLY, THICK, THIN, VARIANTS, Model, Patch
 from .sdk import _rr
 
 SCHEMA_VERSION = 1
 APPLICATION_ID = "rollobs"
 TIMELINE = "sim_time"
 
-# entity → [(data key, column or None, series name)], in the frame's column order (all
-# there are: ``scalars`` picks a run's, with a plant or on a log), from the one column
-# schema (``vehicle.columns``), as are the series' colours and widths
-SCALARS: dict[str, list[tuple[str, int | None, str]]] = {
-    entity: [(c.key, c.index, c.title) for c in cols] for entity, cols in entities().items()
-}
-_STYLES = {entity: [(c.color, c.width) for c in cols] for entity, cols in entities().items()}
-# profile entity → (data key, axle), and its (label, colour, radius in mm)
-PROFILES = {
-    "profiles/front/z": ("z", 0),
-    "profiles/front/z_hat": ("z_hat", 0),
-    "profiles/rear/z": ("z", 1),
-    "profiles/rear/z_hat": ("z_hat", 1),
-}
-PROFILE_STYLE = {
-    "profiles/front/z": ("z₁ true", FRONT, 0.1 * THIN),
-    "profiles/front/z_hat": ("z₁ estimate", HAT, 0.1 * THICK),
-    "profiles/rear/z": ("z₂ true", REAR, 0.1 * THIN),
-    "profiles/rear/z_hat": ("z₂ estimate", HAT_REAR, 0.1 * THICK),
-}
-# a patch view's axes: a tick on ξ·L every AXIS_STEP mm, and on the deflection at ± Y_TICK mm
+# a patch view's axes: a tick on ξ·L every AXIS_STEP mm, and on the deflection at ± Patch.y_tick mm;
+# the deflection is drawn ×Patch.z_scale against the patch's 1:1 (as the dashboard magnifies
+# the bristles, there ×40 in metres), per patch so that ± y_tick spans each view's height at
+# the patch's width; powers of two, so the float32 strips read back to the very same z as at 1
 AXIS_STEP = 25.0
-Y_TICK = {"front": 10.0, "rear": 5.0}
-# the deflection drawn ×Z_SCALE against the patch's 1:1 (as the dashboard magnifies the
-# bristles, there ×40 in metres), per axle so that ± Y_TICK spans each view's height at
-# the patch's width; powers of two, so the float32 strips read back to the very same z
-# as at 1
-Z_SCALE = {"front": 2.0, "rear": 4.0}
 
 
 def _kept(key: str, truth: bool) -> bool:
@@ -108,15 +85,34 @@ def log10_entity(entity: str) -> str:
     return f"{entity}_log10"
 
 
+def scalar_entities(model: Model) -> dict[str, list[tuple[str, int | None, str]]]:
+    """Entity → [(data key, column or None, series name)], in the frame's column order (all
+    there are: ``scalars`` picks a run's, with a plant or on a log), from the model's columns."""
+    return {entity: [(c.key, c.index, c.title) for c in cols] for entity, cols in model.entities().items()}
+
+
+def profile_entities(model: Model) -> dict[str, tuple[str, int]]:
+    """Profile entity → (data key, patch)."""
+    return {f"profiles/{p.name}/{key}": (key, i) for i, p in enumerate(model.patches) for key in ("z", "z_hat")}
+
+
+def profile_style(patch: Patch, key: str) -> tuple[str, tuple, float]:
+    """A profile strip's (label, colour, radius in mm)."""
+    if key == "z":
+        return f"z{patch.sub} true", patch.color, 0.1 * THIN
+    return f"z{patch.sub} estimate", patch.hat_color, 0.1 * THICK
+
+
 def variant_entities(scenario, truth: bool = True) -> dict[str, tuple[int, str, int | None, str, tuple, bool]]:
     """Entity → (batch member, data key, column, series name, colour, log₁₀) of the
     observer variants' series: θ̂ beside each axle's θ; with a plant (``truth``) also
     ‖(X̃, z̃)‖ beside the norms, and its log₁₀ beside theirs (drawn by the views). Empty
     without variants."""
     out = {}
+    patches = scenario.model.model.patches
     for m, (v, colour) in enumerate(zip(scenario.observer.variant, VARIANTS), start=1):
-        out[f"theta/front/{v.slug}"] = (m, "theta_hat", 0, f"θ₁ {v.name}", colour, False)
-        out[f"theta/rear/{v.slug}"] = (m, "theta_hat", 1, f"θ₂ {v.name}", colour, False)
+        for i, p in enumerate(patches):
+            out[f"theta/{p.name}/{v.slug}"] = (m, "theta_hat", i, f"θ{p.sub} {v.name}", colour, False)
         if truth:
             err = f"‖(X, z)‖ of the observer error, {v.name}"
             out[f"norms/{v.slug}"] = (m, "norm_err", None, err, colour, False)
@@ -124,12 +120,13 @@ def variant_entities(scenario, truth: bool = True) -> dict[str, tuple[int, str, 
     return out
 
 
-def styles(truth: bool = True) -> dict[str, dict]:
+def styles(model: Model, truth: bool = True) -> dict[str, dict]:
     """The static ``SeriesLines`` of every scalar entity a run records (``scalars``),
     and of the log₁₀ copies: names, colours, widths."""
     out = {}
-    for e, cols in scalars(truth).items():
-        kept = [st for col, st in zip(SCALARS[e], _STYLES[e]) if _kept(col[0], truth)]
+    every = model.entities()
+    for e, cols in scalars(model, truth).items():
+        kept = [(c.color, c.width) for c in every[e] if _kept(c.key, truth)]
         style = dict(names=[name for _, _, name in cols], widths=[w for _, w in kept])
         if all(c is not None for c, _ in kept):
             style["colors"] = [c for c, _ in kept]
@@ -139,25 +136,26 @@ def styles(truth: bool = True) -> dict[str, dict]:
     return out
 
 
-def scalars(truth: bool = True) -> dict[str, list[tuple[str, int | None, str]]]:
+def scalars(model: Model, truth: bool = True) -> dict[str, list[tuple[str, int | None, str]]]:
     """The scalar entities of a run with a plant (``truth``), or on a measured log."""
-    out = {e: [c for c in cols if _kept(c[0], truth)] for e, cols in SCALARS.items()}
+    out = {e: [c for c in cols if _kept(c[0], truth)] for e, cols in scalar_entities(model).items()}
     return {e: cols for e, cols in out.items() if cols}
 
 
-def profiles(truth: bool = True) -> dict[str, tuple[str, int]]:
-    """``PROFILES``, or without z."""
-    return {e: spec for e, spec in PROFILES.items() if _kept(spec[0], truth)}
+def profiles(model: Model, truth: bool = True) -> dict[str, tuple[str, int]]:
+    """The profile entities, or without z."""
+    return {e: spec for e, spec in profile_entities(model).items() if _kept(spec[0], truth)}
 
 
 def _key(*parts: str) -> str:
     return "; ".join(parts)
 
 
-def blueprint(truth: bool = True, variants: bool = False):
+def blueprint(model: Model, lengths, truth: bool = True, variants: bool = False):
     """The default layout stored in every file, so ``rerun out.rrd`` opens readable: a
     run with a plant (``truth``) or on a measured log, with or without observer variants
-    (their series in their own colours). Legends hidden, the colours in each view's name."""
+    (their series in their own colours), the patches ``lengths`` [m] long. Legends hidden,
+    the colours in each view's name."""
     _rr()
     import rerun.blueprint as rrb
 
@@ -166,7 +164,7 @@ def blueprint(truth: bool = True, variants: bool = False):
     def ts(origin: str, name: str):
         return rrb.TimeSeriesView(origin=origin, name=name, plot_legend=hidden)
 
-    axles = "front blue, rear red"
+    axles = ", ".join(f"{p.name} {c}" for p, c in zip(model.patches, ("blue", "red")))
     est = "estimate thick, true thin" if truth else "estimate (no truth on a log)"
     more = ", variants in their own colours" if variants else ""
     norms = "true grey, estimate orange, error purple" if truth else "estimate orange"
@@ -187,11 +185,11 @@ def blueprint(truth: bool = True, variants: bool = False):
         rrb.TextLogView(origin="/events", name="parameter changes"),
     ]
 
-    def patch_view(axle: str, sub: str, L: float):  # L: the paper's patch length [mm]
-        y = 1.3 * Z_SCALE[axle] * Y_TICK[axle]  # the ± Y_TICK ticks and their labels near the top and bottom
+    def patch_view(p: Patch, L: float):  # L: the patch length [mm]
+        y = 1.3 * p.z_scale * p.y_tick  # the ± y_tick ticks and their labels near the top and bottom
         return rrb.Spatial2DView(
-            origin=f"/profiles/{axle}",
-            name=f"{axle} patch: {patch}; deflection ×{Z_SCALE[axle]:g} [mm] over ξ·L{sub} [mm]",
+            origin=f"/profiles/{p.name}",
+            name=f"{p.name} patch: {patch}; deflection ×{p.z_scale:g} [mm] over ξ·L{p.sub} [mm]",
             visual_bounds=rrb.VisualBounds2D(x_range=[-5.0, L + 5.0], y_range=[-y, y]),
         )
 
@@ -199,7 +197,7 @@ def blueprint(truth: bool = True, variants: bool = False):
         rrb.Vertical(
             rrb.Horizontal(
                 ts("/theta", _key("θ", est, axles + more)),
-                ts("/states", _key("v_y [m/s] blue, r [rad/s] red", est)),
+                ts("/states", _key(model.states_view, est)),
                 ts("/" + log10_entity("norms"), _key("log₁₀ norms", norms + more)),
             ),
             rrb.Horizontal(
@@ -207,7 +205,7 @@ def blueprint(truth: bool = True, variants: bool = False):
                 *middle,
                 rrb.Tabs(*tabs),
             ),
-            rrb.Horizontal(patch_view("front", "₁", 110.0), patch_view("rear", "₂", 90.0)),
+            rrb.Horizontal(*(patch_view(p, 1000.0 * L) for p, L in zip(model.patches, lengths))),
             row_shares=[1.15, 1.2, 0.85],  # at 1600 × 1000: a label at each 0.1 of θ and each decade of V
         ),
         collapse_panels=True,

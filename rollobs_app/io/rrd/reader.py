@@ -27,7 +27,6 @@ from ...core.outputs import Trajectory
 from ...core.problem import Event
 from ...errors import RecordingError, ScenarioError
 from ...scenario import loads, simulate_scenario, steering_rates
-from ...vehicle.columns import SERIES
 from .layout import APPLICATION_ID, SCHEMA_VERSION, TIMELINE, profiles, scalars, variant_entities
 from .sdk import _first_line, _rrd_reader
 
@@ -380,7 +379,8 @@ def _read_v1(chunks: _Chunks, rec: RecordingInfo) -> Trajectory:
     path = chunks.path
     prof = chunks.prop("profiles")
     truth = rec.truth  # false: a run on a measured log, whose Trajectory has none of PLANT_ONLY's keys
-    entities, strip_entities = scalars(truth), profiles(truth)
+    model = rec.scenario.model.model
+    entities, strip_entities = scalars(model, truth), profiles(model, truth)
     per_entity = {e: _stack_scalars(chunks, e, len(cols)) for e, cols in entities.items()}
     # the observer variants' series, where the file has them (a file before them has none)
     variants = {e: spec for e, spec in variant_entities(rec.scenario, truth).items() if chunks.temporal.get(e)}
@@ -403,8 +403,8 @@ def _read_v1(chunks: _Chunks, rec: RecordingInfo) -> Trajectory:
             raise RecordingError(f"{path}: the profiles property is unreadable: the ξ grid has shape {xi.shape}")
     else:  # no grid property: the scenario's output grid, as Scenario.problem() makes it
         xi = np.linspace(0.0, 1.0, rec.scenario.run.profile_points)
-    try:  # the strips' deflection is drawn ×z_scale per axle (layout.Z_SCALE); a file without it: at 1
-        z_scale = np.broadcast_to(np.asarray((prof or {}).get("z_scale", 1.0), dtype=float), (2,))
+    try:  # the strips' deflection is drawn ×z_scale per patch (``Patch.z_scale``); a file without it: at 1
+        z_scale = np.broadcast_to(np.asarray((prof or {}).get("z_scale", 1.0), dtype=float), (len(model.patches),))
     except (TypeError, ValueError) as e:
         raise RecordingError(f"{path}: the profiles property is unreadable: z_scale: {_first_line(e)}") from None
     if not np.all(np.isfinite(z_scale) & (z_scale > 0)):
@@ -450,20 +450,18 @@ def _read_v1(chunks: _Chunks, rec: RecordingInfo) -> Trajectory:
         t=t,
         data=data,
         xi=xi,
-        names=dict(SERIES),
+        names=model.series,
         events=list(rec.events),
         scenario=rec.scenario,
         status=end.get("status", "finished"),
         message=(rec.summary.get("message", "") if isinstance(rec.summary, dict) else str(end.get("message", ""))),
     )
     for v, vs in rec.scenario.variants() if variants else ():
-        got = {
-            key: pick(*per_entity[f"{where}/{v.slug}"])[:, 0]
-            for key, where in (("theta_1", "theta/front"), ("theta_2", "theta/rear"), ("norm_err", "norms"))
-            if f"{where}/{v.slug}" in variants
-        }  # ‖(X̃, z̃)‖ with a plant only
-        data = dict(theta_hat=np.c_[got.pop("theta_1"), got.pop("theta_2")], **got)
-        traj.variants[v.name] = Trajectory(t=t, data=data, xi=xi, names=dict(SERIES), scenario=vs, status=traj.status)
+        theta = [pick(*per_entity[f"theta/{p.name}/{v.slug}"])[:, 0] for p in model.patches]
+        data = dict(theta_hat=np.stack(theta, axis=-1))
+        if f"norms/{v.slug}" in variants:  # ‖(X̃, z̃)‖ with a plant only
+            data["norm_err"] = pick(*per_entity[f"norms/{v.slug}"])[:, 0]
+        traj.variants[v.name] = Trajectory(t=t, data=data, xi=xi, names=model.series, scenario=vs, status=traj.status)
     return traj
 
 

@@ -16,17 +16,15 @@ import numpy as np
 from ... import __version__
 from ...core.problem import Event
 from ...errors import RecordingError
-from ...vehicle.columns import LOG10, THICK
+from ...models.base import LOG10, THICK
 from .layout import (
     APPLICATION_ID,
     AXIS_STEP,
-    PROFILE_STYLE,
     SCHEMA_VERSION,
     TIMELINE,
-    Y_TICK,
-    Z_SCALE,
     blueprint,
     log10_entity,
+    profile_style,
     profiles,
     scalars,
     styles,
@@ -143,7 +141,8 @@ class RrdWriter:
         truth: bool = True,
     ) -> None:
         rr = _rr()
-        self._scalars, self._profiles = scalars(truth), profiles(truth)  # no truth: a run on a measured log
+        model = self.model = scenario.model.model
+        self._scalars, self._profiles = scalars(model, truth), profiles(model, truth)  # no truth: a run on a log
         self._variants = variant_entities(scenario, truth)  # members 1… of the batch
         self.path = Path(path)
         self.scenario = scenario
@@ -174,7 +173,8 @@ class RrdWriter:
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id)
         self.recording_id = self.rec.get_recording_id()
         try:
-            self.rec.save(self.path, default_blueprint=blueprint(truth, bool(self._variants)))
+            lengths = model.patch_lengths(scenario.plant)
+            self.rec.save(self.path, default_blueprint=blueprint(model, lengths, truth, bool(self._variants)))
         except RuntimeError as e:
             self.closed = True
             raise RecordingError(f"{self.path}: cannot write: {_first_line(e)}") from None
@@ -196,24 +196,24 @@ class RrdWriter:
         self.rec.send_property("scenario", rr.AnyValues(toml=scenario.dumps()))
         # the output grid of the profiles, as Scenario.problem() makes it
         self._xi = np.linspace(0.0, 1.0, scenario.run.profile_points)
-        L = np.asarray(scenario.vehicle.L, dtype=float)
+        L = np.asarray(model.patch_lengths(scenario.plant), dtype=float)
         self._x_mm = (1000.0 * L[:, None] * self._xi).astype(np.float32)
-        self._z_scale = np.array([Z_SCALE["front"], Z_SCALE["rear"]])
+        self._z_scale = np.array([p.z_scale for p in model.patches])
         self.rec.send_property("profiles", rr.AnyValues(xi=self._xi, L=L, z_scale=self._z_scale))
         self._send_events()
-        for entity, style in styles(truth).items():
+        for entity, style in styles(model, truth).items():
             self.rec.log(entity, rr.SeriesLines(**style), static=True)
         for entity, (_, _, _, name, colour, _) in self._variants.items():
             self.rec.log(entity, rr.SeriesLines(names=[name], colors=[colour], widths=[THICK]), static=True)
-        for entity in self._profiles:
-            label, color, radius = PROFILE_STYLE[entity]
+        for entity, (key, i) in self._profiles.items():
+            label, color, radius = profile_style(model.patches[i], key)
             self.rec.log(
                 entity,
                 rr.LineStrips2D.from_fields(colors=[color], labels=[label], radii=[radius], show_labels=False),
                 static=True,
             )
-        for axle, L in zip(("front", "rear"), self._x_mm[:, -1]):
-            self._axes(f"profiles/{axle}/axes", float(L), Y_TICK[axle])
+        for p, L in zip(model.patches, self._x_mm[:, -1]):
+            self._axes(f"profiles/{p.name}/axes", float(L), p.y_tick, p.z_scale)
         # static logs go through Rerun's batcher, columns do not: flush so the properties
         # are at the head of the file, and a file cut short still carries them
         try:
@@ -267,12 +267,12 @@ class RrdWriter:
             if not self.closed:
                 self._send_frames()
 
-    def _axes(self, entity: str, L: float, y: float) -> None:
+    def _axes(self, entity: str, L: float, y: float, z_scale: float) -> None:
         """A patch view's axes (static): ξ·L from 0 to L and the deflection from −y to y
         [mm], ticks every ``AXIS_STEP`` mm and at L, labelled in true mm (Rerun's 2D y points
-        down, and the deflection is drawn upward: −z, at ×``Z_SCALE`` as the strips)."""
+        down, and the deflection is drawn upward: −z, at ×``z_scale`` as the strips)."""
         rr = _rr()
-        label_y, y = y, Z_SCALE[entity.split("/")[1]] * y
+        label_y, y = y, z_scale * y
         ticks = np.r_[np.arange(0.0, L - AXIS_STEP / 2, AXIS_STEP), L]  # and L itself, no label too near it
         strips = [[[0.0, 0.0], [L, 0.0]], [[0.0, -y], [0.0, y]]]
         strips += [[[x, -0.04 * y], [x, 0.04 * y]] for x in ticks]

@@ -2,47 +2,15 @@
 Rerun recording, the dashboard's plot ring and the playback read, with its name,
 where it comes from, its label and unit, its colour and its place in a recording.
 
-Order matters twice: ``EXPORT`` is the column order of ``rollobs run --export`` (t
-first), and within one Rerun entity the series keep the order given here (recording
+Order matters twice: the export columns are ``rollobs run --export``'s, in this order
+(t first), and within one Rerun entity the series keep the order given here (recording
 schema 1: ``theta/front`` holds [θ1, θ̂1], ...). The labels, colours and widths are a
 recording's only (the dashboard's charts name their own series).
 """
 
 from __future__ import annotations
 
-import dataclasses
-
-RGB = tuple[int, int, int]
-# one palette, the dashboard's (its plots and 3D view) and a recording's: the front axle
-# (or v_y) blue, the rear axle (or r) red, the observer's profile ẑ and predictions orange
-FRONT, REAR = (31, 90, 200), (210, 60, 60)
-GREEN, PURPLE = (42, 157, 75), (122, 60, 200)
-HAT, HAT_REAR = (240, 120, 30), (176, 90, 0)
-GREY = (120, 120, 120)
-DARK = (100, 100, 100)
-VARIANTS = ((190, 40, 160), (140, 86, 75), (0, 150, 136))  # the observer variants' (magenta, brown, teal)
-# a recording's line widths: Rerun draws no dashes, so the truth is thin and the
-# estimate thick where the dashboard draws the truth dashed (in the same colour)
-THIN, THICK = 1.0, 2.5
-
-
-@dataclasses.dataclass(frozen=True, slots=True)
-class Column:
-    name: str  # CSV header and plot-ring column
-    key: str  # the Trajectory (sample) array it is read from
-    index: int | None  # its column in that array; None: the array is the series
-    label: str  # the series' name in a recording (no combining marks: Rerun's font draws θ̂ as θ)
-    unit: str  # SI unit ("" if dimensionless)
-    entity: str  # the Rerun entity path that holds it ("": not recorded)
-    color: RGB | None = None  # Rerun series colour (None: Rerun's own)
-    export: bool = True  # a column of `rollobs run --export` (where the run has it)
-    width: float = THICK  # Rerun line width [ui points]
-
-    @property
-    def title(self) -> str:
-        """The label with its unit, as a recording names the series."""
-        return f"{self.label} [{self.unit}]" if self.unit else self.label
-
+from ..base import DARK, FRONT, GREEN, GREY, HAT, HAT_REAR, PURPLE, REAR, THIN, Column
 
 C = Column
 COLUMNS: tuple[Column, ...] = (
@@ -84,25 +52,3 @@ COLUMNS: tuple[Column, ...] = (
     C("y", "pose", 2, "y", "m", "vehicle/pose", REAR, export=False),
 )
 del C
-
-# entities whose series a recording also holds as log₁₀ (at "<entity>_log10"), drawn
-# in its views as the dashboard draws them: the error norms and V span decades
-LOG10 = ("norms", "pe/lyapunov_V")
-# the data keys only a plant gives, and those only a run on a measured log gives (what
-# the observer predicts the sensors read): a run has the one or the other
-PLANT_ONLY = ("X", "theta", "K1z", "norm_true", "norm_err", "lyapunov_V", "pose", "z")
-LOG_ONLY = ("Y1_hat", "Y2_hat")
-
-BY_NAME = {c.name: c for c in COLUMNS}
-EXPORT = tuple(c for c in COLUMNS if c.export)
-# series name → (array, column) for ``Trajectory.series``: the export's columns after t
-SERIES = {c.name: (c.key, c.index) for c in EXPORT}
-
-
-def entities() -> dict[str, tuple[Column, ...]]:
-    """Rerun entity → its columns, in schema order (a column without one is not recorded)."""
-    out: dict[str, list[Column]] = {}
-    for c in COLUMNS:
-        if c.entity:
-            out.setdefault(c.entity, []).append(c)
-    return {e: tuple(cs) for e, cs in out.items()}

@@ -17,12 +17,15 @@ from typing import Literal
 
 import numpy as np
 
-from ..core.system import CompiledForm, System
-from ..core.validate import at_most, nonnegative, positive
-from .columns import SERIES
+from ...core.signals import Steering
+from ...core.system import CompiledForm, System
+from ...core.validate import at_most, nonnegative, positive
+from ..base import FRONT, HAT, HAT_REAR, REAR, FrictionTable, InputsTable, Model, Patch, stack
+from .columns import COLUMNS
 
 Array = np.ndarray
 Pair = tuple[float, float]
+Steps = tuple[tuple[float, float], ...]
 
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
@@ -77,7 +80,7 @@ class Vehicle:
 
 
 def _stack(vehicles: list[Vehicle], name: str) -> Array:
-    return np.array([np.broadcast_to(np.asarray(getattr(v, name), float), (2,)) for v in vehicles])
+    return stack(vehicles, name, 2)
 
 
 def vehicle_system(vehicles: Vehicle | list[Vehicle]) -> System:
@@ -155,6 +158,41 @@ def vehicle_system(vehicles: Vehicle | list[Vehicle]) -> System:
         h2_inv=lambda y: 0.5 * y,
         dh2=lambda v: np.full_like(v, 2.0),
         pose=pose,
-        names=SERIES,
+        names={c.name: (c.key, c.index) for c in COLUMNS if c.export},
         compiled=compiled,
     )
+
+
+@dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
+class Friction(FrictionTable):
+    """θ_i per axle. A larger θ is a more slippery road: grip goes as μ/θ."""
+
+    theta_1: Steps = ((0.0, 1.2), (5.0, 0.6))
+    theta_2: Steps = ((0.0, 0.8), (5.0, 0.4))
+
+
+@dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
+class SteeringPair(InputsTable):
+    """The steering angle δ_i(t) of each axle (``core.signals.Steering``)."""
+
+    front: Steering = Steering(amplitude=(0.05, 0.01), omega=(2.0, 4.0))
+    rear: Steering = Steering()
+
+
+MODEL = Model(
+    name="single_track",
+    title="single-track vehicle, distributed Dahl friction in both tyres (the paper's example)",
+    section="vehicle",
+    params=Vehicle,
+    friction=Friction,
+    inputs=SteeringPair,
+    system=vehicle_system,
+    columns=COLUMNS,
+    patches=(
+        Patch("front", "₁", FRONT, HAT, z_scale=2.0, y_tick=10.0),
+        Patch("rear", "₂", REAR, HAT_REAR, z_scale=4.0, y_tick=5.0),
+    ),
+    patch_lengths=lambda v: tuple(v.L),
+    input_log=("delta", "rad"),
+    states_view="v_y [m/s] blue, r [rad/s] red",
+)

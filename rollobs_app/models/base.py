@@ -1,0 +1,175 @@
+"""What a model of the paper's class gives the layers above it (docs/architecture.md,
+"Models"): ``Model``, its output ``Column``s, its contact ``Patch``es, and the two
+scenario tables whose fields it names (``FrictionTable``: one θ schedule per patch;
+``InputsTable``: one input signal per input).
+
+A model is a package under ``rollobs_app/models/`` that builds one ``Model``. The
+scenario, the recordings, the sweep, the dashboard and the command line read what
+they need of a system from it, and name no state, input or patch of their own.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from ..core.signals import Steering
+from ..core.system import System
+from ..core.validate import at_most, finite, nonnegative
+from ..errors import InvalidField
+
+RGB = tuple[int, int, int]
+Steps = tuple[tuple[float, float], ...]
+
+# one palette, the dashboard's (its plots and 3D view) and a recording's: the first
+# patch (or state) blue, the second red, the observer's profile ẑ and predictions orange
+FRONT, REAR = (31, 90, 200), (210, 60, 60)
+GREEN, PURPLE = (42, 157, 75), (122, 60, 200)
+HAT, HAT_REAR = (240, 120, 30), (176, 90, 0)
+GREY = (120, 120, 120)
+DARK = (100, 100, 100)
+VARIANTS = ((190, 40, 160), (140, 86, 75), (0, 150, 136))  # the observer variants' (magenta, brown, teal)
+# a recording's line widths: Rerun draws no dashes, so the truth is thin and the
+# estimate thick where the dashboard draws the truth dashed (in the same colour)
+THIN, THICK = 1.0, 2.5
+
+# entities whose series a recording also holds as log₁₀ (at "<entity>_log10"), drawn
+# in its views as the dashboard draws them: the error norms and V span decades
+LOG10 = ("norms", "pe/lyapunov_V")
+# the data keys only a plant gives, and those only a run on a measured log gives (what
+# the observer predicts the sensors read): a run has the one or the other
+PLANT_ONLY = ("X", "theta", "K1z", "norm_true", "norm_err", "lyapunov_V", "pose", "z")
+LOG_ONLY = ("Y1_hat", "Y2_hat")
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Column:
+    """One output series: the CSV export's column, the Rerun recording's series, the
+    dashboard's plot ring column. Within one Rerun entity the series keep the order of
+    the model's ``columns``; ``export`` columns are ``rollobs run --export``'s (t first)."""
+
+    name: str  # CSV header and plot-ring column
+    key: str  # the Trajectory (sample) array it is read from
+    index: int | None  # its column in that array; None: the array is the series
+    label: str  # the series' name in a recording (no combining marks: Rerun's font draws θ̂ as θ)
+    unit: str  # SI unit ("" if dimensionless)
+    entity: str  # the Rerun entity path that holds it ("": not recorded)
+    color: RGB | None = None  # Rerun series colour (None: Rerun's own)
+    export: bool = True  # a column of `rollobs run --export` (where the run has it)
+    width: float = THICK  # Rerun line width [ui points]
+
+    @property
+    def title(self) -> str:
+        """The label with its unit, as a recording names the series."""
+        return f"{self.label} [{self.unit}]" if self.unit else self.label
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Patch:
+    """One transport component z_i: a contact patch, as the recording and the 3D view draw it."""
+
+    name: str  # entity path part and label ("front")
+    sub: str  # its index as a subscript ("₁")
+    color: RGB
+    hat_color: RGB  # the observer's ẑ_i
+    z_scale: float  # a recording draws the deflection ×z_scale against the patch at 1:1
+    y_tick: float  # [mm] the deflection axis' ticks at ±y_tick
+
+
+@dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
+class FrictionTable:
+    """``[friction]``: the true θ_i(t) per patch, each as (t_start [s], θ [-]) steps.
+    A model's table has one field per patch, ``theta_1`` … ``theta_nz``, in order."""
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            steps = getattr(self, f.name)
+            finite(self, f.name)
+            if not steps or steps[0][0] != 0.0:
+                raise InvalidField(f.name, "the first step must start at t = 0")
+            if any(b[0] <= a[0] for a, b in zip(steps, steps[1:])):
+                raise InvalidField(f.name, "step times must increase")
+            if any(v <= 0 for _, v in steps):
+                raise InvalidField(f.name, f"θ must be > 0, got {[v for _, v in steps]}")
+
+    @property
+    def schedules(self) -> tuple[Steps, ...]:
+        return tuple(getattr(self, f.name) for f in dataclasses.fields(self))
+
+
+@dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
+class InputsTable:
+    """``[steering]``: one input signal U_k(t) per input (a model's table names them, in
+    order), and the ramp over which an edit mid-run reaches the plant."""
+
+    ramp: float = 0.2  # [s] an input edit mid-run reaches the plant over this time, C¹ (0: at once)
+
+    def __post_init__(self) -> None:
+        nonnegative(self, "ramp")
+        at_most(self, "ramp", 10.0)
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in dataclasses.fields(cls) if f.name != "ramp")
+
+    @property
+    def signals(self) -> tuple[Steering, ...]:
+        return tuple(getattr(self, n) for n in self.names())
+
+
+@dataclasses.dataclass(frozen=True)
+class Model:
+    """A system of the paper's class as the application runs it (module doc).
+
+    ``defaults`` is plain scenario data (as a TOML file holds it) for the generic tables
+    whose sizes are the model's (``[initial]``, ``[observer]``, ``[sensors]``,
+    ``[lyapunov]``); a file's own values go over it. An empty table means the dataclass
+    defaults, which are the default model's."""
+
+    name: str  # [model] name
+    title: str  # one line: what it is
+    section: str  # the TOML table of its parameters
+    params: type  # that table's dataclass
+    friction: type[FrictionTable]
+    inputs: type[InputsTable]
+    system: Callable[[list], System]  # a list of params → one System with a leading batch axis
+    columns: tuple[Column, ...]
+    patches: tuple[Patch, ...]
+    patch_lengths: Callable[[Any], tuple[float, ...]]  # params → each patch's length [m]
+    input_log: tuple[str, str]  # a measured log's input columns: (name prefix, unit), as ("delta", "rad")
+    states_view: str  # the recording's states view: the states with their units and colours
+    defaults: dict = dataclasses.field(default_factory=dict)
+
+    @property
+    def series(self) -> dict[str, tuple[str, int | None]]:
+        """Series name → (array, column) for ``Trajectory.series``: the export's columns after t."""
+        return {c.name: (c.key, c.index) for c in self.columns if c.export}
+
+    @property
+    def export(self) -> tuple[Column, ...]:
+        return tuple(c for c in self.columns if c.export)
+
+    @property
+    def by_name(self) -> dict[str, Column]:
+        return {c.name: c for c in self.columns}
+
+    def entities(self) -> dict[str, tuple[Column, ...]]:
+        """Rerun entity → its columns, in the model's order (a column without one is not recorded)."""
+        out: dict[str, list[Column]] = {}
+        for c in self.columns:
+            if c.entity:
+                out.setdefault(c.entity, []).append(c)
+        return {e: tuple(cs) for e, cs in out.items()}
+
+    def sizes(self) -> tuple[int, int, int]:
+        """(nX, nz, nU) of its default parameters."""
+        s = self.system([self.params()])
+        return s.nX, s.nz, s.nU
+
+
+def stack(params: list, name: str, n: int) -> np.ndarray:
+    """Field ``name`` of every member as (B, n) floats (a scalar is repeated)."""
+    return np.array([np.broadcast_to(np.asarray(getattr(p, name), float), (n,)) for p in params])
