@@ -66,9 +66,7 @@ def scalar_system(plants: list[Plant]) -> System:
         h2_inv=lambda y: y / c0,
         dh2=lambda v: np.full_like(v, c0),
         names={c.name: (c.key, c.index) for c in COLUMNS if c.export},
-        compiled=CompiledForm(
-            s=s_mu, mu_c=np.ones((B, 1)), mu_s=np.ones((B, 1)), v_s=np.ones((B, 1)), c=c0, c_inv=1 / c0
-        ),
+        compiled=CompiledForm(s=s_mu, mu_c=one, mu_s=one, v_s=one, c=c0, c_inv=1 / c0),  # μ constant: μc = μs
     )
 
 
