@@ -129,7 +129,7 @@ BAD = [
     (
         "one_rate.csv",
         HEADER + ",ddelta_1\n" + "\n".join(r + ",0" for r in ROWS.splitlines()),
-        "column ddelta_1 without ddelta_2: give both steering rates or neither",
+        "column ddelta_1 without ddelta_2: give every input's rate or none",
     ),
     (
         "rate_unit.csv",

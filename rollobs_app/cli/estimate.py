@@ -43,7 +43,7 @@ def _one(args, scenario) -> int:
     """One log: its summary printed, its series exported."""
     from ..core.metrics import estimate_summary, format_estimate_summary
 
-    log = read_log(args.logs[0], args.max_gap)
+    log = read_log(args.logs[0], args.max_gap, scenario.model.model)
     for line in log.notes:
         print(f"rollobs: warning: {line}", file=sys.stderr)
     summarise = functools.partial(estimate_summary, window=args.window, threshold=scenario.run.pe_threshold)
@@ -67,7 +67,7 @@ def _one(args, scenario) -> int:
 
 def _many(args, scenario) -> int:
     """One row per log (``sweep.logs``), here or on a Dask cluster, into --summary."""
-    from ..sweep.logs import LOG_COLUMNS, estimate_rows
+    from ..sweep.logs import estimate_rows, log_columns
 
     def done(row: dict) -> None:
         if row["status"] == "unreadable":
@@ -86,7 +86,8 @@ def _many(args, scenario) -> int:
         )
     if args.summary:
         try:
-            write_rows(args.summary, LOG_COLUMNS, [[r.get(c, "") for c in LOG_COLUMNS] for r in rows])
+            cols = log_columns(scenario)
+            write_rows(args.summary, cols, [[r.get(c, "") for c in cols] for r in rows])
         except OSError as e:
             raise UserError(f"{args.summary}: cannot write: {e.strerror}") from None
     return 0 if all(r["status"] == "ok" for r in rows) else 1
@@ -97,7 +98,7 @@ def add_parser(sub) -> None:
         "estimate",
         help="run the estimator and the observer on measurement logs (docs/logs.md)",
         description="Run the estimator and the adaptive observer on measurement logs (CSV, "
-        "docs/logs.md), with the vehicle, the gains and the numerics of --scenario. One "
+        "docs/logs.md), with the model, the gains and the numerics of --scenario. One "
         "log: its summary (final θ̂, its spread, the PE level, a status); several: a line "
         "each, and a table with --summary. Exit status 1 if a log's status is not ok.",
     )
@@ -105,7 +106,7 @@ def add_parser(sub) -> None:
     e.add_argument(
         "--scenario",
         required=True,
-        help="the vehicle, the observer's gains and the numerics: a bundled scenario's name "
+        help="the model, the observer's gains and the numerics: a bundled scenario's name "
         "(`rollobs scenarios` lists them) or a scenario TOML file",
     )
     e.add_argument("--export", metavar="FILE", help="write θ̂, X̂, the measurements and the PE level (.csv or .npz)")

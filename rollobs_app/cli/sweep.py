@@ -31,7 +31,7 @@ def add_parser(sub) -> None:
         required=True,
         metavar="KEY=START:STOP:log|lin:N",
         help="a scenario key path (e.g. observer.Gamma, observer.Gamma[0], observer.rho, "
-        "friction.theta_1[1], steering.front.amplitude[0], run.seed) and its values; "
+        "friction.theta_1[1], steering.<input>.amplitude[0], run.seed) and its values; "
         "several --vary make the full grid",
     )
     p.add_argument(

@@ -202,6 +202,20 @@ class LogSlider:
             fn(event)
 
 
+# the model whose controls, plots and 3D scene the dashboard has (the others run from
+# the command line: run, --rrd, sweep, estimate)
+DRAWS = "single_track"
+
+
+def drawable(scenario: Scenario) -> None:
+    """A ``ScenarioError`` line unless the dashboard can draw ``scenario``'s model."""
+    if scenario.model.name != DRAWS:
+        raise ScenarioError(
+            f"model.name: the dashboard draws the {DRAWS} model only, not {scenario.model.name!r}; "
+            "`rollobs run`, `run --rrd` and `sweep` take it"
+        )
+
+
 def _parse(text) -> float | None:
     try:
         v = float(str(text).strip())
@@ -237,6 +251,7 @@ class Dashboard:
             path = resolve(str(scenario))
             name = name or (str(scenario) if str(scenario) in bundled() else path.stem)
             scenario = load(path)
+        drawable(scenario)
         self.name = name or scenario.meta.name
         self.max_upload = max_upload
         self._tmp = Path(tempfile.mkdtemp(prefix="rollobs-dash-"))
@@ -394,7 +409,7 @@ class Dashboard:
         )
 
     def _build_run(self, gui, sc: Scenario) -> None:
-        names = list(bundled())
+        names = list(bundled(DRAWS))
         if self.name not in names:
             names.insert(0, self.name)
         self.scenario_dd = gui.add_dropdown(
@@ -684,6 +699,7 @@ class Dashboard:
         name = self.scenario_dd.value
         try:
             sc = load(resolve(name)) if name in bundled() else self.live.loaded
+            drawable(sc)
         except ScenarioError as e:
             self._notify(event.client, "Cannot load scenario", str(e), "red")
             return

@@ -20,7 +20,6 @@ from ..scenario import apply_variation
 from ..scenario.runs import split_key
 from ..sweep.maps import (
     DEFAULT_SEEDS,
-    MAP_KEYS,
     MAP_METRICS,
     TuningMap,
     axis,
@@ -28,6 +27,8 @@ from ..sweep.maps import (
     compute_map,
     current,
     default_range,
+    map_key,
+    map_keys,
     seed_axis,
 )
 from ..sweep.process import Cancelled, ProcessExecutor
@@ -78,7 +79,7 @@ def heatmap_svg(
     """The map as an SVG: cells coloured by value (log scale for a log metric), hatched
     where there is none, a colour bar, ticks in the keys' values, the ``selected`` cell
     (i, j) outlined and the current setting ``mark`` (x, y values) as a ring."""
-    kx, ky, metric = MAP_KEYS[m.x.key], MAP_KEYS[m.y.key], MAP_METRICS[m.metric]
+    kx, ky, metric = map_key(m.x.key), map_key(m.y.key), MAP_METRICS[m.metric]
     nx, ny = len(m.x.values), len(m.y.values)
     cell = max(8, min(44, WIDTH // max(nx, ny)))  # px, square cells as wide as the panel allows
     v = np.log10(np.where(m.values > 0, m.values, np.nan)) if metric.log else m.values
@@ -167,8 +168,9 @@ class MapTab:
         self.map: TuningMap | None = None
         self._executor: ProcessExecutor | None = None
         self._thread: threading.Thread | None = None
-        labels = [k.label for k in MAP_KEYS.values()]
-        self._key_of = {k.label: k.key for k in MAP_KEYS.values()}
+        keys = map_keys(live.loaded)
+        labels = [k.label for k in keys.values()]
+        self._key_of = {k.label: k.key for k in keys.values()}
         self._metric_of = {m.label: m.name for m in MAP_METRICS.values()}
         gui.add_markdown(
             "A grid of runs of the current settings from t = 0, two keys varied; "
@@ -176,10 +178,10 @@ class MapTab:
         )
         self.axes = {}
         for name, key in (("Horizontal", DEFAULT_X), ("Vertical", DEFAULT_Y)):
-            dd = gui.add_dropdown(name, labels, initial_value=MAP_KEYS[key].label)
+            dd = gui.add_dropdown(name, labels, initial_value=map_key(key).label)
             lo = gui.add_number(f"{name}: from", 1.0)
             hi = gui.add_number(f"{name}: to", 2.0)
-            log = gui.add_checkbox(f"{name}: log spacing", MAP_KEYS[key].log)
+            log = gui.add_checkbox(f"{name}: log spacing", map_key(key).log)
             n = gui.add_number(f"{name}: points", DEFAULT_POINTS, min=2, max=64, step=1)
             self.axes[name] = (dd, lo, hi, log, n)
             dd.on_update(lambda e, name=name: self._defaults(name))
@@ -340,8 +342,8 @@ class MapTab:
         said = fmt(v) if np.isfinite(v) else NO_VALUE_SAID
         best = m.best()
         self.cell_md.content = (
-            f"{html.escape(MAP_KEYS[m.x.key].label)} = {fmt(m.x.values[i])}, "
-            f"{html.escape(MAP_KEYS[m.y.key].label)} = {fmt(m.y.values[j])}: "
+            f"{html.escape(map_key(m.x.key).label)} = {fmt(m.x.values[i])}, "
+            f"{html.escape(map_key(m.y.key).label)} = {fmt(m.y.values[j])}: "
             f"{html.escape(metric.label)} = {said}" + (" (the best cell)" if sel == best else "")
         )
 

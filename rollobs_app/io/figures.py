@@ -25,11 +25,11 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FiguresError
+from ..models import DEFAULT, MODELS
 
 PLOT_HINT = "figures need matplotlib: pip install 'rollobs[plot]'"
 NORMS_UNTIL = 2.0  # [s], the paper's window for the norms
 TRANSIENT = 0.1  # [s] left out of the measurements' y range (Y2 starts near −10 000 m/s²)
-AXLES = ("front", "rear")
 PAPER = ("theta_hat", "norms", "profiles")
 NEEDS_TRUTH = ("norms",)
 
@@ -81,15 +81,30 @@ def _title(traj) -> str:
     return sc.meta.name if sc is not None else "run"
 
 
+def _model(traj):
+    sc = getattr(traj, "scenario", None)
+    return sc.model.model if sc is not None else MODELS[DEFAULT]
+
+
+def _patches(traj) -> list[str]:
+    return [p.name for p in _model(traj).patches]
+
+
+def _labels(traj, key: str) -> list[tuple[str, str]]:
+    """(name, unit) of each column of the array ``key``, as the model names it."""
+    return [(c.label.removesuffix(" true"), c.unit) for c in _model(traj).columns if c.key == key]
+
+
 def theta_figure(traj):
     """θ̂ against θ per axle over the whole run, the jump times marked (θ̂ alone without truth)."""
     fig = _figure(figsize=(7.0, 4.6))
-    axes = fig.subplots(2, 1, sharex=True)
+    names = _patches(traj)
+    axes = np.atleast_1d(fig.subplots(len(names), 1, sharex=True, squeeze=False)[:, 0])
     truth = has_truth(traj)
     theta_hat = np.asarray(traj.theta_hat)
     theta = np.asarray(traj.theta) if truth else None
     jumps = traj.t[1:][np.any(theta[1:] != theta[:-1], axis=1)] if truth else []
-    for i, (ax, name) in enumerate(zip(axes, AXLES)):
+    for i, (ax, name) in enumerate(zip(axes, names)):
         if truth:
             ax.plot(
                 traj.t,
@@ -105,7 +120,7 @@ def theta_figure(traj):
             ax.axvline(tj, color="0.6", lw=0.8, ls=":")
         top = max(float(np.max(theta[:, i])) if truth else 0.0, float(np.percentile(theta_hat[:, i], 99)))
         ax.set_ylim(bottom=min(0.0, float(np.min(theta_hat[:, i]))), top=1.25 * top if top > 0 else None)
-        ax.set_ylabel(rf"$\theta_{i + 1}$ ({name} axle)")
+        ax.set_ylabel(rf"$\theta_{i + 1}$ ({name})")
         ax.legend(loc="upper right", frameon=False, ncols=2)
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("t [s]")
@@ -139,12 +154,13 @@ def profiles_figure(traj, times):
     """z_i(ξ) and ẑ_i(ξ) of both axles at the samples nearest to ``times`` (ẑ alone without truth)."""
     times = list(times)
     truth = "z" in traj.data
-    fig = _figure(figsize=(2.6 * max(len(times), 1) + 1.0, 4.8))
-    axes = np.atleast_2d(fig.subplots(2, len(times), sharex=True, squeeze=False))
+    names = _patches(traj)
+    fig = _figure(figsize=(2.6 * max(len(times), 1) + 1.0, 2.4 * len(names)))
+    axes = np.atleast_2d(fig.subplots(len(names), len(times), sharex=True, squeeze=False))
     xi = np.asarray(traj.xi)
     for j, t in enumerate(times):
         k = int(np.argmin(np.abs(traj.t - t)))
-        for i, name in enumerate(AXLES):
+        for i, name in enumerate(names):
             ax = axes[i, j]
             if truth:
                 ax.plot(xi, 1000 * traj.z[k, i], color="C0", lw=1.5, label=r"$z_i$ (true)")
@@ -154,7 +170,7 @@ def profiles_figure(traj, times):
                 ax.set_title(f"t = {traj.t[k]:.3g} s")
             if j == 0:
                 ax.set_ylabel(f"{name}: deflection [mm]")
-            if i == 1:
+            if i == len(names) - 1:
                 ax.set_xlabel(r"$\xi$ [-]")
             if i == 0 and j == len(times) - 1:
                 ax.legend(frameon=False, fontsize="small")
@@ -167,10 +183,12 @@ def profiles_figure(traj, times):
 
 
 def states_figure(traj):
-    """v̂_y and r̂ over the run (against v_y and r where the run has them)."""
-    fig = _figure(figsize=(7.0, 4.6))
-    axes = fig.subplots(2, 1, sharex=True)
-    for j, (ax, label) in enumerate(zip(axes, (r"$v_y$ [m/s]", r"$r$ [rad/s]"))):
+    """The estimated states over the run (against the true ones where the run has them)."""
+    states = _labels(traj, "X")
+    fig = _figure(figsize=(7.0, 2.3 * len(states)))
+    axes = np.atleast_1d(fig.subplots(len(states), 1, sharex=True, squeeze=False)[:, 0])
+    for j, (ax, (name, unit)) in enumerate(zip(axes, states)):
+        label = f"{name} [{unit}]" if unit else name
         if "X" in traj.data:
             ax.plot(traj.t, traj.X[:, j], color="0.2", lw=1.2, ls="--", label="true")
         ax.plot(traj.t, traj.X_hat[:, j], color="C1", lw=1.5, label="estimate")
@@ -178,7 +196,7 @@ def states_figure(traj):
         ax.legend(loc="upper right", frameon=False)
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("t [s]")
-    fig.suptitle(rf"{_title(traj)}: the estimated states $\hat v_y$, $\hat r$")
+    fig.suptitle(f"{_title(traj)}: the estimated states {', '.join(n for n, _ in states)}")
     return fig
 
 
@@ -201,10 +219,11 @@ def measurements_figure(traj):
     axes = fig.subplots(2, 2, sharex=True)
     t = traj.t
     after = float(t[0]) + TRANSIENT if t[-1] - t[0] > 2 * TRANSIENT else float(t[0])
-    for r, (key, unit) in enumerate((("Y1", "m/s"), ("Y2", "m/s²"))):
+    for r, key in enumerate(("Y1", "Y2")):
+        unit = _labels(traj, key)[0][1]
         y, y_hat = np.asarray(traj.data[key]), np.asarray(traj.data[f"{key}_hat"])
         ax, ax_i = axes[r]
-        for i, (name, colour) in enumerate(zip(AXLES, ("C0", "C3"))):
+        for i, (name, colour) in enumerate(zip(_patches(traj), ("C0", "C3"))):
             ax.plot(t, y[:, i], color=colour, lw=1.0, label=f"{key} {name}")
             ax.plot(t, y_hat[:, i], color=colour, lw=1.5, ls="--", alpha=0.8, label=f"Ŷ{key[1:]} {name}")
             ax_i.plot(t, y[:, i] - y_hat[:, i], color=colour, lw=1.0, label=f"{name}")

@@ -1,10 +1,11 @@
 """Measurement logs (docs/logs.md): a CSV with a header row and one row per sample.
 
-Columns (any order, others ignored): ``t`` [s], increasing; ``delta_1``, ``delta_2``
-[rad]; ``Y1_1``, ``Y1_2`` [m/s]; ``Y2_1``, ``Y2_2`` [m/s²]; optionally the steering
-rates ``ddelta_1``, ``ddelta_2`` [rad/s] (else derived: ``core.measured``). A header may carry its unit
-in brackets (``t [s]``); a unit that differs from the one above is refused. Every
-``rollobs run --export`` CSV is a log.
+Columns (any order, others ignored): ``t`` [s], increasing, and the model's export
+columns of U, Y1 and Y2, with its U_rate optional (else derived: ``core.measured``). For
+the vehicle: ``delta_1``, ``delta_2`` [rad]; ``Y1_1``, ``Y1_2`` [m/s]; ``Y2_1``,
+``Y2_2`` [m/s²]; optionally the steering rates ``ddelta_1``, ``ddelta_2`` [rad/s]. A
+header may carry its unit in brackets (``t [s]``); a unit that differs from the
+model's is refused. Every ``rollobs run --export`` CSV is a log of its model.
 
 Empty or NaN cells are gaps: one no longer than ``max_gap`` seconds is bridged by
 holding the last sample (and reported); a longer one, or a gap at the start, stops the
@@ -28,11 +29,9 @@ import numpy as np
 
 from ..core.measured import Measured
 from ..errors import UserError
+from ..models import DEFAULT, MODELS, Model
 
-UNITS = {"t": "s", "delta": "rad", "Y1": "m/s", "Y2": "m/s²", "ddelta": "rad/s"}
-SERIES = ("delta", "Y1", "Y2")  # Measured's U, Y1, Y2, each _1 (front) and _2 (rear)
-NEED = {"t": UNITS["t"], **{f"{s}_{k}": UNITS[s] for s in SERIES for k in (1, 2)}}  # column → its unit
-OPTIONAL = {f"ddelta_{k}": UNITS["ddelta"] for k in (1, 2)}  # Measured's U_rate, both or neither
+SERIES = ("U", "Y1", "Y2")  # Measured's series a log must have; U_rate it may have
 MAX_GAP = 0.05  # [s] the longest gap bridged by holding the last sample
 _HEADER = re.compile(r"^\s*(?P<name>[^\[\]]+?)\s*(?:\[(?P<unit>[^\]]*)\])?\s*$")
 
@@ -48,10 +47,17 @@ class Log:
     notes: tuple[str, ...]  # what was bridged or dropped, one line each
 
 
-def _columns(path: Path, header: list[str]) -> dict[str, int]:
+def columns(model: Model) -> tuple[dict[str, str], dict[str, str]]:
+    """The columns a log of ``model`` needs and those it may have (all or none), each → its unit."""
+    need = {"t": "s"} | {c.name: c.unit for key in SERIES for c in model.export if c.key == key}
+    return need, {c.name: c.unit for c in model.export if c.key == "U_rate"}
+
+
+def _columns(path: Path, header: list[str], model: Model) -> dict[str, int]:
     """Where each needed column is; a wrong unit or a missing column is a LogError."""
     found: dict[str, int] = {}
-    known = NEED | OPTIONAL
+    need, optional = columns(model)
+    known = need | optional
     for i, cell in enumerate(header):
         m = _HEADER.match(cell)
         if not m or m["name"] not in known:
@@ -60,34 +66,34 @@ def _columns(path: Path, header: list[str]) -> dict[str, int]:
         if unit is not None and unit.strip() not in (want, want.replace("²", "^2")):
             raise LogError(f"{path}: column {cell.strip()!r}: the unit must be {want}, not {unit.strip()!r}")
         found.setdefault(m["name"], i)
-    missing = [n for n in NEED if n not in found]
+    missing = [n for n in need if n not in found]
     if missing:
         why = (
             " (Y2 cannot be derived from Y1: θ enters the measurements only through Y2 − dY1/dt)"
             if any(n.startswith("Y2") for n in missing)
             else ""
         )
-        raise LogError(f"{path}: no column {', '.join(missing)}{why}; a log needs {', '.join(NEED)} (docs/logs.md)")
-    rates = [n for n in OPTIONAL if n in found]
-    if len(rates) == 1:
-        other = next(n for n in OPTIONAL if n not in found)
-        raise LogError(f"{path}: column {rates[0]} without {other}: give both steering rates or neither")
+        raise LogError(f"{path}: no column {', '.join(missing)}{why}; a log needs {', '.join(need)} (docs/logs.md)")
+    rates = [n for n in optional if n in found]
+    if rates and len(rates) < len(optional):
+        other = next(n for n in optional if n not in found)
+        raise LogError(f"{path}: column {rates[0]} without {other}: give every input's rate or none")
     return found
 
 
-def read_log(path: str | Path, max_gap: float = MAX_GAP) -> Log:
-    """The log at ``path`` (a CSV, or a rollobs ``.rrd``) as ``Measured`` samples
-    (``LogError`` if it cannot be)."""
+def read_log(path: str | Path, max_gap: float = MAX_GAP, model: Model = MODELS[DEFAULT]) -> Log:
+    """The log at ``path`` (a CSV of ``model``'s columns, or a rollobs ``.rrd``) as
+    ``Measured`` samples (``LogError`` if it cannot be)."""
     if Path(path).suffix.lower() == ".rrd":
         return _recorded(Path(path))
     try:
         data = Path(path).read_bytes()
     except OSError as e:
         raise LogError(f"{path}: cannot read: {e.strerror}") from None
-    return parse_log(data, path, max_gap)
+    return parse_log(data, path, max_gap, model)
 
 
-def parse_log(data: bytes, path: str | Path, max_gap: float = MAX_GAP) -> Log:
+def parse_log(data: bytes, path: str | Path, max_gap: float = MAX_GAP, model: Model = MODELS[DEFAULT]) -> Log:
     """``read_log`` of a log's bytes (``path`` names it in messages)."""
     path = Path(path)
     try:
@@ -99,7 +105,7 @@ def parse_log(data: bytes, path: str | Path, max_gap: float = MAX_GAP) -> Log:
     rows = list(csv.reader(text.splitlines()))
     if not rows:
         raise LogError(f"{path}: empty file")
-    cols = _columns(path, rows[0])
+    cols = _columns(path, rows[0], model)
     names = list(cols)
     notes: list[str] = []
     body = rows[1:]
@@ -129,14 +135,12 @@ def parse_log(data: bytes, path: str | Path, max_gap: float = MAX_GAP) -> Log:
         raise LogError(f"{path}, row {r + 2}, column t: t = {t[r]:g} s does not come after {t[r - 1]:g} s")
     for j, name in enumerate(names[1:], start=1):
         _bridge(path, name, t, values[:, j], max_gap, notes)
-    series = {
-        s: values[:, [names.index(f"{s}_1"), names.index(f"{s}_2")]] for s in (*SERIES, "ddelta") if f"{s}_1" in names
-    }
-    return Log(
-        path,
-        Measured(t=t - t[0], U=series["delta"], Y1=series["Y1"], Y2=series["Y2"], U_rate=series.get("ddelta")),
-        tuple(notes),
-    )
+    series = {}
+    for key in (*SERIES, "U_rate"):
+        at = [names.index(c.name) for c in model.export if c.key == key and c.name in names]
+        if at:
+            series[key] = values[:, at]
+    return Log(path, Measured(t=t - t[0], **series), tuple(notes))
 
 
 def _recorded(path: Path) -> Log:

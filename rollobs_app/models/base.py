@@ -139,8 +139,7 @@ class Model:
     columns: tuple[Column, ...]
     patches: tuple[Patch, ...]
     patch_lengths: Callable[[Any], tuple[float, ...]]  # params → each patch's length [m]
-    input_log: tuple[str, str]  # a measured log's input columns: (name prefix, unit), as ("delta", "rad")
-    states_view: str  # the recording's states view: the states with their units and colours
+    views: dict[str, str]  # the recording's views of "states", "inputs", "forces": what they show, with units
     defaults: dict = dataclasses.field(default_factory=dict)
 
     @property

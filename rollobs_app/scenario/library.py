@@ -13,9 +13,10 @@ _PACKAGE = Path(__file__).resolve().parent.parent
 SCENARIO_DIR = _PACKAGE / "scenarios" if (_PACKAGE / "scenarios").is_dir() else _PACKAGE.parent / "scenarios"
 
 
-def bundled() -> dict[str, Path]:
-    """The bundled scenarios by name."""
-    return {p.stem: p for p in sorted(SCENARIO_DIR.glob("*.toml"))}
+def bundled(model: str | None = None) -> dict[str, Path]:
+    """The bundled scenarios by name (of the model called ``model`` only, if given)."""
+    named = {p.stem: p for p in sorted(SCENARIO_DIR.glob("*.toml"))}
+    return named if model is None else {n: p for n, p in named.items() if load(p).model.name == model}
 
 
 def resolve(name_or_path: str) -> Path:

@@ -24,9 +24,8 @@ from ..core.outputs import column_suffix
 from ..core.problem import Problem
 from ..core.validate import at_most, finite, nonnegative, positive
 from ..errors import InvalidField, ScenarioError, SystemDataError
-from ..models import DEFAULT, Model, model
+from ..models import DEFAULT, MODELS, Model, model
 from ..models.base import FrictionTable, InputsTable
-from ..models.vehicle.model import Friction, SteeringPair, Vehicle
 from . import convert
 from .build import problem_batch
 
@@ -228,11 +227,11 @@ class Lyapunov:
 class Scenario:
     meta: Meta = Meta()
     model: ModelChoice = ModelChoice()
-    plant: Any = Vehicle()  # the model's parameters (``Model.params``), at ``[<Model.section>]``
-    friction: FrictionTable = Friction()  # the model's ``Model.friction``
+    plant: Any = MODELS[DEFAULT].params()  # the model's parameters (``Model.params``), at ``[<Model.section>]``
+    friction: FrictionTable = MODELS[DEFAULT].friction()  # the model's ``Model.friction``
     initial: Initial = Initial()
     observer: Observer = Observer()
-    steering: InputsTable = SteeringPair()  # the model's ``Model.inputs``
+    steering: InputsTable = MODELS[DEFAULT].inputs()  # the model's ``Model.inputs``
     sensors: Sensors = Sensors()
     numerics: Numerics = Numerics()
     run: Run = Run()

@@ -11,36 +11,28 @@ from ..core.metrics import estimate_summary
 from ..io.logs import LogError, parse_log
 from ..scenario import Scenario, estimate_log, loads
 
-LOG_COLUMNS = (
-    "log",
-    "status",
-    "theta_hat_1",
-    "theta_hat_2",
-    "spread_1",
-    "spread_2",
-    "settled_at",
-    "pe_level",
-    "t_end",
-    "message",
-)
+
+def log_columns(scenario: Scenario) -> tuple[str, ...]:
+    """The summary's columns: θ̂_i and its spread for each of the model's patches."""
+    n = len(scenario.friction.schedules)
+    theta = tuple(f"{name}_{i}" for name in ("theta_hat", "spread") for i in range(1, n + 1))
+    return ("log", "status", *theta, "settled_at", "pe_level", "t_end", "message")
 
 
 def estimate_row(toml: str, name: str, data: bytes, max_gap: float, window: float) -> dict:
     """One log's row: its final θ̂, θ̂'s spread over the last ``window``, when θ̂ settled,
     the PE level and a status; "unreadable" with the reason if the log is refused."""
+    scenario = loads(toml, source="the scenario")
     try:
-        log = parse_log(data, name, max_gap)
+        log = parse_log(data, name, max_gap, scenario.model.model)
     except LogError as e:
         return dict(log=name, status="unreadable", message=str(e))
-    scenario = loads(toml, source="the scenario")
     s = estimate_summary(estimate_log(scenario, log.measured), window=window, threshold=scenario.run.pe_threshold)
     return dict(
         log=name,
         status=s["status"],
-        theta_hat_1=s["theta_hat_final"][0],
-        theta_hat_2=s["theta_hat_final"][1],
-        spread_1=s["spread"][0],
-        spread_2=s["spread"][1],
+        **{f"theta_hat_{i}": v for i, v in enumerate(s["theta_hat_final"], start=1)},
+        **{f"spread_{i}": v for i, v in enumerate(s["spread"], start=1)},
         settled_at="" if s["settled_at"] is None else s["settled_at"],
         pe_level=s["pe_level"],
         t_end=s["t_end"],

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -32,12 +33,26 @@ MAP_KEYS = {
         MapKey("observer.q", "q [1/s]", True),
         MapKey("observer.rho", "ϱ [1/s]", True),
         MapKey("observer.psi", "ψ [1/s]", True),
-        MapKey("observer.Gamma", "Γ (both axles)", True),
-        MapKey("steering.front.amplitude[0]", "steering amplitude, first sine [rad]", False),
-        MapKey("sensors.noise_Y1", "noise on Y1 [m/s] (both axles)", False),
-        MapKey("sensors.noise_Y2", "noise on Y2 [m/s²] (both axles)", False),
+        MapKey("observer.Gamma", "Γ (every patch)", True),
+        MapKey("sensors.noise_Y1", "noise on Y1 (every patch)", False),
+        MapKey("sensors.noise_Y2", "noise on Y2 (every patch)", False),
     )
 }
+
+
+_AMPLITUDE = re.compile(r"steering\.(\w+)\.amplitude\[0\]")
+
+
+def map_key(key: str) -> MapKey:
+    """The map key ``key``: one of ``MAP_KEYS``, or an input's first sine amplitude."""
+    m = _AMPLITUDE.fullmatch(key)
+    return MapKey(key, f"amplitude of {m[1]}, first sine", False) if m else MAP_KEYS[key]
+
+
+def map_keys(scenario: Scenario) -> dict[str, MapKey]:
+    """The keys a tuning map of ``scenario`` offers: ``MAP_KEYS`` and its first input's amplitude."""
+    amplitude = map_key(f"steering.{scenario.steering.names()[0]}.amplitude[0]")
+    return MAP_KEYS | {amplitude.key: amplitude}
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -77,14 +92,14 @@ def default_range(scenario: Scenario, key: str) -> tuple[float, float, bool]:
     """(from, to, log) of a map axis by default: a decade either side of the current
     value (log keys), or from 0 to twice it (linear; to 0.1 if it is 0)."""
     v = current(scenario, key)
-    if MAP_KEYS[key].log and v > 0:
+    if map_key(key).log and v > 0:
         return float(f"{v / 10:.3g}"), float(f"{v * 10:.3g}"), True
     return 0.0, float(f"{2 * v:.3g}") if v > 0 else 0.1, False
 
 
 def axis(scenario: Scenario, key: str, lo: float, hi: float, n: int, log: bool) -> Vary:
     """The values of one map axis; ``ScenarioError`` names what is wrong."""
-    label = MAP_KEYS[key].label
+    label = map_key(key).label
     if not (math.isfinite(lo) and math.isfinite(hi)) or lo >= hi:
         raise ScenarioError(f"{label}: the range needs from < to, got {lo:g} … {hi:g}")
     if log and lo <= 0:
@@ -100,7 +115,7 @@ def axis(scenario: Scenario, key: str, lo: float, hi: float, n: int, log: bool) 
 def last_change(scenario: Scenario) -> float:
     """The time of the last change of the true θ within the run (0 if none)."""
     f, end = scenario.friction, scenario.run.duration
-    return max([t for steps in (f.theta_1, f.theta_2) for t, _ in steps if t < end] or [0.0])
+    return max([t for steps in f.schedules for t, _ in steps if t < end] or [0.0])
 
 
 def metric_values(rows: Sequence[dict], metric: str, t_last: float) -> np.ndarray:
@@ -145,7 +160,7 @@ class TuningMap:
 
 def check_keys(x: Vary, y: Vary) -> None:
     if x.key == y.key:
-        raise ScenarioError(f"the map needs two different keys, got {MAP_KEYS[x.key].label} twice")
+        raise ScenarioError(f"the map needs two different keys, got {map_key(x.key).label} twice")
 
 
 def seed_axis(base: Scenario, k: int) -> Vary:

@@ -22,7 +22,7 @@ one row per variation:
   t_conv_phase_<k>          convergence time of θ̂ in constant-θ phase k (1, 2, ...): the earliest
                             time after which every sample of the phase has each component within
                             the tolerance of θ (as `rollobs run`); nan if not converged by its end
-  rms_state_err             RMS over the run of |X − X̂| (v_y [m/s], r [rad/s]) on the output grid
+  rms_state_err             RMS over the run of |X − X̂| (in the states' units) on the output grid
   rms_norm_err              RMS over the run of norm_err = ‖(X̃, z̃)‖
   theta_hat_err_final_<i>   θ̂_i − θ_i at the end
   theta_hat_relerr_final    ‖θ̂ − θ‖ / ‖θ‖ at the end

@@ -164,11 +164,11 @@ def blueprint(model: Model, lengths, truth: bool = True, variants: bool = False)
     def ts(origin: str, name: str):
         return rrb.TimeSeriesView(origin=origin, name=name, plot_legend=hidden)
 
-    axles = ", ".join(f"{p.name} {c}" for p, c in zip(model.patches, ("blue", "red")))
+    patches_ = ", ".join(f"{p.name} {c}" for p, c in zip(model.patches, ("blue", "red")))
     est = "estimate thick, true thin" if truth else "estimate (no truth on a log)"
     more = ", variants in their own colours" if variants else ""
     norms = "true grey, estimate orange, error purple" if truth else "estimate orange"
-    y = axles + ("" if truth else "; predicted orange, brown")
+    y = patches_ + ("" if truth else "; predicted orange, brown")
     patch = "z true thin, estimate thick" if truth else "ẑ estimate"
     y1 = ts("/measurements/Y1", _key("Y1 [m/s]", y))
     # V where there is a plant; on a log (no V) the measurements against their prediction
@@ -180,8 +180,8 @@ def blueprint(model: Model, lengths, truth: bool = True, variants: bool = False)
     tabs = [y1] if truth else []
     tabs += [
         ts("/measurements/Y2", _key("Y2 [m/s²]", y)),
-        ts("/steering", _key("steering δ [rad]", axles)),
-        ts("/forces", _key("tyre forces [N]", est, axles)),
+        ts("/steering", _key(model.views["inputs"], patches_)),
+        ts("/forces", _key(model.views["forces"], est, patches_)),
         rrb.TextLogView(origin="/events", name="parameter changes"),
     ]
 
@@ -196,8 +196,8 @@ def blueprint(model: Model, lengths, truth: bool = True, variants: bool = False)
     return rrb.Blueprint(
         rrb.Vertical(
             rrb.Horizontal(
-                ts("/theta", _key("θ", est, axles + more)),
-                ts("/states", _key(model.states_view, est)),
+                ts("/theta", _key("θ", est, patches_ + more)),
+                ts("/states", _key(model.views["states"], est)),
                 ts("/" + log10_entity("norms"), _key("log₁₀ norms", norms + more)),
             ),
             rrb.Horizontal(

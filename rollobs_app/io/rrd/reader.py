@@ -434,9 +434,9 @@ def _read_v1(chunks: _Chunks, rec: RecordingInfo) -> Trajectory:
         else:
             data[key] = np.stack([by_col[c] for c in sorted(by_col)], axis=-1)
     for key in ("z", "z_hat") if strips else ():
-        axles = [pick(*strips[e]) for e, (k, _) in strip_entities.items() if k == key]
-        if axles:
-            data[key] = -np.stack(axles, axis=1).astype(float) / (1000.0 * z_scale[:, None])
+        parts = [pick(*strips[e]) for e, (k, _) in strip_entities.items() if k == key]
+        if parts:
+            data[key] = -np.stack(parts, axis=1).astype(float) / (1000.0 * z_scale[:, None])
     end = rec.end or {}
     t = common.astype(float) * 1e-9
     dt = float(rec.properties.get("dt", 0.0) or 0.0)

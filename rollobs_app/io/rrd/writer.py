@@ -467,10 +467,10 @@ class RrdWriter:
                 with np.errstate(divide="ignore", invalid="ignore"):
                     v = np.log10(np.maximum(v, 1e-14))
             self.rec.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=v).partition([1] * n))
-        for entity, (key, axle) in self._profiles.items():
+        for entity, (key, patch) in self._profiles.items():
             with np.errstate(over="ignore", invalid="ignore"):  # a diverging run: inf is the honest value
-                y = (-1000.0 * self._z_scale[axle] * series(key)[:, axle]).astype(np.float32)
-            pts = np.stack([np.broadcast_to(self._x_mm[axle], y.shape), y], axis=-1)  # (n, n_xi, 2)
+                y = (-1000.0 * self._z_scale[patch] * series(key)[:, patch]).astype(np.float32)
+            pts = np.stack([np.broadcast_to(self._x_mm[patch], y.shape), y], axis=-1)  # (n, n_xi, 2)
             self.rec.send_columns(
                 entity, indexes=index, columns=rr.LineStrips2D.columns(strips=np.ascontiguousarray(pts))
             )

@@ -116,8 +116,7 @@ MODEL = Model(
     columns=COLUMNS,
     patches=(Patch("contact", "", FRONT, HAT, z_scale=1.0, y_tick=10.0),),
     patch_lengths=lambda p: (0.1,),
-    input_log=("u", ""),
-    states_view="x blue",
+    views={"states": "x blue", "inputs": "belt speed u", "forces": "friction force F"},
     defaults={
         "initial": {"X": [0.8], "z": [0.05], "X_hat": [0.0], "z_hat": [0.0], "theta_hat": [0.0]},
         "observer": {"q": 30.0, "rho": 20.0, "psi": 20.0, "Gamma": [2000.0]},

@@ -193,6 +193,5 @@ MODEL = Model(
         Patch("rear", "₂", REAR, HAT_REAR, z_scale=4.0, y_tick=5.0),
     ),
     patch_lengths=lambda v: tuple(v.L),
-    input_log=("delta", "rad"),
-    states_view="v_y [m/s] blue, r [rad/s] red",
+    views={"states": "v_y [m/s] blue, r [rad/s] red", "inputs": "steering δ [rad]", "forces": "tyre forces [N]"},
 )
