@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from rollobs_app import scenario as sc
 from rollobs_app.core import compiled
 from rollobs_app.core.estimator import Estimator, EstimatorState
-from rollobs_app.core.observer import Sensor
+from rollobs_app.core.plant import Sensor
 from rollobs_app.core.signals import Steering, SteeringBank
 from rollobs_app.core.simulation import Simulation
 from rollobs_app.core.transport import Characteristics, Upwind
@@ -328,7 +328,7 @@ def test_a_plant_substep_and_an_observer_substep_are_the_simulations(k, paper, X
         par.vartheta,
         par.matrices,
         par.T_hat,
-        par.pose_speed,
+        par.pose_body,
         par.has_pose,
         ws,
     )
@@ -339,3 +339,20 @@ def test_a_plant_substep_and_an_observer_substep_are_the_simulations(k, paper, X
     close(st_.z_hat, sim.z_hat, 1e-10)
     close(st_.X, sim.X)
     close(start.K1z_hat, sim._start["obs"]["K1z_hat"], 1e-10)
+
+
+@SETTINGS
+@given(
+    body=st.lists(real, min_size=9, max_size=9),
+    X=st.lists(real, min_size=2, max_size=2),
+    psi=st.floats(-7.0, 7.0, allow_nan=False),
+)
+def test_pose_rate_is_planar_pose(k, body, X, psi):
+    """The display pose of a body whose velocities are affine in X, both engines."""
+    from rollobs_app.core.system import planar_pose
+
+    B = np.array(body).reshape(3, 3)
+    P = np.array([psi, 0.3, -0.2])
+    out = np.empty(3)
+    k.pose_rate(B, np.array(X), P, out)
+    close(out, planar_pose(B)(np.array(X), P))

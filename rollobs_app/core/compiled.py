@@ -107,12 +107,12 @@ def params(sim) -> rec.Params:
         psi=rec.floats(est.psi[:, 0]),
         Gamma=rec.floats(est.Gamma),
         vartheta=float(p.vartheta),
-        matrices=sim.theta_matrices.record(B),
+        matrices=sim.vartheta_matrices.record(B),
         T=sim.T.record(B),
         T_hat=sim.T_hat.record(B),
         kmax=int(sim.kmax),
         tol=float(p.substep_tol),
-        pose_speed=rec.batched(0.0 if cf.pose_speed is None else cf.pose_speed, B, ()),
+        pose_body=rec.batched(0.0 if cf.pose is None else cf.pose, B, (3, 1 + nX)),
         has_pose=sys_.pose is not None,
     )
 
@@ -241,7 +241,7 @@ class Compiled:
         """``Simulation.raw`` from the packed state (copies: the kernels work in place)."""
         st, s = self.st, self.start
         W = len(st.ring) - 1
-        S_old = st.ring[(sim.n - W) % (W + 1)] if sim.n >= W else 0.0
+        gram_old = st.ring[(sim.n - W) % (W + 1)] if sim.n >= W else 0.0
         raw = dict(
             t=np.full(sim.B, sim.t),
             X=st.X.copy(),
@@ -257,7 +257,7 @@ class Compiled:
             z_state=st.z.copy(),
             z_hat_state=st.z_hat.copy(),
             pose=st.pose.copy(),
-            pe_gram=(st.gram - S_old) / (W * sim.h),
+            pe_gram=(st.gram - gram_old) / (W * sim.h),
         )
         if self.logged:  # as Simulation.raw on a log: no truth, the predicted measurements
             for name in ("X", "theta", "K1z", "z_state", "pose"):

@@ -271,20 +271,25 @@ def fitted_integral(h, a0, a1, C0, C1, out):
             out[i] += w0 * C0[i, j] + w1 * C1[i, j]
 
 
-# --- the vehicle's display pose (vehicle.model.vehicle_system's pose) ---------------------------
+# --- the display pose (system.planar_pose) -------------------------------------------------------
 @njit(cache=True)
-def pose_rate(speed, X, P, out):
+def pose_rate(body, X, P, out):
+    u, w, om = body[0, 0], body[1, 0], body[2, 0]
+    for j in range(X.shape[0]):
+        u += body[0, j + 1] * X[j]
+        w += body[1, j + 1] * X[j]
+        om += body[2, j + 1] * X[j]
     c0 = math.cos(P[0])
     c1 = math.cos(P[0] - HALF_PI)
-    out[0] = X[1]
-    out[1] = speed * c0 + X[0] * c1 * -1.0
-    out[2] = speed * c1 + X[0] * c0
+    out[0] = om
+    out[1] = u * c0 - w * c1
+    out[2] = u * c1 + w * c0
 
 
-# --- the point at a step's end or start (observer.plant, exact_measurements, observer) ---------
+# --- the point at a step's end or start (plant.plant, plant.exact_measurements, observer) ------
 @njit(cache=True)
 def plant_point(b, A1, A2, G1, G2, form, X, U, theta, v, S, a, bb, C, K1z, f, tmp):
-    """``observer.plant``, given C: the contributions of z (``contributions``)."""
+    """``plant.plant``, given C: the contributions of z (``contributions``)."""
     nz = v.size
     matvec(A2, X, v)
     matvec(G2, U, tmp)
@@ -316,7 +321,7 @@ def measurements(A2, G2, c_gain, theta, v, S, bb, f, U_rate, Y1, Y2, phi, tmp, t
         Y2[i] = -theta[i] * phi[i] + c_gain * (tmp[i] + tmp2[i])
 
 
-# --- observer.Sensor (sens: records.Sensor) ---------------------------------------------------
+# --- plant.Sensor (sens: records.Sensor) ------------------------------------------------------
 @njit(cache=True)
 def draw(sens, b):
     """``Sensor._draw`` for member b: two rows of its pool."""
@@ -780,7 +785,7 @@ def _observer_substep(
     vartheta,
     matrices,
     Th,
-    pose_speed,
+    pose_body,
     has_pose,
     ws,
 ):
@@ -858,10 +863,10 @@ def _observer_substep(
         if s.has_pose_rate[b]:
             d0[:] = s.pose_rate[b]
         else:
-            pose_rate(pose_speed[b], st.X[b], pose, d0)
+            pose_rate(pose_body[b], st.X[b], pose, d0)
         for i in range(3):
             Pmid[i] = pose[i] + hk * d0[i]
-        pose_rate(pose_speed[b], X1, Pmid, d1)
+        pose_rate(pose_body[b], X1, Pmid, d1)
         for i in range(3):
             pose[i] = pose[i] + 0.5 * hk * (d0[i] + d1[i])
             s.pose_rate[b, i] = d1[i]
@@ -939,12 +944,12 @@ def advance(nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want
         par.psi,
         par.Gamma,
     )
-    vartheta, matrices, T, T_hat, pose_speed, has_pose = (
+    vartheta, matrices, T, T_hat, pose_body, has_pose = (
         par.vartheta,
         par.matrices,
         par.T,
         par.T_hat,
-        par.pose_speed,
+        par.pose_body,
         par.has_pose,
     )
     logged = log.on
@@ -1018,7 +1023,7 @@ def advance(nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want
                     vartheta,
                     matrices,
                     T_hat,
-                    pose_speed,
+                    pose_body,
                     has_pose,
                     ws,
                 )
@@ -1175,12 +1180,12 @@ def member_chunk(
         par.psi,
         par.Gamma,
     )
-    vartheta, matrices, T, T_hat, pose_speed, has_pose = (
+    vartheta, matrices, T, T_hat, pose_body, has_pose = (
         par.vartheta,
         par.matrices,
         par.T,
         par.T_hat,
-        par.pose_speed,
+        par.pose_body,
         par.has_pose,
     )
     logged = log.on
@@ -1227,7 +1232,7 @@ def member_chunk(
                 vartheta,
                 matrices,
                 T_hat,
-                pose_speed,
+                pose_body,
                 has_pose,
                 ws,
             )

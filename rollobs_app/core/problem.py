@@ -28,7 +28,7 @@ def upwind_cfl(Lambda_max: float, dt: float, dxi: float) -> float:
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
 class Problem:
     """Everything one run needs, for a ``System`` of the paper's class. Arrays may
-    carry the system's batch axis B. Built by ``scenario.problem_batch`` for the vehicle."""
+    carry the system's batch axis B. Built by ``scenario.problem_batch`` from scenarios."""
 
     system: System
     inputs: Callable[[float], tuple[Array, Array]]  # t → U, dU/dt, each (B, nU)
@@ -100,7 +100,7 @@ class Problem:
             return "its System has no compiled form (System.compiled)"
         if self.measured is None and not isinstance(self.inputs, SteeringBank):
             return "its inputs are a Python callable, not a SteeringBank"
-        if sys_.pose is not None and sys_.compiled.pose_speed is None:
+        if sys_.pose is not None and sys_.compiled.pose is None:
             return "its pose has no compiled form"
         if sys_.nz > 2:
             return f"it has {sys_.nz} transport components (the compiled engine takes 1 or 2)"

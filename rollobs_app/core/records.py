@@ -56,15 +56,13 @@ Form = namedtuple("Form", "s mu_c mu_s v_s c c_inv")
 # τ (m + 1,) and τ / 2Δt, the upwind rates λ (B, nz), the weights W1 (B, nz, nz, n) of 𝒦1 and
 # which of its blocks are not zero (B, nz, nz)
 Grid = namedtuple("Grid", "order m tau frac lam W1 mask")
-# stepping.ThetaMatrices by level log2(k): observer Mx, M and plant inv, fwd (B, levels, nX, nX)
+# stepping.VarthetaMatrices by level log2(k): observer Mx, M and plant inv, fwd (B, levels, nX, nX)
 Theta = namedtuple("Theta", "obs_Mx obs_M plant_inv plant_fwd")
 # everything a step reads and does not change: the System's matrices (B, ...), the form,
 # the observer gain L1, the estimator's ϱ, ψ (B,), Γ (B, nz, nz), ϑ, the ϑ-method's
-# matrices, both grids, the substeps' kmax and tolerance, the display pose's speed (B,) and
-# whether there is a pose
-Params = namedtuple(
-    "Params", "A1 A2 G1 G2 form L1 rho psi Gamma vartheta matrices T T_hat kmax tol pose_speed has_pose"
-)
+# matrices, both grids, the substeps' kmax and tolerance, the display pose's body matrix
+# (B, 3, 1 + nX: system.planar_pose) and whether there is a pose
+Params = namedtuple("Params", "A1 A2 G1 G2 form L1 rho psi Gamma vartheta matrices T T_hat kmax tol pose_body has_pose")
 
 # --- the state --------------------------------------------------------------------------
 # Sensor (observer): the noise std, the current noise and the held sample of Y1 and of Y2,

@@ -27,12 +27,13 @@ import numpy as np
 
 from . import compiled
 from . import observer as ob
+from . import plant as pt
 from . import records as rec
 from .estimator import Estimator, EstimatorState
 from .outputs import Outputs
 from .problem import Problem
 from .signals import SteeringBank
-from .stepping import ThetaMatrices, fitted_integral, largest_power_of_two_dividing, pick, substep_counts
+from .stepping import VarthetaMatrices, fitted_integral, largest_power_of_two_dividing, pick, substep_counts
 from .system import mv
 
 Array = np.ndarray
@@ -49,7 +50,7 @@ class Simulation:
 
     # what one step changes: a batch whose members take different substeps advances
     # each group from the same start and picks every member's end from its own group
-    _STEP_STATE = ("X", "z", "est", "z_hat", "X_hat", "pose", "_S", "_start", "_pose_rate", "_err", "sensor")
+    _STEP_STATE = ("X", "z", "est", "z_hat", "X_hat", "pose", "_gram", "_start", "_pose_rate", "_err", "sensor")
 
     def __init__(self, problem: Problem, engine: str | None = None, report=None) -> None:
         sys_ = problem.system
@@ -64,11 +65,11 @@ class Simulation:
         self.z_hat = self.T_hat.init(_batched(problem.z_hat0, B, (nz,)))
         self.est = self.estimator.initial(problem.theta_hat0)
         self.pose = np.zeros((B, 3))
-        self.sensor = ob.Sensor.new(self._noise_std(problem), problem.sample_rate, problem.seeds)
+        self.sensor = pt.Sensor.new(self._noise_std(problem), problem.sample_rate, problem.seeds)
         self.status, self.message = "running", ""
         W = max(1, round(problem.pe_window / problem.dt))
-        self._S = np.zeros((B, nz, nz))  # ∫₀ᵗ phi_f phi_fᵀ / (1 + |phi_f|²), for pe_level
-        self._S_ring = np.zeros((W + 1, B, nz, nz))  # its values at the last W steps
+        self._gram = np.zeros((B, nz, nz))  # ∫₀ᵗ phi_f phi_fᵀ / (1 + |phi_f|²), for pe_level
+        self._gram_ring = np.zeros((W + 1, B, nz, nz))  # its values at the last W steps
         self._start: dict | None = None  # the point at the step's start (see ``_begin``)
         self._pose_rate: Array | None = None
         self._err: Array | None = None  # local error estimate of each member's last substep
@@ -105,7 +106,7 @@ class Simulation:
         self.kmax = (
             largest_power_of_two_dividing(p.segments_per_step) if self.T.order == 2 and p.measured is None else 1
         )
-        self.theta_matrices = ThetaMatrices(sys_.A1, sys_.A1 + self.L1 @ sys_.A2, self.h, self.kmax, p.vartheta)
+        self.vartheta_matrices = VarthetaMatrices(sys_.A1, sys_.A1 + self.L1 @ sys_.A2, self.h, self.kmax, p.vartheta)
         self.estimator = Estimator(
             _batched(p.rho, B, (1,)), _batched(p.psi, B, (1,)), _batched(p.Gamma, B, (nz, nz)), p.vartheta
         )
@@ -157,7 +158,7 @@ class Simulation:
         return state | dict(
             sensor=copy.deepcopy(self.sensor),
             n=self.n,
-            _S_ring=self._S_ring.copy(),
+            _gram_ring=self._gram_ring.copy(),
             _k_last=self._k_last,
             status=self.status,
             message=self.message,
@@ -172,10 +173,10 @@ class Simulation:
             self.problem = cp["problem"]
             self._setup(self.problem)
         for name, value in cp.items():
-            if name not in ("problem", "sensor", "_S_ring"):
+            if name not in ("problem", "sensor", "_gram_ring"):
                 setattr(self, name, value)
         self.sensor = copy.deepcopy(cp["sensor"])  # the checkpoint's own stay as they were
-        self._S_ring = cp["_S_ring"].copy()
+        self._gram_ring = cp["_gram_ring"].copy()
         if self._compiled is not None:
             self._compiled = compiled.Compiled(self)
 
@@ -209,8 +210,8 @@ class Simulation:
             P=f(est.P),
             p=f(est.p),
             pose=f(self.pose),
-            gram=f(self._S),
-            ring=self._S_ring,
+            gram=f(self._gram),
+            ring=self._gram_ring,
             err=f(np.zeros(B) if self._err is None else self._err),
             k_last=np.array(self._k_last, dtype=np.int64),
             has_err=np.array([self._err is not None]),
@@ -240,7 +241,7 @@ class Simulation:
         """The state the compiled engine leaves in its records (``record``'s), exactly."""
         s = rec.State(**{name: a if a is state.ring else a.copy() for name, a in zip(state._fields, state)})
         p = rec.Start(*(a.copy() for a in start))
-        self.X, self.X_hat, self.z, self.z_hat, self.pose, self._S = s.X, s.X_hat, s.z, s.z_hat, s.pose, s.gram
+        self.X, self.X_hat, self.z, self.z_hat, self.pose, self._gram = s.X, s.X_hat, s.z, s.z_hat, s.pose, s.gram
         self.est = EstimatorState(s.filters, s.RQ, s.theta_hat, s.P, s.p)
         self._err = s.err if s.has_err[0] else None
         self._k_last = s.k_last
@@ -273,7 +274,7 @@ class Simulation:
         if log is not None:  # no plant: the measurements are read
             pl, m = None, ob.estimator_inputs(sys_, self.estimator, *log.read(t))
         else:
-            pl = ob.plant(sys_, self.T, self.X, self.z, U, theta)
+            pl = pt.plant(sys_, self.T, self.X, self.z, U, theta)
             m = (
                 self._measure(t, pl, U_rate, theta)
                 if measured is None
@@ -284,7 +285,7 @@ class Simulation:
 
     def _measure(self, t: float, pl: dict, U_rate: Array, theta: Array) -> dict:
         sys_ = self.problem.system
-        Y1, Y2, phi = ob.exact_measurements(sys_, pl, U_rate, theta)
+        Y1, Y2, phi = pt.exact_measurements(sys_, pl, U_rate, theta)
         measured = self.sensor.read(t, Y1, Y2)
         if measured is None:
             return ob.estimator_inputs(sys_, self.estimator, Y1, Y2, pl["v"], pl["S"], phi)
@@ -356,7 +357,7 @@ class Simulation:
                 setattr(self, name, value)
         self._k_last = k
         self.n += 1
-        self._S_ring[self.n % len(self._S_ring)] = self._S
+        self._gram_ring[self.n % len(self._gram_ring)] = self._gram
         return True
 
     def _advance(self, k: int) -> bool:
@@ -393,13 +394,13 @@ class Simulation:
             a_p = sys_.source(theta, v_p)
             z1 = T.step(self.z, a0, b0, a_p, sys_.h2(v_p), k)
             C1 = T.contributions(T.W1, z1)
-            forces = fitted_integral(h, 0.5 * (a0 + a_p), p0["C"], C1, p0["rest"], ob.drive_rest(sys_, T, z1, a_p, v_p))
-            inv, fwd = self.theta_matrices.plant[k]
+            forces = fitted_integral(h, 0.5 * (a0 + a_p), p0["C"], C1, p0["rest"], pt.drive_rest(sys_, T, z1, a_p, v_p))
+            inv, fwd = self.vartheta_matrices.plant[k]
             X1 = mv(inv, mv(fwd, self.X) + mv(sys_.G1, forces))
             self._err = np.abs(X1 - X_euler).max(axis=-1) / (1.0 + np.abs(X1).max(axis=-1))
         else:
             z1, X1, C1 = T.step(self.z, a0, b0, a0, b0, k), X_euler, None
-        p1 = ob.plant(sys_, T, X1, z1, U1, theta, C1)
+        p1 = pt.plant(sys_, T, X1, z1, U1, theta, C1)
         return X1, z1, p1, self._measure(t1, p1, U1_rate, theta)
 
     def _observer_substep(
@@ -416,7 +417,7 @@ class Simulation:
         a_hat1 = sys_.source(e1.theta_hat, m1["vm"], m1["S"])
         z_hat1 = self.T_hat.step(self.z_hat, o0["a_hat"], o0["Y1"], a_hat1, m1["Y1"], k)
         o1 = ob.observer(sys_, self.T_hat, self.L1, m1, z_hat1, U1, e1.theta_hat, a_hat1)
-        Mx, M = self.theta_matrices.observer[k]
+        Mx, M = self.vartheta_matrices.observer[k]
         if p.vartheta == 0.0:
             g_int = h * (mv(sys_.G1, o0["K1z_hat"]) + o0["g_rest"])
         else:
@@ -434,7 +435,7 @@ class Simulation:
             d1 = pose(X1, self.pose + h * d0)
             self.pose = self.pose + 0.5 * h * (d0 + d1)
             self._pose_rate = d1
-        self._S = self._S + 0.5 * h * (e0.P + e1.P)
+        self._gram = self._gram + 0.5 * h * (e0.P + e1.P)
         self.X, self.z, self.est, self.z_hat, self.X_hat = X1, z1, e1, z_hat1, X_hat1
         self._start = dict(theta=s0["theta"], U=U1, plant=p1, obs=o1)
 
@@ -444,8 +445,8 @@ class Simulation:
         if self._compiled is not None:
             return self._compiled.raw(self)
         s = self._begin()
-        W = len(self._S_ring) - 1
-        S_old = self._S_ring[(self.n - W) % (W + 1)] if self.n >= W else 0.0
+        W = len(self._gram_ring) - 1
+        gram_old = self._gram_ring[(self.n - W) % (W + 1)] if self.n >= W else 0.0
         raw = dict(
             t=np.full(self.B, self.t),
             X_hat=self.X_hat,
@@ -456,7 +457,7 @@ class Simulation:
             Y1=s["obs"]["Y1"],
             Y2=s["obs"]["Y2"],
             z_hat_state=self.z_hat,
-            pe_gram=(self._S - S_old) / (W * self.h),
+            pe_gram=(self._gram - gram_old) / (W * self.h),
         )
         if s["plant"] is not None:  # the truth, where there is a plant (not on a log)
             raw.update(X=self.X, theta=s["theta"], K1z=s["plant"]["K1z"], z_state=self.z, pose=self.pose)
@@ -473,8 +474,8 @@ class Simulation:
         state X̂, ẑ with θ = θ̂ (docs/logs.md)."""
         sys_ = self.problem.system
         theta_hat = self.est.theta_hat
-        pl = ob.plant(sys_, self.T_hat, self.X_hat, self.z_hat, U, theta_hat)
-        Y1, Y2, _ = ob.exact_measurements(sys_, pl, self.problem.inputs(self.t)[1], theta_hat)
+        pl = pt.plant(sys_, self.T_hat, self.X_hat, self.z_hat, U, theta_hat)
+        Y1, Y2, _ = pt.exact_measurements(sys_, pl, self.problem.inputs(self.t)[1], theta_hat)
         return Y1, Y2
 
     def derive(self, raw: dict[str, Array], fields: set[str] | None = None) -> dict[str, Array]:

@@ -22,7 +22,7 @@ def largest_power_of_two_dividing(m: int) -> int:
     return m & -m
 
 
-class ThetaMatrices:
+class VarthetaMatrices:
     """For each substep count k (a power of two up to ``kmax``) and h = Δt/k:
 
     * the observer ODE dX̂/dt = Ac X̂ + g by the ϑ-method,

@@ -43,7 +43,7 @@ class CompiledForm:
 
         Σ_i(v) = −s_i |v_i| / μ_i(v_i),   μ_i(v) = μc_i + (μs_i − μc_i) exp(−|v / vs_i|)
         h2(v) = c v,   h2⁻¹(y) = c_inv y,   h2'(v) = c
-        pose: the planar pose of a single-track vehicle at speed ``pose_speed`` (None: none)
+        pose: ``planar_pose(pose)``'s body matrix, (3, 1 + nX) or (B, 3, 1 + nX) (None: no pose)
 
     with no K3 and no h1. ``System`` checks on construction that it agrees with the
     Python callables, so the two engines run one model."""
@@ -54,7 +54,7 @@ class CompiledForm:
     v_s: Array
     c: float
     c_inv: float
-    pose_speed: Array | None = None  # (B,) or scalar
+    pose: Array | None = None  # the body matrix of ``planar_pose``
 
     def sigma(self, v: Array) -> Array:
         mu = self.mu_c + (self.mu_s - self.mu_c) * np.exp(-np.abs(v / self.v_s))
@@ -127,6 +127,8 @@ class System:
 
     def _check_compiled(self, v: Array) -> None:
         c = self.compiled
+        if (self.pose is None) != (c.pose is None):
+            raise SystemDataError("a compiled form has a pose matrix exactly when the System has a pose")
         if not self.sigma_diagonal or self.K3 is not None or self.h1 is not None:
             raise SystemDataError("a compiled form needs a diagonal Sigma, no K3 and no h1")
         for probe in (v, -3.0 * v - 0.7):
@@ -181,6 +183,21 @@ class System:
         if self.sigma_diagonal:
             return -S * Y1
         return -mv(self.Lambda[..., :, None] * S / self.Lambda[..., None, :], Y1)
+
+
+def planar_pose(body: Array) -> Callable[[Array, Array], Array]:
+    """The display pose (ψ, x, y) of a body in the plane whose body-frame velocities,
+    forward u, lateral w and yaw rate ω, are affine in X: (u, w, ω) = body · (1, X), with
+    ``body`` (3, 1 + nX) or (B, 3, 1 + nX). Its rate, as ``System.pose`` takes it:
+    dψ/dt = ω, dx/dt = u cos ψ − w sin ψ, dy/dt = u sin ψ + w cos ψ."""
+    body = np.asarray(body, dtype=float)
+
+    def rate(X: Array, P: Array) -> Array:
+        u, w, om = np.moveaxis(mv(body, np.concatenate([np.ones(X.shape[:-1] + (1,)), X], -1)), -1, 0)
+        c0, c1 = np.cos(P[..., 0]), np.cos(P[..., 0] - np.pi / 2)  # cos ψ, sin ψ
+        return np.stack([om, u * c0 - w * c1, u * c1 + w * c0], -1)
+
+    return rate
 
 
 def observer_gain_from_q(system: System, q: float) -> Array:

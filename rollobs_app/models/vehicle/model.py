@@ -18,7 +18,7 @@ from typing import Literal
 import numpy as np
 
 from ...core.signals import Steering
-from ...core.system import CompiledForm, System
+from ...core.system import CompiledForm, System, planar_pose
 from ...core.validate import at_most, nonnegative, positive
 from ..base import FRONT, HAT, HAT_REAR, REAR, FrictionTable, InputsTable, Model, Patch, stack
 from .columns import COLUMNS
@@ -102,7 +102,7 @@ def vehicle_system(vehicles: Vehicle | list[Vehicle]) -> System:
     def squeeze(x: Array) -> Array:
         return x if batched else x[0]
 
-    sig, c, dec, speed_col = squeeze(sigma), squeeze(L * sigma * p0), squeeze(a), squeeze(vx)
+    sig, c, dec = squeeze(sigma), squeeze(L * sigma * p0), squeeze(a)
 
     def mu(v: Array) -> Array:
         if same_mu:
@@ -124,13 +124,11 @@ def vehicle_system(vehicles: Vehicle | list[Vehicle]) -> System:
         d = c[..., None, :] * np.exp(-dec[..., None, :] * xi[..., None])
         return d[..., :, None] * np.eye(2)
 
-    def pose(X: Array, P: Array) -> Array:
-        """d(ψ, x, y)/dt: the planar pose for display (docs/model.md, "The vehicle")."""
-        cs = np.cos(P[..., :1] - np.array([0.0, np.pi / 2]))  # cos ψ, sin ψ
-        out = np.empty(P.shape)
-        out[..., 0] = X[..., 1]
-        out[..., 1:] = speed_col * cs + X[..., :1] * cs[..., ::-1] * np.array([-1.0, 1.0])
-        return out
+    # the planar pose for display (docs/model.md, "The vehicle"): forward speed v_x,
+    # lateral speed v_y = X[0], yaw rate r = X[1]
+    body = np.zeros((B, 3, 3))
+    body[:, 0, 0], body[:, 1, 1], body[:, 2, 2] = vx[:, 0], 1.0, 1.0
+    body = squeeze(body)
 
     lam = vx / L
     stribeck = [f.kind == "stribeck" for f in frictions]
@@ -144,7 +142,7 @@ def vehicle_system(vehicles: Vehicle | list[Vehicle]) -> System:
         v_s=squeeze(v_s),
         c=2.0,
         c_inv=0.5,
-        pose_speed=squeeze(vx[:, 0]),
+        pose=body,
     )
     return System(
         A1=squeeze(A1),
@@ -157,7 +155,7 @@ def vehicle_system(vehicles: Vehicle | list[Vehicle]) -> System:
         h2=lambda v: 2.0 * v,
         h2_inv=lambda y: 0.5 * y,
         dh2=lambda v: np.full_like(v, 2.0),
-        pose=pose,
+        pose=planar_pose(body),
         names={c.name: (c.key, c.index) for c in COLUMNS if c.export},
         compiled=compiled,
     )
