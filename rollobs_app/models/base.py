@@ -11,6 +11,7 @@ they need of a system from it, and name no state, input or patch of their own.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 from typing import Any
 
@@ -163,6 +164,7 @@ class Model:
                 out.setdefault(c.entity, []).append(c)
         return {e: tuple(cs) for e, cs in out.items()}
 
+    @functools.cached_property
     def sizes(self) -> tuple[int, int, int]:
         """(nX, nz, nU) of its default parameters."""
         s = self.system([self.params()])

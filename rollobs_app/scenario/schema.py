@@ -252,14 +252,6 @@ class Scenario:
             raise InvalidField(
                 "run.duration", f"{self.steps:.3g} time steps of numerics.dt is too many (at most {MAX_STEPS:g})"
             )
-        lam_min = float(np.min(self.model.model.system([self.plant]).Lambda)) * min(1.0, self.observer.vx_hat_ratio)
-        segments = num.segments_per_step / (lam_min * num.dt)
-        if num.scheme == "characteristics" and segments > MAX_SEGMENTS:
-            raise InvalidField(
-                "numerics.segments_per_step",
-                f"gives {segments:.3g} grid segments per patch "
-                f"(at most {MAX_SEGMENTS:g}); use fewer or a larger numerics.dt",
-            )
         if run.record_rate * num.dt > 1 + 1e-9:
             raise InvalidField("run.record_rate", f"must be at most 1/numerics.dt = {1 / num.dt:g} Hz")
         samples = run.duration * run.output_rate
@@ -277,6 +269,14 @@ class Scenario:
             raise InvalidField(PROBLEM_KEYS.get(e.field, "scenario"), e.reason) from None
         except (SystemDataError, ValueError) as e:
             raise InvalidField("scenario", str(e)) from None
+        lam_min = float(np.min(self._problem.system.Lambda)) * min(1.0, self.observer.vx_hat_ratio)
+        segments = num.segments_per_step / (lam_min * num.dt)
+        if num.scheme == "characteristics" and segments > MAX_SEGMENTS:
+            raise InvalidField(
+                "numerics.segments_per_step",
+                f"gives {segments:.3g} grid segments per patch "
+                f"(at most {MAX_SEGMENTS:g}); use fewer or a larger numerics.dt",
+            )
 
     def _check_model(self) -> None:
         """The model's tables are the model's, and every sized key has its size."""
@@ -285,7 +285,7 @@ class Scenario:
             if not isinstance(getattr(self, name), cls):
                 key = m.section if name == "plant" else name
                 raise InvalidField(f"{key}", f"must be the {m.name} model's table ({cls.__name__})")
-        nX, nz, _ = m.sizes()
+        nX, nz, _ = m.sizes
         sized = {
             "initial.X": nX,
             "initial.X_hat": nX,
