@@ -47,7 +47,7 @@ def test_axis_refuses_a_bad_range_naming_the_key(one_second):
     ):
         with pytest.raises(ScenarioError, match=said) as e:
             maps.axis(one_second, "observer.Gamma", lo, hi, n, log)
-        assert str(e.value).startswith("Γ (both axles)")
+        assert str(e.value).startswith("Γ (every patch)")
     with pytest.raises(ScenarioError, match="Gamma"):  # a value the scenario refuses, before anything runs
         maps.axis(one_second, "observer.Gamma", 1.0, 1e13, 3, True)
 
@@ -144,7 +144,7 @@ def test_the_heatmap_shows_every_cell_the_gaps_the_choice_and_the_setting():
     assert f'fill="{colour(0.0)}" data-cell="0,1"' in svg  # the smallest, 1e-4, darkest
     assert f'fill="{colour(1.0)}" data-cell="2,1"' in svg  # the largest, 1.0, brightest
     assert "0.0001" in svg and ">1<" in svg  # the colour bar in the metric's values (log scale)
-    assert "Γ (both axles) = 1e5, ψ [1/s] = 5: no value" in svg
+    assert "Γ (every patch) = 1e5, ψ [1/s] = 5: no value" in svg
     assert "data-mark" not in heatmap_svg(m, mark=(1e6, 50.0))  # outside the map: no ring
     assert colour(0.0) == "#440154" and colour(1.0) == "#fde725" and colour(2.0) == colour(1.0)
 
