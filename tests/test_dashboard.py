@@ -4,7 +4,6 @@ module, a fresh context per test, one server per test whose port is free after s
 from __future__ import annotations
 
 import math
-import re
 import subprocess
 import sys
 from pathlib import Path
@@ -458,66 +457,6 @@ def test_the_run_waits_for_the_first_browser(serve, page):
     assert s.t == 0.0 and not s.running  # no page yet: nothing missed
     p = page(d)
     assert p.wait(lambda: d.live.latest.t > 0.2)
-
-
-# A MutationObserver that keeps the status line ("t = … s") the page shows when the text
-# it is given first becomes visible: what the page said, whenever the test looks
-SAID_AT = """(text) => {
-  window.__said = null;
-  const deepest = `//*[contains(., "${text}") and not(*[contains(., "${text}")])]`;
-  const status = () => [...document.querySelectorAll("h3")].find(h => h.textContent.includes("t = "));
-  const seen = new MutationObserver(() => {
-    if (window.__said !== null || !document.body.textContent.includes(text)) return;
-    const el = document.evaluate(deepest, document.body, null, XPathResult.FIRST_ORDERED_NODE_TYPE, null)
-      .singleNodeValue;
-    const line = status();
-    if (el && el.checkVisibility() && line) { window.__said = line.parentElement.textContent; seen.disconnect(); }
-  });
-  seen.observe(document.body, {subtree: true, childList: true, characterData: true, attributes: true});
-}"""
-
-
-def test_lecture_mode_starts_paused_and_its_steps_run_the_experiments(serve, page, tmp_path):
-    """Paused at t = 0 with a browser open; "Kill the excitation" runs without steering
-    and the page says θ̂ is frozen within the PE window (1 s) after it; "Γ ×10" pins
-    and restarts with ten times Γ; every plot fits a 1600 × 1000 screen."""
-    d = serve(lecture=True, speed=2.0)
-    p = page(d)
-    p.page.set_viewport_size({"width": 1600, "height": 1000})
-    assert p.wait(lambda: "paused" in p.status())
-    s = d.live.snapshot()
-    assert s.t == 0.0 and not s.running and "t = 0.00 s" in p.status()
-    p.tab("Lecture")
-    frozen = "θ̂ frozen: the steering no longer excites the tyres"
-    p.page.evaluate(SAID_AT, frozen)  # the page notes its own time when it first shows the warning
-    p.click("3. Kill the excitation")
-    assert p.wait(lambda: d.live.latest.running and d.live.latest.scenario.steering.front.amplitude == ())
-    pe = d.live.latest.scenario.run.pe_window
-    assert p.wait(lambda: d.live.latest.t > 0.5)
-    assert p.wait(lambda: p.page.get_by_text(frozen).is_visible()), p.page.locator("body").inner_text()[:2000]
-    said = p.page.evaluate("() => window.__said")
-    t_said = float(re.search(r"t = ([0-9.]+) s", said)[1])
-    assert 0.0 < t_said < 2 * pe + 1.0, said  # the page said it within the window after the excitation stopped
-    p.click("4. Γ ×10 side by side")
-    assert p.wait(lambda: d.live.latest.scenario.observer.Gamma == (5e4, 5e4) and d.pin is not None)
-    p.page.screenshot(path=str(tmp_path / "lecture.png"))
-    bottoms = [
-        p.page.evaluate(
-            "(id) => window.__viserTestpoints.uplots[id].chart.root.getBoundingClientRect().bottom", uuid_of(h)
-        )
-        for h in d.plots
-    ]
-    assert len(bottoms) == 6 and max(bottoms) <= 1000, bottoms  # all six on one screen
-    p.tab("Lecture")
-    p.page.get_by_label("Show the 3D view").check()  # the first column narrows: the 3D view shows beside it
-    left = "(id) => window.__viserTestpoints.uplots[id].chart.root.getBoundingClientRect().left"
-    assert p.wait(lambda: p.page.evaluate(left, uuid_of(d.p_theta)) > 1600 - 300 - 480 - 40)
-    client = next(iter(d.server.get_clients().values()))
-    client.camera.position = (4.0, 3.0, 2.0)  # turned away; the Run tab puts it back
-    assert p.wait(lambda: np.allclose(client.camera.position, (4.0, 3.0, 2.0), atol=1e-3))
-    p.tab("Run")
-    p.click("Reset the 3D view")
-    assert p.wait(lambda: np.allclose(client.camera.position, CAMERA[0], atol=1e-3))
 
 
 def test_two_tabs_share_the_run_help_speed_step_and_divergence(serve, page):

@@ -47,7 +47,7 @@ from .assets import help_markdown
 from .guard import KEYS_STAY_IN_CONTROLS, on_upload_start, uuid_of
 from .guard import install as install_guard
 from .lecture import CSS as LECTURE_CSS
-from .lecture import PLOT_HEIGHT, Lecture
+from .lecture import PLOT_HEIGHT, SIDEBAR, Lecture
 from .live import COLUMNS, MAX_WINDOW, PLOT_RATE, SPEEDS, LiveRun, Snapshot
 from .numerics import lambda_max
 from .numerics import switched as switched_numerics
@@ -349,7 +349,7 @@ class Dashboard:
         self.scene = VehicleScene(self.server.scene, *sc.vehicle.l)
         main = gui.main_panel
         main.dock_left()
-        main.set_width(420)
+        main.set_width(SIDEBAR if self.lecture else 420)
         self.status_md = gui.add_markdown("**rollobs** starting…")
         self._build_playback(gui)
         self._build_log(gui)
@@ -367,10 +367,10 @@ class Dashboard:
             self._build_record(gui)
         with self.tabs.add_tab("Help", viser.Icon.HELP):
             gui.add_markdown(help_markdown())
-        # the plots: one panel, or two side by side in lecture mode
-        self.plot_panels = [gui.add_panel() for _ in range(2 if self.lecture else 1)]
+        # the plots, in one panel (lecture mode: the three charts of the step taken)
+        self.plot_panels = [gui.add_panel()]
         tabs = tuple(p.add_tab("Plots", viser.Icon.CHART_LINE) for p in self.plot_panels)
-        self.plots = Plots(gui, snap, PLOT_HEIGHT if self.lecture else HEIGHT, tabs)
+        self.plots = Plots(gui, snap, PLOT_HEIGHT if self.lecture else HEIGHT, tabs, lecture=self.lecture)
         for p in self.plot_panels:
             p.dock_right()
         if self.lecture:
@@ -389,7 +389,7 @@ class Dashboard:
         hide = ", ".join(f'[id="{uuid_of(sl.handle)}"] + .mantine-NumberInput-root' for sl in logs)
         gui.add_html(
             f"<style>{hide} {{ display: none; }} {LEGEND_CSS}</style>"
-            + (LECTURE_CSS if self.lecture else "")
+            + (LECTURE_CSS + self.lecture_tab.css if self.lecture else "")
             + KEYS_STAY_IN_CONTROLS
         )
 
@@ -837,8 +837,19 @@ class Dashboard:
         self.live.restart()
 
     def _on_unpin(self, event) -> None:
-        self._pin = None
-        self._show_pin_controls(False)
+        self.unpin()
+
+    def unpin(self) -> None:
+        """Clear the pin, if any."""
+        if self._pin is not None:
+            self._pin = None
+            self._show_pin_controls(False)
+
+    def set_window(self, seconds: float) -> None:
+        """The plot window, as its slider would set it (the slider follows)."""
+        seconds = float(np.clip(seconds, self.window.min, self.window.max))
+        self.window.value = seconds
+        self.live.set_window(seconds)
 
     def _show_pin_controls(self, pinned: bool) -> None:
         for h in (self.unpin_btn, self.align_dd, self.pin_md):
@@ -1075,10 +1086,10 @@ class Dashboard:
         if text:
             self._text_at = now
             self._md(self.status_md, readouts.status(snap))
-            said = readouts.readouts(snap)
-            self._md(self.readout_md, said)
-            if self.lecture:
-                self._md(self.lecture_tab.readout_md, said)
+            self._md(self.readout_md, readouts.readouts(snap))
+            if self.lecture:  # (the 3D view's key: the checkbox's hint, for room)
+                self._md(self.lecture_tab.readout_md, readouts.readouts(snap, key=False))
+                self.lecture_tab.show(snap)
         pin = self._pin
         shift, how = pin.shift(snap, str(self.align_dd.value)) if pin is not None else (0.0, "")
         self.plots.update(snap, pin, shift)

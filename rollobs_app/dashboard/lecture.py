@@ -1,95 +1,367 @@
 """Lecture mode (``rollobs serve --lecture``): the Help's "Try this" experiments as
-one-click steps, each with two sentences for the audience, and the page's CSS for a
-projector (larger text, shorter plots, so that every plot fits on a 1600 × 1000
-screen beside the controls). The steps act on the dashboard only through its public
-commands (``Lecture(gui, dash)``: ``dash.live``, ``dash.jump_now``, ``dash.pin_now``)."""
+one-click steps, and the page's CSS for a projector.
+
+Each step is a script: a bundled scenario with its changes from t = 0 (``Step.setup``),
+timed edits (``Step.events``) and the time its run stops (``Step.until``). Taking a
+step starts that run afresh (``LiveRun.play``), whatever ran before, so the steps
+may be taken in any order, or again, with the same result; "Γ ×10" is ten times the
+scenario's Γ. The step's two sentences say what the run shows, in words; its figures
+come from the run itself (``Step.figures``, through ``core.metrics`` as ``rollobs
+run`` counts them) and show under the sentences once the run stops or is paused
+(``Step.showed``). ``tests/test_lecture.py`` runs every step and checks each claim
+against those figures and against ``rollobs run``'s own run of the same script.
+
+The steps act on the dashboard only through its public commands (``Lecture(gui,
+dash)``: ``dash.live``, ``dash.jump_now``, ``dash.unpin``, ``dash.set_window``,
+``dash.plots.show_only``)."""
 
 from __future__ import annotations
 
 import dataclasses
+import html
 from collections.abc import Callable
+from types import SimpleNamespace
 from typing import Any
 
-from ..scenario import load, resolve
+import numpy as np
+
+from ..core.metrics import CONVERGENCE_TOL, convergence_times
+from ..core.problem import Event
+from ..scenario import Scenario, load, resolve
+from .guard import uuid_of
+from .live import COL
+from .readouts import fmt
+
+TOL = f"{100 * CONVERGENCE_TOL:g} %"
+KILL_AT = 3.0  # [s] step 3: the steering goes straight here, θ̂ having converged
+WAIT_AT = 3.0  # [s] step 2: the run waits here for "Friction jump now"
+AFTER_JUMP = 5.0  # [s] step 2: the run stops this long after the jump
+STRAIGHT = {"kind": "sines", "amplitude": [], "omega": [], "phase": [], "offset": 0.0}
 
 
-@dataclasses.dataclass(frozen=True, slots=True)
+@dataclasses.dataclass(frozen=True)
+class Run:
+    """What a step's figures are computed from: its run since t = 0, sample by sample
+    (the live ring's rows, or a ``Trajectory``), with its observer variants."""
+
+    t: np.ndarray  # (m,)
+    theta: np.ndarray  # (m, 2)
+    theta_hat: np.ndarray  # (m, 2)
+    norm_err: np.ndarray  # (m,)
+    pe: np.ndarray  # (m,)
+    variants: dict[str, tuple[np.ndarray, np.ndarray]]  # name → θ̂ (m, 2), ‖(X̃, z̃)‖ (m,)
+    scenario: Scenario  # its t = 0 scenario
+
+    @classmethod
+    def of_rows(cls, rows: np.ndarray, variant_rows: np.ndarray, scenario: Scenario) -> Run:
+        """From the live run's ring (``LiveRun.ring_rows``: ``COLUMNS``, and each
+        variant's θ̂1, θ̂2, ‖(X̃, z̃)‖)."""
+        c = lambda *names: rows[:, [COL[n] for n in names]]  # noqa: E731
+        names = [v.name for v in scenario.observer.variant]
+        variants = {n: (variant_rows[:, 3 * i : 3 * i + 2], variant_rows[:, 3 * i + 2]) for i, n in enumerate(names)}
+        return cls(
+            rows[:, COL["t"]],
+            c("theta_1", "theta_2"),
+            c("theta_hat_1", "theta_hat_2"),
+            rows[:, COL["norm_err"]],
+            rows[:, COL["pe_level"]],
+            variants,
+            scenario,
+        )
+
+    @classmethod
+    def of_trajectory(cls, traj) -> Run:
+        """From a ``Trajectory`` of ``simulate_scenario`` (``rollobs run``'s)."""
+        return cls(
+            traj.t,
+            traj.theta,
+            traj.theta_hat,
+            traj.norm_err,
+            traj.pe_level,
+            {n: (tr.theta_hat, tr.norm_err) for n, tr in traj.variants.items()},
+            traj.scenario,
+        )
+
+    def phases(self, theta_hat: np.ndarray | None = None) -> list[dict]:
+        """``core.metrics.convergence_times`` of θ̂ (the main observer's, or ``theta_hat``)."""
+        th = self.theta_hat if theta_hat is None else theta_hat
+        return convergence_times(SimpleNamespace(t=self.t, theta=self.theta, theta_hat=th))
+
+
+def _after(phase: dict) -> float | None:
+    """How long after its start a phase's θ̂ converged (None: not by the run's end)."""
+    return None if phase["t_converged"] is None else phase["t_converged"] - phase["t_start"]
+
+
+def _from(t: float | None) -> str:
+    """ "from t = 1.84 s on", or "not yet" (not converged by the run's end)."""
+    return "not yet" if t is None else f"from t = {t:.2f} s on"
+
+
+def _later(v: float | None) -> str:
+    """ "1.48 s later", or "not yet"."""
+    return "not yet" if v is None else f"{v:.2f} s later"
+
+
+def _vec(v) -> str:
+    return "[" + ", ".join(f"{x:.2f}" for x in v) + "]"
+
+
+# --- the figures of each step, from its run, and the line that states them ---------------
+def _jump_figures(run: Run) -> dict:
+    ph = run.phases()
+    return {
+        "settled": ph[0]["t_converged"],
+        "t_jump": ph[1]["t_start"] if len(ph) > 1 else None,
+        "after_jump": _after(ph[1]) if len(ph) > 1 else None,
+    }
+
+
+def _jump_showed(f: dict) -> str:
+    first = f"θ̂ is within {TOL} of θ {_from(f['settled'])}"
+    if f["t_jump"] is None:
+        return first + "; no jump yet."
+    return f"{first}; after the jump at t = {f['t_jump']:.2f} s, within {TOL} again: {_later(f['after_jump'])}."
+
+
+def _kill_figures(run: Run) -> dict:
+    ph = run.phases()
+    th, thh = run.theta[-1], run.theta_hat[-1]
+    high = run.pe >= run.scenario.run.pe_threshold
+    since = None if high[-1] else float(run.t[np.flatnonzero(high)[-1] + 1]) if high.any() else float(run.t[0])
+    return {
+        "settled": ph[0]["t_converged"],
+        "t_jump": ph[1]["t_start"] if len(ph) > 1 else None,
+        "after_jump": _after(ph[1]) if len(ph) > 1 else None,
+        "theta": th.tolist(),
+        "theta_hat": thh.tolist(),
+        "error": (100 * (thh - th) / th).tolist(),  # [%] per axle, at the run's end
+        "pe_low_since": since,  # PE level below the threshold from this time on
+        "t": float(run.t[-1]),
+    }
+
+
+def _kill_showed(f: dict) -> str:
+    text = f"θ̂ is within {TOL} of θ {_from(f['settled'])}."
+    if f["pe_low_since"] is not None:
+        text += f" The PE level is below its threshold from t = {f['pe_low_since']:.2f} s on."
+    if f["t_jump"] is not None:
+        e1, e2 = f["error"]
+        text += (
+            f" After the jump at t = {f['t_jump']:.2f} s, θ = {_vec(f['theta'])} and θ̂ = "
+            f"{_vec(f['theta_hat'])} at t = {f['t']:.2f} s: off by {e1:+.0f} %, {e2:+.0f} %"
+            + (
+                f", not back within {TOL}."
+                if f["after_jump"] is None
+                else f"; back within {TOL} {_later(f['after_jump'])}."
+            )
+        )
+    return text
+
+
+def _gamma_figures(run: Run) -> dict:
+    (name, (thv, _)), *_ = run.variants.items()
+    main, variant = run.phases(), run.phases(thv)
+    return {
+        "variant": name,
+        "gamma": run.scenario.observer.Gamma[0],
+        "gamma_variant": run.scenario.observer.of(run.scenario.observer.variant[0]).Gamma[0],
+        "settled": (main[0]["t_converged"], variant[0]["t_converged"]),
+        "t_jump": main[1]["t_start"] if len(main) > 1 else None,
+        "after_jump": (_after(main[1]), _after(variant[1])) if len(main) > 1 else (None, None),
+    }
+
+
+def _gamma_showed(f: dict) -> str:
+    (a0, b0), (a1, b1) = f["settled"], f["after_jump"]
+    g, gv = fmt(f["gamma"]), fmt(f["gamma_variant"])
+    text = f"θ̂ within {TOL} of θ: {_from(a0)} with Γ = {g}, {_from(b0)} with Γ = {gv}."
+    if f["t_jump"] is not None:
+        text += f" After the jump at t = {f['t_jump']:.2f} s: {_later(a1)} with Γ = {g}, {_later(b1)} with Γ = {gv}."
+    return text
+
+
+def _mismatch_figures(run: Run) -> dict:
+    (name, (thv, nev)), *_ = run.variants.items()
+    return {
+        "variant": name,
+        "theta_gap": float(np.max(np.abs(run.theta_hat - thv))),  # the most the two θ̂ differ
+        "norm_err": (float(run.norm_err[-1]), float(nev[-1])),  # at the run's end: main, variant
+        "ratio": run.scenario.observer.vx_hat_ratio,
+        "t": float(run.t[-1]),
+    }
+
+
+def _mismatch_showed(f: dict) -> str:
+    a, b = f["norm_err"]
+    gap = "not at all" if f["theta_gap"] == 0 else f"by at most {f['theta_gap']:.1e}"
+    return (
+        f"The two θ̂ differ {gap}. At t = {f['t']:.2f} s, ‖(X̃, z̃)‖ = {a:.1e} with "
+        f"v̂x = {f['ratio']:g} vx, {b:.1e} with the true speed."
+    )
+
+
+def _noise_figures(run: Run) -> dict:
+    last = run.t >= run.t[-1] - 1.0  # the run's last second
+    th, thh = run.theta[last], run.theta_hat[last]
+    return {
+        "bias": (100 * (thh - th).mean(0) / th.mean(0)).tolist(),  # [%] mean over the last second
+        "spread": (100 * (thh - th).std(0) / th.mean(0)).tolist(),  # [%] its standard deviation
+        "norm_err": float(100 * run.norm_err[-1] / run.norm_err[0]),  # [%] of its initial value
+        "t": float(run.t[-1]),
+    }
+
+
+def _noise_showed(f: dict) -> str:
+    (b1, b2), (s1, s2) = f["bias"], f["spread"]
+    return (
+        f"Over its last second θ̂ is off by {b1:+.0f} % (front) and {b2:+.0f} % (rear) on "
+        f"average, ± {s1:.0f} %, {s2:.0f} %; ‖(X̃, z̃)‖ at t = {f['t']:.2f} s is "
+        f"{f['norm_err']:.1f} % of its initial value."
+    )
+
+
+# --- the steps -------------------------------------------------------------------------
+def _held(sc: Scenario) -> dict:
+    """θ held at its first level (no scheduled jump)."""
+    f = sc.friction
+    return {"friction.theta_1": [[0.0, f.theta_1[0][1]]], "friction.theta_2": [[0.0, f.theta_2[0][1]]]}
+
+
+def _gamma_x10(sc: Scenario) -> dict:
+    g = sc.observer.Gamma
+    return {"observer.variant": [{"name": "Γ ×10", "Gamma": [10 * g[0], 10 * g[1]]}]}
+
+
+def _facts(sc: Scenario) -> dict:
+    """The scenario's own values that a step's sentences name."""
+    f, ob = sc.friction, sc.observer
+    return {
+        "theta_a": _vec([f.theta_1[0][1], f.theta_2[0][1]]),
+        "theta_b": _vec([f.theta_1[-1][1], f.theta_2[-1][1]]),
+        "t_jump": f"{f.theta_1[-1][0]:g}",
+        "gamma": fmt(ob.Gamma[0]),
+        "gamma10": fmt(10 * ob.Gamma[0]),
+        "ratio": f"{ob.vx_hat_ratio:g}",
+        "slower": f"{100 * (1 - ob.vx_hat_ratio):.0f}",
+        "rate": f"{sc.sensors.sample_rate:g}",
+        "kill": f"{KILL_AT:g}",
+        "wait": f"{WAIT_AT:g}",
+        "after": f"{AFTER_JUMP:g}",
+    }
+
+
+@dataclasses.dataclass(frozen=True)
 class Step:
     title: str
-    says: str  # two sentences
-    act: Callable[[Any], None]  # act(dashboard): sets the run up; the Lecture tab then runs it
+    says: str  # two sentences; {names} are the scenario's values (``_facts``)
+    file: str  # the bundled scenario it starts from
+    figures: Callable[[Run], dict]  # its figures, from its run
+    showed: Callable[[dict], str]  # the line that states them
+    setup: Callable[[Scenario], dict] = lambda sc: {}  # changes from t = 0
+    events: tuple[tuple[float, str, Any], ...] = ()  # timed edits (t, key, value)
+    until: float | None = None  # the run stops here (None: the scenario's duration)
+    plots: tuple[str, ...] = ("theta", "err", "pe")  # the charts it shows (``Plots.NAMES``)
+    waits: bool = False  # it waits for "Friction jump now" at ``until``
 
+    def scenario(self) -> Scenario:
+        """Its t = 0 scenario: the bundled file with the step's changes."""
+        sc = load(resolve(self.file))
+        changes = self.setup(sc)
+        return sc.edits(changes) if changes else sc
 
-def _scenario(name: str) -> Callable[[Any], None]:
-    def act(dash) -> None:
-        dash.live.load(load(resolve(name)), name)
+    def script(self) -> tuple[Scenario, list[Event], float]:
+        """Its scenario, its timed edits and where its run stops."""
+        sc = self.scenario()
+        events = [Event(t, round(t / sc.numerics.dt), key, value) for t, key, value in self.events]
+        return sc, events, sc.run.duration if self.until is None else self.until
 
-    return act
-
-
-def _no_steering(dash) -> None:
-    st = dash.live.latest.scenario.steering.front
-    dash.live.edit("steering.front", {"kind": "sines", "amplitude": [], "omega": [], "offset": st.offset}, follow=True)
-
-
-def _gamma_x10(dash) -> None:
-    g = dash.live.latest.scenario.observer.Gamma
-    dash.pin_now()
-    dash.live.edit("observer.Gamma", [10 * g[0], 10 * g[1]], follow=True)
-    dash.live.restart()
-
-
-def _mismatch(dash) -> None:
-    dash.live.edit("observer.vx_hat_ratio", 0.8, follow=True)
+    def text(self) -> str:
+        return self.says.format(**_facts(self.scenario()))
 
 
 STEPS = (
     Step(
         "1. The paper's jump",
-        "The road's θ falls from [1.2, 0.8] to [0.6, 0.4] at t = 5 s: the tyres grip "
-        "better. From two sensors per axle, θ̂ finds the new values within about a second.",
-        _scenario("paper_mu_split"),
+        "The road's θ falls from {theta_a} to {theta_b} at t = {t_jump} s: the tyres grip better. "
+        "From two sensors per axle, θ̂ finds the first values and then the new ones.",
+        "paper_mu_split",
+        _jump_figures,
+        _jump_showed,
     ),
     Step(
         "2. Friction jump now",
-        "The road changes under the car at this instant. Watch θ̂ leave the old values "
-        "and settle on the new ones; the readout gives the time it took.",
-        lambda dash: dash.jump_now(),
+        "The road keeps θ = {theta_a}; the run waits at t = {wait} s with θ̂ on it. Press "
+        "*Friction jump now*: θ changes at that instant, θ̂ leaves the old values and settles on "
+        "the new ones, and the run stops {after} s later.",
+        "paper_mu_split",
+        _jump_figures,
+        _jump_showed,
+        setup=_held,
+        until=WAIT_AT,
+        waits=True,
     ),
     Step(
         "3. Kill the excitation",
-        "The steering goes straight: the tyres no longer work, so the measurements say "
-        "nothing new about θ. The PE level falls to zero and θ̂ freezes where it is.",
-        _no_steering,
+        "θ̂ finds θ under the paper's steering; at t = {kill} s the steering goes straight, so the "
+        "tyres no longer work and the measurements say nothing new about θ. At t = {t_jump} s the "
+        "road changes, and θ̂ does not follow: the readout says it is frozen.",
+        "paper_mu_split",
+        _kill_figures,
+        _kill_showed,
+        events=((KILL_AT, "steering.front", STRAIGHT),),
+        plots=("theta", "pe", "y"),
     ),
     Step(
         "4. Γ ×10 side by side",
-        "The run so far stays as faint traces, and a new run starts from t = 0 with ten "
-        "times the adaptation gain Γ. θ̂ converges faster, at the price of larger swings.",
-        _gamma_x10,
+        "Two observers on the same car and sensors: the scenario's Γ = {gamma}, and a variant with "
+        "ten times it, Γ = {gamma10}, in its own colour. With Γ ×10, θ̂ converges sooner, after "
+        "the start and after the jump at t = {t_jump} s.",
+        "paper_mu_split",
+        _gamma_figures,
+        _gamma_showed,
+        setup=_gamma_x10,
+        plots=("theta", "err", "pe"),
     ),
     Step(
         "5. Speed mismatch",
-        "The observer now believes the car is 20 % slower than it is (v̂x = 0.8 vx). Its "
-        "bristle profiles are wrong, yet θ̂ is not affected: the estimator uses the boundary values only.",
-        _mismatch,
+        "The main observer believes the car is {slower} % slower than it is (v̂x = {ratio} vx); a "
+        "variant has the true speed. Its state and bristle profiles are off, yet θ̂ is the same "
+        "for both: the estimator uses the boundary values only.",
+        "speed_mismatch",
+        _mismatch_figures,
+        _mismatch_showed,
+        setup=lambda sc: {"observer.variant": [{"name": "true speed", "vx_hat_ratio": 1.0}]},
+        plots=("theta", "err", "prof"),
     ),
     Step(
         "6. Noisy sensors",
-        "A smart tyre measures once per revolution, with noise. The vehicle states stay "
-        "accurate, while θ̂ comes out biased: noise and sampling cost the estimate most.",
-        _scenario("noisy_sensors"),
+        "A smart tyre measures once per revolution ({rate} Hz), with noise. The vehicle states "
+        "stay accurate, while θ̂ comes out biased.",
+        "noisy_sensors",
+        _noise_figures,
+        _noise_showed,
+        plots=("theta", "state", "y"),
     ),
 )
 
-# the page for a projector: larger text (Mantine sizes in rem); the plots in two
-# columns of three, PLOT_HEIGHT px each, fit a 1000 px tall screen. The first column
-# is PLOT_WIDTH px wide on a 1600 px screen, or PLOT_WIDTH_3D beside the 3D view
-# (``show_3d``); viser 1.1 keeps a second panel docked on the right at its own width
-# (about 300 px: set_width has no effect on it)
-CSS = "<style>html { font-size: 19px; } .mantine-Text-root, .mantine-InputWrapper-label { font-size: 1rem; }</style>"
-PLOT_HEIGHT = 200
-PLOT_WIDTH, PLOT_WIDTH_3D = 860, 480
+# the page for a projector: larger text (Mantine sizes in rem), the control panel a
+# little wider; the plots in one panel, the three a step shows one above the other
+# (PLOT_HEIGHT px each fit a 1000 px tall screen). The panel is PLOT_WIDTH px wide on a
+# 1600 px screen, or PLOT_WIDTH_3D beside the 3D view (``show_3d``). viser 1.1.1 keeps
+# MIN_CANVAS px of the 3D canvas between docked panels whatever their widths (its
+# client's MIN_CANVAS_PX; wider panels are scaled down to leave it): with the 3D view
+# off, that strip shows the car from above
+CSS = (
+    "<style>html { font-size: 17px; } .mantine-Text-root, .mantine-InputWrapper-label { font-size: 1rem; } "
+    # viser pulls a chart's legend 1em up over its canvas, onto the x axis label: not here
+    ".uplot .u-legend { font-size: 15px !important; margin-top: 0 !important; } "
+    ".u-title { font-size: 17px !important; }</style>"
+)
+SIDEBAR = 440  # [px] the control panel's width in lecture mode
+MIN_CANVAS = 120  # [px]
+PLOT_HEIGHT = 215
+PLOT_WIDTH, PLOT_WIDTH_3D = 1600 - SIDEBAR - MIN_CANVAS, 640
 
 
 class Lecture:
@@ -97,23 +369,91 @@ class Lecture:
 
     def __init__(self, gui, dash) -> None:
         self.dash = dash
-        gui.add_markdown("Each step sets the run up and runs it; the two sentences are what it shows.")
-        self.readout_md = gui.add_markdown("")  # the Run tab's readouts, here too
+        self.step: Step | None = None
+        self._run_id: int | None = None  # the run of the step taken
+        self._figures_of: tuple | None = None  # (run id, version) the figures are of
+        self.figures: dict | None = None
         self.buttons = []
         for step in STEPS:
             b = gui.add_button(step.title)
             b.on_click(lambda e, step=step: self.take(step))
-            gui.add_markdown(f"<small>{step.says}</small>")
             self.buttons.append(b)
+        self.says_md = gui.add_markdown("Each step sets a run up from t = 0 and runs it.")
+        self.jump_btn = gui.add_button("Friction jump now", color="orange", visible=False)
+        self.jump_btn.on_click(lambda e: self.jump())
+        self.showed_md = gui.add_markdown("")
+        self.controls = gui.add_button_group("Lecture run", ("Run", "Pause", "Step", "Restart"))
+        self.controls.on_click(lambda e: self.control(e.target.value))
+        self.readout_md = gui.add_markdown("")  # the Run tab's readouts, here too
         self.show_3d = gui.add_checkbox(
-            "Show the 3D view", False, hint="Off: the plots take the width of the screen, in two columns"
+            "Show the 3D view",
+            False,
+            hint="The car from above, bristles ×40: blue = z (truth), orange = ẑ (observer). "
+            "Off: the plots take the width of the screen",
         )
         self.show_3d.on_update(lambda e: self.layout())
 
+    @property
+    def css(self) -> str:
+        """The page's CSS for the tab: compact step buttons, so that a step's sentences
+        and readouts fit beside them."""
+        ids = [f'[id="{uuid_of(b)}"]' for b in self.buttons]
+        boxes = ", ".join(f"div:has(> {i})" for i in ids)  # viser's box around a button: 0.5em below
+        return f"<style>{', '.join(ids)} {{ height: 1.6rem; }} {boxes} {{ padding-bottom: 0.25em !important; }}</style>"
+
     def take(self, step: Step) -> None:
-        step.act(self.dash)
+        """Start ``step``'s run afresh: its scenario from t = 0, its timed edits, its end;
+        no pin, the plot window its whole run, its charts."""
+        sc, events, until = step.script()
+        self._run_id = None  # until its run is on: no figures of another run under its sentences
+        self.step, self.figures, self._figures_of = step, None, None
+        self.dash.unpin()
+        self.dash.set_window(until)
+        self.dash.plots.show_only(step.plots)
+        self.jump_btn.visible = step.waits
+        self.says_md.content = f"**{html.escape(step.title)}**\n\n{step.text()}"
+        self.showed_md.content = ""
+        self.dash.live.play(sc, step.file, events, until)
+        self.dash.live.run()
+        self._run_id = self.dash.live.snapshot().run_id
+
+    def jump(self) -> None:
+        """Step 2: θ to its other level now; the run goes on for ``AFTER_JUMP`` s."""
+        t = self.dash.live.snapshot().t
+        self.dash.jump_now()
+        self.dash.live.until(t + AFTER_JUMP)
         self.dash.live.run()
 
+    def control(self, what: str) -> None:
+        live = self.dash.live
+        if what == "Restart":
+            if self.step is not None:
+                self.take(self.step)
+            else:
+                live.reset()
+        else:
+            {"Run": live.run, "Pause": live.pause, "Step": live.step_once}[what]()
+
+    def run_now(self) -> Run:
+        """The step's run so far (the live run's, at full rate)."""
+        rows, variant_rows, sc = self.dash.live.request(lambda r: (*r.ring_rows(), r.start_scenario))
+        return Run.of_rows(rows, variant_rows, sc)
+
+    def show(self, snap) -> None:
+        """The line of the step's figures, once its run stops or pauses (UI thread)."""
+        step = self.step
+        if step is None or snap.run_id != self._run_id:
+            text = ""
+        elif snap.running:
+            text = f"<small>This run's figures show here when it stops (t = {snap.t_end or 0:.2f} s) or pauses.</small>"
+        else:
+            if self._figures_of != (snap.run_id, snap.version):
+                self.figures = step.figures(self.run_now())
+                self._figures_of = (snap.run_id, snap.version)
+            text = f"**This run:** {step.showed(self.figures)}"
+        if self.showed_md.content != text:
+            self.showed_md.content = text
+
     def layout(self) -> None:
-        """The plot columns' width: the whole screen, or room for the 3D view."""
+        """The plots' width: the whole screen, or room for the 3D view."""
         self.dash.plot_panels[0].set_width(PLOT_WIDTH_3D if self.show_3d.value else PLOT_WIDTH)

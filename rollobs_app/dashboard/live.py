@@ -181,7 +181,7 @@ class Snapshot:
     engine: str = "numpy"  # what steps the run: "numpy", or "numba" (compiled)
     follows: int = 0  # ``LiveRun.follows`` when published: the controls resync as it changes
     log: str | None = None  # the measurement log the run is on (its name), if any
-    t_end: float | None = None  # the log's duration [s]
+    t_end: float | None = None  # the log's duration, or where a live run stops (``play``, ``until``) [s]
     from_start: bool = False  # on a log: edits re-run it from its start
     truth: bool = True  # the run has a plant (not a log): θ, the states and z are known
     known: np.ndarray | None = None  # (len(COLUMNS),) the columns the run has (the others are NaN)
@@ -307,6 +307,16 @@ class LiveRun:
     def load(self, scenario: Scenario, name: str | None = None) -> None:
         self._q.put(("load", scenario, name or scenario.meta.name))
 
+    def play(self, scenario: Scenario, name: str, events=(), until: float | None = None) -> None:
+        """A fresh run of ``scenario`` from t = 0 (as ``load``) whose timed edits
+        ``events`` (``core.problem.Event``) apply at their steps, as a recording's do,
+        and which stops at ``until`` (a lecture step: dashboard/lecture.py)."""
+        self._q.put(("play", scenario, name, tuple(events), until))
+
+    def until(self, t: float | None) -> None:
+        """The live run stops at time ``t`` (None: it goes on); Run goes on past it."""
+        self._q.put(("until", t))
+
     def set_speed(self, speed: float) -> None:
         self._q.put(("speed", float(speed)))
 
@@ -415,11 +425,10 @@ class LiveRun:
                     self._target = None
                     self._anchor()
             elif self.running and self.sim.status == "running":
-                due = self._due()
-                if self._end_n is not None:
-                    due = min(due, self._end_n - self.sim.n)
+                due = self._room(self._due())
                 if due > 0:
                     self._advance(due, deadline=time.perf_counter() + 0.02)
+                self._scripted()
                 if self._at_end():
                     self.running = False
             now = self._clock()
@@ -531,6 +540,31 @@ class LiveRun:
     def _at_end(self) -> bool:
         return self._end_n is not None and self.sim.n >= self._end_n
 
+    # --- a scripted run (``play``, ``until``; the simulation thread) -----------------------
+    def _until(self, t: float | None) -> None:
+        if self.log is None:  # a log ends where it ends
+            self._end_n = None if t is None else max(self.sim.n, round(t / self.sim.h))
+
+    def _room(self, steps: int) -> int:
+        """``steps`` cut at the run's end (a log's, a lecture step's) and at its next
+        scripted edit."""
+        if self._end_n is not None:
+            steps = min(steps, self._end_n - self.sim.n)
+        if self._script:
+            steps = min(steps, self._script[0].step - self.sim.n)
+        return steps
+
+    def _scripted(self) -> None:
+        """The scripted edits due at this step, applied as one (the controls follow)."""
+        due = []
+        while self._script and self._script[0].step <= self.sim.n:
+            ev = self._script.pop(0)
+            due.append((ev.key, ev.value))
+        if due:
+            self.follows += 1
+            self._apply_edits(due)
+            self._edited_at = self.ring.n
+
     def _seek(self, t: float) -> None:
         """Back to the newest checkpoint at or before ``t`` (or ahead to it, if the run
         was there before), then flat out to ``t``."""
@@ -604,6 +638,8 @@ class LiveRun:
         if kind == "run":
             if self._at_end():  # a log played to its end plays again from its start
                 self._seek(0.0)
+                if self.log is None:  # a live run stopped at its end (``until``) goes on
+                    self._end_n = None
             if self.sim.status == "running":
                 self.running = True
                 self._anchor()
@@ -614,18 +650,23 @@ class LiveRun:
         elif kind == "step":
             self.running = False
             if self.sim.status == "running":
-                steps = cmd[1] or self.plot_every
-                if self._end_n is not None:
-                    steps = min(steps, self._end_n - self.sim.n)
-                n_end = self.sim.n + steps
+                self._scripted()
+                n_end = self.sim.n + self._room(cmd[1] or self.plot_every)
                 while self.sim.n < n_end and self.sim.status == "running":
                     self._advance(n_end - self.sim.n, deadline=math.inf)
+                self._scripted()
         elif kind == "reset":
             self._load(self.loaded, self.name)
         elif kind == "restart":
             self._load(self.loaded, self.name, settings=self.scenario)
         elif kind == "load":
             self._load(cmd[1], cmd[2])
+        elif kind == "play":
+            self._load(cmd[1], cmd[2])
+            self._script = sorted(cmd[3], key=lambda ev: ev.step)
+            self._until(cmd[4])
+        elif kind == "until":
+            self._until(cmd[1])
         elif kind == "speed":
             self.speed = float(np.clip(cmd[1], *SPEEDS))
             self._anchor()
@@ -731,6 +772,7 @@ class LiveRun:
         seconds = HISTORY_SECONDS if self.log is None else self.log.measured.duration
         self.history = Ring(math.ceil(seconds * HISTORY_RATE - 1e-9) + 1, len(PIN_COLUMNS))
         self._end_n = None if self.log is None else int(self.log.measured.duration / h + 1e-9)
+        self._script: list[Event] = []  # timed edits still to come (``play``), by step
         self._target: int | None = None  # a seek's step, until reached
         self._known: np.ndarray | None = None  # the ring columns this run has
         self._checkpoints: dict[int, _Checkpoint] = {}  # ring rows → the run then
@@ -823,7 +865,7 @@ class LiveRun:
             engine=self.sim.engine,
             follows=self.follows,
             log=None if log is None else log.path.name,
-            t_end=None if log is None else self._end_n * self.sim.h,
+            t_end=None if self._end_n is None else self._end_n * self.sim.h,
             from_start=self.from_start,
             truth=log is None,
             known=self._known,
@@ -855,6 +897,11 @@ class LiveRun:
         if len(fine):
             coarse = coarse[coarse[:, 0] < fine[0, 0]]
         return np.concatenate([coarse, fine]), self.conv.t_change, self.start_scenario, len(self.events)
+
+    def ring_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every row the ring holds (``COLUMNS``; the last ``MAX_WINDOW`` s at full rate)
+        and the variants' rows beside them (θ̂1, θ̂2, ‖(X̃, z̃)‖ each): a lecture step's run."""
+        return self.ring.last(len(self.ring)), self.variant_ring.last(len(self.variant_ring))
 
     def window_table(self) -> tuple[tuple[str, ...], np.ndarray]:
         """Full-resolution rows of the current plot window (for the CSV export)."""

@@ -29,6 +29,7 @@ FAINT_BLUE, FAINT_RED, FAINT_PURPLE, FAINT_GREEN = (
     )
 )
 HEIGHT = 190  # px per chart: six share the panel
+LECTURE_FONT = 14  # [px] tick and axis label text in lecture mode (legends and titles: lecture.CSS)
 PADDING = (12, 10, 0, 0)  # px (top, right, bottom, left; 0: uPlot sizes it)
 
 ALIGNS = ("run start", "friction change")  # what a pin lines up on (``Pin.shift``)
@@ -89,17 +90,31 @@ class Plots:
     """``Plots(gui, snap)`` adds the six charts (in this order) where the gui is
     placing elements; ``update(snap, pin)`` gives them the snapshot's data."""
 
-    def __init__(self, gui, snap: Snapshot, height: int = HEIGHT, containers: tuple = ()) -> None:
-        """``containers``: viser tabs to spread the charts over, in order (lecture mode:
-        two side by side); none: where the gui is placing elements."""
+    NAMES = ("theta", "state", "err", "pe", "y", "prof")  # the charts, in order
+
+    def __init__(
+        self, gui, snap: Snapshot, height: int = HEIGHT, containers: tuple = (), lecture: bool = False
+    ) -> None:
+        """``containers``: viser tabs to spread the charts over, in order; none: where
+        the gui is placing elements. ``lecture``: text at ``LECTURE_FONT`` px, with the
+        room it needs, for a projector."""
         self._gui, self._cols = gui, containers or (contextlib.nullcontext(),)
+        self._only: tuple[str, ...] | None = None  # the charts shown (``show_only``; None: all)
+        font = {"font": f"{LECTURE_FONT}px sans-serif", "labelFont": f"bold {LECTURE_FONT}px sans-serif"}
+        # uPlot's axis sizes are px; its default (50) clips "−10,000" at 14 px
+        x_room = dict(labelSize=24, labelGap=2, size=40, **font) if lecture else dict(labelSize=16, labelGap=0, size=34)
+        y_room = dict(size=70, labelSize=24, **font) if lecture else {}
+
+        def Y(**kw) -> up.Axis:  # noqa: N802 (a y axis, sized for its text)
+            return up.Axis(**kw, **y_room)
+
         specs: list[tuple[tuple, dict]] = []  # the charts' (data, series), and the rest
 
         def add_uplot(*args, **kw):
             specs.append((args, kw))
 
         x = up.Scale(time=False, auto=True)
-        axis_t = up.Axis(label="t [s]", labelSize=16, labelGap=0, size=34)  # compact: six plots share the panel
+        axis_t = up.Axis(label="t [s]", **x_room)  # compact: six plots share the panel
         e = np.zeros(2)
         h = height
         leg = up.Legend(show=True, live=False)
@@ -116,7 +131,7 @@ class Plots:
             ),
             title="θ̂ against θ  (larger θ = more slippery)",
             scales={"x": x, "y": up.Scale(auto=True)},
-            axes=(axis_t, up.Axis(label="θ")),
+            axes=(axis_t, Y(label="θ")),
             legend=leg,
             height=h,
         )
@@ -131,7 +146,7 @@ class Plots:
             ),
             title="v_y [m/s] and r [rad/s] against their estimates",
             scales={"x": x, "y": up.Scale(auto=True, range=at_least(-0.05, 0.05))},
-            axes=(axis_t, up.Axis()),
+            axes=(axis_t, Y()),
             legend=leg,
             height=h,
         )
@@ -146,7 +161,7 @@ class Plots:
             ),
             title="Errors, log₁₀ (−3 = 0.001)",
             scales={"x": x, "y": up.Scale(auto=True)},
-            axes=(axis_t, up.Axis(label="log₁₀")),
+            axes=(axis_t, Y(label="log₁₀")),
             legend=leg,
             height=h,
         )
@@ -157,8 +172,8 @@ class Plots:
             scales={"x": x, "pe": up.Scale(auto=True, range=at_least(0.0, 0.01)), "V": up.Scale(auto=True)},
             axes=(
                 axis_t,
-                up.Axis(scale="pe", label="PE"),
-                up.Axis(scale="V", side=1, label="log₁₀ V", grid={"show": False}),
+                Y(scale="pe", label="PE"),
+                Y(scale="V", side=1, label="log₁₀ V", grid={"show": False}),
             ),
             legend=leg,
             height=h,
@@ -174,7 +189,7 @@ class Plots:
             ),
             title="Measurements Y1 [m/s] (left, solid), Y2 [m/s²] (right, dashed)",
             scales={"x": x, "y1": up.Scale(auto=True), "y2": up.Scale(auto=True)},
-            axes=(axis_t, up.Axis(scale="y1"), up.Axis(scale="y2", side=1, grid={"show": False})),
+            axes=(axis_t, Y(scale="y1"), Y(scale="y2", side=1, grid={"show": False})),
             legend=leg,
             height=h,
         )
@@ -190,7 +205,7 @@ class Plots:
             ),
             title="Bristle profiles z(ξ), ẑ(ξ) now [mm]",
             scales={"x": up.Scale(time=False, auto=True)},
-            axes=(up.Axis(label="ξ (0 = leading edge, 1 = trailing)", labelSize=16, labelGap=0, size=34), up.Axis()),
+            axes=(up.Axis(label="ξ (0 = leading edge, 1 = trailing)", **x_room), Y()),
             legend=leg,
             height=h,
         )
@@ -257,11 +272,16 @@ class Plots:
                     made.append(self._gui.add_uplot(*args, padding=PADDING, **kw))
             self._sets[key] = tuple(made)
         for which, charts in self._sets.items():
-            for h in charts:
-                h.visible = which == key
+            for name, h in zip(self.NAMES, charts):
+                h.visible = which == key and (self._only is None or name in self._only)
         self.handles = self._sets[key]
         self.theta, self.state, self.err, self.pe, self.y, self.prof = self.handles
         self._key = key
+
+    def show_only(self, names: tuple[str, ...] | None) -> None:
+        """Show only the charts ``names`` (of ``NAMES``; None: all six)."""
+        self._only = None if names is None else tuple(names)
+        self._use(self._key)
 
     def __iter__(self) -> Iterator:
         return iter(self.handles)

@@ -54,6 +54,8 @@ def status(snap: Snapshot) -> str:
             f"paused. Lower the gain you changed, or press **Reset**.</span>"
         )
     state = f"**{snap.rtf:.2f}× real time** (asked {snap.speed:.3g}×)" if snap.running else "**paused**"
+    if snap.mode == "live" and snap.status == "finished":  # stopped where it was to (a lecture step's end)
+        state = "**stopped at its end** (Run goes on)"
     rec = " · ● rec" if snap.recording else ""
     engine = "compiled engine" if snap.engine == "numba" else "NumPy engine"
     if snap.mode == "log":
@@ -107,8 +109,9 @@ def _scene_key(snap: Snapshot) -> str:
     )
 
 
-def readouts(snap: Snapshot) -> str:
-    """The Run tab's table of θ, θ̂ and their error, convergence, and the 3D view's key."""
+def readouts(snap: Snapshot, key: bool = True) -> str:
+    """The Run tab's table of θ, θ̂ and their error, convergence, and the 3D view's key
+    (``key``)."""
     if not snap.truth:
         return on_a_log(snap)
     th = [snap.value("theta_1"), snap.value("theta_2")]
@@ -140,7 +143,7 @@ def readouts(snap: Snapshot) -> str:
         "\n".join(rows)
         + f"\n\n{conv}  \n‖(X̃, z̃)‖ = {ne_text}, PE level = {pe:.3g}"
         + variants(snap)
-        + f"\n\n{_scene_key(snap)}"
+        + (f"\n\n{_scene_key(snap)}" if key else "")
     )
 
 
