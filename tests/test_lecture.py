@@ -266,6 +266,8 @@ MEASURE = """(id) => {
           legend: px(legend.querySelector(".u-label") || legend), title: title ? px(title) : 99,
           legendBelow: legend.getBoundingClientRect().top >= canvas.bottom - 0.5};
 }"""
+PINNED = """() => [...document.querySelectorAll('.u-legend .u-series')]
+  .filter(e => e.checkVisibility() && e.textContent.includes('pinned')).length"""
 SCROLLS = """() => [...document.querySelectorAll('.mantine-ScrollArea-viewport')]
   .filter(e => e.checkVisibility()).map(e => e.scrollHeight - e.clientHeight)"""
 
@@ -302,6 +304,7 @@ def test_a_step_on_a_1600_by_1000_screen(lecture, browser):
 
         for step in STEPS:
             run_id = d.live.snapshot().run_id
+            d.pin_now()  # a pin of the run before: the step clears it, traces and legend entries
             page.get_by_role("button", name=step.title).click()
             _, _, until = step.script()
             assert holds(lambda until=until, run_id=run_id: d.live.latest.run_id != run_id and stopped_at(d, until))
@@ -311,6 +314,7 @@ def test_a_step_on_a_1600_by_1000_screen(lecture, browser):
             said = step.showed(step.figures(d.lecture_tab.run_now()))
             line = page.locator("p", has_text="This run:").first
             assert holds(lambda said=said, line=line: said in " ".join(line.inner_text().split()), 30), said
+            assert d.pin is None and page.evaluate(PINNED) == 0
             if step.title.startswith("3."):  # the page says θ̂ is frozen
                 assert page.get_by_text(FROZEN).first.is_visible()
             assert "stopped at its end" in status()

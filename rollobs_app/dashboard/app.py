@@ -52,7 +52,7 @@ from .live import COLUMNS, MAX_WINDOW, PLOT_RATE, SPEEDS, LiveRun, Snapshot
 from .numerics import lambda_max
 from .numerics import switched as switched_numerics
 from .playback import Playback
-from .plots import ALIGNS, HEIGHT, LEGEND_CSS, Pin, Plots, pin_of
+from .plots import ALIGNS, HEIGHT, LEGEND_CSS, UNPINNED_CSS, Pin, Plots, pin_of
 from .scene import VehicleScene
 from .tuning import MapTab
 
@@ -392,6 +392,7 @@ class Dashboard:
             + (LECTURE_CSS + self.lecture_tab.css if self.lecture else "")
             + KEYS_STAY_IN_CONTROLS
         )
+        self.pin_css = gui.add_html(UNPINNED_CSS)  # no pin: its legend entries hide (``_show_pin_controls``)
 
     def _build_run(self, gui, sc: Scenario) -> None:
         names = list(bundled())
@@ -854,6 +855,7 @@ class Dashboard:
     def _show_pin_controls(self, pinned: bool) -> None:
         for h in (self.unpin_btn, self.align_dd, self.pin_md):
             h.visible = pinned
+        self.pin_css.content = "" if pinned else UNPINNED_CSS
         self._redraw()
 
     def _redraw(self) -> None:

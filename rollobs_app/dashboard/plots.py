@@ -389,6 +389,10 @@ LEGEND_CSS = (
 )
 
 
+# while nothing is pinned, the legends do not list the pin's (faint) series
+UNPINNED_CSS = '<style>.u-legend .u-series:has(.u-marker[style*="0.28)"]) { display: none; }</style>'
+
+
 def _innovation(w: np.ndarray, k: int) -> np.ndarray:
     """‖Y_k − Ŷ_k‖ over both axles, row by row of ring rows ``w``."""
     return np.linalg.norm(
