@@ -56,6 +56,7 @@ def take(d: Dashboard, step: lec.Step) -> dict:
         d.lecture_tab.jump()
         assert wait_for(lambda: stopped_at(d, until + lec.AFTER_JUMP), DEADLINE), d.live.snapshot().t
     snap = d.live.snapshot()
+    assert snap.window_seconds >= snap.t_end  # the whole run on the plot, from t = 0
     figures = step.figures(d.lecture_tab.run_now())
     return {"figures": figures, "said": step.showed(figures), "readouts": readouts.readouts(snap), "snap": snap}
 

@@ -408,7 +408,7 @@ class Lecture:
         self._run_id = None  # until its run is on: no figures of another run under its sentences
         self.step, self.figures, self._figures_of = step, None, None
         self.dash.unpin()
-        self.dash.set_window(until)
+        self.dash.set_window(until + (AFTER_JUMP if step.waits else 0.0))  # the whole run on the plot
         self.dash.plots.show_only(step.plots)
         self.jump_btn.visible = step.waits
         self.says_md.content = f"**{html.escape(step.title)}**\n\n{step.text()}"
@@ -421,6 +421,7 @@ class Lecture:
         """Step 2: θ to its other level now; the run goes on for ``AFTER_JUMP`` s."""
         t = self.dash.live.snapshot().t
         self.dash.jump_now()
+        self.dash.set_window(max(self.dash.live.latest.window_seconds, t + AFTER_JUMP))
         self.dash.live.until(t + AFTER_JUMP)
         self.dash.live.run()
 
