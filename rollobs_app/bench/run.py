@@ -17,6 +17,9 @@ Sections (``registry.section``) run in their ``order``, one module each:
   slider-to-plot latency.
 * 50 ``cluster`` — ``rollobs sweep`` through Dask on this machine's cores against one
   process, and the per-task overhead.
+* 85 ``startup`` — the compiled engine's first compilation (cold cache) for ``rollobs
+  run`` and the batch kernel, the warm ``rollobs run … --export``, and the first
+  ``rollobs serve`` from the page opening to the compiled engine taking over.
 * 90 ``targets`` — the issue's targets, met or missed, from the figures above.
 
 Adding a section: write a module in this folder,
@@ -48,7 +51,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from . import accuracy, batch, cluster, dashboard, logsource, recording, registry, targets  # noqa: F401 — importing registers the sections
+from . import accuracy, batch, cluster, dashboard, logsource, recording, registry, startup, targets  # noqa: F401 — importing registers the sections
 from .accuracy import VARIABLES, default_cache_dir, errors, paper_base, reference  # noqa: F401 — re-exported
 from .registry import QUICK_DURATION, Context, Table, repeats_for, section  # noqa: F401 — re-exported
 

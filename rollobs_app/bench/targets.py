@@ -137,7 +137,12 @@ def targets(ctx: Context) -> Table:
             )
         )
     if not ctx.quick:
-        wall, said = cold_compile(ctx)
+        startup = [t for t in ctx.results.get("startup", []) if t.rows]
+        if startup:  # measured there already (section 85), with the batch kernel and CPU
+            first = startup[0].rows[0]
+            wall, said = first["wall [s]"], first["announced"]
+        else:
+            wall, said = cold_compile(ctx)
         rows.append(
             _row(
                 "first compilation, cold cache (`rollobs run paper_mu_split`, whole command)",

@@ -9,7 +9,9 @@ from pathlib import Path
 
 from ..errors import UserError
 from ..scenario import load, resolve
-from .common import SCENARIO_HELP, sigterm_as_interrupt
+from .common import SCENARIO_HELP, note, sigterm_as_interrupt
+
+COMPILE_NOTE_EVERY = 10.0  # [s] between the terminal's lines on a compilation in progress
 
 
 def add_parser(sub) -> None:
@@ -90,6 +92,32 @@ def cmd_serve(args) -> int:
     )
 
 
+def say_compiling(live, said: dict[bool, float], say=note) -> None:
+    """The terminal's lines on the compiled engine's first compilation (``live.warming``):
+    when it starts, every ``COMPILE_NOTE_EVERY`` s with the time so far and the time
+    expected, and when the compiled engine is ready. ``said``: kernel → the time of the
+    last line (the caller keeps it between calls; ``inf`` once the end was said)."""
+    now = live.clock()
+    for batch, state in list(live.warming.items()):
+        last = said.get(batch)
+        if not state.compiling or last == float("inf"):
+            continue
+        kernel = "the batch kernel" if batch else "the compiled engine"
+        if state.ended is not None:
+            if state.failed is None:
+                say(f"{kernel} is ready after {state.ended - state.started:.0f} s; the run goes on with it")
+            said[batch] = float("inf")
+        elif last is None:
+            say(
+                f"compiling {kernel} (first start only, about {state.expected:.0f} s); "
+                "the page runs on the NumPy engine meanwhile"
+            )
+            said[batch] = now
+        elif now - last >= COMPILE_NOTE_EVERY:
+            say(f"compiling {kernel}: {now - state.started:.0f} s of about {state.expected:.0f} s")
+            said[batch] = now
+
+
 def play(args) -> int:
     """``rollobs replay FILE.rrd``: the recording in the dashboard's playback."""
     path = Path(args.file)
@@ -149,8 +177,10 @@ def serve(
             print(f"rollobs dashboard: {dash.url}  (Ctrl-C to stop{waits})", file=out, flush=True)
             # short sleeps: the kernel may hand SIGINT/SIGTERM to another thread, and Python
             # runs the handler only when the main thread next executes bytecode
+            said: dict[bool, float] = {}
             while True:
                 time.sleep(0.2)
+                say_compiling(dash.live, said)
         except KeyboardInterrupt:
             print("rollobs: stopping…", file=out, flush=True)
         finally:

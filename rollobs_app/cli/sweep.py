@@ -10,7 +10,7 @@ from pathlib import Path
 
 from ..errors import UserError
 from ..scenario import load, resolve
-from ..sweep import SWEEP_COLUMNS_DOC, Interrupted, parse_vary, sweep, write_aggregate_csv, write_sweep_csv
+from ..sweep import SWEEP_COLUMNS_DOC, Interrupted, parse_vary, prepare, sweep, write_aggregate_csv, write_sweep_csv
 from .common import SCENARIO_HELP, add_tol, note, progress_bar
 
 
@@ -77,6 +77,8 @@ def cmd_sweep(args) -> int:
             from ..sweep.cluster import DaskExecutor
 
             executor = stack.enter_context(DaskExecutor(args.dask))
+        # the first compilation (once ever) is not a run's time: done first, said apart
+        compiling = prepare(base, varies, args.batch_size, report=note)
         t0 = time.perf_counter()
         try:
             with progress_bar(not args.quiet) as progress:
@@ -104,6 +106,7 @@ def cmd_sweep(args) -> int:
     print(
         f"{len(rows)} variations in {wall:.2f} s ({wall / len(rows):.3g} s per run) → {args.export}"
         + (f"; {bad} not finished" if bad else "")
+        + (f"\n(and {compiling:.1f} s compiling the compiled engine before, first run only)" if compiling else "")
     )
     return 0 if not bad else 1
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 import threading
 
 import numpy as np
@@ -30,6 +31,11 @@ from .signals import Steering, SteeringBank
 
 Array = np.ndarray
 _lock = threading.Lock()
+# how long the first compilation takes [s], cold cache, idle machine, as ``rollobs bench``
+# measures it (docs/benchmarks.md, "Compile and start-up"): what ``rollobs run`` needs (the
+# single run's kernel), and the batch kernel after it. What the dashboard and the CLI say
+# to expect while it compiles.
+COMPILE_SECONDS = {False: 30.0, True: 15.0}
 
 
 def available() -> str | None:
@@ -56,16 +62,32 @@ def choose(engine: str, problem) -> str:
 def kernels():
     """The compiled kernels module (imports numba, compiles or loads from the cache)."""
     with _lock:  # numba caches next to the module, or in the user's cache where that is read-only
+        _arraymath_without_scipy()
         from . import kernels as k
 
         return k
 
 
+def _arraymath_without_scipy() -> None:
+    """Import numba's array maths before numba does, with ``scipy.linalg.cython_blas``
+    hidden. numba imports it on its first compilation or cache load, and it imports
+    scipy.linalg (0.12–0.3 s of a warm ``rollobs run``) only to see whether BLAS is there
+    for ``np.correlate`` and ``np.convolve``, which no kernel uses: without it they take
+    numba's own loop. ``np.dot`` and ``np.linalg`` look for BLAS again when compiled, and
+    scipy itself imports as before."""
+    blas = "scipy.linalg.cython_blas"
+    if "numba.np.arraymath" in sys.modules or blas in sys.modules:
+        return
+    sys.modules[blas] = None  # an import of it raises ImportError
+    try:
+        import numba.np.arraymath  # noqa: F401
+    finally:
+        del sys.modules[blas]
+
+
 def is_compiled(batch: bool = False) -> bool:
     """True once the kernels are compiled, or loaded from the cache, in this process
     (``batch``: the parallel kernel of a batch of more than one)."""
-    import sys
-
     k = sys.modules.get(f"{__package__}.kernels")
     return k is not None and bool((k.members_chunk if batch else k.advance).signatures)
 
@@ -77,6 +99,13 @@ def _in_cache(kernel) -> bool:
         return os.path.exists(kernel._cache._cache_file._index_path)
     except Exception:  # pragma: no cover - another numba version
         return True
+
+
+def in_cache(batch: bool = False) -> bool:
+    """Whether numba's on-disk cache holds the single run's kernel (``batch``: the batch
+    kernel), so that a first use in a process loads it rather than compiles it."""
+    k = kernels()
+    return _in_cache(k.members_chunk if batch else k.advance)
 
 
 def inputs(problem) -> tuple[rec.Steering, rec.Log]:

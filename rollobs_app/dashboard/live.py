@@ -179,6 +179,9 @@ class Snapshot:
     last_recording: str | None  # newest finished .rrd
     run_id: int  # changes on reset, restart, scenario switch
     engine: str = "numpy"  # what steps the run: "numpy", or "numba" (compiled)
+    # while the compiled engine compiles (the first start ever): what the status line says
+    # of it, with the time so far and the time expected (``Warming.note``); else ""
+    engine_note: str = ""
     follows: int = 0  # ``LiveRun.follows`` when published: the controls resync as it changes
     log: str | None = None  # the measurement log the run is on (its name), if any
     t_end: float | None = None  # the log's duration, or where a live run stops (``play``, ``until``) [s]
@@ -222,6 +225,34 @@ class Convergence:
             self.t_converged = None
         elif self.t_converged is None:
             self.t_converged = t
+
+
+@dataclasses.dataclass
+class Warming:
+    """The compiled engine being made ready in a child process (``LiveRun._warm_engine``):
+    compiled into numba's on-disk cache the first time ever (``compiling``), else only
+    loaded. Times are of ``LiveRun``'s clock."""
+
+    batch: bool  # the batch kernel (a run with observer variants), else the single run's
+    started: float
+    compiling: bool | None = None  # None until known (the cache looked at)
+    ended: float | None = None  # ready, or failed, at this time
+    failed: str | None = None
+
+    @property
+    def expected(self) -> float:
+        """How long a compilation takes [s], as measured (``compiled.COMPILE_SECONDS``)."""
+        return compiled.COMPILE_SECONDS[self.batch]
+
+    def note(self, now: float) -> str:
+        """The status line's words while it compiles, else ""."""
+        if not self.compiling or self.ended is not None:
+            return ""
+        so_far = now - self.started
+        return (
+            f"NumPy engine, **compiling the compiled engine** (first start only): "
+            f"{so_far:.0f} s of about {self.expected:.0f} s"
+        )
 
 
 class LiveRun:
@@ -274,6 +305,7 @@ class LiveRun:
         # the compiled engine's warm-up (``_warm_engine``) and its end, of the single-run
         # kernel (False) and of the batch's (True: a run with observer variants)
         self._warming: dict[bool, threading.Thread] = {}
+        self.warming: dict[bool, Warming] = {}  # what each warm-up is at (any thread reads it)
         self._engine_ready = {False: threading.Event(), True: threading.Event()}
         self.log = log  # a measurement log in place of the plant (None: the simulated plant)
         self.from_start = False  # on a log, edits re-run it from its start (else from now)
@@ -416,9 +448,12 @@ class LiveRun:
             self._drain(timeout)
             if self._stop.is_set():
                 break
-            if self.sim.engine != self._engine and self._engine_ready[self.sim.B > 1].is_set():
-                self.sim.use_engine(self._engine)
-                self._dirty = True  # the status line names the engine
+            if self.sim.engine != self._engine:
+                if self._engine_ready[self.sim.B > 1].is_set():
+                    self.sim.use_engine(self._engine)
+                    self._dirty = True  # the status line names the engine
+                elif self._clock() - self.latest_at >= 1.0 and self.engine_note():
+                    self._dirty = True  # the compilation's time so far, also while paused
             if self._target is not None:
                 self._advance(self._target - self.sim.n, deadline=time.perf_counter() + 0.05)
                 if self.sim.n >= self._target or self.sim.status != "running":
@@ -458,14 +493,17 @@ class LiveRun:
         if batch in self._warming:
             return
         problem = self.sim.problem
+        state = self.warming[batch] = Warming(batch=batch, started=self._clock())
 
         def work() -> None:
+            state.compiling = not compiled.in_cache(batch)
             child = subprocess.run(
                 [sys.executable, "-c", f"from rollobs_app.scenario import warm_engine; warm_engine(batch={batch})"],
                 capture_output=True,
                 text=True,
             )
             if child.returncode != 0:
+                state.failed, state.ended = "the compiled engine did not compile", self._clock()
                 self.notices.put(
                     (
                         "Compiled engine unavailable",
@@ -475,10 +513,23 @@ class LiveRun:
                 )
                 return
             Simulation(problem, engine="numba")  # loads the kernels from the cache: a fraction of a second
+            state.ended = self._clock()
             self._engine_ready[batch].set()
 
         self._warming[batch] = threading.Thread(target=work, name="rollobs-compile", daemon=True)
         self._warming[batch].start()
+
+    def clock(self) -> float:
+        """The time on this run's clock (``Warming``'s times are of it)."""
+        return self._clock()
+
+    def engine_note(self) -> str:
+        """While the run waits on NumPy for the compiled engine to compile: the status
+        line's words for it (``Warming.note``), else ""."""
+        state = self.warming.get(self.sim.B > 1)
+        if state is None or self.sim.engine == self._engine:
+            return ""
+        return state.note(self._clock())
 
     def _anchor(self) -> None:
         self._anchor_wall = self._clock()
@@ -839,6 +890,7 @@ class LiveRun:
         self._version += 1
         log = self.log
         status = "finished" if self._at_end() and self.sim.status == "running" else self.sim.status
+        self.latest_at = self._clock()
         self.latest = Snapshot(
             version=self._version,
             mode="live" if log is None else "log",
@@ -863,6 +915,7 @@ class LiveRun:
             last_recording=self.last_recording,
             run_id=self._run_id,
             engine=self.sim.engine,
+            engine_note=self.engine_note(),
             follows=self.follows,
             log=None if log is None else log.path.name,
             t_end=None if self._end_n is None else self._end_n * self.sim.h,

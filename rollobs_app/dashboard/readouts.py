@@ -57,7 +57,7 @@ def status(snap: Snapshot) -> str:
     if snap.mode == "live" and snap.status == "finished":  # stopped where it was to (a lecture step's end)
         state = "**stopped at its end** (Run goes on)"
     rec = " · ● rec" if snap.recording else ""
-    engine = "compiled engine" if snap.engine == "numba" else "NumPy engine"
+    engine = snap.engine_note or ("compiled engine" if snap.engine == "numba" else "NumPy engine")
     if snap.mode == "log":
         if snap.status == "finished":
             state = "**at the log's end**"

@@ -13,7 +13,7 @@ from .rows import (
     write_aggregate_csv,
     write_sweep_csv,
 )
-from .run import Interrupted, run_batch, sweep
+from .run import Interrupted, prepare, run_batch, sweep
 
 __all__ = [
     "SWEEP_COLUMNS_DOC",
@@ -23,6 +23,7 @@ __all__ = [
     "aggregate",
     "grid",
     "parse_vary",
+    "prepare",
     "run_batch",
     "sweep",
     "sweep_columns",

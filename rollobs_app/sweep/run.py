@@ -7,11 +7,14 @@ which runs the same function on the same data, so the rows are the same to the b
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Sequence
 from typing import Protocol
 
+from ..core import compiled
 from ..core.metrics import CONVERGENCE_TOL
-from ..scenario import Scenario, apply_variation, loads, simulate_batch
+from ..core.simulation import Simulation
+from ..scenario import Scenario, apply_variation, loads, problem_batch, simulate_batch
 from .plan import Vary, grid
 from .rows import SWEEP_FIELDS, pad_phases, sweep_rows
 
@@ -34,6 +37,25 @@ def run_batch(
         base, [apply_variation(base, v) for v in variations], fields=SWEEP_FIELDS, progress=progress, report=report
     )
     return sweep_rows(variations, trajs, tol)
+
+
+def prepare(
+    base: Scenario, varies: Sequence[Vary], batch_size: int = 256, report: Callable[[str], None] | None = None
+) -> float:
+    """Make the compiled engine ready for the sweep's batches before they run, in this
+    process: compiled into numba's on-disk cache the first time ever (``report`` hears
+    of it), which the sweep's tasks then load, here or in worker processes of this
+    machine. The seconds it took if it compiled, else 0 (the sweep runs on NumPy, or
+    the kernel was in the cache): a sweep's time per run leaves them out."""
+    n = len(grid(varies))
+    problem = problem_batch([base, base]) if min(batch_size, n) > 1 else base.problem()
+    batch = problem.batch > 1
+    if compiled.choose(problem.engine, problem) != "numba" or compiled.is_compiled(batch):
+        return 0.0
+    cold = not compiled.in_cache(batch)
+    t0 = time.perf_counter()
+    Simulation(problem, engine="numba", report=report)
+    return time.perf_counter() - t0 if cold else 0.0
 
 
 class Executor(Protocol):
