@@ -411,6 +411,8 @@ class Lecture:
         self.dash.set_window(until + (AFTER_JUMP if step.waits else 0.0))  # the whole run on the plot
         self.dash.plots.show_only(step.plots)
         self.jump_btn.visible = step.waits
+        for b, other in zip(self.buttons, STEPS):  # the step taken stands out
+            b.color = "teal" if other is step else None
         self.says_md.content = f"**{html.escape(step.title)}**\n\n{step.text()}"
         self.showed_md.content = ""
         self.dash.live.play(sc, step.file, events, until)
