@@ -9,7 +9,7 @@ import re
 
 import numpy as np
 import pytest
-from helpers import wait_for
+from helpers import ROOT, wait_for
 
 from rollobs_app.bench.browser import free_port, port_is_free
 from rollobs_app.dashboard import lecture as lec
@@ -199,6 +199,16 @@ def test_steps_in_any_order_or_repeated_give_the_same_figures(lecture):
             names = tuple(v.name for v in got["snap"].scenario.observer.variant)
             assert names == tuple(v.name for v in step.scenario().observer.variant)
             assert close(got["figures"], alone[step.title]), (step.title, got["figures"], alone[step.title])
+
+
+@pytest.mark.integration
+def test_a_step_taken_on_a_measurement_log_runs_on_the_simulated_plant(lecture):
+    """A log open (here from the start) is left for the step's own run on the plant."""
+    d = lecture(speed=100.0, log=ROOT / "tests" / "data" / "synthetic_log.csv")
+    assert d.live.snapshot().mode == "log"
+    got = take(d, STEPS[0])
+    assert got["snap"].mode == "live" and got["snap"].truth and d.live.log is None
+    check_claims(STEPS[0], got)
 
 
 @pytest.mark.integration

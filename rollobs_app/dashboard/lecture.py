@@ -403,8 +403,12 @@ class Lecture:
 
     def take(self, step: Step) -> None:
         """Start ``step``'s run afresh: its scenario from t = 0, its timed edits, its end;
-        no pin, the plot window its whole run, its charts."""
+        no pin, the plot window its whole run, its charts; the simulated plant (a
+        recording played back or a measurement log open before is left)."""
         sc, events, until = step.script()
+        self.dash.playback = None
+        if self.dash.live.log is not None:
+            self.dash.live.open_log(None)
         self._run_id = None  # until its run is on: no figures of another run under its sentences
         self.step, self.figures, self._figures_of = step, None, None
         self.dash.unpin()
