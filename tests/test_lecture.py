@@ -313,6 +313,8 @@ def test_a_step_on_a_1600_by_1000_screen(lecture, browser):
                     out[name] = m
             return out
 
+        assert holds(lambda: set(charts()) == set(STEPS[0].plots))  # before any step: the first's charts
+        assert max(page.evaluate(SCROLLS)) <= 1  # and nothing to scroll
         for step in STEPS:
             run_id = d.live.snapshot().run_id
             d.pin_now()  # a pin of the run before: the step clears it, traces and legend entries

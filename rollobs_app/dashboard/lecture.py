@@ -413,7 +413,7 @@ class Lecture:
         self.step, self.figures, self._figures_of = step, None, None
         self.dash.unpin()
         self.dash.set_window(until + (AFTER_JUMP if step.waits else 0.0))  # the whole run on the plot
-        self.dash.plots.show_only(step.plots)
+        self.layout()
         self.jump_btn.visible = step.waits
         for b, other in zip(self.buttons, STEPS):  # the step taken stands out
             b.color = "teal" if other is step else None
@@ -462,5 +462,7 @@ class Lecture:
             self.showed_md.content = text
 
     def layout(self) -> None:
-        """The plots' width: the whole screen, or room for the 3D view."""
+        """The plots' width (the whole screen, or room for the 3D view) and the charts of
+        the step taken (before any: the first step's)."""
         self.dash.plot_panels[0].set_width(PLOT_WIDTH_3D if self.show_3d.value else PLOT_WIDTH)
+        self.dash.plots.show_only((self.step or STEPS[0]).plots)
