@@ -80,7 +80,7 @@ def test_edits_and_key_paths_reach_the_model_tables():
 
 # --- the generic layers name no vehicle -------------------------------------------------
 GENERIC = ("scenario", "io", "sweep", "cli")
-VEHICLE_WORDS = ("front", "rear", "v_y", "vy", "delta_1", "theta_2", "axle", "vx")
+VEHICLE_WORDS = ("front", "rear", "v_y", "vy", "delta_1", "theta_2", "theta_hat_2", "spread_2", "axle", "vx")
 
 
 @pytest.mark.unit
@@ -136,6 +136,19 @@ def test_the_scalar_model_runs_exports_records_and_replays(tmp_path):
     np.testing.assert_array_equal(rec, run[idx])  # the recording holds the run's numbers exactly
     r = rollobs("replay", rrd, "--summary")
     assert r.returncode == 0 and "converged at t = 4.856 s" in r.stdout, r.stdout + r.stderr
+
+
+@pytest.mark.integration
+def test_the_scalar_model_estimates_on_its_own_export(tmp_path):
+    log, summary = tmp_path / "log.csv", tmp_path / "summary.csv"
+    assert rollobs("run", SCALAR, "--export", log).returncode == 0
+    r = rollobs("estimate", log, log, "--scenario", SCALAR, "--summary", summary)
+    assert r.returncode == 0, r.stderr
+    assert f"{log}: ok, final θ̂ = [0.8000]" in r.stdout
+    with summary.open() as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0])[:4] == ["log", "status", "theta_hat_1", "spread_1"] and len(rows) == 2
+    assert abs(float(rows[0]["theta_hat_1"]) - 0.8) < 1e-3
 
 
 @pytest.mark.integration

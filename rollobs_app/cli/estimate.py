@@ -73,7 +73,8 @@ def _many(args, scenario) -> int:
         if row["status"] == "unreadable":
             print(f"rollobs: error: {row['message']}", file=sys.stderr)
         elif not args.quiet:
-            print(f"{row['log']}: {row['status']}, final θ̂ = [{row['theta_hat_1']:.4f}, {row['theta_hat_2']:.4f}]")
+            theta = ", ".join(f"{row[c]:.4f}" for c in log_columns(scenario) if c.startswith("theta_hat_"))
+            print(f"{row['log']}: {row['status']}, final θ̂ = [{theta}]")
 
     with contextlib.ExitStack() as stack:
         executor = None
