@@ -228,8 +228,8 @@ def test_sweep_command_writes_one_row_per_variation(tmp_path):
         "observer.Gamma",
         "observer.rho",
         "status",
-        "t_conv_phase_1",
-        "t_conv_phase_2",
+        "t_conv_since_change_1",
+        "t_conv_since_change_2",
         "rms_state_err",
         "rms_norm_err",
         "theta_hat_err_final_1",
@@ -248,8 +248,8 @@ def test_sweep_command_writes_one_row_per_variation(tmp_path):
         )
         assert r["status"] == "finished"
         for k, ph in enumerate(convergence_times(single, 0.05), start=1):
-            got = float(r[f"t_conv_phase_{k}"])
-            want = math.nan if ph["t_converged"] is None else ph["t_converged"]
+            got = float(r[f"t_conv_since_change_{k}"])
+            want = math.nan if ph["t_converged"] is None else ph["t_converged"] - ph["t_start"]
             assert (math.isnan(got) and math.isnan(want)) or got == pytest.approx(want, abs=1e-9)
         rms = np.sqrt(np.mean(np.sum((single.X - single.X_hat) ** 2, axis=1)))
         assert float(r["rms_state_err"]) == pytest.approx(rms, rel=1e-8)

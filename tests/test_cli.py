@@ -42,7 +42,7 @@ def test_summary_and_export_of_the_paper_run(paper_traj, tmp_path):
     from rollobs_app.io.export import export
 
     text = format_summary(summary(paper_traj))
-    assert "converged at t = 1." in text and "phase from t = 5.000 s" in text
+    assert "converged 1." in text and "s after the start (t = 1." in text and "phase from t = 5.000 s" in text
     path = tmp_path / "paper.csv"
     export(paper_traj, path)
     assert_csv_rows(path, 10_001, header=SERIES)

@@ -13,7 +13,6 @@ import helpers
 import numpy as np
 import pytest
 
-from rollobs_app import scenario as sc
 from rollobs_app.cli import main
 from rollobs_app.dashboard.tuning import colour, heatmap_svg
 from rollobs_app.errors import ScenarioError
@@ -96,16 +95,15 @@ def test_the_map_in_a_worker_process_is_the_sweep_of_its_grid(one_second, tmp_pa
 
 
 @pytest.mark.unit
-def test_convergence_time_counts_from_the_last_friction_change():
+def test_convergence_time_is_the_last_phases_counted_from_its_change():
     rows = [
-        {"status": "finished", "t_conv_phase_1": 1.0, "t_conv_phase_2": 5.7},
-        {"status": "finished", "t_conv_phase_1": 1.0, "t_conv_phase_2": math.nan},
-        {"status": "diverged", "t_conv_phase_1": 1.0, "t_conv_phase_2": 5.2},
+        {"status": "finished", "t_conv_since_change_1": 1.0, "t_conv_since_change_2": 0.7},
+        {"status": "finished", "t_conv_since_change_1": 1.0, "t_conv_since_change_2": math.nan},
+        {"status": "diverged", "t_conv_since_change_1": 1.0, "t_conv_since_change_2": 0.2},
+        {"status": "finished", "t_conv_since_change_1": 0.4},  # one phase: from t = 0
     ]
-    v = maps.metric_values(rows, "t_conv", 5.0)
-    assert v[0] == pytest.approx(0.7) and math.isnan(v[1]) and math.isnan(v[2])
-    paper = sc.load(sc.resolve("paper_mu_split"))
-    assert maps.last_change(paper) == 5.0 and maps.last_change(paper.edits({"run.duration": 4.0})) == 0.0
+    v = maps.metric_values(rows, "t_conv")
+    assert v[0] == 0.7 and math.isnan(v[1]) and math.isnan(v[2]) and v[3] == 0.4
 
 
 @pytest.mark.integration

@@ -135,7 +135,7 @@ def test_the_scalar_model_runs_exports_records_and_replays(tmp_path):
     idx = np.searchsorted(run[:, 0], rec[:, 0] - 1e-12)
     np.testing.assert_array_equal(rec, run[idx])  # the recording holds the run's numbers exactly
     r = rollobs("replay", rrd, "--summary")
-    assert r.returncode == 0 and "converged at t = 4.856 s" in r.stdout, r.stdout + r.stderr
+    assert r.returncode == 0 and "converged 0.856 s after the change (t = 4.856 s" in r.stdout, r.stdout + r.stderr
 
 
 @pytest.mark.integration
@@ -160,7 +160,7 @@ def test_the_scalar_model_sweeps_and_the_larger_gain_converges_sooner(tmp_path):
         rows = list(csv.DictReader(f))
     assert [float(row["observer.Gamma"]) for row in rows] == [500.0, 4000.0]
     assert all(row["status"] == "finished" for row in rows)
-    assert float(rows[1]["t_conv_phase_2"]) < float(rows[0]["t_conv_phase_2"])
+    assert float(rows[1]["t_conv_since_change_2"]) < float(rows[0]["t_conv_since_change_2"])
 
 
 @pytest.mark.integration

@@ -20,7 +20,9 @@ def phases(traj: Trajectory) -> list[tuple[int, int]]:
 
 def convergence_times(traj: Trajectory, tol: float = CONVERGENCE_TOL) -> list[dict]:
     """Per phase: the earliest time after which every sample of the phase has each
-    component of θ̂ within ``tol`` (relative) of θ; None if the phase ends unconverged."""
+    component of θ̂ within ``tol`` (relative) of θ (``t_converged``; None if the phase
+    ends unconverged), and the same counted from the phase's start, the change of θ
+    that begins it (``after``): how every readout and table reports it."""
     out = []
     for i0, i1 in phases(traj):
         theta, theta_hat = traj.theta[i0:i1], traj.theta_hat[i0:i1]
@@ -32,7 +34,9 @@ def convergence_times(traj: Trajectory, tol: float = CONVERGENCE_TOL) -> list[di
             t_conv = None
         else:
             t_conv = float(traj.t[i0 + idx[-1] + 1])
-        out.append(dict(t_start=float(traj.t[i0]), theta=theta[0].tolist(), t_converged=t_conv))
+        t0 = float(traj.t[i0])
+        after = None if t_conv is None else t_conv - t0
+        out.append(dict(t_start=t0, theta=theta[0].tolist(), t_converged=t_conv, after=after))
     return out
 
 
@@ -68,11 +72,15 @@ def format_summary(s: dict) -> str:
         f"status: {s['status']}" + (f" ({s['message']})" if s["message"] else "") + f", t = {s['t_end']:.4g} s",
         f"final θ̂ = {vec(s['theta_hat_final'])}   (θ = {vec(s['theta_final'])})",
     ]
-    for ph in s["phases"]:
-        tc = ph["t_converged"]
-        when = f"converged at t = {tc:.3f} s" if tc is not None else "not converged"
+    for k, ph in enumerate(s["phases"]):  # (a recording's stored summary may predate ``after``)
+        tc, start = ph["t_converged"], "the change" if k else "the start"
+        when = (
+            f"converged {tc - ph['t_start']:.3f} s after {start} (t = {tc:.3f} s"
+            if tc is not None
+            else "not converged ("
+        )
         lines.append(
-            f"phase from t = {ph['t_start']:.3f} s, θ = {vec(ph['theta'])}: {when} (within {100 * s['tolerance']:g} %)"
+            f"phase from t = {ph['t_start']:.3f} s, θ = {vec(ph['theta'])}: {when}, within {100 * s['tolerance']:g} %)"
         )
     st = s["norm_err_settle_1pct"]
     lines.append(

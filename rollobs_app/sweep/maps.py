@@ -112,22 +112,17 @@ def axis(scenario: Scenario, key: str, lo: float, hi: float, n: int, log: bool) 
     return v
 
 
-def last_change(scenario: Scenario) -> float:
-    """The time of the last change of the true θ within the run (0 if none)."""
-    f, end = scenario.friction, scenario.run.duration
-    return max([t for steps in f.schedules for t, _ in steps if t < end] or [0.0])
-
-
-def metric_values(rows: Sequence[dict], metric: str, t_last: float) -> np.ndarray:
-    """Each row's figure of merit; NaN where the run did not finish or θ̂ did not
-    converge in the last phase."""
+def metric_values(rows: Sequence[dict], metric: str) -> np.ndarray:
+    """Each row's figure of merit (``t_conv``: its last phase's convergence time, counted
+    from the last change of θ); NaN where the run did not finish or θ̂ did not converge
+    in the last phase."""
     out = np.full(len(rows), math.nan)
     for i, r in enumerate(rows):
         if r["status"] != "finished":
             continue
         if metric == "t_conv":
-            last = max(int(c.rsplit("_", 1)[1]) for c in r if c.startswith("t_conv_phase_"))
-            out[i] = r[f"t_conv_phase_{last}"] - t_last
+            last = max(int(c.rsplit("_", 1)[1]) for c in r if c.startswith("t_conv_since_change_"))
+            out[i] = r[f"t_conv_since_change_{last}"]
         else:
             out[i] = r[metric]
     return out
@@ -188,5 +183,5 @@ def compute_map(
     s = seed_axis(base, seeds) if MAP_METRICS[metric].seeds else None
     grid, k = ([y, x], 1) if s is None else ([y, x, s], len(s.values))
     rows = sweep(base, grid, batch_size=len(x.values) * k, executor=executor, progress=progress)
-    values = metric_values(rows, metric, last_change(base)).reshape(len(y.values), len(x.values), k).mean(axis=2)
+    values = metric_values(rows, metric).reshape(len(y.values), len(x.values), k).mean(axis=2)
     return TuningMap(x, y, metric, rows, values, s)

@@ -19,9 +19,11 @@ SWEEP_COLUMNS_DOC = """\
 one row per variation:
   <KEY> ...                 the varied values, one column per --vary
   status                    finished | diverged (the whole batch stops at the first non-finite value)
-  t_conv_phase_<k>          convergence time of θ̂ in constant-θ phase k (1, 2, ...): the earliest
-                            time after which every sample of the phase has each component within
-                            the tolerance of θ (as `rollobs run`); nan if not converged by its end
+  t_conv_since_change_<k>   θ̂'s convergence time in constant-θ phase k (1, 2, ...), counted from
+                            the change of θ that starts the phase (phase 1: from t = 0): how long
+                            until every later sample of the phase has each component within the
+                            tolerance of θ (as `rollobs run` and the dashboard count it); nan if
+                            not converged by the phase's end
   rms_state_err             RMS over the run of |X − X̂| (in the states' units) on the output grid
   rms_norm_err              RMS over the run of norm_err = ‖(X̃, z̃)‖
   theta_hat_err_final_<i>   θ̂_i − θ_i at the end
@@ -50,7 +52,7 @@ def sweep_rows(
         row: dict[str, Any] = dict(var)
         row["status"] = tr.status
         for k, ph in enumerate(convergence_times(tr, tol), start=1):
-            row[f"t_conv_phase_{k}"] = math.nan if ph["t_converged"] is None else ph["t_converged"]
+            row[f"t_conv_since_change_{k}"] = math.nan if ph["after"] is None else ph["after"]
         X_err = tr.X - tr.X_hat
         row["rms_state_err"] = float(np.sqrt(np.mean(np.sum(X_err**2, axis=-1))))
         row["rms_norm_err"] = float(np.sqrt(np.mean(tr.norm_err**2)))
@@ -67,20 +69,20 @@ def sweep_rows(
 
 def pad_phases(rows: list[dict]) -> list[dict]:
     """The same columns in every row: a schedule with fewer phases gets nan."""
-    n_phases = max(sum(1 for c in r if c.startswith("t_conv_phase_")) for r in rows)
+    n_phases = max(sum(1 for c in r if c.startswith("t_conv_since_change_")) for r in rows)
     for row in rows:
         for k in range(1, n_phases + 1):
-            row.setdefault(f"t_conv_phase_{k}", math.nan)
+            row.setdefault(f"t_conv_since_change_{k}", math.nan)
     return rows
 
 
 def sweep_columns(rows: Sequence[dict], keys: Sequence[str]) -> list[str]:
-    n_phases = max(sum(1 for c in r if c.startswith("t_conv_phase_")) for r in rows)
+    n_phases = max(sum(1 for c in r if c.startswith("t_conv_since_change_")) for r in rows)
     n_theta = sum(1 for c in rows[0] if c.startswith("theta_hat_err_final_"))
     return [
         *keys,
         "status",
-        *[f"t_conv_phase_{k}" for k in range(1, n_phases + 1)],
+        *[f"t_conv_since_change_{k}" for k in range(1, n_phases + 1)],
         "rms_state_err",
         "rms_norm_err",
         *[f"theta_hat_err_final_{i}" for i in range(1, n_theta + 1)],
@@ -130,7 +132,9 @@ def aggregate(rows: Sequence[dict], keys: Sequence[str], over: str) -> tuple[lis
         row.update(
             n_runs=len(group),
             n_diverged=len(group) - len(finished),
-            n_not_converged=sum(any(math.isnan(r[c]) for c in r if c.startswith("t_conv_phase_")) for r in finished),
+            n_not_converged=sum(
+                any(math.isnan(r[c]) for c in r if c.startswith("t_conv_since_change_")) for r in finished
+            ),
         )
         for m in metrics:
             for stat, value in _stats(np.array([r[m] for r in group], dtype=float)).items():
