@@ -9,13 +9,14 @@ import re
 
 import numpy as np
 import pytest
-from helpers import ROOT, wait_for
+from helpers import ROOT, short, wait_for
 
 from rollobs_app.bench.browser import free_port, port_is_free
 from rollobs_app.dashboard import lecture as lec
 from rollobs_app.dashboard import readouts
 from rollobs_app.dashboard.app import Dashboard
 from rollobs_app.dashboard.lecture import STEPS, Run
+from rollobs_app.dashboard.live import COL
 from rollobs_app.scenario import load, resolve, simulate_scenario
 
 DEADLINE = 120.0  # [s] the most a wait takes on a loaded machine; each returns once its condition holds
@@ -134,6 +135,42 @@ def test_the_figures_lines_say_the_figures_they_are_given():
     never = Run(t, theta, np.where(t[:, None] < 5.0, theta, 0.0), run.norm_err, run.pe, {}, run.scenario)
     assert lec._jump_figures(never)["after_jump"] is None
     assert lec._jump_showed(lec._jump_figures(never)).endswith("within 2 % again: not yet.")
+
+
+@pytest.mark.unit
+def test_a_played_script_applies_its_edits_at_their_steps_and_stops_at_its_end():
+    """``LiveRun.play``: a fresh run whose timed edit applies at its own step (and is
+    among the run's events, as a recording's), stopping at ``until``; a Step stops
+    there too; Run at the end goes on."""
+    from rollobs_app.core.problem import Event
+    from rollobs_app.dashboard.live import LiveRun
+
+    sc = short(base="paper_mu_split", duration=1.0, fine=True, edits={"numerics.engine": "numpy"})
+    edit = Event(0.2, 200, "observer.Gamma", [5e4, 5e4])
+    with LiveRun(sc, running=False, speed=20.0) as run:
+        run.step_once(50)
+        run.play(sc, "script", [edit], until=0.3)
+        assert run.snapshot().t == 0.0 and run.snapshot().t_end == pytest.approx(0.3)
+        run.run()
+        assert wait_for(lambda: run.snapshot().status == "finished", DEADLINE)
+        s = run.snapshot()
+        assert s.t == pytest.approx(0.3) and not s.running and s.scenario.observer.Gamma == (5e4, 5e4)
+        assert [(e.step, e.key) for e in run.request(lambda r: r.events)] == [(200, "observer.Gamma")]
+        rows, _ = run.request(LiveRun.ring_rows)
+        t = rows[:, 0]  # the ring's times: the run went from 0 to 0.3 without a gap
+        assert t[0] == 0.0 and t[-1] == pytest.approx(0.3) and np.allclose(np.diff(t), SAMPLE)
+        # θ̂ at 0.3 s as ``rollobs run`` gives it with the edit at its step, not without it
+        thh = rows[-1, [COL["theta_hat_1"], COL["theta_hat_2"]]]
+        with_edit, without = (
+            simulate_scenario(sc.edits({"run.duration": 0.3}), events).theta_hat[-1] for events in ([edit], [])
+        )
+        np.testing.assert_allclose(thh, with_edit, rtol=1e-9, atol=1e-12)
+        assert np.abs(with_edit - without).max() > 1e-5  # (7.8e-4 here: far beyond the 1e-9 above)
+        run.until(0.35)
+        run.step_once(1000)  # a long Step stops at the new end
+        assert run.snapshot().t == pytest.approx(0.35)
+        run.run()  # on past it
+        assert wait_for(lambda: run.snapshot().t > 0.4, DEADLINE)
 
 
 # --- every step's run, headless ---------------------------------------------------------------
