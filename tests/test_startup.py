@@ -108,3 +108,25 @@ def test_a_sweep_makes_the_engine_ready_first_and_says_the_compile_apart(tmp_pat
     assert r.returncode == 0, r.stderr
     assert "s per run" in r.stdout
     assert "compiling the compiled engine before, first run only" in r.stdout
+
+
+@pytest.mark.unit
+@pytest.mark.parametrize("batch", [False, True])
+def test_the_split_compile_compiles_the_signatures_the_step_loops_use(compiled_engine, batch):
+    """The first compilation runs on two cores (``Compiled._compile_in_two``): the big
+    callees in a child process and here, then the step loop, which loads them from the
+    cache. That pays only if each is compiled for the argument types the loops call it
+    with: these are among the signatures the loaded step loops hold, for a single run
+    and a batch, and no callee has another."""
+    from rollobs_app.core.simulation import Simulation
+
+    paper = sc.load(sc.resolve("paper_mu_split"))
+    problem = sc.problem_batch([paper, paper]) if batch else paper.problem()
+    sim = Simulation(problem, engine="numba")
+    c, k = sim._compiled, compiled.kernels()
+    for name, sig in c._signatures(sim).items():
+        d = getattr(k, name)
+        if not d.signatures:  # the step loop came from the cache, without its callees: load this one
+            d.compile(sig)
+            assert sig in d.stats.cache_hits, name  # in the cache, under these types
+        assert d.signatures == [sig], name  # the one the step loop compiled or linked

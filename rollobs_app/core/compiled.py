@@ -21,6 +21,7 @@ import math
 import os
 import sys
 import threading
+from pathlib import Path
 
 import numpy as np
 
@@ -108,6 +109,16 @@ def in_cache(batch: bool = False) -> bool:
     return _in_cache(k.members_chunk if batch else k.advance)
 
 
+def compile_child() -> None:
+    """A child process of ``Compiled._compile_in_two``: compile the kernels named on stdin
+    (pickled (name, argument types) pairs) into numba's on-disk cache."""
+    import pickle
+
+    k = kernels()
+    for name, sig in pickle.loads(sys.stdin.buffer.read()):
+        getattr(k, name).compile(sig)
+
+
 def inputs(problem) -> tuple[rec.Steering, rec.Log]:
     """The inputs as ``kernels.inputs`` takes them: a ``SteeringBank``'s record, and a
     measured log's (``records.Log``; a blank one where there is a plant). On a log the
@@ -163,9 +174,71 @@ class Compiled:
         self.threads = 1 if sim.B == 1 else min(sim.B, self.k.numba.config.NUMBA_NUM_THREADS)
         compiled = self.k.advance if self.threads == 1 else self.k.members_chunk
         if not compiled.signatures:  # the first use in this process: compile, or load the cache
-            if report is not None and not _in_cache(compiled):
-                report("compiling (first run only)…")
+            if not _in_cache(compiled):
+                if report is not None:
+                    report("compiling (first run only)…")
+                if (os.cpu_count() or 1) > 1:
+                    self._compile_in_two(sim)
             self.step(sim, 0, 0)
+
+    def _signatures(self, sim) -> dict[str, tuple]:
+        """The argument types of the step loops' big callees, as the loops call them
+        (numba's types of the records this Compiled passes, and int64, float64, bool)."""
+        from numba import typeof, types
+
+        i, f, yes = types.int64, types.float64, types.boolean
+        st, s, par, k = self.st, self.start, self.par, self.k
+        nX, nz, n, nh = st.X.shape[1], st.z.shape[1], st.z.shape[2], st.z_hat.shape[2]
+        ws = typeof(k.scratch(nX, nz, s.U.shape[1], n, nh))
+        t = lambda *xs: tuple(typeof(x) for x in xs)  # noqa: E731
+        outs = self._outs(1, sim.B, True)
+        return {
+            "_point": (i, f) + t(st, s, self.sens, par, self.sched, self.sp, self.log) + (yes,),
+            "_plant_substep": (i, i, i, f, f, f)
+            + t(st, s, self.sens, par.A1, par.A2, par.G1, par.G2, par.form, par.rho, par.matrices, par.T)
+            + (ws,),
+            "_predicted": (i, f)
+            + t(st, s, par.A1, par.A2, par.G1, par.G2, par.form, par.T_hat, self.sp, self.log)
+            + t(outs.Y1_hat[0, 0], outs.Y2_hat[0, 0]),
+            "_observer_substep": (i, i, i, f, f, f, f, yes)
+            + t(st, s, par.G1, par.G2, par.L1, par.rho, par.psi, par.Gamma)
+            + (f,)
+            + t(par.matrices, par.T_hat, par.pose_speed)
+            + (yes, ws),
+            "sample_member": (i, i, i, f, i) + t(st, s, self.og, rec.Want(True, True), outs),
+        }
+
+    # the first compilation on two cores: these callees in a child process, the others here,
+    # then the step loop here, which loads the child's from numba's on-disk cache
+    IN_CHILD = ("_observer_substep", "sample_member")
+
+    def _compile_in_two(self, sim) -> None:
+        """Compile the step loop's big callees into numba's on-disk cache in two processes
+        at once (this one and a child), before the step loop links them: numba compiles
+        one function at a time, and a function's compilation re-optimises its callees'
+        code, so the loop's own compilation is the last and largest. If the child fails,
+        the loop compiles what it lacks itself."""
+        import pickle
+        import subprocess
+
+        sigs = self._signatures(sim)
+        root = str(Path(__file__).resolve().parents[2])
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, (root, os.environ.get("PYTHONPATH")))))
+        child = subprocess.Popen(
+            [sys.executable, "-c", f"from {__name__} import compile_child; compile_child()"],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            env=env,
+        )
+        try:
+            child.stdin.write(pickle.dumps([(name, sigs[name]) for name in self.IN_CHILD]))
+            child.stdin.close()
+            for name in sigs:
+                if name not in self.IN_CHILD:
+                    getattr(self.k, name).compile(sigs[name])
+        finally:
+            child.wait()
 
     def _advance(self, *args):
         if self.threads == 1:
