@@ -203,7 +203,7 @@ class Compiled:
             "_observer_substep": (i, i, i, f, f, f, f, yes)
             + t(st, s, par.G1, par.G2, par.L1, par.rho, par.psi, par.Gamma)
             + (f,)
-            + t(par.matrices, par.T_hat, par.pose_speed)
+            + t(par.matrices, par.T_hat, par.pose_body)
             + (yes, ws),
             "sample_member": (i, i, i, f, i) + t(st, s, self.og, rec.Want(True, True), outs),
         }
