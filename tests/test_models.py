@@ -164,13 +164,25 @@ def test_the_scalar_model_sweeps_and_the_larger_gain_converges_sooner(tmp_path):
 
 
 @pytest.mark.integration
-def test_the_scalar_model_is_the_same_on_both_engines():
-    runs = {e: sc.simulate_scenario(short(3.0, **{"numerics.engine": e})) for e in ("numpy", "numba")}
+@pytest.mark.parametrize("k2", [0.0, 40.0])
+def test_the_scalar_model_is_the_same_on_both_engines(k2):
+    runs = {e: sc.simulate_scenario(short(3.0, **{"numerics.engine": e, "plant.k2": k2})) for e in ("numpy", "numba")}
     a, b = (dict(r.series()) for r in runs.values())
     assert a.keys() == b.keys()
     for name in a:
         scale = max(float(np.max(np.abs(a[name]))), 1e-300)
         assert float(np.max(np.abs(a[name] - b[name]))) <= 1e-10 * scale, name
+
+
+@pytest.mark.unit
+def test_the_trailing_edge_weight_adds_k2_z1_to_the_force():
+    """F = ∫ K1 z dξ + k2 z(1): at t = 0 the profile is z0 = 0.05 everywhere, so k2 = 40
+    adds 40 · 0.05 = 2 to F and nothing else."""
+    F = {
+        k2: sc.simulate_scenario(short(0.01, **{"plant.k2": k2, "numerics.engine": "numpy"})).data["K1z"]
+        for k2 in (0, 40)
+    }
+    assert F[40][0, 0] - F[0][0, 0] == pytest.approx(2.0, rel=1e-12)
 
 
 @pytest.mark.integration

@@ -1,7 +1,7 @@
 """The scalar member of the class (docs/model.md, "The scalar model"): one lumped
 state x, one transport component z, one input u, Dahl-like friction,
 
-    v = x − u,   dx/dt = a x + g ∫₀¹ k e^(−b ξ) z(ξ) dξ
+    v = x − u,   dx/dt = a x + g (∫₀¹ k e^(−b ξ) z(ξ) dξ + k2 z(1))
     ∂z/∂t + λ ∂z/∂ξ = −θ s |v| / μ · z + c v,   z(0, t) = 0
 
 a block sliding on a belt of speed u, say, held by a brush whose bristles enter at
@@ -31,6 +31,7 @@ class Plant:
     g: float = -0.01  # the force's gain on x (G1)
     k: float = 80.0  # K1(ξ) = k e^(−b ξ)
     b: float = 1.0  # its decay over the patch [-]
+    k2: float = 0.0  # K2: the weight of the trailing edge's z(1) in the force
     lam: float = 100.0  # transport speed λ [1/s]
     s: float = 50.0  # friction stiffness: Σ(v) = −s |v| / μ
     mu: float = 1.0  # friction level μ [-]
@@ -38,13 +39,13 @@ class Plant:
 
     def __post_init__(self) -> None:
         positive(self, "k", "lam", "s", "mu", "c")
-        for name in ("a", "g", "k", "b", "lam", "s", "mu", "c"):
+        for name in ("a", "g", "k", "b", "k2", "lam", "s", "mu", "c"):
             at_most(self, name, 1e6)
 
 
 def scalar_system(plants: list[Plant]) -> System:
     """The scalar model as a ``System`` with a leading batch axis over ``plants``."""
-    col = {n: stack(plants, n, 1) for n in ("a", "g", "k", "b", "lam", "s", "mu", "c")}  # each (B, 1)
+    col = {n: stack(plants, n, 1) for n in ("a", "g", "k", "b", "k2", "lam", "s", "mu", "c")}  # each (B, 1)
     B = len(plants)
     k, b, s_mu, c, one = col["k"], col["b"], col["s"] / col["mu"], col["c"], np.ones((B, 1))
     if np.any(c != c[0]):
@@ -62,6 +63,7 @@ def scalar_system(plants: list[Plant]) -> System:
         Lambda=col["lam"],
         Sigma=lambda v: -s_mu * np.abs(v),
         K1=K1,
+        K2=col["k2"][:, :, None],
         h2=lambda v: c0 * v,
         h2_inv=lambda y: y / c0,
         dh2=lambda v: np.full_like(v, c0),
