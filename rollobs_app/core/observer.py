@@ -40,8 +40,9 @@ def observer(
     system: System, T_hat, L1: Array, m: dict, z_hat: Array, U: Array, theta_hat: Array, a_hat: Array | None = None
 ) -> dict:
     """The observer's drive (eq:SystemsODEObs): dX̂/dt = (A1 + L1 A2) X̂ + G1 𝒦1[ẑ] + g_rest,
-    g_rest = −L1 (h2⁻¹(Y1) − G2 U) + G1 (Θ̂ Σ 𝒦2[ẑ] + h1), with 𝒦1[ẑ] split by component
-    as in ``plant``; â = Θ̂ Σ(h2⁻¹(Y1)) and Y1 drive ẑ (eq:SystemsPDEObs)."""
+    g_rest = −L1 (h2⁻¹(Y1) − G2 U) + G1 rest, rest = Θ̂ Σ 𝒦2[ẑ] + h1 (None if the system
+    has neither), with 𝒦1[ẑ] split by component as in ``plant``; â = Θ̂ Σ(h2⁻¹(Y1)) and
+    Y1 drive ẑ (eq:SystemsPDEObs)."""
     vm = m["vm"]
     if a_hat is None:
         a_hat = system.source(theta_hat, vm, m["S"])
@@ -50,4 +51,4 @@ def observer(
     g_rest = -mv(L1, vm - mv(system.G2, U))
     if rest is not None:
         g_rest = g_rest + mv(system.G1, rest)
-    return dict(m, a_hat=a_hat, C=C, K1z_hat=C.sum(axis=-1), g_rest=g_rest)
+    return dict(m, a_hat=a_hat, C=C, K1z_hat=C.sum(axis=-1), g_rest=g_rest, rest=rest)

@@ -39,6 +39,12 @@ from .system import mv
 Array = np.ndarray
 
 
+def _drive(K1z: Array, rest: Array | None) -> Array:
+    """The series ``K1z``: the whole force G1 multiplies, 𝒦1[z] + Θ Σ(v) 𝒦2[z] + h1(v)
+    (the vehicle's tyre forces, the LuGre wheel's F); 𝒦1[z] where there is no K3, h1."""
+    return K1z if rest is None else K1z + rest
+
+
 def _batched(x, B: int, tail: tuple[int, ...]) -> Array:
     """``x`` broadcast to (B, *tail), as a fresh float array."""
     return np.broadcast_to(np.asarray(x, dtype=float), (B,) + tail).copy()
@@ -453,14 +459,15 @@ class Simulation:
             U=s["U"],
             theta_hat=self.est.theta_hat,
             phi_f=self.est.phi_f,
-            K1z_hat=s["obs"]["K1z_hat"],
+            K1z_hat=_drive(s["obs"]["K1z_hat"], s["obs"].get("rest")),
             Y1=s["obs"]["Y1"],
             Y2=s["obs"]["Y2"],
             z_hat_state=self.z_hat,
             pe_gram=(self._gram - gram_old) / (W * self.h),
         )
         if s["plant"] is not None:  # the truth, where there is a plant (not on a log)
-            raw.update(X=self.X, theta=s["theta"], K1z=s["plant"]["K1z"], z_state=self.z, pose=self.pose)
+            K1z = _drive(s["plant"]["K1z"], s["plant"].get("rest"))
+            raw.update(X=self.X, theta=s["theta"], K1z=K1z, z_state=self.z, pose=self.pose)
         else:  # on a log: the measurements the observer predicts, against the measured (the innovation)
             raw.update(zip(("Y1_hat", "Y2_hat"), self._predicted(s["U"])))
         return raw

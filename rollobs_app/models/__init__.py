@@ -7,10 +7,11 @@ import difflib
 
 from ..errors import InvalidField
 from .base import Model
+from .lugre import MODEL as LUGRE
 from .scalar import MODEL as SCALAR
 from .vehicle import MODEL as SINGLE_TRACK
 
-MODELS: dict[str, Model] = {m.name: m for m in (SINGLE_TRACK, SCALAR)}
+MODELS: dict[str, Model] = {m.name: m for m in (SINGLE_TRACK, SCALAR, LUGRE)}
 DEFAULT = SINGLE_TRACK.name
 
 
