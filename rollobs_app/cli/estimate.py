@@ -73,7 +73,8 @@ def _many(args, scenario) -> int:
         if row["status"] == "unreadable":
             print(f"rollobs: error: {row['message']}", file=sys.stderr)
         elif not args.quiet:
-            print(f"{row['log']}: {row['status']}, final θ̂ = [{row['theta_hat_1']:.4f}, {row['theta_hat_2']:.4f}]")
+            theta = ", ".join(f"{row[f'theta_hat_{i}']:.4f}" for i in range(1, len(scenario.friction.schedules) + 1))
+            print(f"{row['log']}: {row['status']}, final θ̂ = [{theta}]")
 
     with contextlib.ExitStack() as stack:
         executor = None
