@@ -291,3 +291,28 @@ def test_estimate_on_several_logs_of_the_one_patch_model(tmp_path):
     for line in lines:  # one value, the one patch's θ̂ (1.3 after 1.5 s of slip sine)
         assert float(line.split("final θ̂ = [")[1].removesuffix("]")) == pytest.approx(1.3, rel=1e-3), line
     assert [row["theta_hat_1"] for row in rows(table)] == [rows(table)[0]["theta_hat_1"]] * 2
+
+
+@pytest.mark.integration
+def test_the_wheel_sweeps_on_dask_as_here(tmp_path):
+    """`sweep --dask local` gives the bytes of the local sweep (each task a NumPy run)."""
+    pytest.importorskip("distributed", reason="the dask extra is not installed (pip install 'rollobs[dask]')")
+    scen = write(tmp_path, TRACTION, **{"run.duration": 0.5})
+    args = ("sweep", scen, "--vary", "wheel.sigma0=30:50:lin:2", "--batch-size", "1", "--quiet", "--export")
+    r = rollobs(*args, tmp_path / "local.csv")
+    assert r.returncode == 0, r.stderr
+    r = rollobs(*args, tmp_path / "dask.csv", "--dask", "local")
+    assert r.returncode == 0, r.stderr
+    local = (tmp_path / "local.csv").read_bytes()
+    assert local == (tmp_path / "dask.csv").read_bytes() and len(local.splitlines()) == 1 + 2
+
+
+@pytest.mark.integration
+def test_a_recording_of_the_wheel_runs_again_to_the_same_numbers(tmp_path):
+    """`run --from FILE.rrd`: the stored scenario (model, wheel, U(t)) gives the run again."""
+    scen = write(tmp_path, SINE, **{"run.duration": 0.5})
+    first, again, rrd = tmp_path / "first.csv", tmp_path / "again.csv", tmp_path / "run.rrd"
+    assert rollobs("run", scen, "--export", first, "--rrd", rrd, "--quiet").returncode == 0
+    r = rollobs("run", "--from", rrd, "--export", again, "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert first.read_bytes() == again.read_bytes()
