@@ -133,16 +133,6 @@ def lugre_system(wheels: list[Wheel]) -> System:
     )
 
 
-def force(wheels: list[Wheel], z_xi: Array, dzdt_xi: Array, xi: Array, v: Array) -> Array:
-    """F = Fn ∫ (σ0 z + σ1 ∂z/∂t) f dξ + Fn σ2 v, the unsubstituted LuGre force, from
-    profiles z, ∂z/∂t sampled at the points xi (B, n) by the trapezoidal rule: the form the
-    class's K1, K2, K3, h1 are derived from (tests/test_lugre.py simulates it directly)."""
-    p = params(wheels)
-    f, _ = pressure(p["a"], xi)
-    integrand = (p["sigma0"] * z_xi + p["sigma1"] * dzdt_xi) * f
-    return p["Fn"][:, 0] * (np.trapezoid(integrand, xi, axis=-1) + p["sigma2"][:, 0] * v)
-
-
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
 class Friction(FrictionTable):
     """θ of the one patch: 1 is the dry road of the parameters, a larger θ less grip."""
