@@ -248,6 +248,7 @@ def test_gentle_braking_loses_pe_and_the_estimate_says_so(tmp_path):
     assert abs(float(table[-1]["theta_hat_1"]) - 1.0) > 0.5  # θ̂ is far from θ = 1
     r = rollobs("estimate", out, "--scenario", scen)
     assert r.returncode == 1 and "status: not identifiable" in r.stdout, r.stdout + r.stderr
+    assert "the input does not excite the tyres enough" in r.stdout  # U = ωR: no steering here
 
 
 @pytest.mark.integration

@@ -142,7 +142,7 @@ def format_estimate_summary(s: dict) -> str:
         + (
             ""
             if s["pe_level"] >= s["pe_threshold"]
-            else f", below {s['pe_threshold']:g}: the steering does not excite the tyres enough for θ to be "
+            else f", below {s['pe_threshold']:g}: the input does not excite the tyres enough for θ to be "
             "identifiable from this log"
         )
     )
