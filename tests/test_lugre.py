@@ -168,6 +168,21 @@ def test_order_two_against_the_unsubstituted_form(w):
     assert e[-1, 1] < 1e-4 * np.abs(ref[1]).max() and e[-1, 0] < 1e-6 * V0, e
 
 
+@pytest.mark.unit
+def test_the_upwind_scheme_converges_to_the_same_run_at_order_one():
+    """The paper's discretisation (explicit Euler, upwind in ξ, at a fixed CFL number) runs
+    the wheel too, K2, K3 and h1 included, and its V, F and θ̂ approach the default
+    scheme's at order 1 (measured: halving Δξ and Δt halves the errors, 2.0×)."""
+    s = sc.load(SINE).edits({"run.duration": 0.5})
+    ref = sc.simulate_scenario(s).series()
+    errs = []
+    for dxi, dt in ((0.02, 2e-4), (0.01, 1e-4)):
+        up = sc.simulate_scenario(s.edits({"numerics.scheme": "upwind", "numerics.dxi": dxi, "numerics.dt": dt}))
+        errs.append([np.abs(up.series()[k] - ref[k]).max() for k in ("V", "F", "theta_hat_1")])
+    ratio = np.array(errs[0]) / np.array(errs[1])
+    assert np.all((1.8 < ratio) & (ratio < 2.2)), (ratio, errs)
+
+
 # --- the engine -----------------------------------------------------------------------
 @pytest.mark.unit
 def test_it_runs_on_numpy_and_the_compiled_engine_is_refused_in_one_line():
