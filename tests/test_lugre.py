@@ -197,7 +197,7 @@ def test_it_runs_on_numpy_and_the_compiled_engine_is_refused_in_one_line():
 @pytest.mark.unit
 def test_the_model_is_registered_with_its_tables():
     m = MODELS["lugre"]
-    assert (m.section, m.sizes(), m.inputs.names()) == ("wheel", (1, 1, 1), ("wheel",))
+    assert (m.section, m.sizes, m.inputs.names()) == ("wheel", (1, 1, 1), ("wheel",))
     s = sc.load(SINE)
     assert s.plant.pressure == "exponential" and sc.loads(s.dumps()) == s
     with pytest.raises(ScenarioError, match="wheel.sigma0: must be > 0"):
@@ -215,8 +215,8 @@ def test_traction_runs_exports_records_replays_and_draws(tmp_path):
     out, rrd, again = tmp_path / "run.csv", tmp_path / "run.rrd", tmp_path / "again.csv"
     r = rollobs("run", scen, "--export", out, "--rrd", rrd, "--quiet")
     assert r.returncode == 0, r.stderr
-    assert "phase from t = 0.000 s, θ = [1.0000]: converged at t = 1.201 s" in r.stdout, r.stdout
-    assert "phase from t = 1.500 s, θ = [1.8000]: converged at t = 2.127 s" in r.stdout, r.stdout
+    assert "phase from t = 0.000 s, θ = [1.0000]: converged 1.201 s after the start (t = 1.201 s" in r.stdout, r.stdout
+    assert "phase from t = 1.500 s, θ = [1.8000]: converged 0.627 s after the change (t = 2.127 s" in r.stdout, r.stdout
     table = rows(out)
     assert list(table[0]) == [
         "t", "V", "V_hat", "U", "dU", "theta_1", "theta_hat_1", "F", "F_hat", "Y1", "Y2",
@@ -234,7 +234,7 @@ def test_traction_runs_exports_records_replays_and_draws(tmp_path):
     idx = np.searchsorted(run[:, 0], rec[:, 0] - 1e-12)
     np.testing.assert_array_equal(rec, run[idx])
     r = rollobs("replay", rrd, "--summary")
-    assert r.returncode == 0 and "converged at t = 2.127 s" in r.stdout, r.stdout + r.stderr
+    assert r.returncode == 0 and "0.627 s after the change (t = 2.127 s" in r.stdout, r.stdout + r.stderr
 
     est = tmp_path / "est.csv"
     r = rollobs("estimate", out, "--scenario", scen, "--export", est, "--window", "0.5")  # settled from 2.13 s
@@ -272,7 +272,7 @@ def test_the_slip_sine_identifies_theta(tmp_path):
     out = tmp_path / "run.csv"
     r = rollobs("run", scen, "--export", out, "--quiet")
     assert r.returncode == 0, r.stderr
-    assert "phase from t = 0.000 s, θ = [1.3000]: converged at t = 1.224 s" in r.stdout, r.stdout
+    assert "phase from t = 0.000 s, θ = [1.3000]: converged 1.224 s after the start (t = 1.224 s" in r.stdout, r.stdout
     table = rows(out)
     assert float(table[-1]["theta_hat_1"]) == pytest.approx(1.3, rel=1e-3)
     slip = [float(row["Y1"]) for row in table]
@@ -288,7 +288,7 @@ def test_the_wheel_sweeps_and_the_larger_gain_converges_sooner(tmp_path):
     table = rows(out)
     assert [float(row["observer.Gamma"]) for row in table] == [1000.0, 4000.0]
     assert all(row["status"] == "finished" for row in table)
-    assert float(table[1]["t_conv_phase_1"]) < float(table[0]["t_conv_phase_1"])
+    assert float(table[1]["t_conv_since_change_1"]) < float(table[0]["t_conv_since_change_1"])
 
 
 @pytest.mark.integration
