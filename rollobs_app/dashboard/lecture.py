@@ -89,8 +89,9 @@ class Run:
 
 
 def _after(phase: dict) -> float | None:
-    """How long after its start a phase's θ̂ converged (None: not by the run's end)."""
-    return None if phase["t_converged"] is None else phase["t_converged"] - phase["t_start"]
+    """How long after its start (the change of θ) a phase's θ̂ converged, as every
+    readout counts it (None: not by the run's end)."""
+    return phase["after"]
 
 
 def _from(t: float | None) -> str:
