@@ -167,11 +167,11 @@ def startup(ctx: Context) -> Table:
         rows.append(
             _row(
                 figure="the batch kernel after it (a new process, `warm_engine(batch=True)`)",
-                target=f"≤ {target[True]:g} s more",
+                target="≤ 15 s more",
                 wall=c["batch_wall"],
                 cpu=c["batch_cpu"],
                 load=c["batch_load"],
-                met="yes" if c["batch_wall"] <= target[True] else "NO",
+                met="yes" if c["batch_wall"] <= 15.0 else "NO",
             )
         )
         tm = cli_run_wall(ctx)

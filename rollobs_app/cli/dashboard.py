@@ -95,26 +95,25 @@ def cmd_serve(args) -> int:
 def say_compiling(live, said: dict[bool, float], say=note) -> None:
     """The terminal's lines on the compiled engine's first compilation (``live.warming``):
     when it starts, every ``COMPILE_NOTE_EVERY`` s with the time so far and the time
-    expected, and when the compiled engine is ready. ``said``: kernel → the time of the
+    expected, and when the compiled engine is ready. ``said``: warm-up (``batch``) → the time of the
     last line (the caller keeps it between calls; ``inf`` once the end was said)."""
     now = live.clock()
     for batch, state in list(live.warming.items()):
         last = said.get(batch)
         if not state.compiling or last == float("inf"):
             continue
-        kernel = "the batch kernel" if batch else "the compiled engine"
         if state.ended is not None:
             if state.failed is None:
-                say(f"{kernel} is ready after {state.ended - state.started:.0f} s; the run goes on with it")
+                say(f"the compiled engine is ready after {state.ended - state.started:.0f} s; the run goes on with it")
             said[batch] = float("inf")
         elif last is None:
             say(
-                f"compiling {kernel} (first start only, about {state.expected:.0f} s); "
+                f"compiling the compiled engine (first start only, about {state.expected:.0f} s); "
                 "the page runs on the NumPy engine meanwhile"
             )
             said[batch] = now
         elif now - last >= COMPILE_NOTE_EVERY:
-            say(f"compiling {kernel}: {now - state.started:.0f} s of about {state.expected:.0f} s")
+            say(f"compiling the compiled engine: {now - state.started:.0f} s of about {state.expected:.0f} s")
             said[batch] = now
 
 

@@ -33,10 +33,10 @@ from .signals import Steering, SteeringBank
 Array = np.ndarray
 _lock = threading.Lock()
 # how long the first compilation takes [s], cold cache, idle machine, as ``rollobs bench``
-# measures it (docs/benchmarks.md, "Compile and start-up"): what ``rollobs run`` needs (the
-# single run's kernel), and the batch kernel after it. What the dashboard and the CLI say
-# to expect while it compiles.
-COMPILE_SECONDS = {False: 30.0, True: 15.0}
+# measures it (docs/benchmarks.md, "Compile and start-up"): what the dashboard and the CLI
+# say to expect while it compiles. A single run and a batch share the kernel
+# (``kernels.members_chunk``), so a batch after a single run compiles nothing more.
+COMPILE_SECONDS = {False: 35.0, True: 35.0}
 
 
 def available() -> str | None:
@@ -88,9 +88,9 @@ def _arraymath_without_scipy() -> None:
 
 def is_compiled(batch: bool = False) -> bool:
     """True once the kernels are compiled, or loaded from the cache, in this process
-    (``batch``: the parallel kernel of a batch of more than one)."""
+    (``batch``: for a batch of more than one; the same step loop as a single run's)."""
     k = sys.modules.get(f"{__package__}.kernels")
-    return k is not None and bool((k.members_chunk if batch else k.advance).signatures)
+    return k is not None and bool(k.members_chunk.signatures)
 
 
 def _in_cache(kernel) -> bool:
@@ -103,10 +103,11 @@ def _in_cache(kernel) -> bool:
 
 
 def in_cache(batch: bool = False) -> bool:
-    """Whether numba's on-disk cache holds the single run's kernel (``batch``: the batch
-    kernel), so that a first use in a process loads it rather than compiles it."""
+    """Whether numba's on-disk cache holds the step loop (of a single run, or with
+    ``batch`` of a batch: the same), so that a first use in a process loads it rather
+    than compiles it."""
     k = kernels()
-    return _in_cache(k.members_chunk if batch else k.advance)
+    return _in_cache(k.members_chunk)
 
 
 def compile_child() -> None:
@@ -172,7 +173,7 @@ class Compiled:
         self.sp, self.log = inputs(p)
         self.rate = float(sim.sensor.sample_rate)
         self.threads = 1 if sim.B == 1 else min(sim.B, self.k.numba.config.NUMBA_NUM_THREADS)
-        compiled = self.k.advance if self.threads == 1 else self.k.members_chunk
+        compiled = self.k.members_chunk  # the step loop, of a single run and a batch
         if not compiled.signatures:  # the first use in this process: compile, or load the cache
             if not _in_cache(compiled):
                 if report is not None:
@@ -241,8 +242,6 @@ class Compiled:
             child.wait()
 
     def _advance(self, *args):
-        if self.threads == 1:
-            return self.k.advance(*args)
         return self.k.advance_batch(*args, self.threads)
 
     def _args(self, want: rec.Want, outs: rec.Outputs) -> tuple:
@@ -334,7 +333,7 @@ class Compiled:
         of ``step`` are (so a sink and the Trajectory see the same numbers, to the bit)."""
         want = rec.Want(profiles=True, scalars=True)
         outs = self._outs(1, sim.B, True)
-        self.k.advance(0, sim.n, sim.h, -1, *self._args(want, outs))
+        self._advance(0, sim.n, sim.h, -1, *self._args(want, outs))
         out = self._named(outs, 0, True)
         out["t"] = np.full(sim.B, sim.t)
         return out

@@ -5,24 +5,26 @@ Every function here repeats, loop by loop, an operation of ``simulation``,
 ``observer``, ``estimator``, ``transport``, ``stepping`` or ``signals``, and says which;
 the step's own functions have the NumPy engine's names (``_point``, ``_begin``,
 ``_measure``, ``_plant_substep``, ``_observer_substep``, ``_predicted``; ``_advance`` and
-``_substep``, its loop over substeps, are written in ``advance`` and ``member_chunk``, the
-two step loops). The arithmetic is the same; only the order of some sums differs, so
-the two engines agree to rounding (``tests/test_compiled.py`` holds them to 1e-10 of
-each series' size, ``tests/test_kernels.py`` each kernel against its NumPy function).
-Arrays keep the NumPy engine's layout: member b first, then components. What the
-kernels take is declared once, by name, in ``core.records`` (named tuples, read by
-attribute).
+``_substep``, its loop over substeps, are written in ``members_chunk``, the one step
+loop). The arithmetic is the same; only the order of some sums differs, so the two
+engines agree to rounding (``tests/test_compiled.py`` holds them to 1e-10 of each
+series' size, ``tests/test_kernels.py`` each kernel against its NumPy function). Arrays
+keep the NumPy engine's layout: member b first, then components. What the kernels take
+is declared once, by name, in ``core.records`` (named tuples, read by attribute).
 
-``advance`` steps a batch of members in lockstep, one step of every member after
-another, so that a batch stops at the step where any member diverges, as the NumPy
-engine's does. ``advance_batch`` shares the members among threads and takes each
-through a whole chunk. Compiled once into numba's on-disk cache (``cache=True``); every
-callee is compiled for one signature only (no literal or unsigned arguments), which
-keeps the first compilation short.
+``advance_batch`` takes each member through a whole chunk (``members_chunk``), a
+batch's members shared among threads; a single run is a batch of one. Compiled once
+into numba's on-disk cache (``cache=True``); every callee is compiled for one
+signature only (no literal or unsigned arguments), and there is one step loop, for a
+single run and a batch: numba compiles a function's callees first and then
+re-optimises their code with its own, so each compiled level above the substeps costs
+about as much as all the code below it (a second loop, lockstep ``advance``, and a
+``member_chunk`` under ``members_chunk`` took 20–30 s more of the first compilation).
+``core.compiled`` compiles the big callees in two processes at once the first time.
 
 Every array a kernel takes, alone or in a record, costs numba an atomic reference count
 on entry and another on exit (its pruning pass removes them in small leaf functions
-only). So the records cross once a chunk, into ``advance`` and ``member_chunk``; what
+only). So the records cross once a chunk, into ``members_chunk``; what
 runs every step or substep takes only what it reads (``_plant_substep`` and
 ``_observer_substep`` the fields of ``records.Params`` they need, bound once a chunk;
 ``sample_member`` no parameters), and no function sits between a step loop and its
@@ -635,10 +637,10 @@ def theta_moved(values, row, theta):
 
 def _begin(t, st, start, sens, par, sched, sp, log):
     """``Simulation._begin``: recompute every member's start point (``_point``) when the true
-    θ of any member changed at t. Called from Python, by ``advance_batch``, once a chunk;
-    ``advance`` has the same three lines in its step: a compiled ``_begin`` between them
-    and ``_point`` cost ~10 s more of the first compilation (it is the one function whose
-    compiled form copies all of ``_point``'s)."""
+    θ of any member changed at t. Called from Python, by ``advance_batch``, once a chunk
+    (``members_chunk`` checks each member's schedule row in its steps): a compiled
+    ``_begin`` cost ~10 s more of the first compilation (its compiled form copies all
+    of ``_point``'s)."""
     changed = theta_moved(sched.values, schedule_row(sched.times, t), start.theta)
     if changed:
         use_held = bool(sens.rate > 0)
@@ -910,141 +912,6 @@ def substep_count(err, has_err, klast, tol, kmax):
 
 
 @njit(cache=True)
-def substeps(err, has_err, klast, tol, kmax, ks):
-    """``stepping.substep_counts`` into ks."""
-    for b in range(ks.size):
-        ks[b] = substep_count(err[b], has_err, klast[b], tol, kmax)
-
-
-@njit(cache=True)
-def advance(nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want, outs):
-    """``nsteps`` steps from step n0 (``Simulation._step`` each), a sample into ``outs``
-    (``records.Outputs``, ``Simulation.sample``) after every step that ends on a multiple
-    of ``every`` (0: none; −1: one sample of the current state, before any step).
-    Returns (steps done, time of divergence or −1). ``advance_batch`` calls it for a
-    sample before any step."""
-    B = st.k_last.size
-    ks = np.empty(B, dtype=np.int64)
-    fail = np.empty(B)
-    ws = scratch(st.X.shape[1], st.z.shape[1], start.U.shape[1], st.z.shape[2], st.z_hat.shape[2])
-    row = np.int64(0)  # not the literal 0: numba would compile its callees for it too
-    W = st.ring.shape[0] - 1
-    white = sens.noisy and sens.rate == 0
-    use_held = sens.rate > 0
-    # the parameters the substeps read, bound once (each array a kernel takes costs a
-    # reference count in and out per call: the substeps take these, not the whole record)
-    A1, A2, G1, G2, L1, form, rho, psi, Gamma = (
-        par.A1,
-        par.A2,
-        par.G1,
-        par.G2,
-        par.L1,
-        par.form,
-        par.rho,
-        par.psi,
-        par.Gamma,
-    )
-    vartheta, matrices, T, T_hat, pose_body, has_pose = (
-        par.vartheta,
-        par.matrices,
-        par.T,
-        par.T_hat,
-        par.pose_body,
-        par.has_pose,
-    )
-    logged = log.on
-    for s in range(nsteps + 1):
-        n = n0 + s
-        # Simulation._begin: _begin's lines, not a call of it (see there)
-        if theta_moved(sched.values, schedule_row(sched.times, n * h), start.theta):
-            for b in range(B):
-                _point(b, n * h, st, start, sens, par, sched, sp, log, use_held)
-        if (s > 0 and every > 0 and n % every == 0) or (s == 0 and every < 0):  # Simulation.sample
-            for b in range(B):
-                if logged:
-                    _predicted(
-                        b,
-                        n * h,
-                        st,
-                        start,
-                        A1,
-                        A2,
-                        G1,
-                        G2,
-                        form,
-                        T_hat,
-                        sp,
-                        log,
-                        outs.Y1_hat[row, b],
-                        outs.Y2_hat[row, b],
-                    )
-                sample_member(b, row, n, h, W, st, start, og, want, outs)
-            row += 1
-        if s == nsteps:
-            break
-        if white:  # Sensor.tick
-            for b in range(B):
-                draw(sens, b)
-        substeps(st.err, st.has_err[0], st.k_last, par.tol, par.kmax, ks)
-        for b in range(B):  # Simulation._advance of each member: k substeps of Δt/k
-            fail[b] = -1.0
-            k = ks[b]
-            level = int(round(math.log2(k)))
-            hk = h / k
-            for j in range(k):  # Simulation._substep
-                t1 = n * h + (j + 1) * hk
-                if not logged:  # the inputs, the plant's half of the substep and the sensors
-                    steer(sp, b, t1, ws.U1, ws.U1_rate)
-                    Z1_1 = _plant_substep(
-                        b, k, level, h, hk, t1, st, start, sens, A1, A2, G1, G2, form, rho, matrices, T, ws
-                    )
-                else:  # a measured log: no plant (it stays as it is: not committed), inputs and measurements read
-                    log_read(log.t, log.U, log.U_rate, t1, ws.U1, ws.U1_rate)
-                    log_read(log.t, log.Y1, log.Y2, t1, ws.Y1m, ws.Y2m)
-                    Z1_1 = inputs_point(b, form, rho[b], ws.Y1m, ws.Y2m, ws.vm, ws.Sm, ws.phi, ws.u1)
-                    ws.X1[:] = st.X[b]
-                t_fail = _observer_substep(
-                    b,
-                    k,
-                    level,
-                    h,
-                    hk,
-                    t1,
-                    Z1_1,
-                    logged,
-                    st,
-                    start,
-                    G1,
-                    G2,
-                    L1,
-                    rho,
-                    psi,
-                    Gamma,
-                    vartheta,
-                    matrices,
-                    T_hat,
-                    pose_body,
-                    has_pose,
-                    ws,
-                )
-                if t_fail >= 0:
-                    fail[b] = t_fail
-                    break
-        first = -1.0
-        for b in range(B):
-            if fail[b] >= 0 and (first < 0 or fail[b] < first):
-                first = fail[b]
-        if first >= 0:
-            return s, first
-        if par.T.order == 2:
-            st.has_err[0] = True
-        for b in range(B):
-            st.k_last[b] = ks[b]
-        st.ring[(n + 1) % (W + 1)] = st.gram
-    return nsteps, -1.0
-
-
-@njit(cache=True)
 def derive(b, row, step, h, W, st, og, want, outs):
     """``Outputs.derive`` of member b into row ``row`` of ``outs``: the profiles at the
     output points, and norm_true, norm_hat, norm_err, pe_level, lyapunov_V."""
@@ -1157,16 +1024,21 @@ def sample_member(b, row, n, h, W, st, start, og, want, outs):
     derive(b, row, n, h, W, st, og, want, outs)
 
 
-@njit(cache=True)
-def member_chunk(
-    b, nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want, outs, ws, row0, has_err, fail_step, fail_t
+@njit(cache=True, nogil=True)
+def members_chunk(
+    lo, hi, nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want, outs, row0, has_err, fail_step, fail_t
 ):
-    """Member b through the whole chunk (``advance_batch``)."""
+    """Members lo … hi−1, each through the whole chunk (``Simulation._step`` each step,
+    ``Simulation.sample`` after every step that ends on a multiple of ``every``), without
+    the GIL: a single run calls it for its one member, ``advance_batch`` for a batch, one
+    thread a share of the members with a workspace of its own. A member that diverges
+    stops at its step (fail_step, fail_t). One function for both, and no function
+    between it and a member's step: a numba function's compilation re-optimises its
+    callees' code, so each level costs as much as the code below it."""
+    ws = scratch(st.X.shape[1], st.z.shape[1], start.U.shape[1], st.z.shape[2], st.z_hat.shape[2])
     W = st.ring.shape[0] - 1
     white = sens.noisy and sens.rate == 0
     use_held = sens.rate > 0
-    last = row0
-    row = np.int64(0)  # not the literal 0: numba would compile its callees for it too
     # the parameters the substeps read, bound once (each array a kernel takes costs a
     # reference count in and out per call: the substeps take these, not the whole record)
     A1, A2, G1, G2, L1, form, rho, psi, Gamma = (
@@ -1189,119 +1061,97 @@ def member_chunk(
         par.has_pose,
     )
     logged = log.on
-    for s in range(nsteps):
-        n = n0 + s
-        r = schedule_row(sched.times, n * h)
-        if theta_changed(sched.values, r, last):  # Simulation._begin
-            _point(b, n * h, st, start, sens, par, sched, sp, log, use_held)
-        last = r
-        if white:  # Sensor.tick
-            draw(sens, b)
-        k = substep_count(st.err[b], has_err, st.k_last[b], par.tol, par.kmax)
-        level = int(round(math.log2(k)))  # Simulation._advance: k substeps of Δt/k
-        hk = h / k
-        for j in range(k):  # Simulation._substep
-            t1 = n * h + (j + 1) * hk
-            if not logged:  # the inputs, the plant's half of the substep and the sensors
-                steer(sp, b, t1, ws.U1, ws.U1_rate)
-                Z1_1 = _plant_substep(
-                    b, k, level, h, hk, t1, st, start, sens, A1, A2, G1, G2, form, rho, matrices, T, ws
-                )
-            else:  # a measured log: no plant (it stays as it is: not committed), inputs and measurements read
-                log_read(log.t, log.U, log.U_rate, t1, ws.U1, ws.U1_rate)
-                log_read(log.t, log.Y1, log.Y2, t1, ws.Y1m, ws.Y2m)
-                Z1_1 = inputs_point(b, form, rho[b], ws.Y1m, ws.Y2m, ws.vm, ws.Sm, ws.phi, ws.u1)
-                ws.X1[:] = st.X[b]
-            t_fail = _observer_substep(
-                b,
-                k,
-                level,
-                h,
-                hk,
-                t1,
-                Z1_1,
-                logged,
-                st,
-                start,
-                G1,
-                G2,
-                L1,
-                rho,
-                psi,
-                Gamma,
-                vartheta,
-                matrices,
-                T_hat,
-                pose_body,
-                has_pose,
-                ws,
-            )
-            if t_fail >= 0:
-                fail_step[b] = s
-                fail_t[b] = t_fail
-                return
-        st.k_last[b] = k
-        has_err = has_err or par.T.order == 2
-        st.ring[(n + 1) % (W + 1), b] = st.gram[b]
-        if every > 0 and (n + 1) % every == 0:
-            r = schedule_row(sched.times, (n + 1) * h)
-            if theta_changed(sched.values, r, last):
-                _point(b, (n + 1) * h, st, start, sens, par, sched, sp, log, use_held)
+    for b in range(lo, hi):
+        last = row0
+        row = np.int64(0)  # not the literal 0: numba would compile its callees for it too
+        known = has_err  # this member's substep error is known (stepping.substep_counts)
+        failed = False
+        for s in range(nsteps):
+            n = n0 + s
+            r = schedule_row(sched.times, n * h)
+            if theta_changed(sched.values, r, last):  # Simulation._begin
+                _point(b, n * h, st, start, sens, par, sched, sp, log, use_held)
             last = r
-            if logged:
-                _predicted(
+            if white:  # Sensor.tick
+                draw(sens, b)
+            k = substep_count(st.err[b], known, st.k_last[b], par.tol, par.kmax)
+            level = int(round(math.log2(k)))  # Simulation._advance: k substeps of Δt/k
+            hk = h / k
+            for j in range(k):  # Simulation._substep
+                t1 = n * h + (j + 1) * hk
+                if not logged:  # the inputs, the plant's half of the substep and the sensors
+                    steer(sp, b, t1, ws.U1, ws.U1_rate)
+                    Z1_1 = _plant_substep(
+                        b, k, level, h, hk, t1, st, start, sens, A1, A2, G1, G2, form, rho, matrices, T, ws
+                    )
+                else:  # a measured log: no plant (it stays as it is: not committed), inputs and measurements read
+                    log_read(log.t, log.U, log.U_rate, t1, ws.U1, ws.U1_rate)
+                    log_read(log.t, log.Y1, log.Y2, t1, ws.Y1m, ws.Y2m)
+                    Z1_1 = inputs_point(b, form, rho[b], ws.Y1m, ws.Y2m, ws.vm, ws.Sm, ws.phi, ws.u1)
+                    ws.X1[:] = st.X[b]
+                t_fail = _observer_substep(
                     b,
-                    (n + 1) * h,
+                    k,
+                    level,
+                    h,
+                    hk,
+                    t1,
+                    Z1_1,
+                    logged,
                     st,
                     start,
-                    A1,
-                    A2,
                     G1,
                     G2,
-                    form,
+                    L1,
+                    rho,
+                    psi,
+                    Gamma,
+                    vartheta,
+                    matrices,
                     T_hat,
-                    sp,
-                    log,
-                    outs.Y1_hat[row, b],
-                    outs.Y2_hat[row, b],
+                    pose_body,
+                    has_pose,
+                    ws,
                 )
-            sample_member(b, row, n + 1, h, W, st, start, og, want, outs)
-            row += 1
-    r = schedule_row(sched.times, (n0 + nsteps) * h)  # the start point of the next step
-    if theta_changed(sched.values, r, last):
-        _point(b, (n0 + nsteps) * h, st, start, sens, par, sched, sp, log, use_held)
-
-
-@njit(cache=True, nogil=True)
-def members_chunk(
-    lo, hi, nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want, outs, row0, has_err, fail_step, fail_t
-):
-    """``member_chunk`` of members lo … hi−1, without the GIL (one thread of
-    ``advance_batch`` each, with a workspace of its own)."""
-    ws = scratch(st.X.shape[1], st.z.shape[1], start.U.shape[1], st.z.shape[2], st.z_hat.shape[2])
-    for b in range(lo, hi):
-        member_chunk(
-            b,
-            nsteps,
-            n0,
-            h,
-            every,
-            st,
-            start,
-            sens,
-            par,
-            sched,
-            sp,
-            log,
-            og,
-            want,
-            outs,
-            ws,
-            row0,
-            has_err,
-            fail_step,
-            fail_t,
-        )
+                if t_fail >= 0:
+                    fail_step[b] = s
+                    fail_t[b] = t_fail
+                    failed = True
+                    break
+            if failed:
+                break
+            st.k_last[b] = k
+            known = known or par.T.order == 2
+            st.ring[(n + 1) % (W + 1), b] = st.gram[b]
+            if every > 0 and (n + 1) % every == 0:
+                r = schedule_row(sched.times, (n + 1) * h)
+                if theta_changed(sched.values, r, last):
+                    _point(b, (n + 1) * h, st, start, sens, par, sched, sp, log, use_held)
+                last = r
+                if logged:
+                    _predicted(
+                        b,
+                        (n + 1) * h,
+                        st,
+                        start,
+                        A1,
+                        A2,
+                        G1,
+                        G2,
+                        form,
+                        T_hat,
+                        sp,
+                        log,
+                        outs.Y1_hat[row, b],
+                        outs.Y2_hat[row, b],
+                    )
+                sample_member(b, row, n + 1, h, W, st, start, og, want, outs)
+                row += 1
+        if failed:
+            continue
+        r = schedule_row(sched.times, (n0 + nsteps) * h)  # the start point of the next step
+        if theta_changed(sched.values, r, last):
+            _point(b, (n0 + nsteps) * h, st, start, sens, par, sched, sp, log, use_held)
 
 
 @functools.cache
@@ -1311,17 +1161,30 @@ def _pool(threads: int) -> ThreadPoolExecutor:
 
 
 def advance_batch(nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want, outs, threads):
-    """``advance`` for a batch, each member through the whole chunk on one of ``threads``
-    threads (a contiguous share of the members each, as ``members_chunk`` releases the
-    GIL): a member's state stays in its core's cache from step to step, where stepping
-    all members in lockstep passes over every member's profiles each step. The members
-    meet only where ``advance`` makes them: a θ change of any member recomputes every
-    member's start point (decided from the schedule, which needs no other member's
-    state). A diverging member stops the batch at its step; the others have gone on to
-    the end of the chunk (their samples past that step are dropped). Python threads,
-    not numba's ``prange``: a parallel function took ~50 s more to compile."""
-    if every < 0:
-        return advance(nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og, want, outs)
+    """``nsteps`` steps from step n0 (``Simulation._step`` each), a sample into ``outs``
+    (``records.Outputs``, ``Simulation.sample``) after every step that ends on a multiple
+    of ``every`` (0: none; −1: one sample of the current state, before any step).
+    Returns (steps done, time of divergence or −1).
+
+    Each member goes through the whole chunk (``members_chunk``); a batch's members are
+    shared among ``threads`` threads (a contiguous share each, as ``members_chunk``
+    releases the GIL): a member's state stays in its core's cache from step to step,
+    where stepping all members in lockstep passes over every member's profiles each
+    step. The members meet only here: a θ change of any member recomputes every
+    member's start point (``_begin``, decided from the schedule, which needs no other
+    member's state). A diverging member stops the batch at its step; the others have
+    gone on to the end of the chunk (their samples past that step are dropped). Python
+    threads, not numba's ``prange``: a parallel function took ~50 s more to compile. A
+    single run is a batch of one, in this thread: one step loop to compile, for both."""
+    if every < 0:  # Simulation.sample of the current state
+        _begin(n0 * h, st, start, sens, par, sched, sp, log)
+        W = st.ring.shape[0] - 1
+        for b in range(st.k_last.size):
+            if log.on:
+                Y1h, Y2h = outs.Y1_hat[0, b], outs.Y2_hat[0, b]
+                _predicted(b, n0 * h, st, start, par.A1, par.A2, par.G1, par.G2, par.form, par.T_hat, sp, log, Y1h, Y2h)
+            sample_member(b, 0, n0, h, W, st, start, og, want, outs)
+        return 0, -1.0
     B = st.k_last.size
     _begin(n0 * h, st, start, sens, par, sched, sp, log)
     row0 = schedule_row(sched.times, n0 * h)
@@ -1347,9 +1210,12 @@ def advance_batch(nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og
         fail_step,
         fail_t,
     )
-    cuts = [B * j // threads for j in range(threads + 1)]
-    for job in [_pool(threads).submit(members_chunk, lo, hi, *args) for lo, hi in zip(cuts, cuts[1:]) if hi > lo]:
-        job.result()
+    if threads == 1:
+        members_chunk(0, B, *args)
+    else:
+        cuts = [B * j // threads for j in range(threads + 1)]
+        for job in [_pool(threads).submit(members_chunk, lo, hi, *args) for lo, hi in zip(cuts, cuts[1:]) if hi > lo]:
+            job.result()
     if par.T.order == 2 and nsteps > 0:
         st.has_err[0] = True
     first = int(np.argmin(fail_step))
