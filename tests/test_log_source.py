@@ -10,7 +10,7 @@ from helpers import ROOT, wait_for
 
 from rollobs_app import scenario as sc
 from rollobs_app.bench.browser import free_port
-from rollobs_app.core import observer as ob
+from rollobs_app.core import plant as pt
 from rollobs_app.core.simulation import Simulation
 from rollobs_app.dashboard.live import COL, LiveRun
 from rollobs_app.io.logs import LogError, read_log
@@ -108,8 +108,8 @@ def test_the_predicted_measurements_of_an_observer_on_the_truth_are_the_measurem
         **{**{f: getattr(sim.est, f) for f in sim.est.__dataclass_fields__}, "theta_hat": p.theta.at(sim.t).copy()}
     )
     U, U_rate = p.inputs(sim.t)
-    pl = ob.plant(p.system, sim.T, sim.X, sim.z, U, p.theta.at(sim.t))
-    Y1, Y2, _ = ob.exact_measurements(p.system, pl, U_rate, p.theta.at(sim.t))
+    pl = pt.plant(p.system, sim.T, sim.X, sim.z, U, p.theta.at(sim.t))
+    Y1, Y2, _ = pt.exact_measurements(p.system, pl, U_rate, p.theta.at(sim.t))
     Y1_hat, Y2_hat = sim.predicted(U)
     np.testing.assert_allclose(Y1_hat, Y1, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(Y2_hat, Y2, rtol=1e-12, atol=1e-12)
