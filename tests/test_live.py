@@ -63,7 +63,8 @@ def test_a_pin_holds_the_run_since_t0_beyond_the_plot_ring(paper, monkeypatch):
     np.testing.assert_allclose(np.diff(t[t > 5.1]), 1.0 / lv.PLOT_RATE, rtol=1e-9)
     assert t_change == pytest.approx(5.0) and start == paper and edits == 0  # the paper's jump
     np.testing.assert_array_equal(rows[-1], s.row[lv.PIN_IDX])
-    assert list(lv.PIN_COLUMNS) == ["t", "theta_1", "theta_2", "theta_hat_1", "theta_hat_2", "norm_err"]
+    assert list(lv.PIN_COLUMNS[:6]) == ["t", "theta_1", "theta_2", "theta_hat_1", "theta_hat_2", "norm_err"]
+    assert set(lv.PIN_COLUMNS[6:]) == {f"Y{k}{h}_{p}" for k in (1, 2) for h in ("", "_hat") for p in (1, 2)}
 
 
 @pytest.mark.unit
@@ -71,6 +72,7 @@ def test_a_pin_lines_up_on_the_run_start_or_the_friction_change(paper):
     from rollobs_app.dashboard.plots import ALIGNS, Pin
 
     rows = np.array([[0.0, 1.0, 0.5, 0.0, 0.0, 1.0], [300.0, 1.0, 0.5, 1.0, 0.5, 1e-3]])
+    rows = np.c_[rows, np.zeros((2, len(lv.PIN_COLUMNS) - 6))]  # (the measurements, Ŷ: a pin's innovation)
     pin = Pin(rows, 245.0, "paper at t = 300")
     with LiveRun(paper, running=False) as run:
         s = run.snapshot()

@@ -10,7 +10,7 @@ from helpers import ROOT, wait_for
 
 from rollobs_app import scenario as sc
 from rollobs_app.bench.browser import free_port
-from rollobs_app.core import observer as ob
+from rollobs_app.core import plant as plant_side
 from rollobs_app.core.simulation import Simulation
 from rollobs_app.dashboard.live import COL, LiveRun
 from rollobs_app.io.logs import LogError, read_log
@@ -108,8 +108,8 @@ def test_the_predicted_measurements_of_an_observer_on_the_truth_are_the_measurem
         **{**{f: getattr(sim.est, f) for f in sim.est.__dataclass_fields__}, "theta_hat": p.theta.at(sim.t).copy()}
     )
     U, U_rate = p.inputs(sim.t)
-    pl = ob.plant(p.system, sim.T, sim.X, sim.z, U, p.theta.at(sim.t))
-    Y1, Y2, _ = ob.exact_measurements(p.system, pl, U_rate, p.theta.at(sim.t))
+    pl = plant_side.plant(p.system, sim.T, sim.X, sim.z, U, p.theta.at(sim.t))
+    Y1, Y2, _ = plant_side.exact_measurements(p.system, pl, U_rate, p.theta.at(sim.t))
     Y1_hat, Y2_hat = sim.predicted(U)
     np.testing.assert_allclose(Y1_hat, Y1, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(Y2_hat, Y2, rtol=1e-12, atol=1e-12)
@@ -175,7 +175,10 @@ def test_a_seek_back_and_on_gives_the_same_run(paper, log):
 
 
 @pytest.mark.unit
-def test_a_gain_edit_applies_from_now_and_a_seek_before_it_undoes_it(paper, log):
+def test_a_gain_edit_applies_from_now_and_survives_a_seek_back(paper, log):
+    """An edit at t = 1.5 from now: before it the run is as it was, after it re-estimated.
+    A seek back before it shows the settings of that time (the controls follow), and
+    the run on from there re-applies the edit at its step: played on, the same rows."""
     with LiveRun(paper, running=False, log=log) as run:
         played(run)
         before = rows(run)
@@ -194,22 +197,48 @@ def test_a_gain_edit_applies_from_now_and_a_seek_before_it_undoes_it(paper, log)
         assert wait_for(lambda: run.request(lambda r: not r.seeking))
         assert run.request(lambda r: r.scenario.observer.Gamma) == paper.observer.Gamma
         assert run.follows > follows
-        played(run)
-        np.testing.assert_array_equal(rows(run), before)
+        snap = run.snapshot()
+        assert [(e.t, e.key) for e in snap.edits] == [(1.5, "observer.Gamma")] and snap.edits_ahead == 1
+        played(run)  # the edit lies ahead: applied again at t = 1.5
+        np.testing.assert_array_equal(rows(run), after)
+        assert run.request(lambda r: (r.scenario.observer.Gamma, len(r.events))) == ((5e4, 5e4), 1)
 
 
 @pytest.mark.unit
-def test_a_gain_edit_from_the_start_re_runs_the_log(paper, log):
-    new = paper.edit("observer.Gamma", [5e4, 5e4])
-    traj = sc.estimate_log(new, log.measured)
+def test_a_log_edit_at_1_survives_a_seek_to_half_and_back_to_3(paper, log):
+    """Issue 20's case: Γ = 5e4 from t = 1, a seek to 0.5 and back to 3: Γ is 5e4 and θ̂
+    is the re-estimated curve, which is ``rollobs estimate``'s run with that change at
+    t = 1 (``core.driver.run``'s events). *Forget edits after t* then drops it: the run
+    on from 0.5 has the old Γ, and a seek to 3 gives the original curve."""
+    original = sc.estimate_log(paper, log.measured)
     with LiveRun(paper, running=False, log=log) as run:
-        run.step_once(2000)
-        run.set_from_start(True)
+        run.seek(1.0)
+        assert wait_for(lambda: run.request(lambda r: not r.seeking and r.sim.t > 0.99))
         run.edit("observer.Gamma", [5e4, 5e4])
-        assert run.request(lambda r: r.sim.n) == 0
-        played(run)
+        run.seek(3.0)
+        assert wait_for(lambda: run.request(lambda r: not r.seeking and r.sim.t > 2.99))
+        edited = rows(run)
+        run.seek(0.5)
+        assert wait_for(lambda: run.request(lambda r: not r.seeking))
+        assert run.request(lambda r: (r.sim.t, r.scenario.observer.Gamma)) == (pytest.approx(0.5), paper.observer.Gamma)
+        run.seek(3.0)
+        assert wait_for(lambda: run.request(lambda r: not r.seeking and r.sim.t > 2.99))
+        assert run.request(lambda r: r.scenario.observer.Gamma) == (5e4, 5e4)
+        np.testing.assert_array_equal(rows(run), edited)  # the edit survived, to the bit
+        every = round(0.01 / paper.numerics.dt) // paper.output_every
+        th = [COL["theta_hat_1"], COL["theta_hat_2"]]
+        late = edited[:, 0] > 1.5
+        assert np.abs(edited[late][-1, th] - original.theta_hat[::every][late][-1]).max() > 0.01
+        # forget the edits after t = 0.5: the run from there is the original one
+        run.seek(0.5)
+        assert wait_for(lambda: run.request(lambda r: not r.seeking))
+        run.forget_edits()
+        assert run.snapshot().edits == ()
+        run.seek(3.0)
+        assert wait_for(lambda: run.request(lambda r: not r.seeking and r.sim.t > 2.99))
         got = rows(run)
-    np.testing.assert_array_equal(got[-1, [COL["theta_hat_1"], COL["theta_hat_2"]]], traj.theta_hat[-1])
+        assert run.request(lambda r: r.scenario.observer.Gamma) == paper.observer.Gamma
+    np.testing.assert_array_equal(got[:, th], original.theta_hat[::every])
 
 
 @pytest.mark.unit

@@ -18,7 +18,10 @@ latest-snapshot slot (docs/architecture.md, "Threads").
   The ring then holds the whole log, and a checkpoint of the run is kept every
   ``CHECKPOINT_SECONDS`` of it: ``seek`` goes back to the one before the time asked for
   and steps on from there, flat out. A gain edit applies from now (the default) or
-  re-runs the log from its start (``set_from_start``).
+  re-runs the log from its start (``set_from_start``), then steps flat out back to
+  where the run was. The edits are a timeline (``edits``): a seek back re-applies
+  those that lie ahead of its checkpoint at their steps, as ``core.driver.run`` applies
+  a recording's events; ``forget_edits`` drops the ones after now.
 
 Nothing here imports viser; ``tests/test_live.py`` drives it without a browser.
 """
@@ -73,7 +76,17 @@ COLUMNS = ("t", *(c.name for c in columns.COLUMNS))
 COL = {name: i for i, name in enumerate(COLUMNS)}
 # what a pin keeps of a run (dashboard/plots.py); the run keeps these columns since its
 # t = 0 at HISTORY_RATE, for HISTORY_SECONDS at most, beside the ring's full rate
-PIN_COLUMNS = ("t", "theta_1", "theta_2", "theta_hat_1", "theta_hat_2", "norm_err")
+# (and the measurements with what the observer predicts: a pin's innovation, on a log)
+PIN_COLUMNS = (
+    "t",
+    "theta_1",
+    "theta_2",
+    "theta_hat_1",
+    "theta_hat_2",
+    "norm_err",
+    *(f"Y{k}_{p}" for k in (1, 2) for p in (1, 2)),
+    *(f"Y{k}_hat_{p}" for k in (1, 2) for p in (1, 2)),
+)
 PIN_IDX = [COL[c] for c in PIN_COLUMNS]
 HISTORY_RATE = 20.0  # [Hz of simulated time]
 HISTORY_SECONDS = 3600.0
@@ -191,6 +204,10 @@ class Snapshot:
     variants: tuple[str, ...] = ()  # the observer variants beside the main one (their names)
     # (m, 3 × variants): θ̂1, θ̂2 and ‖(X̃, z̃)‖ (on a log ‖Y1 − Ŷ1‖) of each, row by row of window
     variant_window: np.ndarray | None = None
+    # on a log: its timeline of edits since its start (``LiveRun.edits``), and how many of
+    # them lie ahead of t (a seek back re-applies those at their times)
+    edits: tuple[Event, ...] = ()
+    edits_ahead: int = 0
 
     def col(self, name: str) -> np.ndarray:
         return self.window[:, COL[name]]
@@ -371,6 +388,18 @@ class LiveRun:
         """On a log: edits re-run it from its start (True) or apply from now."""
         self._q.put(("from_start", bool(on)))
 
+    def forget_edits(self) -> None:
+        """On a log: drop the edits of its timeline that lie after now (the run on from
+        here has the settings in force now)."""
+        self._q.put(("forget",))
+
+    @property
+    def edits(self) -> list[Event]:
+        """On a log: its timeline of edits, by step (those applied so far, then those
+        ahead, which the run applies as it reaches them). Read it on the simulation
+        thread (``request``)."""
+        return self.events + self._ahead
+
     def finish_recording(self, timeout: float = 10.0) -> str | None:
         """End a recording in progress; the path of the newest finished ``.rrd`` (blocking)."""
         return self.request(lambda run: (run._set_recording(False), run.last_recording)[1], timeout)
@@ -455,15 +484,19 @@ class LiveRun:
                 elif self._clock() - self.latest_at >= 1.0 and self.engine_note():
                     self._dirty = True  # the compilation's time so far, also while paused
             if self._target is not None:
-                self._advance(self._target - self.sim.n, deadline=time.perf_counter() + 0.05)
+                self._replay()
+                self._advance(self._room(self._target - self.sim.n), deadline=time.perf_counter() + 0.05)
+                self._replay()
                 if self.sim.n >= self._target or self.sim.status != "running":
                     self._target = None
                     self._anchor()
             elif self.running and self.sim.status == "running":
+                self._replay()
                 due = self._room(self._due())
                 if due > 0:
                     self._advance(due, deadline=time.perf_counter() + 0.02)
                 self._scripted()
+                self._replay()
                 if self._at_end():
                     self.running = False
             now = self._clock()
@@ -596,13 +629,15 @@ class LiveRun:
         if self.log is None:  # a log ends where it ends
             self._end_n = None if t is None else max(self.sim.n, round(t / self.sim.h))
 
-    def _room(self, steps: int) -> int:
-        """``steps`` cut at the run's end (a log's, a lecture step's) and at its next
-        scripted edit."""
+    def _room(self, steps: int, ahead: bool = True) -> int:
+        """``steps`` cut at the run's end (a log's, a lecture step's), at its next
+        scripted edit and (``ahead``) on a log at the next edit of its timeline."""
         if self._end_n is not None:
             steps = min(steps, self._end_n - self.sim.n)
         if self._script:
             steps = min(steps, self._script[0].step - self.sim.n)
+        if self._ahead and ahead:
+            steps = min(steps, self._ahead[0].step - self.sim.n)
         return steps
 
     def _scripted(self) -> None:
@@ -629,10 +664,12 @@ class LiveRun:
         self._target = n if n > self.sim.n else None
 
     def _restore(self, rows: int) -> None:
-        """The run as it was when the ring held ``rows`` rows (a checkpoint's)."""
+        """The run as it was when the ring held ``rows`` rows (a checkpoint's). The edits
+        made after it lie ahead again: the run re-applies them at their steps, so that
+        what came after them (the later checkpoints, the ring's rows) still holds."""
         cp = self._checkpoints[rows]
-        if len(self.events) > cp.n_events:  # edits are undone: what came after them no longer holds
-            self._forget_after(rows)
+        timeline = self.edits
+        self._ahead = timeline[cp.n_events :]
         self.sim.restore(cp.sim)
         self.ring.rewind(rows)
         if self.variant_ring.buf.shape[1]:  # the variants' rows, beside the ring's
@@ -642,8 +679,79 @@ class LiveRun:
         self._profiles = cp.profiles
         if cp.scenario is not self.scenario:
             self.follows += 1  # the controls show the settings of that time
-        self.scenario, self.events = cp.scenario, self.events[: cp.n_events]
+        self.scenario, self.events = cp.scenario, timeline[: cp.n_events]
         self._anchor()
+        self._replay()  # an edit at the checkpoint's own step
+
+    def _replay(self) -> None:
+        """On a log: the edits of its timeline due at this step, applied as one retune
+        (the controls follow), as ``core.driver.run`` applies a recording's events."""
+        due = []
+        while self._ahead and self._ahead[0].step <= self.sim.n:
+            due.append(self._ahead.pop(0))
+        if not due:
+            return
+        sc, kept = self.scenario, []
+        for ev in due:
+            try:
+                new = sc.edit(ev.key, ev.value)
+                self._problem(new)
+            except (ScenarioError, ValueError) as e:  # no longer valid on the settings of its time
+                self.notices.put(("Edit dropped", f"{ev.key} at t = {ev.t:.2f} s: {e}", "yellow"))
+                continue
+            sc = new
+            kept.append(ev)
+        self.sim.retune(self._problem(sc))
+        self.scenario = sc
+        self.events.extend(kept)
+        self.follows += 1
+        self._edited_at = self.ring.n
+        self._dirty = True
+
+    def _rerun(self, applied: list[Event], names: str, why: str, resized: bool) -> None:
+        """On a log: run it again from its start with the edits ``applied`` from t = 0 and
+        the timeline's at their times, flat out back to where the run was."""
+        timeline = [ev for ev in self.edits if not (resized and ev.key == "observer.variant")]
+        changes: dict[str, Any] = {}
+        for ev in applied:
+            changes.pop(ev.key, None)
+            changes[ev.key] = ev.value
+        start = self.start_scenario
+        try:
+            start = start.edits(changes)
+            self._problem(start)
+        except (ScenarioError, ValueError) as e:
+            self.notices.put(("Setting rejected", f"{names}: {e}", "yellow"))
+            self.rejections += 1
+            self._publish()
+            return
+        t_back = self.sim.t
+        self._load(self.loaded, self.name, settings=start)
+        h = self.sim.h  # (a new grid: the edits keep their times)
+        self._ahead = [dataclasses.replace(ev, step=round(ev.t / h)) for ev in timeline]
+        self._replay()
+        back = min(round(t_back / h), self._end_n)
+        self._target = back if back > self.sim.n else None
+        self.follows += 1
+        self.notices.put(
+            (
+                "Re-run",
+                f"{names} {why}: the log runs again from t = 0, flat out back to t = {t_back:.2f} s"
+                + (f", with its {len(timeline)} edit{'s' * (len(timeline) > 1)} at their times" if timeline else ""),
+                "blue",
+            )
+        )
+
+    def _forget_edits(self) -> None:
+        """Drop the timeline's edits after now; what the run held after now no longer holds."""
+        if self.log is None:
+            return
+        n, self._ahead = len(self._ahead), []
+        self._forget_after(self.ring.n)
+        at = f"t = {self.sim.t:.2f} s"
+        said = f"{n} edit{'s' * (n != 1)} after {at} forgotten: the run goes on with the settings in force"
+        self.notices.put(("Edits forgotten", said, "blue") if n else ("No edits ahead", f"none after {at}", "blue"))
+        self._dirty = True
 
     def _forget_after(self, rows: int) -> None:
         """Drop the checkpoints taken after ring row ``rows`` (the run changed there)."""
@@ -702,9 +810,11 @@ class LiveRun:
             self.running = False
             if self.sim.status == "running":
                 self._scripted()
-                n_end = self.sim.n + self._room(cmd[1] or self.plot_every)
+                self._replay()
+                n_end = self.sim.n + self._room(cmd[1] or self.plot_every, ahead=False)
                 while self.sim.n < n_end and self.sim.status == "running":
-                    self._advance(n_end - self.sim.n, deadline=math.inf)
+                    self._advance(self._room(n_end - self.sim.n), deadline=math.inf)
+                    self._replay()
                 self._scripted()
         elif kind == "reset":
             self._load(self.loaded, self.name)
@@ -743,6 +853,8 @@ class LiveRun:
             self._seek(cmd[1])
         elif kind == "from_start":
             self.from_start = cmd[1]
+        elif kind == "forget":
+            self._forget_edits()
 
     def _apply_edits(self, edits: list[tuple[str, Any]]) -> None:
         sc, applied, restart = self.scenario, [], False
@@ -780,6 +892,9 @@ class LiveRun:
         if restart or resized or (self.log is not None and self.from_start):
             names = ", ".join(e.key for e in applied)
             why = "changes the grid" if restart else "changes the observers" if resized else "re-runs the log"
+            if self.log is not None:
+                self._rerun(applied, names, why, resized)
+                return
             self.notices.put(("Restarted", f"{names} {why}: the run restarts from t = 0.", "blue"))
             self._load(self.loaded, self.name, settings=sc)
             return
@@ -824,6 +939,7 @@ class LiveRun:
         self.history = Ring(math.ceil(seconds * HISTORY_RATE - 1e-9) + 1, len(PIN_COLUMNS))
         self._end_n = None if self.log is None else int(self.log.measured.duration / h + 1e-9)
         self._script: list[Event] = []  # timed edits still to come (``play``), by step
+        self._ahead: list[Event] = []  # on a log: its edits after now, applied as the run reaches them
         self._target: int | None = None  # a seek's step, until reached
         self._known: np.ndarray | None = None  # the ring columns this run has
         self._checkpoints: dict[int, _Checkpoint] = {}  # ring rows → the run then
@@ -924,6 +1040,8 @@ class LiveRun:
             known=self._known,
             variants=variants,
             variant_window=frozen(self.variant_ring.last(rows, decimation(rows))) if variants else None,
+            edits=tuple(self.edits) if log is not None else (),
+            edits_ahead=len(self._ahead),
         )
         self._dirty = False
         self._edited_at = None
