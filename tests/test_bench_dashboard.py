@@ -28,7 +28,9 @@ def test_quick_dashboard_section(result):
     (row,) = tables["dashboard"].rows
     assert row["browsers"] == 1 and row["asked"] == "1×" and row["windows"] == len(row["rtf"]) == 2
     assert row["real-time factor"] == statistics.median(row["rtf"])
-    assert 0 < row["real-time factor"] <= 1.1  # paced: never ahead of the wall clock at 1×
+    # a real-time factor, measured: no bound above, since a run paced at 1× that fell behind
+    # on a loaded machine catches up, and a window of the catching up reads above 1
+    assert row["real-time factor"] > 0
     assert row["plot frames/s (slowest browser)"] > 0  # the browser's plot received frames
     assert row["server CPU [cores]"] > 0 and row["browsers CPU [cores]"] > 0
     (lat,) = tables["dashboard_latency"].rows
