@@ -526,10 +526,10 @@ def test_a_measurement_log_opens_scrubs_and_is_re_estimated_on_a_gain_edit(serve
     p.click("Run")
     end = lambda: d.live.latest.status == "finished" and abs(p.plot(d.p_theta)[0][-1] - 3.0) < 1e-9  # noqa: E731
     assert p.wait(end)
-    shows = p.page.evaluate(
-        "(id) => window.__viserTestpoints.uplots[id].chart.series.map(s => s.show)", uuid_of(d.p_theta)
+    labels = p.page.evaluate(
+        "(id) => window.__viserTestpoints.uplots[id].chart.series.map(s => s.label)", uuid_of(d.p_theta)
     )
-    assert shows[1:5] == [False, True, False, True]  # θ (no truth on a log) hidden, θ̂ shown
+    assert labels[:3] == ["t", "θ̂1", "θ̂2"] and "θ1" not in labels  # no truth on a log, nor in its legend
     before = p.plot(d.p_theta)
     p.fill_slider(d.log_time, 1.5)
     assert p.wait(lambda: abs(p.plot(d.p_theta)[0][-1] - 1.5) < 0.011)
@@ -541,27 +541,27 @@ def test_a_measurement_log_opens_scrubs_and_is_re_estimated_on_a_gain_edit(serve
     assert p.wait(end)
     after = p.plot(d.p_theta)
     k = int(np.searchsorted(before[0], 1.5 + 1e-9))
-    assert after[0] == before[0] and after[2][:k] == before[2][:k]
-    assert abs(after[2][-1] - before[2][-1]) > 0.01
-    # a variant on the log: added with Γ = 5e4 (the log re-runs), then the main Γ back to 5e3
+    assert after[0] == before[0] and after[1][:k] == before[1][:k]
+    assert abs(after[1][-1] - before[1][-1]) > 0.01
+    # a variant on the log: added with Γ = 5e4 (the log re-runs, flat out back to its end, the
+    # edit at 1.5 s kept), then the main Γ set to 5e3 from the log's start (that edit goes)
     p.tab("Tune")
     p.page.get_by_text("Observer variants").first.click()
     p.text_box(d.variant_name).fill("Γ 5e4")
     p.click("Add a variant with these gains")
-    assert p.wait(lambda: d.live.latest.variants == ("Γ 5e4",) and d.live.latest.t < 0.5)
+    assert p.wait(lambda: d.live.latest.variants == ("Γ 5e4",) and end())
+    assert [(e.t, e.key) for e in d.live.latest.edits] == [(1.5, "observer.Gamma")]
+    d.live.set_from_start(True)
+    assert p.wait(lambda: d.live.latest.from_start)
     p.text_box(d.gamma.box).fill("5e3")
-    assert p.wait(lambda: d.live.latest.scenario.observer.Gamma == (5e3, 5e3))
-    p.tab("Run")
-    p.click("Run")
-    assert p.wait(lambda: end() and len(p.plot(d.p_theta)) == 9)
+    assert p.wait(lambda: end() and len(p.plot(d.p_theta)) == 7 and d.live.latest.edits == ())
     data = p.plot(d.p_theta)
     variant = sc.estimate_log(d.live.latest.scenario.variants()[0][1], read_log(sample).measured)
-    assert data[7][-1] == pytest.approx(variant.theta_hat[-1, 0], rel=1e-9)
-    edit = d.live.events[-1]  # Γ back to 5e3 at t = 0 (the re-run waits, paused): the main observer is its own
-    assert (edit.key, edit.step) == ("observer.Gamma", 0)
+    assert data[5][-1] == pytest.approx(variant.theta_hat[-1, 0], rel=1e-9)
     main = sc.estimate_log(d.live.latest.scenario.main, read_log(sample).measured)
-    assert data[2][-1] == pytest.approx(main.theta_hat[-1, 0], rel=1e-9)
-    assert abs(data[2][-1] - data[7][-1]) > 0.01  # two θ̂ traces
+    assert d.live.latest.scenario.observer.Gamma == (5e3, 5e3)
+    assert data[1][-1] == pytest.approx(main.theta_hat[-1, 0], rel=1e-9)
+    assert abs(data[1][-1] - data[5][-1]) > 0.01  # two θ̂ traces
     labels = p.page.evaluate(
         "(id) => window.__viserTestpoints.uplots[id].chart.series.map(s => s.label)", uuid_of(d.p_err)
     )

@@ -48,7 +48,7 @@ from .guard import KEYS_STAY_IN_CONTROLS, on_upload_start, uuid_of
 from .guard import install as install_guard
 from .lecture import CSS as LECTURE_CSS
 from .lecture import PLOT_HEIGHT, SIDEBAR, Lecture
-from .live import COLUMNS, MAX_WINDOW, PLOT_RATE, SPEEDS, LiveRun, Snapshot
+from .live import COLUMNS, MAX_WINDOW, PIN_COLUMNS, PLOT_RATE, SPEEDS, LiveRun, Snapshot
 from .numerics import lambda_max
 from .numerics import switched as switched_numerics
 from .playback import Playback
@@ -182,11 +182,12 @@ class LogSlider:
         text = str(self.box.value).strip()
         v = _parse(text)
         if v is None or not self.lo <= v <= self.hi:
+            self.box.value = readouts.exact(self.exact)  # the box shows the value in force again
             for fn in self._refused:
                 fn(
                     event,
                     f"{self.name}: {text[:30]!r} is not a number from {readouts.fmt(self.lo)} "
-                    f"to {readouts.fmt(self.hi)}",
+                    f"to {readouts.fmt(self.hi)}; {self.name} stays {readouts.exact(self.exact)}",
                 )
             return
         self._set(v, event)
@@ -682,6 +683,15 @@ class Dashboard:
                 "log's start: it runs the log again with them",
             )
             self.log_from.on_update(self._on_log_from)
+            self.log_edits_md = gui.add_markdown("")
+            self.forget_btn = gui.add_button(
+                "Forget edits after t",
+                icon=viser.Icon.ERASER,
+                color="gray",
+                hint="Drop the edits of this log that lie after the current time: the run goes on "
+                "with the settings in force now",
+            )
+            self.forget_btn.on_click(lambda e: self.live.forget_edits())
             self.log_back = gui.add_button("Back to the simulated plant", color="red", icon=viser.Icon.ARROW_BACK_UP)
             self.log_back.on_click(lambda e: self.live.open_log(None))
 
@@ -692,6 +702,7 @@ class Dashboard:
     p_pe = property(lambda self: self.plots.pe)
     p_y = property(lambda self: self.plots.y)
     p_prof = property(lambda self: self.plots.prof)
+    p_measured = property(lambda self: self.plots.measured)  # on a log: Y against Ŷ (p_y: the innovation)
 
     # --- callbacks: enqueue only ---------------------------------------------------------
     def _on_scenario(self, event) -> None:
@@ -905,11 +916,34 @@ class Dashboard:
             cols = COLUMNS
         else:
             cols, rows = self.live.request(lambda r: r.window_table())
+        cols, rows = self._with_pin(snap if pb is not None else self.live.latest, cols, rows)
         keep = ~np.all(np.isnan(rows), axis=0) if len(rows) else np.ones(len(cols), bool)  # what this run has
         cols, rows = tuple(c for c, k in zip(cols, keep) if k), rows[:, keep]
         event.client.send_file_download("rollobs-window.csv", csv_bytes(cols, rows), save_immediately=True)
 
+    def _with_pin(self, snap: Snapshot, cols: tuple[str, ...], rows: np.ndarray) -> tuple[tuple[str, ...], np.ndarray]:
+        """The CSV's columns with the pin's, if any, prefixed ``pinned_``: its series at the
+        window's times as drawn (moved by its alignment), empty outside its time range."""
+        pin = self._pin
+        if pin is None or len(rows) == 0 or len(pin.t) < 2:
+            return cols, rows
+        shift, _ = pin.shift(snap, str(self.align_dd.value))
+        t, tp = rows[:, 0], pin.t + shift
+        inside = (t >= tp[0]) & (t <= tp[-1])
+        extra = [np.where(inside, np.interp(t, tp, pin.rows[:, i]), np.nan) for i in range(1, len(PIN_COLUMNS))]
+        return (*cols, *(f"pinned_{c}" for c in PIN_COLUMNS[1:])), np.column_stack([rows, *extra])
+
     def _on_download_rrd(self, event) -> None:
+        if self.live.latest.mode == "log":  # its re-estimation, as `estimate --rrd` records it
+            snap = self.live.latest
+            path = self._tmp / f"{Path(snap.log).stem}-estimate-{time.strftime('%Y%m%d-%H%M%S')}.rrd"
+            try:
+                self.live.record_log(path)
+            except Exception as e:  # the server lives on
+                self._notify(event.client, "Not recorded", f"{type(e).__name__}: {e}", "red")
+                return
+            event.client.send_file_download(path.name, path.read_bytes(), save_immediately=True)
+            return
         path = self.live.finish_recording()
         self.record_cb.value = False
         if path is None or not Path(path).exists():
@@ -1118,6 +1152,7 @@ class Dashboard:
             self._sync_controls(snap)
             self._md(self.record_md, readouts.recording(snap))
             if snap.mode == "log":
+                self._md(self.log_edits_md, readouts.log_edits(snap))
                 if self.log_time.max != snap.t_end:
                     self.log_time.max = snap.t_end
                 self.log_time.value = round(snap.t, 2)
@@ -1168,7 +1203,7 @@ class Dashboard:
             self._synced = token
             if self.scenario_dd.value != snap.scenario_name and snap.scenario_name in self.scenario_dd.options:
                 self.scenario_dd.value = snap.scenario_name
-            self.scenario_md.content = _description(sc)
+            self.scenario_md.content = readouts.log_line(snap) if snap.mode == "log" else _description(sc)
             ob = sc.observer
             self.q.show(ob.q)
             self.rho.show(ob.rho)

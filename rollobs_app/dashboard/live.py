@@ -45,7 +45,9 @@ import numpy as np
 
 from ..core import compiled
 from ..core.driver import Driver
+from ..core.driver import run as run_driver
 from ..core.metrics import CONVERGENCE_TOL
+from ..core.outputs import ESTIMATES, column_suffix
 from ..core.problem import Event
 from ..core.simulation import Simulation
 from ..errors import ScenarioError
@@ -97,13 +99,19 @@ CHECKPOINT_SECONDS = 1.0
 MAX_CHECKPOINTS = 600
 
 
-def row_of(sample: dict[str, np.ndarray]) -> np.ndarray:
-    """One ring-buffer row (``COLUMNS``) from a ``Simulation.sample()`` (batch 0)."""
+# the columns an observer variant has of its own (``run --export`` writes them suffixed
+# ``__<name>``): its estimates, not the plant's
+VARIANT_COLUMNS = tuple(c.name for c in columns.COLUMNS if c.key in ESTIMATES)
+VARIANT_IDX = [COL[c] for c in VARIANT_COLUMNS]
+
+
+def row_of(sample: dict[str, np.ndarray], member: int = 0) -> np.ndarray:
+    """One ring-buffer row (``COLUMNS``) from a ``Simulation.sample()`` (of batch ``member``)."""
     row = np.full(len(COLUMNS), np.nan)  # what the run has not (the truth, on a log) is NaN
-    row[0] = sample["t"][0]
+    row[0] = sample["t"][member]
     for i, (key, col) in enumerate(_FROM_SAMPLE, start=1):
         if key in sample:
-            v = sample[key][0]
+            v = sample[key][member]
             row[i] = v if col is None else v[col]
         elif key == "pose":  # a car without a pose stays at the origin
             row[i] = 0.0
@@ -208,6 +216,8 @@ class Snapshot:
     # them lie ahead of t (a seek back re-applies those at their times)
     edits: tuple[Event, ...] = ()
     edits_ahead: int = 0
+    log_samples: int = 0  # on a log: its samples and their median rate [Hz]
+    log_rate: float = 0.0
 
     def col(self, name: str) -> np.ndarray:
         return self.window[:, COL[name]]
@@ -599,6 +609,7 @@ class LiveRun:
         self.ring.append(row)
         if self.variant_ring.buf.shape[1]:  # members 1… of the batch: the observer variants
             self.variant_ring.append(np.column_stack([sample["theta_hat"][1:], _off(sample)[1:]]).ravel())
+            self.variant_rows.append(np.concatenate([row_of(sample, b)[VARIANT_IDX] for b in range(1, self.sim.B)]))
         z_hat = sample["z_hat"][0]
         self._profiles = (sample["z"][0] if "z" in sample else np.full_like(z_hat, np.nan), z_hat)
         if (self.ring.n - 1) % self._history_every == 0:
@@ -674,6 +685,7 @@ class LiveRun:
         self.ring.rewind(rows)
         if self.variant_ring.buf.shape[1]:  # the variants' rows, beside the ring's
             self.variant_ring.rewind(rows)
+            self.variant_rows.rewind(rows)
         self.history.rewind(cp.history_rows)
         self.path.clear()
         self._profiles = cp.profiles
@@ -708,14 +720,15 @@ class LiveRun:
         self._edited_at = self.ring.n
         self._dirty = True
 
-    def _rerun(self, applied: list[Event], names: str, why: str, resized: bool) -> None:
+    def _rerun(self, applied: list[Event], names: str, why: str) -> None:
         """On a log: run it again from its start with the edits ``applied`` from t = 0 and
-        the timeline's at their times, flat out back to where the run was."""
-        timeline = [ev for ev in self.edits if not (resized and ev.key == "observer.variant")]
+        the timeline's others at their times, flat out back to where the run was."""
         changes: dict[str, Any] = {}
         for ev in applied:
             changes.pop(ev.key, None)
             changes[ev.key] = ev.value
+        # a key set from the start holds for the whole log: the timeline's edits of it go
+        timeline = [ev for ev in self.edits if ev.key not in changes]
         start = self.start_scenario
         try:
             start = start.edits(changes)
@@ -893,7 +906,7 @@ class LiveRun:
             names = ", ".join(e.key for e in applied)
             why = "changes the grid" if restart else "changes the observers" if resized else "re-runs the log"
             if self.log is not None:
-                self._rerun(applied, names, why, resized)
+                self._rerun(applied, names, why)
                 return
             self.notices.put(("Restarted", f"{names} {why}: the run restarts from t = 0.", "blue"))
             self._load(self.loaded, self.name, settings=sc)
@@ -933,6 +946,8 @@ class LiveRun:
         seconds = MAX_WINDOW if self.log is None else self.log.measured.duration
         self.ring = Ring(math.ceil(seconds * rate - 1e-9) + 1, len(COLUMNS))
         self.variant_ring = Ring(self.ring.capacity, 3 * (self.sim.B - 1))  # beside ring, row for row
+        # and each variant's own columns (VARIANT_COLUMNS), for the CSV of the window
+        self.variant_rows = Ring(self.ring.capacity, len(VARIANT_COLUMNS) * (self.sim.B - 1))
         self._path_every = max(1, round(rate / 20.0))  # 20 path points per simulated second
         self._history_every = max(1, round(rate / HISTORY_RATE))
         seconds = HISTORY_SECONDS if self.log is None else self.log.measured.duration
@@ -1042,6 +1057,8 @@ class LiveRun:
             variant_window=frozen(self.variant_ring.last(rows, decimation(rows))) if variants else None,
             edits=tuple(self.edits) if log is not None else (),
             edits_ahead=len(self._ahead),
+            log_samples=0 if log is None else len(log.measured.t),
+            log_rate=0.0 if log is None else float(1.0 / np.median(np.diff(log.measured.t))),
         )
         self._dirty = False
         self._edited_at = None
@@ -1075,9 +1092,39 @@ class LiveRun:
         return self.ring.last(len(self.ring)), self.variant_ring.last(len(self.variant_ring))
 
     def window_table(self) -> tuple[tuple[str, ...], np.ndarray]:
-        """Full-resolution rows of the current plot window (for the CSV export)."""
+        """Full-resolution rows of the current plot window (for the CSV export): the
+        ``COLUMNS``, then each observer variant's own (``VARIANT_COLUMNS``) suffixed
+        ``__<its name>`` as ``rollobs run --export`` writes them."""
         k = int(round(self.window_seconds / (self.plot_every * self.sim.h))) + 1
-        return COLUMNS, self.ring.last(min(k, len(self.ring)))
+        rows = self.ring.last(min(k, len(self.ring)))
+        names = [v.name for v in self.scenario.observer.variant] if self.sim.B > 1 else []
+        if not names:
+            return COLUMNS, rows
+        extra = self.variant_rows.last(min(k, len(self.variant_rows)))
+        cols = (*COLUMNS, *(f"{c}__{column_suffix(n)}" for n in names for c in VARIANT_COLUMNS))
+        return cols, np.hstack([rows, extra])
+
+    def record_log(self, path: str | Path) -> Path:
+        """On a log: its re-estimation recorded to ``path`` as ``rollobs estimate LOG --rrd``
+        records it (no truth), from its start with the settings of this run's t = 0 and
+        the edits of its timeline at their steps (``core.driver.run``'s events). Runs on
+        the caller's thread; ``ValueError`` without a log."""
+        start, events, log, engine = self.request(lambda r: (r.start_scenario, list(r.edits), r.log, r.sim.engine))
+        if log is None:
+            raise ValueError("not on a measurement log")
+        sim = Simulation(observers(start).on_log(log.measured), engine=engine)  # the engine this run is on
+        state = {"scenario": start}
+
+        def apply(ev: Event) -> None:
+            state["scenario"] = state["scenario"].edit(ev.key, ev.value)
+            sim.retune(observers(state["scenario"]).on_log(log.measured))
+
+        path = Path(path)
+        with self._writer_factory(path, start, truth=False) as writer:
+            for ev in events:
+                writer.event(ev)
+            run_driver(sim, log.measured.duration, sinks=[writer], events=events, apply_event=apply)
+        return path
 
 
 @dataclasses.dataclass(frozen=True, slots=True)

@@ -33,8 +33,12 @@ LECTURE_FONT = 14  # [px] tick and axis label text in lecture mode (legends and 
 PADDING = (12, 10, 0, 0)  # px (top, right, bottom, left; 0: uPlot sizes it)
 
 ALIGNS = ("run start", "friction change")  # what a pin lines up on (``Pin.shift``)
-# on a log the truth series hide, drawn with the estimate's values as stand-ins
-ON_A_LOG = {"theta_1": "theta_hat_1", "theta_2": "theta_hat_2", "vy": "vy_hat", "r": "r_hat"}
+# on a log: the series each chart keeps of its simulated plant's (by index: the truth's
+# go, and their legend entries), then its variants'; the measurement chart ("y") is the
+# innovation instead, and "measured" (Y against Ŷ) is a chart of its own
+ON_A_LOG = {"theta": (0, 2, 4, 5, 6), "state": (0, 2, 4), "err": (0, 1, 2), "pe": (0, 1), "prof": (0, 2, 4)}
+TRANSIENT = 0.1  # [s] on a log, Y and Ŷ are scaled without their first TRANSIENT s (the observer's start)
+PATCHES = ("front", "rear")  # the single-track model's (the one the dashboard draws)
 VARIANT_COLOURS = tuple(hex_colour(c) for c in columns.VARIANTS)
 
 
@@ -52,7 +56,14 @@ class Pin:
         """The faint traces: θ̂1, θ̂2, ‖(X̃, z̃)‖ and |θ̂ − θ|/|θ|."""
         c = {n: self.rows[:, i] for i, n in enumerate(PIN_COLUMNS)}
         rel = rel_err(np.c_[c["theta_1"], c["theta_2"]], np.c_[c["theta_hat_1"], c["theta_hat_2"]])
-        return {"theta_hat_1": c["theta_hat_1"], "theta_hat_2": c["theta_hat_2"], "norm_err": c["norm_err"], "rel": rel}
+        innovation = {f"Y{k}_{p}": c[f"Y{k}_{p}"] - c[f"Y{k}_hat_{p}"] for k in (1, 2) for p in (1, 2)}
+        return {
+            "theta_hat_1": c["theta_hat_1"],
+            "theta_hat_2": c["theta_hat_2"],
+            "norm_err": c["norm_err"],
+            "rel": rel,
+            **innovation,
+        }
 
     @property
     def t(self) -> np.ndarray:
@@ -91,6 +102,7 @@ class Plots:
     placing elements; ``update(snap, pin)`` gives them the snapshot's data."""
 
     NAMES = ("theta", "state", "err", "pe", "y", "prof")  # the charts, in order
+    LOG_NAMES = ("theta", "state", "err", "pe", "y", "measured", "prof")  # on a log
 
     def __init__(
         self, gui, snap: Snapshot, height: int = HEIGHT, containers: tuple = (), lecture: bool = False
@@ -214,34 +226,56 @@ class Plots:
         # of the first (viser 1.1 keeps a chart's x range relative to its data across a
         # change of title or series, and a page opened later draws it on [0, 100])
         t_ = up.Series(label="t")
-        theta, state, err, pe, y, prof = (args[1] for args, _ in specs)
-        on_log = [
-            ("θ̂ on the log (a log holds no true θ)", _hide(theta, 1, 3)),
-            ("v̂_y [m/s] and r̂ [rad/s] on the log (no truth)", _hide(state, 1, 3)),
-            (
+        live = dict(zip(self.NAMES, specs))
+        keep = lambda name: tuple(live[name][0][1][i] for i in ON_A_LOG[name])  # noqa: E731
+        innovation = tuple(
+            _s(f"Y{k} − Ŷ{k} {patch}", colour, 1.5 if k == 1 else 1.2, None if k == 1 else (5, 3), scale=f"i{k}")
+            for k in (1, 2)
+            for patch, colour in zip(PATCHES, (BLUE, RED))
+        )
+        pinned = tuple(
+            _s(f"pinned Y{k} − Ŷ{k} {patch}", colour, 1.5, scale=f"i{k}")
+            for k in (1, 2)
+            for patch, colour in zip(PATCHES, (FAINT_BLUE, FAINT_RED))
+        )
+        clipped = f"(the first {TRANSIENT:g} s clipped to the range of the rest)"
+        y_axes = lambda a, b: (axis_t, Y(scale=a), Y(scale=b, side=1, grid={"show": False}))  # noqa: E731
+        on_log = {
+            "theta": ("θ̂ on the log (a log holds no true θ)", keep("theta"), {}),
+            "state": ("v̂_y [m/s] and r̂ [rad/s] on the log (no truth)", keep("state"), {}),
+            "err": (
                 "Innovation, log₁₀: measured − predicted by the observer",
-                (t_, _s("‖Y1 − Ŷ1‖ [m/s]", PURPLE, 2), _s("‖Y2 − Ŷ2‖ [m/s²]", GREEN, 2), *_hide(err, 3, 4)[3:]),
+                (t_, _s("‖Y1 − Ŷ1‖ [m/s]", PURPLE, 2), _s("‖Y2 − Ŷ2‖ [m/s²]", GREEN, 2)),
+                {},
             ),
-            ("PE level (V needs the truth: not on a log)", _hide(pe, 2)),
-            (
-                "Measured Y1 (left) and Y2 (right, dashed) against the observer's Ŷ (orange)",
+            "pe": (
+                "PE level (V needs the truth: not on a log)",
+                keep("pe"),
+                {"axes": (axis_t, Y(scale="pe", label="PE")), "scales": {"x": x, "pe": live["pe"][1]["scales"]["pe"]}},
+            ),
+            "y": (
+                f"Innovation Y − Ŷ: Y1 [m/s] (left, solid), Y2 [m/s²] (right, dashed) {clipped}",
+                (t_, *innovation, *pinned),
+                {"scales": {"x": x, "i1": up.Scale(auto=True), "i2": up.Scale(auto=True)}, "axes": y_axes("i1", "i2")},
+            ),
+            "measured": (
+                f"Measured Y1 (left) and Y2 (right, dashed) against the observer's Ŷ (orange) {clipped}",
                 (
-                    *y,
+                    *live["y"][0][1],
                     _s("Ŷ1 front", HAT, scale="y1"),
                     _s("Ŷ1 rear", HAT_REAR, scale="y1"),
                     _s("Ŷ2 front", HAT, 1.2, (5, 3), scale="y2"),
                     _s("Ŷ2 rear", HAT_REAR, 1.2, (5, 3), scale="y2"),
                 ),
+                {},
             ),
-            ("Bristle profile ẑ(ξ) now [mm] (no truth on a log)", _hide(prof, 1, 3)),
-        ]
-        self._specs = {
-            False: specs,
-            True: [
-                (((args[0][0],) * len(series), series), dict(kw, title=title))
-                for (args, kw), (title, series) in zip(specs, on_log)
-            ],
+            "prof": ("Bristle profile ẑ(ξ) now [mm] (no truth on a log)", keep("prof"), {}),
         }
+        log_specs = []
+        for name, (title, series, kw) in on_log.items():
+            (data, _), own = live.get(name, live["y"])  # Y against Ŷ: the measurement chart's axes
+            log_specs.append((((data[0],) * len(series), series), {**own, **kw, "title": title}))
+        self._specs = {False: specs, True: log_specs}
         self._sets: dict[tuple, tuple] = {}  # (on a log, the variants' names) → its six charts
         self._key: tuple = ()
         self._use((False, ()))
@@ -268,14 +302,16 @@ class Plots:
                 specs[k] = (((data[0],) * len(series), series), kw)
             made = []
             for args, kw in specs:
-                with self._cols[len(made) * len(self._cols) // 6]:  # room above the top tick label (it was clipped)
+                with self._cols[len(made) * len(self._cols) // len(specs)]:  # room above the top tick label
                     made.append(self._gui.add_uplot(*args, padding=PADDING, **kw))
             self._sets[key] = tuple(made)
         for which, charts in self._sets.items():
-            for name, h in zip(self.NAMES, charts):
+            for name, h in zip(self.LOG_NAMES if which[0] else self.NAMES, charts):
                 h.visible = which == key and (self._only is None or name in self._only)
         self.handles = self._sets[key]
-        self.theta, self.state, self.err, self.pe, self.y, self.prof = self.handles
+        self.charts = dict(zip(self.LOG_NAMES if key[0] else self.NAMES, self.handles))
+        self.theta, self.state, self.err, self.pe, self.y, self.prof = (self.charts[n] for n in self.NAMES)
+        self.measured = self.charts.get("measured")  # on a log: Y against Ŷ (``y`` is the innovation)
         self._key = key
 
     def show_only(self, names: tuple[str, ...] | None) -> None:
@@ -309,7 +345,9 @@ class Plots:
         cols = {**COL, "innovation_Y1": len(COL), "innovation_Y2": len(COL) + 1}
         c = lambda n: w[:, cols[stand_in.get(n, n)]]  # noqa: E731
         rel = c("rel") if on_log else rel_theta_err(snap)
+        pairs = [(f"Y{k}_{p}", f"Y{k}_hat_{p}") for k in (1, 2) for p in (1, 2)]  # measured, predicted
         now = {"theta_hat_1": c("theta_hat_1"), "theta_hat_2": c("theta_hat_2"), "norm_err": c("norm_err"), "rel": rel}
+        now.update({y: c(y) - c(y_hat) for y, y_hat in pairs})  # the innovation (a pin's, on a log)
 
         def pinned(k):
             # outside the pinned run's time range the faint trace hides under the live one
@@ -322,31 +360,60 @@ class Plots:
 
         vw = snap.variant_window  # each variant's θ̂1, θ̂2, ‖(X̃, z̃)‖ (on a log ‖Y1 − Ŷ1‖)
         variant = (lambda j: [vw[:, 3 * i + j] for i in range(len(snap.variants))]) if snap.variants else (lambda j: [])
-        self.theta.data = (
-            t,
-            c("theta_1"),
-            c("theta_hat_1"),
-            c("theta_2"),
-            c("theta_hat_2"),
-            pinned("theta_hat_1"),
-            pinned("theta_hat_2"),
-            *(a for pair in zip(variant(0), variant(1)) for a in pair),
-        )
-        self.state.data = (t, c("vy"), c("vy_hat"), c("r"), c("r_hat"))
-        self.err.data = (
-            t,
-            _log(c("norm_err")),
-            _log(rel),
-            _log(pinned("norm_err")),
-            _log(pinned("rel")),
-            *(_log(a) for a in variant(2)),
-        )
-        self.pe.data = (t, c("pe_level"), _log(c("pe_level") if on_log else c("lyapunov_V")))
-        predicted = (c("Y1_hat_1"), c("Y1_hat_2"), c("Y2_hat_1"), c("Y2_hat_2")) if on_log else ()
-        self.y.data = (t, c("Y1_1"), c("Y1_2"), c("Y2_1"), c("Y2_2"), *predicted)
+        data = {
+            "theta": (
+                t,
+                c("theta_1"),
+                c("theta_hat_1"),
+                c("theta_2"),
+                c("theta_hat_2"),
+                pinned("theta_hat_1"),
+                pinned("theta_hat_2"),
+                *(a for pair in zip(variant(0), variant(1)) for a in pair),
+            ),
+            "state": (t, c("vy"), c("vy_hat"), c("r"), c("r_hat")),
+            "err": (
+                t,
+                _log(c("norm_err")),
+                _log(rel),
+                _log(pinned("norm_err")),
+                _log(pinned("rel")),
+                *(_log(a) for a in variant(2)),
+            ),
+            "pe": (t, c("pe_level"), _log(c("pe_level") if on_log else c("lyapunov_V"))),
+            "y": (t, c("Y1_1"), c("Y1_2"), c("Y2_1"), c("Y2_2")),
+        }
         z = snap.z_hat if on_log else snap.z
         mm = 1e3 * np.stack([z[0], snap.z_hat[0], z[1], snap.z_hat[1]])  # readable ticks: -1.2, not -0
-        self.prof.data = (snap.xi, *mm)
+        data["prof"] = (snap.xi, *mm)
+        if on_log:
+            base = {"theta": 7, "err": 5}  # the live layout's own series; the variants' follow
+            for name, kept in ON_A_LOG.items():
+                d = data[name]
+                data[name] = (*(d[i] for i in kept), *d[base.get(name, len(d)) :])
+            late = t >= TRANSIENT  # after the observer's start transient (a log's run starts at t = 0)
+            late = late if late.any() else np.ones_like(late)
+            innovation, pinned_innovation = [now[y] for y, _ in pairs], [pinned(y) for y, _ in pairs]
+            data["y"] = (t, *_scaled_late(innovation, late, 2), *_scaled_late(pinned_innovation, late, 2))
+            y = [c(n) for n in ("Y1_1", "Y1_2", "Y2_1", "Y2_2", "Y1_hat_1", "Y1_hat_2", "Y2_hat_1", "Y2_hat_2")]
+            y1, y2 = _scaled_late([*y[0:2], *y[4:6]], late, 1), _scaled_late([*y[2:4], *y[6:8]], late, 1)
+            data["measured"] = (t, *y1[:2], *y2[:2], *y1[2:], *y2[2:])
+        for name, d in data.items():
+            self.charts[name].data = d
+
+
+def _scaled_late(series: list[np.ndarray], late: np.ndarray, groups: int) -> list[np.ndarray]:
+    """``series`` in ``groups`` equal groups (each on one scale), each group's values
+    outside the range of its ``late`` rows clipped into it: uPlot then scales a chart to
+    its data after the observer's start transient, which stays drawn, at the edge."""
+    out = []
+    size = len(series) // groups
+    for g in range(groups):
+        group = series[g * size : (g + 1) * size]
+        lo = min(float(a[late].min()) for a in group) if group and late.any() else None
+        hi = max(float(a[late].max()) for a in group) if group and late.any() else None
+        out += [a if lo is None else np.clip(a, lo, hi) for a in group]
+    return out
 
 
 def at_least(lo: float, hi: float) -> dict:
@@ -406,5 +473,9 @@ def _hide(series: tuple, *which: int) -> tuple:
 
 
 def _log(a: np.ndarray) -> np.ndarray:
-    """log₁₀ for a log-scale plot (uPlot's own log axes label small values as 0)."""
-    return np.log10(np.maximum(a, 1e-14))
+    """log₁₀ for a log-scale plot (uPlot's own log axes label small values as 0). Zeros
+    (log₁₀ −∞) are drawn at the data's own smallest positive value, so that a V of 1e-18
+    shows at −18, not at a floor that reads as a stuck signal."""
+    a = np.asarray(a, float)
+    positive = a[np.isfinite(a) & (a > 0)]
+    return np.log10(np.maximum(a, positive.min() if positive.size else 1e-14))

@@ -175,8 +175,48 @@ def variants(snap: Snapshot) -> str:
     return "\n".join(rows)
 
 
+def log_line(snap: Snapshot) -> str:
+    """On a log, the scenario line: the log (its length, rate and source), not the
+    simulated scenario's events, which a log does not have."""
+    source = "a recording's δ, Y1 and Y2" if str(snap.log).lower().endswith(".rrd") else "a CSV of δ, Y1 and Y2"
+    return (
+        f"<small>Measurement log `{snap.log}`: {snap.t_end:.2f} s, {snap.log_samples} samples at "
+        f"{fmt(snap.log_rate)} Hz ({source}), with `{snap.scenario_name}`'s vehicle, gains and "
+        "numerics; its friction, steering and sensors are the log's.</small>"
+    )
+
+
+def log_edits(snap: Snapshot) -> str:
+    """On a log, its timeline of edits: each at its time, those ahead of now marked (a
+    seek back re-applies them; *Forget edits after t* drops them)."""
+    if not snap.edits:
+        return "<small>No edits on this log: the settings of its start.</small>"
+    ahead = len(snap.edits) - snap.edits_ahead
+    rows = [
+        f"t = {ev.t:.2f} s: {ev.key.split('.')[-1]} = {_value(ev.value)}" + (" (ahead)" if i >= ahead else "")
+        for i, ev in enumerate(snap.edits)
+    ]
+    return (
+        "<small>Edits on this log (re-applied at their times after a seek back):  \n" + "  \n".join(rows) + "</small>"
+    )
+
+
+def _value(v) -> str:
+    if isinstance(v, (list, tuple)):
+        if v and all(isinstance(x, (int, float)) for x in v):
+            return fmt(v[0]) if len(set(v)) == 1 else "[" + ", ".join(fmt(x) for x in v) + "]"
+        return f"{len(v)} item{'s' * (len(v) != 1)}"
+    return fmt(v) if isinstance(v, (int, float)) else str(v)[:40]
+
+
 def recording(snap: Snapshot) -> str:
-    """The Record tab's line: the file being written, and the last one finished."""
+    """The Record tab's line: the file being written, and the last one finished; on a
+    log, how its re-estimation is recorded."""
+    if snap.mode == "log":
+        return (
+            "On a log, **Download .rrd** records its re-estimation: the whole log with this run's "
+            "settings and edits, as `rollobs estimate LOG --rrd FILE` records it (no truth series)."
+        )
     text = f"● Recording to `{Path(snap.recording).name}`" if snap.recording else "Not recording."
     if snap.last_recording:
         text += f"  \nLast file: `{Path(snap.last_recording).name}`"
