@@ -20,7 +20,8 @@ from playwright.sync_api import sync_playwright  # noqa: E402
 from rollobs_app import scenario as sc  # noqa: E402
 from rollobs_app.bench import browser as chromium  # noqa: E402
 from rollobs_app.bench.browser import free_port, port_is_free  # noqa: E402
-from rollobs_app.dashboard import readouts  # noqa: E402
+from rollobs_app.dashboard import live as lv  # noqa: E402
+from rollobs_app.dashboard import plots, readouts  # noqa: E402
 from rollobs_app.dashboard.app import CAMERA, Dashboard  # noqa: E402
 from rollobs_app.dashboard.guard import uuid_of  # noqa: E402
 from rollobs_app.dashboard.readouts import fmt  # noqa: E402
@@ -625,3 +626,89 @@ def test_keys_on_a_focused_control_stay_there_and_the_3d_view_keeps_its_own(serv
     p.page.wait_for_timeout(400)
     p.page.keyboard.up("ArrowLeft")
     assert p.wait(lambda: not np.allclose(client.camera.wxyz, before, atol=1e-6))
+
+
+def test_on_a_log_the_innovation_plot_a_pin_re_run_from_the_start_record_and_forget(serve, page, tmp_path):
+    """On the synthetic log: the scenario line describes the log; the measurement chart is
+    the innovation Y − Ŷ per patch, Y against Ŷ its own chart, both scaled without the
+    first 0.1 s; a pin, then an edit *from the log's start* at the log's end: the log runs
+    again flat out back to its end, with the pin's innovation drawn at once. An edit from
+    now at t = 1, a seek to 0.5 and back to 3 keep it (listed in the folder) until *Forget
+    edits after t*. The Record tab says how a log is recorded, and Download .rrd gives its
+    re-estimation (no truth). A refused typed value puts its box back."""
+    from rollobs_app.io.rrd import read as read_recording
+
+    sample = ROOT / "tests" / "data" / "synthetic_log.csv"
+    d = serve(running=False, log=sample)
+    p = page(d)
+    measured = read_log(sample).measured
+    line = "synthetic_log.csv: 3.00 s, 3001 samples at 1000 Hz"
+    assert p.wait(lambda: line in p.page.inner_text("body").replace("`", ""))
+    assert "θ jumps" not in p.page.inner_text("body")  # not the simulated scenario's events
+    d.live.set_speed(100.0)
+    p.click("Run")
+    end = lambda: d.live.latest.status == "finished" and abs(p.plot(d.p_theta)[0][-1] - 3.0) < 1e-9  # noqa: E731
+    assert p.wait(end)
+    labels = p.page.evaluate(
+        "(id) => window.__viserTestpoints.uplots[id].chart.series.map(s => s.label)", uuid_of(d.p_y)
+    )
+    assert labels[1:5] == ["Y1 − Ŷ1 front", "Y1 − Ŷ1 rear", "Y2 − Ŷ2 front", "Y2 − Ŷ2 rear"]
+    t, *innovation = p.plot(d.p_y)[:5]
+    ring = d.live.request(lambda r: r.ring.last(len(r.ring)).copy())
+    late = np.asarray(t) >= plots.TRANSIENT
+    for k, (y, y_hat) in enumerate(
+        (("Y1_1", "Y1_hat_1"), ("Y1_2", "Y1_hat_2"), ("Y2_1", "Y2_hat_1"), ("Y2_2", "Y2_hat_2"))
+    ):
+        want = ring[:, lv.COL[y]] - ring[:, lv.COL[y_hat]]
+        np.testing.assert_allclose(np.asarray(innovation[k])[late], want[late], rtol=1e-12)  # drawn as it is
+    scale = "([id, key]) => { const s = window.__viserTestpoints.uplots[id].chart.scales[key]; return [s.min, s.max]; }"
+    y2 = measured.Y2[measured.t >= plots.TRANSIENT]
+    lo, hi = p.page.evaluate(scale, [uuid_of(d.p_measured), "y2"])
+    early = ring[ring[:, 0] < plots.TRANSIENT][:, [lv.COL[c] for c in ("Y2_1", "Y2_2", "Y2_hat_1", "Y2_hat_2")]]
+    assert np.abs(early).max() > 10 * max(abs(lo), abs(hi))  # the start transient, which the scale leaves out
+    assert lo >= y2.min() - 0.2 * np.ptp(y2) and hi <= y2.max() + 0.2 * np.ptp(y2)  # scaled without it
+    # a pin, then Γ ×10 from the log's start, at its end: flat out back to t = 3, the pin drawn
+    d.pin_now()
+    p.el(d.log_from).click()
+    p.page.get_by_role("option", name="from the log's start").click()
+    assert p.wait(lambda: d.live.latest.from_start)
+    p.tab("Tune")
+    p.text_box(d.gamma.box).fill("5e4")
+    assert p.wait(lambda: d.live.latest.scenario.observer.Gamma == (5e4, 5e4) and end())
+    assert d.live.latest.status == "finished" and not d.live.latest.running
+    now = p.plot(d.p_y)
+    assert now[0] == t  # the whole log again, at once
+    for k in range(4):  # the pin's innovation, the run before the edit's, beside this run's
+        np.testing.assert_allclose(np.asarray(now[5 + k])[late], np.asarray(innovation[k])[late], rtol=1e-9)
+    assert np.abs(np.asarray(now[1])[late] - np.asarray(now[5])[late]).max() > 1e-3
+    # refused: the box shows the value in force again, and says so
+    box = p.text_box(d.q.box)
+    box.fill("5e99")
+    assert p.wait(lambda: box.input_value() == readouts.exact(d.live.latest.scenario.observer.q))
+    assert p.wait(lambda: "stays" in " ".join(p.page.locator(".mantine-Notification-root").all_inner_texts()))
+    # from now, at t = 1; a seek to 0.5 and back to 3 keeps it; then forget it
+    d.live.set_from_start(False)
+    p.fill_slider(d.log_time, 1.0)
+    assert p.wait(lambda: abs(d.live.latest.t - 1.0) < 1e-9 and not d.live.latest.from_start)
+    p.text_box(d.gamma.box).fill("5e3")
+    assert p.wait(lambda: [e.key for e in d.live.latest.edits] == ["observer.Gamma"])
+    p.fill_slider(d.log_time, 0.5)
+    assert p.wait(lambda: abs(d.live.latest.t - 0.5) < 1e-9 and d.live.latest.scenario.observer.Gamma == (5e4, 5e4))
+    assert p.wait(lambda: "t = 1.00 s: Gamma = 5e3 (ahead)" in p.page.inner_text("body"))
+    p.fill_slider(d.log_time, 3.0)
+    assert p.wait(lambda: end() and d.live.latest.scenario.observer.Gamma == (5e3, 5e3))
+    p.fill_slider(d.log_time, 0.5)
+    assert p.wait(lambda: abs(d.live.latest.t - 0.5) < 1e-9)
+    p.click("Forget edits after t")
+    assert p.wait(lambda: d.live.latest.edits == () and "No edits on this log" in p.page.inner_text("body"))
+    # the Record tab: how a log is recorded; its re-estimation downloaded
+    p.tab("Record")
+    assert p.page.get_by_text("records its re-estimation").first.is_visible()
+    with p.page.expect_download() as dl:
+        p.click("Download .rrd")
+    path = tmp_path / "estimate.rrd"
+    dl.value.save_as(path)
+    traj = read_recording(path)
+    want = sc.estimate_log(d.live.latest.scenario, measured)
+    assert "theta" not in traj.data and traj.t[-1] == pytest.approx(3.0)
+    np.testing.assert_allclose(traj.theta_hat[-1], want.theta_hat[-1], rtol=1e-9)

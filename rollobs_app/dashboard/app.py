@@ -908,6 +908,13 @@ class Dashboard:
         event.client.send_file_download(f"{snap.scenario_name}-settings.toml", text.encode(), save_immediately=True)
 
     def _on_csv(self, event) -> None:
+        name, data = self.window_csv()
+        event.client.send_file_download(name, data, save_immediately=True)
+
+    def window_csv(self) -> tuple[str, bytes]:
+        """*Download CSV (window)*: its file name and bytes. The plot window's rows at full
+        rate, the columns this run has; live, each observer variant's own suffixed
+        ``__<name>`` (as ``rollobs run --export``), and the pin's, if any, ``pinned_…``."""
         pb = self.playback
         if pb is not None:
             snap = pb.snapshot()
@@ -919,7 +926,7 @@ class Dashboard:
         cols, rows = self._with_pin(snap if pb is not None else self.live.latest, cols, rows)
         keep = ~np.all(np.isnan(rows), axis=0) if len(rows) else np.ones(len(cols), bool)  # what this run has
         cols, rows = tuple(c for c, k in zip(cols, keep) if k), rows[:, keep]
-        event.client.send_file_download("rollobs-window.csv", csv_bytes(cols, rows), save_immediately=True)
+        return "rollobs-window.csv", csv_bytes(cols, rows)
 
     def _with_pin(self, snap: Snapshot, cols: tuple[str, ...], rows: np.ndarray) -> tuple[tuple[str, ...], np.ndarray]:
         """The CSV's columns with the pin's, if any, prefixed ``pinned_``: its series at the

@@ -37,7 +37,10 @@ ALIGNS = ("run start", "friction change")  # what a pin lines up on (``Pin.shift
 # go, and their legend entries), then its variants'; the measurement chart ("y") is the
 # innovation instead, and "measured" (Y against Ŷ) is a chart of its own
 ON_A_LOG = {"theta": (0, 2, 4, 5, 6), "state": (0, 2, 4), "err": (0, 1, 2), "pe": (0, 1), "prof": (0, 2, 4)}
-TRANSIENT = 0.1  # [s] on a log, Y and Ŷ are scaled without their first TRANSIENT s (the observer's start)
+# [s] on a log, Y, Ŷ and Y − Ŷ are scaled without their first TRANSIENT s, the start transient:
+# on the sample log Y2 is −10 020 m/s² at t = 0, −5 190 at 0.1 s, −930 at 0.3 s, then within
+# [−445, 505] from 0.5 s on
+TRANSIENT = 0.5
 PATCHES = ("front", "rear")  # the single-track model's (the one the dashboard draws)
 VARIANT_COLOURS = tuple(hex_colour(c) for c in columns.VARIANTS)
 

@@ -181,7 +181,7 @@ def log_line(snap: Snapshot) -> str:
     source = "a recording's δ, Y1 and Y2" if str(snap.log).lower().endswith(".rrd") else "a CSV of δ, Y1 and Y2"
     return (
         f"<small>Measurement log `{snap.log}`: {snap.t_end:.2f} s, {snap.log_samples} samples at "
-        f"{fmt(snap.log_rate)} Hz ({source}), with `{snap.scenario_name}`'s vehicle, gains and "
+        f"{snap.log_rate:.4g} Hz ({source}), with `{snap.scenario_name}`'s vehicle, gains and "
         "numerics; its friction, steering and sensors are the log's.</small>"
     )
 
