@@ -437,3 +437,50 @@ def test_a_steering_edit_from_the_page_ramps_the_angle_and_y1_has_no_jump(paper)
             assert s.value("delta_1") == pytest.approx(paper.steering.front(1.0)[0] + 0.05, abs=1e-15)
     assert jumps[0.0][0] > 0.045 and jumps[0.2][0] < 1.5 * 0.05 * 0.01 / 0.2 + 0.0014
     assert jumps[0.2][1] < jumps[0.0][1] / 5
+
+
+@pytest.mark.integration
+def test_the_window_csv_has_each_variants_columns_as_run_export_and_the_pins(paper, tmp_path):
+    """*Download CSV (window)*: every column ``rollobs run --export`` writes for an observer
+    variant (suffixed ``__<name>``), with its values at the window's times, and, with a
+    pin, the pin's columns prefixed ``pinned_`` (its θ̂ at the same times as drawn)."""
+    import csv
+    import io as io_
+
+    from rollobs_app.bench.browser import free_port
+    from rollobs_app.dashboard.app import Dashboard
+
+    both = paper.edits({"observer.variant": [{"name": "Γ ×10", "Gamma": [5e4, 5e4]}], "run.duration": 1.0})
+    traj = sc.simulate_scenario(both)
+    d = Dashboard(both, port=free_port(), running=False, record_dir=tmp_path).start()
+    try:
+        d.live.step_once(2000)  # 1 s
+        assert wait_for(lambda: d.live.snapshot().t >= 1.0 - 1e-9)
+        d.pin_now()
+        name, data = d.window_csv()
+    finally:
+        d.stop()
+    table = list(csv.reader(io_.StringIO(data.decode())))
+    head, body = table[0], np.array(table[1:], float)
+    exported = traj.series()
+    suffixed = [c for c in exported if "__" in c]
+    assert suffixed and all(c.endswith("__Γ_10") for c in suffixed)
+    assert set(suffixed) <= set(head)  # every variant column the export has
+    body = body[body[:, head.index("t")] <= traj.t[-1] + 1e-12]  # (the run's 1 s)
+    t = body[:, head.index("t")]
+    rows = np.searchsorted(traj.t, t - 1e-12)
+    assert np.allclose(traj.t[rows], t, atol=1e-12)
+    for c in ("theta_hat_1__Γ_10", "vy_hat__Γ_10", "norm_err__Γ_10"):
+        np.testing.assert_allclose(body[:, head.index(c)], exported[c][rows], rtol=1e-9, atol=1e-12)
+    assert {"pinned_theta_hat_1", "pinned_theta_hat_2", "pinned_norm_err"} <= set(head)
+    np.testing.assert_array_equal(body[:, head.index("pinned_theta_hat_1")], body[:, head.index("theta_hat_1")])
+
+
+@pytest.mark.unit
+def test_log_plots_floor_at_their_own_smallest_value():
+    """The log₁₀ plots draw a V of 1e-18 at −18 (not at a floor of 1e-14, which reads as a
+    stuck signal); a zero is drawn at the data's own smallest positive value."""
+    from rollobs_app.dashboard.plots import _log
+
+    np.testing.assert_allclose(_log(np.array([1.0, 1e-10, 1e-18, 0.0])), [0.0, -10.0, -18.0, -18.0])
+    assert np.all(np.isfinite(_log(np.zeros(3))))
