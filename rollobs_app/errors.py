@@ -31,3 +31,8 @@ class RecordingError(UserError, ValueError):
 
 class FiguresError(UserError):
     """Figures that cannot be drawn (matplotlib missing, an unknown format)."""
+
+
+class ModelFileError(UserError, ValueError):
+    """A model file (``--model FILE``) that cannot be loaded: the message names the file
+    and the fault (docs/models.md)."""

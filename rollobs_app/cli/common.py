@@ -64,3 +64,14 @@ def add_tol(parser) -> None:
         default=CONVERGENCE_TOL,
         help=f"relative tolerance of θ̂ convergence (default {CONVERGENCE_TOL:g})",
     )
+
+
+def add_model(parser, what: str = "the scenario") -> None:
+    """``--model FILE.py``: a model file (docs/models.md), whose code runs because the
+    command line names it; a scenario's ``[model] path`` must name the same file."""
+    parser.add_argument(
+        "--model",
+        metavar="FILE.py",
+        help=f"run {what} on the model of a Python model file (docs/models.md); its code runs, "
+        "so only a file named here is loaded (a scenario's [model] path must name the same one)",
+    )

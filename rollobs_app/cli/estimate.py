@@ -10,12 +10,12 @@ from pathlib import Path
 from ..errors import UserError
 from ..io.export import check_export_path, export, write_rows
 from ..io.logs import MAX_GAP, read_log
-from ..scenario import estimate_log, load, resolve, unused_on_a_log
-from .common import note, progress_bar, sigterm_as_interrupt
+from ..scenario import command_line_scenario, estimate_log, unused_on_a_log
+from .common import add_model, note, progress_bar, sigterm_as_interrupt
 
 
 def cmd_estimate(args) -> int:
-    scenario = load(resolve(args.scenario))
+    scenario = command_line_scenario(args.scenario, args.model)
     if args.export:
         check_export_path(args.export)
     if len(args.logs) > 1 and (args.export or args.rrd):
@@ -136,5 +136,6 @@ def add_parser(sub) -> None:
         metavar="ADDRESS",
         help="run the logs on a Dask cluster, one task each: 'local' or a scheduler's address (needs the [dask] extra)",
     )
+    add_model(e, "the estimator and the observer")
     e.add_argument("--quiet", action="store_true", help="no progress bar, no line per log")
     e.set_defaults(func=cmd_estimate)

@@ -9,23 +9,26 @@ import numpy as np
 
 from ..errors import UserError
 from ..io.export import check_export_path, export
-from ..scenario import bundled, check_events, describe, load, resolve, simulate_scenario
-from .common import SCENARIO_HELP, add_tol, note, progress_bar, sigterm_as_interrupt
+from ..scenario import bundled, check_events, command_line_scenario, describe, load_model, simulate_scenario
+from .common import SCENARIO_HELP, add_model, add_tol, note, progress_bar, sigterm_as_interrupt
 
 
 def cmd_run(args) -> int:
-    if (args.scenario is None) == (args.from_rrd is None):
+    given = (args.scenario is not None) + (args.from_rrd is not None)
+    if given > 1 or (given == 0 and args.model is None):  # --model alone: its model's default scenario
         raise UserError("run: give a scenario or --from FILE.rrd, one of them")
     events = ()
     if args.from_rrd is not None:
         from ..io.rrd import info
 
+        if args.model is not None:  # the recording's model file, named here: its code runs
+            load_model(args.model)
         stored = info(args.from_rrd)
         stored.require_plant()  # a recording without truth (on a measured log) has no plant to re-run: one line
         scenario, events = stored.scenario, stored.events
         check_events(events, source=args.from_rrd)  # a file whose changes cannot be re-run: one line now
     else:
-        scenario = load(resolve(args.scenario))
+        scenario = command_line_scenario(args.scenario, args.model)
     if args.export:
         check_export_path(args.export)
     from ..core.metrics import format_summary, summary
@@ -93,6 +96,8 @@ def cmd_replay(args) -> int:
     recording rate) to F, and the run's summary; without options, the dashboard's
     playback. A recording without truth (a run on a measured log) gets the summary of
     an estimate (``estimate``'s) and a note that says what it lacks."""
+    if args.model is not None:  # the recording's model file, named here: its code runs
+        load_model(args.model)
     if not args.export and not args.summary:
         from .dashboard import play
 
@@ -155,10 +160,12 @@ def cmd_figures(args) -> int:
     source = Path(args.source)
     lacks = None
     if source.suffix == ".rrd":
+        if args.model is not None:
+            load_model(args.model)
         traj, stored = _read_recording(args.source)
         lacks = stored.without_truth()
     else:
-        scenario = load(resolve(args.source))
+        scenario = command_line_scenario(args.source, args.model)
         with progress_bar(not args.quiet) as progress:
             traj = simulate_scenario(scenario, progress=progress)
     for t in split_profile_times(traj, times)[1]:
@@ -204,6 +211,7 @@ def add_recording_parsers(sub) -> None:
         "instead of serving the dashboard",
     )
     add_tol(r)
+    add_model(r, "the recording (its stored scenario names a model file)")
     add_net(r)
     r.set_defaults(func=cmd_replay)
     f = sub.add_parser(
@@ -228,6 +236,7 @@ def add_recording_parsers(sub) -> None:
         help="the file formats to write, separated by commas: png, svg, pdf (default png,svg)",
     )
     f.add_argument("--quiet", action="store_true", help="no progress bar while a scenario runs")
+    add_model(f, "the scenario, or read the recording,")
     f.set_defaults(func=cmd_figures)
 
 
@@ -261,6 +270,7 @@ def add_parsers(sub) -> None:
         help="record the run to a Rerun file, for `rollobs replay` or Rerun's viewer (--export may be given too)",
     )
     add_tol(r)
+    add_model(r, "the scenario (or, without one, the model's default scenario; with --from, the recording)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
     s = sub.add_parser(

@@ -9,9 +9,9 @@ import time
 from pathlib import Path
 
 from ..errors import UserError
-from ..scenario import load, resolve
+from ..scenario import command_line_scenario
 from ..sweep import SWEEP_COLUMNS_DOC, Interrupted, parse_vary, prepare, sweep, write_aggregate_csv, write_sweep_csv
-from .common import SCENARIO_HELP, add_tol, note, progress_bar
+from .common import SCENARIO_HELP, add_model, add_tol, note, progress_bar
 
 
 def add_parser(sub) -> None:
@@ -57,6 +57,7 @@ def add_parser(sub) -> None:
         help="one row per combination of the other --vary keys: mean, std, 5 %% and 95 %% quantiles of "
         "every metric over KEY's values (e.g. run.seed), and the count of failed runs",
     )
+    add_model(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sweep)
 
@@ -66,7 +67,7 @@ def cmd_sweep(args) -> int:
         raise UserError(f"{args.export}: the sweep table is written as .csv")
     if args.batch_size < 1:
         raise UserError("--batch-size must be ≥ 1")
-    base = load(resolve(args.scenario))
+    base = command_line_scenario(args.scenario, args.model)
     varies = [parse_vary(v) for v in args.vary]
     keys = [v.key for v in varies]
     if args.aggregate is not None and args.aggregate not in keys:

@@ -6,6 +6,7 @@ layer's face; modules inside it import each other directly, never this one."""
 from ..errors import ScenarioError
 from .build import SHARED_KEYS, problem_batch
 from .library import SCENARIO_DIR, bundled, describe, resolve
+from .modelfiles import command_line_scenario, load_model
 from .runs import (
     NOT_ON_A_LOG,
     Variation,
@@ -34,12 +35,14 @@ __all__ = [
     "apply_variation",
     "bundled",
     "check_events",
+    "command_line_scenario",
     "describe",
     "default",
     "dumps_toml",
     "estimate_log",
     "from_dict",
     "load",
+    "load_model",
     "loads",
     "members",
     "observers",

@@ -24,7 +24,7 @@ from ..core.outputs import column_suffix
 from ..core.problem import Problem
 from ..core.validate import at_most, finite, nonnegative, positive
 from ..errors import InvalidField, ScenarioError, SystemDataError
-from ..models import DEFAULT, MODELS, Model, model
+from ..models import DEFAULT, MODELS, Model, files, model
 from ..models.base import FrictionTable, InputsTable
 from . import convert
 from .build import problem_batch
@@ -58,16 +58,27 @@ class Meta:
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
 class ModelChoice:
-    """``[model]``: which model of the class the scenario runs (``models.MODELS``)."""
+    """``[model]``: which model of the class the scenario runs: a bundled one by ``name``
+    (``models.MODELS``), or the model of the model file at ``path`` (docs/models.md),
+    which the command line must have loaded (``models.files``: a scenario never runs
+    code). With a path, ``name`` is the file's model's (the default's name means unset)."""
 
     name: str = DEFAULT
+    path: str | None = None  # a model file, resolved (a file's is relative to the file)
 
     def __post_init__(self) -> None:
-        model(self.name)
+        if self.path is None:
+            model(self.name)
+            return
+        m, where = files.find(self.path, None if self.name == DEFAULT else self.name)
+        if self.name not in (DEFAULT, m.name):
+            raise InvalidField("name", f"{self.name!r} is not the model of {self.path} ({m.name!r})")
+        object.__setattr__(self, "name", m.name)
+        object.__setattr__(self, "path", where)
 
     @property
     def model(self) -> Model:
-        return model(self.name)
+        return model(self.name) if self.path is None else files.find(self.path, self.name)[0]
 
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)

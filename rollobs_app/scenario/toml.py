@@ -20,7 +20,7 @@ def load(path: str | Path) -> Scenario:
         data = path.read_bytes()
     except OSError as e:
         raise ScenarioError(f"{path}: cannot read: {e.strerror}") from None
-    return loads(decode(data, path), source=str(path))
+    return loads(decode(data, path), source=str(path), base=path.parent)
 
 
 def decode(data: bytes, source: str | Path) -> str:
@@ -32,11 +32,25 @@ def decode(data: bytes, source: str | Path) -> str:
         raise ScenarioError(f"{source}: not a UTF-8 text file{hint}: byte {e.start} is 0x{data[e.start]:02x}") from None
 
 
-def loads(text: str, source: str = "<string>") -> Scenario:
+def loads(text: str, source: str = "<string>", base: Path | None = None) -> Scenario:
+    """The scenario of TOML ``text``; a relative ``[model] path`` is relative to ``base``
+    (the scenario file's folder; None: the working directory)."""
+    return from_data(parse(text, source, base), source)
+
+
+def parse(text: str, source: str, base: Path | None = None) -> dict:
+    """The plain data of TOML ``text``, its ``[model] path`` made absolute."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{source}: not valid TOML: {e}") from None
+    table = data.get("model")
+    if isinstance(table, dict) and isinstance(table.get("path"), str):
+        table["path"] = str((base or Path.cwd()) / Path(table["path"]).expanduser())
+    return data
+
+
+def from_data(data: dict, source: str) -> Scenario:
     try:
         return from_dict(data)
     except ScenarioError as e:

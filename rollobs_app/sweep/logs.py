@@ -9,6 +9,7 @@ from pathlib import Path
 
 from ..core.metrics import estimate_summary
 from ..io.logs import LogError, parse_log
+from ..models import files
 from ..scenario import Scenario, estimate_log, loads
 
 
@@ -19,9 +20,14 @@ def log_columns(scenario: Scenario) -> tuple[str, ...]:
     return ("log", "status", *theta, "settled_at", "pe_level", "t_end", "message")
 
 
-def estimate_row(toml: str, name: str, data: bytes, max_gap: float, window: float) -> dict:
+def estimate_row(
+    toml: str, name: str, data: bytes, max_gap: float, window: float, code: tuple[str, str] | None = None
+) -> dict:
     """One log's row: its final θ̂, θ̂'s spread over the last ``window``, when θ̂ settled,
-    the PE level and a status; "unreadable" with the reason if the log is refused."""
+    the PE level and a status; "unreadable" with the reason if the log is refused.
+    ``code``: the model file's (path, text), run first (as ``run.run_batch``)."""
+    if code is not None:
+        files.install(*code)
     scenario = loads(toml, source="the scenario")
     try:
         log = parse_log(data, name, max_gap, scenario.model.model)
@@ -51,7 +57,7 @@ def estimate_rows(
 ) -> list[dict]:
     """The rows of ``paths``, in order (``done`` hears each as it finishes): here, or one
     task per log on ``executor``. A file that cannot be read is an "unreadable" row."""
-    toml = scenario.dumps()
+    toml, code = scenario.dumps(), files.shipped(scenario.model.model)
     rows: list[dict | None] = [None] * len(paths)
     tasks, where = [], []  # the logs read, and their places in ``rows``
 
@@ -62,7 +68,7 @@ def estimate_rows(
 
     for i, path in enumerate(paths):
         try:
-            tasks.append((toml, str(path), Path(path).read_bytes(), max_gap, window))
+            tasks.append((toml, str(path), Path(path).read_bytes(), max_gap, window, code))
             where.append(i)
         except OSError as e:
             finish(i, dict(log=str(path), status="unreadable", message=f"{path}: cannot read: {e.strerror}"))

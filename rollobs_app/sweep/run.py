@@ -14,11 +14,13 @@ from typing import Protocol
 from ..core import compiled
 from ..core.metrics import CONVERGENCE_TOL
 from ..core.simulation import Simulation
+from ..models import files
 from ..scenario import Scenario, apply_variation, loads, problem_batch, simulate_batch
 from .plan import Vary, grid
 from .rows import SWEEP_FIELDS, pad_phases, sweep_rows
 
-Task = tuple[str, list[str], list[tuple], float]  # (scenario TOML, keys, values of each variation, tol)
+# (scenario TOML, keys, values of each variation, tol, the model file's (path, text) or None)
+Task = tuple[str, list[str], list[tuple], float, tuple[str, str] | None]
 
 
 def run_batch(
@@ -26,11 +28,15 @@ def run_batch(
     keys: Sequence[str],
     values: Sequence[tuple],
     tol: float,
+    code: tuple[str, str] | None = None,
     progress: Callable[[float], None] | None = None,
     report: Callable[[str], None] | None = None,
 ) -> list[dict]:
     """One task: the variations ``dict(zip(keys, v))`` of the scenario ``toml``, run as one
-    batch; their rows, in order."""
+    batch; their rows, in order. ``code``: the model file the command line named, as
+    (path, text), run here first (a worker has it from the task, not from its disk)."""
+    if code is not None:
+        files.install(*code)
     base = loads(toml, source="the sweep's scenario")
     variations = [dict(zip(keys, v)) for v in values]
     trajs = simulate_batch(
@@ -89,9 +95,9 @@ def sweep(
     for v in variations:
         apply_variation(base, v)
     keys = [v.key for v in varies]
-    toml = base.dumps()
+    toml, code = base.dumps(), files.shipped(base.model.model)
     tasks: list[Task] = [
-        (toml, keys, [tuple(v[k] for k in keys) for v in variations[i : i + batch_size]], tol)
+        (toml, keys, [tuple(v[k] for k in keys) for v in variations[i : i + batch_size]], tol, code)
         for i in range(0, len(variations), batch_size)
     ]
     results: dict[int, list[dict]] = {}
