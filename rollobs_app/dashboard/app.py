@@ -38,6 +38,7 @@ from ..errors import RecordingError
 from ..io.export import csv_bytes
 from ..io.logs import LogError, parse_log, read_log
 from ..io.rrd import read as read_recording
+from ..models import files
 from ..models.base import VARIANTS
 from ..scenario import Scenario, ScenarioError, bundled, load, resolve, to_dict
 from ..scenario.schema import MAX_VARIANTS
@@ -978,7 +979,9 @@ class Dashboard:
             )
         if not name.lower().endswith(".rrd"):
             raise RecordingError(f"{name}: not an .rrd file")
-        self._play(self._read_upload(content, name, lambda path: self._read(path, name), RecordingError), name)
+        traj = self._read_upload(content, name, lambda path: self._read(path, name), RecordingError)
+        files.refuse_in_upload(getattr(traj, "scenario", None), name, RecordingError)  # no model file's code
+        self._play(traj, name)
 
     def _read_upload(self, content: bytes, name: str, read: Callable[[Path], Any], error: type[Exception]):
         """``read(path)`` of an upload's content, written to a temporary file for it;

@@ -217,3 +217,14 @@ def shipped(model: Model) -> tuple[str, str] | None:
         if f.model is model:
             return f.path, f.source
     return None
+
+
+def refuse_in_upload(scenario, name: str, error: type[Exception]) -> None:
+    """``error`` (one line) if ``scenario`` names a model file: what a browser sends
+    never runs, or reaches, a model file's code (docs/models.md)."""
+    path = getattr(getattr(scenario, "model", None), "path", None)
+    if path is not None:
+        raise error(
+            f"{name}: its model is the model file {Path(path).name}; the dashboard takes no model file from an "
+            "upload (`rollobs replay --model FILE.py` names it on the command line)"
+        )
