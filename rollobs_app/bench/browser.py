@@ -96,7 +96,7 @@ def dismiss_notifications(page) -> None:
             pass
 
 
-VIEWS = ("run", "map", "lecture", "log", "variants")
+VIEWS = ("run", "map", "lecture", "log", "variants", "innovation")
 # --view variants: the paper's gains as a variant beside a main observer with Γ ×10
 VARIANT = {"name": "paper gains", "Gamma": [5000.0, 5000.0]}
 SAMPLE_LOG = Path(__file__).resolve().parents[2] / "tests" / "data" / "synthetic_log.csv"  # --view log
@@ -114,15 +114,21 @@ def screenshot(
     time (the paper's friction jump is at 5 s, so θ̂ shows the re-convergence).
     ``view``: the Run tab; the Map tab with its default map computed; or lecture mode
     after its first step; or the run on the synthetic sample log (to its end); or with
-    an observer variant beside the main one."""
+    an observer variant beside the main one; or (``innovation``) the sample log pinned at
+    its end, then run again with Γ ×10 from its start, at its innovation chart."""
     from playwright.sync_api import sync_playwright
 
     from ..dashboard.app import Dashboard
+    from ..dashboard.guard import uuid_of
     from ..dashboard.lecture import STEPS
 
     path = Path(path)
     dash = Dashboard(
-        scenario, port=free_port(), speed=2.0, lecture=view == "lecture", log=SAMPLE_LOG if view == "log" else None
+        scenario,
+        port=free_port(),
+        speed=2.0,
+        lecture=view == "lecture",
+        log=SAMPLE_LOG if view in ("log", "innovation") else None,
     ).start()
     try:
         with sync_playwright() as p:
@@ -146,6 +152,20 @@ def screenshot(
                 ):
                     page.wait_for_timeout(200)
                 dash.live.pause()  # a still frame: plots, text and scene from one snapshot
+                if view == "innovation":
+                    page.wait_for_timeout(800)
+                    dash.pin_now()
+                    gamma = dash.live.latest.scenario.observer.Gamma
+                    dash.live.set_from_start(True)
+                    dash.live.edit("observer.Gamma", [10 * g for g in gamma])
+                    while dash.live.latest.scenario.observer.Gamma == gamma or dash.live.latest.status != "finished":
+                        page.wait_for_timeout(200)
+                    page.wait_for_timeout(1500)
+                    dismiss_notifications(page)
+                    page.evaluate(
+                        "(id) => window.__viserTestpoints.uplots[id].chart.root.scrollIntoView({block: 'center'})",
+                        uuid_of(dash.p_y),
+                    )
                 if view == "map":
                     page.get_by_role("tab", name="Map").click()
                     page.get_by_role("button", name="Compute map").click()
