@@ -29,7 +29,7 @@ pytestmark = pytest.mark.unit
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "rollobs_app"
-TOP = {"rollobs_app", "docs", "tests", "scenarios", "static", ".ci"}  # folders a path may start with
+TOP = {"rollobs_app", "docs", "tests", "scenarios", "static", ".ci", "examples"}  # folders a path may start with
 LAYERS = {p.name for p in PACKAGE.iterdir() if (p / "__init__.py").exists()}  # core, vehicle, ...: rollobs_app/…
 TOP_FILES = {"README.md", "pyproject.toml"}
 PLACEHOLDERS = {"NAME", "FILE", "OUT", "DIR", "LOG", "LOGS", "SCENARIO", "PATH"}  # rollobs_app/cli/NAME.py

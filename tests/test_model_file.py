@@ -147,6 +147,8 @@ FAULTS = [
     ('name="belt_block"', 'name="scalar"', "MODEL.name 'scalar' is a bundled model's name"),
     ('"lyapunov": {"P": [1.0, 1.0]}', '"lyapunov": {"P": [1.0]}', "lyapunov.P: the belt_block model needs 2"),
     ("patches=(Patch(", "patches=2 * (Patch(", "MODEL.patches has 2 patch(es), the System 1"),
+    ('C("F", "K1z", 0,', 'C("F", "K1_z", 0,', "column 'F' reads 'K1_z', which no run has"),
+    ('C("w", "X", 1,', 'C("w", "X", 2,', "column 'w': index 2 is outside X's 2 column(s)"),
 ]
 
 

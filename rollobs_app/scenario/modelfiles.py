@@ -13,6 +13,7 @@ from pathlib import Path
 
 from ..errors import ModelFileError, ScenarioError
 from ..models import Model, files
+from ..models.base import LOG_ONLY
 from .library import resolve
 from .runs import simulate_scenario
 from .schema import Scenario, from_dict
@@ -35,7 +36,7 @@ def load_model(path: str | Path) -> Model:
         sc = from_dict({"model": {"path": where}})
         short = sc.edit("run.duration", RUN_STEPS * sc.numerics.dt)
         traj = simulate_scenario(short)
-        traj.series  # noqa: B018 - the model's columns read from the run's arrays
+        traj.series()  # the model's columns read from the run's arrays
     except ScenarioError as e:
         files.forget(where)
         raise ModelFileError(f"{path}: its default scenario is refused: {e}") from None
@@ -45,6 +46,11 @@ def load_model(path: str | Path) -> Model:
         raise ModelFileError(
             f"{path}: a short run of its default scenario failed{files.at_line(e, where)}: {type(e).__name__}: {why}"
         ) from None
+    unknown = [c for c in m.columns if c.key not in traj.data and c.key not in LOG_ONLY]
+    if unknown:
+        files.forget(where)
+        have = ", ".join(sorted(traj.data))
+        raise ModelFileError(f"{path}: column {unknown[0].name!r} reads {unknown[0].key!r}, which no run has ({have})")
     _checked[where] = source
     return m
 
