@@ -74,6 +74,15 @@ def test_the_page_and_the_terminal_say_the_engine_compiles_then_it_takes_over(pa
         assert "compiling the compiled engine" in status and "first start only" in status
         say_compiling(live, said, say=lines.append)
         assert lines[-1].startswith("compiling the compiled engine: 12 s of about")
+        # meanwhile the NumPy run leaves the cores to the compile: after stepping it waits
+        # (1 − COMPILING_DUTY) / COMPILING_DUTY times as long, and publishes the fewest frames
+        waits = []
+        live._stop.wait = waits.append  # an instance attribute over Event.wait, for one step
+        n = live.request(lambda r: (r._advance(20, deadline=float("inf")), r.sim.n)[1])
+        del live._stop.wait
+        assert n >= 20 and len(waits) == 1 and waits[0] > 0
+        live.request(lambda r: r._adapt(clock.now + 5.0))
+        assert live.slowdown == lv.MAX_SLOWDOWN
         clock.now = 15.0
         say_compiling(live, said, say=lines.append)
         assert len(lines) == 2  # not before COMPILE_NOTE_EVERY s since the last line

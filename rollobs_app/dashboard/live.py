@@ -72,6 +72,10 @@ MAX_LAG = 1.0
 RECORD_BATCH = 1000
 RECORD_SECONDS = 2.0
 MAX_SLOWDOWN = 8  # a run behind its asked speed publishes down to PUBLISH_HZ / MAX_SLOWDOWN
+# while the compiled engine compiles (the first start ever): the share of its time the
+# NumPy run steps, and it publishes at PUBLISH_HZ / MAX_SLOWDOWN, so that the compile
+# (two processes) and the browser's rendering get the cores
+COMPILING_DUTY = 0.25
 
 # column order of the plot ring buffer (and its CSV download): t, then the schema's
 COLUMNS = ("t", *(c.name for c in columns.COLUMNS))
@@ -528,6 +532,8 @@ class LiveRun:
         snap = self.latest
         lagging = snap.running and snap.rtf < 0.97 * self.speed
         self.slowdown = min(2 * self.slowdown, MAX_SLOWDOWN) if lagging else max(self.slowdown // 2, 1)
+        if snap.engine_note:  # compiling: the fewest frames
+            self.slowdown = MAX_SLOWDOWN
 
     def _warm_engine(self) -> None:
         """Compile the kernels into numba's on-disk cache in a child process (compiling
@@ -593,11 +599,14 @@ class LiveRun:
     def _advance(self, steps: int, deadline: float) -> None:
         """Up to ``steps`` steps through the driver, until the wall-clock deadline (so
         that commands are never kept waiting long)."""
+        began = time.perf_counter()
         ok = self.driver.advance(steps, deadline=deadline)
         self._rtf.append((self._clock(), self.sim.t))
         self._dirty = True  # time moved, if no plotted row did
         if not ok:
             self._diverged()
+        elif self.engine_note():  # compiling: leave the cores to it most of the time
+            self._stop.wait((time.perf_counter() - began) * (1.0 - COMPILING_DUTY) / COMPILING_DUTY)
 
     def _take(self, sample: dict) -> None:
         """The plot sink: a sample every ``plot_every`` steps into the ring."""
