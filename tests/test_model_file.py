@@ -229,3 +229,27 @@ def test_estimate_reads_a_log_with_the_model_file(tmp_path):
     assert_one_line_error(rollobs("estimate", log, "--scenario", scenario), "--model")
     r = rollobs("estimate", log, "--scenario", scenario, "--model", model, "--quiet")
     assert "final θ̂ = [1.0000]" in r.stdout, r
+
+
+@pytest.mark.integration
+def test_on_a_dask_cluster_the_task_carries_the_model_file(tmp_path):
+    """A LocalCluster's worker process loads nothing itself: the sweep's and the logs'
+    tasks bring the file's text, and give the rows of a run here."""
+    pytest.importorskip("distributed")
+    from rollobs_app.sweep import parse_vary, sweep
+    from rollobs_app.sweep.cluster import DaskExecutor
+    from rollobs_app.sweep.logs import estimate_rows
+
+    model, scenario = copy_example(tmp_path, duration=0.5)
+    base = sc.command_line_scenario(str(scenario), str(model))
+    log = tmp_path / "log.csv"
+    assert rollobs("run", "--model", model, scenario, "--export", log, "--quiet").returncode == 0
+    varies = [parse_vary("observer.rho=10:40:lin:2")]
+    here = sweep(base, varies, batch_size=1)
+    logs = estimate_rows(base, [log, log], max_gap=0.1, window=0.2)
+    model.write_text("raise RuntimeError('a worker must not read the disk')\n")
+    with DaskExecutor("local", n_workers=1) as ex:
+        there = sweep(base, varies, batch_size=1, executor=ex)
+        logs_there = estimate_rows(base, [log, log], max_gap=0.1, window=0.2, executor=ex)
+    assert repr(here) == repr(there) and [r["status"] for r in there] == ["finished", "finished"]
+    assert repr(logs) == repr(logs_there) and logs[0]["theta_hat_1"] > 0
