@@ -1,5 +1,6 @@
 """The models of the paper's class that rollobs runs, by name (``[model] name`` in a
-scenario): each is a package here that builds one ``base.Model``."""
+scenario): each is a package here that builds one ``base.Model``. A model from a
+Python file of the user's is ``files``' (docs/models.md), never registered here."""
 
 from __future__ import annotations
 
