@@ -413,9 +413,12 @@ def _scaled_late(series: list[np.ndarray], late: np.ndarray, groups: int) -> lis
     size = len(series) // groups
     for g in range(groups):
         group = series[g * size : (g + 1) * size]
-        lo = min(float(a[late].min()) for a in group) if group and late.any() else None
-        hi = max(float(a[late].max()) for a in group) if group and late.any() else None
-        out += [a if lo is None else np.clip(a, lo, hi) for a in group]
+        values = np.concatenate([a[late] for a in group]) if group else np.zeros(0)
+        values = values[np.isfinite(values)]  # (a recording without Ŷ has none of them)
+        if values.size:
+            out += [np.clip(a, values.min(), values.max()) for a in group]
+        else:
+            out += list(group)
     return out
 
 
