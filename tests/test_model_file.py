@@ -253,3 +253,24 @@ def test_on_a_dask_cluster_the_task_carries_the_model_file(tmp_path):
         logs_there = estimate_rows(base, [log, log], max_gap=0.1, window=0.2, executor=ex)
     assert repr(here) == repr(there) and [r["status"] for r in there] == ["finished", "finished"]
     assert repr(logs) == repr(logs_there) and logs[0]["theta_hat_1"] > 0
+
+
+@pytest.mark.integration
+def test_figures_of_a_model_files_scenario_and_recording(tmp_path):
+    pytest.importorskip("matplotlib")
+    model, scenario = copy_example(tmp_path, duration=0.5)
+    r = rollobs("figures", scenario, "--model", model, "--out", tmp_path / "a", "--formats", "png")
+    assert r.returncode == 0 and (tmp_path / "a" / "theta_hat.png").stat().st_size > 0, r
+    rrd = tmp_path / "r.rrd"
+    assert rollobs("run", "--model", model, scenario, "--rrd", rrd, "--quiet").returncode == 0
+    files.LOADED.clear()
+    assert_one_line_error(rollobs("figures", rrd, "--out", tmp_path / "b"), "r.rrd", "--model")
+    assert not (tmp_path / "b").exists()
+    r = rollobs("figures", rrd, "--model", model, "--out", tmp_path / "b", "--formats", "png")
+    assert r.returncode == 0 and (tmp_path / "b" / "norms.png").stat().st_size > 0, r
+
+
+@pytest.mark.unit
+def test_a_model_files_name_without_its_path_says_how_to_name_the_file():
+    with pytest.raises(ScenarioError, match=r"unknown model 'belt_block'.*\[model\] path, and --model FILE.py"):
+        sc.loads('[model]\nname = "belt_block"\n')

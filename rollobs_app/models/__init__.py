@@ -22,7 +22,11 @@ def model(name: str) -> Model:
         return MODELS[name]
     close = difflib.get_close_matches(name, MODELS, n=1)
     hint = f"did you mean {close[0]!r}? " if close else ""
-    raise InvalidField("name", f"unknown model {name!r}: {hint}the models are {', '.join(MODELS)}")
+    raise InvalidField(
+        "name",
+        f"unknown model {name!r}: {hint}the models are {', '.join(MODELS)} "
+        "(a model file's: [model] path, and --model FILE.py on the command line)",
+    )
 
 
 __all__ = ["DEFAULT", "MODELS", "Model", "model"]

@@ -2,7 +2,8 @@
 conversion from and to plain data (``from_dict``, ``to_dict``, through ``convert``).
 
 ``[model] name`` chooses the model (``models``, the paper's single-track vehicle by
-default). The model gives the table of its parameters (``[vehicle]`` for the vehicle),
+default), or ``[model] path`` a model file's that the command line loaded
+(``models.files``, docs/models.md). The model gives the table of its parameters (``[vehicle]`` for the vehicle),
 ``[friction]`` (one θ schedule per patch) and ``[steering]`` (one signal per input),
 and the defaults of the tables sized by it. Every key of the default model has the
 paper's value as its default (docs/model.md, "The vehicle"). Unknown keys, wrong types,
