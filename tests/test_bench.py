@@ -170,3 +170,33 @@ def test_cluster_table(quick):
     assert [r["same rows"] for r in c["rows"]] == ["—", "yes"]
     assert c["rows"][0]["speed-up"] == 1.0 and c["rows"][1]["wall [s]"] > 0
     assert "Per-task overhead" in " ".join(c["notes"])
+
+
+@pytest.mark.unit
+def test_startup_rows_judge_the_targets_and_feed_the_targets_table(monkeypatch, tmp_path):
+    """The startup section's rows (issue 21, D) from its measurements, without taking
+    them (each is minutes of a cold compile): the targets met or not, the serve rows'
+    words, and the cold compile row the targets section then reads."""
+    from rollobs_app.bench import startup, targets
+    from rollobs_app.bench.registry import Timing
+
+    monkeypatch.setattr("rollobs_app.bench.browser.unavailable", lambda: None)
+    measured = dict(run_wall=31.0, run_cpu=30.0, announced=True, run_load=1.0)
+    measured |= dict(batch_wall=1.3, batch_cpu=1.0, batch_load=1.0)
+    monkeypatch.setattr(startup, "cold", lambda ctx: measured)
+    monkeypatch.setattr(startup, "cli_run_wall", lambda ctx: Timing([0.9, 1.1, 1.0], [0.9, 1.0, 1.0]))
+    seconds = {False: 44.0, True: 90.0}
+    said = dict(page_said=True, terminal_said=True, simulated=5.0, load=1.0)
+    monkeypatch.setattr(startup, "serve_takeover", lambda ctx, busy: dict(said, seconds=seconds[busy], busy=busy))
+    ctx = bench.Context(quick=False, cache_dir=tmp_path, paper_scenario=bench_paper(), log=lambda s: None)
+    t = startup.startup(ctx)
+    met = [r["met"].split(" ")[0] for r in t.rows]
+    assert met == ["NO", "yes", "yes", "yes", "yes"]  # 31 s > 30 s; 1.3 s; 1.0 s; 44 s ≤ 45 s; said
+    assert "page said, terminal said" in t.rows[3]["met"]
+    ctx.results["startup"] = [t]
+    monkeypatch.setattr(targets, "cli_run_wall", lambda ctx, rrd=False: Timing([1.0], [1.0]))
+    monkeypatch.setattr(targets, "sweep_256", lambda ctx: Timing([2.0], [2.0]))
+    monkeypatch.setattr(targets, "cold_compile", lambda ctx: pytest.fail("measured again"))
+    rows = {r["figure"]: r for r in targets.targets(ctx).rows}
+    first = rows["first compilation, cold cache (`rollobs run paper_mu_split`, whole command)"]
+    assert first["measured"] == "31 s, announced" and first["met"].startswith("NO")

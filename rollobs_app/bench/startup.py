@@ -15,7 +15,6 @@ import tempfile
 import threading
 import time
 
-from ..core import compiled
 from .registry import Context, Table, section
 from .targets import _env, cli_run_wall
 
@@ -143,24 +142,23 @@ def serve_takeover(ctx: Context, busy: bool) -> dict:
     return out
 
 
-def _row(figure: str, target: str, wall: float, cpu: float, load: float, met: str) -> dict:
+def _row(figure: str, target: str, wall: float, cpu: float | str, load: float, met: str) -> dict:
     return {"figure": figure, "target": target, "wall [s]": wall, "CPU [s]": cpu, "load": load, "met": met}
 
 
 @section("startup", order=85)
 def startup(ctx: Context) -> Table:
     rows: list[dict] = []
-    target = compiled.COMPILE_SECONDS
     if not ctx.quick:
         c = cold(ctx)
         rows.append(
             _row(
                 figure="first compilation of what `rollobs run` needs (`rollobs run paper_mu_split`, cold cache)",
-                target=f"≤ {target[False]:g} s, announced",
+                target="≤ 30 s, announced",
                 wall=c["run_wall"],
                 cpu=c["run_cpu"],
                 load=c["run_load"],
-                met="yes" if c["run_wall"] <= target[False] and c["announced"] else "NO",
+                met="yes" if c["run_wall"] <= 30.0 and c["announced"] else "NO",
             )
             | {"announced": c["announced"]}
         )
@@ -201,7 +199,7 @@ def startup(ctx: Context) -> Table:
                 figure=label,
                 target="≤ 45 s, said on the page and the terminal" if not busy else "said on the page and the terminal",
                 wall=s["seconds"],
-                cpu=float("nan"),
+                cpu="—",  # the server's and the browser's: not this process's
                 load=s["load"],
                 met=("yes" if said and (busy or s["seconds"] <= 45.0) else "NO")
                 + f" (page {'said' if s['page_said'] else 'silent'}, "
