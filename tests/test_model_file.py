@@ -274,3 +274,18 @@ def test_figures_of_a_model_files_scenario_and_recording(tmp_path):
 def test_a_model_files_name_without_its_path_says_how_to_name_the_file():
     with pytest.raises(ScenarioError, match=r"unknown model 'belt_block'.*\[model\] path, and --model FILE.py"):
         sc.loads('[model]\nname = "belt_block"\n')
+
+
+@pytest.mark.integration
+def test_a_model_files_function_failing_later_in_a_run_is_one_line(tmp_path):
+    """Past the checks on loading: the model's Σ refuses a slip the run reaches later."""
+    path = variant(
+        tmp_path,
+        "    return System(\n",
+        "    def sigma(v):\n        if np.any(np.abs(v) > 0.6):\n            raise ValueError('the slip is off the table')\n"
+        "        return -s_mu * np.abs(v)\n\n    return System(\n",
+    )
+    path.write_text(path.read_text().replace("Sigma=lambda v: -s_mu * np.abs(v),", "Sigma=sigma,"))
+    sc.load_model(path)  # the first steps are fine
+    err = assert_one_line_error(rollobs("run", "--model", path, "--quiet"), "raised during the run (line ")
+    assert str(path.resolve()) in err and err.endswith("ValueError: the slip is off the table")

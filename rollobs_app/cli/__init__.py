@@ -51,3 +51,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("rollobs: interrupted", file=sys.stderr)
         return 130
+    except Exception as e:  # a model file's own code (docs/models.md), failing in a run: one line
+        from ..models.files import blame
+
+        line = blame(e)
+        if line is None:
+            raise
+        print(f"rollobs: error: {line}", file=sys.stderr)
+        return 2

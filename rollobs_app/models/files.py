@@ -228,3 +228,12 @@ def refuse_in_upload(scenario, name: str, error: type[Exception]) -> None:
             f"{name}: its model is the model file {Path(path).name}; the dashboard takes no model file from an "
             "upload (`rollobs replay --model FILE.py` names it on the command line)"
         )
+
+
+def blame(e: BaseException) -> str | None:
+    """The one line for an exception raised in a loaded model file's code during a
+    run (its path, the line, the error), or None when no model file's frame is in it."""
+    frames = [f for f in traceback.extract_tb(e.__traceback__) if f.filename in LOADED]
+    if not frames:
+        return None
+    return f"{frames[-1].filename}: raised during the run (line {frames[-1].lineno}): {type(e).__name__}: {first_line(e)}"
