@@ -282,7 +282,8 @@ def test_a_model_files_function_failing_later_in_a_run_is_one_line(tmp_path):
     path = variant(
         tmp_path,
         "    return System(\n",
-        "    def sigma(v):\n        if np.any(np.abs(v) > 0.6):\n            raise ValueError('the slip is off the table')\n"
+        "    def sigma(v):\n        if np.any(np.abs(v) > 0.6):\n"
+        "            raise ValueError('the slip is off the table')\n"
         "        return -s_mu * np.abs(v)\n\n    return System(\n",
     )
     path.write_text(path.read_text().replace("Sigma=lambda v: -s_mu * np.abs(v),", "Sigma=sigma,"))

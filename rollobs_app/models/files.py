@@ -236,4 +236,5 @@ def blame(e: BaseException) -> str | None:
     frames = [f for f in traceback.extract_tb(e.__traceback__) if f.filename in LOADED]
     if not frames:
         return None
-    return f"{frames[-1].filename}: raised during the run (line {frames[-1].lineno}): {type(e).__name__}: {first_line(e)}"
+    last = frames[-1]
+    return f"{last.filename}: raised during the run (line {last.lineno}): {type(e).__name__}: {first_line(e)}"
