@@ -555,12 +555,14 @@ def test_a_measurement_log_opens_scrubs_and_is_re_estimated_on_a_gain_edit(serve
     d.live.set_from_start(True)
     assert p.wait(lambda: d.live.latest.from_start)
     p.text_box(d.gamma.box).fill("5e3")
-    assert p.wait(lambda: end() and len(p.plot(d.p_theta)) == 7 and d.live.latest.edits == ())
-    data = p.plot(d.p_theta)
-    variant = sc.estimate_log(d.live.latest.scenario.variants()[0][1], read_log(sample).measured)
-    assert data[5][-1] == pytest.approx(variant.theta_hat[-1, 0], rel=1e-9)
-    main = sc.estimate_log(d.live.latest.scenario.main, read_log(sample).measured)
+    assert p.wait(lambda: d.live.latest.status == "finished" and d.live.latest.edits == ())
     assert d.live.latest.scenario.observer.Gamma == (5e3, 5e3)
+    variant = sc.estimate_log(d.live.latest.scenario.variants()[0][1], read_log(sample).measured)
+    main = sc.estimate_log(d.live.latest.scenario.main, read_log(sample).measured)
+    shown = lambda: p.plot(d.p_theta)  # noqa: E731 (the page's, once the re-run's frames reach it)
+    assert p.wait(lambda: end() and len(shown()) == 7 and abs(shown()[1][-1] - main.theta_hat[-1, 0]) < 1e-9)
+    data = p.plot(d.p_theta)
+    assert data[5][-1] == pytest.approx(variant.theta_hat[-1, 0], rel=1e-9)
     assert data[1][-1] == pytest.approx(main.theta_hat[-1, 0], rel=1e-9)
     assert abs(data[1][-1] - data[5][-1]) > 0.01  # two θ̂ traces
     labels = p.page.evaluate(
@@ -676,6 +678,8 @@ def test_on_a_log_the_innovation_plot_a_pin_re_run_from_the_start_record_and_for
     p.text_box(d.gamma.box).fill("5e4")
     assert p.wait(lambda: d.live.latest.scenario.observer.Gamma == (5e4, 5e4) and end())
     assert d.live.latest.status == "finished" and not d.live.latest.running
+    re_run = sc.estimate_log(d.live.latest.scenario, measured)  # the page shows it once its frames arrive
+    assert p.wait(lambda: abs(p.plot(d.p_theta)[1][-1] - re_run.theta_hat[-1, 0]) < 1e-9)
     now = p.plot(d.p_y)
     assert now[0] == t  # the whole log again, at once
     for k in range(4):  # the pin's innovation, the run before the edit's, beside this run's
