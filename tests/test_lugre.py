@@ -130,7 +130,7 @@ def direct(w: Wheel, theta: float, V0: float, A: float, om: float, T: float, N: 
     return np.array(out).T
 
 
-@pytest.mark.unit
+@pytest.mark.integration  # a convergence study: whole runs at three resolutions
 @pytest.mark.parametrize("w", KINDS, ids=["uniform", "exponential"])
 def test_order_two_against_the_unsubstituted_form(w):
     """V and F of rollobs (K1, K2, K3, h1; characteristics, substeps off) converge to the
@@ -168,7 +168,7 @@ def test_order_two_against_the_unsubstituted_form(w):
     assert e[-1, 1] < 1e-4 * np.abs(ref[1]).max() and e[-1, 0] < 1e-6 * V0, e
 
 
-@pytest.mark.unit
+@pytest.mark.integration  # a convergence study
 def test_the_upwind_scheme_converges_to_the_same_run_at_order_one():
     """The paper's discretisation (explicit Euler, upwind in ξ, at a fixed CFL number) runs
     the wheel too, K2, K3 and h1 included, and its V, F and θ̂ approach the default
