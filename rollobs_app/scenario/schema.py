@@ -27,8 +27,8 @@ from ..core.validate import at_most, finite, nonnegative, positive
 from ..errors import InvalidField, ScenarioError, SystemDataError
 from ..models import DEFAULT, MODELS, Model, files, model
 from ..models.base import FrictionTable, InputsTable
-from . import convert
 from .build import problem_batch
+from .convert import build, field_names, hints, merged, plain, show
 
 Vec = tuple[float, ...]  # one value per state, per patch, ...: the model says how many
 Mat = tuple[Vec, ...]
@@ -378,12 +378,12 @@ class Scenario:
             *parents, leaf = key.split(".")
             node = data
             for part in parents:
-                if part not in node and part in convert.field_names(self._class_at(parents[: parents.index(part)])):
+                if part not in node and part in field_names(self._class_at(parents[: parents.index(part)])):
                     node[part] = {}
                 if not isinstance(node.get(part), dict):
                     raise ScenarioError(f"{key}: unknown key")
                 node = node[part]
-            if leaf not in node and leaf not in convert.field_names(self._class_at(parents)):
+            if leaf not in node and leaf not in field_names(self._class_at(parents)):
                 raise ScenarioError(f"{key}: unknown key")
             node[leaf] = list(value) if isinstance(value, tuple) else value
         return from_dict(data)
@@ -399,9 +399,9 @@ class Scenario:
         cls: type = Scenario
         for i, part in enumerate(parts):
             if i == 0:
-                cls = convert.hints(Scenario, model_tables(self.model.model))["plant" if part == self.section else part]
+                cls = hints(Scenario, model_tables(self.model.model))["plant" if part == self.section else part]
             else:
-                cls = convert.hints(cls)[part]
+                cls = hints(cls)[part]
         return cls
 
     def dumps(self) -> str:
@@ -418,13 +418,13 @@ def from_dict(data: dict) -> Scenario:
     """The scenario that ``data`` (a TOML file's tables) describes: ``[model] name``
     chooses the model, whose defaults lie under the file's own values."""
     if not isinstance(data, dict):
-        raise ScenarioError(f"scenario: expected a table, got {convert.show(data)}")
-    choice = convert.build(ModelChoice, data.get("model", {}), "model.")
+        raise ScenarioError(f"scenario: expected a table, got {show(data)}")
+    choice = build(ModelChoice, data.get("model", {}), "model.")
     m = choice.model
     if "plant" in data and m.section != "plant":
         raise ScenarioError(f"plant: unknown key (the {m.name} model's parameters are [{m.section}])")
     base = {m.section: {}, "friction": {}, "steering": {}, **m.defaults}  # the model's tables, at its defaults
-    return convert.build(Scenario, convert.merged(base, data), "", model_tables(m), {"plant": m.section})
+    return build(Scenario, merged(base, data), "", model_tables(m), {"plant": m.section})
 
 
 def default(name: str) -> Scenario:
@@ -434,4 +434,4 @@ def default(name: str) -> Scenario:
 
 def to_dict(obj) -> dict:
     """Plain data (as a TOML file holds it) of a scenario or any of its tables."""
-    return convert.plain(obj, {"plant": obj.section} if isinstance(obj, Scenario) else None)
+    return plain(obj, {"plant": obj.section} if isinstance(obj, Scenario) else None)
