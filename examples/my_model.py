@@ -28,10 +28,8 @@ from rollobs_app.core.validate import at_most, nonnegative, positive
 from rollobs_app.models.base import (
     DARK,
     FRONT,
-    GREEN,
-    GREY,
     HAT,
-    PURPLE,
+    NORMS_AND_PE,
     REAR,
     THIN,
     Column,
@@ -124,11 +122,7 @@ COLUMNS = (
     C("Y2", "Y2", 0, "Y2", "m/s²", "measurements/Y2", FRONT),
     C("Y1_hat", "Y1_hat", 0, "Y1 predicted", "m/s", "measurements/Y1/predicted", HAT),
     C("Y2_hat", "Y2_hat", 0, "Y2 predicted", "m/s²", "measurements/Y2/predicted", HAT),
-    C("norm_true", "norm_true", None, "‖(X, z)‖ true", "", "norms", GREY, width=THIN),
-    C("norm_hat", "norm_hat", None, "‖(X, z)‖ estimate", "", "norms", HAT),
-    C("norm_err", "norm_err", None, "‖(X, z)‖ of the observer error", "", "norms", PURPLE),
-    C("pe_level", "pe_level", None, "PE level", "", "pe/pe_level", GREEN),
-    C("lyapunov_V", "lyapunov_V", None, "V", "", "pe/lyapunov_V", PURPLE),
+    *NORMS_AND_PE,
     C("phi_f_1", "phi_f", 0, "phi_f", "", "estimator/phi_f", DARK, export=False),
 )
 del C

@@ -68,6 +68,17 @@ class Column:
         return f"{self.label} [{self.unit}]" if self.unit else self.label
 
 
+# the series every model has, in the column order of every model's export: the norms of
+# docs/model.md §4, the PE level and the Lyapunov functional
+NORMS_AND_PE = (
+    Column("norm_true", "norm_true", None, "‖(X, z)‖ true", "", "norms", GREY, width=THIN),
+    Column("norm_hat", "norm_hat", None, "‖(X, z)‖ estimate", "", "norms", HAT),
+    Column("norm_err", "norm_err", None, "‖(X, z)‖ of the observer error", "", "norms", PURPLE),
+    Column("pe_level", "pe_level", None, "PE level", "", "pe/pe_level", GREEN),
+    Column("lyapunov_V", "lyapunov_V", None, "V", "", "pe/lyapunov_V", PURPLE),
+)
+
+
 @dataclasses.dataclass(frozen=True, slots=True)
 class Patch:
     """One transport component z_i: a contact patch, as the recording and the 3D view draw it."""

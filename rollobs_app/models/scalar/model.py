@@ -17,7 +17,19 @@ import numpy as np
 from ...core.signals import Steering
 from ...core.system import CompiledForm, System
 from ...core.validate import at_most, positive
-from ..base import DARK, FRONT, GREEN, GREY, HAT, PURPLE, THIN, Column, FrictionTable, InputsTable, Model, Patch, stack
+from ..base import (
+    DARK,
+    FRONT,
+    HAT,
+    NORMS_AND_PE,
+    THIN,
+    Column,
+    FrictionTable,
+    InputsTable,
+    Model,
+    Patch,
+    stack,
+)
 
 Array = np.ndarray
 Steps = tuple[tuple[float, float], ...]
@@ -98,11 +110,7 @@ COLUMNS = (
     C("Y2_1", "Y2", 0, "Y2", "1/s", "measurements/Y2", FRONT),
     C("Y1_hat_1", "Y1_hat", 0, "Y1 predicted", "", "measurements/Y1/predicted", HAT),
     C("Y2_hat_1", "Y2_hat", 0, "Y2 predicted", "1/s", "measurements/Y2/predicted", HAT),
-    C("norm_true", "norm_true", None, "‖(X, z)‖ true", "", "norms", GREY, width=THIN),
-    C("norm_hat", "norm_hat", None, "‖(X, z)‖ estimate", "", "norms", HAT),
-    C("norm_err", "norm_err", None, "‖(X, z)‖ of the observer error", "", "norms", PURPLE),
-    C("pe_level", "pe_level", None, "PE level", "", "pe/pe_level", GREEN),
-    C("lyapunov_V", "lyapunov_V", None, "V", "", "pe/lyapunov_V", PURPLE),
+    *NORMS_AND_PE,
     C("phi_f_1", "phi_f", 0, "phi_f", "", "estimator/phi_f", DARK, export=False),
 )
 del C

@@ -10,7 +10,7 @@ recording's only (the dashboard's charts name their own series).
 
 from __future__ import annotations
 
-from ..base import DARK, FRONT, GREEN, GREY, HAT, HAT_REAR, PURPLE, REAR, THIN, Column
+from ..base import DARK, FRONT, HAT, HAT_REAR, NORMS_AND_PE, REAR, THIN, Column
 
 C = Column
 COLUMNS: tuple[Column, ...] = (
@@ -40,11 +40,7 @@ COLUMNS: tuple[Column, ...] = (
     C("Y1_hat_2", "Y1_hat", 1, "Y1 predicted rear", "m/s", "measurements/Y1/predicted", HAT_REAR),
     C("Y2_hat_1", "Y2_hat", 0, "Y2 predicted front", "m/s²", "measurements/Y2/predicted", HAT),
     C("Y2_hat_2", "Y2_hat", 1, "Y2 predicted rear", "m/s²", "measurements/Y2/predicted", HAT_REAR),
-    C("norm_true", "norm_true", None, "‖(X, z)‖ true", "", "norms", GREY, width=THIN),
-    C("norm_hat", "norm_hat", None, "‖(X, z)‖ estimate", "", "norms", HAT),
-    C("norm_err", "norm_err", None, "‖(X, z)‖ of the observer error", "", "norms", PURPLE),
-    C("pe_level", "pe_level", None, "PE level", "", "pe/pe_level", GREEN),
-    C("lyapunov_V", "lyapunov_V", None, "V", "", "pe/lyapunov_V", PURPLE),
+    *NORMS_AND_PE,
     C("phi_f_1", "phi_f", 0, "phi_f,1", "", "estimator/phi_f", FRONT, export=False),
     C("phi_f_2", "phi_f", 1, "phi_f,2", "", "estimator/phi_f", REAR, export=False),
     C("heading", "pose", 0, "heading ψ", "rad", "vehicle/pose", DARK, export=False),
