@@ -539,72 +539,55 @@ def _point(b, t, st, start, sens, par, sched, sp, log, use_held):
     if log.on:  # a measured log: no plant, the measurements are read
         log_read(log.t, log.Y1, log.Y2, t, s.Y1[b], s.Y2[b])
         s.Z1[b] = inputs_point(b, par.form, par.rho[b], s.Y1[b], s.Y2[b], vm, Sm, phim, s.u[b])
-        observer_point(
-            par.G2[b],
-            par.L1[b],
-            Th.W1[b],
-            Th.mask[b],
-            vm,
-            Sm,
-            s.U[b],
-            st.theta_hat[b],
-            st.z_hat[b],
-            s.a_hat[b],
-            s.C_hat[b],
-            s.K1z_hat[b],
-            s.g_rest[b],
-            tmp,
-        )
-        s.has_pose_rate[b] = False
-        return
-    contributions(T.W1[b], T.mask[b], st.z[b], s.C[b])
-    plant_point(
-        b,
-        par.A1[b],
-        par.A2[b],
-        par.G1[b],
-        par.G2[b],
-        par.form,
-        st.X[b],
-        s.U[b],
-        s.theta[b],
-        v,
-        S,
-        s.a[b],
-        s.b[b],
-        s.C[b],
-        s.K1z[b],
-        s.f[b],
-        tmp,
-    )
-    if use_held:  # sample and hold: the last start's measurements stay
-        s.Z1[b] = inputs_point(b, par.form, par.rho[b], s.Y1[b].copy(), s.Y2[b].copy(), vm, Sm, phim, s.u[b])
     else:
-        s.Z1[b] = _measure(
+        contributions(T.W1[b], T.mask[b], st.z[b], s.C[b])
+        plant_point(
+            b,
+            par.A1[b],
             par.A2[b],
+            par.G1[b],
             par.G2[b],
             par.form,
-            par.rho[b],
-            b,
-            sens,
-            t,
+            st.X[b],
+            s.U[b],
             s.theta[b],
             v,
             S,
+            s.a[b],
             s.b[b],
+            s.C[b],
+            s.K1z[b],
             s.f[b],
-            U_rate,
-            np.empty(nz),
-            np.empty(nz),
-            phim,
-            s.Y1[b],
-            s.Y2[b],
-            vm,
-            Sm,
-            s.u[b],
             tmp,
-            np.empty(nz),
         )
+        if use_held:  # sample and hold: the last start's measurements stay
+            s.Z1[b] = inputs_point(b, par.form, par.rho[b], s.Y1[b].copy(), s.Y2[b].copy(), vm, Sm, phim, s.u[b])
+        else:
+            s.Z1[b] = _measure(
+                par.A2[b],
+                par.G2[b],
+                par.form,
+                par.rho[b],
+                b,
+                sens,
+                t,
+                s.theta[b],
+                v,
+                S,
+                s.b[b],
+                s.f[b],
+                U_rate,
+                np.empty(nz),
+                np.empty(nz),
+                phim,
+                s.Y1[b],
+                s.Y2[b],
+                vm,
+                Sm,
+                s.u[b],
+                tmp,
+                np.empty(nz),
+            )
     observer_point(
         par.G2[b],
         par.L1[b],
