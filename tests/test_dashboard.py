@@ -22,7 +22,7 @@ from rollobs_app.bench import browser as chromium  # noqa: E402
 from rollobs_app.bench.browser import free_port, port_is_free  # noqa: E402
 from rollobs_app.dashboard import live as lv  # noqa: E402
 from rollobs_app.dashboard import plots, readouts  # noqa: E402
-from rollobs_app.dashboard.app import CAMERA, Dashboard  # noqa: E402
+from rollobs_app.dashboard.app import Dashboard  # noqa: E402
 from rollobs_app.dashboard.guard import uuid_of  # noqa: E402
 from rollobs_app.dashboard.readouts import fmt  # noqa: E402
 from rollobs_app.io.logs import read_log  # noqa: E402
@@ -610,7 +610,7 @@ def test_keys_on_a_focused_control_stay_there_and_the_3d_view_keeps_its_own(serv
     client = next(iter(d.server.get_clients().values()))
     # the page's own camera first (the car from above): until it has reported it, the
     # server holds a default one
-    assert p.wait(lambda: np.allclose(client.camera.position, CAMERA[0], atol=1e-3))
+    assert p.wait(lambda: np.allclose(client.camera.position, d.model.scene.camera[0], atol=1e-3))
     before = np.array(client.camera.wxyz)
     p.tab("Tune")
     thumb = p.el(d.theta[0]).locator('[role="slider"]')
@@ -716,3 +716,67 @@ def test_on_a_log_the_innovation_plot_a_pin_re_run_from_the_start_record_and_for
     want = sc.estimate_log(d.live.latest.scenario, measured)
     assert "theta" not in traj.data and traj.t[-1] == pytest.approx(3.0)
     np.testing.assert_allclose(traj.theta_hat[-1], want.theta_hat[-1], rtol=1e-9)
+
+
+# --- other models of the class: the page is the model's ------------------------------
+
+
+def _text(p) -> str:
+    return p.page.evaluate("document.body.innerText")
+
+
+def test_the_lugre_wheel_has_its_own_controls_plots_and_scene_and_theta_hat_follows_theta(serve, page):
+    """The LuGre quarter car's page: its θ slider, its input's folder, its state's plot,
+    one patch's profiles, its 3D wheel. θ edited to 1.5 after the scenario's own change:
+    θ̂ in the browser's plot is within 5 % of it 3 s of simulated time later."""
+    d = serve("lugre_traction", speed=4.0)
+    p = page(d)
+    p.page.wait_for_selector(".uplot canvas")
+    assert p.page.locator(".uplot").count() == 6
+    assert [h.label for h in d.theta] == ["θ contact"]
+    assert d.scene is not None and d.view_btn.visible
+    p.tab("Tune")
+    assert p.wait(lambda: "Wheel speed U = ωR" in _text(p))
+    assert "V [m/s] against their estimates" in _text(p)
+    x, *profiles = p.plot(d.p_prof)
+    assert len(profiles) == 2  # z and ẑ of the one patch
+    assert p.wait(lambda: d.live.latest.t > 4.5)  # after the road turned wet
+    p.fill_slider(d.theta[0], 1.5)
+    assert p.wait(lambda: d.live.latest.value("theta_1") == 1.5)
+    t_change = d.live.latest.scenario.friction.theta_1[-1][0]
+    assert p.wait(lambda: p.plot(d.p_theta)[0][-1] > t_change + 3.0, timeout=90.0, step=250)
+    t, th, thh = (np.array(a) for a in p.plot(d.p_theta)[:3])
+    assert th[-1] == 1.5 and abs(thh[-1] - 1.5) <= 0.05 * 1.5, (th[-1], thh[-1])
+    text = readouts.readouts(d.live.latest)
+    assert "| contact | 1.500 |" in text and "3D view, from the side: slip v = U − V" in text
+
+
+def test_a_model_without_a_scene_shows_its_plots_alone(serve, page):
+    d = serve("scalar_contact")
+    p = page(d)
+    p.page.wait_for_selector(".uplot canvas")
+    assert d.scene is None and not d.view_btn.visible
+    assert p.page.locator(".uplot").count() == 6
+    assert p.wait(lambda: d.live.latest.t > 0.5)
+    text = readouts.readouts(d.live.latest)
+    assert "| contact |" in text and "3D view" not in text
+    t, th, thh, *_ = p.plot(d.p_theta)
+    assert len(p.plot(d.p_theta)) == 4  # t, θ, θ̂, the pin's θ̂
+
+
+def test_a_recording_is_replayed_with_its_own_model_and_refused_by_another(serve, page, tmp_path):
+    from helpers import rollobs
+
+    from rollobs_app.errors import RecordingError
+
+    rrd = tmp_path / "scalar.rrd"
+    r = rollobs("run", "scalar_contact", "--rrd", str(rrd))
+    assert r.returncode == 0, r.stderr
+    d = serve()  # the paper's scenario: the vehicle's page
+    with pytest.raises(RecordingError, match="scalar.rrd: .*serves the single_track model, not 'scalar'"):
+        d.open_recording(rrd.read_bytes(), "scalar.rrd")
+    replay = serve(None, replay=rrd)  # as `rollobs replay scalar.rrd`: the recording's model
+    assert replay.model.name == "scalar" and replay.playback is not None
+    p = page(replay)
+    p.page.wait_for_selector(".uplot canvas")
+    assert p.wait(lambda: len(p.plot(replay.p_theta)[0]) > 10)

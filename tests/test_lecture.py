@@ -15,9 +15,13 @@ from rollobs_app.bench.browser import free_port, port_is_free
 from rollobs_app.dashboard import lecture as lec
 from rollobs_app.dashboard import readouts
 from rollobs_app.dashboard.app import Dashboard
+from rollobs_app.dashboard.layout import layout
 from rollobs_app.dashboard.lecture import STEPS, Run
-from rollobs_app.dashboard.live import COL
+from rollobs_app.models import DEFAULT, model
 from rollobs_app.scenario import load, resolve, simulate_scenario
+
+LAYOUT = layout(model(DEFAULT))  # the vehicle's ring columns
+COL = LAYOUT.col
 
 DEADLINE = 120.0  # [s] the most a wait takes on a loaded machine; each returns once its condition holds
 FROZEN = "θ̂ frozen: the steering no longer excites the tyres"

@@ -14,7 +14,12 @@ from helpers import ROOT, rollobs, wait_for
 from rollobs_app import scenario as sc
 from rollobs_app.bench.browser import free_port, port_is_free
 from rollobs_app.dashboard import live as lv
-from rollobs_app.dashboard.live import COL, LiveRun, Ring
+from rollobs_app.dashboard.layout import layout
+from rollobs_app.dashboard.live import LiveRun, Ring
+from rollobs_app.models import DEFAULT, model
+
+LAYOUT = layout(model(DEFAULT))  # the vehicle's ring columns
+COL = LAYOUT.col
 
 
 @pytest.fixture(scope="module")
@@ -62,9 +67,9 @@ def test_a_pin_holds_the_run_since_t0_beyond_the_plot_ring(paper, monkeypatch):
     np.testing.assert_allclose(np.diff(t[t < 4.9]), 1.0 / lv.HISTORY_RATE, rtol=1e-9)
     np.testing.assert_allclose(np.diff(t[t > 5.1]), 1.0 / lv.PLOT_RATE, rtol=1e-9)
     assert t_change == pytest.approx(5.0) and start == paper and edits == 0  # the paper's jump
-    np.testing.assert_array_equal(rows[-1], s.row[lv.PIN_IDX])
-    assert list(lv.PIN_COLUMNS[:6]) == ["t", "theta_1", "theta_2", "theta_hat_1", "theta_hat_2", "norm_err"]
-    assert set(lv.PIN_COLUMNS[6:]) == {f"Y{k}{h}_{p}" for k in (1, 2) for h in ("", "_hat") for p in (1, 2)}
+    np.testing.assert_array_equal(rows[-1], s.row[LAYOUT.pin_idx])
+    assert list(LAYOUT.pin_columns[:6]) == ["t", "theta_1", "theta_2", "theta_hat_1", "theta_hat_2", "norm_err"]
+    assert set(LAYOUT.pin_columns[6:]) == {f"Y{k}{h}_{p}" for k in (1, 2) for h in ("", "_hat") for p in (1, 2)}
 
 
 @pytest.mark.unit
@@ -72,8 +77,8 @@ def test_a_pin_lines_up_on_the_run_start_or_the_friction_change(paper):
     from rollobs_app.dashboard.plots import ALIGNS, Pin
 
     rows = np.array([[0.0, 1.0, 0.5, 0.0, 0.0, 1.0], [300.0, 1.0, 0.5, 1.0, 0.5, 1e-3]])
-    rows = np.c_[rows, np.zeros((2, len(lv.PIN_COLUMNS) - 6))]  # (the measurements, Ŷ: a pin's innovation)
-    pin = Pin(rows, 245.0, "paper at t = 300")
+    rows = np.c_[rows, np.zeros((2, len(LAYOUT.pin_columns) - 6))]  # (the measurements, Ŷ: a pin's innovation)
+    pin = Pin(rows, 245.0, "paper at t = 300", LAYOUT)
     with LiveRun(paper, running=False) as run:
         s = run.snapshot()
     now = dataclasses.replace(s, t=12.0, t_change=2.0)

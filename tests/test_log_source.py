@@ -12,9 +12,14 @@ from rollobs_app import scenario as sc
 from rollobs_app.bench.browser import free_port
 from rollobs_app.core import plant as plant_side
 from rollobs_app.core.simulation import Simulation
-from rollobs_app.dashboard.live import COL, LiveRun
+from rollobs_app.dashboard.layout import layout
+from rollobs_app.dashboard.live import LiveRun
 from rollobs_app.io.logs import LogError, read_log
 from rollobs_app.io.rrd import RrdWriter
+from rollobs_app.models import DEFAULT, model
+
+LAYOUT = layout(model(DEFAULT))  # the vehicle's ring columns
+COL = LAYOUT.col
 
 SAMPLE = ROOT / "tests" / "data" / "synthetic_log.csv"  # 3 s, noisy, at 1 kHz
 

@@ -186,9 +186,10 @@ def test_the_trailing_edge_weight_adds_k2_z1_to_the_force():
 
 
 @pytest.mark.integration
-def test_the_dashboard_refuses_a_model_it_cannot_draw_in_one_line():
-    r = rollobs_process("serve", SCALAR, "--port", "0")  # a process: were it not refused, it would serve
-    assert_one_line_error(Result(r.returncode, r.stdout, r.stderr), "the dashboard draws the single_track model only")
+def test_the_lecture_refuses_a_model_its_steps_are_not_for_in_one_line():
+    # a process: were it not refused, it would serve (tests/test_dashboard.py serves the scalar model)
+    r = rollobs_process("serve", SCALAR, "--lecture", "--port", "0")
+    assert_one_line_error(Result(r.returncode, r.stdout, r.stderr), "the lecture's steps are the paper's experiments")
 
 
 @pytest.mark.unit

@@ -122,11 +122,11 @@ def play(args) -> int:
     path = Path(args.file)
     if not path.is_file():
         raise UserError(f"{path}: no such file")
-    return serve("paper_mu_split", host=args.host, port=args.port, replay=str(path))
+    return serve(None, host=args.host, port=args.port, replay=str(path))
 
 
 def serve(
-    scenario: str = "paper_mu_split",
+    scenario: str | None = "paper_mu_split",
     host: str = "127.0.0.1",
     port: int = 8080,
     replay: str | None = None,
@@ -138,7 +138,8 @@ def serve(
 ) -> int:
     """Run the dashboard until Ctrl-C (the ``rollobs serve``/``replay`` command);
     ``running``: from the first browser's connection on; ``record``: a directory,
-    recording on from the start (files written there); ``lecture``: lecture mode."""
+    recording on from the start (files written there); ``lecture``: lecture mode.
+    ``scenario`` None: the recording's to ``replay``."""
     from ..dashboard.app import Dashboard
 
     if host not in ("127.0.0.1", "localhost", "::1"):

@@ -48,19 +48,19 @@ from .assets import help_markdown
 from .guard import KEYS_STAY_IN_CONTROLS, on_upload_start, uuid_of
 from .guard import install as install_guard
 from .lecture import CSS as LECTURE_CSS
-from .lecture import PLOT_HEIGHT, SIDEBAR, Lecture
-from .live import COLUMNS, MAX_WINDOW, PIN_COLUMNS, PLOT_RATE, SPEEDS, LiveRun, Snapshot
+from .lecture import PLOT_HEIGHT, SIDEBAR, Lecture, lecture_model
+from .live import MAX_WINDOW, PLOT_RATE, SPEEDS, LiveRun, Snapshot
 from .numerics import lambda_max
 from .numerics import switched as switched_numerics
 from .playback import Playback
 from .plots import ALIGNS, HEIGHT, LEGEND_CSS, UNPINNED_CSS, Pin, Plots, pin_of
-from .scene import VehicleScene
 from .tuning import MapTab
 
-CAMERA = ((-0.3, 0.0, 6.0), (-0.3, 0.0, 0.0), (1.0, 0.0, 0.0))  # position, look at, up: the car from above
 UI_HZ = 25.0  # frames per second in playback (live frames follow the snapshots)
 TEXT_HZ = 5.0  # status and readout text updates per second while time runs
 MAX_UPLOAD = 200 * 1024 * 1024  # bytes
+# the first input's signal: two sines (A, ω and A/5, 2ω: the paper's steering), one, the
+# offset alone, or the scenario's own (a lane change, a chirp, a table, …) on the offset
 STEERING_TYPES = ("paper: two sines", "one sine", "manual only", "scenario's own signal")
 SEGMENTS = ("8", "16", "32", "64")
 DXI = ("0.05", "0.02", "0.01")
@@ -204,17 +204,13 @@ class LogSlider:
             fn(event)
 
 
-# the model whose controls, plots and 3D scene the dashboard has (the others run from
-# the command line: run, --rrd, sweep, estimate)
-DRAWS = "single_track"
-
-
-def drawable(scenario: Scenario) -> None:
-    """A ``ScenarioError`` line unless the dashboard can draw ``scenario``'s model."""
-    if scenario.model.name != DRAWS:
+def same_model(scenario: Scenario, model) -> None:
+    """A ``ScenarioError`` line unless ``scenario`` is of ``model``, the one whose
+    controls, plots and 3D view a dashboard has (a server serves one model)."""
+    if scenario.model.model is not model and scenario.model.name != model.name:
         raise ScenarioError(
-            f"model.name: the dashboard draws the {DRAWS} model only, not {scenario.model.name!r}; "
-            "`rollobs run`, `run --rrd` and `sweep` take it"
+            f"model.name: this dashboard serves the {model.name} model, not {scenario.model.name!r}; "
+            f"start `rollobs serve` with a scenario of {scenario.model.name!r} for it"
         )
 
 
@@ -231,7 +227,7 @@ class Dashboard:
 
     def __init__(
         self,
-        scenario: Scenario | str | Path = "paper_mu_split",
+        scenario: Scenario | str | Path | None = None,
         *,
         host: str = "127.0.0.1",
         port: int = 8080,
@@ -248,12 +244,23 @@ class Dashboard:
         """``running``: the run goes from the start (``start_on_browser``: from the
         first browser's connection on); ``lecture``: paused at t = 0, the Lecture tab
         and a projector's page (``dashboard/lecture.py``); ``log``: the observer on a
-        measurement log (docs/logs.md) in place of the simulated plant."""
+        measurement log (docs/logs.md) in place of the simulated plant. The scenario is
+        ``paper_mu_split`` unless given, or the recording's when there is one to replay:
+        its model's controls, plots and 3D view are the page's."""
+        # a file to replay is read before any server starts (a bad one is one line, no port taken)
+        traj = self._read(Path(replay), Path(replay).name) if replay is not None else None
+        if scenario is None:
+            scenario = traj.scenario if traj is not None else "paper_mu_split"
+            name = name or (Path(replay).stem if traj is not None else None)
         if not isinstance(scenario, Scenario):
             path = resolve(str(scenario))
             name = name or (str(scenario) if str(scenario) in bundled() else path.stem)
             scenario = load(path)
-        drawable(scenario)
+        self.model = scenario.model.model  # its controls, plots and 3D view are the page's
+        if traj is not None:
+            self._same_model(traj, Path(replay).name)
+        if lecture:
+            lecture_model(self.model)
         self.name = name or scenario.meta.name
         self.max_upload = max_upload
         self._tmp = Path(tempfile.mkdtemp(prefix="rollobs-dash-"))
@@ -269,8 +276,6 @@ class Dashboard:
             log=measured,
         )
         self.playback: Playback | None = None
-        # a file to replay is read before any server starts (a bad one is one line, no port taken)
-        traj = self._read(Path(replay), Path(replay).name) if replay is not None else None
         with contextlib.redirect_stdout(io.StringIO()):  # viser's banner: `serve` prints the URL itself
             self.server = viser.ViserServer(host=host, port=port, label="rollobs", verbose=False)
         self.host = host
@@ -281,7 +286,7 @@ class Dashboard:
         self._synced: tuple | None = None
         self._md_cache: dict[int, str] = {}
         self._pin: Pin | None = None
-        self._theta_touched = [0.0, 0.0]
+        self._theta_touched = [0.0] * len(self.model.patches)
         self._theta_shown: np.ndarray | None = None
         self.frames = 0  # UI frames pushed (for tests and the bench)
         self._text_at = 0.0
@@ -361,9 +366,11 @@ class Dashboard:
         gui, snap = self.server.gui, self.live.latest
         sc = snap.scenario
         gui.configure_theme(show_share_button=False, brand_color=(31, 90, 200), control_width="large")
-        cam = self.server.initial_camera
-        cam.position, cam.look_at, cam.up = CAMERA
-        self.scene = VehicleScene(self.server.scene, *sc.plant.l)
+        view = self.model.scene
+        if view is not None:
+            cam = self.server.initial_camera
+            cam.position, cam.look_at, cam.up = view.camera
+        self.scene = view.make(self.server.scene, sc.plant) if view is not None else None
         main = gui.main_panel
         main.dock_left()
         main.set_width(SIDEBAR if self.lecture else 420)
@@ -393,7 +400,9 @@ class Dashboard:
         if self.lecture:
             self.lecture_tab.layout()
         else:
-            self.plot_panels[0].set_width(560)
+            self.plot_panels[0].set_width(
+                560 if self.scene is not None else 1100
+            )  # no 3D view: the plots take its room
         self._style(gui)
         self._register_upload_limit()
         self.guard = install_guard(self.server, self.max_upload, self._notify)  # checks what browsers send
@@ -412,7 +421,7 @@ class Dashboard:
         self.pin_css = gui.add_html(UNPINNED_CSS)  # no pin: its legend entries hide (``_show_pin_controls``)
 
     def _build_run(self, gui, sc: Scenario) -> None:
-        names = list(bundled(DRAWS))
+        names = list(bundled(self.model.name))
         if self.name not in names:
             names.insert(0, self.name)
         self.scenario_dd = gui.add_dropdown(
@@ -481,7 +490,8 @@ class Dashboard:
             "Reset the 3D view",
             icon=viser.Icon.CAMERA,
             color="gray",
-            hint="The car from above, as at the start (for this page)",
+            hint=self.model.scene.hint if self.model.scene else "",
+            visible=self.model.scene is not None,
         )
         self.view_btn.on_click(self._on_reset_view)
         self.save_btn = gui.add_button(
@@ -503,16 +513,18 @@ class Dashboard:
                 "(θ ≈ 3 is ice-like). The observer does not see these."
             )
             self.theta = []
-            for i, axle in enumerate(("front", "rear")):
-                v = sc.friction.theta_1[0][1] if i == 0 else sc.friction.theta_2[0][1]
+            patches = self.model.patches
+            for i, patch in enumerate(patches):
+                v = sc.friction.schedules[i][0][1]
                 h = gui.add_slider(
-                    f"θ{i + 1} {axle}",
+                    f"θ{i + 1} {patch.name}" if len(patches) > 1 else f"θ {patch.name}",
                     min=0.1,
                     max=4.0,
                     step=0.01,
                     initial_value=float(np.clip(v, 0.1, 4.0)),
                     marks=((0.1, "grippy"), (1.0, "1"), (2.0, "2"), (3.0, "3"), (4.0, "slippery")),
-                    hint=f"True friction parameter of the {axle} axle, from now on (larger θ = more slippery road)",
+                    hint=f"True friction parameter of the {patch.name} patch, from now on "
+                    "(larger θ = more slippery road)",
                 )
                 h.on_update(self._on_theta(i))
                 self.theta.append(h)
@@ -543,7 +555,7 @@ class Dashboard:
                 sl.on_change(self._on_log(sl, key, pair=key == "observer.Gamma"))
                 sl.on_refused(lambda event, message: self._notify(event.client, "Not applied", message, "yellow"))
             self.vx_ratio = gui.add_slider(
-                "Speed mismatch v̂x/vx",
+                self.model.controls.speed_ratio,
                 min=0.5,
                 max=1.5,
                 step=0.01,
@@ -553,7 +565,7 @@ class Dashboard:
             self.vx_ratio.on_update(self._on_simple("observer.vx_hat_ratio"))
         with gui.add_folder("Observer variants", expand_by_default=False):
             gui.add_markdown(
-                "Up to three more observers on the same car and measurements, drawn beside the "
+                "Up to three more observers on the same plant and measurements, drawn beside the "
                 "main one in the θ̂ and error plots."
             )
             self.variants_md = gui.add_markdown("")
@@ -567,30 +579,33 @@ class Dashboard:
             self.variant_dd = gui.add_dropdown("Variant", ("–",))
             self.variant_btns = gui.add_button_group("Variant action", VARIANT_ACTIONS)
             self.variant_btns.on_click(lambda e: self.variant_action(e.target.value))
-        with gui.add_folder("Steering (front)"):
-            st = sc.steering.front
+        ctl, self.input = self.model.controls, self.model.inputs.names()[0]  # the first input's signal
+        with gui.add_folder(ctl.input_folder):
+            st = getattr(sc.steering, self.input)
+            unit = f" [{ctl.input_unit}]" if ctl.input_unit else ""
             self.steer_type = gui.add_dropdown("Signal", STEERING_TYPES, initial_value=_steer_type(st))
+            (a0, a1, da), (w0, w1, dw), (o0, o1, do) = ctl.amplitude, ctl.omega, ctl.offset
             self.steer_amp = gui.add_slider(
-                "Amplitude [rad]",
-                min=0.0,
-                max=0.15,
-                step=0.005,
-                initial_value=float(np.clip(st.amplitude[0] if st.amplitude else 0.05, 0, 0.15)),
+                f"Amplitude{unit}",
+                min=a0,
+                max=a1,
+                step=da,
+                initial_value=float(np.clip(st.amplitude[0] if st.amplitude else a1 / 3, a0, a1)),
             )
             self.steer_omega = gui.add_slider(
                 "ω [rad/s]",
-                min=0.2,
-                max=12.0,
-                step=0.1,
-                initial_value=float(np.clip(st.omega[0] if st.omega else 2.0, 0.2, 12)),
+                min=w0,
+                max=w1,
+                step=dw,
+                initial_value=float(np.clip(st.omega[0] if st.omega else 2.0, w0, w1)),
             )
             self.steer_offset = gui.add_slider(
-                "Manual δ [rad]",
-                min=-0.1,
-                max=0.1,
-                step=0.002,
-                initial_value=float(np.clip(st.offset, -0.1, 0.1)),
-                hint="A constant front steering angle added to the signal",
+                ctl.offset_label,
+                min=o0,
+                max=o1,
+                step=do,
+                initial_value=float(np.clip(st.offset, o0, o1)),
+                hint=ctl.offset_hint,
             )
             for h in (self.steer_type, self.steer_amp, self.steer_omega, self.steer_offset):
                 h.on_update(self._on_steering)
@@ -712,7 +727,7 @@ class Dashboard:
         name = self.scenario_dd.value
         try:
             sc = load(resolve(name)) if name in bundled() else self.live.loaded
-            drawable(sc)
+            same_model(sc, self.model)
         except ScenarioError as e:
             self._notify(event.client, "Cannot load scenario", str(e), "red")
             return
@@ -748,7 +763,7 @@ class Dashboard:
         snap = self.live.latest
         target = self._jump_target(snap)
         now = time.perf_counter()
-        for i in range(2):
+        for i in range(len(target)):
             self._theta_touched[i] = now
             self.theta[i].value = float(np.clip(target[i], 0.1, 4.0))
             self.live.edit(f"friction.theta_{i + 1}", float(target[i]))
@@ -756,12 +771,11 @@ class Dashboard:
     @staticmethod
     def _jump_target(snap: Snapshot) -> np.ndarray:
         """Between the scenario's first and last θ levels (halving θ if it has one)."""
-        f = snap.scenario.friction
-        a = np.array([f.theta_1[0][1], f.theta_2[0][1]])
-        b = np.array([f.theta_1[-1][1], f.theta_2[-1][1]])
+        steps = snap.scenario.friction.schedules
+        a, b = np.array([s[0][1] for s in steps]), np.array([s[-1][1] for s in steps])
         if np.allclose(a, b):
             b = a / 2
-        now = np.array([snap.value("theta_1"), snap.value("theta_2")])
+        now = snap.values("theta")
         return b if np.abs(now - a).sum() <= np.abs(now - b).sum() else a
 
     def _on_log(self, sl: LogSlider, key: str, pair: bool = False):
@@ -790,14 +804,14 @@ class Dashboard:
         own = kind == STEERING_TYPES[3]
         self.steer_amp.disabled = self.steer_omega.disabled = own or kind == STEERING_TYPES[2]
         if own:  # the loaded scenario's signal (lane change, chirp, table, ...) plus the manual angle
-            value = _plain(dataclasses.replace(self.live.loaded.steering.front, offset=offset))
+            value = _plain(dataclasses.replace(getattr(self.live.loaded.steering, self.input), offset=offset))
         elif kind == STEERING_TYPES[0]:
             value = {"kind": "sines", "amplitude": [A, A / 5], "omega": [w, 2 * w], "offset": offset}
         elif kind == STEERING_TYPES[1]:
             value = {"kind": "sines", "amplitude": [A], "omega": [w], "offset": offset}
         else:
             value = {"kind": "sines", "amplitude": [], "omega": [], "offset": offset}
-        self.live.edit("steering.front", value)
+        self.live.edit(f"steering.{self.input}", value)
 
     def _on_numerics(self, event) -> None:
         scheme = self.scheme.value
@@ -891,12 +905,11 @@ class Dashboard:
         self._shown = None
         self._text_at = 0.0
 
-    @staticmethod
-    def _on_reset_view(event) -> None:
-        if event.client is not None:
+    def _on_reset_view(self, event) -> None:
+        if event.client is not None and self.model.scene is not None:
             cam = event.client.camera
             with event.client.atomic():
-                cam.position, cam.look_at, cam.up_direction = CAMERA
+                cam.position, cam.look_at, cam.up_direction = self.model.scene.camera
 
     def _on_save(self, event) -> None:
         snap = self._snapshot()
@@ -921,7 +934,7 @@ class Dashboard:
             snap = pb.snapshot()
             t = pb.t_all
             rows = pb.table[(t > snap.t - snap.window_seconds) & (t <= snap.t)]
-            cols = COLUMNS
+            cols = pb.layout.columns
         else:
             cols, rows = self.live.request(lambda r: r.window_table())
         cols, rows = self._with_pin(snap if pb is not None else self.live.latest, cols, rows)
@@ -938,8 +951,9 @@ class Dashboard:
         shift, _ = pin.shift(snap, str(self.align_dd.value))
         t, tp = rows[:, 0], pin.t + shift
         inside = (t >= tp[0]) & (t <= tp[-1])
-        extra = [np.where(inside, np.interp(t, tp, pin.rows[:, i]), np.nan) for i in range(1, len(PIN_COLUMNS))]
-        return (*cols, *(f"pinned_{c}" for c in PIN_COLUMNS[1:])), np.column_stack([rows, *extra])
+        pinned = pin.layout.pin_columns
+        extra = [np.where(inside, np.interp(t, tp, pin.rows[:, i]), np.nan) for i in range(1, len(pinned))]
+        return (*cols, *(f"pinned_{c}" for c in pinned[1:])), np.column_stack([rows, *extra])
 
     def _on_download_rrd(self, event) -> None:
         if self.live.latest.mode == "log":  # its re-estimation, as `estimate --rrd` records it
@@ -980,6 +994,7 @@ class Dashboard:
         if not name.lower().endswith(".rrd"):
             raise RecordingError(f"{name}: not an .rrd file")
         traj = self._read_upload(content, name, lambda path: self._read(path, name), RecordingError)
+        self._same_model(traj, name)
         files.refuse_in_upload(getattr(traj, "scenario", None), name, RecordingError)  # no model file's code
         self._play(traj, name)
 
@@ -1003,6 +1018,13 @@ class Dashboard:
         if len(traj.t) < 1:
             raise RecordingError(f"{name}: the recording holds no frames")
         return traj
+
+    def _same_model(self, traj, name: str) -> None:
+        """``RecordingError`` (one line) unless the recording is of this page's model."""
+        try:
+            same_model(traj.scenario, self.model)
+        except ScenarioError as e:
+            raise RecordingError(f"{name}: {e}") from None
 
     def _play(self, traj, name: str) -> None:
         self.live.pause()
@@ -1157,7 +1179,8 @@ class Dashboard:
         self.plots.update(snap, pin, shift)
         if text and pin is not None:
             self._md(self.pin_md, f"Pinned (faint traces): {html.escape(pin.label)}. Aligned {how}.")
-        self.scene.update(snap)
+        if self.scene is not None:
+            self.scene.update(snap)
         if snap.mode != "playback":
             self._sync_controls(snap)
             self._md(self.record_md, readouts.recording(snap))
@@ -1220,12 +1243,12 @@ class Dashboard:
             self.psi.show(ob.psi)
             self.gamma.show(ob.Gamma[0])
             self.vx_ratio.value = float(np.clip(ob.vx_hat_ratio, 0.5, 1.5))
-            st = sc.steering.front
+            st, ctl = getattr(sc.steering, self.input), self.model.controls
             self.steer_type.value = _steer_type(st)
             if st.amplitude:
-                self.steer_amp.value = float(np.clip(st.amplitude[0], 0, 0.15))
-                self.steer_omega.value = float(np.clip(st.omega[0], 0.2, 12))
-            self.steer_offset.value = float(np.clip(st.offset, -0.1, 0.1))
+                self.steer_amp.value = float(np.clip(st.amplitude[0], *ctl.amplitude[:2]))
+                self.steer_omega.value = float(np.clip(st.omega[0], *ctl.omega[:2]))
+            self.steer_offset.value = float(np.clip(st.offset, *ctl.offset[:2]))
             self.noise1.value = float(np.clip(sc.sensors.noise_Y1[0], 0, 0.5))
             self.noise2.value = float(np.clip(sc.sensors.noise_Y2[0], 0, 200))
             nu = sc.numerics
@@ -1237,15 +1260,15 @@ class Dashboard:
             self.record_cb.value = snap.recording is not None
             self._theta_shown = None
             self._sync_variants(sc)
-        theta = np.array([snap.value("theta_1"), snap.value("theta_2")])
+        theta = snap.values("theta")
         if self._theta_shown is None or not np.array_equal(theta, self._theta_shown):
             now = time.perf_counter()
-            for i in range(2):
+            for i in range(len(theta)):
                 if now - self._theta_touched[i] > 1.0 and abs(self.theta[i].value - theta[i]) > 1e-9:
                     self.theta[i].value = float(np.clip(theta[i], 0.1, 4.0))
             self._theta_shown = theta
         target = self._jump_target(snap)
-        label = f"Friction jump now → θ = [{target[0]:.2f}, {target[1]:.2f}]"
+        label = f"Friction jump now → θ = [{', '.join(f'{v:.2f}' for v in target)}]"
         if self.jump_btn.label != label:
             self.jump_btn.label = label
 

@@ -27,10 +27,24 @@ import numpy as np
 
 from ..core.metrics import CONVERGENCE_TOL, convergence_times
 from ..core.problem import Event
+from ..errors import ScenarioError
 from ..scenario import Scenario, load, resolve
 from .guard import uuid_of
-from .live import COL
+from .layout import layout
 from .readouts import fmt
+
+# the lecture's steps are the paper's experiments, on its example's scenarios
+MODEL = "single_track"
+
+
+def lecture_model(model) -> None:
+    """A ``ScenarioError`` line unless the lecture's steps can run on ``model``."""
+    if model.name != MODEL:
+        raise ScenarioError(
+            f"model.name: the lecture's steps are the paper's experiments on the {MODEL} model, "
+            f"not {model.name!r}; serve it without --lecture"
+        )
+
 
 TOL = f"{100 * CONVERGENCE_TOL:g} %"
 KILL_AT = 3.0  # [s] step 3: the steering goes straight here, θ̂ having converged
@@ -54,17 +68,19 @@ class Run:
 
     @classmethod
     def of_rows(cls, rows: np.ndarray, variant_rows: np.ndarray, scenario: Scenario) -> Run:
-        """From the live run's ring (``LiveRun.ring_rows``: ``COLUMNS``, and each
-        variant's θ̂1, θ̂2, ‖(X̃, z̃)‖)."""
-        c = lambda *names: rows[:, [COL[n] for n in names]]  # noqa: E731
-        names = [v.name for v in scenario.observer.variant]
-        variants = {n: (variant_rows[:, 3 * i : 3 * i + 2], variant_rows[:, 3 * i + 2]) for i, n in enumerate(names)}
+        """From the live run's ring (``LiveRun.ring_rows``: its ``Layout.columns``, and
+        each variant's θ̂ and ‖(X̃, z̃)‖)."""
+        lay = layout(scenario.model.model)
+        names, k = [v.name for v in scenario.observer.variant], lay.nz + 1
+        variants = {
+            n: (variant_rows[:, k * i : k * i + k - 1], variant_rows[:, k * i + k - 1]) for i, n in enumerate(names)
+        }
         return cls(
-            rows[:, COL["t"]],
-            c("theta_1", "theta_2"),
-            c("theta_hat_1", "theta_hat_2"),
-            rows[:, COL["norm_err"]],
-            rows[:, COL["pe_level"]],
+            rows[:, 0],
+            rows[:, lay.idx("theta")],
+            rows[:, lay.idx("theta_hat")],
+            rows[:, lay.col["norm_err"]],
+            rows[:, lay.col["pe_level"]],
             variants,
             scenario,
         )

@@ -47,18 +47,18 @@ from ..core import compiled
 from ..core.driver import Driver
 from ..core.driver import run as run_driver
 from ..core.metrics import CONVERGENCE_TOL
-from ..core.outputs import ESTIMATES, column_suffix
+from ..core.outputs import column_suffix
 from ..core.problem import Event
 from ..core.simulation import Simulation
 from ..errors import ScenarioError
 from ..io.logs import Log
 from ..io.rrd import RrdWriter
-from ..models.vehicle import columns
 from ..scenario import NOT_ON_A_LOG, RESTART_SECTIONS, Scenario, observers
+from .layout import Layout, layout
 
 PLOT_RATE = 100.0  # samples per simulated second in the plot ring buffers [Hz]
 MAX_WINDOW = 60.0  # longest plot window [s]
-PATH_SECONDS = 20.0  # vehicle path kept for the 3D view [s of simulated time]
+PATH_SECONDS = 20.0  # the planar path kept for the 3D view (a model with a pose) [s of simulated time]
 PUBLISH_HZ = 25.0  # snapshots per wall-clock second (the UI pushes each one)
 MAX_POINTS = 1000  # per series and frame
 SPEEDS = (0.05, 100.0)  # speed range, × real time
@@ -77,49 +77,12 @@ MAX_SLOWDOWN = 8  # a run behind its asked speed publishes down to PUBLISH_HZ / 
 # (two processes) and the browser's rendering get the cores
 COMPILING_DUTY = 0.25
 
-# column order of the plot ring buffer (and its CSV download): t, then the schema's
-COLUMNS = ("t", *(c.name for c in columns.COLUMNS))
-COL = {name: i for i, name in enumerate(COLUMNS)}
-# what a pin keeps of a run (dashboard/plots.py); the run keeps these columns since its
-# t = 0 at HISTORY_RATE, for HISTORY_SECONDS at most, beside the ring's full rate
-# (and the measurements with what the observer predicts: a pin's innovation, on a log)
-PIN_COLUMNS = (
-    "t",
-    "theta_1",
-    "theta_2",
-    "theta_hat_1",
-    "theta_hat_2",
-    "norm_err",
-    *(f"Y{k}_{p}" for k in (1, 2) for p in (1, 2)),
-    *(f"Y{k}_hat_{p}" for k in (1, 2) for p in (1, 2)),
-)
-PIN_IDX = [COL[c] for c in PIN_COLUMNS]
-HISTORY_RATE = 20.0  # [Hz of simulated time]
-HISTORY_SECONDS = 3600.0
-_FROM_SAMPLE = [(c.key, c.index) for c in columns.COLUMNS]
+HISTORY_RATE = 20.0  # [Hz of simulated time] a run keeps what a pin needs (``Layout.pin_columns``)
+HISTORY_SECONDS = 3600.0  # since its t = 0 at this rate, for this long at most, beside the ring
 # on a log: [s of log time] between checkpoints, and the most a log keeps (a longer log
 # spaces them further); one is ~70 kB, a seek steps on from one at most this far
 CHECKPOINT_SECONDS = 1.0
 MAX_CHECKPOINTS = 600
-
-
-# the columns an observer variant has of its own (``run --export`` writes them suffixed
-# ``__<name>``): its estimates, not the plant's
-VARIANT_COLUMNS = tuple(c.name for c in columns.COLUMNS if c.key in ESTIMATES)
-VARIANT_IDX = [COL[c] for c in VARIANT_COLUMNS]
-
-
-def row_of(sample: dict[str, np.ndarray], member: int = 0) -> np.ndarray:
-    """One ring-buffer row (``COLUMNS``) from a ``Simulation.sample()`` (of batch ``member``)."""
-    row = np.full(len(COLUMNS), np.nan)  # what the run has not (the truth, on a log) is NaN
-    row[0] = sample["t"][member]
-    for i, (key, col) in enumerate(_FROM_SAMPLE, start=1):
-        if key in sample:
-            v = sample[key][member]
-            row[i] = v if col is None else v[col]
-        elif key == "pose":  # a car without a pose stays at the origin
-            row[i] = 0.0
-    return row
 
 
 def _off(sample: dict[str, np.ndarray]) -> np.ndarray:
@@ -189,12 +152,12 @@ class Snapshot:
     running: bool  # time advancing (not paused)
     speed: float  # requested, × real time
     rtf: float  # achieved real-time factor over the last second
-    window: np.ndarray  # (m, len(COLUMNS)) decimated rows of the plot window, oldest first
+    window: np.ndarray  # (m, len(layout.columns)) decimated rows of the plot window, oldest first
     window_seconds: float
     xi: np.ndarray  # (n_xi,)
     z: np.ndarray  # (2, n_xi) plant bristle deflection [m]
     z_hat: np.ndarray  # (2, n_xi) observer's estimate
-    row: np.ndarray  # (len(COLUMNS),) the newest sample
+    row: np.ndarray  # (len(layout.columns),) the newest sample
     path: np.ndarray  # (k, 3) recent [heading, x, y], oldest first
     scenario: Scenario
     scenario_name: str
@@ -212,9 +175,9 @@ class Snapshot:
     t_end: float | None = None  # the log's duration, or where a live run stops (``play``, ``until``) [s]
     from_start: bool = False  # on a log: edits re-run it from its start
     truth: bool = True  # the run has a plant (not a log): θ, the states and z are known
-    known: np.ndarray | None = None  # (len(COLUMNS),) the columns the run has (the others are NaN)
+    known: np.ndarray | None = None  # (len(layout.columns),) the columns the run has (the others are NaN)
     variants: tuple[str, ...] = ()  # the observer variants beside the main one (their names)
-    # (m, 3 × variants): θ̂1, θ̂2 and ‖(X̃, z̃)‖ (on a log ‖Y1 − Ŷ1‖) of each, row by row of window
+    # (m, (nz + 1) × variants): θ̂_1 … θ̂_nz and ‖(X̃, z̃)‖ (on a log ‖Y1 − Ŷ1‖) of each, row by row of window
     variant_window: np.ndarray | None = None
     # on a log: its timeline of edits since its start (``LiveRun.edits``), and how many of
     # them lie ahead of t (a seek back re-applies those at their times)
@@ -223,11 +186,20 @@ class Snapshot:
     log_samples: int = 0  # on a log: its samples and their median rate [Hz]
     log_rate: float = 0.0
 
+    @property
+    def layout(self) -> Layout:
+        """The columns of ``window`` and ``row``: its scenario's model's."""
+        return layout(self.scenario.model.model)
+
     def col(self, name: str) -> np.ndarray:
-        return self.window[:, COL[name]]
+        return self.window[:, self.layout.col[name]]
 
     def value(self, name: str) -> float:
-        return float(self.row[COL[name]])
+        return float(self.row[self.layout.col[name]])
+
+    def values(self, key: str) -> np.ndarray:
+        """The newest sample of the model's array ``key`` (θ, θ̂, Y1, …), by its index."""
+        return self.row[self.layout.idx(key)]
 
 
 def frozen(a: np.ndarray) -> np.ndarray:
@@ -610,7 +582,8 @@ class LiveRun:
 
     def _take(self, sample: dict) -> None:
         """The plot sink: a sample every ``plot_every`` steps into the ring."""
-        row = row_of(sample)
+        lay = self.layout
+        row = lay.row_of(sample)
         if self._known is None:  # the columns this run has (on a log, no truth)
             self._known = frozen(~np.isnan(row))
         if not np.all(np.isfinite(row[self._known])):
@@ -618,17 +591,17 @@ class LiveRun:
         self.ring.append(row)
         if self.variant_ring.buf.shape[1]:  # members 1… of the batch: the observer variants
             self.variant_ring.append(np.column_stack([sample["theta_hat"][1:], _off(sample)[1:]]).ravel())
-            self.variant_rows.append(np.concatenate([row_of(sample, b)[VARIANT_IDX] for b in range(1, self.sim.B)]))
+            self.variant_rows.append(
+                np.concatenate([lay.row_of(sample, b)[lay.variant_idx] for b in range(1, self.sim.B)])
+            )
         z_hat = sample["z_hat"][0]
         self._profiles = (sample["z"][0] if "z" in sample else np.full_like(z_hat, np.nan), z_hat)
         if (self.ring.n - 1) % self._history_every == 0:
-            self.history.append(row[PIN_IDX])
-        if self.ring.n % self._path_every == 0:
-            self.path.append(row[[COL["heading"], COL["x"], COL["y"]]])
+            self.history.append(row[lay.pin_idx])
+        if lay.pose and self.ring.n % self._path_every == 0:
+            self.path.append(row[lay.idx("pose")])
         if self.log is None:
-            self.conv.update(
-                row[0], row[[COL["theta_1"], COL["theta_2"]]], row[[COL["theta_hat_1"], COL["theta_hat_2"]]]
-            )
+            self.conv.update(row[0], row[lay.idx("theta")], row[lay.idx("theta_hat")])
         elif (self.ring.n - 1) % self._checkpoint_every == 0 and self.ring.n not in self._checkpoints:
             self._checkpoints[self.ring.n] = _Checkpoint(
                 self.sim.checkpoint(), self.history.n, self._profiles, self.scenario, len(self.events)
@@ -953,14 +926,16 @@ class LiveRun:
         rate = 1.0 / (self.plot_every * h)
         # on a log: all of it, so that a seek back finds its rows (it never wraps)
         seconds = MAX_WINDOW if self.log is None else self.log.measured.duration
-        self.ring = Ring(math.ceil(seconds * rate - 1e-9) + 1, len(COLUMNS))
-        self.variant_ring = Ring(self.ring.capacity, 3 * (self.sim.B - 1))  # beside ring, row for row
-        # and each variant's own columns (VARIANT_COLUMNS), for the CSV of the window
-        self.variant_rows = Ring(self.ring.capacity, len(VARIANT_COLUMNS) * (self.sim.B - 1))
+        lay = self.layout = layout(scenario.model.model)
+        self.ring = Ring(math.ceil(seconds * rate - 1e-9) + 1, len(lay.columns))
+        # beside ring, row for row: each variant's θ̂ and how far it is off
+        self.variant_ring = Ring(self.ring.capacity, (lay.nz + 1) * (self.sim.B - 1))
+        # and each variant's own columns (``Layout.variant_columns``), for the CSV of the window
+        self.variant_rows = Ring(self.ring.capacity, len(lay.variant_columns) * (self.sim.B - 1))
         self._path_every = max(1, round(rate / 20.0))  # 20 path points per simulated second
         self._history_every = max(1, round(rate / HISTORY_RATE))
         seconds = HISTORY_SECONDS if self.log is None else self.log.measured.duration
-        self.history = Ring(math.ceil(seconds * HISTORY_RATE - 1e-9) + 1, len(PIN_COLUMNS))
+        self.history = Ring(math.ceil(seconds * HISTORY_RATE - 1e-9) + 1, len(lay.pin_columns))
         self._end_n = None if self.log is None else int(self.log.measured.duration / h + 1e-9)
         self._script: list[Event] = []  # timed edits still to come (``play``), by step
         self._ahead: list[Event] = []  # on a log: its edits after now, applied as the run reaches them
@@ -1086,31 +1061,32 @@ class LiveRun:
 
     # --- reads on the simulation thread (through ``request``) ---------------------------
     def pin_rows(self) -> tuple[np.ndarray, float | None, Scenario, int]:
-        """The run so far in ``PIN_COLUMNS`` (the history, then the ring's last
+        """The run so far in ``Layout.pin_columns`` (the history, then the ring's last
         ``MAX_WINDOW`` s at full rate), its last friction change, its t = 0 scenario and
         the number of changes since."""
-        fine = self.ring.last(len(self.ring))[:, PIN_IDX]
+        fine = self.ring.last(len(self.ring))[:, self.layout.pin_idx]
         coarse = self.history.last(len(self.history))
         if len(fine):
             coarse = coarse[coarse[:, 0] < fine[0, 0]]
         return np.concatenate([coarse, fine]), self.conv.t_change, self.start_scenario, len(self.events)
 
     def ring_rows(self) -> tuple[np.ndarray, np.ndarray]:
-        """Every row the ring holds (``COLUMNS``; the last ``MAX_WINDOW`` s at full rate)
-        and the variants' rows beside them (θ̂1, θ̂2, ‖(X̃, z̃)‖ each): a lecture step's run."""
+        """Every row the ring holds (``Layout.columns``; the last ``MAX_WINDOW`` s at full
+        rate) and the variants' rows beside them (θ̂ and ‖(X̃, z̃)‖ each): a lecture step's run."""
         return self.ring.last(len(self.ring)), self.variant_ring.last(len(self.variant_ring))
 
     def window_table(self) -> tuple[tuple[str, ...], np.ndarray]:
         """Full-resolution rows of the current plot window (for the CSV export): the
-        ``COLUMNS``, then each observer variant's own (``VARIANT_COLUMNS``) suffixed
+        ``Layout.columns``, then each observer variant's own (``variant_columns``) suffixed
         ``__<its name>`` as ``rollobs run --export`` writes them."""
         k = int(round(self.window_seconds / (self.plot_every * self.sim.h))) + 1
         rows = self.ring.last(min(k, len(self.ring)))
         names = [v.name for v in self.scenario.observer.variant] if self.sim.B > 1 else []
+        lay = self.layout
         if not names:
-            return COLUMNS, rows
+            return lay.columns, rows
         extra = self.variant_rows.last(min(k, len(self.variant_rows)))
-        cols = (*COLUMNS, *(f"{c}__{column_suffix(n)}" for n in names for c in VARIANT_COLUMNS))
+        cols = (*lay.columns, *(f"{c}__{column_suffix(n)}" for n in names for c in lay.variant_columns))
         return cols, np.hstack([rows, extra])
 
     def record_log(self, path: str | Path) -> Path:

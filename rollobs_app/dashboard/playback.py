@@ -9,17 +9,18 @@ import time
 
 import numpy as np
 
-from ..models.vehicle import columns
-from .live import COLUMNS, MAX_WINDOW, PATH_SECONDS, PIN_IDX, SPEEDS, Convergence, Snapshot, decimation, frozen
+from .layout import layout
+from .live import MAX_WINDOW, PATH_SECONDS, SPEEDS, Convergence, Snapshot, decimation, frozen
 
 
 def table_of(traj) -> np.ndarray:
-    """The trajectory as rows of ``COLUMNS`` (missing series are NaN; a missing pose
-    is the origin)."""
-    out = np.full((len(traj.t), len(COLUMNS)), np.nan)
+    """The trajectory as rows of its model's ``Layout.columns`` (missing series are NaN;
+    a missing pose is the origin)."""
+    model = traj.scenario.model.model
+    out = np.full((len(traj.t), len(layout(model).columns)), np.nan)
     out[:, 0] = traj.t
     data = traj.data
-    for i, c in enumerate(columns.COLUMNS, start=1):
+    for i, c in enumerate(model.columns, start=1):
         if c.key in data:
             out[:, i] = np.asarray(data[c.key]) if c.index is None else np.asarray(data[c.key])[:, c.index]
         elif c.key == "pose":
@@ -34,6 +35,7 @@ class Playback:
     def __init__(self, traj, name: str, window: float = 10.0) -> None:
         self.traj = traj
         self.name = name
+        self.layout = layout(traj.scenario.model.model)
         self.table = table_of(traj)
         self.t_all = self.table[:, 0]
         self.t0, self.t1 = float(self.t_all[0]), float(self.t_all[-1])
@@ -52,7 +54,7 @@ class Playback:
         self.truth = "theta" in traj.data  # false: a recording of a run on a measured log
         self.known = frozen(~np.isnan(self.table).all(axis=0))  # the columns it has
         self._conv = self._convergence()
-        # the observer variants (their θ̂1, θ̂2, ‖(X̃, z̃)‖ row by row of the table)
+        # the observer variants (their θ̂ and ‖(X̃, z̃)‖ row by row of the table)
         self.variants = tuple(traj.variants)
         self.variant_table = (
             np.column_stack([np.c_[v.theta_hat, v.norm_err] for v in traj.variants.values()]) if self.variants else None
@@ -63,8 +65,7 @@ class Playback:
         c, out = Convergence(), []
         if not self.truth:  # no θ to converge to
             return [(None, None)] * len(self.t_all)
-        th = self.table[:, [COLUMNS.index("theta_1"), COLUMNS.index("theta_2")]]
-        thh = self.table[:, [COLUMNS.index("theta_hat_1"), COLUMNS.index("theta_hat_2")]]
+        th, thh = self.table[:, self.layout.idx("theta")], self.table[:, self.layout.idx("theta_hat")]
         for i in range(len(self.t_all)):
             c.update(self.t_all[i], th[i], thh[i])
             out.append((c.t_change, c.t_converged))
@@ -108,7 +109,7 @@ class Playback:
         """``LiveRun.pin_rows`` of the recording up to ``t``."""
         k = max(int(np.searchsorted(self.t_all, t, side="right")), 1) - 1
         edits = sum(e.t <= self.t_all[k] for e in self.traj.events)
-        return self.table[: k + 1][:, PIN_IDX], self._conv[k][0], self.traj.scenario, edits
+        return self.table[: k + 1][:, self.layout.pin_idx], self._conv[k][0], self.traj.scenario, edits
 
     @property
     def playing(self) -> bool:
@@ -159,7 +160,7 @@ class Playback:
             z=frozen(np.array(z)),
             z_hat=frozen(np.array(z_hat)),
             row=frozen(self.table[k].copy()),
-            path=frozen(self.table[pidx][:, -3:]),
+            path=frozen(self.table[pidx][:, self.layout.idx("pose")]),
             scenario=scenario,
             scenario_name=self.name,
             t_change=t_change,

@@ -13,59 +13,45 @@ import numpy as np
 import viser.uplot as up
 
 from ..models import base as columns
-from .live import COL, PIN_COLUMNS, Snapshot
+from .layout import Layout
+from .live import Snapshot
 from .readouts import fmt, hex_colour, rel_err, rel_theta_err
 
-BLUE, RED, GREEN, PURPLE, HAT, HAT_REAR = (
-    hex_colour(c) for c in (columns.FRONT, columns.REAR, columns.GREEN, columns.PURPLE, columns.HAT, columns.HAT_REAR)
-)  # one palette
-FAINT_BLUE, FAINT_RED, FAINT_PURPLE, FAINT_GREEN = (
-    "rgba({},{},{},0.28)".format(*c)
-    for c in (  # a pin's traces
-        columns.FRONT,
-        columns.REAR,
-        columns.PURPLE,
-        columns.GREEN,
-    )
-)
+GREEN, PURPLE = hex_colour(columns.GREEN), hex_colour(columns.PURPLE)  # one palette, the models'
 HEIGHT = 190  # px per chart: six share the panel
 LECTURE_FONT = 14  # [px] tick and axis label text in lecture mode (legends and titles: lecture.CSS)
 PADDING = (12, 10, 0, 0)  # px (top, right, bottom, left; 0: uPlot sizes it)
 
 ALIGNS = ("run start", "friction change")  # what a pin lines up on (``Pin.shift``)
-# on a log: the series each chart keeps of its simulated plant's (by index: the truth's
-# go, and their legend entries), then its variants'; the measurement chart ("y") is the
-# innovation instead, and "measured" (Y against Ŷ) is a chart of its own
-ON_A_LOG = {"theta": (0, 2, 4, 5, 6), "state": (0, 2, 4), "err": (0, 1, 2), "pe": (0, 1), "prof": (0, 2, 4)}
 # [s] on a log, Y, Ŷ and Y − Ŷ are scaled without their first TRANSIENT s, the start transient:
 # on the sample log Y2 is −10 020 m/s² at t = 0, −5 190 at 0.1 s, −930 at 0.3 s, then within
 # [−445, 505] from 0.5 s on
 TRANSIENT = 0.5
-PATCHES = ("front", "rear")  # the single-track model's (the one the dashboard draws)
 VARIANT_COLOURS = tuple(hex_colour(c) for c in columns.VARIANTS)
 
 
 @dataclasses.dataclass(frozen=True)
 class Pin:
-    """A pinned run: its rows in ``PIN_COLUMNS`` since its t = 0 (coarse, then the last
-    ``MAX_WINDOW`` s at full rate), its last friction change, and a name for the page."""
+    """A pinned run: its rows in its layout's ``pin_columns`` since its t = 0 (coarse,
+    then the last ``MAX_WINDOW`` s at full rate), its last friction change, and a name
+    for the page."""
 
     rows: np.ndarray
     t_change: float | None
     label: str
+    layout: Layout
 
     @functools.cached_property
     def traces(self) -> dict[str, np.ndarray]:
-        """The faint traces: θ̂1, θ̂2, ‖(X̃, z̃)‖ and |θ̂ − θ|/|θ|."""
-        c = {n: self.rows[:, i] for i, n in enumerate(PIN_COLUMNS)}
-        rel = rel_err(np.c_[c["theta_1"], c["theta_2"]], np.c_[c["theta_hat_1"], c["theta_hat_2"]])
-        innovation = {f"Y{k}_{p}": c[f"Y{k}_{p}"] - c[f"Y{k}_hat_{p}"] for k in (1, 2) for p in (1, 2)}
+        """The faint traces: each θ̂_i, ‖(X̃, z̃)‖, |θ̂ − θ|/|θ| and the innovations Y − Ŷ
+        (by the measured column's name)."""
+        c = {n: self.rows[:, i] for i, n in enumerate(self.layout.pin_columns)}
+        col = lambda key: np.c_[tuple(c[n] for n in self.layout.names(key))]  # noqa: E731
         return {
-            "theta_hat_1": c["theta_hat_1"],
-            "theta_hat_2": c["theta_hat_2"],
+            **{n: c[n] for n in self.layout.names("theta_hat")},
             "norm_err": c["norm_err"],
-            "rel": rel,
-            **innovation,
+            "rel": rel_err(col("theta"), col("theta_hat")),
+            **{y: c[y] - c[y_hat] for y, y_hat in _measured(self.layout)},
         }
 
     @property
@@ -89,20 +75,51 @@ class Pin:
 
 
 def pin_of(rows: np.ndarray, t_change: float | None, start, edits: int, snap: Snapshot) -> Pin:
-    """A ``Pin`` of ``rows`` (``PIN_COLUMNS``) taken at ``snap``, named by its scenario,
+    """A ``Pin`` of ``rows`` (``snap.layout.pin_columns``) taken at ``snap``, named by its scenario,
     time and the gains it started with (``start``, its t = 0 scenario; ``edits`` since)."""
     label = f"{snap.scenario_name} at t = {snap.t:.2f} s"
     if start is not None:
         o = start.observer
-        label += f", started with q = {fmt(o.q)}, ψ = {fmt(o.psi)}, Γ = {fmt(o.Gamma[0])}, {fmt(o.Gamma[1])}"
+        label += f", started with q = {fmt(o.q)}, ψ = {fmt(o.psi)}, Γ = {', '.join(fmt(g) for g in o.Gamma)}"
     if edits:
         label += f" ({edits} change{'s' if edits > 1 else ''} since)"
-    return Pin(np.array(rows, float), t_change, label)
+    return Pin(np.array(rows, float), t_change, label, snap.layout)
+
+
+def _measured(lay: Layout) -> list[tuple[str, str]]:
+    """(measured, predicted) column pairs: Y1 of each patch, then Y2's."""
+    return list(zip(lay.names("Y1") + lay.names("Y2"), lay.names("Y1_hat") + lay.names("Y2_hat")))
+
+
+def faint(rgb) -> str:
+    """A pin's trace colour: ``rgb`` at 28 % opacity (``UNPINNED_CSS`` finds it by that)."""
+    return "rgba({},{},{},0.28)".format(*rgb)
+
+
+FAINT_PURPLE, FAINT_GREEN = faint(columns.PURPLE), faint(columns.GREEN)
+
+
+def _states(lay: Layout) -> list[tuple[str, str, str, str]]:
+    """Each state's (column, its estimate's, the legend's name, unit): ``v_y true`` is
+    named v_y, its estimate v̂_y."""
+    by = lay.model.by_name
+    out = []
+    for name, hat in zip(lay.names("X"), lay.names("X_hat")):
+        base = by[name].label.removesuffix(" true")
+        out.append((name, hat, base, by[name].unit))
+    return out
+
+
+def _hat(name: str) -> str:
+    """``name`` with a hat on its first letter: v_y → v̂_y."""
+    return name[:1] + "\u0302" + name[1:]
 
 
 class Plots:
     """``Plots(gui, snap)`` adds the six charts (in this order) where the gui is
-    placing elements; ``update(snap, pin)`` gives them the snapshot's data."""
+    placing elements; ``update(snap, pin)`` gives them the snapshot's data. Their
+    series are the snapshot's model's: a θ̂ per contact patch, a trace per state, the
+    measurements and profiles of each patch, in the patch's colours."""
 
     NAMES = ("theta", "state", "err", "pe", "y", "prof")  # the charts, in order
     LOG_NAMES = ("theta", "state", "err", "pe", "y", "measured", "prof")  # on a log
@@ -115,6 +132,14 @@ class Plots:
         room it needs, for a projector."""
         self._gui, self._cols = gui, containers or (contextlib.nullcontext(),)
         self._only: tuple[str, ...] | None = None  # the charts shown (``show_only``; None: all)
+        self.layout = lay = snap.layout
+        patches = lay.model.patches
+        colour = [hex_colour(p.color) for p in patches]
+        hat = [hex_colour(p.hat_color) for p in patches]
+        fainter = [faint(p.color) for p in patches]
+        nz = len(patches)
+        num = (lambda i: str(i + 1)) if nz > 1 else (lambda i: "")  # θ1, θ2; one patch: θ
+        where = [f" {p.name}" for p in patches]
         font = {"font": f"{LECTURE_FONT}px sans-serif", "labelFont": f"bold {LECTURE_FONT}px sans-serif"}
         # uPlot's axis sizes are px; its default (50) clips "−10,000" at 14 px
         x_room = dict(labelSize=24, labelGap=2, size=40, **font) if lecture else dict(labelSize=16, labelGap=0, size=34)
@@ -123,161 +148,169 @@ class Plots:
         def Y(**kw) -> up.Axis:  # noqa: N802 (a y axis, sized for its text)
             return up.Axis(**kw, **y_room)
 
-        specs: list[tuple[tuple, dict]] = []  # the charts' (data, series), and the rest
-
-        def add_uplot(*args, **kw):
-            specs.append((args, kw))
-
         x = up.Scale(time=False, auto=True)
         axis_t = up.Axis(label="t [s]", **x_room)  # compact: six plots share the panel
-        e = np.zeros(2)
-        h = height
-        leg = up.Legend(show=True, live=False)
-        add_uplot(
-            (e,) * 7,
-            (
-                up.Series(label="t"),
-                _s("θ1", BLUE, 1.2, (6, 4)),
-                _s("θ̂1", BLUE, 2),
-                _s("θ2", RED, 1.2, (6, 4)),
-                _s("θ̂2", RED, 2),
-                _s("pinned θ̂1", FAINT_BLUE, 2),
-                _s("pinned θ̂2", FAINT_RED, 2),
+        t_ = up.Series(label="t")
+        common = dict(legend=up.Legend(show=True, live=False), height=height)
+        # each chart: its series, which of them a log keeps (the truth's go), its own options
+        states = _states(lay)
+        u1, u2 = _unit(lay, "Y1"), _unit(lay, "Y2")
+        near_zero = np.all(np.abs(np.asarray(snap.scenario.initial.X, float)) < 1.0)
+        charts = {
+            "theta": (
+                (
+                    t_,
+                    *(
+                        s
+                        for i in range(nz)
+                        for s in (_s(f"θ{num(i)}", colour[i], 1.2, (6, 4)), _s(f"θ̂{num(i)}", colour[i], 2))
+                    ),
+                    *(_s(f"pinned θ̂{num(i)}", fainter[i], 2) for i in range(nz)),
+                ),
+                (0, *range(2, 2 * nz + 1, 2), *range(2 * nz + 1, 3 * nz + 1)),
+                dict(
+                    title="θ̂ against θ  (larger θ = more slippery)",
+                    scales={"x": x, "y": up.Scale(auto=True)},
+                    axes=(axis_t, Y(label="θ")),
+                ),
             ),
-            title="θ̂ against θ  (larger θ = more slippery)",
-            scales={"x": x, "y": up.Scale(auto=True)},
-            axes=(axis_t, Y(label="θ")),
-            legend=leg,
-            height=h,
-        )
-        add_uplot(
-            (e,) * 5,
-            (
-                up.Series(label="t"),
-                _s("v_y", BLUE),
-                _s("v̂_y", BLUE, 1.5, (5, 3)),
-                _s("r", RED),
-                _s("r̂", RED, 1.5, (5, 3)),
+            "state": (
+                (
+                    t_,
+                    *(
+                        s
+                        for (_, _, name, _), c in zip(
+                            states, (hex_colour(lay.model.by_name[n].color) for n, *_ in states)
+                        )
+                        for s in (_s(name, c), _s(_hat(name), c, 1.5, (5, 3)))
+                    ),
+                ),
+                tuple(range(0, 2 * len(states) + 1, 2)),
+                dict(
+                    title=" and ".join(f"{name} [{unit}]" if unit else name for *_, name, unit in states)
+                    + (" against their estimates" if len(states) > 1 else " against its estimate"),
+                    scales={
+                        "x": x,
+                        "y": up.Scale(auto=True, **({"range": at_least(-0.05, 0.05)} if near_zero else {})),
+                    },
+                    axes=(axis_t, Y()),
+                ),
             ),
-            title="v_y [m/s] and r [rad/s] against their estimates",
-            scales={"x": x, "y": up.Scale(auto=True, range=at_least(-0.05, 0.05))},
-            axes=(axis_t, Y()),
-            legend=leg,
-            height=h,
-        )
-        add_uplot(
-            (e,) * 5,
-            (
-                up.Series(label="t"),
-                _s("‖(X̃, z̃)‖", PURPLE, 2),
-                _s("|θ̂−θ|/|θ|", GREEN, 2),
-                _s("pinned ‖(X̃, z̃)‖", FAINT_PURPLE, 2),
-                _s("pinned |θ̃|/|θ|", FAINT_GREEN, 2),
+            "err": (
+                (
+                    t_,
+                    _s("‖(X̃, z̃)‖", PURPLE, 2),
+                    _s("|θ̂−θ|/|θ|", GREEN, 2),
+                    _s("pinned ‖(X̃, z̃)‖", FAINT_PURPLE, 2),
+                    _s("pinned |θ̃|/|θ|", FAINT_GREEN, 2),
+                ),
+                (0, 1, 2),
+                dict(
+                    title="Errors, log₁₀ (−3 = 0.001)",
+                    scales={"x": x, "y": up.Scale(auto=True)},
+                    axes=(axis_t, Y(label="log₁₀")),
+                ),
             ),
-            title="Errors, log₁₀ (−3 = 0.001)",
-            scales={"x": x, "y": up.Scale(auto=True)},
-            axes=(axis_t, Y(label="log₁₀")),
-            legend=leg,
-            height=h,
-        )
-        add_uplot(
-            (e,) * 3,
-            (up.Series(label="t"), _s("PE level", GREEN, 2, scale="pe"), _s("V(t)", PURPLE, 2, scale="V")),
-            title="PE level (left) and Lyapunov V(t) (right, log₁₀)",
-            scales={"x": x, "pe": up.Scale(auto=True, range=at_least(0.0, 0.01)), "V": up.Scale(auto=True)},
-            axes=(
-                axis_t,
-                Y(scale="pe", label="PE"),
-                Y(scale="V", side=1, label="log₁₀ V", grid={"show": False}),
+            "pe": (
+                (t_, _s("PE level", GREEN, 2, scale="pe"), _s("V(t)", PURPLE, 2, scale="V")),
+                (0, 1),
+                dict(
+                    title="PE level (left) and Lyapunov V(t) (right, log₁₀)",
+                    scales={"x": x, "pe": up.Scale(auto=True, range=at_least(0.0, 0.01)), "V": up.Scale(auto=True)},
+                    axes=(
+                        axis_t,
+                        Y(scale="pe", label="PE"),
+                        Y(scale="V", side=1, label="log₁₀ V", grid={"show": False}),
+                    ),
+                ),
             ),
-            legend=leg,
-            height=h,
-        )
-        add_uplot(
-            (e,) * 5,
-            (
-                up.Series(label="t"),
-                _s("Y1 front", BLUE, scale="y1"),
-                _s("Y1 rear", RED, scale="y1"),
-                _s("Y2 front", BLUE, 1.2, (5, 3), scale="y2"),
-                _s("Y2 rear", RED, 1.2, (5, 3), scale="y2"),
+            "y": (
+                (
+                    t_,
+                    *(_s(f"Y1{where[i]}", colour[i], scale="y1") for i in range(nz)),
+                    *(_s(f"Y2{where[i]}", colour[i], 1.2, (5, 3), scale="y2") for i in range(nz)),
+                ),
+                None,
+                dict(
+                    title=f"Measurements Y1 [{u1}] (left, solid), Y2 [{u2}] (right, dashed)",
+                    scales={"x": x, "y1": up.Scale(auto=True), "y2": up.Scale(auto=True)},
+                    axes=(axis_t, Y(scale="y1"), Y(scale="y2", side=1, grid={"show": False})),
+                ),
             ),
-            title="Measurements Y1 [m/s] (left, solid), Y2 [m/s²] (right, dashed)",
-            scales={"x": x, "y1": up.Scale(auto=True), "y2": up.Scale(auto=True)},
-            axes=(axis_t, Y(scale="y1"), Y(scale="y2", side=1, grid={"show": False})),
-            legend=leg,
-            height=h,
-        )
-        xi = np.asarray(snap.xi, float)
-        add_uplot(
-            (xi,) * 5,
-            (
-                up.Series(label="ξ"),
-                _s("z front", BLUE, 2),
-                _s("ẑ front", HAT, 2, (5, 3)),
-                _s("z rear", RED, 2),
-                _s("ẑ rear", HAT_REAR, 2, (5, 3)),
+            "prof": (
+                (
+                    up.Series(label="ξ"),
+                    *(
+                        s
+                        for i in range(nz)
+                        for s in (_s(f"z{where[i]}", colour[i], 2), _s(f"ẑ{where[i]}", hat[i], 2, (5, 3)))
+                    ),
+                ),
+                tuple(range(0, 2 * nz + 1, 2)),
+                dict(
+                    title="Bristle profiles z(ξ), ẑ(ξ) now [mm]",
+                    scales={"x": up.Scale(time=False, auto=True)},
+                    axes=(up.Axis(label="ξ (0 = leading edge, 1 = trailing)", **x_room), Y()),
+                ),
             ),
-            title="Bristle profiles z(ξ), ẑ(ξ) now [mm]",
-            scales={"x": up.Scale(time=False, auto=True)},
-            axes=(up.Axis(label="ξ (0 = leading edge, 1 = trailing)", **x_room), Y()),
-            legend=leg,
-            height=h,
-        )
+        }
         # on a measurement log there is no truth: its series hide, the errors give way to
         # the innovation, and the titles say so. These are six other charts, shown in place
         # of the first (viser 1.1 keeps a chart's x range relative to its data across a
         # change of title or series, and a page opened later draws it on [0, 100])
-        t_ = up.Series(label="t")
-        live = dict(zip(self.NAMES, specs))
-        keep = lambda name: tuple(live[name][0][1][i] for i in ON_A_LOG[name])  # noqa: E731
+        self._kept = {name: kept for name, (_, kept, _) in charts.items() if kept is not None}
+        self._live_series = {name: len(series) for name, (series, _, _) in charts.items()}
+        keep = lambda name: tuple(charts[name][0][i] for i in self._kept[name])  # noqa: E731
         innovation = tuple(
-            _s(f"Y{k} − Ŷ{k} {patch}", colour, 1.5 if k == 1 else 1.2, None if k == 1 else (5, 3), scale=f"i{k}")
+            _s(f"Y{k} − Ŷ{k}{where[i]}", colour[i], 1.5 if k == 1 else 1.2, None if k == 1 else (5, 3), scale=f"i{k}")
             for k in (1, 2)
-            for patch, colour in zip(PATCHES, (BLUE, RED))
+            for i in range(nz)
         )
         pinned = tuple(
-            _s(f"pinned Y{k} − Ŷ{k} {patch}", colour, 1.5, scale=f"i{k}")
-            for k in (1, 2)
-            for patch, colour in zip(PATCHES, (FAINT_BLUE, FAINT_RED))
+            _s(f"pinned Y{k} − Ŷ{k}{where[i]}", fainter[i], 1.5, scale=f"i{k}") for k in (1, 2) for i in range(nz)
         )
         clipped = f"(the first {TRANSIENT:g} s clipped to the range of the rest)"
         y_axes = lambda a, b: (axis_t, Y(scale=a), Y(scale=b, side=1, grid={"show": False}))  # noqa: E731
+        hats = " and ".join(f"{_hat(name)} [{unit}]" if unit else _hat(name) for *_, name, unit in states)
         on_log = {
             "theta": ("θ̂ on the log (a log holds no true θ)", keep("theta"), {}),
-            "state": ("v̂_y [m/s] and r̂ [rad/s] on the log (no truth)", keep("state"), {}),
+            "state": (f"{hats} on the log (no truth)", keep("state"), {}),
             "err": (
                 "Innovation, log₁₀: measured − predicted by the observer",
-                (t_, _s("‖Y1 − Ŷ1‖ [m/s]", PURPLE, 2), _s("‖Y2 − Ŷ2‖ [m/s²]", GREEN, 2)),
+                (t_, _s(f"‖Y1 − Ŷ1‖ [{u1}]", PURPLE, 2), _s(f"‖Y2 − Ŷ2‖ [{u2}]", GREEN, 2)),
                 {},
             ),
             "pe": (
                 "PE level (V needs the truth: not on a log)",
                 keep("pe"),
-                {"axes": (axis_t, Y(scale="pe", label="PE")), "scales": {"x": x, "pe": live["pe"][1]["scales"]["pe"]}},
+                {
+                    "axes": (axis_t, Y(scale="pe", label="PE")),
+                    "scales": {"x": x, "pe": charts["pe"][2]["scales"]["pe"]},
+                },
             ),
             "y": (
-                f"Innovation Y − Ŷ: Y1 [m/s] (left, solid), Y2 [m/s²] (right, dashed) {clipped}",
+                f"Innovation Y − Ŷ: Y1 [{u1}] (left, solid), Y2 [{u2}] (right, dashed) {clipped}",
                 (t_, *innovation, *pinned),
                 {"scales": {"x": x, "i1": up.Scale(auto=True), "i2": up.Scale(auto=True)}, "axes": y_axes("i1", "i2")},
             ),
             "measured": (
                 f"Measured Y1 (left) and Y2 (right, dashed) against the observer's Ŷ (orange) {clipped}",
                 (
-                    *live["y"][0][1],
-                    _s("Ŷ1 front", HAT, scale="y1"),
-                    _s("Ŷ1 rear", HAT_REAR, scale="y1"),
-                    _s("Ŷ2 front", HAT, 1.2, (5, 3), scale="y2"),
-                    _s("Ŷ2 rear", HAT_REAR, 1.2, (5, 3), scale="y2"),
+                    *charts["y"][0],
+                    *(_s(f"Ŷ1{where[i]}", hat[i], scale="y1") for i in range(nz)),
+                    *(_s(f"Ŷ2{where[i]}", hat[i], 1.2, (5, 3), scale="y2") for i in range(nz)),
                 ),
                 {},
             ),
             "prof": ("Bristle profile ẑ(ξ) now [mm] (no truth on a log)", keep("prof"), {}),
         }
+        e, xi = np.zeros(2), np.asarray(snap.xi, float)
+        first = lambda name: xi if name == "prof" else e  # noqa: E731
+        specs = [(((first(n),) * len(series), series), {**kw, **common}) for n, (series, _, kw) in charts.items()]
         log_specs = []
         for name, (title, series, kw) in on_log.items():
-            (data, _), own = live.get(name, live["y"])  # Y against Ŷ: the measurement chart's axes
-            log_specs.append((((data[0],) * len(series), series), {**own, **kw, "title": title}))
+            own = charts.get(name, charts["y"])[2]  # Y against Ŷ: the measurement chart's axes
+            log_specs.append((((first(name),) * len(series), series), {**own, **common, **kw, "title": title}))
         self._specs = {False: specs, True: log_specs}
         self._sets: dict[tuple, tuple] = {}  # (on a log, the variants' names) → its six charts
         self._key: tuple = ()
@@ -289,11 +322,17 @@ class Plots:
         the variants' traces follow the pins' in the θ̂ and error charts)."""
         if key not in self._sets:
             on_log, names = key
+            nz = self.layout.nz
+            num = (lambda i: str(i + 1)) if nz > 1 else (lambda i: "")
             specs = [list(spec) for spec in self._specs[on_log]]
             for k, extra in (
                 (
                     0,
-                    [(f"{n}: θ̂{i}", c, 2.0 if i == 1 else 1.2) for n, c in zip(names, VARIANT_COLOURS) for i in (1, 2)],
+                    [
+                        (f"{n}: θ̂{num(i)}", c, 2.0 if i == 0 else 1.2)
+                        for n, c in zip(names, VARIANT_COLOURS)
+                        for i in range(nz)
+                    ],
                 ),
                 (
                     2,
@@ -334,22 +373,25 @@ class Plots:
     def update(self, snap: Snapshot, pin: Pin | None = None, shift: float = 0.0) -> None:
         """Each chart's data from ``snap``; the faint traces from ``pin``, its times
         moved by ``shift`` (None: they hide under the live ones)."""
+        lay = self.layout
         w = snap.window
-        t = w[:, COL["t"]]
+        t = w[:, 0]
         on_log = not snap.truth  # a run on a measured log, or its recording
         key = (on_log, snap.variants)
         if key != self._key:
             self._use(key)
-        if on_log:  # hidden series: what they stand in for has no value (uPlot's auto-range does not survive NaN)
-            stand_in = {**ON_A_LOG, "z": "z_hat", "norm_err": "innovation_Y1", "rel": "innovation_Y2"}
-            w = np.column_stack([w, _innovation(w, 1), _innovation(w, 2)])
+        n = len(lay.columns)
+        if on_log:  # the truth's series are dropped below; the errors' stand-ins are the innovation's
+            stand_in = {"norm_err": "innovation_Y1", "rel": "innovation_Y2"}
+            w = np.column_stack([w, _innovation(lay, w, 1), _innovation(lay, w, 2)])
         else:
             stand_in = {}
-        cols = {**COL, "innovation_Y1": len(COL), "innovation_Y2": len(COL) + 1}
-        c = lambda n: w[:, cols[stand_in.get(n, n)]]  # noqa: E731
+        cols = {**lay.col, "innovation_Y1": n, "innovation_Y2": n + 1}
+        c = lambda name: w[:, cols[stand_in.get(name, name)]]  # noqa: E731
         rel = c("rel") if on_log else rel_theta_err(snap)
-        pairs = [(f"Y{k}_{p}", f"Y{k}_hat_{p}") for k in (1, 2) for p in (1, 2)]  # measured, predicted
-        now = {"theta_hat_1": c("theta_hat_1"), "theta_hat_2": c("theta_hat_2"), "norm_err": c("norm_err"), "rel": rel}
+        pairs = _measured(lay)
+        theta, theta_hat = lay.names("theta"), lay.names("theta_hat")
+        now = {**{h: c(h) for h in theta_hat}, "norm_err": c("norm_err"), "rel": rel}
         now.update({y: c(y) - c(y_hat) for y, y_hat in pairs})  # the innovation (a pin's, on a log)
 
         def pinned(k):
@@ -361,48 +403,49 @@ class Plots:
             inside = (t >= tp[0]) & (t <= tp[-1])
             return np.where(inside, np.interp(t, tp, pin.traces[k]), now[k])
 
-        vw = snap.variant_window  # each variant's θ̂1, θ̂2, ‖(X̃, z̃)‖ (on a log ‖Y1 − Ŷ1‖)
-        variant = (lambda j: [vw[:, 3 * i + j] for i in range(len(snap.variants))]) if snap.variants else (lambda j: [])
+        vw, nz = snap.variant_window, lay.nz  # each variant's θ̂_i and ‖(X̃, z̃)‖ (on a log ‖Y1 − Ŷ1‖)
+        variant = lambda j: [vw[:, (nz + 1) * i + j] for i in range(len(snap.variants))]  # noqa: E731
         data = {
             "theta": (
                 t,
-                c("theta_1"),
-                c("theta_hat_1"),
-                c("theta_2"),
-                c("theta_hat_2"),
-                pinned("theta_hat_1"),
-                pinned("theta_hat_2"),
-                *(a for pair in zip(variant(0), variant(1)) for a in pair),
+                *(c(n) for pair in zip(theta, theta_hat) for n in pair),
+                *(pinned(h) for h in theta_hat),
+                *(a for i in range(len(snap.variants)) for a in (vw[:, (nz + 1) * i + j] for j in range(nz))),
             ),
-            "state": (t, c("vy"), c("vy_hat"), c("r"), c("r_hat")),
+            "state": (t, *(c(n) for pair in zip(lay.names("X"), lay.names("X_hat")) for n in pair)),
             "err": (
                 t,
                 _log(c("norm_err")),
                 _log(rel),
                 _log(pinned("norm_err")),
                 _log(pinned("rel")),
-                *(_log(a) for a in variant(2)),
+                *(_log(a) for a in variant(nz)),
             ),
             "pe": (t, c("pe_level"), _log(c("pe_level") if on_log else c("lyapunov_V"))),
-            "y": (t, c("Y1_1"), c("Y1_2"), c("Y2_1"), c("Y2_2")),
+            "y": (t, *(c(n) for n in lay.names("Y1") + lay.names("Y2"))),
         }
         z = snap.z_hat if on_log else snap.z
-        mm = 1e3 * np.stack([z[0], snap.z_hat[0], z[1], snap.z_hat[1]])  # readable ticks: -1.2, not -0
+        mm = 1e3 * np.stack([a for i in range(nz) for a in (z[i], snap.z_hat[i])])  # readable ticks: -1.2, not -0
         data["prof"] = (snap.xi, *mm)
         if on_log:
-            base = {"theta": 7, "err": 5}  # the live layout's own series; the variants' follow
-            for name, kept in ON_A_LOG.items():
+            for name, kept in self._kept.items():  # the live layout's own series; the variants' follow
                 d = data[name]
-                data[name] = (*(d[i] for i in kept), *d[base.get(name, len(d)) :])
+                data[name] = (*(d[i] for i in kept), *d[self._live_series[name] :])
             late = t >= TRANSIENT  # after the observer's start transient (a log's run starts at t = 0)
             late = late if late.any() else np.ones_like(late)
             innovation, pinned_innovation = [now[y] for y, _ in pairs], [pinned(y) for y, _ in pairs]
             data["y"] = (t, *_scaled_late(innovation, late, 2), *_scaled_late(pinned_innovation, late, 2))
-            y = [c(n) for n in ("Y1_1", "Y1_2", "Y2_1", "Y2_2", "Y1_hat_1", "Y1_hat_2", "Y2_hat_1", "Y2_hat_2")]
-            y1, y2 = _scaled_late([*y[0:2], *y[4:6]], late, 1), _scaled_late([*y[2:4], *y[6:8]], late, 1)
-            data["measured"] = (t, *y1[:2], *y2[:2], *y1[2:], *y2[2:])
+            y1 = _scaled_late([c(n) for n in lay.names("Y1") + lay.names("Y1_hat")], late, 1)
+            y2 = _scaled_late([c(n) for n in lay.names("Y2") + lay.names("Y2_hat")], late, 1)
+            data["measured"] = (t, *y1[:nz], *y2[:nz], *y1[nz:], *y2[nz:])
         for name, d in data.items():
             self.charts[name].data = d
+
+
+def _unit(lay: Layout, key: str) -> str:
+    """The unit of the model's array ``key`` (its first column's)."""
+    names = lay.names(key)
+    return lay.model.by_name[names[0]].unit if names else ""
 
 
 def _scaled_late(series: list[np.ndarray], late: np.ndarray, groups: int) -> list[np.ndarray]:
@@ -457,7 +500,7 @@ def _s(label: str, stroke: str, width: float = 1.5, dash: tuple | None = None, s
 LEGEND_CSS = (
     ".u-legend .u-marker { width: 20px !important; height: 0 !important; border-width: 2.5px 0 0 0 "
     "!important; background: none !important; vertical-align: middle; } "
-    + ", ".join(f'.u-legend .u-marker[style*="{_rgb(_dashed(c))}"]' for c in (BLUE, RED, HAT, HAT_REAR))
+    + ", ".join(f'.u-legend .u-marker[style*="{_rgb(_dashed(hex_colour(c)))}"]' for c in columns.PALETTE)
     + " { border-top-style: dashed !important; }"
 )
 
@@ -466,16 +509,9 @@ LEGEND_CSS = (
 UNPINNED_CSS = '<style>.u-legend .u-series:has(.u-marker[style*="0.28)"]) { display: none; }</style>'
 
 
-def _innovation(w: np.ndarray, k: int) -> np.ndarray:
-    """‖Y_k − Ŷ_k‖ over both axles, row by row of ring rows ``w``."""
-    return np.linalg.norm(
-        w[:, [COL[f"Y{k}_1"], COL[f"Y{k}_2"]]] - w[:, [COL[f"Y{k}_hat_1"], COL[f"Y{k}_hat_2"]]], axis=1
-    )
-
-
-def _hide(series: tuple, *which: int) -> tuple:
-    """``series`` with those at the indices ``which`` hidden."""
-    return tuple({**sr, "show": False} if i in which else sr for i, sr in enumerate(series))
+def _innovation(lay: Layout, w: np.ndarray, k: int) -> np.ndarray:
+    """‖Y_k − Ŷ_k‖ over the patches, row by row of ring rows ``w``."""
+    return np.linalg.norm(w[:, lay.idx(f"Y{k}")] - w[:, lay.idx(f"Y{k}_hat")], axis=1)
 
 
 def _log(a: np.ndarray) -> np.ndarray:

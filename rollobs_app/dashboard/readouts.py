@@ -10,7 +10,6 @@ import numpy as np
 
 from ..models import base as columns
 from .live import Snapshot
-from .scene import DEFLECTION_SCALE, HAT_RGB, TRUE_RGB
 
 CONVERGED_WITHIN = "2 %"  # how the readouts name core.metrics.CONVERGENCE_TOL
 
@@ -32,14 +31,12 @@ def exact(v: float) -> str:
 
 def rel_theta_err(snap: Snapshot) -> np.ndarray:
     """|θ̂ − θ| / |θ| over the snapshot's window."""
-    return rel_err(
-        np.stack([snap.col("theta_1"), snap.col("theta_2")], axis=1),
-        np.stack([snap.col("theta_hat_1"), snap.col("theta_hat_2")], axis=1),
-    )
+    lay = snap.layout
+    return rel_err(snap.window[:, lay.idx("theta")], snap.window[:, lay.idx("theta_hat")])
 
 
 def rel_err(theta: np.ndarray, theta_hat: np.ndarray) -> np.ndarray:
-    """|θ̂ − θ| / |θ| row by row of (m, 2) arrays."""
+    """|θ̂ − θ| / |θ| row by row of (m, nz) arrays."""
     return np.linalg.norm(theta_hat - theta, axis=1) / np.linalg.norm(theta, axis=1)
 
 
@@ -63,7 +60,7 @@ def status(snap: Snapshot) -> str:
             state = "**at the log's end**"
         return (
             f"### Log · t = {snap.t:.2f} of {snap.t_end:.2f} s\n{state} · `{snap.log}` with "
-            f"`{snap.scenario_name}`'s vehicle and gains"
+            f"`{snap.scenario_name}`'s {snap.layout.model.section} and gains"
         )
     return f"### t = {snap.t:.2f} s\n{state} · `{snap.scenario_name}` · {engine}{rec}"
 
@@ -73,7 +70,7 @@ def _frozen(snap: Snapshot) -> str | None:
     pe, window, limit = snap.value("pe_level"), snap.scenario.run.pe_window, snap.scenario.run.pe_threshold
     if snap.t >= window and pe < limit:  # a whole window without excitation
         return (
-            f"⚠ **θ̂ frozen: the steering no longer excites the tyres** (PE level {pe:.1e} < "
+            f"⚠ **θ̂ frozen: {snap.layout.model.controls.unexcited}** (PE level {pe:.1e} < "
             f"{limit:g} over the last {window:g} s); θ is not identifiable until it does"
         )
     return None
@@ -82,11 +79,13 @@ def _frozen(snap: Snapshot) -> str | None:
 def on_a_log(snap: Snapshot) -> str:
     """The readouts on a measurement log: θ̂ (no truth to compare with), the PE level,
     the innovation, the observer variants', and the 3D view's key."""
-    thh = [snap.value("theta_hat_1"), snap.value("theta_hat_2")]
-    rows = ["| | θ̂ | Y1 − Ŷ1 [m/s] | Y2 − Ŷ2 [m/s²] |", "|---|---|---|---|"]
-    for i, axle in enumerate(("front", "rear")):
-        d1, d2 = (snap.value(f"Y{k}_{i + 1}") - snap.value(f"Y{k}_hat_{i + 1}") for k in (1, 2))
-        rows.append(f"| {axle} | {thh[i]:.3f} | {d1:+.2e} | {d2:+.2e} |")
+    thh = snap.values("theta_hat")
+    d = [snap.values(f"Y{k}") - snap.values(f"Y{k}_hat") for k in (1, 2)]
+    by = snap.layout.model.by_name
+    unit = [by[snap.layout.names(f"Y{k}")[0]].unit for k in (1, 2)]
+    rows = [f"| | θ̂ | Y1 − Ŷ1 [{unit[0]}] | Y2 − Ŷ2 [{unit[1]}] |", "|---|---|---|---|"]
+    for i, patch in enumerate(snap.layout.model.patches):
+        rows.append(f"| {patch.name} | {thh[i]:.3f} | {d[0][i]:+.2e} | {d[1][i]:+.2e} |")
     said = _frozen(snap) or (
         f"A log holds no true θ: θ̂ is judged by its settling, the PE level "
         f"(θ is identifiable above {snap.scenario.run.pe_threshold:g}) and the innovation"
@@ -95,17 +94,24 @@ def on_a_log(snap: Snapshot) -> str:
         "\n".join(rows)
         + f"\n\n{said}  \nPE level = {snap.value('pe_level'):.3g}"
         + variants(snap)
-        + f"\n\n{_scene_key(snap)}"
+        + (f"\n\n{_scene_key(snap)}" if snap.layout.model.scene is not None else "")
     )
 
 
+def _inputs(snap: Snapshot) -> str:
+    """What the model's inputs are, in a word or two (its recording's view of them)."""
+    return snap.layout.model.views.get("inputs", "input").split(" [")[0]
+
+
 def _scene_key(snap: Snapshot) -> str:
-    """The 3D view's key (no true profile on a log)."""
-    truth = f"<span style='color:{hex_colour(TRUE_RGB)}'>**blue = z (truth)**</span>, " if snap.truth else ""
+    """The 3D view's key (no true profile on a log), from the model's scene; "" if it has none."""
+    scene = snap.layout.model.scene
+    if scene is None:
+        return ""
+    truth = f"<span style='color:{hex_colour(columns.FRONT)}'>**blue = z (truth)**</span>, " if snap.truth else ""
     return (
-        f"3D view, from above: steering δ1 = {snap.value('delta_1'):+.3f} rad (red); "
-        f"bristles ×{DEFLECTION_SCALE:g}, {truth}"
-        f"<span style='color:{hex_colour(HAT_RGB)}'>**orange = ẑ (observer)**</span>"
+        f"{scene.key(snap.value)}; bristles ×{scene.deflection_scale:g}, {truth}"
+        f"<span style='color:{hex_colour(columns.HAT)}'>**orange = ẑ (observer)**</span>"
     )
 
 
@@ -114,12 +120,11 @@ def readouts(snap: Snapshot, key: bool = True) -> str:
     (``key``)."""
     if not snap.truth:
         return on_a_log(snap)
-    th = [snap.value("theta_1"), snap.value("theta_2")]
-    thh = [snap.value("theta_hat_1"), snap.value("theta_hat_2")]
+    th, thh = snap.values("theta"), snap.values("theta_hat")
     rows = ["| | θ (true) | θ̂ | error |", "|---|---|---|---|"]
-    for i, axle in enumerate(("front", "rear")):
+    for i, patch in enumerate(snap.layout.model.patches):
         err = 100 * (thh[i] - th[i]) / th[i]
-        rows.append(f"| {axle} | {th[i]:.3f} | {thh[i]:.3f} | {err:+.1f} % |")
+        rows.append(f"| {patch.name} | {th[i]:.3f} | {thh[i]:.3f} | {err:+.1f} % |")
     tol = CONVERGED_WITHIN
     pe = snap.value("pe_level")
     frozen = _frozen(snap)
@@ -143,7 +148,7 @@ def readouts(snap: Snapshot, key: bool = True) -> str:
         "\n".join(rows)
         + f"\n\n{conv}  \n‖(X̃, z̃)‖ = {ne_text}, PE level = {pe:.3g}"
         + variants(snap)
-        + (f"\n\n{_scene_key(snap)}" if key else "")
+        + (f"\n\n{_scene_key(snap)}" if key and snap.layout.model.scene is not None else "")
     )
 
 
@@ -152,23 +157,22 @@ def variants(snap: Snapshot) -> str:
     on a log, which has no truth, θ̂ and the innovation ‖Y1 − Ŷ1‖."""
     if not snap.variants:
         return ""
-    th = np.array([snap.value("theta_1"), snap.value("theta_2")])
+    th = snap.values("theta")
+    patches = snap.layout.model.patches
     head = "\\|θ̂ − θ\\|/\\|θ\\| | ‖(X̃, z̃)‖" if snap.truth else "‖Y1 − Ŷ1‖"
-    rows = [f"\n\n| observer | θ̂ front | θ̂ rear | {head} |", "|---|---|---|---|" + "---|" * snap.truth]
+    names = " | ".join(f"θ̂ {p.name}" for p in patches)
+    rows = [f"\n\n| observer | {names} | {head} |", "|---|" + "---|" * len(patches) + "---|" + "---|" * snap.truth]
     last = snap.variant_window[-1]
-    main = np.array([snap.value("theta_hat_1"), snap.value("theta_hat_2")])
-    off = (
-        snap.value("norm_err")
-        if snap.truth
-        else float(np.linalg.norm([snap.value(f"Y1_{i}") - snap.value(f"Y1_hat_{i}") for i in (1, 2)]))
-    )
-    for name, colour, (t1, t2, ne) in (
+    main = snap.values("theta_hat")
+    off = snap.value("norm_err") if snap.truth else float(np.linalg.norm(snap.values("Y1") - snap.values("Y1_hat")))
+    for name, colour, (*thh, ne) in (
         ("main", "inherit", (*main, off)),
-        *zip(snap.variants, map(hex_colour, columns.VARIANTS), last.reshape(-1, 3)),
+        *zip(snap.variants, map(hex_colour, columns.VARIANTS), last.reshape(-1, len(patches) + 1)),
     ):
-        err = np.linalg.norm(np.array([t1, t2]) - th) / np.linalg.norm(th)
+        err = np.linalg.norm(np.array(thh) - th) / np.linalg.norm(th)
         rows.append(
-            f"| <span style='color:{colour}'>**{name}**</span> | {t1:.3f} | {t2:.3f} | "
+            f"| <span style='color:{colour}'>**{name}**</span> | "
+            + "".join(f"{v:.3f} | " for v in thh)
             + (f"{100 * err:.1f} % | " if snap.truth else "")
             + f"{ne:.2e} |"
         )
@@ -178,11 +182,12 @@ def variants(snap: Snapshot) -> str:
 def log_line(snap: Snapshot) -> str:
     """On a log, the scenario line: the log (its length, rate and source), not the
     simulated scenario's events, which a log does not have."""
-    source = "a recording's δ, Y1 and Y2" if str(snap.log).lower().endswith(".rrd") else "a CSV of δ, Y1 and Y2"
+    u = _inputs(snap)
+    source = f"a recording's {u}, Y1 and Y2" if str(snap.log).lower().endswith(".rrd") else f"a CSV of {u}, Y1 and Y2"
     return (
         f"<small>Measurement log `{snap.log}`: {snap.t_end:.2f} s, {snap.log_samples} samples at "
-        f"{snap.log_rate:.4g} Hz ({source}), with `{snap.scenario_name}`'s vehicle, gains and "
-        "numerics; its friction, steering and sensors are the log's.</small>"
+        f"{snap.log_rate:.4g} Hz ({source}), with `{snap.scenario_name}`'s {snap.layout.model.section}, gains and "
+        f"numerics; its friction, {u} and sensors are the log's.</small>"
     )
 
 

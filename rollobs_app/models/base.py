@@ -32,6 +32,7 @@ GREEN, PURPLE = (42, 157, 75), (122, 60, 200)
 HAT, HAT_REAR = (240, 120, 30), (176, 90, 0)
 GREY = (120, 120, 120)
 DARK = (100, 100, 100)
+PALETTE = (FRONT, REAR, GREEN, PURPLE, HAT, HAT_REAR)  # what a model draws its patches and states in
 VARIANTS = ((190, 40, 160), (140, 86, 75), (0, 150, 136))  # the observer variants' (magenta, brown, teal)
 # a recording's line widths: Rerun draws no dashes, so the truth is thin and the
 # estimate thick where the dashboard draws the truth dashed (in the same colour)
@@ -132,6 +133,41 @@ class InputsTable:
         return tuple(getattr(self, n) for n in self.names())
 
 
+Range = tuple[float, float, float]  # a slider's (lo, hi, step)
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Controls:
+    """The dashboard's words and ranges for a model's controls: its first input's signal
+    (sines on an offset, or the scenario's own), the observer's transport-speed
+    mismatch, and what the frozen warning says has stopped exciting the friction."""
+
+    input_folder: str = "Input"
+    input_unit: str = ""
+    amplitude: Range = (0.0, 1.0, 0.01)
+    omega: Range = (0.2, 12.0, 0.1)  # [rad/s]
+    offset: Range = (-1.0, 1.0, 0.01)
+    offset_label: str = "Offset"
+    offset_hint: str = "A constant added to the signal"
+    speed_ratio: str = "Transport speed mismatch Λ̂/Λ"
+    unexcited: str = "the input no longer excites the contact"
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Scene:
+    """A model's 3D view in the dashboard. ``make(scene, params)`` adds its nodes to a
+    viser scene (the model's package holds that code; nothing of rollobs below the
+    dashboard imports viser) and returns an object whose ``update(snap)`` moves them from
+    a snapshot of the run: its newest row's ``value(name)``, the profiles ``z`` and
+    ``z_hat`` on ``xi``, ``truth`` (false on a log), and the recent ``path``."""
+
+    make: Callable[[Any, Any], Any]
+    camera: tuple[tuple[float, float, float], ...]  # position, look at, up
+    deflection_scale: float  # the drawn bristle deflection per metre of z
+    key: Callable[[Callable[[str], float]], str]  # value(name) → the view's key, in words
+    hint: str  # the reset-view button's hint
+
+
 @dataclasses.dataclass(frozen=True)
 class Model:
     """A system of the paper's class as the application runs it (module doc).
@@ -153,6 +189,8 @@ class Model:
     patch_lengths: Callable[[Any], tuple[float, ...]]  # params → each patch's length [m]
     views: dict[str, str]  # the recording's views of "states", "inputs", "forces": what they show, with units
     defaults: dict = dataclasses.field(default_factory=dict)
+    scene: Scene | None = None  # the dashboard's 3D view (None: plots only)
+    controls: Controls = Controls()  # the dashboard's words and ranges for its controls
 
     @property
     def series(self) -> dict[str, tuple[str, int | None]]:

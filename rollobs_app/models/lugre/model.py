@@ -36,12 +36,14 @@ from ..base import (
     NORMS_AND_PE,
     THIN,
     Column,
+    Controls,
     FrictionTable,
     InputsTable,
     Model,
     Patch,
     stack,
 )
+from .scene import SCENE
 
 Array = np.ndarray
 Steps = tuple[tuple[float, float], ...]
@@ -190,6 +192,17 @@ MODEL = Model(
     patches=(Patch("contact", "", FRONT, HAT, z_scale=5.0, y_tick=10.0),),
     patch_lengths=lambda w: (w.L,),
     views={"states": "V [m/s]", "inputs": "U = ωR [m/s]", "forces": "friction force F [N]"},
+    scene=SCENE,
+    controls=Controls(
+        input_folder="Wheel speed U = ωR",
+        input_unit="m/s",
+        amplitude=(0.0, 2.0, 0.05),
+        offset=(0.0, 40.0, 0.1),
+        offset_label="U offset [m/s]",
+        offset_hint="The wheel's circumferential speed the sines ride on (the car's is V ≈ 20 m/s)",
+        speed_ratio="Speed mismatch V̂0/V0",
+        unexcited="the slip no longer excites the tyre",
+    ),
     defaults={
         "initial": {"X": [20.0], "z": [0.0], "X_hat": [18.0], "z_hat": [0.0], "theta_hat": [0.0]},
         "observer": {"q": 30.0, "rho": 20.0, "psi": 20.0, "Gamma": [2000.0]},

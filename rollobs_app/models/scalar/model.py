@@ -24,6 +24,7 @@ from ..base import (
     NORMS_AND_PE,
     THIN,
     Column,
+    Controls,
     FrictionTable,
     InputsTable,
     Model,
@@ -127,6 +128,9 @@ MODEL = Model(
     patches=(Patch("contact", "", FRONT, HAT, z_scale=1.0, y_tick=10.0),),
     patch_lengths=lambda p: (0.1,),
     views={"states": "x blue", "inputs": "belt speed u", "forces": "friction force F"},
+    controls=Controls(
+        input_folder="Belt speed u", offset_label="u offset", unexcited="the belt no longer excites the contact"
+    ),
     defaults={
         "initial": {"X": [0.8], "z": [0.05], "X_hat": [0.0], "z_hat": [0.0], "theta_hat": [0.0]},
         "observer": {"q": 30.0, "rho": 20.0, "psi": 20.0, "Gamma": [2000.0]},

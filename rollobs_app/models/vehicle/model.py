@@ -20,8 +20,9 @@ import numpy as np
 from ...core.signals import Steering
 from ...core.system import CompiledForm, System, planar_pose
 from ...core.validate import at_most, nonnegative, positive
-from ..base import FRONT, HAT, HAT_REAR, REAR, FrictionTable, InputsTable, Model, Patch, stack
+from ..base import FRONT, HAT, HAT_REAR, REAR, Controls, FrictionTable, InputsTable, Model, Patch, stack
 from .columns import COLUMNS
+from .scene import SCENE
 
 Array = np.ndarray
 Pair = tuple[float, float]
@@ -192,4 +193,15 @@ MODEL = Model(
     ),
     patch_lengths=lambda v: tuple(v.L),
     views={"states": "v_y [m/s] blue, r [rad/s] red", "inputs": "steering δ [rad]", "forces": "tyre forces [N]"},
+    scene=SCENE,
+    controls=Controls(
+        input_folder="Steering (front)",
+        input_unit="rad",
+        amplitude=(0.0, 0.15, 0.005),
+        offset=(-0.1, 0.1, 0.002),
+        offset_label="Manual δ [rad]",
+        offset_hint="A constant front steering angle added to the signal",
+        speed_ratio="Speed mismatch v̂x/vx",
+        unexcited="the steering no longer excites the tyres",
+    ),
 )

@@ -1,9 +1,11 @@
-"""The 3D view, seen from above: the single-track vehicle in its own frame (heading
+"""The vehicle's 3D view in the dashboard, seen from above: the single-track vehicle in its own frame (heading
 up the screen), its steering angle, both contact patches with their bristles, the
 truth z(ξ) and the estimate ẑ(ξ) in two colours, and the recent path.
 
-Every scene node is made once in ``VehicleScene.__init__``; ``update`` only moves
-points (viser ``docs/performance_tips.rst``). The patches are drawn magnified: the
+The dashboard gives it viser's scene and a snapshot of the run (``update``: the
+newest row's ``value(name)``, the profiles ``z``, ``z_hat`` on ``xi``, ``truth``, the
+recent ``path``). Every scene node is made once in ``VehicleScene.__init__``;
+``update`` only moves points (viser ``docs/performance_tips.rst``). The patches are drawn magnified: the
 0.1 m patch spans the drawn tyre (``PATCH_DRAWN`` m) and a deflection z is drawn as
 ``DEFLECTION_SCALE`` · z, clipped at ``DEFLECTION_CLIP`` (the paper's initial
 z = 0.3 m would otherwise leave the screen).
@@ -13,11 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..models import base as columns
-from .live import COL, Snapshot
+from .. import base
 
-TRUE_RGB = columns.FRONT  # truth z: blue
-HAT_RGB = columns.HAT  # estimate ẑ: orange
+TRUE_RGB = base.FRONT  # truth z: blue
+HAT_RGB = base.HAT  # estimate ẑ: orange
 BODY_RGB = (70, 70, 80)
 PATH_RGB = (120, 160, 120)
 PATCH_DRAWN = 0.9  # [m] drawn length of a contact patch
@@ -118,16 +119,15 @@ class VehicleScene:
             out.append(np.stack([tip[:-1], tip[1:]], axis=1))
         return np.concatenate(out)
 
-    def update(self, snap: Snapshot) -> None:
-        row = snap.row
-        U = (row[COL["delta_1"]], row[COL["delta_2"]])
+    def update(self, snap) -> None:
+        U = (snap.value("delta_1"), snap.value("delta_2"))
         self.wheels.points = _lift(self._wheels(*U))
         self.steer.points = _lift(self._steer(U[0]))
         self.true.visible = snap.truth  # a log has no true profile
         if snap.truth:
             self.true.points = _lift(self._bristles(snap.z, snap.xi, U), Z + 0.01)
         self.hat.points = _lift(self._bristles(snap.z_hat, snap.xi, U), Z + 0.02)
-        psi, x, y = row[COL["heading"]], row[COL["x"]], row[COL["y"]]
+        psi, x, y = (snap.value(n) for n in ("heading", "x", "y"))
         to_car = _rot(-psi)
         # the ground moves under the car: a world-fixed grid, shifted modulo its period
         off = -(np.array([x, y]) % 5.0) @ to_car.T
@@ -140,3 +140,17 @@ class VehicleScene:
             pts[-len(rel) :] = rel
             pts[: PATH_POINTS - len(rel)] = rel[0]
         self.path.points = _lift(np.stack([pts[:-1], pts[1:]], axis=1), 0.0)
+
+
+def key(value) -> str:
+    """The 3D view's key, from the newest row's ``value(name)``."""
+    return f"3D view, from above: steering δ1 = {value('delta_1'):+.3f} rad (red)"
+
+
+SCENE = base.Scene(
+    make=lambda scene, vehicle: VehicleScene(scene, *vehicle.l),
+    camera=((-0.3, 0.0, 6.0), (-0.3, 0.0, 0.0), (1.0, 0.0, 0.0)),  # position, look at, up: the car from above
+    deflection_scale=DEFLECTION_SCALE,
+    key=key,
+    hint="The car from above, as at the start (for this page)",
+)
