@@ -661,12 +661,12 @@ def test_on_a_log_the_innovation_plot_a_pin_re_run_from_the_start_record_and_for
     for k, (y, y_hat) in enumerate(
         (("Y1_1", "Y1_hat_1"), ("Y1_2", "Y1_hat_2"), ("Y2_1", "Y2_hat_1"), ("Y2_2", "Y2_hat_2"))
     ):
-        want = ring[:, lv.COL[y]] - ring[:, lv.COL[y_hat]]
+        want = ring[:, d.live.layout.col[y]] - ring[:, d.live.layout.col[y_hat]]
         np.testing.assert_allclose(np.asarray(innovation[k])[late], want[late], rtol=1e-12)  # drawn as it is
     scale = "([id, key]) => { const s = window.__viserTestpoints.uplots[id].chart.scales[key]; return [s.min, s.max]; }"
     y2 = measured.Y2[measured.t >= plots.TRANSIENT]
     lo, hi = p.page.evaluate(scale, [uuid_of(d.p_measured), "y2"])
-    early = ring[ring[:, 0] < plots.TRANSIENT][:, [lv.COL[c] for c in ("Y2_1", "Y2_2", "Y2_hat_1", "Y2_hat_2")]]
+    early = ring[ring[:, 0] < plots.TRANSIENT][:, [d.live.layout.col[c] for c in ("Y2_1", "Y2_2", "Y2_hat_1", "Y2_hat_2")]]
     assert np.abs(early).max() > 10 * max(abs(lo), abs(hi))  # the start transient, which the scale leaves out
     assert lo >= y2.min() - 0.2 * np.ptp(y2) and hi <= y2.max() + 0.2 * np.ptp(y2)  # scaled without it
     # a pin, then Γ ×10 from the log's start, at its end: flat out back to t = 3, the pin drawn
@@ -737,7 +737,7 @@ def test_the_lugre_wheel_has_its_own_controls_plots_and_scene_and_theta_hat_foll
     assert d.scene is not None and d.view_btn.visible
     p.tab("Tune")
     assert p.wait(lambda: "Wheel speed U = ωR" in _text(p))
-    assert "V [m/s] against their estimates" in _text(p)
+    assert "V [m/s] against its estimate" in _text(p)
     x, *profiles = p.plot(d.p_prof)
     assert len(profiles) == 2  # z and ẑ of the one patch
     assert p.wait(lambda: d.live.latest.t > 4.5)  # after the road turned wet
