@@ -20,7 +20,6 @@ from playwright.sync_api import sync_playwright  # noqa: E402
 from rollobs_app import scenario as sc  # noqa: E402
 from rollobs_app.bench import browser as chromium  # noqa: E402
 from rollobs_app.bench.browser import free_port, port_is_free  # noqa: E402
-from rollobs_app.dashboard import live as lv  # noqa: E402
 from rollobs_app.dashboard import plots, readouts  # noqa: E402
 from rollobs_app.dashboard.app import Dashboard  # noqa: E402
 from rollobs_app.dashboard.guard import uuid_of  # noqa: E402
@@ -666,7 +665,8 @@ def test_on_a_log_the_innovation_plot_a_pin_re_run_from_the_start_record_and_for
     scale = "([id, key]) => { const s = window.__viserTestpoints.uplots[id].chart.scales[key]; return [s.min, s.max]; }"
     y2 = measured.Y2[measured.t >= plots.TRANSIENT]
     lo, hi = p.page.evaluate(scale, [uuid_of(d.p_measured), "y2"])
-    early = ring[ring[:, 0] < plots.TRANSIENT][:, [d.live.layout.col[c] for c in ("Y2_1", "Y2_2", "Y2_hat_1", "Y2_hat_2")]]
+    y2_columns = [d.live.layout.col[c] for c in ("Y2_1", "Y2_2", "Y2_hat_1", "Y2_hat_2")]
+    early = ring[ring[:, 0] < plots.TRANSIENT][:, y2_columns]
     assert np.abs(early).max() > 10 * max(abs(lo), abs(hi))  # the start transient, which the scale leaves out
     assert lo >= y2.min() - 0.2 * np.ptp(y2) and hi <= y2.max() + 0.2 * np.ptp(y2)  # scaled without it
     # a pin, then Γ ×10 from the log's start, at its end: flat out back to t = 3, the pin drawn
@@ -780,3 +780,16 @@ def test_a_recording_is_replayed_with_its_own_model_and_refused_by_another(serve
     p = page(replay)
     p.page.wait_for_selector(".uplot canvas")
     assert p.wait(lambda: len(p.plot(replay.p_theta)[0]) > 10)
+
+
+def test_the_example_model_file_is_served_with_its_own_plots(serve, page):
+    from rollobs_app.scenario import command_line_scenario
+
+    d = serve(command_line_scenario(None, str(ROOT / "examples" / "my_model.py")))
+    p = page(d)
+    p.page.wait_for_selector(".uplot canvas")
+    assert d.scene is None and len(d.theta) == len(d.model.patches)
+    assert p.wait(lambda: len(p.plot(d.p_theta)[0]) > 20)
+    t, *series = p.plot(d.p_theta)
+    assert len(series) == 3 * len(d.model.patches)  # θ, θ̂ and the pin's θ̂ of each patch
+    assert p.wait(lambda: d.live.latest.t > 0.5) and np.isfinite(d.live.latest.values("theta_hat")).all()

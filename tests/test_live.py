@@ -360,6 +360,12 @@ def served(*argv) -> tuple[int, str]:
 
 
 @pytest.mark.integration
+def test_serve_takes_a_model_file_and_the_models_scenarios():
+    assert served("serve", "--model", str(ROOT / "examples" / "my_model.py")) == (0, "")
+    assert served("serve", "lugre_gentle_braking") == (0, "")
+
+
+@pytest.mark.integration
 def test_serve_on_a_log_prints_the_url_and_stops_cleanly():
     code, err = served(
         "serve", "--scenario", "paper_mu_split", "--log", str(ROOT / "tests" / "data" / "synthetic_log.csv")

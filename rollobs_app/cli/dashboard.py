@@ -8,8 +8,8 @@ import time
 from pathlib import Path
 
 from ..errors import UserError
-from ..scenario import load, resolve
-from .common import SCENARIO_HELP, note, sigterm_as_interrupt
+from ..scenario import command_line_scenario
+from .common import SCENARIO_HELP, add_model, note, sigterm_as_interrupt
 
 COMPILE_NOTE_EVERY = 10.0  # [s] between the terminal's lines on a compilation in progress
 
@@ -22,8 +22,13 @@ def add_parser(sub) -> None:
         "starts when the first browser opens the page (unless --paused or --lecture); "
         "every tab shares it. Ctrl-C stops the server.",
     )
-    s.add_argument("scenario", nargs="?", default="paper_mu_split", help=f"{SCENARIO_HELP} (default: paper_mu_split)")
+    s.add_argument(
+        "scenario",
+        nargs="?",
+        help=f"{SCENARIO_HELP} (default: paper_mu_split; with --model, the model's default scenario)",
+    )
     add_net(s)
+    add_model(s, "the dashboard")
     s.add_argument(
         "--paused",
         action="store_true",
@@ -70,10 +75,13 @@ def add_net(p) -> None:
 
 def cmd_serve(args) -> int:
     if args.scenario_opt is not None:
-        if args.scenario not in ("paper_mu_split", args.scenario_opt):
+        if args.scenario not in (None, args.scenario_opt):
             raise UserError(f"serve: two scenarios, {args.scenario} and --scenario {args.scenario_opt}")
         args.scenario = args.scenario_opt
-    load(resolve(args.scenario))  # a bad scenario is a one-line error before any server starts
+    if args.scenario is None and args.model is None:
+        args.scenario = "paper_mu_split"
+    # a bad scenario is a one-line error before any server starts
+    scenario = command_line_scenario(args.scenario, args.model)
     if args.record is not None:
         if args.log is not None:
             raise UserError("serve: --record records the simulated plant; on a log, `rollobs estimate LOG --rrd FILE`")
@@ -82,7 +90,8 @@ def cmd_serve(args) -> int:
         except OSError as e:
             raise UserError(f"--record {args.record}: cannot create the directory: {e.strerror}") from None
     return serve(
-        args.scenario,
+        scenario,
+        name=Path(args.scenario).stem if args.scenario else None,
         host=args.host,
         port=args.port,
         running=not args.paused,
@@ -126,7 +135,8 @@ def play(args) -> int:
 
 
 def serve(
-    scenario: str | None = "paper_mu_split",
+    scenario=None,
+    name: str | None = None,
     host: str = "127.0.0.1",
     port: int = 8080,
     replay: str | None = None,
@@ -139,7 +149,8 @@ def serve(
     """Run the dashboard until Ctrl-C (the ``rollobs serve``/``replay`` command);
     ``running``: from the first browser's connection on; ``record``: a directory,
     recording on from the start (files written there); ``lecture``: lecture mode.
-    ``scenario`` None: the recording's to ``replay``."""
+    ``scenario``: a ``Scenario``, a bundled name or a file (None: ``paper_mu_split``, or
+    the recording's to ``replay``); ``name``: what the page calls it."""
     from ..dashboard.app import Dashboard
 
     if host not in ("127.0.0.1", "localhost", "::1"):
@@ -154,6 +165,7 @@ def serve(
     with sigterm_as_interrupt():
         dash = Dashboard(
             scenario,
+            name=name,
             host=host,
             port=port,
             replay=replay,
