@@ -793,3 +793,23 @@ def test_the_example_model_file_is_served_with_its_own_plots(serve, page):
     t, *series = p.plot(d.p_theta)
     assert len(series) == 3 * len(d.model.patches)  # θ, θ̂ and the pin's θ̂ of each patch
     assert p.wait(lambda: d.live.latest.t > 0.5) and np.isfinite(d.live.latest.values("theta_hat")).all()
+
+
+def test_the_comparison_table_has_a_row_per_observer_and_the_pin_and_downloads(serve, page, tmp_path):
+    d = serve(speed=4.0)
+    d.live.edit("observer.variant", [{"name": "Γ ×10", "Gamma": [5e4, 5e4]}])
+    p = page(d)
+    assert p.wait(lambda: d.live.latest.variants == ("Γ ×10",) and d.live.latest.t > 1.0)
+    d.pin_now()
+    p.page.get_by_text("Comparison table").first.click()
+    p.click("Compute the table")
+    assert p.wait(lambda: "**pinned**" in d.table_md.content, timeout=120.0)
+    body = lambda: p.page.inner_text("body")  # noqa: E731
+    assert p.wait(lambda: "Γ ×10" in body() and "phase 2" in body() and "pinned" in body())
+    assert [r["observer"] for r in d.table] == ["main", "Γ ×10", "pinned"]
+    with p.page.expect_download() as dl:
+        p.click("Download table (CSV)")
+    path = tmp_path / "table.csv"
+    dl.value.save_as(path)
+    lines = path.read_text().splitlines()
+    assert len(lines) == 4 and lines[0].startswith("observer,status,t_conv_since_change_1")

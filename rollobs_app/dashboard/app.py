@@ -43,7 +43,7 @@ from ..models.base import VARIANTS
 from ..scenario import Scenario, ScenarioError, bundled, load, resolve, to_dict
 from ..scenario.schema import MAX_VARIANTS
 from ..scenario.schema import VARIANT_GAINS as GAINS
-from . import readouts
+from . import compare, readouts
 from .assets import help_markdown
 from .guard import KEYS_STAY_IN_CONTROLS, on_upload_start, uuid_of
 from .guard import install as install_guard
@@ -286,6 +286,8 @@ class Dashboard:
         self._synced: tuple | None = None
         self._md_cache: dict[int, str] = {}
         self._pin: Pin | None = None
+        self.table: list[dict] = []  # the comparison table's rows, once computed
+        self._table_thread: threading.Thread | None = None
         self._theta_touched = [0.0] * len(self.model.patches)
         self._theta_shown: np.ndarray | None = None
         self.frames = 0  # UI frames pushed (for tests and the bench)
@@ -486,6 +488,19 @@ class Dashboard:
         self.pin_md = gui.add_markdown("", visible=False)
         self.unpin_btn = gui.add_button("Clear pin", color="gray", visible=False)
         self.unpin_btn.on_click(self._on_unpin)
+        with gui.add_folder("Comparison table", expand_by_default=False):
+            gui.add_markdown(
+                "<small>The figures `rollobs sweep` reports, for the main observer and each variant "
+                "with the settings now, from t = 0 to the scenario's end, and for the pinned run "
+                "(from what the pin keeps: 20 samples a second, then the last minute at 100).</small>"
+            )
+            self.table_btn = gui.add_button("Compute the table", icon=viser.Icon.TABLE)
+            self.table_btn.on_click(lambda e: self.compute_table())
+            self.table_md = gui.add_markdown("")
+            self.table_csv_btn = gui.add_button(
+                "Download table (CSV)", icon=viser.Icon.FILE_SPREADSHEET, color="gray", disabled=True
+            )
+            self.table_csv_btn.on_click(self._on_table_csv)
         self.view_btn = gui.add_button(
             "Reset the 3D view",
             icon=viser.Icon.CAMERA,
@@ -874,6 +889,40 @@ class Dashboard:
             return
         self._pin = pin_of(*(pb.pin_rows(snap.t) if pb is not None else self.live.request(LiveRun.pin_rows)), snap)
         self._show_pin_controls(True)
+
+    def compute_table(self) -> threading.Thread | None:
+        """The comparison table (``dashboard.compare``), computed in a thread of its own
+        (the runs of the observers) and shown when done; the thread, or None if one runs."""
+        if self._table_thread is not None and self._table_thread.is_alive():
+            return None
+        scenario, pin = self.live.scenario, self._pin
+
+        def work() -> None:
+            self.table_btn.disabled = True
+            self.table_md.content = (
+                f"Running {1 + len(scenario.observer.variant)} observer(s) to t = {scenario.run.duration:g} s…"
+            )
+            try:
+                rows = compare.observer_rows(scenario) + ([compare.pin_row(pin)] if pin is not None else [])
+            except Exception as e:  # a diverging variant, a scenario that cannot batch: said, the server goes on
+                self.table_md.content = f"⚠ Not computed: {html.escape(f'{type(e).__name__}: {e}')}"
+                return
+            finally:
+                self.table_btn.disabled = False
+            self.table = compare.table(rows)
+            colours = dict(zip((v.name for v in scenario.observer.variant), map(readouts.hex_colour, VARIANTS)))
+            self.table_md.content = compare.markdown(self.table, colours)
+            self.table_csv_btn.disabled = False
+
+        self._table_thread = threading.Thread(target=work, name="rollobs-table", daemon=True)
+        self._table_thread.start()
+        return self._table_thread
+
+    def _on_table_csv(self, event) -> None:
+        if event.client is not None and self.table:
+            event.client.send_file_download(
+                "rollobs-comparison.csv", compare.csv_bytes(self.table), save_immediately=True
+            )
 
     def _on_compare(self, event) -> None:
         self.pin_now()
