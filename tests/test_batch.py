@@ -236,6 +236,10 @@ def test_sweep_command_writes_one_row_per_variation(tmp_path):
         "theta_hat_err_final_2",
         "theta_hat_relerr_final",
         "rms_theta_hat_err_last_1s",
+        "theta_hat_bias_1_1",
+        "theta_hat_bias_1_2",
+        "theta_hat_bias_2_1",
+        "theta_hat_bias_2_2",
     ]
     rows = [dict(zip(header, line.split(","))) for line in lines[1:]]
     assert len(rows) == 6

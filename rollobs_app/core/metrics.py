@@ -40,6 +40,18 @@ def convergence_times(traj: Trajectory, tol: float = CONVERGENCE_TOL) -> list[di
     return out
 
 
+def phase_bias(traj: Trajectory, window: float = 1.0) -> list[np.ndarray]:
+    """Per constant-θ phase: θ̂'s bias, the mean of (θ̂_i − θ_i)/θ_i over the phase's
+    last ``window`` seconds (all of it if shorter), one value per component."""
+    out = []
+    for i0, i1 in phases(traj):
+        t = traj.t[i0:i1]
+        last = t >= t[-1] - window - 1e-9
+        theta, theta_hat = traj.theta[i0:i1][last], traj.theta_hat[i0:i1][last]
+        out.append(np.mean((theta_hat - theta) / theta, axis=0))
+    return out
+
+
 def settle_time(traj: Trajectory, fraction: float = 0.01) -> float | None:
     """The time after which norm_err stays below ``fraction`` of its initial value."""
     e = traj.norm_err

@@ -30,7 +30,7 @@ class Problem:
     """Everything one run needs, for a ``System`` of the paper's class. Arrays may
     carry the system's batch axis B. Built by ``scenario.problem_batch`` from scenarios."""
 
-    system: System
+    system: System  # the plant's
     inputs: Callable[[float], tuple[Array, Array]]  # t → U, dU/dt, each (B, nU)
     theta: Schedule  # true θ(t), (B, nz)
     X0: Array  # (nX,)
@@ -59,10 +59,18 @@ class Problem:
     alpha_V: float = 1.0
     engine: Engine = "auto"  # numba where the problem allows it (core.compiled), else NumPy
     measured: Measured | None = None  # a log of U, Y1, Y2: no plant, the observer runs on it
+    # the model the estimator and the observer run (its A1, A2, G1, G2, Λ, Σ, K1..K3, h1,
+    # h2), when it is not the plant's: a model error (docs/model-error.md); None: the plant's
+    observer_system: System | None = None
 
     def __post_init__(self) -> None:
+        obs = self.observer_system
+        if obs is not None and (obs.batch, obs.nX, obs.nz, obs.nU) != (self.system.batch, *self.sizes):
+            raise InvalidField(
+                "observer_system", f"must have the plant's batch and sizes {(self.system.batch, *self.sizes)}"
+            )
         try:
-            check_hurwitz(self.system, np.asarray(self.L1))
+            check_hurwitz(self.observed, np.asarray(self.L1))
         except SystemDataError as e:
             raise InvalidField("L1", str(e)) from None
         for name in ("rho", "psi"):
@@ -71,7 +79,7 @@ class Problem:
         G = np.asarray(self.Gamma)
         if not np.allclose(G, np.swapaxes(G, -1, -2)) or np.any(np.linalg.eigvalsh(G) <= 0):
             raise InvalidField("Gamma", "must be symmetric positive definite")
-        if self.scheme == "characteristics" and not self.system.sigma_diagonal:
+        if self.scheme == "characteristics" and not (self.system.sigma_diagonal and self.observed.sigma_diagonal):
             raise InvalidField("scheme", "the characteristics scheme needs a diagonal Sigma; use 'upwind'")
         if self.measured is not None and self.measured.batch != self.batch:
             raise InvalidField(
@@ -104,6 +112,8 @@ class Problem:
             return "its pose has no compiled form"
         if sys_.nz > 2:
             return f"it has {sys_.nz} transport components (the compiled engine takes 1 or 2)"
+        if self.observer_system is not None:
+            return "its observer runs a model of its own, not the plant's ([observer.model])"
         return None
 
     def on_log(self, measured: Measured) -> Problem:
@@ -121,6 +131,15 @@ class Problem:
         return self.system.batch or 1
 
     @property
+    def sizes(self) -> tuple[int, int, int]:
+        return self.system.nX, self.system.nz, self.system.nU
+
+    @property
+    def observed(self) -> System:
+        """The model the estimator and the observer run: ``observer_system``, else the plant's."""
+        return self.system if self.observer_system is None else self.observer_system
+
+    @property
     def lambda_hat(self) -> Array:
         return self.system.Lambda if self.Lambda_hat is None else np.asarray(self.Lambda_hat)
 
@@ -130,8 +149,10 @@ class Problem:
         order 2) with the characteristics scheme, 0 (explicit Euler) with upwind."""
         return 0.5 if self.scheme == "characteristics" else 0.0
 
-    def transport(self, Lambda: Array):
-        sys_ = self.system
+    def transport(self, Lambda: Array, system: System | None = None):
+        """The grid of a transport at the speeds ``Lambda``, with the force kernels of
+        ``system`` (None: the plant's)."""
+        sys_ = self.system if system is None else system
         common = dict(
             K1=sys_.K1,
             K2=sys_.K2,

@@ -85,7 +85,11 @@ class Simulation:
 
     def use_engine(self, engine: str, report=None) -> None:
         """Step on "numpy" or "numba" from now on (at a step boundary; the state carries
-        over exactly). ``report`` hears "compiling (first run only)…" if numba compiles."""
+        over exactly). ``report`` hears "compiling (first run only)…" if numba compiles.
+        "numba" on a problem it cannot run (a retune gave the observer a model of its
+        own, ``Problem.not_compiled``) stays on NumPy."""
+        if engine == "numba" and self.problem.not_compiled():
+            engine = "numpy"
         if engine == self.engine:
             return
         if engine == "numpy":
@@ -102,17 +106,17 @@ class Simulation:
         return _batched(p.noise_Y1, self.B, (nz,)), _batched(p.noise_Y2, self.B, (nz,))
 
     def _setup(self, p: Problem) -> None:
-        sys_ = p.system
+        sys_, obs = p.system, p.observed
         B, nX, nz = self.B, sys_.nX, sys_.nz
         self.h = p.dt
         self.T = p.transport(sys_.Lambda)
-        self.T_hat = p.transport(p.lambda_hat)
+        self.T_hat = p.transport(p.lambda_hat, obs)
         self.L1 = _batched(p.L1, B, (nX, nz))
         # substeps follow the plant's local error; a log has no plant and its own sampling
         self.kmax = (
             largest_power_of_two_dividing(p.segments_per_step) if self.T.order == 2 and p.measured is None else 1
         )
-        self.vartheta_matrices = VarthetaMatrices(sys_.A1, sys_.A1 + self.L1 @ sys_.A2, self.h, self.kmax, p.vartheta)
+        self.vartheta_matrices = VarthetaMatrices(sys_.A1, obs.A1 + self.L1 @ obs.A2, self.h, self.kmax, p.vartheta)
         self.estimator = Estimator(
             _batched(p.rho, B, (1,)), _batched(p.psi, B, (1,)), _batched(p.Gamma, B, (nz, nz)), p.vartheta
         )
@@ -252,7 +256,7 @@ class Simulation:
         self._err = s.err if s.has_err[0] else None
         self._k_last = s.k_last
         self._pose_rate = p.pose_rate if p.has_pose_rate.all() else None
-        sys_ = self.problem.system
+        sys_ = self.problem.observed
         vm = sys_.h2_inv(p.Y1)
         plant = (
             None
@@ -275,27 +279,28 @@ class Simulation:
 
     # --- the point at a step's start ------------------------------------------------
     def _point(self, t: float, theta: Array, U: Array, U_rate: Array, measured: tuple | None) -> dict:
-        sys_ = self.problem.system
+        sys_, osys = self.problem.system, self.problem.observed
         log = self.problem.measured
         if log is not None:  # no plant: the measurements are read
-            pl, m = None, ob.estimator_inputs(sys_, self.estimator, *log.read(t))
+            pl, m = None, ob.estimator_inputs(osys, self.estimator, *log.read(t))
         else:
             pl = pt.plant(sys_, self.T, self.X, self.z, U, theta)
             m = (
                 self._measure(t, pl, U_rate, theta)
                 if measured is None
-                else ob.estimator_inputs(sys_, self.estimator, *measured)
+                else ob.estimator_inputs(osys, self.estimator, *measured)
             )
-        obs = ob.observer(sys_, self.T_hat, self.L1, m, self.z_hat, U, self.est.theta_hat)
+        obs = ob.observer(osys, self.T_hat, self.L1, m, self.z_hat, U, self.est.theta_hat)
         return dict(theta=theta, U=U, plant=pl, obs=obs)
 
     def _measure(self, t: float, pl: dict, U_rate: Array, theta: Array) -> dict:
-        sys_ = self.problem.system
+        """The plant's measurements at ``pl`` (through the sensor) as the observer reads them."""
+        sys_, osys = self.problem.system, self.problem.observed
         Y1, Y2, phi = pt.exact_measurements(sys_, pl, U_rate, theta)
         measured = self.sensor.read(t, Y1, Y2)
-        if measured is None:
+        if measured is None and osys is sys_:  # exact, on the plant's model: its v, Σ(v), phi
             return ob.estimator_inputs(sys_, self.estimator, Y1, Y2, pl["v"], pl["S"], phi)
-        return ob.estimator_inputs(sys_, self.estimator, *measured)
+        return ob.estimator_inputs(osys, self.estimator, *((Y1, Y2) if measured is None else measured))
 
     def _begin(self) -> dict:
         """The point at the current time; the end point of the last step unless the
@@ -373,12 +378,12 @@ class Simulation:
         return True
 
     def _substep(self, k: int, j: int) -> bool:
-        p, sys_ = self.problem, self.problem.system
+        p = self.problem
         h = self.h / k
         t1 = self.n * self.h + (j + 1) * h
         U1, U1_rate = p.inputs(t1)
         if p.measured is not None:  # no plant: the measurements are read
-            m1 = ob.estimator_inputs(sys_, self.estimator, *p.measured.read(t1))
+            m1 = ob.estimator_inputs(p.observed, self.estimator, *p.measured.read(t1))
             X1, z1, p1 = self.X, self.z, None
         else:
             X1, z1, p1, m1 = self._plant_substep(k, h, t1, U1, U1_rate)
@@ -414,8 +419,8 @@ class Simulation:
     ) -> None:
         """The estimator and the observer over one substep, on the measurements m1 (from
         the plant or a log), and the step's state committed; status "diverged" if a
-        value is not finite."""
-        p, sys_ = self.problem, self.problem.system
+        value is not finite. The observer runs its own model (``Problem.observed``)."""
+        p, sys_ = self.problem, self.problem.observed
         s0 = self._start
         o0 = s0["obs"]
         e0 = self.est
@@ -435,7 +440,7 @@ class Simulation:
             self.status = "diverged"
             self.message = f"diverged at t = {t1:.6g} s"
             return
-        pose = sys_.pose
+        pose = p.system.pose
         if pose is not None and p1 is not None:  # Heun, display only; the end rate is reused as the next start
             d0 = self._pose_rate if self._pose_rate is not None else pose(self.X, self.pose)
             d1 = pose(X1, self.pose + h * d0)
@@ -478,8 +483,8 @@ class Simulation:
 
     def _predicted(self, U: Array) -> tuple[Array, Array]:
         """Ŷ1, Ŷ2: the boundary measurements (eq:Y1, eq:Y2) of a plant in the observer's
-        state X̂, ẑ with θ = θ̂ (docs/logs.md)."""
-        sys_ = self.problem.system
+        state X̂, ẑ with θ = θ̂ (docs/logs.md), on the observer's model."""
+        sys_ = self.problem.observed
         theta_hat = self.est.theta_hat
         pl = pt.plant(sys_, self.T_hat, self.X_hat, self.z_hat, U, theta_hat)
         Y1, Y2, _ = pt.exact_measurements(sys_, pl, self.problem.inputs(self.t)[1], theta_hat)

@@ -37,17 +37,21 @@ def problem_batch(scenarios: list) -> Problem:
     if any(s.model != first.model for s in scenarios):
         raise ScenarioError("model.name: must be the same for every run of a batch")
     system = model.system([s.plant for s in scenarios])
+    # the observer's own model ([observer.model]), where a member's is not the plant's
+    wrong = any(s.observed != s.plant for s in scenarios)
+    observed = model.system([s.observed for s in scenarios]) if wrong else None
     L1 = []
-    for s in scenarios:
+    for s in scenarios:  # a gain from q is designed on the observer's model
         if s.observer.L1 is not None:
             L1.append(np.array(s.observer.L1, dtype=float))
         else:
-            L1.append(observer_gain_from_q(model.system([s.plant]), s.observer.q)[0])
+            L1.append(observer_gain_from_q(model.system([s.observed]), s.observer.q)[0])
     num, run = first.numerics, first.run
     ob = lambda name: np.array([getattr(s.observer, name) for s in scenarios])  # noqa: E731
     ini = lambda name: np.array([getattr(s.initial, name) for s in scenarios], dtype=float)  # noqa: E731
     return Problem(
         system=system,
+        observer_system=observed,
         inputs=SteeringBank([s.steering.signals for s in scenarios], ramp=[s.steering.ramp for s in scenarios]),
         theta=Schedule([s.friction.schedules for s in scenarios]),
         X0=ini("X"),
@@ -59,7 +63,7 @@ def problem_batch(scenarios: list) -> Problem:
         rho=ob("rho")[:, None],
         psi=ob("psi")[:, None],
         Gamma=ob("Gamma")[:, :, None] * np.eye(system.nz),
-        Lambda_hat=system.Lambda * ob("vx_hat_ratio")[:, None],
+        Lambda_hat=(system if observed is None else observed).Lambda * ob("vx_hat_ratio")[:, None],
         scheme=num.scheme,
         dt=num.dt,
         segments_per_step=num.segments_per_step,

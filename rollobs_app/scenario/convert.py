@@ -3,13 +3,17 @@
 ``build(cls, data, path)`` checks every key and value against ``cls``'s fields and
 raises ``ScenarioError`` with one line naming the key path; ``plain(obj)`` is the way
 back (a ``None`` field is left out). ``types`` puts other classes in the place of a
-field's declared one (the model's tables of a scenario), and ``rename`` gives a field
-the key it has in the data. Nothing here knows the scenario's tables.
+field's declared one (the model's tables of a scenario; a dotted name reaches into a
+table, ``observer.model``), and ``rename`` gives a field the key it has in the data.
+``partial(cls)`` is ``cls`` with every key optional (an override of some of its keys).
+Nothing here knows the scenario's tables.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import functools
 import math
 import types as _types
 import typing
@@ -29,7 +33,37 @@ def field_names(cls: type) -> set[str]:
 
 def hints(cls: type, types: dict[str, type] | None = None) -> dict[str, Any]:
     names = field_names(cls)
-    return {k: v for k, v in typing.get_type_hints(cls).items() if k in names} | (types or {})
+    own = {k: v for k, v in (types or {}).items() if "." not in k}
+    return {k: v for k, v in typing.get_type_hints(cls).items() if k in names} | own
+
+
+def inner(types: dict[str, type] | None, name: str) -> dict[str, type] | None:
+    """The part of ``types`` that reaches into field ``name``'s table."""
+    head = f"{name}."
+    return {k[len(head) :]: v for k, v in (types or {}).items() if k.startswith(head)} or None
+
+
+def unknown(key: str, known) -> str:
+    """ "unknown key", with the closest known key and the known ones."""
+    close = difflib.get_close_matches(key, list(known), n=1)
+    hint = f"did you mean {close[0]!r}? " if close else ""
+    return f"unknown key ({hint}known here: {', '.join(known)})"
+
+
+@functools.cache
+def partial(cls: type) -> type:
+    """``cls`` (a dataclass) with every field optional, None by default, its tables
+    partial too: what a table that overrides some of ``cls``'s keys holds."""
+    tps = hints(cls)
+    return dataclasses.make_dataclass(
+        f"Partial{cls.__name__}",
+        [
+            (f.name, partial(tps[f.name]) if dataclasses.is_dataclass(tps[f.name]) else tps[f.name] | None, None)
+            for f in fields(cls)
+        ],
+        frozen=True,
+        kw_only=True,
+    )
 
 
 def build(cls: type, data: Any, path: str, types: dict[str, type] | None = None, rename: dict | None = None):
@@ -43,9 +77,8 @@ def build(cls: type, data: Any, path: str, types: dict[str, type] | None = None,
     kwargs = {}
     for key, value in data.items():
         if key not in field_of:
-            known = ", ".join(key_of.values())
-            raise ScenarioError(f"{path}{key}: unknown key (known here: {known})")
-        kwargs[field_of[key]] = convert(tps[field_of[key]], value, f"{path}{key}")
+            raise ScenarioError(f"{path}{key}: {unknown(key, key_of.values())}")
+        kwargs[field_of[key]] = convert(tps[field_of[key]], value, f"{path}{key}", inner(types, field_of[key]))
     try:
         return cls(**kwargs)
     except InvalidField as e:
@@ -60,13 +93,13 @@ def show(value: Any) -> str:
     return text if len(text) < 60 else text[:57] + "..."
 
 
-def convert(tp: Any, value: Any, path: str):
+def convert(tp: Any, value: Any, path: str, types: dict[str, type] | None = None):
     origin = typing.get_origin(tp)
     if dataclasses.is_dataclass(tp):
-        return build(tp, value, path + ".")
+        return build(tp, value, path + ".", types)
     if origin in (typing.Union, _types.UnionType):
         args = [a for a in typing.get_args(tp) if a is not type(None)]
-        return convert(args[0], value, path)
+        return convert(args[0], value, path, types)
     if origin is Literal:
         options = typing.get_args(tp)
         if value not in options:
@@ -77,7 +110,7 @@ def convert(tp: Any, value: Any, path: str):
         if not isinstance(value, list):
             raise ScenarioError(f"{path}: expected a list, got {show(value)}")
         if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(convert(args[0], v, f"{path}[{i}]") for i, v in enumerate(value))
+            return tuple(convert(args[0], v, f"{path}[{i}]", types) for i, v in enumerate(value))
         if len(value) != len(args):
             raise ScenarioError(f"{path}: expected {len(args)} values, got {len(value)}")
         return tuple(convert(a, v, f"{path}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
@@ -116,3 +149,22 @@ def merged(base: dict, over: dict) -> dict:
     for k, v in over.items():
         out[k] = merged(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
     return out
+
+
+def overridden(table, over):
+    """``table`` (a dataclass, or its ``partial``) with the keys ``over`` (a ``partial``
+    of it, or None) sets, table by table; its checks run again (``InvalidField`` names
+    the key path within ``table``)."""
+    if over is None:
+        return table
+    changes = {}
+    for f in fields(over):
+        value, current = getattr(over, f.name), getattr(table, f.name)
+        if dataclasses.is_dataclass(value) and current is not None:
+            try:
+                value = overridden(current, value)
+            except InvalidField as e:
+                raise InvalidField(f"{f.name}.{e.field}", e.reason) from None
+        if value is not None:
+            changes[f.name] = value
+    return dataclasses.replace(table, **changes)

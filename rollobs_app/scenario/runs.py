@@ -136,13 +136,36 @@ def apply_variation(base: Scenario, variation: Variation) -> Scenario:
     (``friction.theta_1[1]``: θ1 after the jump). A plain number for a list value sets
     every element (both components of Γ); for a friction schedule it means a
     constant θ over the whole run.
+
+    ``observer.model_error.KEY`` (a sweep's key, not a scenario's) sets the observer's
+    ``observer.model.KEY`` to the plant's value × (1 + the value): 0.2 is an observer
+    whose KEY is 20 % above the plant's (docs/model-error.md).
     """
     changes: dict[str, Any] = {}
     for raw_key, value in variation.items():
         key, index = split_key(raw_key)
+        if key.startswith(MODEL_ERROR):
+            key, value = _model_error(base, key[len(MODEL_ERROR) :], index, value, raw_key)
         current = changes.get(key, _value(base, key, raw_key))
         changes[key] = _set(key, current, index, value, raw_key)
     return base.edits(changes)
+
+
+MODEL_ERROR = "observer.model_error."
+
+
+def _model_error(base: Scenario, name: str, index: int | None, error: Any, raw_key: str) -> tuple[str, Any]:
+    """``observer.model_error.NAME[index] = error`` as the key and value it sets:
+    ``observer.model.NAME``, the plant's NAME (or its element ``index``) × (1 + error)."""
+    truth = _value(base, f"{base.section}.{name}", raw_key)
+    numbers = truth if isinstance(truth, (tuple, list)) else (truth,)
+    if isinstance(error, bool) or not isinstance(error, (int, float)) or not all(isinstance(x, float) for x in numbers):
+        raise ScenarioError(f"{raw_key}: a model error is a number, of a number of the {base.section} table")
+    if isinstance(truth, (tuple, list)) and index is None:
+        return f"observer.model.{name}", [x * (1.0 + error) for x in truth]
+    if index is not None and index >= len(numbers):
+        raise ScenarioError(f"{raw_key}: index {index} out of range (the value has {len(numbers)} entries)")
+    return f"observer.model.{name}", numbers[index or 0] * (1.0 + error)
 
 
 def split_key(raw_key: str) -> tuple[str, int | None]:

@@ -28,7 +28,7 @@ from ..errors import InvalidField, ScenarioError, SystemDataError
 from ..models import DEFAULT, MODELS, Model, files, model
 from ..models.base import FrictionTable, InputsTable
 from .build import problem_batch
-from .convert import build, field_names, hints, merged, plain, show
+from .convert import build, field_names, hints, inner, merged, overridden, partial, plain, show, unknown
 
 Vec = tuple[float, ...]  # one value per state, per patch, ...: the model says how many
 Mat = tuple[Vec, ...]
@@ -109,10 +109,11 @@ class ObserverVariant:
     psi: float | None = None
     Gamma: Vec | None = None
     vx_hat_ratio: float | None = None
+    model: Any = None  # its own model error: keys of the model's table over the main observer's ``model``
 
     def __post_init__(self) -> None:
         if not VARIANT_NAME.fullmatch(self.name):
-            raise InvalidField("name", f"must be 1 to 30 letters, digits, spaces or - _ × = . , got {self.name!r}")
+            raise InvalidField("name", f"must be 1 to 30 letters, digits, spaces or - _ × = . , + %, got {self.name!r}")
 
     @property
     def slug(self) -> str:
@@ -120,8 +121,8 @@ class ObserverVariant:
         return column_suffix(self.name)
 
 
-VARIANT_NAME = re.compile(r"[\w ×=.,+\-]{1,30}")
-VARIANT_GAINS = ("q", "L1", "rho", "psi", "Gamma", "vx_hat_ratio")  # what a variant may set
+VARIANT_NAME = re.compile(r"[\w ×=.,+%\-]{1,30}")
+VARIANT_GAINS = ("q", "L1", "rho", "psi", "Gamma", "vx_hat_ratio", "model")  # what a variant may set
 MAX_VARIANTS = 3  # besides the main observer: four side by side
 
 
@@ -133,6 +134,9 @@ class Observer:
     psi: float = 50.0  # ψ, forgetting rate of R, Q [1/s]
     Gamma: Vec = (5000.0, 5000.0)  # diagonal of Γ, adaptation gain
     vx_hat_ratio: float = 1.0  # the observer's transport speeds Λ̂ / Λ (the vehicle's v̂_x / v_x)
+    # [observer.model]: keys of the model's table (a ``convert.partial`` of it) the observer
+    # takes in place of the plant's, its model error (docs/model-error.md); None: none
+    model: Any = None
     variant: tuple[ObserverVariant, ...] = ()  # other observers beside this one (docs/scenarios.md)
 
     def __post_init__(self) -> None:
@@ -162,6 +166,8 @@ class Observer:
         gains = {f: getattr(variant, f) for f in VARIANT_GAINS if getattr(variant, f) is not None}
         if "q" in gains and "L1" not in gains:  # a variant's q is its gain, not the main's explicit L1
             gains["L1"] = None
+        if "model" in gains:  # its keys over the main observer's
+            gains["model"] = overridden(self.model, variant.model) if self.model is not None else variant.model
         return dataclasses.replace(self, **{"L1": self.L1, **gains}, variant=())
 
 
@@ -250,9 +256,15 @@ class Scenario:
     lyapunov: Lyapunov = Lyapunov()
     # the Problem, built and checked once, on construction
     _problem: Problem | None = dataclasses.field(default=None, init=False, repr=False, compare=False)
+    # the observer's model: ``plant`` with ``observer.model`` over it
+    _observed: Any = dataclasses.field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         self._check_model()
+        object.__setattr__(self, "_observed", self._observer_model(self.observer, "observer"))
+        for i, (v, ob) in enumerate(zip(self.observer.variant, map(self.observer.of, self.observer.variant))):
+            if v.model is not None:
+                self._observer_model(ob, f"observer.variant[{i}]")
         num, run = self.numerics, self.run
         steps = 1.0 / (run.output_rate * num.dt)
         if run.output_rate * num.dt > 1 + 1e-9 or abs(steps - round(steps)) > 1e-6 * steps:
@@ -281,7 +293,7 @@ class Scenario:
             raise InvalidField(PROBLEM_KEYS.get(e.field, "scenario"), e.reason) from None
         except (SystemDataError, ValueError) as e:
             raise InvalidField("scenario", str(e)) from None
-        lam_min = float(np.min(self._problem.system.Lambda)) * min(1.0, self.observer.vx_hat_ratio)
+        lam_min = min(float(np.min(self._problem.system.Lambda)), float(np.min(self._problem.lambda_hat)))
         segments = num.segments_per_step / (lam_min * num.dt)
         if num.scheme == "characteristics" and segments > MAX_SEGMENTS:
             raise InvalidField(
@@ -289,6 +301,19 @@ class Scenario:
                 f"gives {segments:.3g} grid segments per patch "
                 f"(at most {MAX_SEGMENTS:g}); use fewer or a larger numerics.dt",
             )
+
+    def _observer_model(self, ob: Observer, where: str) -> Any:
+        """The parameters of the model ``ob`` runs: the plant's, with ``ob.model`` over them."""
+        try:
+            return overridden(self.plant, ob.model)
+        except InvalidField as e:
+            raise InvalidField(f"{where}.model.{e.field}", e.reason) from None
+
+    @property
+    def observed(self) -> Any:
+        """The parameters of the model the observer runs (``[observer.model]`` over the
+        plant's; the plant's own object when there is no override): the plant's table."""
+        return self._observed
 
     def _check_model(self) -> None:
         """The model's tables are the model's, and every sized key has its size."""
@@ -384,24 +409,28 @@ class Scenario:
                     raise ScenarioError(f"{key}: unknown key")
                 node = node[part]
             if leaf not in node and leaf not in field_names(self._class_at(parents)):
-                raise ScenarioError(f"{key}: unknown key")
+                raise ScenarioError(f"{key}: {unknown(leaf, list(hints(self._class_at(parents))))}")
             node[leaf] = list(value) if isinstance(value, tuple) else value
         return from_dict(data)
 
     def value(self, key: str) -> Any:
+        """The value at a key path; under ``observer.model`` the observer's (its override,
+        else the plant's)."""
         node: Any = self
-        for part in key.split("."):
+        parts = key.split(".")
+        if parts[:2] == ["observer", "model"] and len(parts) > 2:
+            node, parts = self.observed, parts[2:]
+        for part in parts:
             node = getattr(node, "plant" if node is self and part == self.section else part)
         return node
 
     def _class_at(self, parts: list[str]) -> type:
         """The dataclass at the key path ``parts`` of this scenario's model."""
         cls: type = Scenario
+        types = model_tables(self.model.model)
         for i, part in enumerate(parts):
-            if i == 0:
-                cls = hints(Scenario, model_tables(self.model.model))["plant" if part == self.section else part]
-            else:
-                cls = hints(cls)[part]
+            key = "plant" if i == 0 and part == self.section else part
+            cls, types = hints(cls, types)[key], inner(types, key)
         return cls
 
     def dumps(self) -> str:
@@ -410,8 +439,16 @@ class Scenario:
 
 
 def model_tables(m: Model) -> dict[str, type]:
-    """The model's tables, in place of the scenario's declared ones."""
-    return {"plant": m.params, "friction": m.friction, "steering": m.inputs}
+    """The model's tables, in place of the scenario's declared ones (``[observer.model]``
+    and a variant's ``model``: some keys of its parameters' table)."""
+    over = partial(m.params)
+    return {
+        "plant": m.params,
+        "friction": m.friction,
+        "steering": m.inputs,
+        "observer.model": over,
+        "observer.variant.model": over,
+    }
 
 
 def from_dict(data: dict) -> Scenario:

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core.metrics import CONVERGENCE_TOL, convergence_times
+from ..core.metrics import CONVERGENCE_TOL, convergence_times, phase_bias
 from ..core.outputs import Trajectory
 from ..io.export import rows_bytes, write_rows
 from ..scenario import Variation
@@ -29,6 +29,8 @@ one row per variation:
   theta_hat_err_final_<i>   θ̂_i − θ_i at the end
   theta_hat_relerr_final    ‖θ̂ − θ‖ / ‖θ‖ at the end
   rms_theta_hat_err_last_1s RMS of ‖θ̂ − θ‖ over the last second of the run (all of it if shorter)
+  theta_hat_bias_<k>_<i>    θ̂_i's bias in constant-θ phase k: the mean of (θ̂_i − θ_i)/θ_i over the
+                            phase's last second (docs/model-error.md)
 
 with --aggregate KEY, one row per combination of the other keys, over the values of KEY:
   <KEY> ...                 the other varied values
@@ -63,6 +65,8 @@ def sweep_rows(
         last = tr.t >= tr.t[-1] - LAST_SECONDS - 1e-9
         err = np.linalg.norm(tr.theta_hat[last] - tr.theta[last], axis=-1)
         row["rms_theta_hat_err_last_1s"] = float(np.sqrt(np.mean(err**2)))
+        for k, bias in enumerate(phase_bias(tr, LAST_SECONDS), start=1):
+            row.update({f"theta_hat_bias_{k}_{i}": float(b) for i, b in enumerate(bias, start=1)})
         rows.append(row)
     return pad_phases(rows)
 
@@ -71,14 +75,25 @@ def pad_phases(rows: list[dict]) -> list[dict]:
     """The same columns in every row: a schedule with fewer phases gets nan."""
     n_phases = max(sum(1 for c in r if c.startswith("t_conv_since_change_")) for r in rows)
     for row in rows:
-        for k in range(1, n_phases + 1):
-            row.setdefault(f"t_conv_since_change_{k}", math.nan)
+        for c in _phase_columns(n_phases, _components(row)):
+            row.setdefault(c, math.nan)
     return rows
+
+
+def _components(row: dict) -> int:
+    return sum(1 for c in row if c.startswith("theta_hat_err_final_"))
+
+
+def _phase_columns(n_phases: int, n_theta: int) -> list[str]:
+    return [f"t_conv_since_change_{k}" for k in range(1, n_phases + 1)] + [
+        f"theta_hat_bias_{k}_{i}" for k in range(1, n_phases + 1) for i in range(1, n_theta + 1)
+    ]
 
 
 def sweep_columns(rows: Sequence[dict], keys: Sequence[str]) -> list[str]:
     n_phases = max(sum(1 for c in r if c.startswith("t_conv_since_change_")) for r in rows)
-    n_theta = sum(1 for c in rows[0] if c.startswith("theta_hat_err_final_"))
+    n_theta = _components(rows[0])
+    bias = _phase_columns(n_phases, n_theta)[n_phases:]
     return [
         *keys,
         "status",
@@ -88,6 +103,7 @@ def sweep_columns(rows: Sequence[dict], keys: Sequence[str]) -> list[str]:
         *[f"theta_hat_err_final_{i}" for i in range(1, n_theta + 1)],
         "theta_hat_relerr_final",
         "rms_theta_hat_err_last_1s",
+        *bias,
     ]
 
 
