@@ -21,6 +21,7 @@ LIBRARY = [
     "noisy_sensors",
     "stribeck",
     "icy_road",
+    "model_error_stiffness",
 ]
 
 
@@ -127,3 +128,13 @@ def test_noisy_sensors_keep_the_states_but_bias_theta():
 def test_no_excitation_fails_pe():
     tr = full("no_excitation")
     assert tr.pe_level[at(tr, 3.0) :].max() < 1e-3
+
+
+def test_model_error_stiffness_biases_theta_hat_only_through_sigma():
+    """The first phase (5 s): the stiffer tyres' θ̂ is the exact model's over 1.2, the
+    heavier car's is the exact model's to the bit (docs/model-error.md)."""
+    tr = simulate_scenario(load(bundled()["model_error_stiffness"]).edit("run.duration", 5.0))
+    stiff, heavy = tr.variants["stiffness +20 %"], tr.variants["mass +20 %"]
+    np.testing.assert_allclose(stiff.theta_hat[-1] * 1.2, tr.theta_hat[-1], rtol=3e-3)
+    assert np.array_equal(heavy.theta_hat, tr.theta_hat)
+    np.testing.assert_allclose(tr.theta_hat[-1], [1.2, 0.8], rtol=0.01)

@@ -31,8 +31,9 @@ def add_parser(sub) -> None:
         required=True,
         metavar="KEY=START:STOP:log|lin:N",
         help="a scenario key path (e.g. observer.Gamma, observer.Gamma[0], observer.rho, "
-        "friction.theta_1[1], steering.<input>.amplitude[0], run.seed) and its values; "
-        "several --vary make the full grid",
+        "friction.theta_1[1], steering.<input>.amplitude[0], run.seed, observer.model.<key>; "
+        "observer.model_error.<key>: the observer's <key> as a fraction off the plant's, 0.2 = +20 %%) "
+        "and its values; several --vary make the full grid",
     )
     p.add_argument(
         "--export", metavar="FILE.csv", required=True, help="the sweep table to write (.csv; its columns below)"
