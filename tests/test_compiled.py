@@ -55,8 +55,9 @@ def worst(a, b) -> tuple[float, str]:
 @pytest.mark.parametrize("name", sorted(sc.bundled()))
 def test_every_bundled_scenario_matches_numpy(name, scheme):
     s = sc.load(sc.resolve(name))
-    if s.problem().not_compiled():  # a NumPy-only model (the LuGre wheel: K3 and h1)
-        pytest.skip(f"{name}: {s.problem().not_compiled()}")
+    why = sc.observers(s).not_compiled()  # a NumPy-only model (the LuGre wheel: K3 and h1), a model error
+    if why:
+        pytest.skip(f"{name}: {why}")
     if scheme == "characteristics":  # past the paper's jump at t = 5 s
         s = s.edits({"run.duration": min(s.run.duration, 6.0)})
     else:  # the paper's discretisation at CFL 0.56: 20 000 steps a second, 10 000 here

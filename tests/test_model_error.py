@@ -141,6 +141,9 @@ def test_the_compiled_engine_says_why_not_and_auto_runs_numpy(paper):
     assert Simulation(wrong.problem()).engine == "numpy"
     with pytest.raises(sc.ScenarioError, match=r"'numba' cannot run this problem: its observer runs a model of its"):
         wrong.edit("numerics.engine", "numba")
+    with pytest.raises(sc.ScenarioError, match=r"numerics.engine: .numba. cannot run this problem: observer.variant"):
+        paper.edits({"numerics.engine": "numba", "observer.variant": [{"name": "v", "model": {"m": 1400.0}}]})
+    assert sc.observers(paper.edit("observer.variant", [{"name": "v", "model": {"m": 1400.0}}])).not_compiled()
     exact = paper.edits({"numerics.engine": "auto", "observer.model.sigma": [165.0, 415.0]})
     assert exact.problem().observer_system is None and exact.problem().not_compiled() is None
 

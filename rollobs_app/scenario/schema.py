@@ -122,7 +122,7 @@ class ObserverVariant:
 
 
 VARIANT_NAME = re.compile(r"[\w ×=.,+%\-]{1,30}")
-VARIANT_GAINS = ("q", "L1", "rho", "psi", "Gamma", "vx_hat_ratio", "model")  # what a variant may set
+VARIANT_GAINS = ("q", "L1", "rho", "psi", "Gamma", "vx_hat_ratio")  # the gains a variant may set (and its ``model``)
 MAX_VARIANTS = 3  # besides the main observer: four side by side
 
 
@@ -162,12 +162,13 @@ class Observer:
             finite(self, "L1")
 
     def of(self, variant: ObserverVariant) -> Observer:
-        """The observer ``variant`` is: this one with the gains it sets, and no variants."""
+        """The observer ``variant`` is: this one with the gains it sets and its model's keys
+        over this one's ``model``, and no variants."""
         gains = {f: getattr(variant, f) for f in VARIANT_GAINS if getattr(variant, f) is not None}
         if "q" in gains and "L1" not in gains:  # a variant's q is its gain, not the main's explicit L1
             gains["L1"] = None
-        if "model" in gains:  # its keys over the main observer's
-            gains["model"] = overridden(self.model, variant.model) if self.model is not None else variant.model
+        if variant.model is not None:
+            gains["model"] = variant.model if self.model is None else overridden(self.model, variant.model)
         return dataclasses.replace(self, **{"L1": self.L1, **gains}, variant=())
 
 
@@ -261,11 +262,16 @@ class Scenario:
 
     def __post_init__(self) -> None:
         self._check_model()
+        num, run = self.numerics, self.run
         object.__setattr__(self, "_observed", self._observer_model(self.observer, "observer"))
         for i, (v, ob) in enumerate(zip(self.observer.variant, map(self.observer.of, self.observer.variant))):
-            if v.model is not None:
-                self._observer_model(ob, f"observer.variant[{i}]")
-        num, run = self.numerics, self.run
+            where = f"observer.variant[{i}]"
+            if v.model is not None and self._observer_model(ob, where) != self.plant and num.engine == "numba":
+                raise InvalidField(
+                    "numerics.engine",
+                    f"'numba' cannot run this problem: {where} runs a model of its own, not the plant's "
+                    "([observer.model]); use 'auto' or 'numpy'",
+                )
         steps = 1.0 / (run.output_rate * num.dt)
         if run.output_rate * num.dt > 1 + 1e-9 or abs(steps - round(steps)) > 1e-6 * steps:
             raise InvalidField(
