@@ -11,7 +11,8 @@ from rollobs_app.core.metrics import phase_bias
 from rollobs_app.core.outputs import Trajectory
 from rollobs_app.core.problem import Event
 from rollobs_app.core.simulation import Simulation
-from rollobs_app.sweep import parse_vary, sweep
+from rollobs_app.scenario.runs import varied_key
+from rollobs_app.sweep import maps, parse_vary, sweep
 
 pytestmark = pytest.mark.unit
 
@@ -180,3 +181,12 @@ def test_phase_bias_is_the_mean_relative_error_over_each_phase_s_last_second():
     w1, w2 = (t >= 0.99 - 1e-9) & (t < 2.0), t >= 2.99 - 1e-9
     np.testing.assert_allclose(first, [np.mean(0.1 * np.sin(t[w1]))] * 2, rtol=1e-12)
     np.testing.assert_allclose(second, [np.mean(0.1 * np.sin(t[w2]))] * 2, rtol=1e-12)
+
+
+def test_a_map_axis_takes_a_parameter_s_error(paper):
+    key = "observer.model_error.sigma[0]"
+    assert maps.default_range(paper, key) == (-0.2, 0.2, False) and maps.current(paper, key) == 0.0
+    axis = maps.axis(paper, key, -0.2, 0.2, 3, False)
+    assert axis.values == (-0.2, 0.0, 0.2) and "sigma" in maps.map_key(key).label
+    new = sc.apply_variation(paper, {key: 0.1})
+    assert maps.current(new, key) == pytest.approx(0.1) and varied_key(key.partition("[")[0]) == "observer.model.sigma"

@@ -154,6 +154,23 @@ def apply_variation(base: Scenario, variation: Variation) -> Scenario:
 MODEL_ERROR = "observer.model_error."
 
 
+def varied_key(key: str) -> str:
+    """The scenario key that a variation's ``key`` (no index) sets: ``observer.model_error.K``
+    sets ``observer.model.K``, any other key itself."""
+    return f"observer.model.{key[len(MODEL_ERROR) :]}" if key.startswith(MODEL_ERROR) else key
+
+
+def model_error(scenario: Scenario, raw_key: str) -> float:
+    """The value of ``observer.model_error.KEY[i]`` that ``scenario`` has: its observer's
+    KEY (component i, else the first) over the plant's, minus 1."""
+    key, index = split_key(raw_key)
+    name = key[len(MODEL_ERROR) :]
+    mine, truth = (_value(scenario, k, raw_key) for k in (varied_key(key), f"{scenario.section}.{name}"))
+    if isinstance(truth, (tuple, list)):
+        mine, truth = mine[index or 0], truth[index or 0]
+    return mine / truth - 1.0
+
+
 def _model_error(base: Scenario, name: str, index: int | None, error: Any, raw_key: str) -> tuple[str, Any]:
     """``observer.model_error.NAME[index] = error`` as the key and value it sets:
     ``observer.model.NAME``, the plant's NAME (or its element ``index``) × (1 + error)."""
@@ -161,11 +178,12 @@ def _model_error(base: Scenario, name: str, index: int | None, error: Any, raw_k
     numbers = truth if isinstance(truth, (tuple, list)) else (truth,)
     if isinstance(error, bool) or not isinstance(error, (int, float)) or not all(isinstance(x, float) for x in numbers):
         raise ScenarioError(f"{raw_key}: a model error is a number, of a number of the {base.section} table")
+    key = varied_key(MODEL_ERROR + name)
     if isinstance(truth, (tuple, list)) and index is None:
-        return f"observer.model.{name}", [x * (1.0 + error) for x in truth]
+        return key, [x * (1.0 + error) for x in truth]
     if index is not None and index >= len(numbers):
         raise ScenarioError(f"{raw_key}: index {index} out of range (the value has {len(numbers)} entries)")
-    return f"observer.model.{name}", numbers[index or 0] * (1.0 + error)
+    return key, numbers[index or 0] * (1.0 + error)
 
 
 def split_key(raw_key: str) -> tuple[str, int | None]:

@@ -15,7 +15,7 @@ import numpy as np
 from ..core.metrics import CONVERGENCE_TOL
 from ..errors import ScenarioError
 from ..scenario import Scenario, apply_variation
-from ..scenario.runs import split_key
+from ..scenario.runs import MODEL_ERROR, model_error, split_key
 from .plan import Vary, spaced
 from .run import Executor, sweep
 
@@ -44,7 +44,10 @@ _AMPLITUDE = re.compile(r"steering\.(\w+)\.amplitude\[0\]")
 
 
 def map_key(key: str) -> MapKey:
-    """The map key ``key``: one of ``MAP_KEYS``, or an input's first sine amplitude."""
+    """The map key ``key``: one of ``MAP_KEYS``, an input's first sine amplitude, or a
+    parameter's error in the observer's model (``observer.model_error.KEY``)."""
+    if key.startswith(MODEL_ERROR):
+        return MapKey(key, f"{key[len(MODEL_ERROR) :]} of the observer's model, fraction off the plant's", False)
     m = _AMPLITUDE.fullmatch(key)
     return MapKey(key, f"amplitude of {m[1]}, first sine", False) if m else MAP_KEYS[key]
 
@@ -81,6 +84,8 @@ DEFAULT_SEEDS = 4  # K, for a metric over noise seeds
 
 def current(scenario: Scenario, key: str) -> float:
     """The scenario's value of a map key (the first component of a pair)."""
+    if key.startswith(MODEL_ERROR):
+        return model_error(scenario, key)
     name, index = split_key(key)
     v = scenario.value(name)
     if isinstance(v, (tuple, list)):
@@ -90,7 +95,10 @@ def current(scenario: Scenario, key: str) -> float:
 
 def default_range(scenario: Scenario, key: str) -> tuple[float, float, bool]:
     """(from, to, log) of a map axis by default: a decade either side of the current
-    value (log keys), or from 0 to twice it (linear; to 0.1 if it is 0)."""
+    value (log keys), or from 0 to twice it (linear; to 0.1 if it is 0); a model error
+    from −20 % to +20 %."""
+    if key.startswith(MODEL_ERROR):
+        return -0.2, 0.2, False
     v = current(scenario, key)
     if map_key(key).log and v > 0:
         return float(f"{v / 10:.3g}"), float(f"{v * 10:.3g}"), True
