@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from rollobs_app import scenario as sc
+from rollobs_app.core.measured import Measured
 from rollobs_app.core.metrics import phase_bias
 from rollobs_app.core.outputs import Trajectory
 from rollobs_app.core.problem import Event
@@ -190,3 +191,23 @@ def test_a_map_axis_takes_a_parameter_s_error(paper):
     assert axis.values == (-0.2, 0.0, 0.2) and "sigma" in maps.map_key(key).label
     new = sc.apply_variation(paper, {key: 0.1})
     assert maps.current(new, key) == pytest.approx(0.1) and varied_key(key.partition("[")[0]) == "observer.model.sigma"
+
+
+def test_the_observer_runs_its_model_as_it_would_on_a_log_of_the_plant(paper):
+    """The observer of plant A with model B, and the observer of a plant B run on a log
+    of A's measurements: the same observer on the same data, up to the log's sampling
+    (a piece of the observer left on A's model would show at once)."""
+    fine = paper.edits({"run.output_rate": 2000.0, "run.duration": 2.0})
+    wrong = fine.edits({"observer.model.sigma": [198.0, 498.0], "observer.model.m": 1560.0})
+    b = fine.edits({"vehicle.sigma": [198.0, 498.0], "vehicle.m": 1560.0})
+    tr = sc.simulate_scenario(wrong)
+    log = Measured(t=tr.t, U=tr.U, Y1=tr.Y1, Y2=tr.Y2)
+    late = tr.t >= 0.5
+
+    def off(scenario):
+        e = sc.estimate_log(scenario, log)
+        return max(np.abs(tr.data[k] - e.data[k])[late].max() / np.abs(tr.data[k]).max() for k in ESTIMATES[:2])
+
+    # measured 1.5e-4 (θ̂) and 3.4e-7 (X̂) of their sizes, as the exact model's own round
+    # trip (1.7e-4, 3.8e-7); the observer of A's model on the log is 20 % off
+    assert off(b) < 3e-4 and off(fine) > 0.1
