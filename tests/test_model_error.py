@@ -132,6 +132,8 @@ def test_edits_and_timed_events_reach_the_observer_s_model(paper, paper_run):
     with pytest.raises(sc.ScenarioError, match=r"^observer.model.sigmx: unknown key \(did you mean 'sigma'\?"):
         paper.edit("observer.model.sigmx", 1.0)
     assert paper.edit("observer.model.mu.kind", "stribeck").observed.mu.kind == "stribeck"
+    cleared = paper.edit("observer.model.m", 1400.0).edit("observer.model", {})  # an empty table: no error
+    assert cleared.observed == paper.plant and cleared.problem().observer_system is None
     tr = sc.simulate_scenario(paper, events=[Event(0.5, 1000, "observer.model.sigma", [198.0, 415.0])])
     before, after = tr.t <= 0.5, tr.t > 0.5
     assert np.array_equal(tr.theta_hat[before], paper_run.theta_hat[before])
