@@ -813,3 +813,33 @@ def test_the_comparison_table_has_a_row_per_observer_and_the_pin_and_downloads(s
     dl.value.save_as(path)
     lines = path.read_text().splitlines()
     assert len(lines) == 4 and lines[0].startswith("observer,status,t_conv_since_change_1")
+
+
+def test_the_model_error_folder_sets_the_observers_model_alone_as_a_scenario_would(serve, page):
+    """σ +20 % in the Model error folder, then a restart: the run equals `rollobs run` of
+    the scenario with the same [observer.model], and the plant's series are the exact
+    model's."""
+    from rollobs_app.scenario.runs import model_error
+
+    d = serve(running=False)
+    p = page(d)
+    p.tab("Tune")
+    p.page.get_by_text("Model error (observer)").first.click()
+    p.fill_slider(d.model_error["observer.model_error.sigma"], 20)
+    key = "observer.model_error.sigma"
+    assert p.wait(lambda: model_error(d.live.latest.scenario, key) == pytest.approx(0.2))
+    d.live.restart()
+    d.live.step_once(round(2.0 / d.live.scenario.numerics.dt))
+    assert p.wait(lambda: d.live.latest.t >= 2.0 - 1e-9)
+    sc_now = d.live.latest.scenario
+    ring = d.live.request(lambda r: r.ring.last(len(r.ring)).copy())
+    lay = d.live.layout
+    traj = sc.simulate_scenario(sc_now.edit("run.duration", 2.0))
+    exact = sc.simulate_scenario(sc.load(sc.resolve("paper_mu_split")).edit("run.duration", 2.0))
+    t = ring[:, 0]
+    idx = np.searchsorted(traj.t, t)
+    assert np.allclose(traj.t[idx], t, atol=1e-12)
+    np.testing.assert_allclose(ring[:, lay.idx("theta_hat")], traj.theta_hat[idx], rtol=1e-9, atol=1e-12)
+    # the plant is the exact model's (to the engines' rounding: the exact run is compiled)
+    np.testing.assert_allclose(ring[:, lay.idx("X")], exact.X[idx], rtol=1e-12, atol=1e-14)
+    assert np.abs(ring[-1, lay.idx("theta_hat")] - exact.theta_hat[idx[-1]]).max() > 1e-3  # the observer is not

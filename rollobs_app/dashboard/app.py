@@ -41,6 +41,7 @@ from ..io.rrd import read as read_recording
 from ..models import files
 from ..models.base import VARIANTS
 from ..scenario import Scenario, ScenarioError, bundled, load, resolve, to_dict
+from ..scenario.runs import MODEL_ERROR, apply_variation, model_error, varied_key
 from ..scenario.schema import MAX_VARIANTS
 from ..scenario.schema import VARIANT_GAINS as GAINS
 from . import compare, readouts
@@ -578,6 +579,25 @@ class Dashboard:
                 hint="The observer PDE's transport speed relative to the truth",
             )
             self.vx_ratio.on_update(self._on_simple("observer.vx_hat_ratio"))
+        self.model_error: dict[str, Any] = {}  # observer.model_error.KEY → its slider [%]
+        if self.model.controls.model_error:
+            with gui.add_folder("Model error (observer)", expand_by_default=False):
+                gui.add_markdown(
+                    "<small>The observer's model off the plant's, per parameter, in % (the plant keeps "
+                    "its own; docs/model-error.md). Only what enters Σ biases θ̂.</small>"
+                )
+                for name in self.model.controls.model_error:
+                    key = MODEL_ERROR + name
+                    h = gui.add_slider(
+                        f"{name} [%]",
+                        min=-50.0,
+                        max=50.0,
+                        step=1.0,
+                        initial_value=self._error_of(sc, key),
+                        hint=f"The observer's {self.model.section}.{name}, this much off the plant's, from now on",
+                    )
+                    h.on_update(self._on_model_error(key))
+                    self.model_error[key] = h
         with gui.add_folder("Observer variants", expand_by_default=False):
             gui.add_markdown(
                 "Up to three more observers on the same plant and measurements, drawn beside the "
@@ -808,6 +828,25 @@ class Dashboard:
                 return
             v = float(event.target.value)
             self.live.edit(key, [v, v] if pair else v)
+
+        return cb
+
+    @staticmethod
+    def _error_of(sc: Scenario, key: str) -> float:
+        """The scenario's observer model error ``key`` in %, on the slider's range."""
+        return float(np.clip(round(100.0 * model_error(sc, key), 6), -50.0, 50.0))
+
+    def _on_model_error(self, key: str):
+        def cb(event) -> None:
+            if event.client is None:
+                return
+            sc = self.live.scenario
+            try:  # the observer's value: the plant's × (1 + error), as a sweep's key sets it
+                value = apply_variation(sc, {key: float(event.target.value) / 100.0}).value(varied_key(key))
+            except ScenarioError as e:
+                self._notify(event.client, "Not applied", str(e), "yellow")
+                return
+            self.live.edit(varied_key(key), list(value) if isinstance(value, tuple) else value)
 
         return cb
 
@@ -1292,6 +1331,8 @@ class Dashboard:
             self.psi.show(ob.psi)
             self.gamma.show(ob.Gamma[0])
             self.vx_ratio.value = float(np.clip(ob.vx_hat_ratio, 0.5, 1.5))
+            for key, h in self.model_error.items():
+                h.value = self._error_of(sc, key)
             st, ctl = getattr(sc.steering, self.input), self.model.controls
             self.steer_type.value = _steer_type(st)
             if st.amplitude:

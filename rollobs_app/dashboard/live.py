@@ -544,6 +544,12 @@ class LiveRun:
         """The time on this run's clock (``Warming``'s times are of it)."""
         return self._clock()
 
+    def _retune(self, problem) -> None:
+        """The run on ``problem`` from now, and the engine it asks for chosen again (an
+        observer with a model of its own runs on NumPy: ``Problem.not_compiled``)."""
+        self.sim.retune(problem)
+        self._engine = compiled.choose(problem.engine, problem)
+
     def engine_note(self) -> str:
         """While the run waits on NumPy for the compiled engine to compile: the status
         line's words for it (``Warming.note``), else ""."""
@@ -695,7 +701,7 @@ class LiveRun:
                 continue
             sc = new
             kept.append(ev)
-        self.sim.retune(self._problem(sc))
+        self._retune(self._problem(sc))
         self.scenario = sc
         self.events.extend(kept)
         self.follows += 1
@@ -894,7 +900,7 @@ class LiveRun:
             self._load(self.loaded, self.name, settings=sc)
             return
         self.scenario = sc
-        self.sim.retune(self._problem(sc))
+        self._retune(self._problem(sc))
         if self.log is not None:
             self._forget_after(self.ring.n)
         self.events.extend(applied)

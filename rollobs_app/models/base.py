@@ -151,6 +151,9 @@ class Controls:
     offset_hint: str = "A constant added to the signal"
     speed_ratio: str = "Transport speed mismatch Λ̂/Λ"
     unexcited: str = "the input no longer excites the contact"
+    # the parameters of the model's table whose error the Model error folder sets (for
+    # the observer alone, as a percentage off the plant's: ``observer.model_error.KEY``)
+    model_error: tuple[str, ...] = ()
 
 
 @dataclasses.dataclass(frozen=True, slots=True)

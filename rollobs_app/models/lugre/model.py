@@ -202,6 +202,7 @@ MODEL = Model(
         offset_hint="The wheel's circumferential speed the sines ride on (the car's is V ≈ 20 m/s)",
         speed_ratio="Speed mismatch V̂0/V0",
         unexcited="the slip no longer excites the tyre",
+        model_error=("sigma0", "mu_s", "mu_c", "sigma1", "sigma2", "Fn"),
     ),
     defaults={
         "initial": {"X": [20.0], "z": [0.0], "X_hat": [18.0], "z_hat": [0.0], "theta_hat": [0.0]},

@@ -129,7 +129,10 @@ MODEL = Model(
     patch_lengths=lambda p: (0.1,),
     views={"states": "x blue", "inputs": "belt speed u", "forces": "friction force F"},
     controls=Controls(
-        input_folder="Belt speed u", offset_label="u offset", unexcited="the belt no longer excites the contact"
+        input_folder="Belt speed u",
+        offset_label="u offset",
+        unexcited="the belt no longer excites the contact",
+        model_error=("s", "mu", "k"),
     ),
     defaults={
         "initial": {"X": [0.8], "z": [0.05], "X_hat": [0.0], "z_hat": [0.0], "theta_hat": [0.0]},

@@ -203,5 +203,6 @@ MODEL = Model(
         offset_hint="A constant front steering angle added to the signal",
         speed_ratio="Speed mismatch v̂x/vx",
         unexcited="the steering no longer excites the tyres",
+        model_error=("sigma", "mu.value", "m", "Iz", "L"),
     ),
 )
