@@ -13,6 +13,7 @@ import helpers
 import numpy as np
 import pytest
 
+from rollobs_app import scenario as sc
 from rollobs_app.cli import main
 from rollobs_app.dashboard.tuning import colour, heatmap_svg
 from rollobs_app.errors import ScenarioError
@@ -205,3 +206,19 @@ def test_a_map_over_noise_seeds_is_the_mean_of_the_sweep_over_them(one_second, t
             assert u == v or math.isclose(float(u), float(v), rel_tol=1e-12, abs_tol=1e-300)
     with pytest.raises(ScenarioError, match="noise seeds: 2 to 32"):
         maps.seed_axis(noisy, 1)
+
+
+@pytest.mark.unit
+def test_a_map_offers_the_error_of_each_parameter_the_model_names():
+    from rollobs_app.scenario.runs import varied_key
+    from rollobs_app.sweep.maps import current, map_keys
+
+    for name, keys in (("paper_mu_split", ("sigma", "m")), ("lugre_traction", ("sigma0", "Fn"))):
+        base = sc.load(sc.resolve(name))
+        offered = map_keys(base)
+        for k in keys:
+            key = f"observer.model_error.{k}"
+            assert key in offered and current(base, key) == 0.0
+            # what a cell applies: the observer's own value, the plant's × 1.1
+            new = sc.apply_variation(base, {key: 0.1})
+            assert current(new, key) == pytest.approx(0.1) and varied_key(key) == f"observer.model.{k}"

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..errors import ScenarioError
 from ..scenario import apply_variation
-from ..scenario.runs import split_key
+from ..scenario.runs import split_key, varied_key
 from ..sweep.maps import (
     DEFAULT_SEEDS,
     MAP_METRICS,
@@ -359,7 +359,7 @@ class MapTab:
         except ScenarioError as e:
             self.notify("Not applied", str(e), "yellow")
             return
-        for key in dict.fromkeys(split_key(k)[0] for k in variation):
+        for key in dict.fromkeys(varied_key(split_key(k)[0]) for k in variation):
             value = new.value(key)
             self.live.edit(key, list(value) if isinstance(value, tuple) else value, follow=True)
         self._draw(mark=(m.x.values[i], m.y.values[j]))  # the live setting, once the edit is applied

@@ -53,9 +53,11 @@ def map_key(key: str) -> MapKey:
 
 
 def map_keys(scenario: Scenario) -> dict[str, MapKey]:
-    """The keys a tuning map of ``scenario`` offers: ``MAP_KEYS`` and its first input's amplitude."""
+    """The keys a tuning map of ``scenario`` offers: ``MAP_KEYS``, its first input's
+    amplitude, and the error of each parameter its model's controls name (``Controls.model_error``)."""
     amplitude = map_key(f"steering.{scenario.steering.names()[0]}.amplitude[0]")
-    return MAP_KEYS | {amplitude.key: amplitude}
+    errors = (map_key(MODEL_ERROR + name) for name in scenario.model.model.controls.model_error)
+    return MAP_KEYS | {k.key: k for k in (amplitude, *errors)}
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
