@@ -1374,6 +1374,9 @@ class Dashboard:
                 for g in GAINS
                 if (x := getattr(v, g)) is not None
             )
+            if v.model is not None:  # its own model error (docs/model-error.md)
+                own = ", ".join(f"{k} = {readouts.value_text(x)}" for k, x in to_dict(v.model).items())
+                set_ = f"{set_}; its model: {own}" if set_ else f"its model: {own}"
             rows.append(
                 f"- <span style='color:{readouts.hex_colour(colour)}'>**{html.escape(v.name)}**</span>: "
                 f"{html.escape(set_) or 'the main gains'}"

@@ -198,7 +198,7 @@ def log_edits(snap: Snapshot) -> str:
         return "<small>No edits on this log: the settings of its start.</small>"
     ahead = len(snap.edits) - snap.edits_ahead
     rows = [
-        f"t = {ev.t:.2f} s: {ev.key.split('.')[-1]} = {_value(ev.value)}" + (" (ahead)" if i >= ahead else "")
+        f"t = {ev.t:.2f} s: {ev.key.split('.')[-1]} = {value_text(ev.value)}" + (" (ahead)" if i >= ahead else "")
         for i, ev in enumerate(snap.edits)
     ]
     return (
@@ -206,7 +206,7 @@ def log_edits(snap: Snapshot) -> str:
     )
 
 
-def _value(v) -> str:
+def value_text(v) -> str:
     if isinstance(v, (list, tuple)):
         if v and all(isinstance(x, (int, float)) for x in v):
             return fmt(v[0]) if len(set(v)) == 1 else "[" + ", ".join(fmt(x) for x in v) + "]"
