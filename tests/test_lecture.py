@@ -204,6 +204,11 @@ def check_claims(step: lec.Step, got: dict) -> None:
     elif n == 6:  # states accurate, θ̂ biased
         assert all(abs(x) > 5.0 for x in f["bias"]) and f["norm_err"] < 5.0, f
         assert f"{f['bias'][0]:+.0f} % (front)" in said
+    elif n == 7:  # σ +20 %: θ̂ at 1/1.2 of θ, about 17 % low; the mass +20 %, and the exact model: right
+        stiff, mass, exact = f["stiffness +20 %"], f["mass +20 %"], f["exact"]
+        assert all(abs(b - 100 * (1 / 1.2 - 1)) < 1.0 for b in stiff), f
+        assert all(abs(b) < 1.0 for b in mass + exact), f
+        assert f"stiffness +20 %, {stiff[0]:+.1f} % and {stiff[1]:+.1f} %" in said, said
 
 
 @pytest.mark.integration
@@ -223,7 +228,7 @@ def test_every_step_shows_what_its_sentences_say_and_rollobs_run_agrees(lecture)
 
 @pytest.mark.integration
 def test_steps_in_any_order_or_repeated_give_the_same_figures(lecture):
-    """The orders 1→6, 6→1 and 3→4→5, and a step taken twice, give each step the same
+    """The orders 1→7, 7→1 and 3→4→5, and a step taken twice, give each step the same
     figures as taken alone (within 1 %); no step leaves a pin or a variant to the next."""
     d = lecture(speed=100.0)
     alone = {}

@@ -238,6 +238,26 @@ def _noise_showed(f: dict) -> str:
     )
 
 
+def _model_figures(run: Run) -> dict:
+    last = run.t >= run.t[-1] - 1.0  # the run's last second
+    th = run.theta[last].mean(0)
+
+    def bias(theta_hat: np.ndarray) -> list[float]:  # [%] off θ, mean over the last second
+        return (100 * (theta_hat[last].mean(0) - th) / th).tolist()
+
+    return {
+        "exact": bias(run.theta_hat),
+        **{name: bias(thv) for name, (thv, _) in run.variants.items()},
+        "t": float(run.t[-1]),
+    }
+
+
+def _model_showed(f: dict) -> str:
+    biases = {name: v for name, v in f.items() if name != "t"}  # the exact model first, then each variant
+    parts = [f"{name}, {a:+.1f} % and {b:+.1f} %" for name, (a, b) in biases.items()]
+    return f"Over the last second to t = {f['t']:.2f} s, θ̂ is off θ (front and rear): " + "; ".join(parts) + "."
+
+
 # --- the steps -------------------------------------------------------------------------
 def _held(sc: Scenario) -> dict:
     """θ held at its first level (no scheduled jump)."""
@@ -320,9 +340,9 @@ STEPS = (
     ),
     Step(
         "3. Kill the excitation",
-        "θ̂ finds θ under the paper's steering; at t = {kill} s the steering goes straight, so the "
-        "tyres no longer work and the measurements say nothing new about θ. At t = {t_jump} s the "
-        "road changes, and θ̂ does not follow: the readout says it is frozen.",
+        "θ̂ finds θ under the paper's steering; at t = {kill} s the steering goes straight and the "
+        "tyres stop working. At t = {t_jump} s the road changes, and θ̂ does not follow: the readout "
+        "says it is frozen.",
         "paper_mu_split",
         _kill_figures,
         _kill_showed,
@@ -360,6 +380,17 @@ STEPS = (
         _noise_showed,
         plots=("theta", "state", "y"),
     ),
+    Step(
+        "7. A wrong model",
+        "Three observers on one car: the exact model, one whose tyre stiffness σ is 20 % too "
+        "high, one whose mass is 20 % too high. σ enters Σ, so that θ̂ comes out 1/1.2 of θ, "
+        "about 17 % low; the mass does not, so that θ̂ is right, while its states are off.",
+        "model_error_stiffness",
+        _model_figures,
+        _model_showed,
+        setup=_held,
+        plots=("theta", "err"),  # two: with the 3D view on, their legends of three observers take two lines
+    ),
 )
 
 # the page for a projector: larger text (Mantine sizes in rem), the control panel a
@@ -391,10 +422,11 @@ class Lecture:
         self._figures_of: tuple | None = None  # (run id, version) the figures are of
         self.figures: dict | None = None
         self.buttons = []
-        for step in STEPS:
-            b = gui.add_button(step.title)
-            b.on_click(lambda e, step=step: self.take(step))
-            self.buttons.append(b)
+        with gui.add_folder("Steps"):  # two columns of them (``css``)
+            for step in STEPS:
+                b = gui.add_button(step.title)
+                b.on_click(lambda e, step=step: self.take(step))
+                self.buttons.append(b)
         self.says_md = gui.add_markdown("Each step sets a run up from t = 0 and runs it.")
         self.jump_btn = gui.add_button("Friction jump now", color="orange", visible=False)
         self.jump_btn.on_click(lambda e: self.jump())
@@ -412,11 +444,15 @@ class Lecture:
 
     @property
     def css(self) -> str:
-        """The page's CSS for the tab: compact step buttons, so that a step's sentences
-        and readouts fit beside them."""
+        """The page's CSS for the tab: compact step buttons in two columns, so that a
+        step's sentences and readouts fit beside them."""
         ids = [f'[id="{uuid_of(b)}"]' for b in self.buttons]
         boxes = ", ".join(f"div:has(> {i})" for i in ids)  # viser's box around a button: 0.5em below
-        return f"<style>{', '.join(ids)} {{ height: 1.6rem; }} {boxes} {{ padding-bottom: 0.25em !important; }}</style>"
+        grid = f"div:has(> div > {ids[0]})"  # the Steps folder's column of boxes: two columns
+        return (
+            f"<style>{', '.join(ids)} {{ height: 1.6rem; }} {boxes} {{ padding-bottom: 0.25em !important; }} "
+            f"{grid} {{ display: grid !important; grid-template-columns: 1fr 1fr; column-gap: 0.4em; }}</style>"
+        )
 
     def take(self, step: Step) -> None:
         """Start ``step``'s run afresh: its scenario from t = 0, its timed edits, its end;
