@@ -14,6 +14,7 @@ from helpers import ROOT, rollobs, wait_for
 from rollobs_app import scenario as sc
 from rollobs_app.bench.browser import free_port, port_is_free
 from rollobs_app.dashboard import live as lv
+from rollobs_app.dashboard import readouts
 from rollobs_app.dashboard.layout import layout
 from rollobs_app.dashboard.live import LiveRun, Ring
 from rollobs_app.models import DEFAULT, model
@@ -495,3 +496,19 @@ def test_log_plots_floor_at_their_own_smallest_value():
 
     np.testing.assert_allclose(_log(np.array([1.0, 1e-10, 1e-18, 0.0])), [0.0, -10.0, -18.0, -18.0])
     assert np.all(np.isfinite(_log(np.zeros(3))))
+
+
+@pytest.mark.unit
+def test_a_live_run_stops_at_its_scenarios_end_says_so_and_run_goes_on(paper):
+    short = paper.edit("run.duration", 0.2)
+    with LiveRun(short, speed=100.0, stop_at_end=True) as run:
+        assert wait_for(lambda: run.snapshot().status == "finished", 60.0)
+        s = run.snapshot()
+        assert s.t == pytest.approx(0.2) and not s.running and s.t_end == pytest.approx(0.2)
+        assert "stopped at its end" in readouts.status(s)
+        run.run()  # Run goes on with the last inputs
+        assert wait_for(lambda: run.snapshot().t > 0.3, 60.0)
+        run.restart()  # a new run stops at the end again
+        assert wait_for(lambda: run.snapshot().status == "finished", 60.0)
+    with LiveRun(short, speed=100.0) as run:  # the library's default: on and on
+        assert wait_for(lambda: run.snapshot().t > 0.3, 60.0)

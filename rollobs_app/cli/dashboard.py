@@ -41,6 +41,12 @@ def add_parser(sub) -> None:
         help="lecture mode: paused at t = 0, the Help's experiments as one-click steps (a Lecture tab), "
         "larger text and shorter plots for a projector",
     )
+    s.add_argument(
+        "--run-on",
+        action="store_true",
+        help="the live run goes on past the scenario's end with its last inputs (else it stops there "
+        "and says so, until Run is pressed)",
+    )
     s.add_argument("--record", metavar="DIR", help="record the live run from the start into DIR (created if missing)")
     s.add_argument(
         "--log",
@@ -98,6 +104,7 @@ def cmd_serve(args) -> int:
         record=args.record,
         lecture=args.lecture,
         log=args.log,
+        stop_at_end=not args.run_on,
     )
 
 
@@ -144,6 +151,7 @@ def serve(
     record: str | None = None,
     lecture: bool = False,
     log: str | None = None,
+    stop_at_end: bool = False,
     out=sys.stdout,
 ) -> int:
     """Run the dashboard until Ctrl-C (the ``rollobs serve``/``replay`` command);
@@ -174,6 +182,7 @@ def serve(
             start_on_browser=True,
             lecture=lecture,
             log=log,
+            stop_at_end=stop_at_end,
         )
         try:
             if record is not None:

@@ -241,11 +241,14 @@ class Dashboard:
         start_on_browser: bool = False,
         lecture: bool = False,
         log: str | Path | None = None,
+        stop_at_end: bool = False,
     ) -> None:
         """``running``: the run goes from the start (``start_on_browser``: from the
         first browser's connection on); ``lecture``: paused at t = 0, the Lecture tab
         and a projector's page (``dashboard/lecture.py``); ``log``: the observer on a
-        measurement log (docs/logs.md) in place of the simulated plant. The scenario is
+        measurement log (docs/logs.md) in place of the simulated plant; ``stop_at_end``:
+        the live run stops at its scenario's end and says so, and *Run* goes on past it
+        (``rollobs serve``'s, unless ``--run-on``). The scenario is
         ``paper_mu_split`` unless given, or the recording's when there is one to replay:
         its model's controls, plots and 3D view are the page's."""
         # a file to replay is read before any server starts (a bad one is one line, no port taken)
@@ -275,6 +278,7 @@ class Dashboard:
             speed=speed,
             record_dir=record_dir or self._tmp,
             log=measured,
+            stop_at_end=stop_at_end,
         )
         self.playback: Playback | None = None
         with contextlib.redirect_stdout(io.StringIO()):  # viser's banner: `serve` prints the URL itself

@@ -280,8 +280,10 @@ class LiveRun:
         publish_hz: float = PUBLISH_HZ,
         log: Log | None = None,
         clock: Callable[[], float] = time.perf_counter,
+        stop_at_end: bool = False,
     ) -> None:
         self._clock = clock
+        self.stop_at_end = stop_at_end  # a live run stops at its scenario's end (Run goes on)
         self._q: queue.Queue = queue.Queue()
         self.notices: queue.Queue = queue.Queue()  # (title, body, color) for the UI to show
         self.latest: Snapshot | None = None
@@ -942,7 +944,10 @@ class LiveRun:
         self._history_every = max(1, round(rate / HISTORY_RATE))
         seconds = HISTORY_SECONDS if self.log is None else self.log.measured.duration
         self.history = Ring(math.ceil(seconds * HISTORY_RATE - 1e-9) + 1, len(lay.pin_columns))
-        self._end_n = None if self.log is None else int(self.log.measured.duration / h + 1e-9)
+        if self.log is not None:
+            self._end_n: int | None = int(self.log.measured.duration / h + 1e-9)
+        else:
+            self._end_n = scenario.steps if self.stop_at_end else None
         self._script: list[Event] = []  # timed edits still to come (``play``), by step
         self._ahead: list[Event] = []  # on a log: its edits after now, applied as the run reaches them
         self._target: int | None = None  # a seek's step, until reached

@@ -52,7 +52,7 @@ def status(snap: Snapshot) -> str:
         )
     state = f"**{snap.rtf:.2f}× real time** (asked {snap.speed:.3g}×)" if snap.running else "**paused**"
     if snap.mode == "live" and snap.status == "finished":  # stopped where it was to (a lecture step's end)
-        state = "**stopped at its end** (Run goes on)"
+        state = "**stopped at its end** (Run goes on, with the last inputs)"
     rec = " · ● rec" if snap.recording else ""
     engine = snap.engine_note or ("compiled engine" if snap.engine == "numba" else "NumPy engine")
     if snap.mode == "log":
