@@ -155,6 +155,7 @@ class Plots:
         # each chart: its series, which of them a log keeps (the truth's go), its own options
         states = _states(lay)
         u1, u2 = _unit(lay, "Y1"), _unit(lay, "Y2")
+        w = snap.scenario.run.pe_window  # [s] the PE level's window
         near_zero = np.all(np.abs(np.asarray(snap.scenario.initial.X, float)) < 1.0)
         charts = {
             "theta": (
@@ -215,7 +216,7 @@ class Plots:
                 (t_, _s("PE level", GREEN, 2, scale="pe"), _s("V(t)", PURPLE, 2, scale="V")),
                 (0, 1),
                 dict(
-                    title="PE level (left) and Lyapunov V(t) (right, log₁₀)",
+                    title=f"PE level over the last {w:g} s (left) and Lyapunov V(t) (right, log₁₀)",
                     scales={"x": x, "pe": up.Scale(auto=True, range=at_least(0.0, 0.01)), "V": up.Scale(auto=True)},
                     axes=(
                         axis_t,
@@ -281,7 +282,7 @@ class Plots:
                 {},
             ),
             "pe": (
-                "PE level (V needs the truth: not on a log)",
+                f"PE level over the last {w:g} s (V needs the truth: not on a log)",
                 keep("pe"),
                 {
                     "axes": (axis_t, Y(scale="pe", label="PE")),
@@ -328,19 +329,19 @@ class Plots:
             for k, extra in (
                 (
                     0,
-                    [
-                        (f"{n}: θ̂{num(i)}", c, 2.0 if i == 0 else 1.2)
-                        for n, c in zip(names, VARIANT_COLOURS)
-                        for i in range(nz)
-                    ],
+                    [(f"{n}: θ̂{num(i)}", c, 2.0, i) for n, c in zip(names, VARIANT_COLOURS) for i in range(nz)],
                 ),
                 (
                     2,
-                    [(f"{n}: {'‖Y1 − Ŷ1‖' if on_log else '‖(X̃, z̃)‖'}", c, 2.0) for n, c in zip(names, VARIANT_COLOURS)],
+                    [
+                        (f"{n}: {'‖Y1 − Ŷ1‖' if on_log else '‖(X̃, z̃)‖'}", c, 2.0, 0)
+                        for n, c in zip(names, VARIANT_COLOURS)
+                    ],
                 ),
             ):
                 (data, series), kw = specs[k]
-                series = (*series, *(_s(label, c, w) for label, c, w in extra))
+                # a variant's patches told apart by dash (the first solid), as the main's by colour
+                series = (*series, *(_s(label, c, w, (6, 3) if patch else None) for label, c, w, patch in extra))
                 specs[k] = (((data[0],) * len(series), series), kw)
             made = []
             for args, kw in specs:
@@ -500,7 +501,9 @@ def _s(label: str, stroke: str, width: float = 1.5, dash: tuple | None = None, s
 LEGEND_CSS = (
     ".u-legend .u-marker { width: 20px !important; height: 0 !important; border-width: 2.5px 0 0 0 "
     "!important; background: none !important; vertical-align: middle; } "
-    + ", ".join(f'.u-legend .u-marker[style*="{_rgb(_dashed(hex_colour(c)))}"]' for c in columns.PALETTE)
+    + ", ".join(
+        f'.u-legend .u-marker[style*="{_rgb(_dashed(hex_colour(c)))}"]' for c in (*columns.PALETTE, *columns.VARIANTS)
+    )
     + " { border-top-style: dashed !important; }"
 )
 

@@ -92,10 +92,16 @@ def on_a_log(snap: Snapshot) -> str:
     )
     return (
         "\n".join(rows)
-        + f"\n\n{said}  \nPE level = {snap.value('pe_level'):.3g}"
+        + f"\n\n{said}  \n{_pe_now(snap)}"
         + variants(snap)
         + (f"\n\n{_scene_key(snap)}" if snap.layout.model.scene is not None else "")
     )
+
+
+def _pe_now(snap: Snapshot) -> str:
+    """The PE level as the readouts give it: now, over the last PE window (``rollobs
+    estimate`` gives the median after the first window)."""
+    return f"PE level now (over the last {snap.scenario.run.pe_window:g} s) = {snap.value('pe_level'):.3g}"
 
 
 def _inputs(snap: Snapshot) -> str:
@@ -126,7 +132,6 @@ def readouts(snap: Snapshot, key: bool = True) -> str:
         err = 100 * (thh[i] - th[i]) / th[i]
         rows.append(f"| {patch.name} | {th[i]:.3f} | {thh[i]:.3f} | {err:+.1f} % |")
     tol = CONVERGED_WITHIN
-    pe = snap.value("pe_level")
     frozen = _frozen(snap)
     if frozen:
         conv = frozen
@@ -146,7 +151,7 @@ def readouts(snap: Snapshot, key: bool = True) -> str:
     ne_text = "≈ 0" if ne < 1e-12 * max(snap.value("norm_true"), 1e-300) else f"{ne:.2e}"
     return (
         "\n".join(rows)
-        + f"\n\n{conv}  \n‖(X̃, z̃)‖ = {ne_text}, PE level = {pe:.3g}"
+        + f"\n\n{conv}  \n‖(X̃, z̃)‖ = {ne_text}, {_pe_now(snap)}"
         + variants(snap)
         + (f"\n\n{_scene_key(snap)}" if key and snap.layout.model.scene is not None else "")
     )

@@ -33,7 +33,9 @@ HAT, HAT_REAR = (240, 120, 30), (176, 90, 0)
 GREY = (120, 120, 120)
 DARK = (100, 100, 100)
 PALETTE = (FRONT, REAR, GREEN, PURPLE, HAT, HAT_REAR)  # what a model draws its patches and states in
-VARIANTS = ((190, 40, 160), (140, 86, 75), (0, 150, 136))  # the observer variants' (magenta, brown, teal)
+# the observer variants' (amber, teal, magenta), drawn in the θ̂ and error charts only: apart
+# from the patches' blue and red and from the errors' purple and green
+VARIANTS = ((230, 140, 0), (0, 150, 136), (190, 40, 160))
 # a recording's line widths: Rerun draws no dashes, so the truth is thin and the
 # estimate thick where the dashboard draws the truth dashed (in the same colour)
 THIN, THICK = 1.0, 2.5
