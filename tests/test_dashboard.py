@@ -843,3 +843,26 @@ def test_the_model_error_folder_sets_the_observers_model_alone_as_a_scenario_wou
     # the plant is the exact model's (to the engines' rounding: the exact run is compiled)
     np.testing.assert_allclose(ring[:, lay.idx("X")], exact.X[idx], rtol=1e-12, atol=1e-14)
     assert np.abs(ring[-1, lay.idx("theta_hat")] - exact.theta_hat[idx[-1]]).max() > 1e-3  # the observer is not
+
+
+def test_variants_come_from_presets_and_are_edited_in_place(serve, page):
+    d = serve(running=False)
+    p = page(d)
+    p.tab("Tune")
+    p.page.get_by_text("Observer variants").first.click()
+    main = d.live.latest.scenario.observer
+    p.click("Γ ×10")
+    assert p.wait(lambda: [v.name for v in d.live.latest.scenario.observer.variant] == ["Γ ×10"])
+    v = d.live.latest.scenario.observer.variant[0]
+    assert v.Gamma == tuple(10 * g for g in main.Gamma) and v.q is None  # the main's gains, Γ ×10
+    p.click("q ÷ 3")
+    assert p.wait(lambda: len(d.live.latest.scenario.observer.variant) == 2)
+    assert d.live.latest.scenario.observer.variant[1].q == pytest.approx(main.q / 3)
+    assert p.wait(lambda: d.variant_dd.value == "Γ ×10" and not d.variant_gain["psi"].disabled)
+    box = p.text_box(d.variant_gain["psi"])
+    box.fill("200")
+    box.press("Enter")
+    ob = lambda: d.live.latest.scenario.observer  # noqa: E731
+    assert p.wait(lambda: ob().variant[0].psi == 200.0)
+    assert ob().psi == main.psi and ob().variant[1].psi is None  # the main and the other keep theirs
+    assert ob().of(ob().variant[0]).Gamma == tuple(10 * g for g in main.Gamma)

@@ -66,7 +66,16 @@ STEERING_TYPES = ("paper: two sines", "one sine", "manual only", "scenario's own
 SEGMENTS = ("8", "16", "32", "64")
 DXI = ("0.05", "0.02", "0.01")
 EDITS_FROM = ("from now", "from the log's start")  # on a log, where a gain edit re-runs the observer
-VARIANT_ACTIONS = ("Rename", "Remove", "Make main")  # on the variant chosen (rename: to the name typed)
+VARIANT_ACTIONS = ("Rename", "Remove", "Make main")
+# "Add a preset": the main observer's gains with one of them scaled
+PRESETS = {"Γ ×10": ("Gamma", 10.0), "q ÷ 3": ("q", 1 / 3), "ψ ×10": ("psi", 10.0)}
+# the chosen variant's gain boxes: label and range (the main observer's sliders')
+VARIANT_BOXES = {
+    "q": ("its q [1/s]", 1.0, 1e4),
+    "rho": ("its ϱ [1/s]", 0.1, 1e4),
+    "psi": ("its ψ [1/s]", 0.1, 1e4),
+    "Gamma": ("its Γ", 1.0, 1e12),
+}  # on the variant chosen (rename: to the name typed)
 
 
 class LogSlider:
@@ -608,16 +617,28 @@ class Dashboard:
                 "main one in the θ̂ and error plots."
             )
             self.variants_md = gui.add_markdown("")
-            self.variant_name = gui.add_text("Name", initial_value="", hint="Letters, digits, spaces, - _ × = . ,")
+            self.variant_name = gui.add_text("Name", initial_value="", hint="Letters, digits, spaces, - _ × ÷ = . , + %")
             self.add_variant_btn = gui.add_button(
                 "Add a variant with these gains",
                 icon=viser.Icon.PLUS,
                 hint="The main observer's gains as they are now; then change the main one's to compare",
             )
             self.add_variant_btn.on_click(lambda e: self.variant_action("add"))
+            self.preset_btns = gui.add_button_group(
+                "Add a preset", tuple(PRESETS), hint="A variant with the main observer's gains, one of them changed"
+            )
+            self.preset_btns.on_click(lambda e: self.add_preset(e.target.value))
             self.variant_dd = gui.add_dropdown("Variant", ("–",))
+            self.variant_dd.on_update(lambda e: self._show_variant(self.live.latest.scenario))
             self.variant_btns = gui.add_button_group("Variant action", VARIANT_ACTIONS)
             self.variant_btns.on_click(lambda e: self.variant_action(e.target.value))
+            # the chosen variant's own gains, edited in place (the others and the main keep theirs)
+            self.variant_gain = {
+                g: gui.add_number(label, initial_value=1.0, min=lo, max=hi, step=1e-6, disabled=True)
+                for g, (label, lo, hi) in VARIANT_BOXES.items()
+            }
+            for g, h in self.variant_gain.items():
+                h.on_update(self._on_variant_gain(g))
         ctl, self.input = self.model.controls, self.model.inputs.names()[0]  # the first input's signal
         with gui.add_folder(ctl.input_folder):
             st = getattr(sc.steering, self.input)
@@ -920,6 +941,45 @@ class Dashboard:
                 if (v := getattr(mine, g)) is not None:
                     self.live.edit(f"observer.{g}", _plain_value(v), follow=True)
         self.live.edit("observer.variant", variants, follow=True)
+
+    def add_preset(self, preset: str) -> None:
+        """A variant named ``preset``: the main observer's gains, one scaled (``PRESETS``)."""
+        ob = self.live.latest.scenario.observer
+        if len(ob.variant) == MAX_VARIANTS:
+            self.live.notices.put(("Not added", f"at most {MAX_VARIANTS} variants beside the main observer", "yellow"))
+            return
+        gain, factor = PRESETS[preset]
+        value = getattr(ob, gain)
+        scaled = [factor * x for x in value] if isinstance(value, tuple) else factor * value
+        names = {v.name for v in ob.variant}
+        name = next(n for n in (preset, *(f"{preset} ({k})" for k in range(2, 9))) if n not in names)
+        self.live.edit("observer.variant", [*map(_plain, ob.variant), {"name": name, gain: scaled}], follow=True)
+
+    def _on_variant_gain(self, gain: str):
+        def cb(event) -> None:
+            if event.client is None:
+                return
+            ob = self.live.latest.scenario.observer
+            names = [v.name for v in ob.variant]
+            if self.variant_dd.value not in names:
+                return
+            variants = [_plain(v) for v in ob.variant]
+            v = float(event.target.value)
+            variants[names.index(self.variant_dd.value)][gain] = [v] * self.live.layout.nz if gain == "Gamma" else v
+            self.live.edit("observer.variant", variants, follow=True)
+
+        return cb
+
+    def _show_variant(self, sc: Scenario) -> None:
+        """The chosen variant's gain boxes: its own gains, as it runs (``Observer.of``)."""
+        ob = sc.observer
+        chosen = next((v for v in ob.variant if v.name == self.variant_dd.value), None)
+        mine = ob.of(chosen) if chosen is not None else None
+        for g, h in self.variant_gain.items():
+            h.disabled = mine is None
+            if mine is not None:
+                value = getattr(mine, g)
+                h.value = float(value[0] if isinstance(value, tuple) else value)
 
     def _on_record(self, event) -> None:
         if event.client is not None:
@@ -1371,6 +1431,7 @@ class Dashboard:
         ob = sc.observer
         names = tuple(v.name for v in ob.variant)
         self.variant_dd.options = names or ("–",)
+        self._show_variant(sc)
         rows = []
         for v, colour in zip(ob.variant, VARIANTS):
             set_ = ", ".join(

@@ -113,7 +113,7 @@ class ObserverVariant:
 
     def __post_init__(self) -> None:
         if not VARIANT_NAME.fullmatch(self.name):
-            raise InvalidField("name", f"must be 1 to 30 letters, digits, spaces or - _ × = . , + %, got {self.name!r}")
+            raise InvalidField("name", f"must be 1 to 30 letters, digits, spaces or - _ × ÷ = . , + %, got {self.name!r}")
 
     @property
     def slug(self) -> str:
@@ -121,7 +121,7 @@ class ObserverVariant:
         return column_suffix(self.name)
 
 
-VARIANT_NAME = re.compile(r"[\w ×=.,+%\-]{1,30}")
+VARIANT_NAME = re.compile(r"[\w ×÷=.,+%\-]{1,30}")
 VARIANT_GAINS = ("q", "L1", "rho", "psi", "Gamma", "vx_hat_ratio")  # the gains a variant may set (and its ``model``)
 MAX_VARIANTS = 3  # besides the main observer: four side by side
 
