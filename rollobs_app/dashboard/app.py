@@ -617,7 +617,9 @@ class Dashboard:
                 "main one in the θ̂ and error plots."
             )
             self.variants_md = gui.add_markdown("")
-            self.variant_name = gui.add_text("Name", initial_value="", hint="Letters, digits, spaces, - _ × ÷ = . , + %")
+            self.variant_name = gui.add_text(
+                "Name", initial_value="", hint="Letters, digits, spaces, - _ × ÷ = . , + %"
+            )
             self.add_variant_btn = gui.add_button(
                 "Add a variant with these gains",
                 icon=viser.Icon.PLUS,

@@ -113,7 +113,9 @@ class ObserverVariant:
 
     def __post_init__(self) -> None:
         if not VARIANT_NAME.fullmatch(self.name):
-            raise InvalidField("name", f"must be 1 to 30 letters, digits, spaces or - _ × ÷ = . , + %, got {self.name!r}")
+            raise InvalidField(
+                "name", f"must be 1 to 30 letters, digits, spaces or - _ × ÷ = . , + %, got {self.name!r}"
+            )
 
     @property
     def slug(self) -> str:
