@@ -222,3 +222,21 @@ def test_a_map_offers_the_error_of_each_parameter_the_model_names():
             # what a cell applies: the observer's own value, the plant's × 1.1
             new = sc.apply_variation(base, {key: 0.1})
             assert current(new, key) == pytest.approx(0.1) and varied_key(key) == f"observer.model.{k}"
+
+
+@pytest.mark.unit
+def test_map_axes_are_rounded_to_what_their_labels_say_and_the_best_cell_stays_outlined():
+    from rollobs_app.sweep.maps import rounded
+
+    assert rounded((1.0, 11.5506485004, 133.352143216)) == (1.0, 11.6, 133.0)
+    assert rounded((1.0, 1.0004, 1.0008)) == (1.0, 1.0004, 1.0008)  # more digits where 3 would merge them
+    m = TuningMap(
+        x=Vary("observer.psi", (1.0, 2.0)),
+        y=Vary("observer.Gamma", (10.0, 20.0)),
+        metric="rms_norm_err",
+        values=np.array([[1.0, 2.0], [3.0, 4.0]]),
+        rows=[],
+    )
+    svg = heatmap_svg(m, selected=(1, 1))
+    assert 'data-best="0,0"' in svg and 'data-selected="1,1"' in svg
+    assert "data-best" not in heatmap_svg(m, selected=(0, 0))  # the best chosen: one outline

@@ -34,16 +34,23 @@ from ..sweep.maps import (
 from ..sweep.process import Cancelled, ProcessExecutor
 from ..sweep.rows import sweep_csv_bytes
 from .live import LiveRun
-from .readouts import fmt, hex_colour
+from .readouts import exact, fmt, hex_colour
+
+
+def label(v: float) -> str:
+    """A grid value as the cell lists name it: short where that is the value itself."""
+    return fmt(v) if float(fmt(v)) == v else exact(v)
+
 
 DEFAULT_X, DEFAULT_Y = "observer.Gamma", "observer.psi"
 DEFAULT_POINTS = 12
+APPLY_AS = ("restart with this cell", "from now")  # how *Apply* sets the cell's values
 NICE = 10  # the workers' CPU priority below the server's
 # viridis, five stops: the smaller (better) a value, the darker its cell
 STOPS = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], float)
 NO_VALUE = "#b8b8b8"  # hatched: did not converge, or did not finish
 NO_VALUE_SAID = "no value (θ̂ did not converge, or the run did not finish)"
-WIDTH, LEFT, TOP, BAR = 250, 52, 8, 14  # px: the cells' width in all, the margins, the colour bar
+WIDTH, LEFT, TOP, BAR = 300, 52, 8, 14  # px: the cells' width in all, the margins, the colour bar
 TICK_GAP = 34  # px at least between two tick labels
 
 
@@ -78,7 +85,8 @@ def heatmap_svg(
 ) -> str:
     """The map as an SVG: cells coloured by value (log scale for a log metric), hatched
     where there is none, a colour bar, ticks in the keys' values, the ``selected`` cell
-    (i, j) outlined and the current setting ``mark`` (x, y values) as a ring."""
+    (i, j) outlined, the best cell outlined dashed, and the current setting ``mark`` (x, y
+    values) as a ring."""
     kx, ky, metric = map_key(m.x.key), map_key(m.y.key), MAP_METRICS[m.metric]
     nx, ny = len(m.x.values), len(m.y.values)
     cell = max(8, min(44, WIDTH // max(nx, ny)))  # px, square cells as wide as the panel allows
@@ -110,6 +118,14 @@ def heatmap_svg(
                 f'<rect x="{LEFT + i * cell}" y="{y0}" width="{cell}" height="{cell}" fill="{fill}" '
                 f'data-cell="{i},{j}"><title>{html.escape(tip)}</title></rect>'
             )
+    best = m.best()
+    if best is not None and best != selected:  # the best cell stays outlined, dashed, beside the chosen one
+        i, j = best
+        out.append(
+            f'<rect x="{LEFT + i * cell + 1}" y="{TOP + (ny - 1 - j) * cell + 1}" width="{cell - 2}" '
+            f'height="{cell - 2}" fill="none" stroke="#000" stroke-width="1.5" stroke-dasharray="3 2" '
+            f'data-best="{i},{j}"><title>the best cell</title></rect>'
+        )
     if selected is not None:
         i, j = selected
         out.append(
@@ -223,6 +239,14 @@ class MapTab:
         for dd in (self.cell_x, self.cell_y):
             dd.on_update(lambda e: self._draw())
         self.cell_md = gui.add_markdown("", visible=False)
+        self.apply_as = gui.add_dropdown(
+            "Apply",
+            APPLY_AS,
+            initial_value=APPLY_AS[0],
+            visible=False,
+            hint="restart: the live run from t = 0 with the cell's values, so that the figure it "
+            "predicts is seen; from now: the values from the current time on",
+        )
         self.apply_btn = gui.add_button("Apply this cell to the live run", visible=False)
         self.apply_btn.on_click(lambda e: self.apply())
         self.export_btn = gui.add_button(
@@ -244,7 +268,7 @@ class MapTab:
         m = self.map
         if m is None:
             return None
-        xs, ys = [fmt(v) for v in m.x.values], [fmt(v) for v in m.y.values]
+        xs, ys = [label(v) for v in m.x.values], [label(v) for v in m.y.values]
         if self.cell_x.value not in xs or self.cell_y.value not in ys:  # (while the options change)
             return None
         return xs.index(self.cell_x.value), ys.index(self.cell_y.value)
@@ -320,11 +344,19 @@ class MapTab:
     # --- the map ---------------------------------------------------------------------------
     def _show_map(self) -> None:
         m = self.map
-        self.cell_x.options = [fmt(v) for v in m.x.values]
-        self.cell_y.options = [fmt(v) for v in m.y.values]
+        self.cell_x.options = [label(v) for v in m.x.values]
+        self.cell_y.options = [label(v) for v in m.y.values]
         i, j = m.best() or (0, 0)
         self.cell_x.value, self.cell_y.value = self.cell_x.options[i], self.cell_y.options[j]
-        for h in (self.map_html, self.cell_x, self.cell_y, self.cell_md, self.apply_btn, self.export_btn):
+        for h in (
+            self.map_html,
+            self.cell_x,
+            self.cell_y,
+            self.cell_md,
+            self.apply_as,
+            self.apply_btn,
+            self.export_btn,
+        ):
             h.visible = True
         self._draw()
 
@@ -342,8 +374,8 @@ class MapTab:
         said = fmt(v) if np.isfinite(v) else NO_VALUE_SAID
         best = m.best()
         self.cell_md.content = (
-            f"{html.escape(map_key(m.x.key).label)} = {fmt(m.x.values[i])}, "
-            f"{html.escape(map_key(m.y.key).label)} = {fmt(m.y.values[j])}: "
+            f"{html.escape(map_key(m.x.key).label)} = {label(m.x.values[i])}, "
+            f"{html.escape(map_key(m.y.key).label)} = {label(m.y.values[j])}: "
             f"{html.escape(metric.label)} = {said}" + (" (the best cell)" if sel == best else "")
         )
 
@@ -362,6 +394,8 @@ class MapTab:
         for key in dict.fromkeys(varied_key(split_key(k)[0]) for k in variation):
             value = new.value(key)
             self.live.edit(key, list(value) if isinstance(value, tuple) else value, follow=True)
+        if self.apply_as.value == APPLY_AS[0]:  # the figure the cell predicts, seen: from t = 0
+            self.live.restart()
         self._draw(mark=(m.x.values[i], m.y.values[j]))  # the live setting, once the edit is applied
 
     def _on_export(self, event) -> None:

@@ -116,10 +116,21 @@ def axis(scenario: Scenario, key: str, lo: float, hi: float, n: int, log: bool) 
         raise ScenarioError(f"{label}: a log range needs from > 0, got {lo:g}")
     if not 2 <= n <= 64:
         raise ScenarioError(f"{label}: the grid needs 2 to 64 points, got {n}")
-    v = Vary(key, spaced(lo, hi, n, log))
+    v = Vary(key, rounded(spaced(lo, hi, n, log)))
     for x in (v.values[0], v.values[-1]):  # each end checked now, not in a worker
         apply_variation(scenario, {key: x})
     return v
+
+
+def rounded(values: Sequence[float]) -> tuple[float, ...]:
+    """The values to the fewest significant digits (3 at least) that keep them apart: a
+    map's cells are runs of the numbers its labels show, and a cell applied to the live
+    run sets those (ψ = 11.6, not 11.5506485004)."""
+    for digits in range(3, 13):
+        out = tuple(float(f"{v:.{digits}g}") for v in values)
+        if len(set(out)) == len(out):
+            return out
+    return tuple(values)
 
 
 def metric_values(rows: Sequence[dict], metric: str) -> np.ndarray:
