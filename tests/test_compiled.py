@@ -3,6 +3,7 @@ every bundled scenario on both schemes, random valid scenarios, events and retun
 batches, a switch of engine mid-run; the engine choice and its one-line refusals; and
 numba's on-disk cache where the package folder is read-only."""
 
+import dataclasses
 import os
 import shutil
 import subprocess
@@ -55,8 +56,7 @@ def worst(a, b) -> tuple[float, str]:
 @pytest.mark.parametrize("name", sorted(sc.bundled()))
 def test_every_bundled_scenario_matches_numpy(name, scheme):
     s = sc.load(sc.resolve(name))
-    if s.problem().not_compiled():  # a NumPy-only model (the LuGre wheel: K3 and h1)
-        pytest.skip(f"{name}: {s.problem().not_compiled()}")
+    assert s.problem().not_compiled() is None  # every bundled model runs compiled
     if scheme == "characteristics":  # past the paper's jump at t = 5 s
         s = s.edits({"run.duration": min(s.run.duration, 6.0)})
     else:  # the paper's discretisation at CFL 0.56: 20 000 steps a second, 10 000 here
@@ -246,8 +246,6 @@ def test_auto_picks_numba_for_the_vehicle_and_numpy_without_a_compiled_form():
         }
     )
     q = sc.Scenario().problem()
-    import dataclasses
-
     fields = {f.name: getattr(q, f.name) for f in dataclasses.fields(q)}
     fields.update(
         system=bare,
@@ -288,6 +286,22 @@ def test_a_compiled_form_that_disagrees_with_the_callables_is_refused():
     fields = {f: getattr(v, f) for f in ("A1", "A2", "G1", "G2", "Lambda", "Sigma", "K1", "h2", "h2_inv", "dh2")}
     with pytest.raises(SystemDataError, match="compiled form disagrees"):
         System(**fields, compiled=wrong)
+
+
+@pytest.mark.unit
+def test_a_compiled_form_whose_h1_or_stribeck_exponent_is_not_the_systems_is_refused():
+    """The LuGre wheel's form with its h1 coefficient or its α changed, or without its h1."""
+    from rollobs_app.models.lugre.model import Wheel, lugre_system
+
+    s = lugre_system([Wheel()])
+    fields = {f: getattr(s, f) for f in ("A1", "A2", "G1", "G2", "Lambda", "Sigma", "K1", "K2", "K3", "h1")}
+    form = s.compiled
+    assert System(**fields, compiled=form).compiled is form
+    for wrong in (dict(h1=form.h1 * 1.01), dict(alpha=form.alpha * 1.01)):
+        with pytest.raises(SystemDataError, match="compiled form disagrees with Sigma, h1"):
+            System(**fields, compiled=dataclasses.replace(form, **wrong))
+    with pytest.raises(SystemDataError, match="has an h1 coefficient exactly when the System has an h1"):
+        System(**fields, compiled=dataclasses.replace(form, h1=None))
 
 
 class ReadOnlyCopy:

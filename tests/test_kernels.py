@@ -1,8 +1,9 @@
 """Each compiled kernel (``core.kernels``) against the NumPy function it mirrors, on
 random inputs: the steering, Σ and the source term Θ Σ(v), the sensor read, the
-estimator step, both transport steps and the functional's contributions, and a plant
-substep and an observer substep of the paper's vehicle from a random state. The
-end-to-end parity of whole runs is ``tests/test_compiled.py``'s.
+estimator step, both transport steps and the functional's contributions, the rest of
+the drive (K3 and h1), and a plant substep and an observer substep of the paper's
+vehicle and of the LuGre wheel from a random state. The end-to-end parity of whole
+runs is ``tests/test_compiled.py``'s.
 
 Where only the order of operations differs (NumPy's vectorised sums, LAPACK, its own
 sin), the two agree to rounding: TOL of each quantity's size."""
@@ -17,7 +18,7 @@ from hypothesis import strategies as st
 from rollobs_app import scenario as sc
 from rollobs_app.core import compiled
 from rollobs_app.core.estimator import Estimator, EstimatorState
-from rollobs_app.core.plant import Sensor
+from rollobs_app.core.plant import Sensor, drive_rest
 from rollobs_app.core.signals import Steering, SteeringBank
 from rollobs_app.core.simulation import Simulation
 from rollobs_app.core.transport import Characteristics, Upwind
@@ -116,11 +117,68 @@ def test_sigma_and_the_source_are_the_systems(k, paper, v, theta, stribeck):
     sys_ = scenario.problem().system
     v, theta = np.array(v), np.array(theta)
     S, a = np.empty(2), np.empty(2)
-    k.sigma(sys_.compiled.record(1, 2), 0, v, S)
+    k.sigma(sys_.compiled.record(1, 2, False), 0, v, S)
     close(S, sys_.Sigma(v[None])[0])
     close(S, sys_.compiled.sigma(v[None])[0])
     k.source(theta, S, a)
     close(a, sys_.source(theta[None], v[None])[0])
+
+
+@pytest.fixture(scope="module")
+def wheels():
+    """The LuGre wheel (K3, h1, Σ with α = 0.5) with each pressure distribution."""
+    return {name: sc.load(sc.resolve(name)) for name in ("lugre_traction", "lugre_slip_sine")}
+
+
+@SETTINGS
+@given(
+    v=st.floats(-5.0, 5.0),
+    theta=pos,
+    z=st.lists(st.floats(-0.05, 0.05), min_size=3, max_size=3),
+    name=st.sampled_from(["lugre_traction", "lugre_slip_sine"]),
+    scheme=st.sampled_from(["characteristics", "upwind"]),
+)
+def test_sigma_with_its_exponent_and_the_rest_of_the_drive_are_the_systems(k, wheels, v, theta, z, name, scheme):
+    """``sigma`` with a Stribeck exponent α ≠ 1 against ``System.Sigma``; ``drive_rest``,
+    Θ Σ(v) 𝒦2[z] + h1(v) through the grid's K3 weights, against ``plant.drive_rest`` on a
+    random smooth profile (both pressure distributions, both grids)."""
+    scenario = wheels[name]
+    if scheme == "upwind":
+        scenario = scenario.edits({"numerics.scheme": "upwind", "numerics.dt": 2e-4})
+    sim = Simulation(scenario.problem(), engine="numpy")
+    sys_, T = sim.problem.system, sim.T
+    form, g = compiled.params(sim).form, T.record(1)
+    assert form.rest and form.alpha[0, 0] != 1.0
+    vv = np.array([v])
+    S, a, rest = np.empty(1), np.empty(1), np.empty(1)
+    k.sigma(form, 0, vv, S)
+    close(S, sys_.Sigma(vv[None])[0])
+    k.source(np.array([theta]), S, a)
+    xi = T.points
+    prof = z[0] * xi + z[1] * xi**2 + z[2] * np.sin(3.0 * xi)
+    k.drive_rest(g.W3[0], g.mask3[0], prof[0], a, form.h1[0], vv, np.empty((1, 1)), rest)
+    close(rest, drive_rest(sys_, T, prof, a[None], vv[None])[0])
+
+
+@SETTINGS
+@given(
+    X=st.floats(15.0, 25.0),
+    X_hat=st.floats(15.0, 25.0),
+    z=st.floats(-0.05, 0.05),
+    theta_hat=pos,
+    kk=st.sampled_from([1, 2, 4, 16]),
+    t=st.floats(0.0, 9.0),
+    name=st.sampled_from(["lugre_traction", "lugre_slip_sine"]),
+    scheme=st.sampled_from(["characteristics", "upwind"]),
+)
+def test_a_substep_of_the_lugre_wheel_is_the_simulations(k, wheels, X, X_hat, z, theta_hat, kk, t, name, scheme):
+    """As for the vehicle, a plant substep and an observer substep from a random state,
+    of a model with K3, h1 and a Stribeck exponent: the rest of the drive, the plant's and
+    the observer's, and everything it moves."""
+    scenario = wheels[name]
+    if scheme == "upwind":
+        scenario = scenario.edits({"numerics.scheme": "upwind", "numerics.dt": 2e-4})
+    substeps_agree(k, scenario, (X,), (X_hat,), (z,), (theta_hat,), kk, t)
 
 
 @SETTINGS
@@ -263,6 +321,12 @@ def test_a_plant_substep_and_an_observer_substep_are_the_simulations(k, paper, X
     and ``Simulation._observer_substep`` from a random state of the paper's vehicle: the
     plant's end point, the measurements, the estimator's and the observer's."""
     scenario = paper if scheme == "characteristics" else paper.edits({"numerics.scheme": "upwind", "numerics.dt": 1e-5})
+    substeps_agree(k, scenario, X, X_hat, z, theta_hat, kk, t)
+
+
+def substeps_agree(k, scenario, X, X_hat, z, theta_hat, kk, t):
+    """One plant substep and one observer substep of ``scenario`` from the state X, X̂, z
+    (ẑ = z / 2), θ̂ at time t, on both engines: the same end point."""
     sim = Simulation(scenario.problem(), engine="numpy")
     kk = min(kk, sim.kmax)
     sim.n = int(round(t / sim.h))
@@ -274,7 +338,8 @@ def test_a_plant_substep_and_an_observer_substep_are_the_simulations(k, paper, X
     sp, log = compiled.inputs(sim.problem)
     h, hk = sim.h, sim.h / kk
     t1 = sim.n * h + hk
-    ws = k.scratch(2, 2, 2, st_.z.shape[2], st_.z_hat.shape[2])
+    nX, nz, nU = st_.X.shape[1], st_.z.shape[1], start.U.shape[1]
+    ws = k.scratch(nX, nz, nU, st_.z.shape[2], st_.z_hat.shape[2])
     k.inputs(sp, log, 0, t1, ws.U1, ws.U1_rate)
     level = int(round(math.log2(kk)))
     Z1 = k._plant_substep(
@@ -303,10 +368,12 @@ def test_a_plant_substep_and_an_observer_substep_are_the_simulations(k, paper, X
     close(ws.X1, X1[0])
     close(ws.z1, z1[0])
     close(ws.f1, p1["f"][0])
+    if p1["rest"] is not None:
+        close(ws.rest, p1["rest"][0])
     for name in ("Y1", "Y2", "u"):
         close(getattr(ws, f"{name}m" if name != "u" else "u1"), m1[name][0], 1e-11)
     close(Z1, m1["Z1"][0, 0])
-    if scheme == "characteristics":
+    if sim.T.order == 2:
         close(st_.err, sim._err)
     fail = k._observer_substep(
         0,
@@ -330,6 +397,7 @@ def test_a_plant_substep_and_an_observer_substep_are_the_simulations(k, paper, X
         par.T_hat,
         par.pose_body,
         par.has_pose,
+        par.form,
         ws,
     )
     sim._observer_substep(kk, hk, t1, U1, X1, z1, p1, m1)
@@ -338,7 +406,11 @@ def test_a_plant_substep_and_an_observer_substep_are_the_simulations(k, paper, X
     close(st_.X_hat, sim.X_hat, 1e-10)
     close(st_.z_hat, sim.z_hat, 1e-10)
     close(st_.X, sim.X)
-    close(start.K1z_hat, sim._start["obs"]["K1z_hat"], 1e-10)
+    obs = sim._start["obs"]
+    close(start.K1z_hat, obs["K1z_hat"], 1e-10)
+    close(start.g_rest, obs["g_rest"], 1e-10)
+    if obs["rest"] is not None:
+        close(start.rest_hat, obs["rest"], 1e-10)
 
 
 @SETTINGS

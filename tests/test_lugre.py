@@ -1,7 +1,7 @@
 """The LuGre quarter car (docs/model.md, "5c. The LuGre quarter car"): its class terms are
 the substitution of the PDE into the LuGre force, integrated by parts; its runs converge,
 at the scheme's order 2, to a direct simulation of the unsubstituted form (F with ∂z/∂t
-computed from z); it runs on NumPy, and through `run`, `--rrd`/`replay`, `sweep`,
+computed from z); it runs on both engines alike (K3 and h1 compiled), and through `run`, `--rrd`/`replay`, `sweep`,
 `estimate` and `figures`; its three bundled scenarios teach what their comments say."""
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import math
 import numpy as np
 import pytest
 from helpers import ROOT, rollobs
+from test_compiled import PARITY, both, worst  # the engines' parity, as for every model
 
 from rollobs_app import scenario as sc
 from rollobs_app.core.driver import simulate
@@ -59,7 +60,9 @@ def test_the_class_terms_are_the_issue_s(w):
     g = w.mu_c + (w.mu_s - w.mu_c) * np.exp(-((0.37 / w.v_s) ** w.alpha))
     np.testing.assert_allclose(s.Sigma(v), -w.sigma0 * 0.37 / g, rtol=1e-14)
     assert (s.A1[0, 0, 0], s.G1[0, 0, 0], s.A2[0, 0, 0], s.G2[0, 0, 0]) == (-w.c / w.m, 1 / w.m, -1.0, 1.0)
-    assert s.compiled is None and s.h2(v) is v
+    assert s.h2(v) is v
+    np.testing.assert_allclose(s.compiled.h1 * v, s.h1(v), rtol=1e-14)  # the compiled form's h1
+    np.testing.assert_allclose(s.compiled.sigma(v), s.Sigma(v), rtol=1e-14)  # and Σ, α included
 
 
 @pytest.mark.unit
@@ -184,14 +187,48 @@ def test_the_upwind_scheme_converges_to_the_same_run_at_order_one():
 
 
 # --- the engine -----------------------------------------------------------------------
+def short_run(path, scheme: str):
+    """The bundled scenario at ``path`` for 0.6 s, θ stepping by 0.6 at 0.3 s, on ``scheme``."""
+    s = sc.load(path)
+    theta = s.friction.theta_1[0][1]
+    edits = {"run.duration": 0.6, "friction.theta_1": [[0.0, theta], [0.3, theta + 0.6]]}
+    if scheme == "upwind":  # CFL λ·dt/dxi = 80 · 2e-4 / 0.02 = 0.8
+        edits.update({"numerics.scheme": "upwind", "numerics.dt": 2e-4, "numerics.dxi": 0.02})
+    return s.edits(edits)
+
+
 @pytest.mark.unit
-def test_it_runs_on_numpy_and_the_compiled_engine_is_refused_in_one_line():
-    s = sc.load(TRACTION)
-    assert s.problem().not_compiled() == "its System has no compiled form (System.compiled)"
-    with pytest.raises(ScenarioError) as e:
-        s.edit("numerics.engine", "numba")
-    assert "'numba' cannot run this problem: its System has no compiled form" in str(e.value)
-    assert "\n" not in str(e.value)
+@pytest.mark.parametrize("scheme", ["characteristics", "upwind"])
+@pytest.mark.parametrize("path", [TRACTION, BRAKING, SINE], ids=["traction", "braking", "sine"])
+def test_it_runs_compiled_and_every_series_is_numpys(path, scheme):
+    """`numerics.engine = "auto"` runs the wheel compiled (K3, h1 and α in the compiled
+    form), and every exported series and both profiles equal the NumPy engine's to 1e-10
+    of their size, across a jump of θ."""
+    s = short_run(path, scheme)
+    assert s.problem().not_compiled() is None
+    runs = both(s)
+    assert runs["numpy"].status == runs["numba"].status == "finished"
+    d, name = worst(runs["numpy"], runs["numba"])
+    assert d <= PARITY, f"{name} differs by {d:.3g} of its size"
+
+
+@pytest.mark.unit
+def test_a_switch_of_engine_mid_run_carries_the_rest_of_the_drive():
+    """numba → numpy → numba at step boundaries, with noise, gives the run of NumPy alone:
+    the start point's rest of the drive (Θ Σ 𝒦2 + h1, the plant's and the observer's) goes
+    back and forth with the state."""
+    from rollobs_app.core.simulation import Simulation
+
+    p = short_run(SINE, "characteristics").edits({"sensors.noise_Y1": [0.002]}).problem()
+    sim = Simulation(p, engine="numba")
+    for engine, steps in (("numba", 137), ("numpy", 151), ("numba", 312)):
+        sim.use_engine(engine)
+        assert sim.advance(steps, 10)[0]
+    alone = Simulation(p, engine="numpy")
+    alone.step(600)
+    a, b = sim.raw(), alone.raw()
+    for key in ("X", "X_hat", "theta_hat", "K1z", "K1z_hat", "Y1", "Y2", "z_state", "z_hat_state", "pe_gram"):
+        assert np.max(np.abs(a[key] - b[key])) <= PARITY * np.max(np.abs(b[key])), key
 
 
 @pytest.mark.unit

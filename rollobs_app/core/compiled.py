@@ -6,8 +6,9 @@ engine; a problem it cannot run is refused in one line) or "auto" (numba where t
 problem allows it and numba imports, NumPy otherwise). A problem runs compiled when
 (``Problem.not_compiled``)
 
-* its ``System`` has a ``CompiledForm`` (the vehicle's has; a general system opts in
-  by giving one, see ``system.CompiledForm``) and at most two transport components,
+* its ``System`` has a ``CompiledForm`` (every bundled model's has; a general system
+  opts in by giving one, see ``system.CompiledForm``) and at most two transport
+  components,
 * its inputs are a ``SteeringBank`` (every scenario's are), or a measured log.
 
 While it runs, the engine owns the state; ``unpack`` hands it back to the Simulation
@@ -142,7 +143,7 @@ def params(sim) -> rec.Params:
         A2=rec.batched(sys_.A2, B, (nz, nX)),
         G1=rec.batched(sys_.G1, B, (nX, nz)),
         G2=rec.batched(sys_.G2, B, (nz, nU)),
-        form=cf.record(B, nz),
+        form=cf.record(B, nz, sys_.has_rest),
         L1=rec.floats(sim.L1),
         rho=rec.floats(est.rho[:, 0]),
         psi=rec.floats(est.psi[:, 0]),
@@ -205,8 +206,10 @@ class Compiled:
             + t(st, s, par.G1, par.G2, par.L1, par.rho, par.psi, par.Gamma)
             + (f,)
             + t(par.matrices, par.T_hat, par.pose_body)
-            + (yes, ws),
-            "sample_member": (i, i, i, f, i) + t(st, s, self.og, rec.Want(True, True), outs),
+            + (yes,)
+            + t(par.form)
+            + (ws,),
+            "sample_member": (i, i, i, f, i) + t(st, s, self.og, rec.Want(True, True), outs) + (yes,),
         }
 
     # the first compilation on two cores: these callees in a child process, the others here,
@@ -343,6 +346,7 @@ class Compiled:
         st, s = self.st, self.start
         W = len(st.ring) - 1
         gram_old = st.ring[(sim.n - W) % (W + 1)] if sim.n >= W else 0.0
+        rest = self.par.form.rest  # the forces are the whole drive (simulation._drive)
         raw = dict(
             t=np.full(sim.B, sim.t),
             X=st.X.copy(),
@@ -351,8 +355,8 @@ class Compiled:
             theta=s.theta.copy(),
             theta_hat=st.theta_hat.copy(),
             phi_f=st.filters[:, 2:].copy(),
-            K1z=s.K1z.copy(),
-            K1z_hat=s.K1z_hat.copy(),
+            K1z=s.K1z + s.rest if rest else s.K1z.copy(),
+            K1z_hat=s.K1z_hat + s.rest_hat if rest else s.K1z_hat.copy(),
             Y1=s.Y1.copy(),
             Y2=s.Y2.copy(),
             z_state=st.z.copy(),

@@ -156,9 +156,12 @@ def schedule_row(times, t):
 # --- core.system.CompiledForm and the System's matrices -------------------------------------
 @njit(cache=True)
 def sigma(form, b, v, out):
-    """Σ(v) of ``CompiledForm`` for member b (form: ``records.Form``)."""
+    """Σ(v) of ``CompiledForm`` for member b (form: ``records.Form``); α = 1 takes no power."""
     for i in range(v.size):
-        mu = form.mu_c[b, i] + (form.mu_s[b, i] - form.mu_c[b, i]) * math.exp(-abs(v[i] / form.v_s[b, i]))
+        r = abs(v[i] / form.v_s[b, i])
+        if form.alpha[b, i] != 1.0:
+            r = r ** form.alpha[b, i]
+        mu = form.mu_c[b, i] + (form.mu_s[b, i] - form.mu_c[b, i]) * math.exp(-r)
         out[i] = -form.s[b, i] * abs(v[i]) / mu
 
 
@@ -190,6 +193,18 @@ def contributions(W, mask, z, C):
                 for q in range(n):
                     acc += W[i, j, q] * z[j, q]
             C[i, j] = acc
+
+
+@njit(cache=True)
+def drive_rest(W3, mask3, z, a, h1, v, C3, out):
+    """``plant.drive_rest``: Θ Σ(v) 𝒦2[z] + h1(v) into out, with a = Θ Σ(v) (diagonal),
+    𝒦2 by the grid's weights W3 and h1 linear (its coefficients h1); C3: scratch (nz, nz)."""
+    contributions(W3, mask3, z, C3)
+    for i in range(out.size):
+        acc = 0.0
+        for j in range(out.size):
+            acc += C3[i, j]
+        out[i] = a[i] * acc + h1[i] * v[i]
 
 
 @njit(cache=True)
@@ -290,8 +305,10 @@ def pose_rate(body, X, P, out):
 
 # --- the point at a step's end or start (plant.plant, plant.exact_measurements, observer) ------
 @njit(cache=True)
-def plant_point(b, A1, A2, G1, G2, form, X, U, theta, v, S, a, bb, C, K1z, f, tmp):
-    """``plant.plant``, given C: the contributions of z (``contributions``)."""
+def plant_point(b, A1, A2, G1, G2, form, X, U, theta, v, S, a, bb, C, K1z, f, tmp, W3, mask3, z, rest, C3):
+    """``plant.plant``, given C: the contributions of z (``contributions``); with
+    ``form.rest``, the rest of the drive (``drive_rest``: z on the grid's W3, mask3 of
+    every member, read at b) into rest."""
     nz = v.size
     matvec(A2, X, v)
     matvec(G2, U, tmp)
@@ -307,6 +324,14 @@ def plant_point(b, A1, A2, G1, G2, form, X, U, theta, v, S, a, bb, C, K1z, f, tm
             acc += C[i, j]
         K1z[i] = acc
     matvec(A1, X, f)
+    if form.rest:  # f = A1 X + G1 (𝒦1[z] + rest)
+        drive_rest(W3[b], mask3[b], z, a, form.h1[b], v, C3, rest)
+        for i in range(f.size):
+            acc = 0.0
+            for j in range(nz):
+                acc += G1[i, j] * (K1z[j] + rest[j])
+            f[i] += acc
+        return
     matvec(G1, K1z, tmp)
     for i in range(f.size):
         f[i] += tmp[i]
@@ -373,8 +398,12 @@ def inputs_point(b, form, rho, Y1m, Y2m, vm, Sm, phim, u):
 
 
 @njit(cache=True)
-def observer_point(G2, L1, Wh, maskh, vm, Sm, U, theta_hat, zh, a_hat, Ch, K1zh, g_rest, tmp):
-    """``observer``: â = Θ̂ Σ(vm), 𝒦1[ẑ] by component, g_rest = −L1 (vm − G2 U)."""
+def observer_point(
+    b, G1, G2, L1, Wh, maskh, vm, Sm, U, theta_hat, zh, a_hat, Ch, K1zh, g_rest, tmp, form, W3h, mask3h, rest, C3
+):
+    """``observer``: â = Θ̂ Σ(vm), 𝒦1[ẑ] by component, g_rest = −L1 (vm − G2 U); with
+    ``form.rest``, the rest of the drive (``drive_rest``: ẑ on the observer grid's W3h,
+    mask3h of every member, read at b) into rest, and G1 rest added to g_rest."""
     nz = vm.size
     source(theta_hat, Sm, a_hat)
     contributions(Wh, maskh, zh, Ch)
@@ -389,6 +418,13 @@ def observer_point(G2, L1, Wh, maskh, vm, Sm, U, theta_hat, zh, a_hat, Ch, K1zh,
     matvec(L1, tmp, g_rest)
     for i in range(g_rest.size):
         g_rest[i] = -g_rest[i]
+    if form.rest:
+        drive_rest(W3h[b], mask3h[b], zh, a_hat, form.h1[b], vm, C3, rest)
+        for i in range(g_rest.size):
+            acc = 0.0
+            for j in range(nz):
+                acc += G1[i, j] * rest[j]
+            g_rest[i] = g_rest[i] + acc
 
 
 # --- estimator.Estimator.step -------------------------------------------------------------
@@ -536,6 +572,7 @@ def _point(b, t, st, start, sens, par, sched, sp, log, use_held):
     vm = np.empty(nz)
     Sm = np.empty(nz)
     phim = np.empty(nz)
+    C3 = np.empty((nz, nz))
     if log.on:  # a measured log: no plant, the measurements are read
         log_read(log.t, log.Y1, log.Y2, t, s.Y1[b], s.Y2[b])
         s.Z1[b] = inputs_point(b, par.form, par.rho[b], s.Y1[b], s.Y2[b], vm, Sm, phim, s.u[b])
@@ -559,6 +596,11 @@ def _point(b, t, st, start, sens, par, sched, sp, log, use_held):
             s.K1z[b],
             s.f[b],
             tmp,
+            T.W3,
+            T.mask3,
+            st.z[b],
+            s.rest[b],
+            C3,
         )
         if use_held:  # sample and hold: the last start's measurements stay
             s.Z1[b] = inputs_point(b, par.form, par.rho[b], s.Y1[b].copy(), s.Y2[b].copy(), vm, Sm, phim, s.u[b])
@@ -589,6 +631,8 @@ def _point(b, t, st, start, sens, par, sched, sp, log, use_held):
                 np.empty(nz),
             )
     observer_point(
+        b,
+        par.G1[b],
         par.G2[b],
         par.L1[b],
         Th.W1[b],
@@ -603,6 +647,11 @@ def _point(b, t, st, start, sens, par, sched, sp, log, use_held):
         s.K1z_hat[b],
         s.g_rest[b],
         tmp,
+        par.form,
+        Th.W3,
+        Th.mask3,
+        s.rest_hat[b],
+        C3,
     )
     s.has_pose_rate[b] = False
 
@@ -672,6 +721,10 @@ def scratch(nX, nz, nU, n, nh):
         e(3),
         e((nz, n)),
         e((nz, nh)),
+        e(nz),
+        e(nz),
+        e(nz),
+        e((nz, nz)),
     )
 
 
@@ -706,6 +759,10 @@ def _plant_substep(b, k, level, h, hk, t1, st, s, sens, A1, A2, G1, G2, form, rh
         characteristics_step(z, ws.z1, s.a[b], s.b[b], a, bb, k, T.m, T.tau, T.frac)
         contributions(T.W1[b], T.mask[b], ws.z1, ws.C1)
         fitted_integral(hk, s.a[b], a, s.C[b], ws.C1, ws.forces)
+        if form.rest:  # the rest of the drive by the trapezoidal rule, its end at the predictor
+            drive_rest(T.W3[b], T.mask3[b], ws.z1, a, form.h1[b], v, ws.C3, ws.rest_p)
+            for i in range(nz):
+                ws.forces[i] += 0.5 * hk * (s.rest[b, i] + ws.rest_p[i])
         matvec(matrices.plant_fwd[b, level], X, tmp)
         matvec(G1, ws.forces, tmp2)
         for i in range(nX):
@@ -721,7 +778,30 @@ def _plant_substep(b, k, level, h, hk, t1, st, s, sens, A1, A2, G1, G2, form, rh
         upwind_step(z, ws.z1, s.a[b], s.b[b], T.lam[b], h, k)
         contributions(T.W1[b], T.mask[b], ws.z1, ws.C1)  # (the predictor-corrector has C1 already)
         X1[:] = Xe
-    plant_point(b, A1[b], A2, G1, G2, form, X1, ws.U1, theta, v, S, a, bb, ws.C1, ws.K1z, ws.f1, tmp)
+    plant_point(
+        b,
+        A1[b],
+        A2,
+        G1,
+        G2,
+        form,
+        X1,
+        ws.U1,
+        theta,
+        v,
+        S,
+        a,
+        bb,
+        ws.C1,
+        ws.K1z,
+        ws.f1,
+        tmp,
+        T.W3,
+        T.mask3,
+        ws.z1,
+        ws.rest,
+        ws.C3,
+    )
     return _measure(
         A2,
         G2,
@@ -772,13 +852,14 @@ def _observer_substep(
     Th,
     pose_body,
     has_pose,
+    form,
     ws,
 ):
     """``Simulation._observer_substep``: the estimator and the observer over one substep
     on the measurements in ws (from the plant or a log), and the step's state committed
     (the plant's only where there is one). Returns t1 if a value is not finite, else −1.
     Of the parameters only what it reads, by name, as ``_plant_substep`` (Th: the
-    observer's ``records.Grid``)."""
+    observer's ``records.Grid``, form the ``records.Form``)."""
     nX, nz = st.X.shape[1], st.z.shape[1]
     th = st.theta_hat[b]
     G1 = G1[b]
@@ -807,6 +888,8 @@ def _observer_substep(
     else:
         upwind_step(st.z_hat[b], ws.z_hat1, s.a_hat[b], s.Y1[b], Th.lam[b], h, k)
     observer_point(
+        b,
+        G1,
         G2[b],
         L1[b],
         Th.W1[b],
@@ -821,6 +904,11 @@ def _observer_substep(
         ws.K1z_hat1,
         ws.g_rest1,
         tmp,
+        form,
+        Th.W3,
+        Th.mask3,
+        ws.rest_hat1,
+        ws.C3,
     )
     gint = ws.g_int
     if vartheta == 0.0:
@@ -869,6 +957,7 @@ def _observer_substep(
         s.C[b, :, :] = ws.C1
         s.f[b, :] = ws.f1
         s.K1z[b, :] = ws.K1z
+        s.rest[b, :] = ws.rest
     st.z_hat[b, :, :] = ws.z_hat1
     st.X_hat[b, :] = Xh1
     s.U[b, :] = ws.U1
@@ -880,6 +969,7 @@ def _observer_substep(
     s.C_hat[b, :, :] = ws.C_hat1
     s.K1z_hat[b, :] = ws.K1z_hat1
     s.g_rest[b, :] = ws.g_rest1
+    s.rest_hat[b, :] = ws.rest_hat1
     return -1.0
 
 
@@ -983,16 +1073,41 @@ def _predicted(b, t, st, start, A1, A2, G1, G2, form, T_hat, sp, log, Y1h, Y2h):
     K1z, phi, tmp2 = np.empty(nz), np.empty(nz), np.empty(nz)
     f = np.empty(nX)
     tmp = np.empty(max(nz, nX))
+    rest, C3 = np.empty(nz), np.empty((nz, nz))
     contributions(T_hat.W1[b], T_hat.mask[b], zh, C)
-    plant_point(b, A1[b], A2, G1[b], G2, form, Xh, start.U[b], th, v, S, a, bb, C, K1z, f, tmp)
+    plant_point(
+        b,
+        A1[b],
+        A2,
+        G1[b],
+        G2,
+        form,
+        Xh,
+        start.U[b],
+        th,
+        v,
+        S,
+        a,
+        bb,
+        C,
+        K1z,
+        f,
+        tmp,
+        T_hat.W3,
+        T_hat.mask3,
+        zh,
+        rest,
+        C3,
+    )
     measurements(A2, G2, form.c, th, v, S, bb, f, U_rate, Y1h, Y2h, phi, tmp, tmp2)
 
 
 @njit(cache=True)
-def sample_member(b, row, n, h, W, st, start, og, want, outs):
+def sample_member(b, row, n, h, W, st, start, og, want, outs, rest):
     """``Simulation.sample`` of member b into row ``row`` of ``outs`` (on a measured log the
     caller puts the predicted measurements in first, ``_predicted``: this one takes no
-    parameters or inputs, a reference count of each array fewer per sample)."""
+    parameters or inputs, a reference count of each array fewer per sample). ``rest``:
+    the forces K1z, K1z_hat are the whole drive, 𝒦1 and the rest (``records.Form.rest``)."""
     outs.X[row, b, :] = st.X[b]
     outs.X_hat[row, b, :] = st.X_hat[b]
     outs.U[row, b, :] = start.U[b]
@@ -1001,6 +1116,10 @@ def sample_member(b, row, n, h, W, st, start, og, want, outs):
     outs.phi_f[row, b, :] = st.filters[b, 2:]
     outs.K1z[row, b, :] = start.K1z[b]
     outs.K1z_hat[row, b, :] = start.K1z_hat[b]
+    if rest:  # simulation._drive
+        for i in range(start.K1z.shape[1]):
+            outs.K1z[row, b, i] += start.rest[b, i]
+            outs.K1z_hat[row, b, i] += start.rest_hat[b, i]
     outs.Y1[row, b, :] = start.Y1[b]
     outs.Y2[row, b, :] = start.Y2[b]
     outs.pose[row, b, :] = st.pose[b]
@@ -1094,6 +1213,7 @@ def members_chunk(
                     T_hat,
                     pose_body,
                     has_pose,
+                    form,
                     ws,
                 )
                 if t_fail >= 0:
@@ -1128,7 +1248,7 @@ def members_chunk(
                         outs.Y1_hat[row, b],
                         outs.Y2_hat[row, b],
                     )
-                sample_member(b, row, n + 1, h, W, st, start, og, want, outs)
+                sample_member(b, row, n + 1, h, W, st, start, og, want, outs, form.rest)
                 row += 1
         if failed:
             continue
@@ -1166,7 +1286,7 @@ def advance_batch(nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og
             if log.on:
                 Y1h, Y2h = outs.Y1_hat[0, b], outs.Y2_hat[0, b]
                 _predicted(b, n0 * h, st, start, par.A1, par.A2, par.G1, par.G2, par.form, par.T_hat, sp, log, Y1h, Y2h)
-            sample_member(b, 0, n0, h, W, st, start, og, want, outs)
+            sample_member(b, 0, n0, h, W, st, start, og, want, outs, par.form.rest)
         return 0, -1.0
     B = st.k_last.size
     _begin(n0 * h, st, start, sens, par, sched, sp, log)

@@ -50,12 +50,14 @@ Log = namedtuple("Log", "on t U U_rate Y1 Y2")
 Schedule = namedtuple("Schedule", "times values")
 
 # --- the parameters ---------------------------------------------------------------------
-# system.CompiledForm: Σ's s, μc, μs, vs (B, nz); h2 = c v, h2⁻¹ = c_inv y
-Form = namedtuple("Form", "s mu_c mu_s v_s c c_inv")
+# system.CompiledForm: Σ's s, μc, μs, vs and the Stribeck exponent α (B, nz); h2 = c v,
+# h2⁻¹ = c_inv y; h1 = h1 v (B, nz); rest: the drive has Θ Σ(v) 𝒦2[z] + h1(v) (System.has_rest)
+Form = namedtuple("Form", "s mu_c mu_s v_s alpha c c_inv h1 rest")
 # a transport grid (transport.Characteristics or Upwind): order, m, the residence times
 # τ (m + 1,) and τ / 2Δt, the upwind rates λ (B, nz), the weights W1 (B, nz, nz, n) of 𝒦1 and
-# which of its blocks are not zero (B, nz, nz)
-Grid = namedtuple("Grid", "order m tau frac lam W1 mask")
+# which of its blocks are not zero (B, nz, nz); the same, W3 and mask3, of 𝒦2 (K3; zeros
+# where there is none)
+Grid = namedtuple("Grid", "order m tau frac lam W1 mask W3 mask3")
 # stepping.VarthetaMatrices by level log2(k): observer Mx, M and plant inv, fwd (B, levels, nX, nX)
 Theta = namedtuple("Theta", "obs_Mx obs_M plant_inv plant_fwd")
 # everything a step reads and does not change: the System's matrices (B, ...), the form,
@@ -75,8 +77,11 @@ Sensor = namedtuple("Sensor", "std1 std2 noise1 noise2 held1 held2 sample_k has_
 State = namedtuple("State", "X X_hat z z_hat filters RQ theta_hat P p pose gram ring err k_last has_err")
 # Simulation._start: the point at the step's start, (B, ...): θ, U, the plant's a, b, C, f,
 # 𝒦1[z], the estimator's inputs u, Z1 and the measured Y1, Y2, the observer's â, Ĉ, 𝒦1[ẑ],
-# g_rest; the pose's rate at the start where known (has_pose_rate)
-Start = namedtuple("Start", "theta U a b C f K1z u Z1 Y1 Y2 a_hat C_hat K1z_hat g_rest pose_rate has_pose_rate")
+# g_rest; the pose's rate at the start where known (has_pose_rate); the rest of the plant's
+# and the observer's drive, Θ Σ 𝒦2 + h1 (rest, rest_hat; zeros where Form.rest is false)
+Start = namedtuple(
+    "Start", "theta U a b C f K1z u Z1 Y1 Y2 a_hat C_hat K1z_hat g_rest pose_rate has_pose_rate rest rest_hat"
+)
 
 # --- the outputs ------------------------------------------------------------------------
 # Outputs: the plain Gram of z (D, O) and of ẑ (Dh, Oh) and the e^{−αξ} one of z (Dl, Ol)
@@ -97,5 +102,5 @@ Outputs = namedtuple(
 Scratch = namedtuple(
     "Scratch",
     "U1 U1_rate X_euler X1 f1 g_rest1 g_int X_hat1 tmp tmp2 v S a b K1z forces Y1 Y2 "
-    "Y1m Y2m phi vm Sm a_hat1 K1z_hat1 u1 C1 C_hat1 P0 w d0 d1 pose_mid z1 z_hat1",
+    "Y1m Y2m phi vm Sm a_hat1 K1z_hat1 u1 C1 C_hat1 P0 w d0 d1 pose_mid z1 z_hat1 rest rest_p rest_hat1 C3",
 )

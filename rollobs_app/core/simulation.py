@@ -195,8 +195,8 @@ class Simulation:
         B, f = self.B, rec.floats
         s0 = self._begin()
         pl, ob_ = s0["plant"], s0["obs"]
+        nX, nz = self.problem.system.nX, self.problem.system.nz
         if pl is None:
-            nX, nz = self.problem.system.nX, self.problem.system.nz
             pl = dict(
                 a=np.zeros((B, nz)),
                 b=np.zeros((B, nz)),
@@ -204,6 +204,7 @@ class Simulation:
                 f=np.zeros((B, nX)),
                 K1z=np.zeros((B, nz)),
             )
+        rest = lambda d: np.zeros((B, nz)) if d.get("rest") is None else f(d["rest"])  # noqa: E731
         est, prate = self.est, self._pose_rate
         state = rec.State(
             X=f(self.X),
@@ -240,6 +241,8 @@ class Simulation:
             g_rest=f(ob_["g_rest"]),
             pose_rate=f(np.zeros((B, 3)) if prate is None else prate),
             has_pose_rate=np.full(B, prate is not None),
+            rest=rest(pl),
+            rest_hat=rest(ob_),
         )
         return state, start
 
@@ -254,10 +257,11 @@ class Simulation:
         self._pose_rate = p.pose_rate if p.has_pose_rate.all() else None
         sys_ = self.problem.system
         vm = sys_.h2_inv(p.Y1)
+        has = sys_.has_rest
         plant = (
             None
             if self.problem.measured is not None
-            else dict(v=None, S=None, a=p.a, b=p.b, C=p.C, K1z=p.K1z, rest=None, f=p.f)
+            else dict(v=None, S=None, a=p.a, b=p.b, C=p.C, K1z=p.K1z, rest=p.rest if has else None, f=p.f)
         )
         obs = dict(
             vm=vm,
@@ -270,6 +274,7 @@ class Simulation:
             C=p.C_hat,
             K1z_hat=p.K1z_hat,
             g_rest=p.g_rest,
+            rest=p.rest_hat if has else None,
         )
         self._start = dict(theta=self.problem.theta.at(self.t), U=p.U, plant=plant, obs=obs)
 

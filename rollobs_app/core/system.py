@@ -41,12 +41,14 @@ class CompiledForm:
     """How a ``System`` opts in to the compiled engine (``core.compiled``): its
     nonlinearities said in the engine's vocabulary, each array (nz,) or (B, nz):
 
-        Σ_i(v) = −s_i |v_i| / μ_i(v_i),   μ_i(v) = μc_i + (μs_i − μc_i) exp(−|v / vs_i|)
+        Σ_i(v) = −s_i |v_i| / μ_i(v_i),   μ_i(v) = μc_i + (μs_i − μc_i) exp(−|v / vs_i|^α_i)
+        h1(v) = h1 v (componentwise; None: no h1)
         h2(v) = c v,   h2⁻¹(y) = c_inv y,   h2'(v) = c
         pose: ``planar_pose(pose)``'s body matrix, (3, 1 + nX) or (B, 3, 1 + nX) (None: no pose)
 
-    with no K3 and no h1. ``System`` checks on construction that it agrees with the
-    Python callables, so the two engines run one model."""
+    K3 needs no word here: the kernels take 𝒦2 through the transport grid's weights, as
+    𝒦1. ``System`` checks on construction that the form agrees with the Python callables,
+    so the two engines run one model."""
 
     s: Array
     mu_c: Array
@@ -54,16 +56,23 @@ class CompiledForm:
     v_s: Array
     c: float
     c_inv: float
+    alpha: Array | float = 1.0  # the Stribeck exponent (1: exp(−|v / vs|), bit for bit)
+    h1: Array | None = None  # the coefficient of a linear h1(v) = h1 v
     pose: Array | None = None  # the body matrix of ``planar_pose``
 
     def sigma(self, v: Array) -> Array:
-        mu = self.mu_c + (self.mu_s - self.mu_c) * np.exp(-np.abs(v / self.v_s))
+        mu = self.mu_c + (self.mu_s - self.mu_c) * np.exp(-(np.abs(v / self.v_s) ** self.alpha))
         return -self.s * np.abs(v) / mu
 
-    def record(self, B: int, nz: int) -> rec.Form:
-        """The form of B members as the compiled engine takes it (``records.Form``)."""
-        s, mu_c, mu_s, v_s = (rec.batched(getattr(self, n), B, (nz,)) for n in ("s", "mu_c", "mu_s", "v_s"))
-        return rec.Form(s=s, mu_c=mu_c, mu_s=mu_s, v_s=v_s, c=float(self.c), c_inv=float(self.c_inv))
+    def record(self, B: int, nz: int, rest: bool) -> rec.Form:
+        """The form of B members as the compiled engine takes it (``records.Form``); ``rest``:
+        the drive has a part beyond 𝒦1[z] (the System has K3 or h1)."""
+        names = ("s", "mu_c", "mu_s", "v_s", "alpha")
+        s, mu_c, mu_s, v_s, alpha = (rec.batched(getattr(self, n), B, (nz,)) for n in names)
+        h1 = rec.batched(0.0 if self.h1 is None else self.h1, B, (nz,))
+        return rec.Form(
+            s=s, mu_c=mu_c, mu_s=mu_s, v_s=v_s, alpha=alpha, c=float(self.c), c_inv=float(self.c_inv), h1=h1, rest=rest
+        )
 
 
 @dataclasses.dataclass(frozen=True, slots=True, kw_only=True)
@@ -129,16 +138,22 @@ class System:
         c = self.compiled
         if (self.pose is None) != (c.pose is None):
             raise SystemDataError("a compiled form has a pose matrix exactly when the System has a pose")
-        if not self.sigma_diagonal or self.K3 is not None or self.h1 is not None:
-            raise SystemDataError("a compiled form needs a diagonal Sigma, no K3 and no h1")
+        if (self.h1 is None) != (c.h1 is None):
+            raise SystemDataError("a compiled form has an h1 coefficient exactly when the System has an h1")
+        if not self.sigma_diagonal:
+            raise SystemDataError("a compiled form needs a diagonal Sigma")
         for probe in (v, -3.0 * v - 0.7):
-            same = (
-                np.allclose(c.sigma(probe), self.Sigma(probe), rtol=1e-12, atol=0)
-                and np.allclose(c.c * probe, self.h2(probe), rtol=1e-12, atol=0)
-                and np.allclose(c.c_inv * probe, self.h2_inv(probe), rtol=1e-12, atol=0)
-            )
-            if not same:
-                raise SystemDataError("the compiled form disagrees with Sigma, h2 or h2_inv")
+            pairs = [(c.sigma(probe), self.Sigma(probe)), (c.c * probe, self.h2(probe))]
+            pairs.append((c.c_inv * probe, self.h2_inv(probe)))
+            if c.h1 is not None:
+                pairs.append((c.h1 * probe, self.h1(probe)))
+            if not all(np.allclose(a, b, rtol=1e-12, atol=0) for a, b in pairs):
+                raise SystemDataError("the compiled form disagrees with Sigma, h1, h2 or h2_inv")
+
+    @property
+    def has_rest(self) -> bool:
+        """Whether the lumped drive has a part beyond 𝒦1[z]: Θ Σ(v) 𝒦2[z] (K3) or h1(v)."""
+        return self.K3 is not None or self.h1 is not None
 
     @property
     def nX(self) -> int:

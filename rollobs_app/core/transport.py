@@ -115,10 +115,11 @@ class _Grid:
         return np.einsum("bijn,bjn->bij", W.reshape(B, nz, nz, n), z)
 
     def _record(self, B: int, m: int, tau: Array, frac: Array, lam: Array) -> rec.Grid:
-        """``records.Grid`` of B members with this grid's 𝒦1 weights by block (B, nz, nz, n),
-        and which blocks are not zero."""
+        """``records.Grid`` of B members with this grid's 𝒦1 and 𝒦2 weights by block
+        (B, nz, nz, n; 𝒦2's zeros where there is no K3), and which blocks are not zero."""
         nz = self.points.shape[1]
         W = rec.floats(self.W1.reshape(B, nz, nz, -1))
+        W3 = np.zeros(W.shape) if self.W3 is None else rec.floats(self.W3.reshape(W.shape))
         return rec.Grid(
             order=int(self.order),
             m=int(m),
@@ -127,6 +128,8 @@ class _Grid:
             lam=rec.floats(lam),
             W1=W,
             mask=np.abs(W).sum(-1) > 0,
+            W3=W3,
+            mask3=np.abs(W3).sum(-1) > 0,
         )
 
     def profile(self, z: Array) -> Array:

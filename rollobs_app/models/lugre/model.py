@@ -16,7 +16,8 @@ integrating by parts (z(0) = 0) gives the class's terms:
 The transport speed is held at V0: a λ that follows V is outside the class. θ scales
 the bristles' relaxation as in Canudas-de-Wit et al. (2003): θ = 1 is the dry road the
 parameters were fitted to, a larger θ less grip (the saturated force goes as g/θ).
-The model has K3 and h1, which the compiled engine does not take: it runs on NumPy.
+Its ``CompiledForm`` (Σ with the Stribeck exponent α, h1 linear; K3 through the grid's
+weights) runs it on the compiled engine too.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from typing import Literal
 import numpy as np
 
 from ...core.signals import Steering
-from ...core.system import System
+from ...core.system import CompiledForm, System
 from ...core.validate import at_most, nonnegative, positive
 from ..base import (
     DARK,
@@ -129,6 +130,9 @@ def lugre_system(wheels: list[Wheel]) -> System:
     def Sigma(v: Array) -> Array:
         return -s0 * np.abs(v) / stribeck(p, v)
 
+    h1 = Fn * (s1 * int_f + s2)  # h1(v) = h1 v
+    form = CompiledForm(s=s0, mu_c=p["mu_c"], mu_s=p["mu_s"], v_s=p["v_s"], alpha=p["alpha"], c=1.0, c_inv=1.0, h1=h1)
+
     return System(
         A1=(-p["c"] / p["m"])[:, :, None],
         A2=-np.ones((B, 1, 1)),
@@ -139,9 +143,9 @@ def lugre_system(wheels: list[Wheel]) -> System:
         K1=K1,
         K2=(-Fn * s1 * lam * f1)[:, :, None],
         K3=K3,
-        h1=lambda v: Fn * (s1 * int_f + s2) * v,
+        h1=lambda v: h1 * v,
         names={c.name: (c.key, c.index) for c in COLUMNS if c.export},
-        compiled=None,  # K3 and h1 are outside the compiled engine's vocabulary (docs/model.md §8)
+        compiled=form,
     )
 
 
