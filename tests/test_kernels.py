@@ -139,9 +139,10 @@ def wheels():
     scheme=st.sampled_from(["characteristics", "upwind"]),
 )
 def test_sigma_with_its_exponent_and_the_rest_of_the_drive_are_the_systems(k, wheels, v, theta, z, name, scheme):
-    """``sigma`` with a Stribeck exponent α ≠ 1 against ``System.Sigma``; ``drive_rest``,
-    Θ Σ(v) 𝒦2[z] + h1(v) through the grid's K3 weights, against ``plant.drive_rest`` on a
-    random smooth profile (both pressure distributions, both grids)."""
+    """``sigma`` with a Stribeck exponent α ≠ 1 against ``System.Sigma``;
+    ``contributions_both`` against ``_Grid.contributions`` of the K1 and the K3 weights, and
+    ``drive_rest``, Θ Σ(v) 𝒦2[z] + h1(v), against ``plant.drive_rest``, on a random smooth
+    profile (both pressure distributions, both grids)."""
     scenario = wheels[name]
     if scheme == "upwind":
         scenario = scenario.edits({"numerics.scheme": "upwind", "numerics.dt": 2e-4})
@@ -156,7 +157,11 @@ def test_sigma_with_its_exponent_and_the_rest_of_the_drive_are_the_systems(k, wh
     k.source(np.array([theta]), S, a)
     xi = T.points
     prof = z[0] * xi + z[1] * xi**2 + z[2] * np.sin(3.0 * xi)
-    k.drive_rest(g.W3[0], g.mask3[0], prof[0], a, form.h1[0], vv, np.empty((1, 1)), rest)
+    C, C3 = np.empty((1, 1)), np.empty((1, 1))
+    k.contributions_both(g.W1[0], g.mask[0], g.W3[0], g.mask3[0], prof[0], C, C3)
+    close(C, T.contributions(T.W1, prof)[0])
+    close(C3, T.contributions(T.W3, prof)[0])
+    k.drive_rest(C3, a, form.h1[0], vv, rest)
     close(rest, drive_rest(sys_, T, prof, a[None], vv[None])[0])
 
 
@@ -397,7 +402,8 @@ def substeps_agree(k, scenario, X, X_hat, z, theta_hat, kk, t):
         par.T_hat,
         par.pose_body,
         par.has_pose,
-        par.form,
+        par.form.rest,
+        par.form.h1,
         ws,
     )
     sim._observer_substep(kk, hk, t1, U1, X1, z1, p1, m1)

@@ -206,8 +206,8 @@ class Compiled:
             + t(st, s, par.G1, par.G2, par.L1, par.rho, par.psi, par.Gamma)
             + (f,)
             + t(par.matrices, par.T_hat, par.pose_body)
-            + (yes,)
-            + t(par.form)
+            + (yes, yes)
+            + t(par.form.h1)
             + (ws,),
             "sample_member": (i, i, i, f, i) + t(st, s, self.og, rec.Want(True, True), outs) + (yes,),
         }

@@ -196,15 +196,47 @@ def contributions(W, mask, z, C):
 
 
 @njit(cache=True)
-def drive_rest(W3, mask3, z, a, h1, v, C3, out):
+def contributions_both(W, mask, W3, mask3, z, C, C3):
+    """``contributions`` to 𝒦1 (weights W, into C) and to 𝒦2 (W3, into C3) in one pass
+    over z, each sum in two halves, over the even and the odd points: four sums side by
+    side, which a core adds at once (a sequential sum waits on each addition)."""
+    nz, n = z.shape
+    for i in range(nz):
+        for j in range(nz):
+            a0 = a1 = c0 = c1 = 0.0
+            if mask[i, j] or mask3[i, j]:
+                for q in range(0, n - 1, 2):
+                    a0 += W[i, j, q] * z[j, q]
+                    a1 += W[i, j, q + 1] * z[j, q + 1]
+                    c0 += W3[i, j, q] * z[j, q]
+                    c1 += W3[i, j, q + 1] * z[j, q + 1]
+                if n % 2:
+                    a0 += W[i, j, n - 1] * z[j, n - 1]
+                    c0 += W3[i, j, n - 1] * z[j, n - 1]
+            C[i, j] = a0 + a1
+            C3[i, j] = c0 + c1
+
+
+@njit(cache=True)
+def drive_rest(C3, a, h1, v, out):
     """``plant.drive_rest``: Θ Σ(v) 𝒦2[z] + h1(v) into out, with a = Θ Σ(v) (diagonal),
-    𝒦2 by the grid's weights W3 and h1 linear (its coefficients h1); C3: scratch (nz, nz)."""
-    contributions(W3, mask3, z, C3)
+    C3 the contributions of z to 𝒦2 (``contributions_both``) and h1 linear (its
+    coefficients h1)."""
     for i in range(out.size):
         acc = 0.0
         for j in range(out.size):
             acc += C3[i, j]
         out[i] = a[i] * acc + h1[i] * v[i]
+
+
+@njit(cache=True)
+def with_rest(C3, a, h1, v, rest, G1, out, tmp):
+    """The rest of the drive (``drive_rest``) into rest, and G1 rest added to out: the
+    plant's dX/dt (``plant.plant``) or the observer's g_rest (``observer.observer``)."""
+    drive_rest(C3, a, h1, v, rest)
+    matvec(G1, rest, tmp)
+    for i in range(out.size):
+        out[i] += tmp[i]
 
 
 @njit(cache=True)
@@ -305,10 +337,9 @@ def pose_rate(body, X, P, out):
 
 # --- the point at a step's end or start (plant.plant, plant.exact_measurements, observer) ------
 @njit(cache=True)
-def plant_point(b, A1, A2, G1, G2, form, X, U, theta, v, S, a, bb, C, K1z, f, tmp, W3, mask3, z, rest, C3):
-    """``plant.plant``, given C: the contributions of z (``contributions``); with
-    ``form.rest``, the rest of the drive (``drive_rest``: z on the grid's W3, mask3 of
-    every member, read at b) into rest."""
+def plant_point(b, A1, A2, G1, G2, form, X, U, theta, v, S, a, bb, C, K1z, f, tmp):
+    """``plant.plant``, given C: the contributions of z (``contributions``), where there is
+    no rest of the drive (``with_rest`` adds it)."""
     nz = v.size
     matvec(A2, X, v)
     matvec(G2, U, tmp)
@@ -324,14 +355,6 @@ def plant_point(b, A1, A2, G1, G2, form, X, U, theta, v, S, a, bb, C, K1z, f, tm
             acc += C[i, j]
         K1z[i] = acc
     matvec(A1, X, f)
-    if form.rest:  # f = A1 X + G1 (𝒦1[z] + rest)
-        drive_rest(W3[b], mask3[b], z, a, form.h1[b], v, C3, rest)
-        for i in range(f.size):
-            acc = 0.0
-            for j in range(nz):
-                acc += G1[i, j] * (K1z[j] + rest[j])
-            f[i] += acc
-        return
     matvec(G1, K1z, tmp)
     for i in range(f.size):
         f[i] += tmp[i]
@@ -398,15 +421,12 @@ def inputs_point(b, form, rho, Y1m, Y2m, vm, Sm, phim, u):
 
 
 @njit(cache=True)
-def observer_point(
-    b, G1, G2, L1, Wh, maskh, vm, Sm, U, theta_hat, zh, a_hat, Ch, K1zh, g_rest, tmp, form, W3h, mask3h, rest, C3
-):
-    """``observer``: â = Θ̂ Σ(vm), 𝒦1[ẑ] by component, g_rest = −L1 (vm − G2 U); with
-    ``form.rest``, the rest of the drive (``drive_rest``: ẑ on the observer grid's W3h,
-    mask3h of every member, read at b) into rest, and G1 rest added to g_rest."""
+def observer_point(G2, L1, vm, Sm, U, theta_hat, a_hat, Ch, K1zh, g_rest, tmp):
+    """``observer``, given Ch: the contributions of ẑ (``contributions``): â = Θ̂ Σ(vm),
+    𝒦1[ẑ] by component, g_rest = −L1 (vm − G2 U), where there is no rest of the drive
+    (``with_rest`` adds G1 times it)."""
     nz = vm.size
     source(theta_hat, Sm, a_hat)
-    contributions(Wh, maskh, zh, Ch)
     for i in range(nz):
         acc = 0.0
         for j in range(nz):
@@ -418,13 +438,6 @@ def observer_point(
     matvec(L1, tmp, g_rest)
     for i in range(g_rest.size):
         g_rest[i] = -g_rest[i]
-    if form.rest:
-        drive_rest(W3h[b], mask3h[b], zh, a_hat, form.h1[b], vm, C3, rest)
-        for i in range(g_rest.size):
-            acc = 0.0
-            for j in range(nz):
-                acc += G1[i, j] * rest[j]
-            g_rest[i] = g_rest[i] + acc
 
 
 # --- estimator.Estimator.step -------------------------------------------------------------
@@ -577,7 +590,10 @@ def _point(b, t, st, start, sens, par, sched, sp, log, use_held):
         log_read(log.t, log.Y1, log.Y2, t, s.Y1[b], s.Y2[b])
         s.Z1[b] = inputs_point(b, par.form, par.rho[b], s.Y1[b], s.Y2[b], vm, Sm, phim, s.u[b])
     else:
-        contributions(T.W1[b], T.mask[b], st.z[b], s.C[b])
+        if par.form.rest:
+            contributions_both(T.W1[b], T.mask[b], T.W3[b], T.mask3[b], st.z[b], s.C[b], C3)
+        else:
+            contributions(T.W1[b], T.mask[b], st.z[b], s.C[b])
         plant_point(
             b,
             par.A1[b],
@@ -596,12 +612,9 @@ def _point(b, t, st, start, sens, par, sched, sp, log, use_held):
             s.K1z[b],
             s.f[b],
             tmp,
-            T.W3,
-            T.mask3,
-            st.z[b],
-            s.rest[b],
-            C3,
         )
+        if par.form.rest:
+            with_rest(C3, s.a[b], par.form.h1[b], v, s.rest[b], par.G1[b], s.f[b], tmp)
         if use_held:  # sample and hold: the last start's measurements stay
             s.Z1[b] = inputs_point(b, par.form, par.rho[b], s.Y1[b].copy(), s.Y2[b].copy(), vm, Sm, phim, s.u[b])
         else:
@@ -630,29 +643,15 @@ def _point(b, t, st, start, sens, par, sched, sp, log, use_held):
                 tmp,
                 np.empty(nz),
             )
+    if par.form.rest:
+        contributions_both(Th.W1[b], Th.mask[b], Th.W3[b], Th.mask3[b], st.z_hat[b], s.C_hat[b], C3)
+    else:
+        contributions(Th.W1[b], Th.mask[b], st.z_hat[b], s.C_hat[b])
     observer_point(
-        b,
-        par.G1[b],
-        par.G2[b],
-        par.L1[b],
-        Th.W1[b],
-        Th.mask[b],
-        vm,
-        Sm,
-        s.U[b],
-        st.theta_hat[b],
-        st.z_hat[b],
-        s.a_hat[b],
-        s.C_hat[b],
-        s.K1z_hat[b],
-        s.g_rest[b],
-        tmp,
-        par.form,
-        Th.W3,
-        Th.mask3,
-        s.rest_hat[b],
-        C3,
+        par.G2[b], par.L1[b], vm, Sm, s.U[b], st.theta_hat[b], s.a_hat[b], s.C_hat[b], s.K1z_hat[b], s.g_rest[b], tmp
     )
+    if par.form.rest:
+        with_rest(C3, s.a_hat[b], par.form.h1[b], vm, s.rest_hat[b], par.G1[b], s.g_rest[b], tmp)
     s.has_pose_rate[b] = False
 
 
@@ -757,10 +756,16 @@ def _plant_substep(b, k, level, h, hk, t1, st, s, sens, A1, A2, G1, G2, form, rh
         for i in range(nz):
             bb[i] = form.c * v[i]
         characteristics_step(z, ws.z1, s.a[b], s.b[b], a, bb, k, T.m, T.tau, T.frac)
+    else:
+        upwind_step(z, ws.z1, s.a[b], s.b[b], T.lam[b], h, k)
+    if form.rest:  # the contributions of z1 to 𝒦1 and 𝒦2, for the predictor and the end point
+        contributions_both(T.W1[b], T.mask[b], T.W3[b], T.mask3[b], ws.z1, ws.C1, ws.C3)
+    else:
         contributions(T.W1[b], T.mask[b], ws.z1, ws.C1)
+    if T.order == 2:
         fitted_integral(hk, s.a[b], a, s.C[b], ws.C1, ws.forces)
         if form.rest:  # the rest of the drive by the trapezoidal rule, its end at the predictor
-            drive_rest(T.W3[b], T.mask3[b], ws.z1, a, form.h1[b], v, ws.C3, ws.rest_p)
+            drive_rest(ws.C3, a, form.h1[b], v, ws.rest_p)
             for i in range(nz):
                 ws.forces[i] += 0.5 * hk * (s.rest[b, i] + ws.rest_p[i])
         matvec(matrices.plant_fwd[b, level], X, tmp)
@@ -775,33 +780,10 @@ def _plant_substep(b, k, level, h, hk, t1, st, s, sens, A1, A2, G1, G2, form, rh
             xmax = max(xmax, abs(X1[i]))
         st.err[b] = dmax / (1.0 + xmax)
     else:
-        upwind_step(z, ws.z1, s.a[b], s.b[b], T.lam[b], h, k)
-        contributions(T.W1[b], T.mask[b], ws.z1, ws.C1)  # (the predictor-corrector has C1 already)
         X1[:] = Xe
-    plant_point(
-        b,
-        A1[b],
-        A2,
-        G1,
-        G2,
-        form,
-        X1,
-        ws.U1,
-        theta,
-        v,
-        S,
-        a,
-        bb,
-        ws.C1,
-        ws.K1z,
-        ws.f1,
-        tmp,
-        T.W3,
-        T.mask3,
-        ws.z1,
-        ws.rest,
-        ws.C3,
-    )
+    plant_point(b, A1[b], A2, G1, G2, form, X1, ws.U1, theta, v, S, a, bb, ws.C1, ws.K1z, ws.f1, tmp)
+    if form.rest:
+        with_rest(ws.C3, a, form.h1[b], v, ws.rest, G1, ws.f1, tmp)
     return _measure(
         A2,
         G2,
@@ -852,14 +834,15 @@ def _observer_substep(
     Th,
     pose_body,
     has_pose,
-    form,
+    rest,
+    h1,
     ws,
 ):
     """``Simulation._observer_substep``: the estimator and the observer over one substep
     on the measurements in ws (from the plant or a log), and the step's state committed
     (the plant's only where there is one). Returns t1 if a value is not finite, else −1.
     Of the parameters only what it reads, by name, as ``_plant_substep`` (Th: the
-    observer's ``records.Grid``, form the ``records.Form``)."""
+    observer's ``records.Grid``; rest, h1: ``records.Form``'s)."""
     nX, nz = st.X.shape[1], st.z.shape[1]
     th = st.theta_hat[b]
     G1 = G1[b]
@@ -887,29 +870,13 @@ def _observer_substep(
         characteristics_step(st.z_hat[b], ws.z_hat1, s.a_hat[b], s.Y1[b], ah1, ws.Y1m, k, Th.m, Th.tau, Th.frac)
     else:
         upwind_step(st.z_hat[b], ws.z_hat1, s.a_hat[b], s.Y1[b], Th.lam[b], h, k)
-    observer_point(
-        b,
-        G1,
-        G2[b],
-        L1[b],
-        Th.W1[b],
-        Th.mask[b],
-        ws.vm,
-        ws.Sm,
-        ws.U1,
-        th,
-        ws.z_hat1,
-        ah1,
-        ws.C_hat1,
-        ws.K1z_hat1,
-        ws.g_rest1,
-        tmp,
-        form,
-        Th.W3,
-        Th.mask3,
-        ws.rest_hat1,
-        ws.C3,
-    )
+    if rest:
+        contributions_both(Th.W1[b], Th.mask[b], Th.W3[b], Th.mask3[b], ws.z_hat1, ws.C_hat1, ws.C3)
+    else:
+        contributions(Th.W1[b], Th.mask[b], ws.z_hat1, ws.C_hat1)
+    observer_point(G2[b], L1[b], ws.vm, ws.Sm, ws.U1, th, ah1, ws.C_hat1, ws.K1z_hat1, ws.g_rest1, tmp)
+    if rest:
+        with_rest(ws.C3, ah1, h1[b], ws.vm, ws.rest_hat1, G1, ws.g_rest1, tmp)
     gint = ws.g_int
     if vartheta == 0.0:
         matvec(G1, s.K1z_hat[b], tmp)
@@ -957,7 +924,8 @@ def _observer_substep(
         s.C[b, :, :] = ws.C1
         s.f[b, :] = ws.f1
         s.K1z[b, :] = ws.K1z
-        s.rest[b, :] = ws.rest
+        if rest:
+            s.rest[b, :] = ws.rest
     st.z_hat[b, :, :] = ws.z_hat1
     st.X_hat[b, :] = Xh1
     s.U[b, :] = ws.U1
@@ -969,7 +937,8 @@ def _observer_substep(
     s.C_hat[b, :, :] = ws.C_hat1
     s.K1z_hat[b, :] = ws.K1z_hat1
     s.g_rest[b, :] = ws.g_rest1
-    s.rest_hat[b, :] = ws.rest_hat1
+    if rest:
+        s.rest_hat[b, :] = ws.rest_hat1
     return -1.0
 
 
@@ -1074,31 +1043,13 @@ def _predicted(b, t, st, start, A1, A2, G1, G2, form, T_hat, sp, log, Y1h, Y2h):
     f = np.empty(nX)
     tmp = np.empty(max(nz, nX))
     rest, C3 = np.empty(nz), np.empty((nz, nz))
-    contributions(T_hat.W1[b], T_hat.mask[b], zh, C)
-    plant_point(
-        b,
-        A1[b],
-        A2,
-        G1[b],
-        G2,
-        form,
-        Xh,
-        start.U[b],
-        th,
-        v,
-        S,
-        a,
-        bb,
-        C,
-        K1z,
-        f,
-        tmp,
-        T_hat.W3,
-        T_hat.mask3,
-        zh,
-        rest,
-        C3,
-    )
+    if form.rest:
+        contributions_both(T_hat.W1[b], T_hat.mask[b], T_hat.W3[b], T_hat.mask3[b], zh, C, C3)
+    else:
+        contributions(T_hat.W1[b], T_hat.mask[b], zh, C)
+    plant_point(b, A1[b], A2, G1[b], G2, form, Xh, start.U[b], th, v, S, a, bb, C, K1z, f, tmp)
+    if form.rest:
+        with_rest(C3, a, form.h1[b], v, rest, G1[b], f, tmp)
     measurements(A2, G2, form.c, th, v, S, bb, f, U_rate, Y1h, Y2h, phi, tmp, tmp2)
 
 
@@ -1213,7 +1164,8 @@ def members_chunk(
                     T_hat,
                     pose_body,
                     has_pose,
-                    form,
+                    form.rest,
+                    form.h1,
                     ws,
                 )
                 if t_fail >= 0:
