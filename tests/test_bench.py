@@ -101,6 +101,13 @@ def test_batch_table(quick):
         assert r["per run [s]"] == pytest.approx(r["wall [s]"] / r["B"])
     assert b["rows"][0]["wall / wall(B=1)"] == 1.0 and b["rows"][2]["wall / wall(B=1)"] == 1.0
     assert b["rows"][1]["NumPy over numba"] == pytest.approx(b["rows"][3]["wall [s]"] / b["rows"][1]["wall [s]"])
+    m = tables(quick)["models"]  # one run of each model, side by side
+    models = ["single_track", "lugre", "scalar"]
+    assert [(r["model"], r["engine"]) for r in m["rows"]] == [(x, e) for e in ("numba", "NumPy") for x in models]
+    for r in m["rows"]:
+        assert r["CPU per step [µs]"] == pytest.approx(r["CPU [s]"] / r["steps"] * 1e6)
+        vehicle = next(q for q in m["rows"] if q["engine"] == r["engine"])
+        assert r["over the vehicle's"] == pytest.approx(r["CPU per step [µs]"] / vehicle["CPU per step [µs]"])
 
 
 @pytest.mark.integration
