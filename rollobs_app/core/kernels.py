@@ -722,7 +722,6 @@ def scratch(nX, nz, nU, n, nh):
         e((nz, nh)),
         e(nz),
         e(nz),
-        e(nz),
         e((nz, nz)),
     )
 
@@ -765,9 +764,9 @@ def _plant_substep(b, k, level, h, hk, t1, st, s, sens, A1, A2, G1, G2, form, rh
     if T.order == 2:
         fitted_integral(hk, s.a[b], a, s.C[b], ws.C1, ws.forces)
         if form.rest:  # the rest of the drive by the trapezoidal rule, its end at the predictor
-            drive_rest(ws.C3, a, form.h1[b], v, ws.rest_p)
+            drive_rest(ws.C3, a, form.h1[b], v, ws.rest)  # (ws.rest: the end point's below)
             for i in range(nz):
-                ws.forces[i] += 0.5 * hk * (s.rest[b, i] + ws.rest_p[i])
+                ws.forces[i] += 0.5 * hk * (s.rest[b, i] + ws.rest[i])
         matvec(matrices.plant_fwd[b, level], X, tmp)
         matvec(G1, ws.forces, tmp2)
         for i in range(nX):

@@ -102,5 +102,5 @@ Outputs = namedtuple(
 Scratch = namedtuple(
     "Scratch",
     "U1 U1_rate X_euler X1 f1 g_rest1 g_int X_hat1 tmp tmp2 v S a b K1z forces Y1 Y2 "
-    "Y1m Y2m phi vm Sm a_hat1 K1z_hat1 u1 C1 C_hat1 P0 w d0 d1 pose_mid z1 z_hat1 rest rest_p rest_hat1 C3",
+    "Y1m Y2m phi vm Sm a_hat1 K1z_hat1 u1 C1 C_hat1 P0 w d0 d1 pose_mid z1 z_hat1 rest rest_hat1 C3",
 )
