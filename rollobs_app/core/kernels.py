@@ -156,9 +156,12 @@ def schedule_row(times, t):
 # --- core.system.CompiledForm and the System's matrices -------------------------------------
 @njit(cache=True)
 def sigma(form, b, v, out):
-    """Σ(v) of ``CompiledForm`` for member b (form: ``records.Form``)."""
+    """Σ(v) of ``CompiledForm`` for member b (form: ``records.Form``); α = 1 takes no power."""
     for i in range(v.size):
-        mu = form.mu_c[b, i] + (form.mu_s[b, i] - form.mu_c[b, i]) * math.exp(-abs(v[i] / form.v_s[b, i]))
+        r = abs(v[i] / form.v_s[b, i])
+        if form.alpha[b, i] != 1.0:
+            r = r ** form.alpha[b, i]
+        mu = form.mu_c[b, i] + (form.mu_s[b, i] - form.mu_c[b, i]) * math.exp(-r)
         out[i] = -form.s[b, i] * abs(v[i]) / mu
 
 
@@ -190,6 +193,50 @@ def contributions(W, mask, z, C):
                 for q in range(n):
                     acc += W[i, j, q] * z[j, q]
             C[i, j] = acc
+
+
+@njit(cache=True)
+def contributions_both(W, mask, W3, mask3, z, C, C3):
+    """``contributions`` to 𝒦1 (weights W, into C) and to 𝒦2 (W3, into C3) in one pass
+    over z, each sum in two halves, over the even and the odd points: four sums side by
+    side, which a core adds at once (a sequential sum waits on each addition)."""
+    nz, n = z.shape
+    for i in range(nz):
+        for j in range(nz):
+            a0 = a1 = c0 = c1 = 0.0
+            if mask[i, j] or mask3[i, j]:
+                for q in range(0, n - 1, 2):
+                    a0 += W[i, j, q] * z[j, q]
+                    a1 += W[i, j, q + 1] * z[j, q + 1]
+                    c0 += W3[i, j, q] * z[j, q]
+                    c1 += W3[i, j, q + 1] * z[j, q + 1]
+                if n % 2:
+                    a0 += W[i, j, n - 1] * z[j, n - 1]
+                    c0 += W3[i, j, n - 1] * z[j, n - 1]
+            C[i, j] = a0 + a1
+            C3[i, j] = c0 + c1
+
+
+@njit(cache=True)
+def drive_rest(C3, a, h1, v, out):
+    """``plant.drive_rest``: Θ Σ(v) 𝒦2[z] + h1(v) into out, with a = Θ Σ(v) (diagonal),
+    C3 the contributions of z to 𝒦2 (``contributions_both``) and h1 linear (its
+    coefficients h1)."""
+    for i in range(out.size):
+        acc = 0.0
+        for j in range(out.size):
+            acc += C3[i, j]
+        out[i] = a[i] * acc + h1[i] * v[i]
+
+
+@njit(cache=True)
+def with_rest(C3, a, h1, v, rest, G1, out, tmp):
+    """The rest of the drive (``drive_rest``) into rest, and G1 rest added to out: the
+    plant's dX/dt (``plant.plant``) or the observer's g_rest (``observer.observer``)."""
+    drive_rest(C3, a, h1, v, rest)
+    matvec(G1, rest, tmp)
+    for i in range(out.size):
+        out[i] += tmp[i]
 
 
 @njit(cache=True)
@@ -291,7 +338,8 @@ def pose_rate(body, X, P, out):
 # --- the point at a step's end or start (plant.plant, plant.exact_measurements, observer) ------
 @njit(cache=True)
 def plant_point(b, A1, A2, G1, G2, form, X, U, theta, v, S, a, bb, C, K1z, f, tmp):
-    """``plant.plant``, given C: the contributions of z (``contributions``)."""
+    """``plant.plant``, given C: the contributions of z (``contributions``), where there is
+    no rest of the drive (``with_rest`` adds it)."""
     nz = v.size
     matvec(A2, X, v)
     matvec(G2, U, tmp)
@@ -373,11 +421,12 @@ def inputs_point(b, form, rho, Y1m, Y2m, vm, Sm, phim, u):
 
 
 @njit(cache=True)
-def observer_point(G2, L1, Wh, maskh, vm, Sm, U, theta_hat, zh, a_hat, Ch, K1zh, g_rest, tmp):
-    """``observer``: â = Θ̂ Σ(vm), 𝒦1[ẑ] by component, g_rest = −L1 (vm − G2 U)."""
+def observer_point(G2, L1, vm, Sm, U, theta_hat, a_hat, Ch, K1zh, g_rest, tmp):
+    """``observer``, given Ch: the contributions of ẑ (``contributions``): â = Θ̂ Σ(vm),
+    𝒦1[ẑ] by component, g_rest = −L1 (vm − G2 U), where there is no rest of the drive
+    (``with_rest`` adds G1 times it)."""
     nz = vm.size
     source(theta_hat, Sm, a_hat)
-    contributions(Wh, maskh, zh, Ch)
     for i in range(nz):
         acc = 0.0
         for j in range(nz):
@@ -536,11 +585,15 @@ def _point(b, t, st, start, sens, par, sched, sp, log, use_held):
     vm = np.empty(nz)
     Sm = np.empty(nz)
     phim = np.empty(nz)
+    C3 = np.empty((nz, nz))
     if log.on:  # a measured log: no plant, the measurements are read
         log_read(log.t, log.Y1, log.Y2, t, s.Y1[b], s.Y2[b])
         s.Z1[b] = inputs_point(b, par.form, par.rho[b], s.Y1[b], s.Y2[b], vm, Sm, phim, s.u[b])
     else:
-        contributions(T.W1[b], T.mask[b], st.z[b], s.C[b])
+        if par.form.rest:
+            contributions_both(T.W1[b], T.mask[b], T.W3[b], T.mask3[b], st.z[b], s.C[b], C3)
+        else:
+            contributions(T.W1[b], T.mask[b], st.z[b], s.C[b])
         plant_point(
             b,
             par.A1[b],
@@ -560,6 +613,8 @@ def _point(b, t, st, start, sens, par, sched, sp, log, use_held):
             s.f[b],
             tmp,
         )
+        if par.form.rest:
+            with_rest(C3, s.a[b], par.form.h1[b], v, s.rest[b], par.G1[b], s.f[b], tmp)
         if use_held:  # sample and hold: the last start's measurements stay
             s.Z1[b] = inputs_point(b, par.form, par.rho[b], s.Y1[b].copy(), s.Y2[b].copy(), vm, Sm, phim, s.u[b])
         else:
@@ -588,22 +643,15 @@ def _point(b, t, st, start, sens, par, sched, sp, log, use_held):
                 tmp,
                 np.empty(nz),
             )
+    if par.form.rest:
+        contributions_both(Th.W1[b], Th.mask[b], Th.W3[b], Th.mask3[b], st.z_hat[b], s.C_hat[b], C3)
+    else:
+        contributions(Th.W1[b], Th.mask[b], st.z_hat[b], s.C_hat[b])
     observer_point(
-        par.G2[b],
-        par.L1[b],
-        Th.W1[b],
-        Th.mask[b],
-        vm,
-        Sm,
-        s.U[b],
-        st.theta_hat[b],
-        st.z_hat[b],
-        s.a_hat[b],
-        s.C_hat[b],
-        s.K1z_hat[b],
-        s.g_rest[b],
-        tmp,
+        par.G2[b], par.L1[b], vm, Sm, s.U[b], st.theta_hat[b], s.a_hat[b], s.C_hat[b], s.K1z_hat[b], s.g_rest[b], tmp
     )
+    if par.form.rest:
+        with_rest(C3, s.a_hat[b], par.form.h1[b], vm, s.rest_hat[b], par.G1[b], s.g_rest[b], tmp)
     s.has_pose_rate[b] = False
 
 
@@ -672,6 +720,9 @@ def scratch(nX, nz, nU, n, nh):
         e(3),
         e((nz, n)),
         e((nz, nh)),
+        e(nz),
+        e(nz),
+        e((nz, nz)),
     )
 
 
@@ -704,8 +755,18 @@ def _plant_substep(b, k, level, h, hk, t1, st, s, sens, A1, A2, G1, G2, form, rh
         for i in range(nz):
             bb[i] = form.c * v[i]
         characteristics_step(z, ws.z1, s.a[b], s.b[b], a, bb, k, T.m, T.tau, T.frac)
+    else:
+        upwind_step(z, ws.z1, s.a[b], s.b[b], T.lam[b], h, k)
+    if form.rest:  # the contributions of z1 to 𝒦1 and 𝒦2, for the predictor and the end point
+        contributions_both(T.W1[b], T.mask[b], T.W3[b], T.mask3[b], ws.z1, ws.C1, ws.C3)
+    else:
         contributions(T.W1[b], T.mask[b], ws.z1, ws.C1)
+    if T.order == 2:
         fitted_integral(hk, s.a[b], a, s.C[b], ws.C1, ws.forces)
+        if form.rest:  # the rest of the drive by the trapezoidal rule, its end at the predictor
+            drive_rest(ws.C3, a, form.h1[b], v, ws.rest)  # (ws.rest: the end point's below)
+            for i in range(nz):
+                ws.forces[i] += 0.5 * hk * (s.rest[b, i] + ws.rest[i])
         matvec(matrices.plant_fwd[b, level], X, tmp)
         matvec(G1, ws.forces, tmp2)
         for i in range(nX):
@@ -718,10 +779,10 @@ def _plant_substep(b, k, level, h, hk, t1, st, s, sens, A1, A2, G1, G2, form, rh
             xmax = max(xmax, abs(X1[i]))
         st.err[b] = dmax / (1.0 + xmax)
     else:
-        upwind_step(z, ws.z1, s.a[b], s.b[b], T.lam[b], h, k)
-        contributions(T.W1[b], T.mask[b], ws.z1, ws.C1)  # (the predictor-corrector has C1 already)
         X1[:] = Xe
     plant_point(b, A1[b], A2, G1, G2, form, X1, ws.U1, theta, v, S, a, bb, ws.C1, ws.K1z, ws.f1, tmp)
+    if form.rest:
+        with_rest(ws.C3, a, form.h1[b], v, ws.rest, G1, ws.f1, tmp)
     return _measure(
         A2,
         G2,
@@ -772,13 +833,15 @@ def _observer_substep(
     Th,
     pose_body,
     has_pose,
+    rest,
+    h1,
     ws,
 ):
     """``Simulation._observer_substep``: the estimator and the observer over one substep
     on the measurements in ws (from the plant or a log), and the step's state committed
     (the plant's only where there is one). Returns t1 if a value is not finite, else −1.
     Of the parameters only what it reads, by name, as ``_plant_substep`` (Th: the
-    observer's ``records.Grid``)."""
+    observer's ``records.Grid``; rest, h1: ``records.Form``'s)."""
     nX, nz = st.X.shape[1], st.z.shape[1]
     th = st.theta_hat[b]
     G1 = G1[b]
@@ -806,22 +869,13 @@ def _observer_substep(
         characteristics_step(st.z_hat[b], ws.z_hat1, s.a_hat[b], s.Y1[b], ah1, ws.Y1m, k, Th.m, Th.tau, Th.frac)
     else:
         upwind_step(st.z_hat[b], ws.z_hat1, s.a_hat[b], s.Y1[b], Th.lam[b], h, k)
-    observer_point(
-        G2[b],
-        L1[b],
-        Th.W1[b],
-        Th.mask[b],
-        ws.vm,
-        ws.Sm,
-        ws.U1,
-        th,
-        ws.z_hat1,
-        ah1,
-        ws.C_hat1,
-        ws.K1z_hat1,
-        ws.g_rest1,
-        tmp,
-    )
+    if rest:
+        contributions_both(Th.W1[b], Th.mask[b], Th.W3[b], Th.mask3[b], ws.z_hat1, ws.C_hat1, ws.C3)
+    else:
+        contributions(Th.W1[b], Th.mask[b], ws.z_hat1, ws.C_hat1)
+    observer_point(G2[b], L1[b], ws.vm, ws.Sm, ws.U1, th, ah1, ws.C_hat1, ws.K1z_hat1, ws.g_rest1, tmp)
+    if rest:
+        with_rest(ws.C3, ah1, h1[b], ws.vm, ws.rest_hat1, G1, ws.g_rest1, tmp)
     gint = ws.g_int
     if vartheta == 0.0:
         matvec(G1, s.K1z_hat[b], tmp)
@@ -869,6 +923,8 @@ def _observer_substep(
         s.C[b, :, :] = ws.C1
         s.f[b, :] = ws.f1
         s.K1z[b, :] = ws.K1z
+        if rest:
+            s.rest[b, :] = ws.rest
     st.z_hat[b, :, :] = ws.z_hat1
     st.X_hat[b, :] = Xh1
     s.U[b, :] = ws.U1
@@ -880,6 +936,8 @@ def _observer_substep(
     s.C_hat[b, :, :] = ws.C_hat1
     s.K1z_hat[b, :] = ws.K1z_hat1
     s.g_rest[b, :] = ws.g_rest1
+    if rest:
+        s.rest_hat[b, :] = ws.rest_hat1
     return -1.0
 
 
@@ -983,16 +1041,23 @@ def _predicted(b, t, st, start, A1, A2, G1, G2, form, T_hat, sp, log, Y1h, Y2h):
     K1z, phi, tmp2 = np.empty(nz), np.empty(nz), np.empty(nz)
     f = np.empty(nX)
     tmp = np.empty(max(nz, nX))
-    contributions(T_hat.W1[b], T_hat.mask[b], zh, C)
+    rest, C3 = np.empty(nz), np.empty((nz, nz))
+    if form.rest:
+        contributions_both(T_hat.W1[b], T_hat.mask[b], T_hat.W3[b], T_hat.mask3[b], zh, C, C3)
+    else:
+        contributions(T_hat.W1[b], T_hat.mask[b], zh, C)
     plant_point(b, A1[b], A2, G1[b], G2, form, Xh, start.U[b], th, v, S, a, bb, C, K1z, f, tmp)
+    if form.rest:
+        with_rest(C3, a, form.h1[b], v, rest, G1[b], f, tmp)
     measurements(A2, G2, form.c, th, v, S, bb, f, U_rate, Y1h, Y2h, phi, tmp, tmp2)
 
 
 @njit(cache=True)
-def sample_member(b, row, n, h, W, st, start, og, want, outs):
+def sample_member(b, row, n, h, W, st, start, og, want, outs, rest):
     """``Simulation.sample`` of member b into row ``row`` of ``outs`` (on a measured log the
     caller puts the predicted measurements in first, ``_predicted``: this one takes no
-    parameters or inputs, a reference count of each array fewer per sample)."""
+    parameters or inputs, a reference count of each array fewer per sample). ``rest``:
+    the forces K1z, K1z_hat are the whole drive, 𝒦1 and the rest (``records.Form.rest``)."""
     outs.X[row, b, :] = st.X[b]
     outs.X_hat[row, b, :] = st.X_hat[b]
     outs.U[row, b, :] = start.U[b]
@@ -1001,6 +1066,10 @@ def sample_member(b, row, n, h, W, st, start, og, want, outs):
     outs.phi_f[row, b, :] = st.filters[b, 2:]
     outs.K1z[row, b, :] = start.K1z[b]
     outs.K1z_hat[row, b, :] = start.K1z_hat[b]
+    if rest:  # simulation._drive
+        for i in range(start.K1z.shape[1]):
+            outs.K1z[row, b, i] += start.rest[b, i]
+            outs.K1z_hat[row, b, i] += start.rest_hat[b, i]
     outs.Y1[row, b, :] = start.Y1[b]
     outs.Y2[row, b, :] = start.Y2[b]
     outs.pose[row, b, :] = st.pose[b]
@@ -1094,6 +1163,8 @@ def members_chunk(
                     T_hat,
                     pose_body,
                     has_pose,
+                    form.rest,
+                    form.h1,
                     ws,
                 )
                 if t_fail >= 0:
@@ -1128,7 +1199,7 @@ def members_chunk(
                         outs.Y1_hat[row, b],
                         outs.Y2_hat[row, b],
                     )
-                sample_member(b, row, n + 1, h, W, st, start, og, want, outs)
+                sample_member(b, row, n + 1, h, W, st, start, og, want, outs, form.rest)
                 row += 1
         if failed:
             continue
@@ -1166,7 +1237,7 @@ def advance_batch(nsteps, n0, h, every, st, start, sens, par, sched, sp, log, og
             if log.on:
                 Y1h, Y2h = outs.Y1_hat[0, b], outs.Y2_hat[0, b]
                 _predicted(b, n0 * h, st, start, par.A1, par.A2, par.G1, par.G2, par.form, par.T_hat, sp, log, Y1h, Y2h)
-            sample_member(b, 0, n0, h, W, st, start, og, want, outs)
+            sample_member(b, 0, n0, h, W, st, start, og, want, outs, par.form.rest)
         return 0, -1.0
     B = st.k_last.size
     _begin(n0 * h, st, start, sens, par, sched, sp, log)
