@@ -1,3 +1,5 @@
+import fcntl
+import os
 import signal
 import sys
 from pathlib import Path
@@ -44,20 +46,25 @@ def pytest_collection_modifyitems(config, items):
             items[:] = [item for item in items if item.get_closest_marker("slow") is None]
 
 
-def pytest_collection_finish(session):
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_protocol(item, nextitem):
     """A selected test whose function has ``start_early`` (a class: its constructor
-    starts a long background process, e.g. a numba compile) starts it now, so that it
-    runs beside the tests before it; the test finds it as ``request.node.started`` and
-    cleans it up (``cleanup()``), or the session's end does."""
-    if session.config.option.collectonly:
+    starts a long background process, e.g. a numba compile) starts it when the first
+    test of its file starts, so that it runs beside the file's other tests; the test
+    finds it as ``request.node.started`` and cleans it up (``cleanup()``), or the
+    session's end does. Per file, not per session: under pytest-xdist every worker
+    collects every test, and only the worker running the file (``--dist loadfile``)
+    may start its work."""
+    if getattr(item.session, "_started_early", None) == item.path:
         return
-    for item in session.items:
-        start = getattr(getattr(item, "function", None), "start_early", None)
-        if start is not None:
+    item.session._started_early = item.path
+    for other in item.session.items:
+        start = getattr(getattr(other, "function", None), "start_early", None)
+        if start is not None and other.path == item.path and not hasattr(other, "started"):
             try:
-                item.started = start()
+                other.started = start()
             except Exception:  # the test starts it again itself, and reports what fails
-                item.started = None
+                other.started = None
 
 
 def pytest_sessionfinish(session):
@@ -68,12 +75,18 @@ def pytest_sessionfinish(session):
 
 
 @pytest.fixture(scope="session")
-def compiled_engine():
+def compiled_engine(tmp_path_factory):
     """The compiled engine's kernels in numba's cache, loaded in this process (a clean
     clone compiles them once here, ~3 min), so that the test's timing or stderr sees no
     compilation. The integration and browser tiers have it (``_engine_for_the_tier``);
-    a unit test that needs it asks for it by name."""
-    sc.warm_engine(batch=True)
+    a unit test that needs it asks for it by name. Under pytest-xdist one worker
+    compiles while the others wait for it (a lock beside the workers' temporary
+    folders), then load the cache."""
+    run = tmp_path_factory.getbasetemp()  # a worker's: the run's folder has one per worker
+    lock = (run.parent if os.environ.get("PYTEST_XDIST_WORKER") else run) / "rollobs-compiled-engine.lock"
+    with open(lock, "w") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        sc.warm_engine(batch=True)
 
 
 @pytest.fixture(autouse=True)

@@ -8,6 +8,7 @@ import pytest
 
 from rollobs_app.bench import registry
 from rollobs_app.bench import run as bench
+from rollobs_app.bench.accuracy import VARIABLES_COLS
 from rollobs_app.cli import main
 
 
@@ -116,6 +117,28 @@ def test_printed_report_and_hooks(quick):
 
 
 @pytest.mark.integration
+def test_targets_table_judges_the_quick_figures(quick):
+    """The targets section on the figures of the sections before it: each row's verdict
+    follows from its own measured value."""
+    t = tables(quick)
+    rows = {r["figure"]: r for r in t["targets"]["rows"]}
+    assert list(rows) == [
+        "paper run in process, default numerics, numba over NumPy",
+        "paper run in process, wall per 10 s simulated",
+        "sweep of B = 16 variations of the 0.2 s paper run",
+        "accuracy of the defaults over the paper's setting, worst of v_y, r, θ̂1, θ̂2",
+    ]
+    sweep = rows["sweep of B = 16 variations of the 0.2 s paper run"]
+    median = sweep["timing"]["median"]
+    assert sweep["measured"].startswith(f"{median:.3g} s (n={sweep['timing']['n']}")
+    assert sweep["met"] == ("yes" if median <= 3.0 else "NO")
+    worst = min(t["accuracy_ratios"]["rows"][0][c] for c in VARIABLES_COLS)
+    accuracy = rows["accuracy of the defaults over the paper's setting, worst of v_y, r, θ̂1, θ̂2"]
+    assert accuracy["measured"] == f"{worst:.3g}×" and accuracy["met"] == ("yes" if worst >= 100 else "NO")
+    assert t["targets"]["notes"] == ["--quick skips the command-line timings"]
+
+
+@pytest.mark.integration
 def test_reference_is_cached(quick, tmp_path):
     cached = list(quick["cache"].glob("reference-*.npz"))
     assert len(cached) == 1
@@ -195,7 +218,7 @@ def test_startup_rows_judge_the_targets_and_feed_the_targets_table(monkeypatch, 
     assert "page said, terminal said" in t.rows[3]["met"]
     ctx.results["startup"] = [t]
     monkeypatch.setattr(targets, "cli_run_wall", lambda ctx, rrd=False: Timing([1.0], [1.0]))
-    monkeypatch.setattr(targets, "sweep_256", lambda ctx: Timing([2.0], [2.0]))
+    monkeypatch.setattr(targets, "sweep_batch", lambda ctx: Timing([2.0], [2.0]))
     monkeypatch.setattr(targets, "cold_compile", lambda ctx: pytest.fail("measured again"))
     rows = {r["figure"]: r for r in targets.targets(ctx).rows}
     first = rows["first compilation, cold cache (`rollobs run paper_mu_split`, whole command)"]

@@ -293,7 +293,7 @@ def test_a_compiled_form_that_disagrees_with_the_callables_is_refused():
 class ReadOnlyCopy:
     """A copy of the package in a folder nobody can write to (a wheel in a system
     site-packages), and its first ``rollobs run`` under way in the background: a
-    numba compile of a minute or two, which conftest starts as the session starts so
+    numba compile of a minute or two, which conftest starts as the file's first test starts so
     that it runs beside the other tests. As root, whom permissions do not stop, the
     folders are made immutable (chattr +i)."""
 

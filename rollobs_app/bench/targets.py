@@ -54,14 +54,25 @@ def cold_compile(ctx: Context) -> tuple[float, bool]:
         return time.perf_counter() - t0, "compiling (first run only)…" in r.stderr
 
 
-def sweep_256(ctx: Context) -> Timing:
-    """``sweep`` of 256 variations of the 2 s paper run, one batch, in this process."""
+def sweep_size(quick: bool) -> int:
+    """The variations of the sweep row: 16 × 16 (--quick: 4 × 4, a smoke run)."""
+    return 4 if quick else 16
+
+
+def sweep_batch(ctx: Context) -> Timing:
+    """``sweep`` of ``sweep_size``² variations of the 2 s paper run (--quick: 0.2 s), one
+    batch, in this process; median of 3 (--quick: ``repeats_for``)."""
     from ..sweep import parse_vary, sweep
     from .accuracy import paper_base
 
+    n = sweep_size(ctx.quick)
     base = paper_base(ctx).edit("run.duration", 0.2 if ctx.quick else 2.0)
-    varies = [parse_vary("observer.Gamma=2000:20000:log:16"), parse_vary("observer.rho=5:80:log:16")]
-    _, tm = ctx.timed(lambda: sweep(base, varies, batch_size=256), label="sweep of 256 variations", repeats=3)
+    varies = [parse_vary(f"observer.Gamma=2000:20000:log:{n}"), parse_vary(f"observer.rho=5:80:log:{n}")]
+    _, tm = ctx.timed(
+        lambda: sweep(base, varies, batch_size=n * n),
+        label=f"sweep of {n * n} variations",
+        repeats=None if ctx.quick else 3,
+    )
     return tm
 
 
@@ -109,10 +120,10 @@ def targets(ctx: Context) -> Table:
                 )
                 | {"timing": tm.to_json()}
             )
-    tm = sweep_256(ctx)
+    tm = sweep_batch(ctx)
     rows.append(
         _row(
-            f"sweep of B = 256 variations of the {0.2 if ctx.quick else 2:g} s paper run",
+            f"sweep of B = {sweep_size(ctx.quick) ** 2} variations of the {0.2 if ctx.quick else 2:g} s paper run",
             "≤ 3 s",
             f"{tm.median:.3g} s (n={tm.n}, {tm.spread()} s)",
             tm.median <= 3.0,
