@@ -92,9 +92,20 @@ def compiled_engine(tmp_path_factory):
 @pytest.fixture(autouse=True)
 def _engine_for_the_tier(request):
     """Commands, servers and pages run the compiled engine: the tests of those tiers get
-    it warm; the unit tier compiles only what a test itself runs."""
-    if request.node.get_closest_marker("unit") is None:
+    it warm; the unit tier compiles only what a test itself runs. Under pytest-xdist, in
+    a run with other tiers than the unit tier, a worker loads it before its first test:
+    its unit tests then see the engine as they do after the first integration tests of
+    a serial run, whichever files the worker is given first."""
+    if request.node.get_closest_marker("unit") is None or _beside_other_tiers(request.session):
         request.getfixturevalue("compiled_engine")
+
+
+def _beside_other_tiers(session) -> bool:
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        return False
+    if not hasattr(session, "_rollobs_beside"):
+        session._rollobs_beside = any(item.get_closest_marker("unit") is None for item in session.items)
+    return session._rollobs_beside
 
 
 @pytest.fixture(scope="session")

@@ -292,6 +292,5 @@ def test_the_readme_starts_with_the_two_commands_and_ci_runs_the_second():
     blocks = [line.strip() for line in (ROOT / "README.md").read_text().splitlines() if line.startswith("    ")]
     serve, tests = blocks[:2]
     assert serve == "python3 -m venv .venv && .venv/bin/pip install -q -e . && .venv/bin/rollobs serve"
-    assert tests.startswith("python3 -m venv .venv && ")
-    assert tests.endswith(".venv/bin/python -m pytest -q -n 2 --dist loadfile")  # two workers (docs/contributing.md)
+    assert tests.startswith("python3 -m venv .venv && ") and tests.endswith(".venv/bin/python -m pytest -q")
     assert tests in (ROOT / ".ci" / "run").read_text().splitlines()
