@@ -105,7 +105,7 @@ def test_pause_step_reset(paper):
         run.run()
         assert run.snapshot().running  # the run goes from the clock's now
         clock.now += 0.3
-        assert wait_for(lambda: run.latest.t > 0.2)
+        assert wait_for(lambda: run.snapshot().t > 0.2)  # each poll publishes: no race with the fake clock
         run.pause()
         t = run.snapshot().t
         clock.now += 1.0  # a second later: paused, the run stays where it is
