@@ -35,9 +35,11 @@ Array = np.ndarray
 _lock = threading.Lock()
 # how long the first compilation takes [s], cold cache, idle machine, as ``rollobs bench``
 # measures it (docs/benchmarks.md, "Compile and start-up"): what the dashboard and the CLI
-# say to expect while it compiles. A single run and a batch share the kernel
-# (``kernels.members_chunk``), so a batch after a single run compiles nothing more.
-COMPILE_SECONDS = {False: 35.0, True: 35.0}
+# say to expect while it compiles. The first ``rollobs serve`` took 72 s from the page's
+# opening (the page's run and its software WebGL share the cores); ``rollobs run`` alone
+# takes less (about 40 s of CPU on the critical path). A single run and a batch share the
+# kernel (``kernels.members_chunk``), so a batch after a single run compiles nothing more.
+COMPILE_SECONDS = {False: 70.0, True: 70.0}
 
 
 def available() -> str | None:
