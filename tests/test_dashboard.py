@@ -351,6 +351,7 @@ def test_restart_and_compare_lines_a_pin_from_t_over_100_up_with_the_new_run(ser
     assert p.wait(
         lambda: "Aligned on the run start" in p.page.get_by_text("Pinned (faint traces)").inner_text(), timeout=5.0
     )
+    assert p.wait(lambda: p.plot(d.p_theta)[0][-1] == pytest.approx(6.0))  # the page has the frame
     t, _, live1, _, _, pin1, _ = p.plot(d.p_theta)
     t, live1, pin1 = map(np.array, (t, live1, pin1))
     assert t[0] < 1.0 and t[-1] == pytest.approx(6.0)
@@ -729,8 +730,9 @@ def test_the_lugre_wheel_has_its_own_controls_plots_and_scene_and_theta_hat_foll
     """The LuGre quarter car's page: its θ slider, its input's folder, its state's plot,
     one patch's profiles, its 3D wheel. θ edited to 1.5 after the scenario's own change:
     θ̂ in the browser's plot is within 5 % of it 3 s of simulated time later."""
-    d = serve("lugre_traction", speed=4.0)
+    d = serve("lugre_traction", running=False)  # stepped: the edit lands at t = 4.6 s, in the excited run
     p = page(d)
+    steps = lambda seconds: round(seconds / d.live.scenario.numerics.dt)  # noqa: E731
     p.page.wait_for_selector(".uplot canvas")
     assert p.page.locator(".uplot").count() == 6
     assert [h.label for h in d.theta] == ["θ contact"]
@@ -740,11 +742,14 @@ def test_the_lugre_wheel_has_its_own_controls_plots_and_scene_and_theta_hat_foll
     assert "V [m/s] against its estimate" in _text(p)
     x, *profiles = p.plot(d.p_prof)
     assert len(profiles) == 2  # z and ẑ of the one patch
-    assert p.wait(lambda: d.live.latest.t > 4.5)  # after the road turned wet
+    d.live.step_once(steps(4.6))  # after the road turned wet
+    assert p.wait(lambda: d.live.latest.t >= 4.6 - 1e-9)
     p.fill_slider(d.theta[0], 1.5)
-    assert p.wait(lambda: d.live.latest.value("theta_1") == 1.5)
+    assert p.wait(lambda: d.live.snapshot().scenario.friction.theta_1[-1][1] == 1.5)  # paused: the next step's
     t_change = d.live.latest.scenario.friction.theta_1[-1][0]
-    assert p.wait(lambda: p.plot(d.p_theta)[0][-1] > t_change + 3.0, timeout=90.0, step=250)
+    assert t_change == pytest.approx(4.6)
+    d.live.step_once(steps(3.0))
+    assert p.wait(lambda: p.plot(d.p_theta)[0][-1] >= t_change + 3.0 - 1e-9, timeout=90.0, step=250)
     t, th, thh = (np.array(a) for a in p.plot(d.p_theta)[:3])
     assert th[-1] == 1.5 and abs(thh[-1] - 1.5) <= 0.05 * 1.5, (th[-1], thh[-1])
     text = readouts.readouts(d.live.latest)

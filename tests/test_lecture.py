@@ -208,7 +208,7 @@ def check_claims(step: lec.Step, got: dict) -> None:
         stiff, mass, exact = f["stiffness +20 %"], f["mass +20 %"], f["exact"]
         assert all(abs(b - 100 * (1 / 1.2 - 1)) < 1.0 for b in stiff), f
         assert all(abs(b) < 1.0 for b in mass + exact), f
-        assert f"stiffness +20 %, {stiff[0]:+.1f} % and {stiff[1]:+.1f} %" in said, said
+        assert f"stiffness +20 % {stiff[0]:+.1f} %, {stiff[1]:+.1f} %" in said, said
 
 
 @pytest.mark.integration

@@ -254,8 +254,8 @@ def _model_figures(run: Run) -> dict:
 
 def _model_showed(f: dict) -> str:
     biases = {name: v for name, v in f.items() if name != "t"}  # the exact model first, then each variant
-    parts = [f"{name}, {a:+.1f} % and {b:+.1f} %" for name, (a, b) in biases.items()]
-    return f"Over the last second to t = {f['t']:.2f} s, θ̂ is off θ (front and rear): " + "; ".join(parts) + "."
+    parts = [f"{name} {a:+.1f} %, {b:+.1f} %" for name, (a, b) in biases.items()]
+    return f"θ̂ off θ over the last second (front, rear): {'; '.join(parts)}."
 
 
 # --- the steps -------------------------------------------------------------------------
@@ -382,9 +382,9 @@ STEPS = (
     ),
     Step(
         "7. A wrong model",
-        "Three observers on one car: the exact model, one whose tyre stiffness σ is 20 % too "
-        "high, one whose mass is 20 % too high. σ enters Σ, so that θ̂ comes out 1/1.2 of θ, "
-        "about 17 % low; the mass does not, so that θ̂ is right, while its states are off.",
+        "Three observers on one car: the exact model, one with the tyres' σ 20 % high, one with "
+        "the mass 20 % high. σ enters Σ: that θ̂ comes out 1/1.2 of θ, 17 % low. The mass does "
+        "not: that θ̂ is right, while its states are off.",
         "model_error_stiffness",
         _model_figures,
         _model_showed,
