@@ -33,8 +33,8 @@ def lecture(tmp_path):
     """A started lecture-mode dashboard (no browser needed for the runs), stopped after."""
     made = []
 
-    def make(**kw):
-        d = Dashboard("paper_mu_split", port=free_port(), record_dir=tmp_path, lecture=True, **kw).start()
+    def make(scenario="paper_mu_split", **kw):
+        d = Dashboard(scenario, port=free_port(), record_dir=tmp_path, lecture=True, **kw).start()
         made.append(d)
         return d
 
@@ -415,3 +415,23 @@ def test_a_step_on_a_1600_by_1000_screen(lecture, browser):
         assert holds(lambda: f"t = {t + SAMPLE:.2f} s" in status(), 30)
     finally:
         ctx.close()
+
+
+@pytest.mark.integration
+def test_the_wheels_steps_show_what_their_sentences_say_and_rollobs_run_agrees(lecture):
+    """The LuGre quarter car's lecture: θ̂ finds the dry road and the wet one; on gentle
+    braking the PE level stays below its threshold and the readout says θ̂ is frozen."""
+    d = lecture("lugre_traction", speed=100.0)
+    assert [b.label for b in d.lecture_tab.buttons] == [s.title for s in lec.WHEEL_STEPS]
+    wet, braking = lec.WHEEL_STEPS
+    got = take(d, wet)
+    f = got["figures"]
+    assert f["settled"] is not None and f["after_jump"] is not None and f["t_jump"] == pytest.approx(4.0), f
+    assert f"again: {f['after_jump']:.2f} s later" in got["said"]
+    assert f"converged **{f['after_jump']:.2f} s** after the friction change at t = 4.00 s" in got["readouts"]
+    assert close(f, reference(wet))
+    got = take(d, braking)
+    f = got["figures"]
+    assert f["settled"] is None and f["pe_low_since"] is not None and f["pe_low_since"] <= 1.0, f
+    assert abs(f["error"][0]) > 50.0 and "θ̂ frozen: the slip no longer excites the tyre" in got["readouts"]
+    assert close(f, reference(braking))

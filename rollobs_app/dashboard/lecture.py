@@ -33,16 +33,13 @@ from .guard import uuid_of
 from .layout import layout
 from .readouts import fmt
 
-# the lecture's steps are the paper's experiments, on its example's scenarios
-MODEL = "single_track"
-
 
 def lecture_model(model) -> None:
-    """A ``ScenarioError`` line unless the lecture's steps can run on ``model``."""
-    if model.name != MODEL:
+    """A ``ScenarioError`` line unless the lecture has steps for ``model`` (``LECTURES``)."""
+    if model.name not in LECTURES:
         raise ScenarioError(
-            f"model.name: the lecture's steps are the paper's experiments on the {MODEL} model, "
-            f"not {model.name!r}; serve it without --lecture"
+            f"model.name: the lecture's steps are the paper's experiments on the {' and '.join(LECTURES)} "
+            f"models, not {model.name!r}; serve it without --lecture"
         )
 
 
@@ -115,6 +112,11 @@ def _from(t: float | None) -> str:
     return "not yet" if t is None else f"from t = {t:.2f} s on"
 
 
+def _within(t: float | None) -> str:
+    """ "θ̂ is within 2 % of θ from t = 1.84 s on", or that it is not by the run's end."""
+    return f"θ̂ is within {TOL} of θ {_from(t)}" if t is not None else f"θ̂ is not within {TOL} of θ by the run's end"
+
+
 def _later(v: float | None) -> str:
     """ "1.48 s later", or "not yet"."""
     return "not yet" if v is None else f"{v:.2f} s later"
@@ -135,7 +137,7 @@ def _jump_figures(run: Run) -> dict:
 
 
 def _jump_showed(f: dict) -> str:
-    first = f"θ̂ is within {TOL} of θ {_from(f['settled'])}"
+    first = _within(f["settled"])
     if f["t_jump"] is None:
         return first + "; no jump yet."
     return f"{first}; after the jump at t = {f['t_jump']:.2f} s, within {TOL} again: {_later(f['after_jump'])}."
@@ -159,14 +161,14 @@ def _kill_figures(run: Run) -> dict:
 
 
 def _kill_showed(f: dict) -> str:
-    text = f"θ̂ is within {TOL} of θ {_from(f['settled'])}."
+    text = f"{_within(f['settled'])}."
     if f["pe_low_since"] is not None:
         text += f" The PE level is below its threshold from t = {f['pe_low_since']:.2f} s on."
     if f["t_jump"] is not None:
-        e1, e2 = f["error"]
+        off = ", ".join(f"{e:+.0f} %" for e in f["error"])
         text += (
             f" After the jump at t = {f['t_jump']:.2f} s, θ = {_vec(f['theta'])} and θ̂ = "
-            f"{_vec(f['theta_hat'])} at t = {f['t']:.2f} s: off by {e1:+.0f} %, {e2:+.0f} %"
+            f"{_vec(f['theta_hat'])} at t = {f['t']:.2f} s: off by {off}"
             + (
                 f", not back within {TOL}."
                 if f["after_jump"] is None
@@ -261,8 +263,7 @@ def _model_showed(f: dict) -> str:
 # --- the steps -------------------------------------------------------------------------
 def _held(sc: Scenario) -> dict:
     """θ held at its first level (no scheduled jump)."""
-    f = sc.friction
-    return {"friction.theta_1": [[0.0, f.theta_1[0][1]]], "friction.theta_2": [[0.0, f.theta_2[0][1]]]}
+    return {f"friction.theta_{i}": [[0.0, s[0][1]]] for i, s in enumerate(sc.friction.schedules, start=1)}
 
 
 def _gamma_x10(sc: Scenario) -> dict:
@@ -272,16 +273,17 @@ def _gamma_x10(sc: Scenario) -> dict:
 
 def _facts(sc: Scenario) -> dict:
     """The scenario's own values that a step's sentences name."""
-    f, ob = sc.friction, sc.observer
+    steps, ob = sc.friction.schedules, sc.observer
     return {
-        "theta_a": _vec([f.theta_1[0][1], f.theta_2[0][1]]),
-        "theta_b": _vec([f.theta_1[-1][1], f.theta_2[-1][1]]),
-        "t_jump": f"{f.theta_1[-1][0]:g}",
+        "theta_a": _vec([s[0][1] for s in steps]),
+        "theta_b": _vec([s[-1][1] for s in steps]),
+        "t_jump": f"{steps[0][-1][0]:g}",
         "gamma": fmt(ob.Gamma[0]),
         "gamma10": fmt(10 * ob.Gamma[0]),
         "ratio": f"{ob.vx_hat_ratio:g}",
         "slower": f"{100 * (1 - ob.vx_hat_ratio):.0f}",
         "rate": f"{sc.sensors.sample_rate:g}",
+        "pe": f"{sc.run.pe_threshold:g}",
         "kill": f"{KILL_AT:g}",
         "wait": f"{WAIT_AT:g}",
         "after": f"{AFTER_JUMP:g}",
@@ -393,6 +395,30 @@ STEPS = (
     ),
 )
 
+# the LuGre quarter car's (docs/model.md §5c): the same observer on a second system of the class
+WHEEL_STEPS = (
+    Step(
+        "1. Dry road, then wet",
+        "The wheel pulls the car away on a dry road, θ = {theta_a}; at t = {t_jump} s the road "
+        "turns wet, θ = {theta_b}: less grip. From the patch's two boundary measurements, θ̂ finds "
+        "the dry road, then the wet one.",
+        "lugre_traction",
+        _jump_figures,
+        _jump_showed,
+    ),
+    Step(
+        "2. Gentle braking",
+        "The car coasts down, the wheel turning almost as fast as it rolls: the slip stays at a "
+        "few cm/s, the PE level far below {pe}. θ is then not identifiable, and θ̂ stays far "
+        "from θ = {theta_a}: the readout says it is frozen.",
+        "lugre_gentle_braking",
+        _kill_figures,
+        _kill_showed,
+        plots=("theta", "pe", "state"),
+    ),
+)
+LECTURES = {"single_track": STEPS, "lugre": WHEEL_STEPS}  # a model's steps, by its name
+
 # the page for a projector: larger text (Mantine sizes in rem), the control panel a
 # little wider; the plots in one panel, the three a step shows one above the other
 # (PLOT_HEIGHT px each fit a 1000 px tall screen). The panel is PLOT_WIDTH px wide on a
@@ -422,8 +448,9 @@ class Lecture:
         self._figures_of: tuple | None = None  # (run id, version) the figures are of
         self.figures: dict | None = None
         self.buttons = []
+        self.steps = LECTURES[dash.model.name]
         with gui.add_folder("Steps"):  # two columns of them (``css``)
-            for step in STEPS:
+            for step in self.steps:
                 b = gui.add_button(step.title)
                 b.on_click(lambda e, step=step: self.take(step))
                 self.buttons.append(b)
@@ -468,7 +495,7 @@ class Lecture:
         self.dash.set_window(until + (AFTER_JUMP if step.waits else 0.0))  # the whole run on the plot
         self.layout()
         self.jump_btn.visible = step.waits
-        for b, other in zip(self.buttons, STEPS):  # the step taken stands out
+        for b, other in zip(self.buttons, self.steps):  # the step taken stands out
             b.color = "teal" if other is step else None
         self.says_md.content = f"**{html.escape(step.title)}**\n\n{step.text()}"
         self.showed_md.content = ""
@@ -518,4 +545,4 @@ class Lecture:
         """The plots' width (the whole screen, or room for the 3D view) and the charts of
         the step taken (before any: the first step's)."""
         self.dash.plot_panels[0].set_width(PLOT_WIDTH_3D if self.show_3d.value else PLOT_WIDTH)
-        self.dash.plots.show_only((self.step or STEPS[0]).plots)
+        self.dash.plots.show_only((self.step or self.steps[0]).plots)
