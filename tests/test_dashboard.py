@@ -406,9 +406,17 @@ def test_a_small_tuning_map_computes_and_a_cell_goes_to_the_live_run(serve, page
     rows = exported.read_text().splitlines()
     assert rows[0].startswith("observer.psi,observer.Gamma,status,") and len(rows) == 17
     gx, gy = m.x.values[3], m.y.values[0]
-    for label, value in (("Cell: horizontal", gx), ("Cell: vertical", gy)):
+    svg.locator('rect[data-cell="3,0"]').click()  # a click on a cell chooses it
+    assert p.wait(lambda: d.map_tab.selected() == (3, 0))
+    assert p.wait(lambda: svg.locator('[data-selected="3,0"]').count() == 1)
+    best = m.best()
+    assert svg.locator(f'[data-best="{best[0]},{best[1]}"]').count() == (best != (3, 0))  # still outlined
+    assert not p.page.get_by_label("Map cell clicked").is_visible() and p.page.get_by_text("Compute map").is_visible()
+    for label, value in (("Cell: horizontal", m.x.values[0]), ("Cell: vertical", gy)):  # the lists choose too
         p.page.get_by_label(label).click()
         p.page.get_by_role("option", name=fmt(value), exact=True).click()
+    assert p.wait(lambda: d.map_tab.selected() == (0, 0))
+    svg.locator('rect[data-cell="3,0"]').click()
     assert p.wait(lambda: d.map_tab.selected() == (3, 0))
     p.click("Apply this cell to the live run")
     assert p.wait(

@@ -33,6 +33,7 @@ from ..sweep.maps import (
 )
 from ..sweep.process import Cancelled, ProcessExecutor
 from ..sweep.rows import sweep_csv_bytes
+from .guard import uuid_of
 from .live import LiveRun
 from .readouts import exact, fmt, hex_colour
 
@@ -52,6 +53,28 @@ NO_VALUE = "#b8b8b8"  # hatched: did not converge, or did not finish
 NO_VALUE_SAID = "no value (θ̂ did not converge, or the run did not finish)"
 WIDTH, LEFT, TOP, BAR = 300, 52, 8, 14  # px: the cells' width in all, the margins, the colour bar
 TICK_GAP = 34  # px at least between two tick labels
+
+
+def _clicks(box: str) -> str:
+    """The page snippet that makes the map's cells clickable: a click on a ``data-cell``
+    rect types its "i,j" into the text box ``box`` (its label's ``for``), as a user would
+    (React's value setter and an input event), and the CSS that hides that box. It runs
+    once per page, from an image's onerror (viser renders HTML with innerHTML, where a
+    <script> does not run)."""
+    js = (
+        "if (!window.__rollobsMap) { window.__rollobsMap = 1; document.body.addEventListener('click', (e) => { "
+        "const cell = e.target.closest && e.target.closest('[data-cell]'); if (!cell) return; "
+        f"const label = document.querySelector('label[for=\"{box}\"]'); "
+        "const input = label.closest('div:has(input)').querySelector('input'); "
+        "const set = Object.getOwnPropertyDescriptor(HTMLInputElement.prototype, 'value').set; "
+        "set.call(input, ''); input.dispatchEvent(new Event('input', { bubbles: true })); "
+        "set.call(input, cell.dataset.cell); input.dispatchEvent(new Event('input', { bubbles: true })); }); }"
+    )
+    hide = (
+        f'<style>div:has(> * > label[for="{box}"]), div:has(> label[for="{box}"]) {{ display: none; }} '
+        "svg[aria-label='tuning map'] rect[data-cell] { cursor: pointer; }</style>"
+    )
+    return f'<img alt="" src="data:," style="display:none" onerror="{html.escape(js)}">{hide}'
 
 
 def colour(u: float) -> str:
@@ -234,6 +257,11 @@ class MapTab:
         self.progress = gui.add_progress_bar(0.0, visible=False, animated=True)
         self.status_md = gui.add_markdown("")
         self.map_html = gui.add_html("", visible=False)
+        # a click on a cell: the page's snippet (``CLICKS``) types "i,j" into this box, which
+        # the page's CSS hides (viser 1.1's HTML has no click callback)
+        self.clicked = gui.add_text("Map cell clicked", initial_value="")
+        self.clicked.on_update(self._on_click)
+        gui.add_html(_clicks(uuid_of(self.clicked)))
         self.cell_x = gui.add_dropdown("Cell: horizontal", ["–"], visible=False)
         self.cell_y = gui.add_dropdown("Cell: vertical", ["–"], visible=False)
         for dd in (self.cell_x, self.cell_y):
@@ -255,6 +283,18 @@ class MapTab:
         self.export_btn.on_click(self._on_export)
 
     # --- controls -------------------------------------------------------------------------
+    def _on_click(self, event) -> None:
+        """A cell clicked on the map ("i,j" from the page's snippet): the chosen cell."""
+        m = self.map
+        try:
+            i, j = (int(k) for k in str(self.clicked.value).split(","))
+        except ValueError:
+            return
+        if m is None or not (0 <= i < len(m.x.values) and 0 <= j < len(m.y.values)):
+            return
+        self.cell_x.value, self.cell_y.value = label(m.x.values[i]), label(m.y.values[j])
+        self._draw()
+
     def _defaults(self, name: str) -> None:
         """A new key's range (``default_range``)."""
         dd, lo, hi, log, _ = self.axes[name]
