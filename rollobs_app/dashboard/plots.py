@@ -91,9 +91,19 @@ def _measured(lay: Layout) -> list[tuple[str, str]]:
     return list(zip(lay.names("Y1") + lay.names("Y2"), lay.names("Y1_hat") + lay.names("Y2_hat")))
 
 
+PIN_ALPHA = 0.45  # a pin's traces: their colour's at this opacity, thick and dotted
+
+
 def faint(rgb) -> str:
-    """A pin's trace colour: ``rgb`` at 28 % opacity (``UNPINNED_CSS`` finds it by that)."""
-    return "rgba({},{},{},0.28)".format(*rgb)
+    """A pin's trace colour: ``rgb`` at ``PIN_ALPHA`` (``UNPINNED_CSS`` finds it by that)."""
+    return f"rgba({rgb[0]},{rgb[1]},{rgb[2]},{PIN_ALPHA})"
+
+
+def _pin(label: str, stroke: str) -> up.Series:
+    """A pin's trace: thick and dotted, so that it shows on a crowded chart under the live ones."""
+    s = up.Series(label=label, stroke=stroke, width=3.0)
+    s["dash"] = (1.5, 4)
+    return s
 
 
 FAINT_PURPLE, FAINT_GREEN = faint(columns.PURPLE), faint(columns.GREEN)
@@ -166,7 +176,7 @@ class Plots:
                         for i in range(nz)
                         for s in (_s(f"θ{num(i)}", colour[i], 1.2, (6, 4)), _s(f"θ̂{num(i)}", colour[i], 2))
                     ),
-                    *(_s(f"pinned θ̂{num(i)}", fainter[i], 2) for i in range(nz)),
+                    *(_pin(f"pinned θ̂{num(i)}", fainter[i]) for i in range(nz)),
                 ),
                 (0, *range(2, 2 * nz + 1, 2), *range(2 * nz + 1, 3 * nz + 1)),
                 dict(
@@ -202,8 +212,8 @@ class Plots:
                     t_,
                     _s("‖(X̃, z̃)‖", PURPLE, 2),
                     _s("|θ̂−θ|/|θ|", GREEN, 2),
-                    _s("pinned ‖(X̃, z̃)‖", FAINT_PURPLE, 2),
-                    _s("pinned |θ̃|/|θ|", FAINT_GREEN, 2),
+                    _pin("pinned ‖(X̃, z̃)‖", FAINT_PURPLE),
+                    _pin("pinned |θ̃|/|θ|", FAINT_GREEN),
                 ),
                 (0, 1, 2),
                 dict(
@@ -268,7 +278,7 @@ class Plots:
             for i in range(nz)
         )
         pinned = tuple(
-            _s(f"pinned Y{k} − Ŷ{k}{where[i]}", fainter[i], 1.5, scale=f"i{k}") for k in (1, 2) for i in range(nz)
+            _pin(f"pinned Y{k} − Ŷ{k}{where[i]}", fainter[i]) | {"scale": f"i{k}"} for k in (1, 2) for i in range(nz)
         )
         clipped = f"(the first {TRANSIENT:g} s clipped to the range of the rest)"
         y_axes = lambda a, b: (axis_t, Y(scale=a), Y(scale=b, side=1, grid={"show": False}))  # noqa: E731
@@ -509,7 +519,7 @@ LEGEND_CSS = (
 
 
 # while nothing is pinned, the legends do not list the pin's (faint) series
-UNPINNED_CSS = '<style>.u-legend .u-series:has(.u-marker[style*="0.28)"]) { display: none; }</style>'
+UNPINNED_CSS = f'<style>.u-legend .u-series:has(.u-marker[style*="{PIN_ALPHA})"]) {{ display: none; }}</style>'
 
 
 def _innovation(lay: Layout, w: np.ndarray, k: int) -> np.ndarray:
