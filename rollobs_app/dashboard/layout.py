@@ -28,6 +28,7 @@ class Layout:
         for c in model.columns:
             by_key.setdefault(c.key, []).append(c)
         self._names = {k: tuple(c.name for c in sorted(cs, key=lambda c: c.index or 0)) for k, cs in by_key.items()}
+        self._idx = {k: [self.col[n] for n in names] for k, names in self._names.items()}
         self.nz = len(model.patches)
         self.pin_columns = ("t", *(n for key in PINNED for n in self.names(key)))
         self.pin_idx = [self.col[c] for c in self.pin_columns]
@@ -42,8 +43,8 @@ class Layout:
         return self._names.get(key, ())
 
     def idx(self, key: str) -> list[int]:
-        """Their indices in a ring row."""
-        return [self.col[n] for n in self.names(key)]
+        """Their indices in a ring row (made once: the live run reads them per sample)."""
+        return self._idx.get(key, [])
 
     def row_of(self, sample: dict[str, np.ndarray], member: int = 0) -> np.ndarray:
         """One ring row from a ``Simulation.sample()`` (of batch ``member``); what the run

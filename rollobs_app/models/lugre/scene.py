@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import base
+from ..base import FRONT, HAT, Scene
 
 RADIUS = 1.0  # [m] drawn
 PATCH_DRAWN = 1.2  # [m] drawn length of the contact patch
@@ -52,8 +52,8 @@ class WheelScene:
         # ξ = 0 is the leading edge, in the direction of travel (+x), ξ = 1 the trailing edge
         self._x = PATCH_DRAWN / 2 - self._xi * PATCH_DRAWN
         empty = np.zeros((2 * BRISTLES - 1, 2, 3))
-        self.true = scene.add_line_segments("/wheel/bristles_true", empty, base.FRONT, thickness=0.055)
-        self.hat = scene.add_line_segments("/wheel/bristles_hat", empty, base.HAT, thickness=0.022)
+        self.true = scene.add_line_segments("/wheel/bristles_true", empty, FRONT, thickness=0.055)
+        self.hat = scene.add_line_segments("/wheel/bristles_hat", empty, HAT, thickness=0.022)
         scene.add_label("/wheel/patch_label", "contact patch (leading edge right)", position=(0.0, -0.05, -0.35))
         scene.add_label("/wheel/travel", "travel →", position=(2.6, -0.05, 0.25))
 
@@ -77,7 +77,7 @@ def key(value) -> str:
     return f"3D view, from the side: slip v = U − V = {value('Y1'):+.3f} m/s at U = ωR = {value('U'):.2f} m/s"
 
 
-SCENE = base.Scene(
+SCENE = Scene(
     make=lambda scene, wheel: WheelScene(scene),
     camera=((0.0, -7.0, 1.0), (0.0, 0.0, 0.9), (0.0, 0.0, 1.0)),  # position, look at, up: from the side
     deflection_scale=DEFLECTION_SCALE,

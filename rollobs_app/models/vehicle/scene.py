@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import base
+from ..base import FRONT, HAT, Scene
 
-TRUE_RGB = base.FRONT  # truth z: blue
-HAT_RGB = base.HAT  # estimate ẑ: orange
+TRUE_RGB = FRONT  # truth z: blue
+HAT_RGB = HAT  # estimate ẑ: orange
 BODY_RGB = (70, 70, 80)
 PATH_RGB = (120, 160, 120)
 PATCH_DRAWN = 0.9  # [m] drawn length of a contact patch
@@ -147,7 +147,7 @@ def key(value) -> str:
     return f"3D view, from above: steering δ1 = {value('delta_1'):+.3f} rad (red)"
 
 
-SCENE = base.Scene(
+SCENE = Scene(
     make=lambda scene, vehicle: VehicleScene(scene, *vehicle.l),
     camera=((-0.3, 0.0, 6.0), (-0.3, 0.0, 0.0), (1.0, 0.0, 0.0)),  # position, look at, up: the car from above
     deflection_scale=DEFLECTION_SCALE,
