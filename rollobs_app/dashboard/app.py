@@ -20,7 +20,6 @@ import dataclasses
 import html
 import io
 import math
-import queue
 import sys
 import tempfile
 import threading
@@ -46,10 +45,12 @@ from ..scenario.schema import MAX_VARIANTS
 from ..scenario.schema import VARIANT_GAINS as GAINS
 from . import compare, readouts
 from .assets import help_markdown
-from .guard import KEYS_STAY_IN_CONTROLS, on_upload_start, uuid_of
+from .classroom import MAX_PRIVATE, PRESENTER, PRIVATE, VIEWER, Classroom
+from .clients import drain, notify
+from .guard import KEYS_STAY_IN_CONTROLS, on_upload_start, serialize_callbacks, uuid_of
 from .guard import install as install_guard
 from .lecture import CSS as LECTURE_CSS
-from .lecture import PLOT_HEIGHT, SIDEBAR, Lecture, lecture_model
+from .lecture import PLOT_HEIGHT, SIDEBAR, Lecture, LectureState, lecture_model
 from .live import MAX_WINDOW, PLOT_RATE, SPEEDS, LiveRun, Snapshot
 from .numerics import lambda_max
 from .numerics import switched as switched_numerics
@@ -224,6 +225,24 @@ def same_model(scenario: Scenario, model) -> None:
         )
 
 
+def read_traj(path: Path, name: str):
+    """The Trajectory of a recording; ``RecordingError`` (one line) if it cannot be read."""
+    with warnings.catch_warnings():  # a file cut short says so in traj.status/message
+        warnings.simplefilter("ignore", UserWarning)
+        traj = read_recording(path)
+    if len(traj.t) < 1:
+        raise RecordingError(f"{name}: the recording holds no frames")
+    return traj
+
+
+def same_model_traj(traj, name: str, model) -> None:
+    """``RecordingError`` (one line) unless the recording is of ``model``."""
+    try:
+        same_model(traj.scenario, model)
+    except ScenarioError as e:
+        raise RecordingError(f"{name}: {e}") from None
+
+
 def _parse(text) -> float | None:
     try:
         v = float(str(text).strip())
@@ -233,7 +252,12 @@ def _parse(text) -> float | None:
 
 
 class Dashboard:
-    """``Dashboard(scenario).start()`` serves; ``stop()`` stops everything and frees the port."""
+    """``Dashboard(scenario).start()`` serves; ``stop()`` stops everything and frees the port.
+
+    Every browser shares one page (``Page`` on viser's shared GUI), unless
+    ``classroom``: then each browser has its own (``classroom.Classroom``), a viewer's
+    unless it carries the presenter's token. The shared page's parts are reached as the
+    dashboard's own (``dash.q``, ``dash.plots``, …: tests and the bench drive them)."""
 
     def __init__(
         self,
@@ -251,17 +275,21 @@ class Dashboard:
         lecture: bool = False,
         log: str | Path | None = None,
         stop_at_end: bool = False,
+        classroom: bool = False,
+        max_private: int = MAX_PRIVATE,
     ) -> None:
         """``running``: the run goes from the start (``start_on_browser``: from the
         first browser's connection on); ``lecture``: paused at t = 0, the Lecture tab
         and a projector's page (``dashboard/lecture.py``); ``log``: the observer on a
         measurement log (docs/logs.md) in place of the simulated plant; ``stop_at_end``:
         the live run stops at its scenario's end and says so, and *Run* goes on past it
-        (``rollobs serve``'s, unless ``--run-on``). The scenario is
-        ``paper_mu_split`` unless given, or the recording's when there is one to replay:
-        its model's controls, plots and 3D view are the page's."""
+        (``rollobs serve``'s, unless ``--run-on``); ``classroom``: one presenter (the
+        page opened at ``presenter_url``), viewers, and at most ``max_private`` private
+        runs (docs/classroom.md). The scenario is ``paper_mu_split`` unless given, or
+        the recording's when there is one to replay: its model's controls, plots and 3D
+        view are the page's."""
         # a file to replay is read before any server starts (a bad one is one line, no port taken)
-        traj = self._read(Path(replay), Path(replay).name) if replay is not None else None
+        traj = read_traj(Path(replay), Path(replay).name) if replay is not None else None
         if scenario is None:
             scenario = traj.scenario if traj is not None else "paper_mu_split"
             name = name or (Path(replay).stem if traj is not None else None)
@@ -271,13 +299,14 @@ class Dashboard:
             scenario = load(path)
         self.model = scenario.model.model  # its controls, plots and 3D view are the page's
         if traj is not None:
-            self._same_model(traj, Path(replay).name)
+            same_model_traj(traj, Path(replay).name, self.model)
         if lecture:
             lecture_model(self.model)
         self.name = name or scenario.meta.name
         self.max_upload = max_upload
         self._tmp = Path(tempfile.mkdtemp(prefix="rollobs-dash-"))
         self.lecture = lecture
+        self.lecture_state = LectureState()  # the step taken, which every page of the lecture shows
         running = running and replay is None and not lecture
         measured = read_log(log) if log is not None else None  # a bad log is one line, before any port is taken
         self.live = LiveRun(
@@ -289,29 +318,32 @@ class Dashboard:
             log=measured,
             stop_at_end=stop_at_end,
         )
-        self.playback: Playback | None = None
         with contextlib.redirect_stdout(io.StringIO()):  # viser's banner: `serve` prints the URL itself
             self.server = viser.ViserServer(host=host, port=port, label="rollobs", verbose=False)
         self.host = host
         self._stop = threading.Event()
         self._ui_thread: threading.Thread | None = None
-        self._shown: Snapshot | None = None  # the snapshot on the page (forced again by None)
-        self._shown_mode = "live"
-        self._synced: tuple | None = None
-        self._md_cache: dict[int, str] = {}
-        self._pin: Pin | None = None
-        self.table: list[dict] = []  # the comparison table's rows, once computed
-        self._table_thread: threading.Thread | None = None
-        self._theta_touched = [0.0] * len(self.model.patches)
-        self._theta_shown: np.ndarray | None = None
         self.frames = 0  # UI frames pushed (for tests and the bench)
-        self._text_at = 0.0
         self._reported: set[str] = set()
-        self._build()
+        self.server.gui.configure_theme(show_share_button=False, brand_color=(31, 90, 200), control_width="large")
+        if self.model.scene is not None:
+            cam = self.server.initial_camera
+            cam.position, cam.look_at, cam.up = self.model.scene.camera
+        self._register_upload_limit()
+        self.classroom = Classroom(self, max_private) if classroom else None
+        # the page every browser shares; in a classroom, each browser's own (``Classroom``)
+        self.page = Page(self, self.live, self.server.gui, self.server.scene) if not classroom else None
+        self.guard = install_guard(self.server, self.max_upload, notify)  # checks what browsers send
         if running and start_on_browser:
             self._run_on_first_browser()
-        if traj is not None:
-            self._play(traj, Path(replay).name)
+        if traj is not None and self.page is not None:
+            self.page.play(traj, Path(replay).name)
+
+    def __getattr__(self, name: str):
+        page = self.__dict__.get("page")
+        if page is None or name.startswith("__"):
+            raise AttributeError(name)
+        return getattr(page, name)
 
     def _run_on_first_browser(self) -> None:
         """The run starts when the first browser opens the page (not before: a page
@@ -331,11 +363,6 @@ class Dashboard:
         return self.server.get_port()
 
     @property
-    def pin(self) -> Pin | None:
-        """The pinned run ("Restart and compare"), None without one."""
-        return self._pin
-
-    @property
     def tmp_dir(self) -> Path:
         """The server's own temporary folder (uploads while they are read; recordings
         without ``record_dir``)."""
@@ -351,6 +378,11 @@ class Dashboard:
         host = "127.0.0.1" if self.host in ("127.0.0.1", "localhost") else self.host
         return f"http://{host}:{self.port}"
 
+    @property
+    def presenter_url(self) -> str:
+        """The URL whose page is the presenter's (the classroom's token in it); ``url`` without a classroom."""
+        return self.url if self.classroom is None else f"{self.url}/?token={self.classroom.token}"
+
     def start(self) -> Dashboard:
         self.live.start()
         self._ui_thread = threading.Thread(target=self._ui_loop, name="rollobs-ui", daemon=True)
@@ -361,9 +393,12 @@ class Dashboard:
         """Finalise a recording, join both threads, stop the server (port freed)."""
         self._stop.set()
         try:
-            self.map_tab.stop()
+            if self.page is not None:
+                self.page.map_tab.stop()
             if self._ui_thread is not None:
                 self._ui_thread.join(5.0)
+            if self.classroom is not None:
+                self.classroom.stop()
         finally:
             try:
                 self.live.stop()
@@ -377,34 +412,151 @@ class Dashboard:
     def __exit__(self, *exc) -> None:
         self.stop()
 
+    def _register_upload_limit(self) -> None:
+        """Refuse an upload over the limit as soon as the browser announces its size,
+        before viser buffers it (viser has no limit of its own)."""
+
+        def check(client, filename: str, size_bytes: int) -> bool:
+            if size_bytes <= self.max_upload:
+                return True
+            if client is not None:
+                notify(
+                    client,
+                    "Upload refused",
+                    f"{filename}: {size_bytes / 2**20:.0f} MB is over the {self.max_upload / 2**20:.0f} MB limit",
+                    "red",
+                )
+            return False
+
+        on_upload_start(self.server, check)
+
+    # --- the UI thread ---------------------------------------------------------------------
+    def _ui_loop(self) -> None:
+        """A frame for each new live snapshot as it is published, else (playback,
+        notices, private runs) every 1/UI_HZ s."""
+        while not self._stop.is_set():
+            self.live.published.wait(1.0 / UI_HZ)
+            self.live.published.clear()
+            try:
+                self._frame()
+            except Exception as e:  # keep serving; report each kind of failure once
+                # a failed frame is not marked shown: the next pass sends the snapshot again
+                text = f"{type(e).__name__}: {e}"
+                if text in self._reported:
+                    continue
+                self._reported.add(text)
+                if isinstance(e, RuntimeError) and "mutated during iteration" in str(e):
+                    # viser's AsyncMessageBuffer.push sets an asyncio.Event from this
+                    # thread; with many clients its event loop may be changing the
+                    # Event's waiters at that moment (viser 1.1)
+                    print(
+                        f"rollobs dashboard: a UI frame raced with viser's event loop ({text}); sent again",
+                        file=sys.stderr,
+                    )
+                    continue
+                traceback.print_exc()
+                print(f"rollobs dashboard: UI frame failed: {text}", file=sys.stderr)
+
+    def _frame(self) -> None:
+        if self.classroom is not None:
+            self.frames += self.classroom.frame()
+            return
+        for title, body, color in drain(self.live.notices):
+            for c in list(self.server.get_clients().values()):
+                notify(c, title, body, color)
+        if self.server.get_clients() and self.page.frame():
+            self.frames += 1
+
+
+class Page:
+    """One page: its controls, plots, readouts and 3D view, for one run (``live``), built
+    on one GUI and scene (viser's shared ones, or one browser's own: ``client``).
+
+    ``role``: ``presenter`` (every control), ``viewer`` (the run seen, nothing that
+    changes it: the readouts, the plots, the 3D view, the lecture's sentences, and
+    *Try it yourself*) or ``private`` (a viewer's own run: the Run and Tune controls,
+    and *Back to the lecture*). Built on the UI thread; its callbacks only enqueue."""
+
+    def __init__(self, dash: Dashboard, live: LiveRun, gui, scene, client=None, role: str = PRESENTER) -> None:
+        self.dash, self.live, self.gui, self.client, self.role = dash, live, gui, client, role
+        self.model, self.name, self.lecture = dash.model, dash.name, dash.lecture and role != PRIVATE
+        self.max_upload, self._tmp = dash.max_upload, dash.tmp_dir
+        self.controls_on = role != VIEWER  # the run's controls (a viewer has none)
+        self.full = role == PRESENTER  # the Map, the Record tab, uploads, playback and logs
+        self.playback: Playback | None = None
+        self._shown: Snapshot | None = None  # the snapshot on the page (forced again by None)
+        self._shown_mode = "live"
+        self._synced: tuple | None = None
+        self._md_cache: dict[int, str] = {}
+        self._pin: Pin | None = None
+        self.table: list[dict] = []  # the comparison table's rows, once computed
+        self._table_thread: threading.Thread | None = None
+        self._theta_touched = [0.0] * len(self.model.patches)
+        self._theta_shown: np.ndarray | None = None
+        self._text_at = 0.0
+        self._build(gui, scene)
+        serialize_callbacks(gui)  # each callback under a lock of its own (``guard``)
+
+    @property
+    def pin(self) -> Pin | None:
+        """The pinned run ("Restart and compare"), None without one."""
+        return self._pin
+
+    def _snapshot(self) -> Snapshot | None:
+        pb = self.playback
+        return pb.snapshot() if pb is not None else self.live.latest
+
+    def frame(self) -> bool:
+        """Push the newest snapshot, if it is not on the page yet (UI thread); whether one was."""
+        snap = self._snapshot()
+        if snap is None or snap is self._shown:
+            return False
+        with self.client.atomic() if self.client is not None else self.dash.server.atomic():
+            self.show(snap)
+        self._shown = snap
+        return True
+
+    def close(self) -> None:
+        """Remove this browser's own page (its GUI and scene), before it gets another."""
+        if self.client is not None:
+            self.client.gui.reset()
+            self.client.scene.reset()
+
     # --- the page -----------------------------------------------------------------------
-    def _build(self) -> None:
-        gui, snap = self.server.gui, self.live.latest
+    def _build(self, gui, scene) -> None:
+        snap = self.live.latest
         sc = snap.scenario
-        gui.configure_theme(show_share_button=False, brand_color=(31, 90, 200), control_width="large")
         view = self.model.scene
-        if view is not None:
-            cam = self.server.initial_camera
-            cam.position, cam.look_at, cam.up = view.camera
-        self.scene = view.make(self.server.scene, sc.plant) if view is not None else None
+        self.scene = view.make(scene, sc.plant) if view is not None else None
         main = gui.main_panel
         main.dock_left()
         main.set_width(SIDEBAR if self.lecture else 420)
         self.status_md = gui.add_markdown("**rollobs** starting…")
-        self._build_playback(gui)
-        self._build_log(gui)
+        self.room_md = gui.add_markdown("", visible=self.dash.classroom is not None and self.role != VIEWER)
+        if self.role == PRIVATE:
+            gui.add_markdown("**Your own run**, from the lecture as it was: only this page sees it.")
+            self.back_btn = gui.add_button("Back to the lecture", icon=viser.Icon.ARROW_BACK_UP, color="red")
+            self.back_btn.on_click(lambda e: self.dash.classroom.back(self.client))
+        if self.full:
+            self._build_playback(gui)
+            self._build_log(gui)
         self.tabs = gui.add_tab_group()
         if self.lecture:
             with self.tabs.add_tab("Lecture", viser.Icon.SCHOOL):
-                self.lecture_tab = Lecture(gui, self)
-        with self.tabs.add_tab("Run", viser.Icon.PLAYER_PLAY):
-            self._build_run(gui, sc)
-        with self.tabs.add_tab("Tune", viser.Icon.SETTINGS):
-            self._build_tune(gui, sc)
-        with self.tabs.add_tab("Map", viser.Icon.GRID_DOTS):
-            self.map_tab = MapTab(gui, self.live, lambda *notice: self.live.notices.put(notice))
-        with self.tabs.add_tab("Record", viser.Icon.PLAYER_RECORD):
-            self._build_record(gui)
+                self.lecture_tab = Lecture(gui, self, self.dash.lecture_state, controls=self.controls_on)
+        if self.role == VIEWER:
+            with self.tabs.add_tab("Watch", viser.Icon.EYE):
+                self._build_watch(gui, sc)
+        else:
+            with self.tabs.add_tab("Run", viser.Icon.PLAYER_PLAY):
+                self._build_run(gui, sc)
+            with self.tabs.add_tab("Tune", viser.Icon.SETTINGS):
+                self._build_tune(gui, sc)
+        if self.full:
+            with self.tabs.add_tab("Map", viser.Icon.GRID_DOTS):
+                self.map_tab = MapTab(gui, self.live, lambda *notice: self.live.notices.put(notice))
+            with self.tabs.add_tab("Record", viser.Icon.PLAYER_RECORD):
+                self._build_record(gui)
         with self.tabs.add_tab("Help", viser.Icon.HELP):
             gui.add_markdown(help_markdown())
         # the plots, in one panel (lecture mode: the three charts of the step taken)
@@ -420,14 +572,28 @@ class Dashboard:
                 560 if self.scene is not None else 1100
             )  # no 3D view: the plots take its room
         self._style(gui)
-        self._register_upload_limit()
-        self.guard = install_guard(self.server, self.max_upload, self._notify)  # checks what browsers send
+
+    def _build_watch(self, gui, sc: Scenario) -> None:
+        """A viewer's tab: what the run is and shows, and a run of one's own."""
+        self.scenario_md = gui.add_markdown(_description(sc))
+        gui.add_markdown("**Readouts**")
+        self.readout_md = gui.add_markdown("")
+        self.try_btn = gui.add_button(
+            "Try it yourself",
+            icon=viser.Icon.FLASK,
+            hint="Your own run, from the lecture as it is now, with its controls: only your page sees it",
+        )
+        self.try_btn.on_click(lambda e: self.dash.classroom.fork(self.client))
+        gui.add_markdown(
+            "<small>You are watching the presenter's run: it changes only from the presenter's page.</small>"
+        )
 
     def _style(self, gui) -> None:
         """Page CSS: the log sliders' number boxes would show the exponent, so they are
         hidden (the label carries the value). viser puts a handle's uuid in the DOM id
         of its slider; the number box is the slider's next sibling."""
-        logs = (self.speed, self.q, self.rho, self.psi, self.gamma, self.pb_speed)
+        names = ("speed", "q", "rho", "psi", "gamma", "pb_speed")
+        logs = [sl for n in names if (sl := getattr(self, n, None)) is not None]  # those this role has
         hide = ", ".join(f'[id="{uuid_of(sl.handle)}"] + .mantine-NumberInput-root' for sl in logs)
         gui.add_html(
             f"<style>{hide} {{ display: none; }} {LEGEND_CSS}</style>"
@@ -582,7 +748,7 @@ class Dashboard:
                 (self.gamma, "observer.Gamma"),
             ):
                 sl.on_change(self._on_log(sl, key, pair=key == "observer.Gamma"))
-                sl.on_refused(lambda event, message: self._notify(event.client, "Not applied", message, "yellow"))
+                sl.on_refused(lambda event, message: notify(event.client, "Not applied", message, "yellow"))
             self.vx_ratio = gui.add_slider(
                 self.model.controls.speed_ratio,
                 min=0.5,
@@ -791,7 +957,7 @@ class Dashboard:
             sc = load(resolve(name)) if name in bundled() else self.live.loaded
             same_model(sc, self.model)
         except ScenarioError as e:
-            self._notify(event.client, "Cannot load scenario", str(e), "red")
+            notify(event.client, "Cannot load scenario", str(e), "red")
             return
         self.live.load(sc, name)
 
@@ -871,7 +1037,7 @@ class Dashboard:
             try:  # the observer's value: the plant's × (1 + error), as a sweep's key sets it
                 value = apply_variation(sc, {key: float(event.target.value) / 100.0}).value(varied_key(key))
             except ScenarioError as e:
-                self._notify(event.client, "Not applied", str(e), "yellow")
+                notify(event.client, "Not applied", str(e), "yellow")
                 return
             self.live.edit(varied_key(key), list(value) if isinstance(value, tuple) else value)
 
@@ -1116,14 +1282,14 @@ class Dashboard:
             try:
                 self.live.record_log(path)
             except Exception as e:  # the server lives on
-                self._notify(event.client, "Not recorded", f"{type(e).__name__}: {e}", "red")
+                notify(event.client, "Not recorded", f"{type(e).__name__}: {e}", "red")
                 return
             event.client.send_file_download(path.name, path.read_bytes(), save_immediately=True)
             return
         path = self.live.finish_recording()
         self.record_cb.value = False
         if path is None or not Path(path).exists():
-            self._notify(event.client, "Nothing recorded yet", "Tick “Record to .rrd” first.", "yellow")
+            notify(event.client, "Nothing recorded yet", "Tick “Record to .rrd” first.", "yellow")
             return
         event.client.send_file_download(Path(path).name, Path(path).read_bytes(), save_immediately=True)
 
@@ -1132,11 +1298,11 @@ class Dashboard:
         try:
             self.open_recording(f.content, f.name)
             if self.playback.traj.status == "truncated":  # replayed as far as it goes
-                self._notify(event.client, "Recording cut short", f"{f.name}: {self.playback.traj.message}", "yellow")
+                notify(event.client, "Recording cut short", f"{f.name}: {self.playback.traj.message}", "yellow")
         except RecordingError as e:
-            self._notify(event.client, "Cannot open this file", str(e), "red")
+            notify(event.client, "Cannot open this file", str(e), "red")
         except Exception as e:  # a bad file must never take the server down
-            self._notify(event.client, "Cannot open this file", f"{type(e).__name__}: {e}", "red")
+            notify(event.client, "Cannot open this file", f"{type(e).__name__}: {e}", "red")
 
     def open_recording(self, content: bytes, name: str) -> None:
         """Switch to playback of an .rrd file's content; ``RecordingError`` (one line) if
@@ -1147,10 +1313,10 @@ class Dashboard:
             )
         if not name.lower().endswith(".rrd"):
             raise RecordingError(f"{name}: not an .rrd file")
-        traj = self._read_upload(content, name, lambda path: self._read(path, name), RecordingError)
-        self._same_model(traj, name)
+        traj = self._read_upload(content, name, lambda path: read_traj(path, name), RecordingError)
+        same_model_traj(traj, name, self.model)
         files.refuse_in_upload(getattr(traj, "scenario", None), name, RecordingError)  # no model file's code
-        self._play(traj, name)
+        self.play(traj, name)
 
     def _read_upload(self, content: bytes, name: str, read: Callable[[Path], Any], error: type[Exception]):
         """``read(path)`` of an upload's content, written to a temporary file for it;
@@ -1164,23 +1330,8 @@ class Dashboard:
         finally:
             path.unlink(missing_ok=True)
 
-    def _read(self, path: Path, name: str):
-        """The Trajectory of a recording; ``RecordingError`` (one line) if it cannot be read."""
-        with warnings.catch_warnings():  # a file cut short says so in traj.status/message
-            warnings.simplefilter("ignore", UserWarning)
-            traj = read_recording(path)
-        if len(traj.t) < 1:
-            raise RecordingError(f"{name}: the recording holds no frames")
-        return traj
-
-    def _same_model(self, traj, name: str) -> None:
-        """``RecordingError`` (one line) unless the recording is of this page's model."""
-        try:
-            same_model(traj.scenario, self.model)
-        except ScenarioError as e:
-            raise RecordingError(f"{name}: {e}") from None
-
-    def _play(self, traj, name: str) -> None:
+    def play(self, traj, name: str) -> None:
+        """Play a recording back on this page (the live run pauses)."""
         self.live.pause()
         pb = Playback(traj, name, window=float(self.window.value))
         self.pb_time.max = max(pb.t1, pb.t0 + 0.01)
@@ -1192,13 +1343,13 @@ class Dashboard:
         try:
             log = self.open_log(f.content, f.name)
         except LogError as e:
-            self._notify(event.client, "Cannot open this log", str(e), "red")
+            notify(event.client, "Cannot open this log", str(e), "red")
             return
         except Exception as e:  # a bad file must never take the server down
-            self._notify(event.client, "Cannot open this log", f"{type(e).__name__}: {e}", "red")
+            notify(event.client, "Cannot open this log", f"{type(e).__name__}: {e}", "red")
             return
         for line in log.notes:
-            self._notify(event.client, "Log read with gaps", line, "yellow")
+            notify(event.client, "Log read with gaps", line, "yellow")
 
     def open_log(self, content: bytes, name: str):
         """Run the observer on a measurement log's content (playback, if on, ends); the
@@ -1246,76 +1397,9 @@ class Dashboard:
         if pb is not None and event.client is not None:
             pb.set_speed(self.pb_speed.value)
 
-    def _register_upload_limit(self) -> None:
-        """Refuse an upload over the limit as soon as the browser announces its size,
-        before viser buffers it (viser has no limit of its own)."""
-
-        def check(client, filename: str, size_bytes: int) -> bool:
-            if size_bytes <= self.max_upload:
-                return True
-            if client is not None:
-                self._notify(
-                    client,
-                    "Upload refused",
-                    f"{filename}: {size_bytes / 2**20:.0f} MB is over the {self.max_upload / 2**20:.0f} MB limit",
-                    "red",
-                )
-            return False
-
-        on_upload_start(self.server, check)
-
-    # --- the UI thread ---------------------------------------------------------------------
-    def _snapshot(self) -> Snapshot | None:
-        pb = self.playback
-        return pb.snapshot() if pb is not None else self.live.latest
-
-    def _ui_loop(self) -> None:
-        """A frame for each new live snapshot as it is published, else (playback,
-        notices) every 1/UI_HZ s."""
-        while not self._stop.is_set():
-            self.live.published.wait(1.0 / UI_HZ)
-            self.live.published.clear()
-            try:
-                self._frame()
-            except Exception as e:  # keep serving; report each kind of failure once
-                # a failed frame is not marked shown: the next pass sends the snapshot again
-                text = f"{type(e).__name__}: {e}"
-                if text in self._reported:
-                    continue
-                self._reported.add(text)
-                if isinstance(e, RuntimeError) and "mutated during iteration" in str(e):
-                    # viser's AsyncMessageBuffer.push sets an asyncio.Event from this
-                    # thread; with many clients its event loop may be changing the
-                    # Event's waiters at that moment (viser 1.1)
-                    print(
-                        f"rollobs dashboard: a UI frame raced with viser's event loop ({text}); sent again",
-                        file=sys.stderr,
-                    )
-                    continue
-                traceback.print_exc()
-                print(f"rollobs dashboard: UI frame failed: {text}", file=sys.stderr)
-
-    def _frame(self) -> None:
-        while True:
-            try:
-                title, body, color = self.live.notices.get_nowait()
-            except queue.Empty:
-                break
-            for c in list(self.server.get_clients().values()):
-                self._notify(c, title, body, color)
-        snap = self._snapshot()
-        if snap is None or snap is self._shown:
-            return
-        if not self.server.get_clients():
-            return
-        with self.server.atomic():
-            self.show(snap)
-        self._shown = snap
-        self.frames += 1
-
     def show(self, snap: Snapshot) -> None:
         """Push one snapshot to the page (UI thread only)."""
-        if snap.mode != self._shown_mode:
+        if snap.mode != self._shown_mode and self.controls_on:
             self._switch_mode(snap.mode)
         now = time.perf_counter()
         # text is re-rendered by every browser at each change: while time runs, TEXT_HZ is
@@ -1328,6 +1412,11 @@ class Dashboard:
             if self.lecture:  # (the 3D view's key: the checkbox's hint, for room)
                 self._md(self.lecture_tab.readout_md, readouts.readouts(snap, key=False))
                 self.lecture_tab.show(snap)
+            if self.room_md.visible:
+                self._md(self.room_md, self.dash.classroom.line())
+            if not self.controls_on:  # (a presenter's page: ``_sync_controls``)
+                said = readouts.log_line(snap) if snap.mode == "log" else _description(snap.scenario)
+                self._md(self.scenario_md, said)
         pin = self._pin
         shift, how = pin.shift(snap, str(self.align_dd.value)) if pin is not None else (0.0, "")
         self.plots.update(snap, pin, shift)
@@ -1335,8 +1424,12 @@ class Dashboard:
             self._md(self.pin_md, f"Pinned (faint traces): {html.escape(pin.label)}. Aligned {how}.")
         if self.scene is not None:
             self.scene.update(snap)
+        if not self.controls_on:
+            return
         if snap.mode != "playback":
             self._sync_controls(snap)
+            if not self.full:
+                return
             self._md(self.record_md, readouts.recording(snap))
             if snap.mode == "log":
                 self._md(self.log_edits_md, readouts.log_edits(snap))
@@ -1353,13 +1446,14 @@ class Dashboard:
 
     def _switch_mode(self, mode: str) -> None:
         live, on_log = mode != "playback", mode == "log"
-        self.pb_folder.visible = not live
-        self.log_folder.visible = on_log
+        if self.full:
+            self.pb_folder.visible = not live
+            self.log_folder.visible = on_log
+            self.record_cb.disabled = mode != "live"
         self.tabs.visible = True
         self.run_buttons.visible = live  # (viser button groups cannot be disabled)
         for h in (self.scenario_dd, self.reset_btn, self.restart_btn, self.compare_btn, self.speed.handle):
             h.disabled = not live
-        self.record_cb.disabled = mode != "live"
         # a log holds what the plant did: its friction, steering and sensors are not ours to set
         for h in (
             *self.theta,
@@ -1413,7 +1507,8 @@ class Dashboard:
             self.dxi.value = _closest(DXI, nu.dxi)
             self.segments.visible = nu.scheme == "characteristics"
             self.dxi.visible = nu.scheme == "upwind"
-            self.record_cb.value = snap.recording is not None
+            if self.full:
+                self.record_cb.value = snap.recording is not None
             self._theta_shown = None
             self._sync_variants(sc)
         theta = snap.values("theta")
@@ -1449,13 +1544,6 @@ class Dashboard:
                 f"{html.escape(set_) or 'the main gains'}"
             )
         self.variants_md.content = "\n".join(rows) or "No variants: the main observer alone."
-
-    @staticmethod
-    def _notify(client, title: str, body: str, color: str = "blue") -> None:
-        try:
-            client.add_notification(title, body, color=color, auto_close_seconds=8.0)
-        except Exception:
-            pass
 
 
 # --- helpers ---------------------------------------------------------------------------

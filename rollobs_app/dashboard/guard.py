@@ -25,8 +25,8 @@ its reads of the control then follow the order in which viser stored the values,
 the last call to run sees the last value (the final value wins).
 
 Refusals are counted (``Guard.refused``, ``Guard.clamped``, ``Guard.uploads_cut``); the
-first of each kind per control is reported on stderr in one line (a hostile client
-cannot flood the log).
+first of each kind per control and browser is reported on stderr in one line (a
+hostile client cannot flood the log).
 
 This module is also the one place where the dashboard touches viser's internals
 (names starting with ``_``): the small functions under "viser 1.1 internals" below,
@@ -63,9 +63,8 @@ class Guard:
 
     # --- GUI updates ------------------------------------------------------------------
     def gui_update(self, client_id, message: _messages.GuiUpdateMessage) -> None:
-        handles = _input_handles(self.server)
         uuid, updates = message.uuid, message.updates
-        handle = handles.get(uuid) if isinstance(uuid, str) else None
+        handle = self._handle(client_id, uuid) if isinstance(uuid, str) else None
         if handle is None:
             kind, reason = "unknown", "an unknown control"
         elif not isinstance(updates, dict) or set(updates) != {"value"}:
@@ -82,12 +81,22 @@ class Guard:
         with self._lock:
             self.refused += 1
         label = getattr(handle, "label", None)
-        self._report(
-            f"{label}: {kind}",
-            f"refused a browser update of {label!r}: {reason}" if label else f"refused a browser update: {reason}",
+        self._report(  # once per browser and kind: a hostile page cannot flood the log
+            f"{client_id}/{label}: {kind}",
+            f"refused browser {client_id}'s update" + (f" of {label!r}" if label else "") + f": {reason}",
         )
         message.uuid = ""  # viser's handler finds no such control and does nothing
         message.updates = {}
+
+    def _handle(self, client_id, uuid: str):
+        """The control ``uuid`` names: one of the shared page's, or one of the sender's own
+        page's (``client.gui``: a classroom's). Another browser's own controls are not
+        found: viser dispatches a browser's updates to its own page and the shared one."""
+        handle = _input_handles(self.server.gui).get(uuid)
+        if handle is None:
+            client = self.server.get_clients().get(client_id)
+            handle = _input_handles(client.gui).get(uuid) if client is not None else None
+        return handle
 
     def _clean(self, handle, value) -> tuple[bool, Any]:
         if isinstance(handle, (viser.GuiSliderHandle, viser.GuiNumberHandle)):
@@ -144,13 +153,13 @@ class Guard:
         print(f"rollobs dashboard: {line}", file=sys.stderr)
 
 
-def serialize_callbacks(server: viser.ViserServer) -> int:
-    """Wrap every ``def`` update callback registered so far in a lock of its own (one
-    per function: the four steering controls share one callback, hence one lock).
-    The number of callbacks wrapped."""
+def serialize_callbacks(gui) -> int:
+    """Wrap every ``def`` update callback registered so far on ``gui`` (the server's, or
+    one browser's) in a lock of its own (one per function: the four steering controls
+    share one callback, hence one lock). The number of callbacks wrapped."""
     locks: dict[tuple, threading.Lock] = {}
     n = 0
-    for handle in list(_input_handles(server).values()):
+    for handle in list(_input_handles(gui).values()):
         callbacks = _update_callbacks(handle)
         wrapped = []
         for cb in callbacks:
@@ -180,14 +189,14 @@ def install(server: viser.ViserServer, max_upload: int, notify: Notify | None = 
     guard = Guard(server, max_upload, notify)
     try:
         handlers = _incoming_handlers(server)
-        _input_handles(server)
+        _input_handles(server.gui)
         _upload_states(server)
     except AttributeError:
         return None
     handlers.setdefault(_messages.GuiUpdateMessage, []).insert(0, guard.gui_update)
     handlers.setdefault(_messages.FileTransferPart, []).insert(0, guard.upload_part)
     acks_to_uploader(server)
-    serialize_callbacks(server)
+    serialize_callbacks(server.gui)
     return guard
 
 
@@ -210,6 +219,26 @@ KEYS_STAY_IN_CONTROLS = (
     "if (keys.has(e.code) && t !== document.body && !(t instanceof HTMLCanvasElement)) e.stopPropagation(); }); }"
     '">'
 )
+
+
+def type_into(box: str, value: str) -> str:
+    """JavaScript that types ``value`` (an expression) into the text box ``box`` (its
+    uuid: its label's ``for``), as a user would: React's value setter, then an input
+    event. A page snippet's way to send the server something viser's HTML cannot
+    (a click on the map, the page's URL). It needs the box on the page (visible to
+    the guard; page CSS may hide it)."""
+    return (
+        f"const label = document.querySelector('label[for=\"{box}\"]'); "
+        "const input = label.closest('div:has(input)').querySelector('input'); "
+        "const set = Object.getOwnPropertyDescriptor(HTMLInputElement.prototype, 'value').set; "
+        "set.call(input, ''); input.dispatchEvent(new Event('input', { bubbles: true })); "
+        f"set.call(input, {value}); input.dispatchEvent(new Event('input', {{ bubbles: true }})); "
+    )
+
+
+def hide_box(box: str) -> str:
+    """Page CSS that hides the text box ``box`` (a snippet's, ``type_into``)."""
+    return f'div:has(> * > label[for="{box}"]), div:has(> label[for="{box}"]) {{ display: none; }} '
 
 
 def uuid_of(handle) -> str:
@@ -298,11 +327,12 @@ class _SendsTo:
         return getattr(self._gui, name)
 
 
-def _input_handles(server: viser.ViserServer) -> dict[str, Any]:
-    """uuid → input handle: viser 1.1's ``GuiApi._gui_input_handle_from_uuid``, where
-    its own ``GuiUpdateMessage`` handler finds the control a browser update names
-    (the guard looks the control up the same way, to check the value against it)."""
-    return server.gui._gui_input_handle_from_uuid
+def _input_handles(gui) -> dict[str, Any]:
+    """uuid → input handle of a GUI (the server's, or a browser's own): viser 1.1's
+    ``GuiApi._gui_input_handle_from_uuid``, where its own ``GuiUpdateMessage`` handler
+    finds the control a browser update names (the guard looks the control up the same
+    way, to check the value against it)."""
+    return gui._gui_input_handle_from_uuid
 
 
 def _upload_states(server: viser.ViserServer) -> dict[str, dict]:

@@ -438,28 +438,44 @@ PLOT_HEIGHT = 215
 PLOT_WIDTH, PLOT_WIDTH_3D = 1600 - SIDEBAR - MIN_CANVAS, 640
 
 
-class Lecture:
-    """The Lecture tab's content, built where the gui is placing elements."""
+@dataclasses.dataclass
+class LectureState:
+    """The step taken and its run's figures: one per lecture, which every page of it
+    shows (a classroom's presenter and viewers alike)."""
 
-    def __init__(self, gui, dash) -> None:
-        self.dash = dash
-        self.step: Step | None = None
-        self._run_id: int | None = None  # the run of the step taken
-        self._figures_of: tuple | None = None  # (run id, version) the figures are of
-        self.figures: dict | None = None
+    step: Step | None = None
+    run_id: int | None = None  # the run of the step taken
+    figures_of: tuple | None = None  # (run id, version) the figures are of
+    figures: dict | None = None
+
+
+START = "Each step sets a run up from t = 0 and runs it."
+
+
+class Lecture:
+    """The Lecture tab's content, built where the gui is placing elements: the steps and
+    the run's buttons (``controls``: a presenter's), the step's sentences, its figures
+    and the readouts (everyone's)."""
+
+    def __init__(self, gui, dash, state: LectureState, controls: bool = True) -> None:
+        self.dash, self.state = dash, state
+        self._laid_out: Step | None = None  # the step whose charts the page shows
         self.buttons = []
         self.steps = LECTURES[dash.model.name]
-        with gui.add_folder("Steps"):  # two columns of them (``css``)
-            for step in self.steps:
-                b = gui.add_button(step.title)
-                b.on_click(lambda e, step=step: self.take(step))
-                self.buttons.append(b)
-        self.says_md = gui.add_markdown("Each step sets a run up from t = 0 and runs it.")
-        self.jump_btn = gui.add_button("Friction jump now", color="orange", visible=False)
-        self.jump_btn.on_click(lambda e: self.jump())
+        if controls:
+            with gui.add_folder("Steps"):  # two columns of them (``css``)
+                for step in self.steps:
+                    b = gui.add_button(step.title)
+                    b.on_click(lambda e, step=step: self.take(step))
+                    self.buttons.append(b)
+        self.says_md = gui.add_markdown(START)
+        self.jump_btn = gui.add_button("Friction jump now", color="orange", visible=False) if controls else None
+        if self.jump_btn is not None:
+            self.jump_btn.on_click(lambda e: self.jump())
         self.showed_md = gui.add_markdown("")
-        self.controls = gui.add_button_group("Lecture run", ("Run", "Pause", "Step", "Restart"))
-        self.controls.on_click(lambda e: self.control(e.target.value))
+        if controls:
+            self.controls = gui.add_button_group("Lecture run", ("Run", "Pause", "Step", "Restart"))
+            self.controls.on_click(lambda e: self.control(e.target.value))
         self.readout_md = gui.add_markdown("")  # the Run tab's readouts, here too
         self.show_3d = gui.add_checkbox(
             "Show the 3D view",
@@ -473,6 +489,8 @@ class Lecture:
     def css(self) -> str:
         """The page's CSS for the tab: compact step buttons in two columns, so that a
         step's sentences and readouts fit beside them."""
+        if not self.buttons:
+            return ""
         ids = [f'[id="{uuid_of(b)}"]' for b in self.buttons]
         boxes = ", ".join(f"div:has(> {i})" for i in ids)  # viser's box around a button: 0.5em below
         grid = f"div:has(> div > {ids[0]})"  # the Steps folder's column of boxes: two columns
@@ -489,19 +507,25 @@ class Lecture:
         self.dash.playback = None
         if self.dash.live.log is not None:
             self.dash.live.open_log(None)
-        self._run_id = None  # until its run is on: no figures of another run under its sentences
-        self.step, self.figures, self._figures_of = step, None, None
+        state = self.state  # until its run is on: no figures of another run under its sentences
+        state.run_id, state.step, state.figures, state.figures_of = None, step, None, None
         self.dash.unpin()
         self.dash.set_window(until + (AFTER_JUMP if step.waits else 0.0))  # the whole run on the plot
-        self.layout()
-        self.jump_btn.visible = step.waits
-        for b, other in zip(self.buttons, self.steps):  # the step taken stands out
-            b.color = "teal" if other is step else None
-        self.says_md.content = f"**{html.escape(step.title)}**\n\n{step.text()}"
-        self.showed_md.content = ""
+        self.said(step)
         self.dash.live.play(sc, step.file, events, until)
         self.dash.live.run()
-        self._run_id = self.dash.live.snapshot().run_id
+        state.run_id = self.dash.live.snapshot().run_id
+
+    def said(self, step: Step | None) -> None:
+        """This page shows ``step``: its charts, its sentences, its button standing out."""
+        self._laid_out = step
+        self.layout()
+        if self.jump_btn is not None:
+            self.jump_btn.visible = step is not None and step.waits
+        for b, other in zip(self.buttons, self.steps):  # the step taken stands out
+            b.color = "teal" if other is step else None
+        self.says_md.content = START if step is None else f"**{html.escape(step.title)}**\n\n{step.text()}"
+        self.showed_md.content = ""
 
     def jump(self) -> None:
         """Step 2: θ to its other level now; the run goes on for ``AFTER_JUMP`` s."""
@@ -514,8 +538,8 @@ class Lecture:
     def control(self, what: str) -> None:
         live = self.dash.live
         if what == "Restart":
-            if self.step is not None:
-                self.take(self.step)
+            if self.state.step is not None:
+                self.take(self.state.step)
             else:
                 live.reset()
         else:
@@ -527,17 +551,21 @@ class Lecture:
         return Run.of_rows(rows, variant_rows, sc)
 
     def show(self, snap) -> None:
-        """The line of the step's figures, once its run stops or pauses (UI thread)."""
-        step = self.step
-        if step is None or snap.run_id != self._run_id:
+        """The step taken (on any page of the lecture), and the line of its figures once
+        its run stops or pauses (UI thread)."""
+        state = self.state
+        step = state.step
+        if step is not self._laid_out:
+            self.said(step)
+        if step is None or snap.run_id != state.run_id:
             text = ""
         elif snap.running:
             text = f"<small>This run's figures show here when it stops (t = {snap.t_end or 0:.2f} s) or pauses.</small>"
         else:
-            if self._figures_of != (snap.run_id, snap.version):
-                self.figures = step.figures(self.run_now())
-                self._figures_of = (snap.run_id, snap.version)
-            text = f"**This run:** {step.showed(self.figures)}"
+            if state.figures_of != (snap.run_id, snap.version):  # (once a lecture: every page shows them)
+                state.figures = step.figures(self.run_now())
+                state.figures_of = (snap.run_id, snap.version)
+            text = f"**This run:** {step.showed(state.figures)}"
         if self.showed_md.content != text:
             self.showed_md.content = text
 
@@ -545,4 +573,4 @@ class Lecture:
         """The plots' width (the whole screen, or room for the 3D view) and the charts of
         the step taken (before any: the first step's)."""
         self.dash.plot_panels[0].set_width(PLOT_WIDTH_3D if self.show_3d.value else PLOT_WIDTH)
-        self.dash.plots.show_only((self.step or self.steps[0]).plots)
+        self.dash.plots.show_only((self.state.step or self.steps[0]).plots)

@@ -29,6 +29,7 @@ Nothing here imports viser; ``tests/test_live.py`` drives it without a browser.
 from __future__ import annotations
 
 import collections
+import copy
 import dataclasses
 import math
 import queue
@@ -391,6 +392,25 @@ class LiveRun:
     def finish_recording(self, timeout: float = 10.0) -> str | None:
         """End a recording in progress; the path of the newest finished ``.rrd`` (blocking)."""
         return self.request(lambda run: (run._set_recording(False), run.last_recording)[1], timeout)
+
+    def fork(self, record_dir: str | Path | None = None) -> LiveRun:
+        """A new run that goes on from this one as it is now: its settings, its edits so
+        far and still to come, its plot window's rows, the state of its plant and
+        observers, to the bit (``Simulation.checkpoint``). Started and running, on its
+        own thread; what is done to one no longer touches the other (a classroom's
+        private run: dashboard/classroom.py). On a log: refused (``ValueError``)."""
+        state = self.request(lambda run: run._fork_state())
+        run = LiveRun(
+            state["loaded"],
+            name=state["name"],
+            speed=self.speed,
+            window=self.window_seconds,
+            running=True,
+            record_dir=record_dir,
+            stop_at_end=self.stop_at_end,
+        )
+        run._adopt(state)
+        return run.start()
 
     def request(self, fn: Callable[[LiveRun], Any], timeout: float = 5.0) -> Any:
         """``fn(self)`` evaluated on the simulation thread; its result (blocking)."""
@@ -966,6 +986,26 @@ class LiveRun:
         self._dirty = True
         if recording:
             self._open_writer()
+
+    # what a fork copies, beside the simulation's checkpoint (``fork``)
+    _FORKED = (
+        *("loaded", "scenario", "start_scenario", "name", "events", "_script", "_end_n", "_known"),
+        *("ring", "variant_ring", "variant_rows", "history", "path", "conv", "_profiles"),
+    )
+
+    def _fork_state(self) -> dict:
+        if self.log is not None:
+            raise ValueError("a run on a measurement log is not forked")
+        return dict(sim=self.sim.checkpoint(), **{k: copy.deepcopy(getattr(self, k)) for k in self._FORKED})
+
+    def _adopt(self, state: dict) -> None:
+        """This (new, not started) run becomes the forked one (``fork``)."""
+        self._load(state["loaded"], state["name"], settings=state["scenario"])
+        self.sim.restore(state["sim"])
+        for k in self._FORKED:
+            setattr(self, k, state[k])
+        self._anchor()
+        self._publish()
 
     # --- recording ------------------------------------------------------------------
     def _set_recording(self, on: bool) -> None:

@@ -33,7 +33,7 @@ from ..sweep.maps import (
 )
 from ..sweep.process import Cancelled, ProcessExecutor
 from ..sweep.rows import sweep_csv_bytes
-from .guard import uuid_of
+from .guard import hide_box, type_into, uuid_of
 from .live import LiveRun
 from .readouts import exact, fmt, hex_colour
 
@@ -64,16 +64,9 @@ def _clicks(box: str) -> str:
     js = (
         "if (!window.__rollobsMap) { window.__rollobsMap = 1; document.body.addEventListener('click', (e) => { "
         "const cell = e.target.closest && e.target.closest('[data-cell]'); if (!cell) return; "
-        f"const label = document.querySelector('label[for=\"{box}\"]'); "
-        "const input = label.closest('div:has(input)').querySelector('input'); "
-        "const set = Object.getOwnPropertyDescriptor(HTMLInputElement.prototype, 'value').set; "
-        "set.call(input, ''); input.dispatchEvent(new Event('input', { bubbles: true })); "
-        "set.call(input, cell.dataset.cell); input.dispatchEvent(new Event('input', { bubbles: true })); }); }"
+        f"{type_into(box, 'cell.dataset.cell')}}}); }}"
     )
-    hide = (
-        f'<style>div:has(> * > label[for="{box}"]), div:has(> label[for="{box}"]) {{ display: none; }} '
-        "svg[aria-label='tuning map'] rect[data-cell] { cursor: pointer; }</style>"
-    )
+    hide = f"<style>{hide_box(box)}svg[aria-label='tuning map'] rect[data-cell] {{ cursor: pointer; }}</style>"
     return f'<img alt="" src="data:," style="display:none" onerror="{html.escape(js)}">{hide}'
 
 
