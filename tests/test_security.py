@@ -272,24 +272,28 @@ def _serve(*args: str) -> tuple[subprocess.Popen, int]:
 
 @pytest.mark.integration
 def test_binds_loopback_by_default_and_warns_for_other_hosts():
-    """`rollobs serve` listens on 127.0.0.1 only; `--host 0.0.0.0` says that anyone on
-    the network can drive the simulation."""
+    """`rollobs serve` listens on 127.0.0.1 only; `--host 0.0.0.0` is a classroom (pages
+    are viewers, the presenter's URL carries a token: docs/classroom.md); with
+    `--viewers-can-control` it says that anyone on the network can drive the simulation."""
     assert Dashboard.__init__.__kwdefaults__["host"] == "127.0.0.1"
     results = []
-    for extra in ((), ("--host", "0.0.0.0")):
+    for extra in ((), ("--host", "0.0.0.0"), ("--host", "0.0.0.0", "--viewers-can-control")):
         proc, port = _serve(*extra)
         try:
             addrs = _listening(port)
+            said = proc.stdout.readline() if extra == ("--host", "0.0.0.0") else ""  # its next line
         finally:
             proc.send_signal(signal.SIGTERM)
             out, err = proc.communicate(timeout=30)
-        results.append((addrs, out, err, proc.returncode))
-    (lo, _, err_lo, rc_lo), (anyaddr, _, err_any, rc_any) = results
+        results.append((addrs, said + out, err, proc.returncode))
+    (lo, out_lo, err_lo, rc_lo), (room, out_room, err_room, rc_room), (lab, _, err_lab, rc_lab) = results
     assert lo == {"0100007F"}, lo  # 127.0.0.1
-    assert "warning" not in err_lo and rc_lo == 0
-    assert anyaddr == {"00000000"}, anyaddr  # 0.0.0.0
-    assert "warning: serving on 0.0.0.0: anyone" in err_any and rc_any == 0
-    assert "Traceback" not in err_lo + err_any
+    assert "warning" not in err_lo and "classroom" not in out_lo and rc_lo == 0
+    assert room == lab == {"00000000"}, (room, lab)  # 0.0.0.0
+    assert "warning" not in err_room and "rollobs classroom: pages opened at" in out_room and rc_room == 0
+    assert "/?token=" in out_room and "0.0.0.0" not in out_room  # the machine's address, which a browser can open
+    assert "warning: serving on 0.0.0.0: anyone" in err_lab and rc_lab == 0
+    assert "Traceback" not in err_lo + err_room + err_lab
 
 
 @pytest.mark.browser

@@ -11,6 +11,8 @@ from ..errors import UserError
 from ..scenario import command_line_scenario
 from .common import SCENARIO_HELP, add_model, note, sigterm_as_interrupt
 
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+MAX_PRIVATE = 8  # (dashboard.classroom.MAX_PRIVATE: viser is imported only when the dashboard runs)
 COMPILE_NOTE_EVERY = 10.0  # [s] between the terminal's lines on a compilation in progress
 
 
@@ -55,6 +57,25 @@ def add_parser(sub) -> None:
         "the scenario gives the vehicle and the gains",
     )
     s.add_argument(
+        "--viewers-can-control",
+        action="store_true",
+        help="with --host: every page controls the run, as on the loopback (a lab where that is wanted); "
+        "else pages are viewers and only the presenter's URL, with its token, controls it (docs/classroom.md)",
+    )
+    s.add_argument(
+        "--classroom",
+        action="store_true",
+        help="presenter and viewers on the loopback too (to try a classroom on one machine); "
+        "it is on with --host unless --viewers-can-control",
+    )
+    s.add_argument(
+        "--max-private",
+        type=int,
+        default=MAX_PRIVATE,
+        metavar="N",
+        help=f"in a classroom: at most N viewers' private runs at once (default {MAX_PRIVATE}, for 2 cores)",
+    )
+    s.add_argument(
         "--scenario",
         dest="scenario_opt",
         metavar="SCENARIO",
@@ -95,9 +116,15 @@ def cmd_serve(args) -> int:
             Path(args.record).mkdir(parents=True, exist_ok=True)
         except OSError as e:
             raise UserError(f"--record {args.record}: cannot create the directory: {e.strerror}") from None
+    if args.max_private < 0:
+        raise UserError(f"--max-private {args.max_private}: not a number of runs (0 or more)")
+    if args.classroom and args.viewers_can_control:
+        raise UserError("serve: --classroom and --viewers-can-control ask for opposite things; choose one")
     return serve(
         scenario,
         name=Path(args.scenario).stem if args.scenario else None,
+        classroom=args.classroom or (args.host not in LOOPBACK and not args.viewers_can_control),
+        max_private=args.max_private,
         host=args.host,
         port=args.port,
         running=not args.paused,
@@ -106,6 +133,22 @@ def cmd_serve(args) -> int:
         log=args.log,
         stop_at_end=not args.run_on,
     )
+
+
+def reachable(url: str, host: str) -> str:
+    """``url`` with this machine's address on the network in place of a wildcard bind
+    (0.0.0.0, ::), which no browser can open."""
+    if host not in ("0.0.0.0", "::", ""):
+        return url
+    import socket
+
+    try:  # the interface a packet to the outside would leave by (nothing is sent)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.connect(("10.255.255.255", 1))
+            address = s.getsockname()[0]
+    except OSError:
+        address = socket.gethostname()
+    return url.replace(f"//{host}:", f"//{address}:", 1)
 
 
 def say_compiling(live, said: dict[bool, float], say=note) -> None:
@@ -152,16 +195,19 @@ def serve(
     lecture: bool = False,
     log: str | None = None,
     stop_at_end: bool = False,
+    classroom: bool = False,
+    max_private: int = MAX_PRIVATE,
     out=sys.stdout,
 ) -> int:
     """Run the dashboard until Ctrl-C (the ``rollobs serve``/``replay`` command);
     ``running``: from the first browser's connection on; ``record``: a directory,
     recording on from the start (files written there); ``lecture``: lecture mode.
     ``scenario``: a ``Scenario``, a bundled name or a file (None: ``paper_mu_split``, or
-    the recording's to ``replay``); ``name``: what the page calls it."""
+    the recording's to ``replay``); ``name``: what the page calls it; ``classroom``:
+    pages are viewers, but the presenter's (docs/classroom.md)."""
     from ..dashboard.app import Dashboard
 
-    if host not in ("127.0.0.1", "localhost", "::1"):
+    if host not in LOOPBACK and not classroom:
         print(
             f"rollobs: warning: serving on {host}: anyone who can reach this address can "
             "control the simulation and read its files",
@@ -183,6 +229,8 @@ def serve(
             lecture=lecture,
             log=log,
             stop_at_end=stop_at_end,
+            classroom=classroom,
+            max_private=max_private,
         )
         try:
             if record is not None:
@@ -192,10 +240,19 @@ def serve(
                 print(f"rollobs: recording to {record}", file=out, flush=True)
             for line in dash.live.log.notes if dash.live.log is not None else ():
                 print(f"rollobs: warning: {line}", file=sys.stderr, flush=True)
-            if dash.playback is not None and dash.playback.traj.status == "truncated":
+            pb = dash.page.playback if dash.page is not None else None
+            if pb is not None and pb.traj.status == "truncated":
                 print(f"rollobs: warning: {replay}: {dash.playback.traj.message}", file=sys.stderr, flush=True)
             waits = "; the run starts when a browser opens it" if running and replay is None and not lecture else ""
-            print(f"rollobs dashboard: {dash.url}  (Ctrl-C to stop{waits})", file=out, flush=True)
+            url = reachable(dash.url, host)
+            print(f"rollobs dashboard: {url}  (Ctrl-C to stop{waits})", file=out, flush=True)
+            if classroom:
+                print(
+                    f"rollobs classroom: pages opened at {url} are viewers; the presenter's page, which "
+                    f"controls the run (keep it to yourself): {reachable(dash.presenter_url, host)}",
+                    file=out,
+                    flush=True,
+                )
             # short sleeps: the kernel may hand SIGINT/SIGTERM to another thread, and Python
             # runs the handler only when the main thread next executes bytecode
             said: dict[bool, float] = {}

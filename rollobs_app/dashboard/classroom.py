@@ -76,7 +76,7 @@ class Classroom:
         c = self.counts()
         viewers = c[VIEWER] + c[PRIVATE]
         return (
-            f"<small>👥 {viewers} viewer{'s' * (viewers != 1)} connected, {c[PRIVATE]} with a private run "
+            f"<small>Classroom: {viewers} viewer{'s' * (viewers != 1)} connected, {c[PRIVATE]} with a private run "
             f"(at most {self.max_private})</small>"
         )
 
@@ -107,7 +107,7 @@ class Classroom:
             old.close()
         page = Page(self.dash, live or self.dash.live, client.gui, client.scene, client=client, role=role)
         if role == VIEWER:  # the page's URL, typed in by its snippet: the presenter's has the token
-            box = client.gui.add_text("token", initial_value="")
+            page.token_box = box = client.gui.add_text("token", initial_value="")
             box.on_update(lambda e: self.claim(client, box.value))
             client.gui.add_html(_token_snippet(uuid_of(box)))
         self.pages[client.client_id] = page

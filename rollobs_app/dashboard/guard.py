@@ -237,8 +237,9 @@ def type_into(box: str, value: str) -> str:
 
 
 def hide_box(box: str) -> str:
-    """Page CSS that hides the text box ``box`` (a snippet's, ``type_into``)."""
-    return f'div:has(> * > label[for="{box}"]), div:has(> label[for="{box}"]) {{ display: none; }} '
+    """Page CSS that hides the text box ``box`` (a snippet's, ``type_into``): viser 1.1
+    wraps a labelled input as div > div.mantine-Flex-root > div > p > label, then the input."""
+    return f'div:has(> div > div > p > label[for="{box}"]) {{ display: none; }} '
 
 
 def uuid_of(handle) -> str:

@@ -396,16 +396,17 @@ class LiveRun:
     def fork(self, record_dir: str | Path | None = None) -> LiveRun:
         """A new run that goes on from this one as it is now: its settings, its edits so
         far and still to come, its plot window's rows, the state of its plant and
-        observers, to the bit (``Simulation.checkpoint``). Started and running, on its
-        own thread; what is done to one no longer touches the other (a classroom's
-        private run: dashboard/classroom.py). On a log: refused (``ValueError``)."""
+        observers, to the bit (``Simulation.checkpoint``); running if this one is.
+        Started, on its own thread; what is done to one no longer touches the other (a
+        classroom's private run: dashboard/classroom.py). On a log: refused
+        (``ValueError``)."""
         state = self.request(lambda run: run._fork_state())
         run = LiveRun(
             state["loaded"],
             name=state["name"],
             speed=self.speed,
             window=self.window_seconds,
-            running=True,
+            running=state["running"],
             record_dir=record_dir,
             stop_at_end=self.stop_at_end,
         )
@@ -996,7 +997,8 @@ class LiveRun:
     def _fork_state(self) -> dict:
         if self.log is not None:
             raise ValueError("a run on a measurement log is not forked")
-        return dict(sim=self.sim.checkpoint(), **{k: copy.deepcopy(getattr(self, k)) for k in self._FORKED})
+        forked = {k: copy.deepcopy(getattr(self, k)) for k in self._FORKED}
+        return dict(sim=self.sim.checkpoint(), running=self.running, **forked)
 
     def _adopt(self, state: dict) -> None:
         """This (new, not started) run becomes the forked one (``fork``)."""
