@@ -92,8 +92,8 @@ def _arraymath_without_scipy() -> None:
 def is_compiled(batch: bool = False) -> bool:
     """True once the kernels are compiled, or loaded from the cache, in this process
     (``batch``: for a batch of more than one; the same step loop as a single run's)."""
-    k = sys.modules.get(f"{__package__}.kernels")
-    return k is not None and bool(k.members_chunk.signatures)
+    loop = getattr(sys.modules.get(f"{__package__}.kernels"), "members_chunk", None)
+    return loop is not None and bool(loop.signatures)  # (None while another thread imports it)
 
 
 def _in_cache(kernel) -> bool:
