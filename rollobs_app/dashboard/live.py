@@ -393,7 +393,7 @@ class LiveRun:
         """End a recording in progress; the path of the newest finished ``.rrd`` (blocking)."""
         return self.request(lambda run: (run._set_recording(False), run.last_recording)[1], timeout)
 
-    def fork(self, record_dir: str | Path | None = None) -> LiveRun:
+    def fork(self, record_dir: str | Path | None = None, publish_hz: float = PUBLISH_HZ) -> LiveRun:
         """A new run that goes on from this one as it is now: its settings, its edits so
         far and still to come, its plot window's rows, the state of its plant and
         observers, to the bit (``Simulation.checkpoint``); running if this one is.
@@ -409,6 +409,7 @@ class LiveRun:
             running=state["running"],
             record_dir=record_dir,
             stop_at_end=self.stop_at_end,
+            publish_hz=publish_hz,
         )
         run._adopt(state)
         return run.start()
@@ -479,10 +480,11 @@ class LiveRun:
                 if self._writer is not None:  # paused: the frames so far go to the file
                     self._writer.send()
             else:
-                due = self._due()
-                if due <= 0:
-                    wait_steps = 1 - due
-                    timeout = min(wait_steps * self.sim.h / self.speed, max(0.0, next_publish - self._clock()))
+                # caught up, it steps again at the next publish, all that is due then: each
+                # chunk costs some Python around the compiled steps (a step at a time, 2000
+                # wake-ups a second at 1×, took 0.2 cores per run against 0.1 so: docs/classroom.md)
+                if self._due() <= 0:
+                    timeout = max(0.0, next_publish - self._clock())
             self._drain(timeout)
             if self._stop.is_set():
                 break
