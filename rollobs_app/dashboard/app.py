@@ -1,5 +1,6 @@
 """The viser dashboard: controls, streaming uPlot plots, the 3D view, recording and
-playback, for one ``LiveRun`` shared by every browser tab.
+playback. On its own, one ``LiveRun`` and one page shared by every browser tab; in a
+classroom (``classroom``, docs/classroom.md), a page per browser by its role.
 
 Threads (docs/architecture.md, "Threads"): the simulation thread (``LiveRun``) owns the state; viser
 callbacks (a pool of threads) only enqueue commands or swap the playback source; the
@@ -7,7 +8,8 @@ UI thread here pushes each new immutable ``Snapshot`` (``PUBLISH_HZ``, and one a
 after an edit) to the browser inside ``server.atomic()``. Scene nodes and controls are made once;
 the charts once per set of observer variants (``plots.Plots._use``: six each, the other sets hidden).
 
-Here: ``Dashboard`` (lifecycle, the controls and their callbacks, the UI loop). Its
+Here: ``Dashboard`` (the server, the run, the UI loop) and ``Page`` (the controls and
+their callbacks, on one GUI: the server's, or one browser's). Its
 parts: the six charts (``plots.Plots``), the status and readout text
 (``readouts``), the time step that goes with a scheme (``numerics``), the 3D view
 (``scene``); viser's internals are reached only through ``guard``.
@@ -45,7 +47,7 @@ from ..scenario.schema import MAX_VARIANTS
 from ..scenario.schema import VARIANT_GAINS as GAINS
 from . import compare, readouts
 from .assets import help_markdown
-from .classroom import MAX_PRIVATE, PRESENTER, PRIVATE, VIEWER, Classroom
+from .classroom import MAX_PRIVATE, PRESENTER, PRIVATE, VIEWER, VIEWER_HZ, Classroom
 from .clients import drain, notify
 from .guard import KEYS_STAY_IN_CONTROLS, on_upload_start, serialize_callbacks, uuid_of
 from .guard import install as install_guard
@@ -330,7 +332,7 @@ class Dashboard:
             cam = self.server.initial_camera
             cam.position, cam.look_at, cam.up = self.model.scene.camera
         self._register_upload_limit()
-        self.classroom = Classroom(self, max_private) if classroom else None
+        self.classroom = Classroom(self, Page, max_private) if classroom else None
         # the page every browser shares; in a classroom, each browser's own (``Classroom``)
         self.page = Page(self, self.live, self.server.gui, self.server.scene) if not classroom else None
         self.guard = install_guard(self.server, self.max_upload, notify)  # checks what browsers send
@@ -339,11 +341,20 @@ class Dashboard:
         if traj is not None and self.page is not None:
             self.page.play(traj, Path(replay).name)
 
+    # without a classroom the Dashboard is its one page too: what is the page's reads and
+    # writes through to it (``d.playback``, ``d.show``)
     def __getattr__(self, name: str):
         page = self.__dict__.get("page")
         if page is None or name.startswith("__"):
             raise AttributeError(name)
         return getattr(page, name)
+
+    def __setattr__(self, name: str, value) -> None:
+        page = self.__dict__.get("page")
+        if page is not None and name not in self.__dict__ and not hasattr(type(self), name) and hasattr(page, name):
+            setattr(page, name, value)
+        else:
+            object.__setattr__(self, name, value)
 
     def _run_on_first_browser(self) -> None:
         """The run starts when the first browser opens the page (not before: a page
@@ -486,6 +497,7 @@ class Page:
         self.playback: Playback | None = None
         self._shown: Snapshot | None = None  # the snapshot on the page (forced again by None)
         self._shown_mode = "live"
+        self._pushed_at = -math.inf  # (monotonic) when the page last got a snapshot
         self._synced: tuple | None = None
         self._md_cache: dict[int, str] = {}
         self._pin: Pin | None = None
@@ -511,6 +523,10 @@ class Page:
         snap = self._snapshot()
         if snap is None or snap is self._shown:
             return False
+        now = time.monotonic()
+        if self.role == VIEWER and now - self._pushed_at < 1.0 / VIEWER_HZ:
+            return False  # a room of viewers at a lower rate than the lecture's own page
+        self._pushed_at = now
         with self.client.atomic() if self.client is not None else self.dash.server.atomic():
             self.show(snap)
         self._shown = snap

@@ -24,29 +24,36 @@ import html
 import queue
 import secrets
 import sys
+import time
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from .clients import drain, notify
 from .guard import hide_box, type_into, uuid_of
 
 if TYPE_CHECKING:
-    from .app import Dashboard, Page
     from .live import LiveRun
 
 PRESENTER, VIEWER, PRIVATE = "presenter", "viewer", "private"
+VIEWER_BUDGET = 0.1  # [s] of a UI frame for viewers' pages, at most (classroom.frame)
+VIEWER_HZ = 10.0  # snapshots per second of a viewer's page and of a private run (the lecture's: 25)
 MAX_PRIVATE = 8  # private runs at once, by default (2 cores: docs/classroom.md)
 
 
 class Classroom:
     """The pages of a classroom's browsers, by client id, and the private runs."""
 
-    def __init__(self, dash: Dashboard, max_private: int = MAX_PRIVATE) -> None:
+    def __init__(self, dash, page: Callable, max_private: int = MAX_PRIVATE) -> None:
+        # (``dash``, an ``app.Dashboard``, and ``page``, ``app.Page``, are handed down:
+        # that module builds on this one, which does not import it)
         self.dash, self.max_private = dash, max_private
+        self._new_page = page
         self.token = secrets.token_urlsafe(16)
-        self.pages: dict[int, Page] = {}
+        self.pages: dict = {}  # client id → its page
         self.private: dict[int, LiveRun] = {}
         self._todo: queue.Queue = queue.Queue()  # (what, client) for the UI thread
         self._clients: dict[int, object] = {}
+        self._turn = 0  # the viewer's page the UI thread pushed last (in turn, when it is behind)
         dash.server.on_client_connect(lambda client: self._todo.put(("join", client)))
         dash.server.on_client_disconnect(lambda client: self._todo.put(("leave", client)))
 
@@ -97,15 +104,29 @@ class Classroom:
                     if page.live is run and page.role != VIEWER:
                         for title, body, color in notices:
                             notify(page.client, title, body, color)
-        return sum(page.frame() for page in list(self.pages.values()))
+        # who comes first when the UI thread cannot serve every page at its rate: the
+        # projector, again after each other page; then the private runs (a student at the
+        # controls); then the viewers, in turn from where the last frame stopped, for at
+        # most VIEWER_BUDGET of this frame
+        pages = list(self.pages.values())
+        lecture = [page for page in pages if page.role == PRESENTER]
+        viewers = [page for page in pages if page.role == VIEWER]
+        pushed = sum(page.frame() for page in lecture)
+        for page in (page for page in pages if page.role == PRIVATE):
+            pushed += page.frame() + sum(p.frame() for p in lecture)
+        end = time.monotonic() + VIEWER_BUDGET
+        for _ in range(len(viewers)):
+            if time.monotonic() > end:
+                break
+            self._turn = (self._turn + 1) % len(viewers)
+            pushed += viewers[self._turn].frame() + sum(p.frame() for p in lecture)
+        return pushed
 
     def _page(self, client, role: str, live: LiveRun | None = None) -> None:
-        from .app import Page  # (the page's module builds on this one)
-
         old = self.pages.pop(client.client_id, None)
         if old is not None:
             old.close()
-        page = Page(self.dash, live or self.dash.live, client.gui, client.scene, client=client, role=role)
+        page = self._new_page(self.dash, live or self.dash.live, client.gui, client.scene, client=client, role=role)
         if role == VIEWER:  # the page's URL, typed in by its snippet: the presenter's has the token
             page.token_box = box = client.gui.add_text("token", initial_value="")
             box.on_update(lambda e: self.claim(client, box.value))
@@ -133,7 +154,7 @@ class Classroom:
             )
             return
         try:
-            run = self.dash.live.fork(record_dir=self.dash.tmp_dir)
+            run = self.dash.live.fork(record_dir=self.dash.tmp_dir, publish_hz=VIEWER_HZ)
         except ValueError as e:  # (a lecture on a measurement log)
             notify(client, "No private run", html.escape(str(e)), "yellow")
             return
