@@ -274,7 +274,8 @@ def _serve(*args: str) -> tuple[subprocess.Popen, int]:
 def test_binds_loopback_by_default_and_warns_for_other_hosts():
     """`rollobs serve` listens on 127.0.0.1 only; `--host 0.0.0.0` is a classroom (pages
     are viewers, the presenter's URL carries a token: docs/classroom.md); with
-    `--viewers-can-control` it says that anyone on the network can drive the simulation."""
+    `--viewers-can-control` it says that anyone on the network can drive the simulation,
+    and without it that anyone can watch."""
     assert Dashboard.__init__.__kwdefaults__["host"] == "127.0.0.1"
     results = []
     for extra in ((), ("--host", "0.0.0.0"), ("--host", "0.0.0.0", "--viewers-can-control")):
@@ -290,7 +291,8 @@ def test_binds_loopback_by_default_and_warns_for_other_hosts():
     assert lo == {"0100007F"}, lo  # 127.0.0.1
     assert "warning" not in err_lo and "classroom" not in out_lo and rc_lo == 0
     assert room == lab == {"00000000"}, (room, lab)  # 0.0.0.0
-    assert "warning" not in err_room and "rollobs classroom: pages opened at" in out_room and rc_room == 0
+    assert "warning: serving on 0.0.0.0: anyone who can reach this address can watch the run" in err_room
+    assert "can control" not in err_room and "rollobs classroom: pages opened at" in out_room and rc_room == 0
     assert "/?token=" in out_room and "0.0.0.0" not in out_room  # the machine's address, which a browser can open
     assert "warning: serving on 0.0.0.0: anyone" in err_lab and rc_lab == 0
     assert "Traceback" not in err_lo + err_room + err_lab

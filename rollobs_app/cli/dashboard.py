@@ -207,12 +207,13 @@ def serve(
     pages are viewers, but the presenter's (docs/classroom.md)."""
     from ..dashboard.app import Dashboard
 
-    if host not in LOOPBACK and not classroom:
-        print(
-            f"rollobs: warning: serving on {host}: anyone who can reach this address can "
-            "control the simulation and read its files",
-            file=sys.stderr,
+    if host not in LOOPBACK:
+        reach = (
+            "watch the run (only the presenter's URL controls it; plain HTTP, docs/classroom.md)"
+            if classroom
+            else "control the simulation and read its files"
         )
+        print(f"rollobs: warning: serving on {host}: anyone who can reach this address can {reach}", file=sys.stderr)
 
     # `kill` stops as cleanly as Ctrl-C, from before the port is taken (a SIGTERM just
     # after the server starts listening must not kill the process unfinalised)
