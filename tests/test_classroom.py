@@ -284,3 +284,26 @@ def test_a_presenter_and_a_viewer_in_chromium(room, tmp_path):
 def wait_text(page, text: str) -> str:
     wait_for(lambda: text in page.inner_text("body"), DEADLINE, 0.05, sleep=lambda s: page.wait_for_timeout(s * 1000))
     return page.inner_text("body")
+
+
+@pytest.mark.integration
+def test_the_classroom_bench_section_measures_each_row(tmp_path):
+    """`rollobs bench --quick --only classroom`: a row per room asked, the lecture seen
+    running, the private runs' figures only where there are private runs, bytes sent to
+    the viewers that watch. No timing assertion: the figures are the bench's."""
+    import json
+
+    out = tmp_path / "bench.json"
+    cmd = [sys.executable, "-m", "rollobs_app", "bench", "--quick", "--json", str(out), "--only", "classroom"]
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=1200)
+    assert done.returncode == 0, done.stderr[-2000:]
+    (table,) = [t for t in json.loads(out.read_text())["tables"] if t["key"] == "classroom"]
+    rows = table["rows"]
+    assert [(r["viewers"], r["private runs"]) for r in rows] == [(0, 0), (3, 0), (3, 1)]
+    from rollobs_app.bench.classroom import PRIVATE_GAP, SENT, SLOWEST
+
+    for r in rows:
+        assert r["lecture real-time factor"] > 0 and r["server CPU [cores]"] > 0
+        assert (r[SLOWEST] is None) == (r["private runs"] == 0) == (r[PRIVATE_GAP] is None)
+        assert (r[SENT] > 0) == (r["viewers"] > r["private runs"])
+    assert "| viewers |" in done.stdout

@@ -157,6 +157,8 @@ class WireClient:
                             self.values[m["uuid"]] = v
                         else:
                             self.props[m["uuid"]][k] = v
+                elif kind == "GuiRemoveMessage":
+                    self._forget(m["uuid"])
                 elif kind in ("NotificationShowMessage", "NotificationUpdateMessage"):
                     self.notifications.append((m["props"]["title"], m["props"]["body"]))
                 elif "uuid" in m and isinstance(m.get("props"), dict):
@@ -169,6 +171,21 @@ class WireClient:
                     label = m["props"].get("label")
                     if isinstance(label, str):
                         self.labels.setdefault(label, u)
+
+    def _forget(self, uuid: str) -> None:
+        """A removed element and what sits in it, as the page drops them (caller holds the lock)."""
+        gone = {uuid}
+        while True:
+            inner = {u for u, c in self.container.items() if c in gone} - gone
+            if not inner:
+                break
+            gone |= inner
+        for u in gone:
+            self.props.pop(u, None)
+            self.values.pop(u, None)
+            self.container.pop(u, None)
+        for label in [k for k, u in self.labels.items() if u in gone]:
+            del self.labels[label]
 
     # --- reads ---------------------------------------------------------------------------
     def value(self, uuid: str) -> Any:

@@ -51,7 +51,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from . import accuracy, batch, cluster, dashboard, logsource, recording, registry, startup, targets  # noqa: F401 — importing registers the sections
+from . import accuracy, batch, classroom, cluster, dashboard, logsource, recording, registry, startup, targets  # noqa: F401 — importing registers the sections
 from .accuracy import VARIABLES, default_cache_dir, errors, paper_base, reference  # noqa: F401 — re-exported
 from .registry import QUICK_DURATION, Context, Table, repeats_for, section  # noqa: F401 — re-exported
 
