@@ -24,6 +24,10 @@ and enqueued in the opposite order, so the run ends on the older value.
 its reads of the control then follow the order in which viser stored the values, and
 the last call to run sees the last value (the final value wins).
 
+Not a check, but here with viser's other internals: ``install`` also makes viser's cast
+of each assigned property cheaper (``cast_props_by_kind``), the same casts decided once
+per type hint, for the classroom's many pages.
+
 Refusals are counted (``Guard.refused``, ``Guard.clamped``, ``Guard.uploads_cut``); the
 first of each kind per control and browser is reported on stderr in one line (a
 hostile client cannot flood the log).
@@ -36,6 +40,7 @@ API and these functions only.
 
 from __future__ import annotations
 
+import functools
 import inspect
 import math
 import sys
@@ -43,6 +48,8 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
+import numpy.typing as npt
 import viser
 from viser import _messages
 
@@ -187,6 +194,7 @@ def install(server: viser.ViserServer, max_upload: int, notify: Notify | None = 
     registered so far (call it once the page is built); None if this viser has no
     such internals (then viser's own handling applies)."""
     guard = Guard(server, max_upload, notify)
+    cast_props_by_kind()
     try:
         handlers = _incoming_handlers(server)
         _input_handles(server.gui)
@@ -354,3 +362,59 @@ def _update_callbacks(handle) -> list:
     """The list of a handle's ``on_update`` callbacks (viser 1.1: ``handle._impl.update_cb``),
     edited in place to wrap each in its lock (viser can add callbacks, not replace them)."""
     return handle._impl.update_cb
+
+
+def cast_props_by_kind() -> bool:
+    """Make viser's cast of an assigned property decide once per type hint what it does;
+    False where this viser lacks the method (its own cast then applies).
+
+    viser 1.1's ``AssignablePropsBase._cast_value_recursive`` compares the hint with four
+    ``npt.NDArray[...]`` aliases that it builds anew on each call, and calls itself for
+    each element of a tuple: a chart's data, a tuple of arrays, costs that per column on
+    every push, about a quarter of a page's push here. The same casts (an array hint:
+    that dtype; a uint8 array named "...color...": ``colors_to_uint8``; another array: as
+    it is; ``tuple[T, ...]``: each element as T; else as it is), with each hint's kind
+    kept in a cache: a push of the paper run's page took 1.36 ms against 2.27 ms (medians,
+    side by side). Process-wide (a class attribute), idempotent;
+    ``tests/test_viser_casts.py`` holds it to viser's own on every hint of viser's props."""
+    try:
+        from viser import _assignable_props_api as api
+
+        base, colors_to_uint8 = api.AssignablePropsBase, api.colors_to_uint8
+        original = base._cast_value_recursive
+    except (ImportError, AttributeError):
+        return False
+    if getattr(original, "by_kind", False):
+        return True
+
+    @functools.cache
+    def kind(hint) -> tuple[str, Any]:
+        for dtype in (np.float16, np.float32, np.float64):
+            if hint == npt.NDArray[dtype]:
+                return "array", dtype
+        if hint == npt.NDArray[np.uint8]:
+            return "uint8", None
+        args = getattr(hint, "__args__", None)
+        if getattr(hint, "__origin__", None) is tuple and args is not None and len(args) == 2 and args[1] is ...:
+            return "tuple", args[0]
+        return "other", None
+
+    def cast(self, hint, value, prop_name: str):
+        try:
+            what, arg = kind(hint)
+        except TypeError:  # an unhashable hint: viser's own way
+            return original(self, hint, value, prop_name)
+        if what == "array":
+            return np.asarray(value).astype(arg)
+        if what == "uint8" and "color" in prop_name:
+            return colors_to_uint8(value)
+        if isinstance(value, np.ndarray):
+            return value
+        if what == "tuple" and isinstance(value, tuple):
+            return tuple(cast(self, arg, item, prop_name) for item in value)
+        return value
+
+    cast.by_kind = True
+    cast.original = original
+    base._cast_value_recursive = cast
+    return True
