@@ -254,11 +254,12 @@ def options_of(command: str | None) -> set[str]:
 
 def named_commands(text: str) -> list[tuple[str | None, list[str]]]:
     """(command, the --options after it in the same span) of every ``rollobs …`` a doc
-    writes; command None: ``rollobs --option``."""
+    writes; command None: ``rollobs --option``. ``rollobs word:`` is a line the program
+    prints (``rollobs dashboard: http://…``), not a command."""
     out = []
     for span in _named(text):
         span = span.split(" #")[0]
-        starts = [m for m in re.finditer(r"(?<![\w.-])rollobs[ \t]+(--[a-z][\w-]*|[a-z][\w-]*)", span)]
+        starts = [m for m in re.finditer(r"(?<![\w.-])rollobs[ \t]+(--[a-z][\w-]*|[a-z][\w-]*)(?![\w:-])", span)]
         for k, m in enumerate(starts):
             end = starts[k + 1].start() if k + 1 < len(starts) else len(span)
             word = m.group(1)
@@ -272,6 +273,11 @@ def test_help_of_knows_real_commands_and_refuses_others():
     assert help_of("run") is not None and "--export" in options_of("run")
     assert help_of("nonsense") is None
     assert "--version" in options_of(None)
+
+
+def test_named_commands_are_commands_not_the_programs_lines():
+    text = "`rollobs dashboard: http://127.0.0.1:8080` then `rollobs run --export out.csv`"
+    assert named_commands(text) == [("run", ["--export"])]
 
 
 def test_every_command_and_option_a_doc_names_exists():
