@@ -506,6 +506,8 @@ def test_a_live_run_stops_at_its_scenarios_end_says_so_and_run_goes_on(paper):
         s = run.snapshot()
         assert s.t == pytest.approx(0.2) and not s.running and s.t_end == pytest.approx(0.2)
         assert "stopped at its end" in readouts.status(s)
+        viewer = readouts.status(s, controls=False)  # a classroom's viewer has no Run to press
+        assert "stopped at its end" in viewer and "Run goes on" in readouts.status(s) and "Run" not in viewer
         run.run()  # Run goes on with the last inputs
         assert wait_for(lambda: run.snapshot().t > 0.3, 60.0)
         run.restart()  # a new run stops at the end again

@@ -1423,7 +1423,7 @@ class Page:
         text = not snap.running or now - self._text_at >= 1.0 / TEXT_HZ
         if text:
             self._text_at = now
-            self._md(self.status_md, readouts.status(snap))
+            self._md(self.status_md, readouts.status(snap, controls=self.controls_on))
             self._md(self.readout_md, readouts.readouts(snap))
             if self.lecture:  # (the 3D view's key: the checkbox's hint, for room)
                 self._md(self.lecture_tab.readout_md, readouts.readouts(snap, key=False))

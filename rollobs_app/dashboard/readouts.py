@@ -40,19 +40,22 @@ def rel_err(theta: np.ndarray, theta_hat: np.ndarray) -> np.ndarray:
     return np.linalg.norm(theta_hat - theta, axis=1) / np.linalg.norm(theta, axis=1)
 
 
-def status(snap: Snapshot) -> str:
-    """The line at the top of the control panel: time, running state, scenario."""
+def status(snap: Snapshot, controls: bool = True) -> str:
+    """The line at the top of the control panel: time, running state, scenario;
+    ``controls``: with what the page's own controls can do about a stop (a classroom's
+    viewer has none)."""
     if snap.mode == "playback":
         state = "playing" if snap.running else "paused"
         return f"### Playback · t = {snap.t:.2f} s\n{state} at {snap.speed:.2g}× · `{snap.scenario_name}`"
     if snap.status == "diverged":
+        advice = " Lower the gain you changed, or press **Reset**." if controls else ""
         return (
             f"### ⚠ Diverged · t = {snap.t:.3f} s\n<span style='color:#d23c3c'>**{snap.message}** — "
-            f"paused. Lower the gain you changed, or press **Reset**.</span>"
+            f"paused.{advice}</span>"
         )
     state = f"**{snap.rtf:.2f}× real time** (asked {snap.speed:.3g}×)" if snap.running else "**paused**"
     if snap.mode == "live" and snap.status == "finished":  # stopped where it was to (a lecture step's end)
-        state = "**stopped at its end** (Run goes on, with the last inputs)"
+        state = "**stopped at its end**" + (" (Run goes on, with the last inputs)" if controls else "")
     rec = " · ● rec" if snap.recording else ""
     engine = snap.engine_note or ("compiled engine" if snap.engine == "numba" else "NumPy engine")
     if snap.mode == "log":
