@@ -319,68 +319,73 @@ class LiveRun:
         self._publish()
 
     # --- commands (any thread) ---------------------------------------------------
+    def _send(self, command: Callable[..., Any], *args: Any) -> None:
+        """Queue ``command(run, *args)`` for the simulation thread: one of the methods
+        under "commands, on the simulation thread" (or another of its own), by name."""
+        self._q.put((command, args))
+
     def edit(self, key: str, value: Any, follow: bool = False) -> None:
         """Set a scenario key from the next step on (friction: θ_i from now on).
         ``follow``: the page's controls follow the change (it did not come from them)."""
-        self._q.put(("edit", key, value, follow))
+        self._send(LiveRun._edit_now, key, value, follow)
 
     def run(self) -> None:
-        self._q.put(("run",))
+        self._send(LiveRun._run_now)
 
     def pause(self) -> None:
-        self._q.put(("pause",))
+        self._send(LiveRun._pause_now)
 
     def step_once(self, steps: int | None = None) -> None:
         """Advance one display frame's worth (``plot_every`` steps) and pause."""
-        self._q.put(("step", steps))
+        self._send(LiveRun._step_now, steps)
 
     def reset(self) -> None:
         """Back to t = 0 with the loaded scenario's own settings."""
-        self._q.put(("reset",))
+        self._send(LiveRun._reset_now)
 
     def restart(self) -> None:
         """Back to t = 0 keeping the current settings."""
-        self._q.put(("restart",))
+        self._send(LiveRun._restart_now)
 
     def load(self, scenario: Scenario, name: str | None = None) -> None:
-        self._q.put(("load", scenario, name or scenario.meta.name))
+        self._send(LiveRun._load, scenario, name or scenario.meta.name)
 
     def play(self, scenario: Scenario, name: str, events=(), until: float | None = None) -> None:
         """A fresh run of ``scenario`` from t = 0 (as ``load``) whose timed edits
         ``events`` (``core.problem.Event``) apply at their steps, as a recording's do,
         and which stops at ``until`` (a lecture step: dashboard/lecture.py)."""
-        self._q.put(("play", scenario, name, tuple(events), until))
+        self._send(LiveRun._play_now, scenario, name, tuple(events), until)
 
     def until(self, t: float | None) -> None:
         """The live run stops at time ``t`` (None: it goes on); Run goes on past it."""
-        self._q.put(("until", t))
+        self._send(LiveRun._until, t)
 
     def set_speed(self, speed: float) -> None:
-        self._q.put(("speed", float(speed)))
+        self._send(LiveRun._speed_now, float(speed))
 
     def set_window(self, seconds: float) -> None:
-        self._q.put(("window", float(seconds)))
+        self._send(LiveRun._window_now, float(seconds))
 
     def record(self, on: bool) -> None:
-        self._q.put(("record", bool(on)))
+        self._send(LiveRun._record_now, bool(on))
 
     def open_log(self, log: Log | None) -> None:
         """Run the observer on the measurement ``log`` from its start, with the current
         settings (None: back to the simulated plant)."""
-        self._q.put(("log", log))
+        self._send(LiveRun._log_now, log)
 
     def seek(self, t: float) -> None:
         """On a log: go to time ``t`` of it (back to a checkpoint, then flat out)."""
-        self._q.put(("seek", float(t)))
+        self._send(LiveRun._seek, float(t))
 
     def set_from_start(self, on: bool) -> None:
         """On a log: edits re-run it from its start (True) or apply from now."""
-        self._q.put(("from_start", bool(on)))
+        self._send(LiveRun._from_start_now, bool(on))
 
     def forget_edits(self) -> None:
         """On a log: drop the edits of its timeline that lie after now (the run on from
         here has the settings in force now)."""
-        self._q.put(("forget",))
+        self._send(LiveRun._forget_edits)
 
     @property
     def edits(self) -> list[Event]:
@@ -417,7 +422,7 @@ class LiveRun:
     def request(self, fn: Callable[[LiveRun], Any], timeout: float = 5.0) -> Any:
         """``fn(self)`` evaluated on the simulation thread; its result (blocking)."""
         box: queue.Queue = queue.Queue(maxsize=1)
-        self._q.put(("call", lambda run: box.put(_try(fn, run))))
+        self._send(lambda run: box.put(_try(fn, run)))
         ok, value = box.get(timeout=timeout)
         if not ok:
             raise value
@@ -448,7 +453,7 @@ class LiveRun:
     def stop(self, timeout: float = 5.0) -> None:
         """Stop the thread, join it, finalise a recording in progress."""
         self._stop.set()
-        self._q.put(("wake",))
+        self._send(lambda run: None)  # (wakes the thread)
         if self._thread is not None:
             self._thread.join(timeout)
         self._close_writer()
@@ -794,21 +799,24 @@ class LiveRun:
             self._writer.set_status("diverged")
 
     def _drain(self, timeout: float) -> None:
-        """Apply every queued command; edits of one drain become one retune."""
+        """Carry out every queued command; edits queued one after another become one
+        retune (``_apply_edits`` of them all, where ``_edit_now`` does one)."""
         try:
             cmd = self._q.get(timeout=timeout) if timeout > 0 else self._q.get_nowait()
         except queue.Empty:
             return
         edits: list[tuple[str, Any]] = []
         while True:
-            if cmd[0] == "edit":
-                edits.append((cmd[1], cmd[2]))
-                self.follows += cmd[3]
+            command, args = cmd
+            if command is LiveRun._edit_now:  # (batched: its body, for many edits at once)
+                key, value, follow = args
+                edits.append((key, value))
+                self.follows += follow
             else:
                 if edits:
                     self._apply_edits(edits)
                     edits = []
-                self._command(cmd)
+                command(self, *args)
             try:
                 cmd = self._q.get_nowait()
             except queue.Empty:
@@ -818,69 +826,73 @@ class LiveRun:
             self._edited_at = self.ring.n
         self._dirty = True
 
-    def _command(self, cmd: tuple) -> None:
-        kind = cmd[0]
-        if kind == "run":
-            if self._at_end():  # a log played to its end plays again from its start
-                self._seek(0.0)
-                if self.log is None:  # a live run stopped at its end (``until``) goes on
-                    self._end_n = None
-            if self.sim.status == "running":
-                self.running = True
-                self._anchor()
-            else:
-                self.notices.put(("Cannot run", "The simulation diverged: press Reset.", "yellow"))
-        elif kind == "pause":
-            self.running = self._paused_by_divergence = False
-        elif kind == "step":
-            self.running = False
-            if self.sim.status == "running":
-                self._scripted()
-                self._replay()
-                n_end = self.sim.n + self._room(cmd[1] or self.plot_every, ahead=False)
-                while self.sim.n < n_end and self.sim.status == "running":
-                    self._advance(self._room(n_end - self.sim.n), deadline=math.inf)
-                    self._replay()
-                self._scripted()
-        elif kind == "reset":
-            self._load(self.loaded, self.name)
-        elif kind == "restart":
-            self._load(self.loaded, self.name, settings=self.scenario)
-        elif kind == "load":
-            self._load(cmd[1], cmd[2])
-        elif kind == "play":
-            self._load(cmd[1], cmd[2])
-            self._script = sorted(cmd[3], key=lambda ev: ev.step)
-            self._until(cmd[4])
-        elif kind == "until":
-            self._until(cmd[1])
-        elif kind == "speed":
-            self.speed = float(np.clip(cmd[1], *SPEEDS))
+    # --- commands, on the simulation thread (what the public commands queue) ------------
+    def _edit_now(self, key: str, value: Any, follow: bool) -> None:
+        self.follows += follow
+        self._apply_edits([(key, value)])
+        self._edited_at = self.ring.n
+
+    def _run_now(self) -> None:
+        if self._at_end():  # a log played to its end plays again from its start
+            self._seek(0.0)
+            if self.log is None:  # a live run stopped at its end (``until``) goes on
+                self._end_n = None
+        if self.sim.status == "running":
+            self.running = True
             self._anchor()
-        elif kind == "window":
-            self.window_seconds = float(np.clip(cmd[1], 1.0, MAX_WINDOW))
-        elif kind == "record":
-            if cmd[1] and self.log is not None:
-                self.notices.put(
-                    (
-                        "Not recorded",
-                        "A run on a measurement log is not recorded: `rollobs estimate LOG --rrd FILE` records it.",
-                        "yellow",
-                    )
+        else:
+            self.notices.put(("Cannot run", "The simulation diverged: press Reset.", "yellow"))
+
+    def _pause_now(self) -> None:
+        self.running = self._paused_by_divergence = False
+
+    def _step_now(self, steps: int | None) -> None:
+        self.running = False
+        if self.sim.status == "running":
+            self._scripted()
+            self._replay()
+            n_end = self.sim.n + self._room(steps or self.plot_every, ahead=False)
+            while self.sim.n < n_end and self.sim.status == "running":
+                self._advance(self._room(n_end - self.sim.n), deadline=math.inf)
+                self._replay()
+            self._scripted()
+
+    def _reset_now(self) -> None:
+        self._load(self.loaded, self.name)
+
+    def _restart_now(self) -> None:
+        self._load(self.loaded, self.name, settings=self.scenario)
+
+    def _play_now(self, scenario: Scenario, name: str, events: tuple, until: float | None) -> None:
+        self._load(scenario, name)
+        self._script = sorted(events, key=lambda ev: ev.step)
+        self._until(until)
+
+    def _speed_now(self, speed: float) -> None:
+        self.speed = float(np.clip(speed, *SPEEDS))
+        self._anchor()
+
+    def _window_now(self, seconds: float) -> None:
+        self.window_seconds = float(np.clip(seconds, 1.0, MAX_WINDOW))
+
+    def _record_now(self, on: bool) -> None:
+        if on and self.log is not None:
+            self.notices.put(
+                (
+                    "Not recorded",
+                    "A run on a measurement log is not recorded: `rollobs estimate LOG --rrd FILE` records it.",
+                    "yellow",
                 )
-            else:
-                self._set_recording(cmd[1])
-        elif kind == "call":
-            cmd[1](self)
-        elif kind == "log":
-            self.log = cmd[1]
-            self._load(self.loaded, self.name, settings=self.scenario)
-        elif kind == "seek":
-            self._seek(cmd[1])
-        elif kind == "from_start":
-            self.from_start = cmd[1]
-        elif kind == "forget":
-            self._forget_edits()
+            )
+        else:
+            self._set_recording(on)
+
+    def _log_now(self, log: Log | None) -> None:
+        self.log = log
+        self._load(self.loaded, self.name, settings=self.scenario)
+
+    def _from_start_now(self, on: bool) -> None:
+        self.from_start = on
 
     def _apply_edits(self, edits: list[tuple[str, Any]]) -> None:
         sc, applied, restart = self.scenario, [], False
