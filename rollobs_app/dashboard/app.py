@@ -725,15 +725,17 @@ class Page:
             )
             self.theta = []
             patches = self.model.patches
+            lo, hi, step = self.model.controls.theta
+            whole = [float(k) for k in range(math.ceil(lo), math.floor(hi) + 1) if lo < k < hi]
             for i, patch in enumerate(patches):
                 v = sc.friction.schedules[i][0][1]
                 h = gui.add_slider(
                     f"θ{i + 1} {patch.name}" if len(patches) > 1 else f"θ {patch.name}",
-                    min=0.1,
-                    max=4.0,
-                    step=0.01,
-                    initial_value=float(np.clip(v, 0.1, 4.0)),
-                    marks=((0.1, "grippy"), (1.0, "1"), (2.0, "2"), (3.0, "3"), (4.0, "slippery")),
+                    min=lo,
+                    max=hi,
+                    step=step,
+                    initial_value=self._on_theta_slider(v),
+                    marks=((lo, "grippy"), *((k, f"{k:g}") for k in whole), (hi, "slippery")),
                     hint=f"True friction parameter of the {patch.name} patch, from now on "
                     "(larger θ = more slippery road)",
                 )
@@ -1009,8 +1011,13 @@ class Page:
         now = time.perf_counter()
         for i in range(len(target)):
             self._theta_touched[i] = now
-            self.theta[i].value = float(np.clip(target[i], 0.1, 4.0))
+            self.theta[i].value = self._on_theta_slider(target[i])
             self.live.edit(f"friction.theta_{i + 1}", float(target[i]))
+
+    def _on_theta_slider(self, theta: float) -> float:
+        """``theta`` as a friction slider can show it (within its range)."""
+        lo, hi, _ = self.model.controls.theta
+        return float(np.clip(theta, lo, hi))
 
     @staticmethod
     def _jump_target(snap: Snapshot) -> np.ndarray:
@@ -1532,7 +1539,7 @@ class Page:
             now = time.perf_counter()
             for i in range(len(theta)):
                 if now - self._theta_touched[i] > 1.0 and abs(self.theta[i].value - theta[i]) > 1e-9:
-                    self.theta[i].value = float(np.clip(theta[i], 0.1, 4.0))
+                    self.theta[i].value = self._on_theta_slider(theta[i])
             self._theta_shown = theta
         target = self._jump_target(snap)
         label = f"Friction jump now → θ = [{', '.join(f'{v:.2f}' for v in target)}]"

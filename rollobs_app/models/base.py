@@ -144,6 +144,7 @@ class Controls:
     (sines on an offset, or the scenario's own), the observer's transport-speed
     mismatch, and what the frozen warning says has stopped exciting the friction."""
 
+    theta: Range = (0.1, 4.0, 0.01)  # the friction sliders' θ_i, from grippy to slippery
     input_folder: str = "Input"
     input_unit: str = ""
     amplitude: Range = (0.0, 1.0, 0.01)
