@@ -175,6 +175,25 @@ def test_private_runs_are_capped_and_end_with_their_page(room):
     assert not d.classroom.private and wait_for(lambda: not run.alive, DEADLINE)
 
 
+@pytest.mark.integration
+def test_a_presenters_map_stops_when_its_page_closes(room):
+    """The presenter starts a tuning map and closes the page: the map is cancelled, not
+    left computing for a browser that is gone."""
+    from rollobs_app.bench.load import WireClient
+
+    d = room()
+    with WireClient(d.url) as browser:
+        assert wait_for(lambda: _page_of(d, "viewer") is not None, DEADLINE)
+        browser.update(uuid_of(_page_of(d, "viewer").token_box), value=d.classroom.token)
+        assert wait_for(lambda: _page_of(d, "presenter") is not None, DEADLINE)
+        presenter = _page_of(d, "presenter")
+        browser.click(uuid_of(presenter.map_tab.compute_btn))
+        assert wait_for(lambda: presenter.map_tab.busy, DEADLINE)
+    assert wait_for(lambda: not d.classroom.pages, DEADLINE)
+    assert wait_for(lambda: not presenter.map_tab.busy, DEADLINE)
+    assert presenter.map_tab.map is None and presenter.map_tab.status_md.content == "Cancelled."
+
+
 @pytest.mark.browser
 def test_a_presenter_and_a_viewer_in_chromium(room, tmp_path):
     """The issue's test: the viewer sees the presenter's θ edit within a second of the

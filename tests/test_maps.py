@@ -122,6 +122,19 @@ def test_cancel_ends_the_workers_and_a_broken_task_is_said(one_second):
     assert "\n" not in str(e.value)
 
 
+@pytest.mark.integration
+def test_a_cancel_just_before_the_run_starts_is_not_lost(one_second):
+    """A map cancelled before its executor's run begins (its page closed at once) stops
+    with ``Cancelled`` instead of running to its end."""
+    x = maps.axis(one_second, "observer.Gamma", 1e3, 1e5, 4, True)
+    y = maps.axis(one_second, "observer.psi", 5.0, 500.0, 8, True)
+    ex = ProcessExecutor()
+    ex.cancel()
+    with pytest.raises(Cancelled):
+        maps.compute_map(one_second.edits({"run.duration": 30.0}), x, y, "rms_norm_err", executor=ex)
+    assert multiprocessing.active_children() == []
+
+
 def _map(values, metric="rms_norm_err") -> TuningMap:
     values = np.asarray(values, float)
     ny, nx = values.shape

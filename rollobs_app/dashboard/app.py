@@ -532,9 +532,14 @@ class Page:
         self._shown = snap
         return True
 
-    def close(self) -> None:
-        """Remove this browser's own page (its GUI and scene), before it gets another."""
-        if self.client is not None:
+    def close(self, gone: bool = False) -> None:
+        """End what the page runs (a tuning map, cancelled, not waited for) and, unless
+        its browser is ``gone``, remove this browser's own page (its GUI and scene)
+        before it gets another."""
+        map_tab = getattr(self, "map_tab", None)  # (the presenter's alone)
+        if map_tab is not None:
+            map_tab.cancel()
+        if self.client is not None and not gone:
             self.client.gui.reset()
             self.client.scene.reset()
 

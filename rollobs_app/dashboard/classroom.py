@@ -172,7 +172,9 @@ class Classroom:
         run = self.private.pop(client.client_id, None)
         if run is not None:
             run.stop()
-        self.pages.pop(client.client_id, None)
+        page = self.pages.pop(client.client_id, None)
+        if page is not None:
+            page.close(gone=True)  # (a presenter's map stops computing)
         self._clients.pop(client.client_id, None)
 
     def stop(self) -> None:

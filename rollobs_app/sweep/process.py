@@ -45,7 +45,6 @@ class ProcessExecutor:
         self._cancel = threading.Event()
 
     def run(self, tasks: Sequence[Task], done: Callable[[int, list[dict]], None]) -> None:
-        self._cancel.clear()
         ctx = multiprocessing.get_context("spawn")  # never fork a process that runs threads
         todo, results = ctx.Queue(), ctx.Queue()
         for item in enumerate(tasks):
@@ -78,10 +77,12 @@ class ProcessExecutor:
                 left -= 1
                 done(i, value)
         finally:
+            self._cancel.clear()  # (the next run starts afresh)
             for p in procs:
                 p.terminate()
                 p.join()
 
     def cancel(self) -> None:
-        """Stop a ``run`` in progress (from any thread): it raises ``Cancelled``."""
+        """Stop a ``run`` in progress, or the next one if none is (from any thread): it
+        raises ``Cancelled``. A cancel just before the run starts is not lost."""
         self._cancel.set()
