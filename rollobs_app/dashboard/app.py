@@ -739,7 +739,7 @@ class Page:
                     min=lo,
                     max=hi,
                     step=step,
-                    initial_value=self._on_theta_slider(v),
+                    initial_value=self._in_theta_range(v),
                     marks=((lo, "grippy"), *((k, f"{k:g}") for k in whole), (hi, "slippery")),
                     hint=f"True friction parameter of the {patch.name} patch, from now on "
                     "(larger θ = more slippery road)",
@@ -1016,10 +1016,10 @@ class Page:
         now = time.perf_counter()
         for i in range(len(target)):
             self._theta_touched[i] = now
-            self.theta[i].value = self._on_theta_slider(target[i])
+            self.theta[i].value = self._in_theta_range(target[i])
             self.live.edit(f"friction.theta_{i + 1}", float(target[i]))
 
-    def _on_theta_slider(self, theta: float) -> float:
+    def _in_theta_range(self, theta: float) -> float:
         """``theta`` as a friction slider can show it (within its range)."""
         lo, hi, _ = self.model.controls.theta
         return float(np.clip(theta, lo, hi))
@@ -1544,7 +1544,7 @@ class Page:
             now = time.perf_counter()
             for i in range(len(theta)):
                 if now - self._theta_touched[i] > 1.0 and abs(self.theta[i].value - theta[i]) > 1e-9:
-                    self.theta[i].value = self._on_theta_slider(theta[i])
+                    self.theta[i].value = self._in_theta_range(theta[i])
             self._theta_shown = theta
         target = self._jump_target(snap)
         label = f"Friction jump now → θ = [{', '.join(f'{v:.2f}' for v in target)}]"

@@ -371,7 +371,7 @@ def cast_props_by_kind() -> bool:
     viser 1.1's ``AssignablePropsBase._cast_value_recursive`` compares the hint with four
     ``npt.NDArray[...]`` aliases that it builds anew on each call, and calls itself for
     each element of a tuple: a chart's data, a tuple of arrays, costs that per column on
-    every push, about a quarter of a page's push here. The same casts (an array hint:
+    every push, about 40 % of a page's push here. The same casts (an array hint:
     that dtype; a uint8 array named "...color...": ``colors_to_uint8``; another array: as
     it is; ``tuple[T, ...]``: each element as T; else as it is), with each hint's kind
     kept in a cache: a push of the paper run's page took 1.36 ms against 2.27 ms (medians,

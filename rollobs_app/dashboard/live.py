@@ -320,8 +320,8 @@ class LiveRun:
 
     # --- commands (any thread) ---------------------------------------------------
     def _send(self, command: Callable[..., Any], *args: Any) -> None:
-        """Queue ``command(run, *args)`` for the simulation thread: one of the methods
-        under "commands, on the simulation thread" (or another of its own), by name."""
+        """Queue ``command(run, *args)`` for the simulation thread: the method itself (one
+        under "commands, on the simulation thread", or another of the thread's own)."""
         self._q.put((command, args))
 
     def edit(self, key: str, value: Any, follow: bool = False) -> None:
@@ -487,7 +487,7 @@ class LiveRun:
             else:
                 # caught up, it steps again at the next publish, all that is due then: each
                 # chunk costs some Python around the compiled steps (a step at a time, 2000
-                # wake-ups a second at 1×, took 0.2 cores per run against 0.1 so: docs/classroom.md)
+                # wake-ups a second at 1×, took 0.21–0.3 cores per run, against 0.09–0.13 so)
                 if self._due() <= 0:
                     timeout = max(0.0, next_publish - self._clock())
             self._drain(timeout)
