@@ -176,6 +176,7 @@ def test_private_runs_are_capped_and_end_with_their_page(room):
 
 
 @pytest.mark.integration
+@pytest.mark.filterwarnings("ignore:Queued a GuiUpdateMessage on a closed connection")  # ("Cancelled." to a gone page)
 def test_a_presenters_map_stops_when_its_page_closes(room):
     """The presenter starts a tuning map and closes the page: the map is cancelled, not
     left computing for a browser that is gone."""

@@ -30,7 +30,7 @@ GAP = "longest status gap [s]"  # the presenter's line changes every 0.2 s when 
 SLOWEST = "slowest private run's real-time factor"
 PRIVATE_GAP = "private runs' longest status gap [s]"
 SENT = "sent per watching viewer [kB/s]"
-SETTLE = 3.0  # [s] after a row's clients join, before its window
+SETTLE = 3.0  # [s] after a row's clients join, before its window (--quick: 1 s)
 
 
 def _status(client: WireClient) -> str:
@@ -82,7 +82,7 @@ def classroom_rows(ctx: Context) -> Table:
     from .browser import free_port
 
     rows_asked = QUICK_ROWS if ctx.quick else ROWS
-    window = 3.0 if ctx.quick else 15.0
+    window, settle = (2.0, 1.0) if ctx.quick else (15.0, SETTLE)
     port = free_port()
     server = subprocess.Popen(
         [sys.executable, "-m", "rollobs_app", "serve", "--classroom", "--run-on", "--port", str(port)],
@@ -117,7 +117,7 @@ def classroom_rows(ctx: Context) -> Table:
                 viewers[private].click(viewers[private].uuid_of("Try it yourself"))
                 private += 1
             assert wait_until(lambda f=viewers[:private]: all("Back to the lecture" in v.labels for v in f), 120.0)
-            time.sleep(SETTLE)
+            time.sleep(settle)
             watching = viewers[private:]
             bytes0 = sum(v.bytes for v in watching)
             c0, w0 = proc_cpu(server.pid, children=True), time.perf_counter()
@@ -162,7 +162,7 @@ def classroom_rows(ctx: Context) -> Table:
         rows=rows,
         notes=[
             f"`rollobs serve --classroom --run-on` on the paper's scenario at 1×; {window:g} s windows of wall "
-            f"time after {SETTLE:g} s of settling; the presenter and viewers are light websocket clients in the "
+            f"time after {settle:g} s of settling; the presenter and viewers are light websocket clients in the "
             "bench's process (viser's protocol; those that fork decode their frames, the others count bytes), on "
             "the same 2 cores as the server. Each private "
             "run is a fork of the lecture at 1× with its own page. Target: the lecture at ≥ 0.99× with 30 "

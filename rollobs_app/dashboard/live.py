@@ -73,9 +73,10 @@ MAX_LAG = 1.0
 RECORD_BATCH = 1000
 RECORD_SECONDS = 2.0
 MAX_SLOWDOWN = 8  # a run behind its asked speed publishes down to PUBLISH_HZ / MAX_SLOWDOWN
-# while the compiled engine compiles (the first start ever): the share of its time the
-# NumPy run steps, and it publishes at PUBLISH_HZ / MAX_SLOWDOWN, so that the compile
-# (two processes) and the browser's rendering get the cores
+# while the compiled engine compiles (the first start ever) or loads from the cache: the
+# share of its time the NumPy run steps, so that the compile (two processes) and the
+# browser's rendering get the cores, and the load the GIL; compiling, it also publishes
+# at PUBLISH_HZ / MAX_SLOWDOWN
 COMPILING_DUTY = 0.25
 
 HISTORY_RATE = 20.0  # [Hz of simulated time] a run keeps what a pin needs (``Layout.pin_columns``)
@@ -580,6 +581,13 @@ class LiveRun:
         self.sim.retune(problem)
         self._engine = compiled.choose(problem.engine, problem)
 
+    def _engine_coming(self) -> bool:
+        """The compiled engine is being compiled or loaded for this run, which steps on
+        NumPy meanwhile. (Loading it from the cache takes 0.3 s beside a paused run, and
+        3–12 s beside one stepping on NumPy at full pace, which holds the GIL.)"""
+        state = self.warming.get(self.sim.B > 1)
+        return state is not None and state.ended is None and self.sim.engine != self._engine
+
     def engine_note(self) -> str:
         """While the run waits on NumPy for the compiled engine to compile: the status
         line's words for it (``Warming.note``), else ""."""
@@ -613,7 +621,7 @@ class LiveRun:
         self._dirty = True  # time moved, if no plotted row did
         if not ok:
             self._diverged()
-        elif self.engine_note():  # compiling: leave the cores to it most of the time
+        elif self._engine_coming():  # leave the cores (compiling) or the GIL (loading) to it most of the time
             self._stop.wait((time.perf_counter() - began) * (1.0 - COMPILING_DUTY) / COMPILING_DUTY)
 
     def _take(self, sample: dict) -> None:
