@@ -243,7 +243,7 @@ def serve(
                 print(f"rollobs: warning: {line}", file=sys.stderr, flush=True)
             pb = dash.page.playback if dash.page is not None else None
             if pb is not None and pb.traj.status == "truncated":
-                print(f"rollobs: warning: {replay}: {dash.playback.traj.message}", file=sys.stderr, flush=True)
+                print(f"rollobs: warning: {replay}: {pb.traj.message}", file=sys.stderr, flush=True)
             waits = "; the run starts when a browser opens it" if running and replay is None and not lecture else ""
             url = reachable(dash.url, host)
             print(f"rollobs dashboard: {url}  (Ctrl-C to stop{waits})", file=out, flush=True)

@@ -79,6 +79,8 @@ MAX_SLOWDOWN = 8  # a run behind its asked speed publishes down to PUBLISH_HZ / 
 # at PUBLISH_HZ / MAX_SLOWDOWN
 COMPILING_DUTY = 0.25
 
+_EDIT = object()  # an edit's place of a command on the queue: ``_drain`` batches them
+
 HISTORY_RATE = 20.0  # [Hz of simulated time] a run keeps what a pin needs (``Layout.pin_columns``)
 HISTORY_SECONDS = 3600.0  # since its t = 0 at this rate, for this long at most, beside the ring
 # on a log: [s of log time] between checkpoints, and the most a log keeps (a longer log
@@ -328,7 +330,7 @@ class LiveRun:
     def edit(self, key: str, value: Any, follow: bool = False) -> None:
         """Set a scenario key from the next step on (friction: θ_i from now on).
         ``follow``: the page's controls follow the change (it did not come from them)."""
-        self._send(LiveRun._edit_now, key, value, follow)
+        self._q.put((_EDIT, (key, value, follow)))
 
     def run(self) -> None:
         self._send(LiveRun._run_now)
@@ -488,7 +490,7 @@ class LiveRun:
             else:
                 # caught up, it steps again at the next publish, all that is due then: each
                 # chunk costs some Python around the compiled steps (a step at a time, 2000
-                # wake-ups a second at 1×, took 0.21–0.3 cores per run, against 0.09–0.13 so)
+                # wake-ups a second at 1×, took 0.31–0.37 cores per run, against 0.07–0.11 so)
                 if self._due() <= 0:
                     timeout = max(0.0, next_publish - self._clock())
             self._drain(timeout)
@@ -808,7 +810,7 @@ class LiveRun:
 
     def _drain(self, timeout: float) -> None:
         """Carry out every queued command; edits queued one after another become one
-        retune (``_apply_edits`` of them all, where ``_edit_now`` does one)."""
+        retune (``_apply_edits`` of them all)."""
         try:
             cmd = self._q.get(timeout=timeout) if timeout > 0 else self._q.get_nowait()
         except queue.Empty:
@@ -816,7 +818,7 @@ class LiveRun:
         edits: list[tuple[str, Any]] = []
         while True:
             command, args = cmd
-            if command is LiveRun._edit_now:  # (batched: its body, for many edits at once)
+            if command is _EDIT:
                 key, value, follow = args
                 edits.append((key, value))
                 self.follows += follow
@@ -835,11 +837,6 @@ class LiveRun:
         self._dirty = True
 
     # --- commands, on the simulation thread (what the public commands queue) ------------
-    def _edit_now(self, key: str, value: Any, follow: bool) -> None:
-        self.follows += follow
-        self._apply_edits([(key, value)])
-        self._edited_at = self.ring.n
-
     def _run_now(self) -> None:
         if self._at_end():  # a log played to its end plays again from its start
             self._seek(0.0)
